@@ -1,0 +1,194 @@
+"""Acceptance rules: can a record support an estimate? Each failed rule is a sentence for the user.
+
+The rules before estimation look at the raw data (rate, lengths, finiteness, duration, rest at
+the start, excitation, clipping, drive limits); the rules after it look at the result (model fit,
+physical parameters, precision). A refused record gives reasons, never numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["AcceptanceConfig", "check_estimate", "check_raw"]
+
+Array = NDArray[np.float64]
+
+SIGNAL_NAMES = {"u": "voltage u", "i": "current i", "w": "speed w"}
+
+
+@dataclass(frozen=True)
+class AcceptanceConfig:
+    """Thresholds of the acceptance rules.
+
+    Parameters
+    ----------
+    min_duration_s : float
+        Shortest record [s].
+    min_fit_percent : float
+        Lowest R_T^2 (in %) of the overall fit (the mean of current and speed).
+    min_output_fit_percent : float
+        Lowest R_T^2 (in %) of either output alone.
+    max_relative_std : float
+        Largest relative standard deviation of any physical parameter: beyond it the record
+        does not excite the actuator enough for the estimate to mean anything.
+    clip_fraction : float
+        A signal whose extreme value repeats in more than this fraction of the samples is clipped.
+    """
+
+    min_duration_s: float = 1.0
+    min_fit_percent: float = 90.0
+    min_output_fit_percent: float = 80.0
+    max_relative_std: float = 0.25
+    clip_fraction: float = 0.01
+
+
+def check_raw(
+    signals: dict[str, Array],
+    rate_hz: float | None,
+    config: AcceptanceConfig,
+    *,
+    amplifier_gain: float = 1.0,
+    supply_v: float | None = None,
+    current_limit_a: float | None = None,
+) -> list[str]:
+    """Reasons why the raw record cannot be analysed (empty if it can).
+
+    Parameters
+    ----------
+    signals : dict
+        ``u`` [V], ``i`` [A], ``w`` [rad/s] as 1-D arrays (``x`` is ignored here).
+    rate_hz : float or None
+        Sample rate [Hz].
+    config : AcceptanceConfig
+        Thresholds.
+    amplifier_gain : float
+        Ag [V/V], to compare ``Ag u`` with the supply.
+    supply_v, current_limit_a : float or None
+        Drive limits when the record states them.
+    """
+    reasons: list[str] = []
+    if rate_hz is None:
+        reasons.append("the sample rate is missing: set sample_rate_hz (Hz)")
+    elif not np.isfinite(rate_hz) or rate_hz <= 0:
+        reasons.append(f"the sample rate must be a positive number of Hz, got {rate_hz!r}")
+    lengths = {k: v.size for k, v in signals.items()}
+    if len(set(lengths.values())) > 1:
+        listed = ", ".join(f"{k}: {n}" for k, n in lengths.items())
+        reasons.append(f"the signals have unequal lengths ({listed}); every signal needs one sample per tick")
+    for k, v in signals.items():
+        bad = int(np.count_nonzero(~np.isfinite(v)))
+        if bad:
+            reasons.append(f"{SIGNAL_NAMES.get(k, k)} has {bad} non-finite sample(s) (NaN, null or infinite)")
+    if reasons:
+        return reasons
+    n = next(iter(lengths.values()))
+    assert rate_hz is not None
+    if n / rate_hz < config.min_duration_s:
+        reasons.append(
+            f"the record lasts {n / rate_hz:.3g} s; at least {config.min_duration_s:g} s is needed "
+            "(2-4 s is the usual test)"
+        )
+        return reasons
+    reasons += _excitation(signals)
+    reasons += _rest_at_start(signals, rate_hz)
+    reasons += _clipping(signals, config.clip_fraction)
+    reasons += _limits(signals, amplifier_gain, supply_v, current_limit_a)
+    return reasons
+
+
+def _excitation(signals: dict[str, Array]) -> list[str]:
+    u = signals["u"]
+    u_dev = u - u.mean()
+    if np.ptp(u) == 0.0 or np.std(u_dev) < 1e-9 * max(1.0, abs(float(u.mean()))):
+        return ["the input u is constant: no excitation (the test needs a perturbation signal)"]
+    reasons = []
+    for k in ("i", "w"):
+        if np.ptp(signals[k]) == 0.0:
+            reasons.append(f"{SIGNAL_NAMES[k]} never changes: the sensor or its channel is dead")
+    return reasons
+
+
+def _rest_at_start(signals: dict[str, Array], rate_hz: float) -> list[str]:
+    """The model starts from rest; a record that starts in motion would bias every estimate."""
+    head = max(3, int(0.002 * rate_hz))
+    w = signals["w"]
+    scale = float(np.max(np.abs(w)))
+    if scale > 0 and abs(float(np.mean(w[:head]))) > 0.1 * scale:
+        return [
+            f"the record does not start at rest (speed {np.mean(w[:head]):.3g} rad/s at the start); "
+            "start the test from standstill"
+        ]
+    return []
+
+
+def _clipping(signals: dict[str, Array], fraction: float) -> list[str]:
+    reasons = []
+    for k, v in signals.items():
+        if k == "u" or np.ptp(v) == 0.0:
+            continue
+        for label, level in (("maximum", v.max()), ("minimum", v.min())):
+            count = int(np.count_nonzero(v == level))
+            if count >= 5 and count > fraction * v.size:
+                reasons.append(
+                    f"{SIGNAL_NAMES.get(k, k)} is clipped: it sits at its {label} {level:.4g} in "
+                    f"{100.0 * count / v.size:.1f} % of the samples (sensor range or drive limit)"
+                )
+    return reasons
+
+
+def _limits(
+    signals: dict[str, Array], gain: float, supply_v: float | None, current_limit_a: float | None
+) -> list[str]:
+    reasons = []
+    if supply_v is not None:
+        over = int(np.count_nonzero(np.abs(gain * signals["u"]) > supply_v))
+        if over:
+            reasons.append(
+                f"the commanded motor voltage exceeds the {supply_v:g} V supply in {over} sample(s): "
+                "the drive clipped it; lower the test amplitude or offset"
+            )
+    if current_limit_a is not None:
+        peak = float(np.max(np.abs(signals["i"])))
+        if peak >= 0.97 * current_limit_a:
+            reasons.append(
+                f"the current reaches {peak:.3g} A, at the drive's {current_limit_a:g} A limit: "
+                "the drive saturated; lower the test amplitude"
+            )
+    return reasons
+
+
+def check_estimate(
+    parameters: dict[str, float],
+    std: dict[str, float],
+    fit_percent: dict[str, float],
+    config: AcceptanceConfig,
+) -> list[str]:
+    """Reasons why an estimate must not be reported (empty if it may)."""
+    reasons = []
+    bad = [k for k, v in parameters.items() if not (np.isfinite(v) and v > 0)]
+    if bad:
+        values = ", ".join(f"{k} = {parameters[k]:.3g}" for k in bad)
+        reasons.append(f"the transform gives non-physical parameters ({values}): the data do not fit the model")
+        return reasons
+    if fit_percent["overall"] < config.min_fit_percent:
+        reasons.append(
+            f"the model fit R_T^2 is {fit_percent['overall']:.1f} %, below the {config.min_fit_percent:g} % "
+            "threshold: the record is not explained by the actuator model"
+        )
+    for k in ("current", "speed"):
+        if fit_percent[k] < config.min_output_fit_percent and fit_percent["overall"] >= config.min_fit_percent:
+            reasons.append(
+                f"the {k} fit R_T^2 is {fit_percent[k]:.1f} %, below the "
+                f"{config.min_output_fit_percent:g} % threshold for one output"
+            )
+    vague = {k: std[k] / parameters[k] for k in parameters if std[k] > config.max_relative_std * parameters[k]}
+    if vague:
+        listed = ", ".join(f"{k} +/-{100 * r:.0f} %" for k, r in vague.items())
+        reasons.append(
+            f"too little excitation: the estimate is too uncertain ({listed}); "
+            "raise the test amplitude or duration"
+        )
+    return reasons

@@ -1,0 +1,211 @@
+"""From a perturbation test to the six physical parameters: the five steps of the paper, section 6.
+
+1. (the record: input and outputs of a perturbation test)
+2. SRIV estimate of the discrete two-output model with one denominator (`actuator.sriv`);
+3. model assessment, R_T^2 per output and overall (`fit_percent`);
+4. exact inverse ZOH to continuous time (`actuator.model.DiscreteTF.to_continuous`);
+5. algebraic transform to R, L, D, J, Kt, Ke (`actuator.physics`), then a maximum-likelihood
+   refinement on the physical parameters (`actuator.refine`) and their standard deviations.
+
+Every record passes the acceptance rules (`actuator.acceptance`) first and last.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from actuator.acceptance import AcceptanceConfig, check_estimate, check_raw
+from actuator.model import DiscreteTF
+from actuator.physics import Closure, identifiable_from_tf, physical_jacobian
+from actuator.refine import refine
+from actuator.sriv import sriv
+
+__all__ = ["AnalysisResult", "analyze", "fit_percent"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class AnalysisResult:
+    """The analysis-result contract of DESIGN.md, plus diagnostics.
+
+    Attributes
+    ----------
+    parameters, std : dict
+        ``{R, L, D, J, Kt, Ke}`` and their standard deviations [SI]; empty when refused.
+    fit_percent : dict
+        ``{current, speed, overall}``: R_T^2 x 100 of the model output against the measurement.
+    accepted : bool
+        False when the record cannot support an estimate.
+    reasons : list of str
+        Why it was refused, in plain words.
+    diagnostics : dict
+        Iterations, noise estimates and the discrete model (extra, not part of the contract).
+    model_output : ndarray or None
+        Model current [A] and speed [rad/s], shape (2, n), for plotting against the data.
+    """
+
+    parameters: dict[str, float] = field(default_factory=dict)
+    std: dict[str, float] = field(default_factory=dict)
+    fit_percent: dict[str, float] = field(default_factory=dict)
+    accepted: bool = False
+    reasons: list[str] = field(default_factory=list)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    model_output: Array | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object of the contract (plus ``diagnostics``)."""
+        return {
+            "parameters": self.parameters,
+            "std": self.std,
+            "fit_percent": self.fit_percent,
+            "accepted": self.accepted,
+            "reasons": self.reasons,
+            "diagnostics": self.diagnostics,
+        }
+
+
+def fit_percent(measured: Array, model: Array) -> float:
+    """The paper's coefficient of determination in percent, ``(1 - var(y - yhat) / var(y)) 100``.
+
+    Parameters
+    ----------
+    measured, model : ndarray, shape (n,)
+        Measured output and model output, same unit.
+    """
+    var_y = float(np.var(measured))
+    if var_y == 0.0:
+        return 0.0
+    return 100.0 * (1.0 - float(np.var(measured - model)) / var_y)
+
+
+def _as_array(x: ArrayLike | None) -> Array:
+    if x is None:
+        return np.zeros(0)
+    return np.asarray([np.nan if v is None else v for v in x] if isinstance(x, list) else x, dtype=float)
+
+
+def analyze(
+    u: ArrayLike,
+    i: ArrayLike,
+    w: ArrayLike,
+    rate_hz: float | None,
+    *,
+    amplifier_gain: float = 1.0,
+    known: Mapping[str, float] | None = None,
+    supply_v: float | None = None,
+    current_limit_a: float | None = None,
+    config: AcceptanceConfig | None = None,
+    keep_model_output: bool = False,
+) -> AnalysisResult:
+    """Estimate R, L, D, J, Kt, Ke with standard deviations from one perturbation test.
+
+    Parameters
+    ----------
+    u : array_like, shape (n,)
+        Amplifier input [V] (the motor voltage is ``amplifier_gain * u``), from rest.
+    i : array_like, shape (n,)
+        Measured motor current [A].
+    w : array_like, shape (n,)
+        Measured motor speed [rad/s].
+    rate_hz : float or None
+        Sample rate [Hz].
+    amplifier_gain : float
+        Ag [V/V].
+    known : mapping, optional
+        ``{"Ke": ...}``, ``{"Kt": ...}`` or ``{"J": ...}`` in SI units, to replace the Kt = Ke
+        relation (see `actuator.physics.Closure`).
+    supply_v, current_limit_a : float, optional
+        Drive limits, when known, for the saturation rules.
+    config : AcceptanceConfig, optional
+        Thresholds of the acceptance rules.
+    keep_model_output : bool
+        Keep the model's current and speed in the result (for plots).
+
+    Returns
+    -------
+    AnalysisResult
+        Accepted with parameters, std and fit; or refused with reasons and no numbers.
+    """
+    config = config or AcceptanceConfig()
+    signals = {"u": _as_array(u), "i": _as_array(i), "w": _as_array(w)}
+    try:
+        closure = Closure.from_known(known)
+    except ValueError as exc:
+        return AnalysisResult(reasons=[str(exc)])
+    reasons = check_raw(
+        signals,
+        rate_hz,
+        config,
+        amplifier_gain=amplifier_gain,
+        supply_v=supply_v,
+        current_limit_a=current_limit_a,
+    )
+    if reasons:
+        return AnalysisResult(reasons=reasons)
+    assert rate_hz is not None
+    return _estimate(signals, float(rate_hz), amplifier_gain, closure, config, keep_model_output)
+
+
+def _estimate(
+    signals: dict[str, Array],
+    rate_hz: float,
+    amplifier_gain: float,
+    closure: Closure,
+    config: AcceptanceConfig,
+    keep_model_output: bool,
+) -> AnalysisResult:
+    dt = 1.0 / rate_hz
+    u = signals["u"]
+    y = np.vstack([signals["i"], signals["w"]])
+    # The refinement that follows is the final estimator; SRIV only has to be close to it.
+    discrete = sriv(u, y, tol=1e-5)
+    try:
+        q0 = identifiable_from_tf(DiscreteTF(discrete.a, discrete.b, dt).to_continuous(), amplifier_gain)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return AnalysisResult(reasons=[f"no continuous-time model: {exc}"])
+    if not np.all(np.isfinite(q0) & (q0 > 0)):
+        start = closure.physical(q0).as_dict()
+        return AnalysisResult(reasons=check_estimate(start, start, {"overall": 0.0}, config)[:1])
+    fixed = np.zeros(5, dtype=bool)
+    if closure.Ke is not None:
+        q0[2] = closure.Ke
+        fixed[2] = True
+    try:
+        ml = refine(u, y, q0, dt, amplifier_gain, fixed=fixed)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return AnalysisResult(reasons=[f"the maximum-likelihood refinement failed: {exc}"])
+    params = closure.physical(ml.q).as_dict()
+    jac = physical_jacobian(ml.q, closure)
+    cov = jac @ ml.covariance @ jac.T
+    std = dict(zip(params, np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist(), strict=True))
+    fits = {
+        "current": fit_percent(y[0], ml.yhat[0]),
+        "speed": fit_percent(y[1], ml.yhat[1]),
+    }
+    fits["overall"] = 0.5 * (fits["current"] + fits["speed"])
+    diagnostics = {
+        "samples": int(u.size),
+        "sriv_iterations": discrete.iterations,
+        "sriv_converged": discrete.converged,
+        "refine_iterations": ml.iterations,
+        "noise_std": {"current": float(np.sqrt(ml.noise_var[0])), "speed": float(np.sqrt(ml.noise_var[1]))},
+        "discrete_model": {"a": discrete.a.tolist(), "b": discrete.b.tolist(), "dt": dt},
+    }
+    reasons = check_estimate(params, std, fits, config)
+    result = AnalysisResult(
+        parameters=params if not reasons else {},
+        std=std if not reasons else {},
+        fit_percent={k: round(v, 3) for k, v in fits.items()},
+        accepted=not reasons,
+        reasons=reasons,
+        diagnostics=diagnostics,
+    )
+    if keep_model_output:
+        result.model_output = ml.yhat
+    return result

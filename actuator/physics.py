@@ -1,0 +1,144 @@
+"""The algebraic transform between transfer functions and the six physical parameters.
+
+The five coefficients of the monic continuous model (``s^2 + a1 s + a0``, ``I/u = (c1 s + c0)/.``,
+``w/u = g0/.``) fix five combinations of the physical parameters::
+
+    L = Ag / c1        D/J = c0 / c1        R = L (a1 - D/J)
+    Kt/J = g0 / c1     Ke = (a0 L - R D/J) / (Kt/J)
+
+so the input-output data determine R, L and Ke, and only the ratios D/J and Kt/J of the mechanical
+side: J, D and Kt scale together. A sixth relation fixes that scale (`Closure`): Kt = Ke (SI units,
+true for a permanent-magnet motor, the default), or a known Kt, or a known J. A known Ke from the
+record fixes Ke (it is not estimated) and is then also used for Kt.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from actuator.model import ContinuousTF
+from actuator.params import PARAMETER_NAMES, PhysicalParams
+
+__all__ = [
+    "IDENTIFIABLE_NAMES",
+    "Closure",
+    "identifiable_from_physical",
+    "identifiable_from_tf",
+    "physical_jacobian",
+]
+
+Array = NDArray[np.float64]
+
+IDENTIFIABLE_NAMES: tuple[str, ...] = ("R", "L", "Ke", "D/J", "Kt/J")
+
+
+def identifiable_from_tf(tf: ContinuousTF, amplifier_gain: float = 1.0) -> Array:
+    """The identifiable set ``q = [R, L, Ke, D/J, Kt/J]`` from monic continuous transfer functions.
+
+    Parameters
+    ----------
+    tf : ContinuousTF
+        Monic continuous model; the s-coefficient of the speed numerator is ignored (it is zero for
+        the physical model).
+    amplifier_gain : float
+        Ag [V/V].
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        R [ohm], L [H], Ke [V s/rad], D/J [1/s], Kt/J [N m/(A kg m^2)].
+    """
+    _, a1, a0 = tf.den
+    c1, c0 = tf.num_i
+    g0 = tf.num_w[1]
+    L = amplifier_gain / c1
+    beta = c0 / c1
+    R = L * (a1 - beta)
+    gamma = g0 / c1
+    Ke = (a0 * L - R * beta) / gamma
+    return np.array([R, L, Ke, beta, gamma])
+
+
+def identifiable_from_physical(p: PhysicalParams) -> Array:
+    """``q = [R, L, Ke, D/J, Kt/J]`` of a physical parameter set."""
+    return np.array([p.R, p.L, p.Ke, p.D / p.J, p.Kt / p.J])
+
+
+@dataclass(frozen=True)
+class Closure:
+    """The sixth relation that fixes the mechanical scale, from the record's ``known`` block.
+
+    Parameters
+    ----------
+    Ke : float or None
+        Known back-emf constant [V s/rad]: Ke is not estimated, and Kt = Ke unless Kt is known.
+    Kt : float or None
+        Known torque constant [N m/A].
+    J : float or None
+        Known inertia [kg m^2].
+    """
+
+    Ke: float | None = None
+    Kt: float | None = None
+    J: float | None = None
+
+    @classmethod
+    def from_known(cls, known: Mapping[str, float] | None) -> Closure:
+        """Build from a ``known`` mapping such as ``{"Ke": 0.05}``.
+
+        Raises
+        ------
+        ValueError
+            On an unknown key, a non-positive value, or both Kt and J (the scale is fixed once).
+        """
+        known = dict(known or {})
+        bad = set(known) - {"Ke", "Kt", "J"}
+        if bad:
+            raise ValueError(f"known: unsupported key(s) {sorted(bad)}; use Ke, Kt or J")
+        for k, v in known.items():
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"known: {k} must be a positive number, got {v!r}")
+        if "Kt" in known and "J" in known:
+            raise ValueError("known: give Kt or J, not both (either one fixes the mechanical scale)")
+        return cls(Ke=known.get("Ke"), Kt=known.get("Kt"), J=known.get("J"))
+
+    @property
+    def fixes_ke(self) -> bool:
+        """True when Ke is given rather than estimated."""
+        return self.Ke is not None
+
+    def physical(self, q: Array) -> PhysicalParams:
+        """Map ``q = [R, L, Ke, D/J, Kt/J]`` to the six physical parameters."""
+        R, L, Ke, beta, gamma = (float(v) for v in q)
+        if self.Ke is not None:
+            Ke = self.Ke
+        if self.J is not None:
+            J = self.J
+            Kt = gamma * J
+        else:
+            Kt = self.Kt if self.Kt is not None else Ke
+            J = Kt / gamma
+        return PhysicalParams(R=R, L=L, D=beta * J, J=J, Kt=Kt, Ke=Ke)
+
+
+def physical_jacobian(q: Array, closure: Closure) -> Array:
+    """Jacobian ``d p / d q`` of `Closure.physical`, shape (6, 5), by central differences.
+
+    The step is relative (1e-6 of each coordinate), which is accurate to ~1e-10 for this smooth
+    rational map.
+    """
+    q = np.asarray(q, dtype=float)
+    Jac = np.zeros((len(PARAMETER_NAMES), q.size))
+    for k in range(q.size):
+        h = 1e-6 * abs(q[k])
+        qp, qm = q.copy(), q.copy()
+        qp[k] += h
+        qm[k] -= h
+        pp = np.array(closure.physical(qp).as_array())
+        pm = np.array(closure.physical(qm).as_array())
+        Jac[:, k] = (pp - pm) / (2 * h)
+    return Jac

@@ -1,0 +1,1 @@
+"""backend: see DESIGN.md (built in a later issue)."""

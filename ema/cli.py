@@ -1,0 +1,258 @@
+"""The ``ema`` command line: simulate perturbation tests and analyse them.
+
+Errors a user can cause (a bad file, a bad option) are reported in one line on stderr with a
+non-zero exit status, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from actuator.analysis import AnalysisResult
+from actuator.params import (
+    PARAMETER_NAMES,
+    PARAMETER_UNITS,
+    REFERENCE,
+    REFERENCE_CONSTANTS,
+    REFERENCE_LIMITS,
+    PhysicalParams,
+)
+from actuator.perturbation import PerturbationDesign, run_test
+from actuator.simulate import Quantisation, SensorNoise
+from ema.record import RecordError, analyze_record, load_record, record_from_trajectory, write_json
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """A bad option value; the message says what to write instead."""
+
+
+def _key_values(text: str, option: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"{option}: expected KEY=VALUE pairs separated by commas, got {item!r}")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise UsageError(f"{option}: {key.strip()} must be a number, got {value!r}") from None
+    return out
+
+
+def parse_set(text: str | None) -> PhysicalParams:
+    """``R=1.1,D=3.6e-4`` -> the reference actuator with those absolute values [SI]."""
+    if not text:
+        return REFERENCE
+    values = _key_values(text, "--set")
+    unknown = sorted(set(values) - set(PARAMETER_NAMES))
+    if unknown:
+        raise UsageError(f"--set: unknown parameter(s) {', '.join(unknown)}; use {', '.join(PARAMETER_NAMES)}")
+    bad = [k for k, v in values.items() if not v > 0]
+    if bad:
+        raise UsageError(f"--set: {', '.join(bad)} must be positive")
+    return REFERENCE.with_values(**values)
+
+
+def parse_noise(text: str | None) -> SensorNoise:
+    """``i=0.05,w=1,x=1e-6`` (std per sensor), ``3x`` (3 times the reference) or ``0`` (none)."""
+    if not text:
+        return SensorNoise()
+    text = text.strip()
+    if text.endswith("x"):
+        try:
+            return SensorNoise().scaled(float(text[:-1]))
+        except ValueError:
+            raise UsageError(f"--noise: {text!r} is not a multiple like 3x") from None
+    if text in ("0", "off", "none"):
+        return SensorNoise(0.0, 0.0, 0.0)
+    values = _key_values(text, "--noise")
+    unknown = sorted(set(values) - {"i", "w", "x"})
+    if unknown:
+        raise UsageError(f"--noise: unknown sensor(s) {', '.join(unknown)}; use i, w, x")
+    if any(v < 0 for v in values.values()):
+        raise UsageError("--noise: standard deviations cannot be negative")
+    ref = SensorNoise()
+    return SensorNoise(values.get("i", ref.i), values.get("w", ref.w), values.get("x", ref.x))
+
+
+def _positive(kind: type[float] | type[int]) -> Any:
+    def check(text: str) -> float | int:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        return value
+
+    return check
+
+
+def cmd_simulate_test(args: argparse.Namespace) -> int:
+    """Simulate one perturbation test and write its ``ema.test/1`` record."""
+    params = parse_set(args.set)
+    noise = parse_noise(args.noise)
+    known = _key_values(args.known, "--known") if args.known else None
+    design = PerturbationDesign(args.signal, args.amplitude, args.bandwidth, args.offset)
+    if not args.bandwidth < args.rate / 2:
+        raise UsageError(f"--bandwidth {args.bandwidth:g} Hz must be below half the --rate ({args.rate / 2:g} Hz)")
+    traj = run_test(
+        params,
+        duration_s=args.duration,
+        rate_hz=args.rate,
+        seed=args.seed,
+        design=design,
+        noise=noise,
+        quantisation=Quantisation() if args.quantise else None,
+        coulomb_nm=args.coulomb,
+    )
+    record = record_from_trajectory(
+        traj,
+        args.rate,
+        actuator_id=args.actuator_id,
+        constants=REFERENCE_CONSTANTS,
+        limits=REFERENCE_LIMITS,
+        known=known,
+    )
+    if args.out is None:
+        sys.stdout.write(json.dumps(record, separators=(",", ":")) + "\n")
+    else:
+        write_json(Path(args.out), record)
+        print(
+            f"wrote {args.out}: {args.duration:g} s at {args.rate:g} Hz, actuator {args.actuator_id}, "
+            f"test_uid {record['test_uid']}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _table(name: str, result: AnalysisResult) -> str:
+    lines = [f"{name}: {'accepted' if result.accepted else 'REFUSED'}"]
+    if result.fit_percent:
+        f = result.fit_percent
+        lines.append(
+            f"  fit R_T^2: current {f['current']:.1f} %, speed {f['speed']:.1f} %, overall {f['overall']:.1f} %"
+        )
+    for reason in result.reasons:
+        lines.append(f"  - {reason}")
+    if result.accepted:
+        lines.append(f"  {'param':<6}{'estimate':>14}{'std':>13}{'rel. std':>10}  unit")
+        for k in PARAMETER_NAMES:
+            v, s = result.parameters[k], result.std[k]
+            lines.append(f"  {k:<6}{v:>14.6g}{s:>13.3g}{100 * s / v:>9.2f}%  {PARAMETER_UNITS[k]}")
+    return "\n".join(lines)
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """Analyse test records; with ``--json`` one result per line in input order."""
+    status = 0
+    for name in args.files:
+        try:
+            result = analyze_record(load_record(Path(name)))
+        except RecordError as exc:
+            status = 1
+            print(f"ema analyze: {name}: {exc}", file=sys.stderr)
+            if args.json:
+                print(json.dumps({"file": name, "error": str(exc), "accepted": False, "reasons": [str(exc)]}))
+            continue
+        if args.json:
+            print(json.dumps({"file": name, **result.to_json()}))
+        else:
+            print(_table(name, result))
+        sys.stdout.flush()
+    return status
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Simulate a test on the reference actuator, analyse it, and compare with the truth."""
+    from actuator.analysis import analyze
+
+    print("EMA fleet health demo: one perturbation test on the simulated reference actuator")
+    print("  (4 s of band-limited noise on a 2 V offset, 1 kHz, sensor noise of DESIGN.md)\n")
+    truth = REFERENCE.scaled(D=args.friction)
+    traj = run_test(truth, seed=args.seed)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, supply_v=24.0, current_limit_a=10.0)
+    print(_table("simulated test", result))
+    if result.accepted:
+        print(f"\n  {'param':<6}{'truth':>14}{'error':>10}{'error/std':>11}")
+        for k in PARAMETER_NAMES:
+            t = truth.as_dict()[k]
+            err = result.parameters[k] - t
+            print(f"  {k:<6}{t:>14.6g}{100 * err / t:>9.2f}%{err / result.std[k]:>11.2f}")
+    return 0 if result.accepted else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``ema`` and its sub-commands."""
+    parser = argparse.ArgumentParser(
+        prog="ema",
+        description="EMA fleet health: condition monitoring of electro-mechanical actuators.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    sim = sub.add_parser(
+        "simulate-test",
+        help="simulate a perturbation test and write its ema.test/1 record",
+        description="Simulate one perturbation test on the reference actuator (or a variant) "
+        "and write its ema.test/1 record (JSON).",
+    )
+    sim.add_argument("--out", metavar="F", help="output file (default: standard output)")
+    sim.add_argument("--seed", type=int, default=0, help="seed of excitation and noise (default 0)")
+    sim.add_argument("--duration", type=_positive(float), default=4.0, metavar="S", help="seconds (default 4)")
+    sim.add_argument("--rate", type=_positive(float), default=1000.0, metavar="HZ", help="sample rate (default 1000)")
+    sim.add_argument(
+        "--set", metavar="K=V,..", help="true parameters that differ from the reference, SI units: R=1.1,D=3.6e-4"
+    )
+    sim.add_argument(
+        "--noise", metavar="SPEC", help="sensor noise std: i=0.05,w=1,x=1e-6 (the default), 3x, or 0"
+    )
+    sim.add_argument("--coulomb", type=float, default=0.0, metavar="NM", help="Coulomb friction torque [N m]")
+    sim.add_argument("--quantise", action="store_true", help="round the sensors to 12-bit ADC steps")
+    sim.add_argument("--signal", choices=("noise", "prbs"), default="noise", help="perturbation signal")
+    sim.add_argument("--amplitude", type=_positive(float), default=2.0, metavar="V", help="RMS [V] (default 2)")
+    sim.add_argument("--bandwidth", type=_positive(float), default=100.0, metavar="HZ", help="default 100")
+    sim.add_argument("--offset", type=float, default=2.0, metavar="V", help="DC offset [V] (default 2; 0 = zero mean)")
+    sim.add_argument("--actuator-id", default="EMA-0001", help="actuator id in the record")
+    sim.add_argument("--known", metavar="K=V", help="known constants for the record, e.g. Ke=0.05")
+    sim.set_defaults(func=cmd_simulate_test)
+
+    ana = sub.add_parser(
+        "analyze",
+        help="estimate R, L, D, J, Kt, Ke from test records",
+        description="Estimate the six physical parameters (with standard deviations and R_T^2 fit) "
+        "from ema.test/1 records. Exit status 1 if any file could not be read.",
+    )
+    ana.add_argument("files", nargs="+", metavar="F", help="test record files (JSON)")
+    ana.add_argument("--json", action="store_true", help="one JSON result per line, in input order")
+    ana.set_defaults(func=cmd_analyze)
+
+    demo = sub.add_parser("demo", help="simulate a test and analyse it, end to end")
+    demo.add_argument("--seed", type=int, default=1)
+    demo.add_argument("--friction", type=_positive(float), default=1.0, help="true D as a multiple of nominal")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ema`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except UsageError as exc:
+        parser.exit(2, f"ema {args.command}: {exc}\n")
+    except BrokenPipeError:
+        return 0
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

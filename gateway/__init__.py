@@ -1,0 +1,1 @@
+"""gateway: see DESIGN.md (built in a later issue)."""
