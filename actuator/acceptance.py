@@ -171,7 +171,9 @@ def check_estimate(
     bad = [k for k, v in parameters.items() if not (np.isfinite(v) and v > 0)]
     if bad:
         values = ", ".join(f"{k} = {parameters[k]:.3g}" for k in bad)
-        reasons.append(f"the transform gives non-physical parameters ({values}): the data do not fit the model")
+        reasons.append(
+            f"the transform gives non-physical parameters ({values}): the data do not fit the model"
+        )
         return reasons
     if fit_percent["overall"] < config.min_fit_percent:
         reasons.append(
@@ -179,12 +181,17 @@ def check_estimate(
             "threshold: the record is not explained by the actuator model"
         )
     for k in ("current", "speed"):
-        if fit_percent[k] < config.min_output_fit_percent and fit_percent["overall"] >= config.min_fit_percent:
+        if (
+            fit_percent[k] < config.min_output_fit_percent
+            and fit_percent["overall"] >= config.min_fit_percent
+        ):
             reasons.append(
                 f"the {k} fit R_T^2 is {fit_percent[k]:.1f} %, below the "
                 f"{config.min_output_fit_percent:g} % threshold for one output"
             )
-    vague = {k: std[k] / parameters[k] for k in parameters if std[k] > config.max_relative_std * parameters[k]}
+    vague = {
+        k: std[k] / parameters[k] for k in parameters if std[k] > config.max_relative_std * parameters[k]
+    }
     if vague:
         listed = ", ".join(f"{k} +/-{100 * r:.0f} %" for k, r in vague.items())
         reasons.append(

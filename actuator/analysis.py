@@ -12,7 +12,7 @@ Every record passes the acceptance rules (`actuator.acceptance`) first and last.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -84,16 +84,20 @@ def fit_percent(measured: Array, model: Array) -> float:
     return 100.0 * (1.0 - float(np.var(measured - model)) / var_y)
 
 
-def _as_array(x: ArrayLike | None) -> Array:
-    if x is None:
-        return np.zeros(0)
-    return np.asarray([np.nan if v is None else v for v in x] if isinstance(x, list) else x, dtype=float)
+Samples = ArrayLike | Sequence[float | None]
+
+
+def _as_array(x: Samples) -> Array:
+    """Samples as floats, with ``None`` (JSON null) as NaN so that the rules can count it."""
+    if isinstance(x, list):
+        x = [np.nan if v is None else v for v in x]
+    return np.asarray(x, dtype=float)
 
 
 def analyze(
-    u: ArrayLike,
-    i: ArrayLike,
-    w: ArrayLike,
+    u: Samples,
+    i: Samples,
+    w: Samples,
     rate_hz: float | None,
     *,
     amplifier_gain: float = 1.0,

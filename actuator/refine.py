@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg, signal
 
-from actuator.model import DiscreteTF, discrete_tf, identifiable_ss
+from actuator.model import discrete_tf, identifiable_ss
 
 __all__ = ["Refinement", "output_sensitivities", "refine"]
 

@@ -55,7 +55,8 @@ def band_limited_noise(
     warm = int(4 * rate_hz / bandwidth_hz) + 8
     raw = signal.sosfilt(sos, rng.standard_normal(n + warm))[warm:]
     raw -= raw.mean()
-    return offset + amplitude * raw / raw.std()
+    out: Array = offset + amplitude * raw / raw.std()
+    return out
 
 
 def prbs(n: int, amplitude: float, seed: int, clock_divider: int = 1, offset: float = 0.0) -> Array:
@@ -84,4 +85,5 @@ def prbs(n: int, amplitude: float, seed: int, clock_divider: int = 1, offset: fl
     n_bits = -(-n // clock_divider)
     seq, _ = signal.max_len_seq(nbits, state=state, length=n_bits)
     levels = np.repeat(2.0 * seq - 1.0, clock_divider)[:n]
-    return offset + amplitude * levels
+    out: Array = offset + amplitude * levels
+    return out

@@ -143,7 +143,7 @@ def simulate(
     if states is None:
         states = _nonlinear_response(p, constants, u_motor, dt, limits, coulomb_nm, substeps)
     traj = Trajectory(
-        t=np.arange(u.size) * dt,
+        t=np.arange(u.size, dtype=float) * dt,
         u=u,
         u_motor=u_motor,
         i_true=states[0],

@@ -91,9 +91,7 @@ def _layout(na: int, nb: int, n_out: int) -> tuple[tuple[Any, Any, Any, Array, A
     return tuple(out)
 
 
-def _solve(
-    uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk: int
-) -> tuple[Array, Array]:
+def _solve(uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk: int) -> tuple[Array, Array]:
     """Weighted IV solution and the information matrix of the instruments.
 
     For output j the regressor is ``phi_j = [-yf_j(k-1..na), uf(k-nk..)]`` and the instrument

@@ -53,7 +53,9 @@ def parse_set(text: str | None) -> PhysicalParams:
     values = _key_values(text, "--set")
     unknown = sorted(set(values) - set(PARAMETER_NAMES))
     if unknown:
-        raise UsageError(f"--set: unknown parameter(s) {', '.join(unknown)}; use {', '.join(PARAMETER_NAMES)}")
+        raise UsageError(
+            f"--set: unknown parameter(s) {', '.join(unknown)}; use {', '.join(PARAMETER_NAMES)}"
+        )
     bad = [k for k, v in values.items() if not v > 0]
     if bad:
         raise UsageError(f"--set: {', '.join(bad)} must be positive")
@@ -102,7 +104,9 @@ def cmd_simulate_test(args: argparse.Namespace) -> int:
     known = _key_values(args.known, "--known") if args.known else None
     design = PerturbationDesign(args.signal, args.amplitude, args.bandwidth, args.offset)
     if not args.bandwidth < args.rate / 2:
-        raise UsageError(f"--bandwidth {args.bandwidth:g} Hz must be below half the --rate ({args.rate / 2:g} Hz)")
+        raise UsageError(
+            f"--bandwidth {args.bandwidth:g} Hz must be below half the --rate ({args.rate / 2:g} Hz)"
+        )
     traj = run_test(
         params,
         duration_s=args.duration,
@@ -138,7 +142,8 @@ def _table(name: str, result: AnalysisResult) -> str:
     if result.fit_percent:
         f = result.fit_percent
         lines.append(
-            f"  fit R_T^2: current {f['current']:.1f} %, speed {f['speed']:.1f} %, overall {f['overall']:.1f} %"
+            f"  fit R_T^2: current {f['current']:.1f} %, speed {f['speed']:.1f} %, "
+            f"overall {f['overall']:.1f} %"
         )
     for reason in result.reasons:
         lines.append(f"  - {reason}")
@@ -205,10 +210,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--out", metavar="F", help="output file (default: standard output)")
     sim.add_argument("--seed", type=int, default=0, help="seed of excitation and noise (default 0)")
-    sim.add_argument("--duration", type=_positive(float), default=4.0, metavar="S", help="seconds (default 4)")
-    sim.add_argument("--rate", type=_positive(float), default=1000.0, metavar="HZ", help="sample rate (default 1000)")
     sim.add_argument(
-        "--set", metavar="K=V,..", help="true parameters that differ from the reference, SI units: R=1.1,D=3.6e-4"
+        "--duration", type=_positive(float), default=4.0, metavar="S", help="seconds (default 4)"
+    )
+    sim.add_argument(
+        "--rate", type=_positive(float), default=1000.0, metavar="HZ", help="sample rate (default 1000)"
+    )
+    sim.add_argument(
+        "--set",
+        metavar="K=V,..",
+        help="true parameters that differ from the reference, SI units: R=1.1,D=3.6e-4",
     )
     sim.add_argument(
         "--noise", metavar="SPEC", help="sensor noise std: i=0.05,w=1,x=1e-6 (the default), 3x, or 0"
@@ -216,9 +227,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--coulomb", type=float, default=0.0, metavar="NM", help="Coulomb friction torque [N m]")
     sim.add_argument("--quantise", action="store_true", help="round the sensors to 12-bit ADC steps")
     sim.add_argument("--signal", choices=("noise", "prbs"), default="noise", help="perturbation signal")
-    sim.add_argument("--amplitude", type=_positive(float), default=2.0, metavar="V", help="RMS [V] (default 2)")
+    sim.add_argument(
+        "--amplitude", type=_positive(float), default=2.0, metavar="V", help="RMS [V] (default 2)"
+    )
     sim.add_argument("--bandwidth", type=_positive(float), default=100.0, metavar="HZ", help="default 100")
-    sim.add_argument("--offset", type=float, default=2.0, metavar="V", help="DC offset [V] (default 2; 0 = zero mean)")
+    sim.add_argument(
+        "--offset", type=float, default=2.0, metavar="V", help="DC offset [V] (default 2; 0 = zero mean)"
+    )
     sim.add_argument("--actuator-id", default="EMA-0001", help="actuator id in the record")
     sim.add_argument("--known", metavar="K=V", help="known constants for the record, e.g. Ke=0.05")
     sim.set_defaults(func=cmd_simulate_test)
@@ -235,7 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="simulate a test and analyse it, end to end")
     demo.add_argument("--seed", type=int, default=1)
-    demo.add_argument("--friction", type=_positive(float), default=1.0, help="true D as a multiple of nominal")
+    demo.add_argument(
+        "--friction", type=_positive(float), default=1.0, help="true D as a multiple of nominal"
+    )
     demo.set_defaults(func=cmd_demo)
     return parser
 
