@@ -36,6 +36,9 @@ class AcceptanceConfig:
         does not excite the actuator enough for the estimate to mean anything.
     clip_fraction : float
         A signal whose extreme value repeats in more than this fraction of the samples is clipped.
+    coulomb_score : float
+        Chi-square evidence (one degree of freedom) above which Coulomb friction is estimated
+        as well; D is then the equivalent viscous friction at the test's mean speed.
     """
 
     min_duration_s: float = 1.0
@@ -43,6 +46,7 @@ class AcceptanceConfig:
     min_output_fit_percent: float = 80.0
     max_relative_std: float = 0.25
     clip_fraction: float = 0.01
+    coulomb_score: float = 25.0
 
 
 def check_raw(

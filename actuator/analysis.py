@@ -21,8 +21,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from actuator.acceptance import AcceptanceConfig, check_estimate, check_raw
 from actuator.model import DiscreteTF
-from actuator.physics import Closure, identifiable_from_tf, physical_jacobian
-from actuator.refine import refine
+from actuator.physics import (
+    Closure,
+    identifiable_from_tf,
+    numerical_jacobian,
+    physical_jacobian,
+    with_coulomb,
+)
+from actuator.refine import Refinement, friction_score, refine
 from actuator.sriv import sriv
 
 __all__ = ["AnalysisResult", "analyze", "fit_percent"]
@@ -184,10 +190,9 @@ def _estimate(
         ml = refine(u, y, q0, dt, amplifier_gain, fixed=fixed)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return AnalysisResult(reasons=[f"the maximum-likelihood refinement failed: {exc}"])
-    params = closure.physical(ml.q).as_dict()
-    jac = physical_jacobian(ml.q, closure)
-    cov = jac @ ml.covariance @ jac.T
-    std = dict(zip(params, np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist(), strict=True))
+    params, std, coulomb = _physical(u, y, ml, dt, amplifier_gain, fixed, closure, config)
+    if coulomb is not None:
+        ml = coulomb.pop("fit")
     fits = {
         "current": fit_percent(y[0], ml.yhat[0]),
         "speed": fit_percent(y[1], ml.yhat[1]),
@@ -201,6 +206,8 @@ def _estimate(
         "noise_std": {"current": float(np.sqrt(ml.noise_var[0])), "speed": float(np.sqrt(ml.noise_var[1]))},
         "discrete_model": {"a": discrete.a.tolist(), "b": discrete.b.tolist(), "dt": dt},
     }
+    if coulomb is not None:
+        diagnostics["coulomb"] = coulomb
     reasons = check_estimate(params, std, fits, config)
     result = AnalysisResult(
         parameters=params if not reasons else {},
@@ -213,3 +220,54 @@ def _estimate(
     if keep_model_output:
         result.model_output = ml.yhat
     return result
+
+
+def _physical(
+    u: Array,
+    y: Array,
+    ml: Refinement,
+    dt: float,
+    gain: float,
+    fixed: Array,
+    closure: Closure,
+    config: AcceptanceConfig,
+) -> tuple[dict[str, float], dict[str, float], dict[str, Any] | None]:
+    """Physical parameters and std from the ML fit, with Coulomb friction when the data show it.
+
+    A score test first asks whether a friction torque opposing the motion explains the data
+    better; only then is the larger model fitted, and kept if the likelihood ratio confirms it.
+    Without Coulomb friction the statistic is chi-square with one degree of freedom, so the
+    default threshold of 25 adds the term to about one record in two million by chance.
+    """
+    plain = closure.physical(ml.q).as_dict()
+    cov = physical_jacobian(ml.q, closure) @ ml.covariance @ physical_jacobian(ml.q, closure).T
+    plain_std = dict(zip(plain, np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist(), strict=True))
+    speed = ml.yhat[1]
+    shape = np.clip(speed / max(3.0 * float(np.sqrt(ml.noise_var[1])), 1e-9), -1.0, 1.0)
+    if friction_score(u, y, ml, dt, gain, torque_shape=shape) < config.coulomb_score:
+        return plain, plain_std, None
+    big = refine(u, y, ml.q, dt, gain, fixed=fixed, torque_shape=shape)
+    lr = u.size * float(np.sum(np.log(ml.noise_var / big.noise_var)))
+    if big.tau is None or big.tau <= 0 or lr < config.coulomb_score:
+        return plain, plain_std, None
+    mean_speed = float(np.mean(np.abs(big.yhat[1])))
+
+    def six(z: Array) -> Array:
+        return np.array(with_coulomb(z[:5], float(z[5]), closure, mean_speed)[0].as_array())
+
+    z = np.append(big.q, big.tau)
+    jac = numerical_jacobian(six, z)
+    params_p, tc = with_coulomb(big.q, big.tau, closure, mean_speed)
+    params = params_p.as_dict()
+    std = dict(
+        zip(params, np.sqrt(np.maximum(np.diag(jac @ big.covariance @ jac.T), 0.0)).tolist(), strict=True)
+    )
+    viscous = closure.physical(big.q)
+    info = {
+        "fit": big,
+        "torque_Nm": tc,
+        "viscous_D": viscous.D,
+        "mean_speed_rad_s": mean_speed,
+        "likelihood_ratio": lr,
+    }
+    return params, std, info

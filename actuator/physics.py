@@ -14,21 +14,23 @@ record fixes Ke (it is not estimated) and is then also used for Kt.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from actuator.model import ContinuousTF
-from actuator.params import PARAMETER_NAMES, PhysicalParams
+from actuator.params import PhysicalParams
 
 __all__ = [
     "IDENTIFIABLE_NAMES",
     "Closure",
     "identifiable_from_physical",
     "identifiable_from_tf",
+    "numerical_jacobian",
     "physical_jacobian",
+    "with_coulomb",
 ]
 
 Array = NDArray[np.float64]
@@ -125,20 +127,46 @@ class Closure:
         return PhysicalParams(R=R, L=L, D=beta * J, J=J, Kt=Kt, Ke=Ke)
 
 
-def physical_jacobian(q: Array, closure: Closure) -> Array:
-    """Jacobian ``d p / d q`` of `Closure.physical`, shape (6, 5), by central differences.
+def with_coulomb(q: Array, tau: float, closure: Closure, mean_speed: float) -> tuple[PhysicalParams, float]:
+    """Physical parameters when Coulomb friction was estimated, and the Coulomb torque [N m].
 
-    The step is relative (1e-6 of each coordinate), which is accurate to ~1e-10 for this smooth
-    rational map.
+    ``D`` is then the equivalent viscous friction at the test's mean speed,
+    ``D_viscous + Tc / mean|w|``: it rises with the Coulomb friction as the paper's brake did,
+    so trends of D see both kinds of friction.
+
+    Parameters
+    ----------
+    q : ndarray, shape (5,)
+        ``[R, L, Ke, D/J, Kt/J]``.
+    tau : float
+        ``Tc / J`` [rad/s^2].
+    closure : Closure
+        The sixth relation.
+    mean_speed : float
+        Mean absolute motor speed during the test [rad/s].
     """
-    q = np.asarray(q, dtype=float)
-    Jac = np.zeros((len(PARAMETER_NAMES), q.size))
-    for k in range(q.size):
-        h = 1e-6 * abs(q[k])
-        qp, qm = q.copy(), q.copy()
-        qp[k] += h
-        qm[k] -= h
-        pp = np.array(closure.physical(qp).as_array())
-        pm = np.array(closure.physical(qm).as_array())
-        Jac[:, k] = (pp - pm) / (2 * h)
-    return Jac
+    p = closure.physical(q)
+    tc = tau * p.J
+    return p.with_values(D=p.D + tc / mean_speed), tc
+
+
+def physical_jacobian(q: Array, closure: Closure) -> Array:
+    """Jacobian ``d p / d q`` of `Closure.physical`, shape (6, 5), by central differences."""
+    return numerical_jacobian(lambda x: np.array(closure.physical(x).as_array()), q)
+
+
+def numerical_jacobian(fn: Callable[[Array], Array], x: Array) -> Array:
+    """Central-difference Jacobian of ``fn`` at ``x``.
+
+    The step is relative (1e-6 of each coordinate, absolute 1e-9 at zero), accurate to ~1e-10
+    for the smooth rational maps of this module.
+    """
+    x = np.asarray(x, dtype=float)
+    cols = []
+    for k in range(x.size):
+        h = 1e-6 * abs(x[k]) or 1e-9
+        xp, xm = x.copy(), x.copy()
+        xp[k] += h
+        xm[k] -= h
+        cols.append((fn(xp) - fn(xm)) / (2 * h))
+    return np.column_stack(cols)

@@ -19,20 +19,38 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg, signal
 
-from actuator.model import discrete_tf, identifiable_ss
+from actuator.model import identifiable_ss, zoh
 
-__all__ = ["Refinement", "output_sensitivities", "refine"]
+__all__ = ["Refinement", "friction_score", "output_sensitivities", "refine"]
 
 Array = NDArray[np.float64]
 
 
-def _theta(q: Array, dt: float, amplifier_gain: float) -> Array:
+def _theta(q: Array, dt: float, amplifier_gain: float, tau: complex | float | None = None) -> Array:
+    """Discrete coefficients ``[a1, a2, (b_i1, b_i2, b_w1, b_w2) per input]``.
+
+    The inputs are the voltage and, when ``tau`` is given, a friction-torque input of unit shape
+    (the sign of the speed) scaled by ``tau = Tc / J`` [rad/s^2].
+    """
     A, B = identifiable_ss(q, amplifier_gain)
-    return discrete_tf(A, B, dt).theta
+    if tau is not None:
+        B = np.hstack([B, np.array([[0.0 * tau], [-tau]])])
+    Ad, Bd = zoh(A, B, dt)
+    a = np.array([-np.trace(Ad), np.linalg.det(Ad)])
+    # Numerators C_j adj(zI - Ad) b for each input column b, outputs I = x1 and w = x2.
+    parts = [a]
+    for m in range(Bd.shape[1]):
+        b = Bd[:, m]
+        parts.append(
+            np.array([b[0], -Ad[1, 1] * b[0] + Ad[0, 1] * b[1], b[1], Ad[1, 0] * b[0] - Ad[0, 0] * b[1]])
+        )
+    return np.concatenate(parts)
 
 
-def _theta_jacobian(q: Array, dt: float, amplifier_gain: float, free: Array) -> Array:
-    """``d theta / d log q`` for the free coordinates, shape (6, n_free).
+def _theta_jacobian(
+    q: Array, dt: float, amplifier_gain: float, free: Array, tau: float | None = None
+) -> Array:
+    """``d theta / d (log q_free, tau)``, shape (len(theta), n_free [+ 1]).
 
     Complex-step differentiation: the ZOH map is analytic, so ``Im theta(q e^{ih}) / h`` is the
     derivative to machine precision with one evaluation per coordinate and no cancellation.
@@ -42,27 +60,54 @@ def _theta_jacobian(q: Array, dt: float, amplifier_gain: float, free: Array) -> 
     for k in np.flatnonzero(free):
         qc = q.astype(complex)
         qc[k] *= np.exp(1j * h)
-        A, B = identifiable_ss(qc, amplifier_gain)
-        cols.append(discrete_tf(A, B, dt).theta.imag / h)
+        cols.append(_theta(qc, dt, amplifier_gain, tau).imag / h)
+    if tau is not None:
+        cols.append(_theta(q.astype(complex), dt, amplifier_gain, tau + 1j * h).imag / h)
     return np.column_stack(cols)
 
 
-def _filtered_input(theta: Array, u: Array) -> tuple[Array, Array]:
-    """``v = u / A`` and ``v2 = v / A`` for the model's denominator."""
+def _filtered(theta: Array, x: Array) -> tuple[Array, Array]:
+    """``x / A`` and ``x / A^2`` for the model's denominator (x may hold several rows)."""
     den = np.array([1.0, theta[0], theta[1]])
-    v = signal.lfilter([1.0], den, u)
-    return v, signal.lfilter([1.0], den, v)
+    v = signal.lfilter([1.0], den, x, axis=-1)
+    return v, signal.lfilter([1.0], den, v, axis=-1)
 
 
 def _outputs(theta: Array, v: Array) -> Array:
-    """``yhat_j = B_j v`` with ``B_j = b_j1 q^-1 + b_j2 q^-2``, shape (2, n)."""
+    """``yhat_j = sum_m B_mj v_m`` with ``B_mj = b_mj1 q^-1 + b_mj2 q^-2``, shape (2, n).
+
+    ``v`` holds the inputs filtered by 1/A, shape (n_inputs, n) or (n,).
+    """
+    v = np.atleast_2d(v)
     # np.empty, not np.zeros: a large calloc maps fresh zero pages, which costs more than the filter.
-    out = np.empty((2, v.size))
+    out = np.empty((2, v.shape[1]))
+    out[:, :2] = 0.0
     for j in range(2):
-        out[j, 0] = 0.0
-        out[j, 1:] = theta[2 + 2 * j] * v[:-1]
-        out[j, 2:] += theta[3 + 2 * j] * v[:-2]
+        out[j, 1:] = 0.0
+        for m in range(v.shape[0]):
+            c = 2 + 4 * m + 2 * j
+            out[j, 1:] += theta[c] * v[m, :-1]
+            out[j, 2:] += theta[c + 1] * v[m, :-2]
     return out
+
+
+def _sensitivities(theta: Array, inputs: Array) -> tuple[Array, Array, Array]:
+    """Model outputs, their derivatives ``S[j, m, k] = d yhat_j(k) / d theta_m`` and ``inputs / A``."""
+    v, v2 = _filtered(theta, inputs)
+    yhat = _outputs(theta, v)
+    z = _outputs(theta, v2)  # yhat_j / A
+    n = inputs.shape[1]
+    S = np.empty((2, theta.size, n))
+    S[:, :, :2] = 0.0
+    for j in range(2):
+        S[j, 0, 1:] = -z[j, :-1]
+        S[j, 1, 2:] = -z[j, :-2]
+        for m in range(inputs.shape[0]):
+            own, other = 2 + 4 * m + 2 * j, 2 + 4 * m + 2 * (1 - j)
+            S[j, own, 1:] = v[m, :-1]
+            S[j, own + 1, 2:] = v[m, :-2]
+            S[j, other : other + 2] = 0.0  # one output does not depend on the other's numerator
+    return yhat, S, v
 
 
 def output_sensitivities(theta: Array, u: Array) -> tuple[Array, Array]:
@@ -82,19 +127,7 @@ def output_sensitivities(theta: Array, u: Array) -> tuple[Array, Array]:
     S : ndarray, shape (2, 6, n)
         ``S[j, m, k] = d yhat_j(k) / d theta_m`` (one contiguous row per coefficient).
     """
-    v, v2 = _filtered_input(theta, u)
-    yhat = _outputs(theta, v)
-    z = _outputs(theta, v2)  # yhat_j / A
-    n = u.size
-    S = np.empty((2, 6, n))
-    S[:, :, :2] = 0.0
-    S[0, 4:] = 0.0  # the current does not depend on the speed numerator, nor the speed on the current's
-    S[1, 2:4] = 0.0
-    for j in range(2):
-        S[j, 0, 1:] = -z[j, :-1]
-        S[j, 1, 2:] = -z[j, :-2]
-        S[j, 2 + 2 * j, 1:] = v[:-1]
-        S[j, 3 + 2 * j, 2:] = v[:-2]
+    yhat, S, _ = _sensitivities(theta, np.atleast_2d(u))
     return yhat, S
 
 
@@ -106,14 +139,21 @@ class Refinement:
     ----------
     q : ndarray, shape (5,)
         ``[R, L, Ke, D/J, Kt/J]`` at the optimum.
-    covariance : ndarray, shape (5, 5)
-        Covariance of q (zero rows and columns for fixed coordinates).
+    covariance : ndarray, shape (5, 5) or (6, 6)
+        Covariance of ``q`` (and of ``tau`` last, with a friction-torque input); zero rows and
+        columns for fixed coordinates.
     noise_var : ndarray, shape (2,)
         Residual variance of current [A^2] and speed [(rad/s)^2].
     yhat : ndarray, shape (2, n)
         Model outputs at the optimum.
     iterations : int
         Gauss-Newton steps taken.
+    tau : float or None
+        Coulomb friction torque over inertia, ``Tc / J`` [rad/s^2], when it was estimated.
+    cost : float
+        The weighted criterion at the optimum, ``sum_j |y_j - yhat_j|^2 / s_j^2``.
+    sensitivity : ndarray, shape (2, n, n_free), optional
+        ``d yhat_j / d log q_free`` at (very nearly) the optimum, for score tests.
     """
 
     q: Array
@@ -121,6 +161,9 @@ class Refinement:
     noise_var: Array
     yhat: Array
     iterations: int
+    tau: float | None = None
+    cost: float = 0.0
+    sensitivity: Array | None = None
 
 
 def refine(
@@ -131,6 +174,7 @@ def refine(
     amplifier_gain: float = 1.0,
     *,
     fixed: Array | None = None,
+    torque_shape: Array | None = None,
     max_iter: int = 10,
     tol: float = 1e-4,
 ) -> Refinement:
@@ -150,6 +194,9 @@ def refine(
         Ag [V/V].
     fixed : ndarray of bool, shape (5,), optional
         Coordinates held at their starting value (Ke when it is known).
+    torque_shape : ndarray, shape (n,), optional
+        Shape of a friction torque opposing the motion (the sign of the speed, in -1..1): adds
+        ``tau = Tc / J`` to the estimate, started from 0, so that Coulomb friction is modelled.
     max_iter : int
         Upper bound on the Gauss-Newton steps.
     tol : float
@@ -157,43 +204,111 @@ def refine(
         one standard deviation) falls below this.
     """
     free = np.ones(5, dtype=bool) if fixed is None else ~np.asarray(fixed, dtype=bool)
+    inputs = np.atleast_2d(u) if torque_shape is None else np.vstack([u, torque_shape])
+    tau = None if torque_shape is None else 0.0
     q = np.asarray(q0, dtype=float).copy()
-    yhat, S = output_sensitivities(_theta(q, dt, amplifier_gain), u)
+    theta = _theta(q, dt, amplifier_gain, tau)
+    yhat, S, _ = _sensitivities(theta, inputs)
     resid = y - yhat
     var = np.maximum(resid.var(axis=1), 1e-300)
     iterations = 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
-        normal, grad = _normal_equations(S, resid, var, _theta_jacobian(q, dt, amplifier_gain, free))
+        T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
+        normal, grad = _normal_equations(S, resid, var, T)
         step = linalg.solve(normal, grad, assume_a="pos")
         # Predicted decrease of the criterion, in units of chi^2: below tol the step is a tiny
         # fraction of a standard deviation, so take it and stop.
         if float(step @ grad) < tol:
-            q[free] *= np.exp(step)
-            theta = _theta(q, dt, amplifier_gain)
-            yhat = _outputs(theta, _filtered_input(theta, u)[0])
+            q, tau = _apply(q, tau, free, step)
+            theta = _theta(q, dt, amplifier_gain, tau)
+            yhat = _outputs(theta, _filtered(theta, inputs)[0])
             resid = y - yhat
             break
-        cost = float(np.sum(np.sum(resid**2, axis=1) / var))
+        cost = _cost(resid, var)
         for _ in range(20):  # halve the step until the criterion decreases
-            q_new = q.copy()
-            q_new[free] *= np.exp(step)
-            theta_new = _theta(q_new, dt, amplifier_gain)
-            resid_new = y - _outputs(theta_new, _filtered_input(theta_new, u)[0])
-            if float(np.sum(np.sum(resid_new**2, axis=1) / var)) <= cost:
+            q_new, tau_new = _apply(q, tau, free, step)
+            theta_new = _theta(q_new, dt, amplifier_gain, tau_new)
+            resid_new = y - _outputs(theta_new, _filtered(theta_new, inputs)[0])
+            if _cost(resid_new, var) <= cost:
                 break
             step *= 0.5
         else:
             break  # no decrease along the Gauss-Newton direction: at the optimum to precision
-        q = q_new
-        yhat, S = output_sensitivities(theta_new, u)
+        q, tau = q_new, tau_new
+        yhat, S, _ = _sensitivities(theta_new, inputs)
         resid = y - yhat
         var = np.maximum(resid.var(axis=1), 1e-300)
     # The information matrix of the last step; the final step moved q by far less than its std.
-    cov_log = linalg.inv(normal)
-    cov = np.zeros((5, 5))
-    idx = np.flatnonzero(free)
-    cov[np.ix_(idx, idx)] = cov_log * np.outer(q[idx], q[idx])
-    return Refinement(q, cov, resid.var(axis=1), yhat, iterations)
+    cov_z = linalg.inv(normal)
+    n_p = 5 if tau is None else 6
+    idx = np.flatnonzero(np.append(free, [True] * (n_p - 5)))
+    scale = np.append(q, [1.0] * (n_p - 5))[idx]  # log coordinates for q, linear for tau
+    cov = np.zeros((n_p, n_p))
+    cov[np.ix_(idx, idx)] = cov_z * np.outer(scale, scale)
+    sens = np.stack([S[j].T @ T for j in range(2)])
+    return Refinement(q, cov, resid.var(axis=1), yhat, iterations, tau, _cost(resid, var), sens)
+
+
+def friction_score(
+    u: Array,
+    y: Array,
+    fit: Refinement,
+    dt: float,
+    amplifier_gain: float = 1.0,
+    *,
+    torque_shape: Array,
+) -> float:
+    """Score (Lagrange-multiplier) statistic for adding Coulomb friction to a fitted model.
+
+    ``g^2 / (I_tt - I_tq I_qq^-1 I_qt)`` at ``tau = 0``: the chi-square decrease that one
+    Gauss-Newton step would bring. Without Coulomb friction it is chi-square distributed with
+    one degree of freedom, so 25 is a five-sigma effect. It reuses the fit's sensitivities and
+    costs one filter pass, not a second fit.
+
+    Parameters
+    ----------
+    u, y : ndarray
+        The record, as for `refine`.
+    fit : Refinement
+        The fit without friction torque (with its ``sensitivity``).
+    dt : float
+        Sample period [s].
+    amplifier_gain : float
+        Ag [V/V].
+    torque_shape : ndarray, shape (n,)
+        Shape of the friction torque (the sign of the speed).
+    """
+    if fit.sensitivity is None:
+        raise ValueError("the fit carries no sensitivities")
+    theta = _theta(fit.q, dt, amplifier_gain, 1.0)
+    v, _ = _filtered(theta, torque_shape)
+    # Response of the outputs to the torque input at tau = 1: d yhat / d tau at tau = 0.
+    ys = _outputs(np.concatenate([theta[:2], theta[6:10]]), v)
+    resid = y - fit.yhat
+    info_qq = np.zeros((fit.sensitivity.shape[2],) * 2)
+    info_qt = np.zeros(fit.sensitivity.shape[2])
+    info_tt = grad = 0.0
+    for j in range(2):
+        w = 1.0 / max(float(fit.noise_var[j]), 1e-300)
+        G = fit.sensitivity[j]
+        info_qq += w * G.T @ G
+        info_qt += w * G.T @ ys[j]
+        info_tt += w * float(ys[j] @ ys[j])
+        grad += w * float(ys[j] @ resid[j])
+    schur = info_tt - float(info_qt @ linalg.solve(info_qq, info_qt, assume_a="pos"))
+    return grad**2 / max(schur, 1e-300)
+
+
+def _apply(q: Array, tau: float | None, free: Array, step: Array) -> tuple[Array, float | None]:
+    """A step in ``(log q_free, tau)``."""
+    q_new = q.copy()
+    n_free = int(np.count_nonzero(free))
+    q_new[free] *= np.exp(step[:n_free])
+    return q_new, (None if tau is None else tau + float(step[n_free]))
+
+
+def _cost(resid: Array, var: Array) -> float:
+    return float(np.sum(np.sum(resid**2, axis=1) / var))
 
 
 def _normal_equations(S: Array, resid: Array, var: Array, T: Array) -> tuple[Array, Array]:
