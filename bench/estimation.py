@@ -185,7 +185,8 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     }
     print(f"\n== accuracy at {rate:g} Hz, {seeds} seeds (4 s tests, reference actuator and noise) ==")
     print(
-        f"{'param':<5}{'truth':>11}{'mean err':>11}{'std':>11}{'CRLB':>11}{'std/CRLB':>10}{'bias/std':>10}  target"
+        f"{'param':<5}{'truth':>11}{'mean err':>11}{'std':>11}{'CRLB':>11}{'std/CRLB':>10}"
+        f"{'bias/std':>10}  target"
     )
     e = np.array(series["ours"].estimates)
     std = e.std(axis=0, ddof=1)
@@ -239,7 +240,8 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     print(f"speed-up over grey-box: {speedup:.0f}x (dlsim), {speedup_lf:.1f}x (lfilter); target >= 50x")
     print(
         f"ours: median {side['ours']['median_ms']:.2f} ms, 90th percentile "
-        f"{1e3 * float(np.percentile(series['ours'].seconds, 90)):.2f} ms per record (target median <= 5 ms at 1 kHz)"
+        f"{1e3 * float(np.percentile(series['ours'].seconds, 90)):.2f} ms per record "
+        "(target: median <= 5 ms at 1 kHz)"
     )
     out["speedup_vs_greybox_dlsim"] = speedup
     out["speedup_vs_greybox_lfilter"] = speedup_lf
