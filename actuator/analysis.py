@@ -240,7 +240,8 @@ def _physical(
     default threshold of 25 adds the term to about one record in two million by chance.
     """
     plain = closure.physical(ml.q).as_dict()
-    cov = physical_jacobian(ml.q, closure) @ ml.covariance @ physical_jacobian(ml.q, closure).T
+    jac = physical_jacobian(ml.q, closure)
+    cov = jac @ ml.covariance @ jac.T
     plain_std = dict(zip(plain, np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist(), strict=True))
     speed = ml.yhat[1]
     shape = np.clip(speed / max(3.0 * float(np.sqrt(ml.noise_var[1])), 1e-9), -1.0, 1.0)

@@ -26,6 +26,34 @@ __all__ = ["Refinement", "friction_score", "output_sensitivities", "refine"]
 Array = NDArray[np.float64]
 
 
+def _zoh2(A: Array, B: Array, dt: float) -> tuple[Array, Array] | None:
+    """Closed-form ZOH of a 2-state system (Putzer's formula), or None near repeated poles.
+
+    ``exp(A t) = c0 I + c1 A`` with scalar functions of the two eigenvalues; the same for the
+    integral that gives ``Bd``. Ten times faster than a general `expm` for these tiny matrices,
+    and analytic, so complex-step derivatives pass through it.
+    """
+    tr = A[0, 0] + A[1, 1]
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    root = np.sqrt(complex(tr * tr - 4.0 * det)) if not np.iscomplexobj(A) else np.sqrt(tr * tr - 4.0 * det)
+    l1, l2 = (tr + root) / 2.0, (tr - root) / 2.0
+    gap = l1 - l2
+    if abs(gap) < 1e-6 * max(abs(l1), abs(l2), 1.0 / dt) or abs(l1) * dt < 1e-9 or abs(l2) * dt < 1e-9:
+        return None
+    e1, e2 = np.exp(l1 * dt), np.exp(l2 * dt)
+    c0 = (l1 * e2 - l2 * e1) / gap
+    c1 = (e1 - e2) / gap
+    f1, f2 = (e1 - 1.0) / l1, (e2 - 1.0) / l2  # integrals of exp(l s) over one period
+    d0 = (l1 * f2 - l2 * f1) / gap
+    d1 = (f1 - f2) / gap
+    eye = np.eye(2)
+    Ad = c0 * eye + c1 * A
+    Bd = (d0 * eye + d1 * A) @ B
+    if not np.iscomplexobj(A):
+        Ad, Bd = Ad.real, Bd.real
+    return Ad, Bd
+
+
 def _theta(q: Array, dt: float, amplifier_gain: float, tau: complex | float | None = None) -> Array:
     """Discrete coefficients ``[a1, a2, (b_i1, b_i2, b_w1, b_w2) per input]``.
 
@@ -35,7 +63,8 @@ def _theta(q: Array, dt: float, amplifier_gain: float, tau: complex | float | No
     A, B = identifiable_ss(q, amplifier_gain)
     if tau is not None:
         B = np.hstack([B, np.array([[0.0 * tau], [-tau]])])
-    Ad, Bd = zoh(A, B, dt)
+    fast = _zoh2(A, B, dt)
+    Ad, Bd = fast if fast is not None else zoh(A, B, dt)
     a = np.array([-np.trace(Ad), np.linalg.det(Ad)])
     # Numerators C_j adj(zI - Ad) b for each input column b, outputs I = x1 and w = x2.
     parts = [a]

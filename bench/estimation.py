@@ -32,12 +32,12 @@ from scipy import optimize, signal  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from actuator.analysis import analyze  # noqa: E402
-from actuator.model import DiscreteTF  # noqa: E402
+from actuator.model import DiscreteTF, discrete_tf, electromechanical_ss  # noqa: E402
 from actuator.params import REFERENCE, PhysicalParams  # noqa: E402
 from actuator.perturbation import PerturbationDesign, run_test  # noqa: E402
 from actuator.physics import Closure, identifiable_from_tf  # noqa: E402
 from actuator.simulate import Quantisation, SensorNoise  # noqa: E402
-from actuator.sriv import arx  # noqa: E402
+from actuator.sriv import arx, sriv  # noqa: E402
 
 NAMES = ("R", "L", "D", "J", "Kt", "Ke")
 FREE = ("R", "L", "D", "J", "K")  # Kt = Ke = K
@@ -164,6 +164,7 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     truth = REFERENCE
     series = {k: Series() for k in ("ours", "arx", "greybox_dlsim", "greybox_lfilter")}
     crlb_vars = []
+    thetas: dict[str, list[np.ndarray]] = {"sriv": [], "arx": []}
     for seed in range(seeds):
         tr = run_test(truth, rate_hz=rate, seed=seed)
         crlb_vars.append(crlb_six(crlb_free(tr.u, 1.0 / rate, truth, NOISE)))
@@ -171,6 +172,10 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
         runs = [_timed(est_ours, tr.u, tr.i, tr.w, rate) for _ in range(3 if seed < 50 else 1)]
         series["ours"].add(runs[0][0], float(np.median([r[1] for r in runs])))
         series["arx"].add(*_timed(est_arx, tr.u, tr.i, tr.w, rate))
+        if seed < 100:
+            y = np.vstack([tr.i, tr.w])
+            thetas["sriv"].append(sriv(tr.u, y).theta)
+            thetas["arx"].append(arx(tr.u, y).theta)
         if seed < greybox_seeds:
             series["greybox_dlsim"].add(*_timed(est_greybox_dlsim, tr.u, tr.i, tr.w, rate))
             series["greybox_lfilter"].add(*_timed(est_greybox_lfilter, tr.u, tr.i, tr.w, rate))
@@ -209,7 +214,7 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     out["ours_refused"] = series["ours"].refused
     print(f"refused: {series['ours'].refused} of {seeds}")
     print(f"\n-- side by side at {rate:g} Hz (grey-box on the first {greybox_seeds} of the same records) --")
-    print(f"{'method':<34}{'median ms':>10}" + "".join(f"{n + ' std/CRLB':>14}" for n in NAMES))
+    print(f"{'method':<34}{'median ms':>10}" + "".join(f"{n + ' RMS/CRLB':>14}" for n in NAMES))
     side = {}
     for name, label in (
         ("ours", "SRIV + ML refinement (ours)"),
@@ -219,10 +224,14 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     ):
         s = series[name]
         est = np.array(s.estimates if name not in ("ours", "arx") else s.estimates[:greybox_seeds])
+        med = 1e3 * float(np.median(s.seconds))
+        if est.size == 0:
+            side[name] = {"median_ms": med, "refused": s.refused}
+            print(f"{label:<34}{med:>10.2f}  no estimate: {s.refused} records without a continuous model")
+            continue
         ref = crlb_sub
         err = est - t
         rms = np.sqrt(np.mean(err**2, axis=0))  # RMS error: includes the bias, which is ARX's flaw
-        med = 1e3 * float(np.median(s.seconds))
         side[name] = {"median_ms": med, "rms_over_crlb": dict(zip(NAMES, (rms / ref).tolist(), strict=True))}
         print(f"{label:<34}{med:>10.2f}" + "".join(f"{v:>14.2f}" for v in rms / ref))
     out["side_by_side"] = side
@@ -235,6 +244,13 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
             + ", ".join(f"{n} {d:.3f}" for n, d in zip(NAMES, diff, strict=True))
         )
         out["max_diff_ours_greybox_over_crlb"] = dict(zip(NAMES, diff.tolist(), strict=True))
+    true_theta = discrete_tf(*electromechanical_ss(truth), 1.0 / rate).theta
+    print("discrete coefficients [a1 a2 b_i1 b_i2 b_w1 b_w2], mean error in units of the SRIV std:")
+    sd = np.std(thetas["sriv"], axis=0, ddof=1)
+    for name in ("sriv", "arx"):
+        bias = (np.mean(thetas[name], axis=0) - true_theta) / sd
+        print(f"  {name.upper():<5}" + "".join(f"{v:>10.2f}" for v in bias))
+        out[f"theta_bias_over_std_{name}"] = bias.tolist()
     speedup = side["greybox_dlsim"]["median_ms"] / side["ours"]["median_ms"]
     speedup_lf = side["greybox_lfilter"]["median_ms"] / side["ours"]["median_ms"]
     print(f"speed-up over grey-box: {speedup:.0f}x (dlsim), {speedup_lf:.1f}x (lfilter); target >= 50x")
