@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import linalg, signal
+from scipy import signal
 
 from actuator.model import identifiable_ss, zoh
 
@@ -244,7 +244,7 @@ def refine(
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
         normal, grad = _normal_equations(S, resid, var, T)
-        step = linalg.solve(normal, grad, assume_a="pos")
+        step = np.linalg.solve(normal, grad)
         # Predicted decrease of the criterion, in units of chi^2: below tol the step is a tiny
         # fraction of a standard deviation, so take it and stop.
         if float(step @ grad) < tol:
@@ -268,7 +268,7 @@ def refine(
         resid = y - yhat
         var = np.maximum(resid.var(axis=1), 1e-300)
     # The information matrix of the last step; the final step moved q by far less than its std.
-    cov_z = linalg.inv(normal)
+    cov_z = np.linalg.inv(normal)
     n_p = 5 if tau is None else 6
     idx = np.flatnonzero(np.append(free, [True] * (n_p - 5)))
     scale = np.append(q, [1.0] * (n_p - 5))[idx]  # log coordinates for q, linear for tau
@@ -324,7 +324,7 @@ def friction_score(
         info_qt += w * G.T @ ys[j]
         info_tt += w * float(ys[j] @ ys[j])
         grad += w * float(ys[j] @ resid[j])
-    schur = info_tt - float(info_qt @ linalg.solve(info_qq, info_qt, assume_a="pos"))
+    schur = info_tt - float(info_qt @ np.linalg.solve(info_qq, info_qt))
     return grad**2 / max(schur, 1e-300)
 
 

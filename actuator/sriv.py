@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import linalg, signal
+from scipy import signal
 
 __all__ = ["SrivResult", "arx", "sriv"]
 
@@ -91,6 +91,13 @@ def _layout(na: int, nb: int, n_out: int) -> tuple[tuple[Any, Any, Any, Array, A
     return tuple(out)
 
 
+@lru_cache(maxsize=16)
+def _signs(na: int, nb: int, n_out: int) -> Array:
+    """+1 for the input lags, -1 for the output lags, +1 for the targets, in `_solve`'s order."""
+    block = np.r_[-np.ones(2 * na), 1.0]
+    return np.concatenate([np.ones(nb), np.tile(block, n_out)])
+
+
 def _solve(uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk: int) -> tuple[Array, Array]:
     """Weighted IV solution and the information matrix of the instruments.
 
@@ -106,10 +113,12 @@ def _solve(uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk
     _lags(uf, nk, nb, K[:nb])
     for j in range(n_out):
         c = nb + j * width
-        _lags(-xf[j], 1, na, K[c : c + na])
-        _lags(-yf[j], 1, na, K[c + na : c + 2 * na])
+        _lags(xf[j], 1, na, K[c : c + na])
+        _lags(yf[j], 1, na, K[c + na : c + 2 * na])
         K[c + 2 * na] = yf[j]
     G = K @ K.T
+    sign = _signs(na, nb, n_out)  # the output lags enter the regressors negated
+    G *= np.multiply.outer(sign, sign)
     lhs = np.zeros((p, p))
     rhs = np.zeros(p)
     info = np.zeros((p, p))
@@ -117,7 +126,7 @@ def _solve(uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk
         lhs[block] += w * G[cross]
         rhs[idx] += w * G[psi, target]
         info[block] += w * G[auto]
-    return linalg.solve(lhs, rhs), info
+    return np.linalg.solve(lhs, rhs), info
 
 
 def _stabilise(a: Array) -> Array:
@@ -155,7 +164,7 @@ def arx(u: Array, y: Array, na: int = 2, nb: int = 2, nk: int = 1) -> SrivResult
     a, b = theta[:na], theta[na:].reshape(n_out, nb)
     resid = ys - _simulate(a, b, u, nk)
     noise_var = resid.var(axis=1)
-    cov = linalg.inv(info) * float(np.mean(noise_var * weights))
+    cov = np.linalg.inv(info) * float(np.mean(noise_var * weights))
     return SrivResult(a, b, cov, noise_var, 0, True)
 
 
@@ -245,4 +254,4 @@ def sriv(
             break
     xs = _simulate(a, b, u, nk)
     noise_var = (ys - xs).var(axis=1)
-    return SrivResult(a, b, linalg.inv(info), noise_var, iterations, converged)
+    return SrivResult(a, b, np.linalg.inv(info), noise_var, iterations, converged)
