@@ -244,7 +244,7 @@ def refine(
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
         normal, grad = _normal_equations(S, resid, var, T)
-        step = np.linalg.solve(normal, grad)
+        step = np.linalg.solve(normal, grad).astype(float, copy=False)
         # Predicted decrease of the criterion, in units of chi^2: below tol the step is a tiny
         # fraction of a standard deviation, so take it and stop.
         if float(step @ grad) < tol:

@@ -164,7 +164,7 @@ def arx(u: Array, y: Array, na: int = 2, nb: int = 2, nk: int = 1) -> SrivResult
     a, b = theta[:na], theta[na:].reshape(n_out, nb)
     resid = ys - _simulate(a, b, u, nk)
     noise_var = resid.var(axis=1)
-    cov = np.linalg.inv(info) * float(np.mean(noise_var * weights))
+    cov = np.linalg.inv(info).astype(float, copy=False) * float(np.mean(noise_var * weights))
     return SrivResult(a, b, cov, noise_var, 0, True)
 
 
@@ -254,4 +254,4 @@ def sriv(
             break
     xs = _simulate(a, b, u, nk)
     noise_var = (ys - xs).var(axis=1)
-    return SrivResult(a, b, np.linalg.inv(info), noise_var, iterations, converged)
+    return SrivResult(a, b, np.linalg.inv(info).astype(float, copy=False), noise_var, iterations, converged)
