@@ -3,8 +3,9 @@
 The default design is band-limited white noise of 2 V RMS and 100 Hz bandwidth on a 2 V DC
 offset. The offset keeps the motor turning one way, which (measured in `bench/estimation.py`)
 makes the friction estimate about five times more precise than zero-mean noise, and turns Coulomb
-friction into a constant torque that the linear model absorbs as equivalent viscous friction
-instead of a sign-changing disturbance.
+friction into a constant torque opposing the motion instead of a sign-changing disturbance: the
+analysis then estimates it (`actuator.refine.friction_score`) and reports D as the equivalent
+viscous friction at the test's mean speed.
 """
 
 from __future__ import annotations
