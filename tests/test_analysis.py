@@ -1,0 +1,170 @@
+"""End-to-end estimation (actuator.analysis): from a simulated test to R, L, D, J, Kt, Ke.
+
+Oracle: the truth of the simulation. An accepted estimate must lie within 4 reported standard
+deviations of the truth for every parameter (|z| > 4 has probability 6e-5 per parameter for a
+correct std), with known constants, other parameter sets, amplifier gains and sample rates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from actuator.analysis import AnalysisResult, analyze, fit_percent
+from actuator.params import PARAMETER_NAMES, REFERENCE, Constants, PhysicalParams
+from actuator.perturbation import PerturbationDesign, run_test
+from actuator.simulate import Quantisation
+
+OTHER = PhysicalParams(R=2.0, L=3e-3, D=1e-3, J=5e-4, Kt=0.1, Ke=0.1)
+
+
+def _assert_within(result: AnalysisResult, truth: PhysicalParams, n_std: float = 4.0) -> None:
+    assert result.accepted, result.reasons
+    assert list(result.parameters) == list(PARAMETER_NAMES)
+    for k, t in truth.as_dict().items():
+        est, std = result.parameters[k], result.std[k]
+        assert abs(est - t) <= n_std * std, f"{k}: {est} vs {t} +/- {std}"
+
+
+def _fits_sane(result: AnalysisResult) -> None:
+    f = result.fit_percent
+    assert 95.0 < f["current"] <= 100.0
+    assert 85.0 < f["speed"] <= 100.0
+    # overall is the mean of the unrounded fits; each is rounded to 1e-3.
+    assert f["overall"] == pytest.approx(0.5 * (f["current"] + f["speed"]), abs=1.5e-3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_test_of_the_reference_is_accepted_and_within_4_std(seed: int) -> None:
+    traj = run_test(REFERENCE, seed=seed)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, supply_v=24.0, current_limit_a=10.0)
+    _assert_within(result, REFERENCE)
+    _fits_sane(result)
+    assert result.reasons == []
+    # The relative precision of a 4 s test is well inside the acceptance threshold.
+    assert all(result.std[k] < 0.05 * result.parameters[k] for k in PARAMETER_NAMES)
+    assert result.parameters["Kt"] == result.parameters["Ke"]
+
+
+def test_fit_percent_matches_the_definition_with_the_true_model() -> None:
+    # With the true model output, 1 - var(noise)/var(y): the reported fit (at the estimate) is
+    # within 0.1 percentage point of the fit of the truth, for both outputs.
+    traj = run_test(REFERENCE, seed=4)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0)
+    truth_current = 100 * (1 - np.var(traj.i - traj.i_true) / np.var(traj.i))
+    truth_speed = 100 * (1 - np.var(traj.w - traj.w_true) / np.var(traj.w))
+    assert result.fit_percent["current"] == pytest.approx(truth_current, abs=0.1)
+    assert result.fit_percent["speed"] == pytest.approx(truth_speed, abs=0.1)
+
+
+def test_fit_percent_closed_forms(rng: np.random.Generator) -> None:
+    y = rng.standard_normal(5000)
+    assert fit_percent(y, y) == 100.0
+    assert fit_percent(y - y.mean(), np.zeros_like(y)) == pytest.approx(0.0, abs=1e-12)
+    e = 0.5 * rng.standard_normal(5000)
+    assert fit_percent(y, y - e) == pytest.approx(100 * (1 - np.var(e) / np.var(y)), rel=1e-12)
+    assert fit_percent(np.full(10, 3.0), np.zeros(10)) == 0.0
+
+
+def test_known_ke_fixes_ke_and_kt() -> None:
+    traj = run_test(REFERENCE, seed=1)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, known={"Ke": 0.05})
+    _assert_within(result, REFERENCE)
+    assert result.parameters["Ke"] == 0.05
+    assert result.parameters["Kt"] == 0.05
+    assert result.std["Ke"] == 0.0 and result.std["Kt"] == 0.0
+    assert result.std["J"] > 0.0
+
+
+def test_known_j_fixes_j_and_estimates_kt() -> None:
+    traj = run_test(REFERENCE, seed=1)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, known={"J": 1e-4})
+    _assert_within(result, REFERENCE)
+    assert result.parameters["J"] == 1e-4
+    assert result.std["J"] == 0.0 and result.std["Kt"] > 0.0
+
+
+@pytest.mark.parametrize("known_key", ["J", "Kt"])
+def test_known_j_or_kt_recovers_a_motor_with_kt_unequal_to_ke(known_key: str) -> None:
+    truth = REFERENCE.with_values(Kt=0.06)
+    traj = run_test(truth, seed=1)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, known={known_key: getattr(truth, known_key)})
+    _assert_within(result, truth)
+    assert result.parameters["Kt"] != pytest.approx(result.parameters["Ke"], rel=0.05)
+
+
+def test_kt_equals_ke_on_a_motor_with_kt_unequal_to_ke_scales_the_mechanics() -> None:
+    # Without a known constant the Kt = Ke closure gives J, D and Kt scaled by Ke/Kt (5/6):
+    # R, L and Ke are still right, the others are off by many std.
+    truth = REFERENCE.with_values(Kt=0.06)
+    traj = run_test(truth, seed=1)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0)
+    scaled = truth.scaled(J=5 / 6, D=5 / 6, Kt=5 / 6)
+    _assert_within(result, scaled)
+    assert abs(result.parameters["J"] - truth.J) > 10 * result.std["J"]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_another_parameter_set_is_recovered(seed: int) -> None:
+    traj = run_test(OTHER, seed=seed)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, supply_v=24.0, current_limit_a=10.0)
+    _assert_within(result, OTHER)
+
+
+def test_amplifier_gain_is_taken_into_account() -> None:
+    c = Constants(amplifier_gain=2.0, gear_ratio=5.0, screw_lead_m=0.01)
+    design = PerturbationDesign(amplitude_v=1.0, offset_v=1.0)
+    traj = run_test(REFERENCE, seed=1, constants=c, design=design)
+    _assert_within(analyze(traj.u, traj.i, traj.w, 1000.0, amplifier_gain=2.0), REFERENCE)
+    # Ignoring the gain (c1 = Ag/L read as 1/L) halves L and R.
+    wrong = analyze(traj.u, traj.i, traj.w, 1000.0, amplifier_gain=1.0)
+    assert wrong.parameters["L"] == pytest.approx(0.5 * REFERENCE.L, rel=0.02)
+    assert wrong.parameters["R"] == pytest.approx(0.5 * REFERENCE.R, rel=0.02)
+
+
+@pytest.mark.parametrize("rate", [500.0, 2000.0])
+def test_other_sample_rates(rate: float) -> None:
+    traj = run_test(REFERENCE, seed=1, rate_hz=rate)
+    _assert_within(analyze(traj.u, traj.i, traj.w, rate), REFERENCE)
+
+
+def test_prbs_and_zero_mean_designs() -> None:
+    for design in (PerturbationDesign(signal="prbs"), PerturbationDesign(offset_v=0.0)):
+        traj = run_test(REFERENCE, seed=1, design=design)
+        _assert_within(analyze(traj.u, traj.i, traj.w, 1000.0), REFERENCE)
+
+
+def test_quantised_sensors_are_still_recovered() -> None:
+    # 12-bit ADC steps (20 A / 2048, 0.5 rad/s) add ~LSB/sqrt(12) of white noise: below the
+    # sensor noise, so the estimate stays within 4 std.
+    traj = run_test(REFERENCE, seed=0, quantisation=Quantisation())
+    _assert_within(analyze(traj.u, traj.i, traj.w, 1000.0), REFERENCE)
+
+
+def test_a_larger_friction_is_seen() -> None:
+    # +20 % friction is many std away from the nominal D.
+    truth = REFERENCE.scaled(D=1.2)
+    traj = run_test(truth, seed=2)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0)
+    _assert_within(result, truth)
+    assert result.parameters["D"] - REFERENCE.D > 10 * result.std["D"]
+
+
+def test_keep_model_output_and_json_contract() -> None:
+    traj = run_test(REFERENCE, seed=1)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, keep_model_output=True)
+    assert result.model_output is not None and result.model_output.shape == (2, traj.u.size)
+    # The model output follows the true noise-free response to a small fraction of its range.
+    assert np.abs(result.model_output[1] - traj.w_true).max() < 0.02 * np.abs(traj.w_true).max()
+    data = result.to_json()
+    assert {"parameters", "std", "fit_percent", "accepted", "reasons"} <= set(data)
+    assert set(data["fit_percent"]) == {"current", "speed", "overall"}
+    assert data["diagnostics"]["samples"] == traj.u.size
+    assert analyze(traj.u, traj.i, traj.w, 1000.0).model_output is None
+
+
+def test_analysis_is_deterministic() -> None:
+    traj = run_test(REFERENCE, seed=1)
+    a = analyze(traj.u, traj.i, traj.w, 1000.0)
+    b = analyze(traj.u, traj.i, traj.w, 1000.0)
+    assert a.parameters == b.parameters and a.std == b.std

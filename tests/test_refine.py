@@ -1,0 +1,116 @@
+"""Maximum-likelihood refinement on the identifiable set (actuator.refine).
+
+Oracles: central finite differences of `DiscreteTF.simulate` for the sensitivities, the optimum
+reached from the truth for the perturbed start, and the Monte-Carlo spread over seeded noise for
+the covariance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from actuator.model import DiscreteTF, discrete_tf, electromechanical_ss
+from actuator.params import REFERENCE, PhysicalParams
+from actuator.perturbation import run_test
+from actuator.physics import identifiable_from_physical
+from actuator.refine import output_sensitivities, refine
+from actuator.signals import band_limited_noise
+
+OTHER = PhysicalParams(R=2.0, L=3e-3, D=1e-3, J=5e-4, Kt=0.1, Ke=0.1)
+Q_TRUE = identifiable_from_physical(REFERENCE)
+
+
+@pytest.mark.parametrize("p", [REFERENCE, OTHER])
+def test_output_sensitivities_match_finite_differences(p: PhysicalParams) -> None:
+    A, B = electromechanical_ss(p)
+    d = discrete_tf(A, B, 1e-3)
+    u = band_limited_noise(600, 1000.0, 100.0, 1.0, seed=1, offset=1.0)
+    yhat, S = output_sensitivities(d.theta, u)
+    assert_allclose(yhat, d.simulate(u), rtol=0, atol=1e-12 * np.abs(yhat).max())
+    assert S.shape == (2, 6, u.size)
+    for m in range(6):
+        h = 1e-6 * abs(d.theta[m])
+        tp, tm = d.theta.copy(), d.theta.copy()
+        tp[m] += h
+        tm[m] -= h
+        y_plus = DiscreteTF.from_theta(tp, d.dt).simulate(u)
+        y_minus = DiscreteTF.from_theta(tm, d.dt).simulate(u)
+        fd = (y_plus - y_minus) / (2 * h)
+        for j in range(2):
+            # Central differences: truncation O(h^2), rounding ~1e-16/h relative; a zero
+            # sensitivity (the other output's numerator) must be exactly zero.
+            scale = np.abs(fd[j]).max()
+            if scale == 0.0:
+                assert np.all(S[j, m] == 0.0)
+            else:
+                assert_allclose(S[j, m], fd[j], rtol=0, atol=1e-5 * scale, err_msg=f"output {j}, theta {m}")
+
+
+def test_output_sensitivities_of_a_numerator_are_zero_for_the_other_output() -> None:
+    A, B = electromechanical_ss(REFERENCE)
+    u = band_limited_noise(200, 1000.0, 100.0, 1.0, seed=1)
+    _, S = output_sensitivities(discrete_tf(A, B, 1e-3).theta, u)
+    assert np.all(S[0, 4:] == 0.0)
+    assert np.all(S[1, 2:4] == 0.0)
+    assert np.any(S[0, 2:4] != 0.0) and np.any(S[1, 4:] != 0.0)
+
+
+def _data(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    traj = run_test(REFERENCE, seed=seed)
+    return traj.u, np.vstack([traj.i, traj.w])
+
+
+def test_refine_from_a_perturbed_start_reaches_the_optimum_from_the_truth() -> None:
+    u, y = _data(3)
+    from_truth = refine(u, y, Q_TRUE, 1e-3)
+    start = Q_TRUE * np.array([1.05, 0.95, 1.05, 0.95, 1.05])
+    from_off = refine(u, y, start, 1e-3)
+    std = np.sqrt(np.diag(from_truth.covariance))
+    # Both stop when the predicted chi^2 decrease is below 1e-4, i.e. within ~0.01 std of the
+    # optimum; 0.05 std is a safe bound for the distance between the two.
+    assert np.all(np.abs(from_off.q - from_truth.q) < 0.05 * std), (from_off.q - from_truth.q) / std
+    # The optimum itself lies within 4 std of the truth.
+    assert np.all(np.abs(from_truth.q - Q_TRUE) < 4 * std)
+    assert 1 <= from_off.iterations <= 10
+    assert_allclose(from_off.noise_var, [0.05**2, 1.0**2], rtol=0.1)
+
+
+def test_refine_with_a_fixed_coordinate_keeps_it_and_gives_it_no_variance() -> None:
+    u, y = _data(4)
+    q0 = Q_TRUE * np.array([1.03, 0.97, 1.0, 1.04, 0.96])
+    fixed = np.array([False, False, True, False, False])
+    r = refine(u, y, q0, 1e-3, fixed=fixed)
+    assert r.q[2] == q0[2]
+    assert np.all(r.covariance[2] == 0.0) and np.all(r.covariance[:, 2] == 0.0)
+    std = np.sqrt(np.diag(r.covariance))
+    free = ~fixed
+    assert np.all(np.abs(r.q[free] - Q_TRUE[free]) < 4 * std[free])
+
+
+def test_refine_model_output_is_the_simulation_at_the_optimum() -> None:
+    u, y = _data(5)
+    r = refine(u, y, Q_TRUE, 1e-3)
+    R, L, Ke, beta, gamma = r.q
+    p = PhysicalParams(R=R, L=L, D=beta * Ke / gamma, J=Ke / gamma, Kt=Ke, Ke=Ke)
+    A, B = electromechanical_ss(p)
+    expected = discrete_tf(A, B, 1e-3).simulate(u)
+    assert_allclose(r.yhat, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+def test_refine_covariance_matches_the_monte_carlo_spread() -> None:
+    # 30 seeded tests: the sample std has a relative standard error 1/sqrt(58) = 13 %, so the
+    # ratio of the Monte-Carlo std to the mean reported std lies in 0.7..1.4 (-2.3..+3 SE).
+    # The mean is unbiased within 3.5 standard errors of the mean.
+    qs, stds = [], []
+    for seed in range(100, 130):
+        u, y = _data(seed)
+        r = refine(u, y, Q_TRUE, 1e-3)
+        qs.append(r.q)
+        stds.append(np.sqrt(np.diag(r.covariance)))
+    q, s = np.array(qs), np.array(stds)
+    spread = q.std(axis=0, ddof=1)
+    ratio = spread / s.mean(axis=0)
+    assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+    assert np.all(np.abs(q.mean(axis=0) - Q_TRUE) < 3.5 * spread / np.sqrt(len(q)))
