@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["AcceptanceConfig", "check_estimate", "check_raw"]
+__all__ = ["AcceptanceConfig", "check_estimate", "check_raw", "non_physical"]
 
 Array = NDArray[np.float64]
 
@@ -162,6 +162,12 @@ def _limits(
                 "the drive saturated; lower the test amplitude"
             )
     return reasons
+
+
+def non_physical(values: dict[str, float]) -> str:
+    """The reason for a transform that gives non-positive or non-finite parameters."""
+    bad = ", ".join(f"{k} = {v:.3g}" for k, v in values.items() if not (np.isfinite(v) and v > 0))
+    return f"the transform gives non-physical parameters ({bad}): the data do not fit the actuator model"
 
 
 def check_estimate(

@@ -19,9 +19,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from actuator.acceptance import AcceptanceConfig, check_estimate, check_raw
+from actuator.acceptance import AcceptanceConfig, check_estimate, check_raw, non_physical
 from actuator.model import DiscreteTF
 from actuator.physics import (
+    IDENTIFIABLE_NAMES,
     Closure,
     identifiable_from_tf,
     numerical_jacobian,
@@ -179,17 +180,21 @@ def _estimate(
         q0 = identifiable_from_tf(DiscreteTF(discrete.a, discrete.b, dt).to_continuous(), amplifier_gain)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return AnalysisResult(reasons=[f"no continuous-time model: {exc}"])
-    if not np.all(np.isfinite(q0) & (q0 > 0)):
-        start = closure.physical(q0).as_dict()
-        return AnalysisResult(reasons=check_estimate(start, start, {"overall": 0.0}, config)[:1])
     fixed = np.zeros(5, dtype=bool)
     if closure.Ke is not None:
         q0[2] = closure.Ke
         fixed[2] = True
+    if not np.all(np.isfinite(q0) & (q0 > 0)):
+        return AnalysisResult(reasons=[non_physical(dict(zip(IDENTIFIABLE_NAMES, q0.tolist(), strict=True)))])
     try:
-        ml = refine(u, y, q0, dt, amplifier_gain, fixed=fixed)
+        with np.errstate(all="ignore"):  # divergence is caught below, as a reason
+            ml = refine(u, y, q0, dt, amplifier_gain, fixed=fixed)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return AnalysisResult(reasons=[f"the maximum-likelihood refinement failed: {exc}"])
+    if not ml.converged or not np.all(np.isfinite(ml.q) & (ml.q > 0)):
+        return AnalysisResult(
+            reasons=["the model fit does not converge: the data are not explained by the actuator model"]
+        )
     params, std, coulomb = _physical(u, y, ml, dt, amplifier_gain, fixed, closure, config)
     if coulomb is not None:
         ml = coulomb.pop("fit")

@@ -183,6 +183,8 @@ class Refinement:
         The weighted criterion at the optimum, ``sum_j |y_j - yhat_j|^2 / s_j^2``.
     sensitivity : ndarray, shape (2, n, n_free), optional
         ``d yhat_j / d log q_free`` at (very nearly) the optimum, for score tests.
+    converged : bool
+        False when the iteration limit was reached before the step became negligible.
     """
 
     q: Array
@@ -193,6 +195,7 @@ class Refinement:
     tau: float | None = None
     cost: float = 0.0
     sensitivity: Array | None = None
+    converged: bool = True
 
 
 def refine(
@@ -236,6 +239,8 @@ def refine(
     inputs = np.atleast_2d(u) if torque_shape is None else np.vstack([u, torque_shape])
     tau = None if torque_shape is None else 0.0
     q = np.asarray(q0, dtype=float).copy()
+    n_free = int(np.count_nonzero(free))
+    converged = False
     theta = _theta(q, dt, amplifier_gain, tau)
     yhat, S, _ = _sensitivities(theta, inputs)
     resid = y - yhat
@@ -245,6 +250,9 @@ def refine(
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
         normal, grad = _normal_equations(S, resid, var, T)
         step = np.linalg.solve(normal, grad).astype(float, copy=False)
+        # Trust region: no coordinate moves by more than a factor e^0.5 in one step, so that a
+        # start far from the optimum (or data the model cannot explain) cannot overflow.
+        step *= min(1.0, 0.5 / max(float(np.max(np.abs(step[:n_free]), initial=0.0)), 1e-300))
         # Predicted decrease of the criterion, in units of chi^2: below tol the step is a tiny
         # fraction of a standard deviation, so take it and stop.
         if float(step @ grad) < tol:
@@ -252,6 +260,7 @@ def refine(
             theta = _theta(q, dt, amplifier_gain, tau)
             yhat = _outputs(theta, _filtered(theta, inputs)[0])
             resid = y - yhat
+            converged = True
             break
         cost = _cost(resid, var)
         for _ in range(20):  # halve the step until the criterion decreases
@@ -262,7 +271,8 @@ def refine(
                 break
             step *= 0.5
         else:
-            break  # no decrease along the Gauss-Newton direction: at the optimum to precision
+            converged = True  # no decrease along the Gauss-Newton direction: at the optimum to precision
+            break
         q, tau = q_new, tau_new
         yhat, S, _ = _sensitivities(theta_new, inputs)
         resid = y - yhat
@@ -275,7 +285,7 @@ def refine(
     cov = np.zeros((n_p, n_p))
     cov[np.ix_(idx, idx)] = cov_z * np.outer(scale, scale)
     sens = np.stack([S[j].T @ T for j in range(2)])
-    return Refinement(q, cov, resid.var(axis=1), yhat, iterations, tau, _cost(resid, var), sens)
+    return Refinement(q, cov, resid.var(axis=1), yhat, iterations, tau, _cost(resid, var), sens, converged)
 
 
 def friction_score(

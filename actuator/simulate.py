@@ -139,9 +139,9 @@ def simulate(
         states = _linear_response(p, constants, u_motor, dt)
         if np.max(np.abs(states[0])) > limits.current_limit_a:
             states = None
-    limited = states is None and coulomb_nm == 0.0
     if states is None:
         states = _nonlinear_response(p, constants, u_motor, dt, limits, coulomb_nm, substeps)
+    limited = bool(np.max(np.abs(states[0]), initial=0.0) >= limits.current_limit_a * (1.0 - 1e-9))
     traj = Trajectory(
         t=np.arange(u.size, dtype=float) * dt,
         u=u,

@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from actuator.analysis import AnalysisResult
 from actuator.params import (
     PARAMETER_NAMES,
@@ -69,9 +71,12 @@ def parse_noise(text: str | None) -> SensorNoise:
     text = text.strip()
     if text.endswith("x"):
         try:
-            return SensorNoise().scaled(float(text[:-1]))
+            factor = float(text[:-1])
         except ValueError:
             raise UsageError(f"--noise: {text!r} is not a multiple like 3x") from None
+        if not (factor >= 0 and np.isfinite(factor)):
+            raise UsageError(f"--noise: the multiple must be a finite number >= 0, got {text!r}")
+        return SensorNoise().scaled(factor)
     if text in ("0", "off", "none"):
         return SensorNoise(0.0, 0.0, 0.0)
     values = _key_values(text, "--noise")
@@ -165,7 +170,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             status = 1
             print(f"ema analyze: {name}: {exc}", file=sys.stderr)
             if args.json:
-                print(json.dumps({"file": name, "error": str(exc), "accepted": False, "reasons": [str(exc)]}))
+                refused = AnalysisResult(reasons=[str(exc)]).to_json()
+                print(json.dumps({"file": name, **refused, "error": str(exc)}))
             continue
         if args.json:
             print(json.dumps({"file": name, **result.to_json()}))
@@ -254,6 +260,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--friction", type=_positive(float), default=1.0, help="true D as a multiple of nominal"
     )
     demo.set_defaults(func=cmd_demo)
+    # Commands of the other parts of the product register themselves (imported here, not at the
+    # top, so that `ema analyze` does not pay for importing a web framework).
+    from ema import cli_control, cli_service
+
+    cli_control.register(sub)
+    cli_service.register(sub)
     return parser
 
 

@@ -180,7 +180,7 @@ def record_from_trajectory(
         "schema": SCHEMA,
         "test_uid": str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-sim:{digest}")),
         "actuator_id": actuator_id,
-        "started_at": (started_at or datetime.now(UTC)).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "started_at": (started_at or datetime.now(UTC)).astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
     record.update(body)
     return record
