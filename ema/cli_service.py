@@ -1,12 +1,86 @@
-"""Sub-commands of ``ema`` for the service commands: serve, keys, gateway."""
+"""Sub-commands of ``ema`` for the service: ``serve`` (the backend) and ``keys`` (API keys)."""
 
 from __future__ import annotations
 
+import argparse
+import os
+import sys
 from typing import Any
 
 __all__ = ["register"]
 
 
+def _settings(args: argparse.Namespace) -> Any:
+    from backend.config import Settings
+
+    overrides: dict[str, Any] = {}
+    if getattr(args, "db", None):
+        overrides["database_url"] = args.db
+    try:
+        return Settings(**overrides)
+    except Exception as exc:  # pydantic's ValidationError: say which variable is wrong
+        raise SystemExit(f"ema: bad configuration: {exc}") from None
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Run the backend with uvicorn (migrating the database to the newest schema first)."""
+    import uvicorn
+
+    from backend.app import create_app
+
+    settings = _settings(args)
+    if args.public_read:
+        settings.public_read = True
+    app = create_app(settings)
+    where = settings.url.split("@")[-1] if "@" in settings.url else settings.url
+    print(f"ema serve: database {where}; API at http://{args.host}:{args.port}/docs", file=sys.stderr)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, access_log=args.access_log)
+    return 0
+
+
+def cmd_keys_create(args: argparse.Namespace) -> int:
+    """Create an API key and print it once (only its hash is stored)."""
+    from backend.auth import create_key
+    from db.migrate import upgrade
+    from db.session import make_engine, make_sessionmaker
+
+    settings = _settings(args)
+    engine = make_engine(settings.url)
+    try:
+        upgrade(engine)
+        with make_sessionmaker(engine)() as session:
+            key = create_key(session, args.role, args.name or "")
+            session.commit()
+    except Exception as exc:
+        print(f"ema keys: cannot reach the database {settings.url}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        engine.dispose()
+    print(key)
+    print(f"a {args.role} key; it is shown only now: store it (EMA_API_KEY for the gateway)", file=sys.stderr)
+    return 0
+
+
 def register(sub: Any) -> None:
-    """Add this module's sub-commands to the ``ema`` parser (``sub`` from ``add_subparsers``)."""
-    del sub  # no commands yet
+    """Add ``serve`` and ``keys`` to the ``ema`` parser."""
+    serve = sub.add_parser(
+        "serve",
+        help="run the backend (REST API v1 and the dashboard)",
+        description="Run the backend. Settings come from EMA_* variables (EMA_DATABASE_URL, "
+        "EMA_DATA_DIR, EMA_PUBLIC_READ, ...); the database is created and migrated at start.",
+    )
+    serve.add_argument("--db", metavar="URL", help="database URL (default: SQLite under EMA_DATA_DIR, ./data)")
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    serve.add_argument("--port", type=int, default=int(os.environ.get("EMA_PORT", "8000")), help="default 8000")
+    serve.add_argument("--public-read", action="store_true", help="allow reads without a key")
+    serve.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    serve.add_argument("--access-log", action="store_true", help="log every request")
+    serve.set_defaults(func=cmd_serve)
+
+    keys = sub.add_parser("keys", help="manage API keys", description="Manage API keys.")
+    keys_sub = keys.add_subparsers(dest="keys_command", metavar="ACTION", required=True)
+    create = keys_sub.add_parser("create", help="create a key and print it once")
+    create.add_argument("--role", required=True, choices=("viewer", "maintainer", "gateway", "admin"))
+    create.add_argument("--name", help="a name to tell the key apart (e.g. the gateway's host)")
+    create.add_argument("--db", metavar="URL", help="database URL (default: as ema serve)")
+    create.set_defaults(func=cmd_keys_create)

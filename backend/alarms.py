@@ -1,0 +1,97 @@
+"""Alarm lifecycle in the style of ISA-18.2: raised, acknowledged, returned to normal, cleared.
+
+States: ``active_unacknowledged`` -> (ack) ``active_acknowledged`` -> (normal) ``cleared``;
+``active_unacknowledged`` -> (normal) ``cleared_unacknowledged`` -> (ack) ``cleared``. One open
+alarm per actuator and cause: a worsening (watch -> alarm) updates it instead of adding another.
+An alarm is open until it is both cleared and acknowledged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from db.models import Actuator, Alarm, AlarmEvent, utcnow
+
+__all__ = ["Condition", "acknowledge", "sync_alarms"]
+
+SEVERITY_RANK = {"watch": 1, "alarm": 2}
+
+
+@dataclass(frozen=True)
+class Condition:
+    """An abnormal condition the health assessment found: a cause with its severity."""
+
+    cause: str
+    severity: str
+    parameters: tuple[str, ...]
+    message: str
+
+
+def sync_alarms(session: Session, actuator: Actuator, conditions: list[Condition], actor: str = "system") -> None:
+    """Bring the actuator's alarms in line with the current conditions (one per cause)."""
+    now = utcnow()
+    open_alarms = {
+        a.cause: a
+        for a in session.scalars(select(Alarm).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True)))
+    }
+    current = {c.cause: c for c in conditions}
+    for cause, cond in current.items():
+        alarm = open_alarms.get(cause)
+        if alarm is None:
+            alarm = Alarm(actuator_pk=actuator.id, cause=cause, severity=cond.severity, state="active_unacknowledged",
+                          parameters=list(cond.parameters), message=cond.message, raised_at=now, updated_at=now)
+            session.add(alarm)
+            session.flush()
+            _event(session, alarm, "raised", actor, severity=cond.severity, parameters=list(cond.parameters))
+            continue
+        if alarm.state == "cleared_unacknowledged":  # back before anyone acknowledged it: same alarm
+            alarm.state = "active_unacknowledged"
+            alarm.cleared_at = None
+            _event(session, alarm, "reactivated", actor, severity=cond.severity)
+        if cond.severity != alarm.severity or list(cond.parameters) != alarm.parameters:
+            worse = SEVERITY_RANK[cond.severity] > SEVERITY_RANK[alarm.severity]
+            if worse and alarm.state == "active_acknowledged":
+                alarm.state = "active_unacknowledged"  # a worse condition needs a new acknowledgement
+            _event(session, alarm, "escalated" if worse else "updated", actor, severity=cond.severity,
+                   parameters=list(cond.parameters))
+        alarm.severity = cond.severity
+        alarm.parameters = list(cond.parameters)
+        alarm.message = cond.message
+        alarm.updated_at = now
+    for cause, alarm in open_alarms.items():
+        if cause in current or alarm.state.startswith("cleared"):
+            continue
+        alarm.state = "cleared" if alarm.state == "active_acknowledged" else "cleared_unacknowledged"
+        alarm.is_open = alarm.state != "cleared"
+        alarm.cleared_at = now
+        alarm.updated_at = now
+        _event(session, alarm, "returned_to_normal", actor)
+    session.flush()
+    actuator.open_alarms = int(
+        len(session.scalars(select(Alarm.id).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True))).all())
+    )
+
+
+def acknowledge(session: Session, alarm: Alarm, actor: str, comment: str) -> bool:
+    """Acknowledge an alarm; False when there is nothing to acknowledge (already acknowledged)."""
+    if alarm.state == "active_unacknowledged":
+        alarm.state = "active_acknowledged"
+    elif alarm.state == "cleared_unacknowledged":
+        alarm.state = "cleared"
+        alarm.is_open = False
+    else:
+        return False
+    now = utcnow()
+    alarm.acknowledged_by = actor
+    alarm.acknowledged_at = now
+    alarm.comment = comment
+    alarm.updated_at = now
+    _event(session, alarm, "acknowledged", actor, comment=comment)
+    return True
+
+
+def _event(session: Session, alarm: Alarm, kind: str, actor: str, **detail: object) -> None:
+    session.add(AlarmEvent(alarm_pk=alarm.id, at=utcnow(), kind=kind, actor=actor, detail=dict(detail)))

@@ -1,0 +1,103 @@
+"""Analysis off the event loop: a pool of worker processes parses, analyses and packs each upload.
+
+The request handler hands the raw body to a worker and awaits the result, so parsing 200 kB of
+JSON and the estimation itself never stall the event loop (reads keep being answered), and the
+second core does useful work. Workers return small results: the record's metadata, a digest for
+idempotency, the analysis and the compressed signals.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import multiprocessing
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from backend.storage import pack_signals
+from ema.record import RecordError, analyze_record, parse_record
+
+__all__ = ["AnalysisPool", "Processed", "process_upload"]
+
+
+@dataclass(frozen=True)
+class Processed:
+    """What a worker returns for one upload (or the one-line error of a malformed record)."""
+
+    error: str | None = None
+    meta: dict[str, Any] | None = None
+    digest: str = ""
+    analysis: dict[str, Any] | None = None
+    raw: bytes = b""
+
+
+def _digest(meta: dict[str, Any], signals: dict[str, np.ndarray]) -> str:
+    """Content digest of a record: its fields and the exact sample values."""
+    h = hashlib.sha256(json.dumps(meta, sort_keys=True, default=str).encode())
+    for k in sorted(signals):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(signals[k], dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def process_upload(body: bytes) -> Processed:
+    """Parse, validate, analyse and pack one uploaded record (runs in a worker)."""
+    try:
+        data = json.loads(body)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        return Processed(error=f"the body is not JSON: {exc}")
+    try:
+        record = parse_record(data)
+    except RecordError as exc:
+        return Processed(error=str(exc))
+    s = record.signals
+    signals = {k: np.asarray([np.nan if v is None else v for v in vals], dtype=float)
+               for k, vals in (("u", s.u), ("i", s.i), ("w", s.w), ("x", s.x)) if vals is not None}
+    meta = {
+        "test_uid": str(record.test_uid),
+        "actuator_id": record.actuator_id,
+        "started_at": record.started_at.isoformat(),
+        "sample_rate_hz": record.sample_rate_hz,
+        "constants": record.constants.model_dump(),
+        "known": record.known,
+        "limits": record.limits.model_dump() if record.limits else None,
+        "n_samples": max((v.size for v in signals.values()), default=0),
+    }
+    result = analyze_record(record)
+    lengths = {v.size for v in signals.values()}
+    raw = pack_signals(signals) if len(lengths) == 1 else b""
+    return Processed(meta=meta, digest=_digest(meta, signals), analysis=result.to_json(), raw=raw)
+
+
+def _warm() -> int:
+    return 0
+
+
+class AnalysisPool:
+    """Worker processes (or threads, with ``workers=0``) that run `process_upload`."""
+
+    def __init__(self, workers: int) -> None:
+        self._executor: Executor
+        if workers > 0:
+            # spawn, not fork: the server process has threads (the event loop, the DB pool).
+            self._executor = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        else:
+            self._executor = ThreadPoolExecutor(4, thread_name_prefix="analysis")
+        self.workers = workers
+
+    async def start(self) -> None:
+        """Start the workers now, so the first upload does not wait for imports."""
+        loop = asyncio.get_running_loop()
+        await asyncio.gather(*(loop.run_in_executor(self._executor, _warm) for _ in range(max(self.workers, 1))))
+
+    async def process(self, body: bytes) -> Processed:
+        """Run `process_upload` in a worker."""
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(self._executor, process_upload, body)
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=True, cancel_futures=True)

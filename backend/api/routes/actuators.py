@@ -1,0 +1,247 @@
+"""The fleet registry: actuators, their tests, trends (JSON and images) and baselines."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, Query, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+from sqlalchemy import func, or_, select
+from sqlalchemy.orm import Session
+
+from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
+from backend.audit import audit
+from backend.auth import Principal
+from backend.errors import Problem
+from backend.health_service import effective_thresholds, rebaseline, refresh_health, trend_data, validate_thresholds
+from backend.ingest import register_actuator
+from backend.plots import render_trend
+from backend.schemas import (
+    ActuatorCreate,
+    ActuatorPublic,
+    ActuatorsPublic,
+    ActuatorUpdate,
+    BaselinePublic,
+    BaselinesPublic,
+    RebaselineRequest,
+    TestsPublic,
+)
+from backend.views import actuator_public, baseline_public, test_public
+from db.models import Actuator, Baseline, TestRun
+
+__all__ = ["router"]
+
+router = APIRouter(tags=["actuators"])
+PROBLEM = {"content": {"application/problem+json": {}}}
+SORTS = {
+    "actuator_id": Actuator.actuator_id,
+    "name": Actuator.name,
+    "status": Actuator.status,
+    "worst_change_pct": Actuator.worst_change_pct,
+    "last_test_at": Actuator.last_test_at,
+    "open_alarms": Actuator.open_alarms,
+}
+STATUS_ORDER = {"alarm": 0, "watch": 1, "unknown": 2, "ok": 3}
+
+
+def get_actuator(session: Session, actuator_id: str) -> Actuator:
+    """The actuator or a 404 that says how to register it."""
+    a = session.scalar(select(Actuator).where(Actuator.actuator_id == actuator_id))
+    if a is None:
+        raise Problem(404, f"actuator {actuator_id!r} is not registered (POST /api/v1/actuators registers it)")
+    return a
+
+
+@router.post("/actuators", status_code=201, response_model=ActuatorPublic, responses={409: PROBLEM, 422: PROBLEM})
+def create_actuator(
+    body: ActuatorCreate,
+    session: SessionDep,
+    who: Annotated[Principal, Depends(requires("register_actuator"))],
+) -> ActuatorPublic:
+    """Register an actuator with its constants (and optionally a known Ke/Kt/J, tags, thresholds)."""
+    if session.scalar(select(Actuator.id).where(Actuator.actuator_id == body.actuator_id)) is not None:
+        raise Problem(409, f"actuator {body.actuator_id!r} is already registered; PATCH it to change name, "
+                      "tags or thresholds")  # fmt: skip
+    if body.thresholds is not None:
+        validate_thresholds(body.thresholds)
+    a = register_actuator(session, who, body.actuator_id, body.constants.model_dump(), name=body.name,
+                          known=body.known, tags=body.tags, thresholds=body.thresholds)  # fmt: skip
+    session.commit()
+    return actuator_public(session, a)
+
+
+@router.get("/actuators", response_model=ActuatorsPublic)
+def list_actuators(
+    session: SessionDep,
+    _: CurrentReader,
+    status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
+    q: Annotated[str | None, Query(max_length=100, description="search in id, name and tags")] = None,
+    sort: Annotated[str, Query(description="field, '-' for descending; 'health' puts alarms first")] = "health",
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> ActuatorsPublic:
+    """The fleet, with each actuator's health; filter by status, search, sort, paginate."""
+    where = []
+    if status:
+        where.append(Actuator.status.in_(status))
+    if q:
+        like = f"%{q.lower()}%"
+        where.append(or_(func.lower(Actuator.actuator_id).like(like), func.lower(Actuator.name).like(like)))
+    count = session.scalar(select(func.count()).select_from(Actuator).where(*where)) or 0
+    stmt = select(Actuator).where(*where)
+    stmt = stmt.order_by(*_order(sort), Actuator.actuator_id).limit(limit).offset(offset)
+    rows = list(session.scalars(stmt))
+    latest = _latest_tests(session, rows)
+    baselines = _baselines(session, rows)
+    data = [actuator_public(session, a, latest.get(a.id), baselines.get(a.id)) for a in rows]
+    return ActuatorsPublic(data=data, count=count)
+
+
+def _order(sort: str) -> list[Any]:
+    desc = sort.startswith("-")
+    key = sort.lstrip("-")
+    if key == "health":
+        from sqlalchemy import case
+
+        rank = case(STATUS_ORDER, value=Actuator.status, else_=9)
+        return [rank, Actuator.worst_change_pct.desc().nulls_last()]
+    column = SORTS.get(key)
+    if column is None:
+        raise Problem(422, f"sort: unknown field {key!r}; use one of health, {', '.join(SORTS)}")
+    return [column.desc().nulls_last() if desc else column.asc().nulls_last()]
+
+
+def _latest_tests(session: Session, rows: list[Actuator]) -> dict[int, TestRun]:
+    ids = [a.latest_test_id for a in rows if a.latest_test_id is not None]
+    if not ids:
+        return {}
+    return {t.actuator_pk: t for t in session.scalars(select(TestRun).where(TestRun.id.in_(ids)))}
+
+
+def _baselines(session: Session, rows: list[Actuator]) -> dict[int, Baseline | None]:
+    out: dict[int, Baseline | None] = {a.id: None for a in rows}
+    for b in session.scalars(
+        select(Baseline).where(Baseline.actuator_pk.in_(list(out)), Baseline.state.in_(("active", "forming")))
+        .order_by(Baseline.id)
+    ):  # fmt: skip
+        current = out.get(b.actuator_pk)
+        if current is None or current.state != "active" or b.state == "active":
+            out[b.actuator_pk] = b
+    return out
+
+
+@router.get("/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM})
+def read_actuator(actuator_id: str, session: SessionDep, _: CurrentReader) -> ActuatorPublic:
+    """Latest parameters, baseline, status, blame and time-to-alarm of one actuator."""
+    return actuator_public(session, get_actuator(session, actuator_id))
+
+
+@router.patch("/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM, 422: PROBLEM})
+def update_actuator(
+    actuator_id: str,
+    body: ActuatorUpdate,
+    session: SessionDep,
+    settings: SettingsDep,
+    who: Annotated[Principal, Depends(requires("update_actuator"))],
+) -> ActuatorPublic:
+    """Change name, tags or per-actuator thresholds (the health is re-assessed with them)."""
+    a = get_actuator(session, actuator_id)
+    changes = body.model_dump(exclude_unset=True)
+    if "thresholds" in changes and changes["thresholds"] is not None:
+        validate_thresholds(changes["thresholds"])
+    for key, value in changes.items():
+        setattr(a, key, value)
+    if "thresholds" in changes:
+        refresh_health(session, a, settings)
+    audit(session, who, "actuator.update", actuator_id, **changes)
+    session.commit()
+    return actuator_public(session, a)
+
+
+@router.get("/actuators/{actuator_id}/tests", response_model=TestsPublic, responses={404: PROBLEM})
+def list_tests(
+    actuator_id: str,
+    session: SessionDep,
+    _: CurrentReader,
+    accepted: bool | None = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> TestsPublic:
+    """The actuator's tests with their analyses, newest first (refused ones with their reasons)."""
+    a = get_actuator(session, actuator_id)
+    where = [TestRun.actuator_pk == a.id]
+    if accepted is not None:
+        where.append(TestRun.accepted.is_(accepted))
+    count = session.scalar(select(func.count()).select_from(TestRun).where(*where)) or 0
+    rows = session.scalars(
+        select(TestRun).where(*where).order_by(TestRun.started_at.desc(), TestRun.id.desc()).limit(limit).offset(offset)
+    )
+    return TestsPublic(data=[test_public(t, a.actuator_id) for t in rows], count=count)
+
+
+@router.get("/actuators/{actuator_id}/trend", responses={404: PROBLEM})
+def trend(actuator_id: str, session: SessionDep, _: CurrentReader,
+          limit: Annotated[int, Query(ge=1, le=10000)] = 1000) -> JSONResponse:
+    """Per-test parameters, % change against the baseline each is compared with, and thresholds.
+
+    Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
+    ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds`` and ``baselines``."""
+    a = get_actuator(session, actuator_id)
+    return JSONResponse(trend_data(session, a, limit))
+
+
+@router.get("/actuators/{actuator_id}/trend.svg", responses={200: {"content": {"image/svg+xml": {}}}, 404: PROBLEM})
+async def trend_svg(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
+    """The six parameters as % change against baseline, with watch/alarm bands (paper Figs. 10/11)."""
+    return Response(await _render(session, actuator_id, "svg"), media_type="image/svg+xml")
+
+
+@router.get("/actuators/{actuator_id}/trend.png", responses={200: {"content": {"image/png": {}}}, 404: PROBLEM})
+async def trend_png(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
+    """The same trend plot as a PNG image."""
+    return Response(await _render(session, actuator_id, "png"), media_type="image/png")
+
+
+async def _render(session: Session, actuator_id: str, fmt: str) -> bytes:
+    from backend.health_service import trend_plot_input
+
+    a = get_actuator(session, actuator_id)
+    data = trend_plot_input(session, a)
+    return await run_in_threadpool(render_trend, data, fmt)
+
+
+@router.get("/actuators/{actuator_id}/baselines", response_model=BaselinesPublic, responses={404: PROBLEM})
+def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> BaselinesPublic:
+    """The actuator's baselines, newest first: the active one, any forming, and the history."""
+    a = get_actuator(session, actuator_id)
+    rows = list(session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id).order_by(Baseline.id.desc())))
+    return BaselinesPublic(data=[baseline_public(b) for b in rows], count=len(rows))
+
+
+@router.post("/actuators/{actuator_id}/baselines", status_code=201, response_model=BaselinePublic,
+             responses={404: PROBLEM, 422: PROBLEM})  # fmt: skip
+def create_baseline(
+    actuator_id: str,
+    body: RebaselineRequest,
+    session: SessionDep,
+    settings: SettingsDep,
+    who: Annotated[Principal, Depends(requires("rebaseline"))],
+) -> BaselinePublic:
+    """Re-baseline after maintenance: a new baseline forms from the next accepted tests (from
+    ``since``, default now). Until it has formed the status is ``unknown`` and open alarms clear."""
+    a = get_actuator(session, actuator_id)
+    since = body.since or datetime.now(UTC)
+    if since.tzinfo is None:
+        raise Problem(422, "since: give a timezone, e.g. 2026-12-12T13:35:00Z")
+    b = rebaseline(session, a, settings, since=since, reason=body.reason, actor=who.name)
+    audit(session, who, "baseline.create", actuator_id, reason=body.reason, since=since.isoformat())
+    session.commit()
+    return baseline_public(b)
+
+
+@router.get("/actuators/{actuator_id}/thresholds", responses={404: PROBLEM})
+def read_thresholds(actuator_id: str, session: SessionDep, _: CurrentReader) -> dict[str, Any]:
+    """The thresholds in force for this actuator (defaults, fleet and actuator overrides merged)."""
+    return effective_thresholds(session, get_actuator(session, actuator_id))

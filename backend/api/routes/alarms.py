@@ -1,0 +1,95 @@
+"""Alarms: list and filter, one alarm with its history, acknowledge."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, Query
+from sqlalchemy import func, select
+
+from backend.alarms import acknowledge
+from backend.api.deps import CurrentReader, SessionDep, requires
+from backend.audit import audit
+from backend.auth import Principal
+from backend.errors import Problem
+from backend.schemas import AckRequest, AlarmEventPublic, AlarmPublic, AlarmsPublic
+from backend.views import alarm_public
+from db.models import Actuator, Alarm, AlarmEvent
+
+__all__ = ["router"]
+
+router = APIRouter(tags=["alarms"])
+PROBLEM = {"content": {"application/problem+json": {}}}
+State = Literal["active_unacknowledged", "active_acknowledged", "cleared_unacknowledged", "cleared"]
+
+
+@router.get("/alarms", response_model=AlarmsPublic)
+def list_alarms(
+    session: SessionDep,
+    _: CurrentReader,
+    state: Annotated[list[State] | None, Query()] = None,
+    severity: Annotated[list[Literal["watch", "alarm"]] | None, Query()] = None,
+    actuator_id: str | None = None,
+    open: Annotated[bool | None, Query(description="only open (true) or only closed (false) alarms")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> AlarmsPublic:
+    """Alarms, newest first, filterable by state, severity, actuator and open/closed."""
+    where = []
+    if state:
+        where.append(Alarm.state.in_(state))
+    if severity:
+        where.append(Alarm.severity.in_(severity))
+    if actuator_id:
+        where.append(Actuator.actuator_id == actuator_id)
+    if open is not None:
+        where.append(Alarm.is_open.is_(open))
+    base = select(Alarm, Actuator.actuator_id).join(Actuator, Actuator.id == Alarm.actuator_pk).where(*where)
+    count = session.scalar(select(func.count()).select_from(base.subquery())) or 0
+    rows = session.execute(base.order_by(Alarm.raised_at.desc(), Alarm.id.desc()).limit(limit).offset(offset))
+    return AlarmsPublic(data=[alarm_public(alarm, aid) for alarm, aid in rows], count=count)
+
+
+def _alarm(session: SessionDep, alarm_id: int) -> tuple[Alarm, str]:
+    row = session.execute(
+        select(Alarm, Actuator.actuator_id).join(Actuator, Actuator.id == Alarm.actuator_pk).where(Alarm.id == alarm_id)
+    ).first()
+    if row is None:
+        raise Problem(404, f"no alarm {alarm_id}")
+    return row[0], row[1]
+
+
+@router.get("/alarms/{alarm_id}", response_model=AlarmPublic, responses={404: PROBLEM})
+def read_alarm(alarm_id: int, session: SessionDep, _: CurrentReader) -> AlarmPublic:
+    """One alarm."""
+    alarm, aid = _alarm(session, alarm_id)
+    return alarm_public(alarm, aid)
+
+
+@router.get("/alarms/{alarm_id}/history", response_model=list[AlarmEventPublic], responses={404: PROBLEM})
+def alarm_history(alarm_id: int, session: SessionDep, _: CurrentReader) -> list[AlarmEventPublic]:
+    """Who did what to this alarm, and when (oldest first)."""
+    alarm, _aid = _alarm(session, alarm_id)
+    rows = session.scalars(select(AlarmEvent).where(AlarmEvent.alarm_pk == alarm.id).order_by(AlarmEvent.id))
+    return [AlarmEventPublic(at=e.at, kind=e.kind, actor=e.actor, detail=e.detail) for e in rows]
+
+
+@router.post("/alarms/{alarm_id}/ack", response_model=AlarmPublic, responses={404: PROBLEM, 409: PROBLEM})
+def ack_alarm(
+    alarm_id: int,
+    body: AckRequest,
+    session: SessionDep,
+    who: Annotated[Principal, Depends(requires("ack_alarm"))],
+) -> AlarmPublic:
+    """Acknowledge an alarm with a comment (maintainer or admin)."""
+    alarm, aid = _alarm(session, alarm_id)
+    if not acknowledge(session, alarm, who.name, body.comment):
+        raise Problem(409, f"alarm {alarm_id} is {alarm.state.replace('_', ' ')}: there is nothing to acknowledge")
+    a = session.get(Actuator, alarm.actuator_pk)
+    if a is not None:
+        a.open_alarms = int(session.scalar(
+            select(func.count()).select_from(Alarm).where(Alarm.actuator_pk == a.id, Alarm.is_open.is_(True))
+        ) or 0)  # fmt: skip
+    audit(session, who, "alarm.ack", str(alarm_id), actuator_id=aid, comment=body.comment)
+    session.commit()
+    return alarm_public(alarm, aid)

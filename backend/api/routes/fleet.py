@@ -1,0 +1,78 @@
+"""Fleet-level views and settings: summary, fleet thresholds, audit log."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Depends, Query
+from sqlalchemy import func, select
+
+from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
+from backend.audit import audit
+from backend.auth import Principal
+from backend.errors import Problem
+from backend.health_service import fleet_thresholds, refresh_health, set_fleet_thresholds
+from backend.schemas import FleetSummary
+from backend.views import actuator_public
+from db.models import Actuator, Alarm, AuditEntry
+
+__all__ = ["router"]
+
+router = APIRouter(tags=["fleet"])
+
+
+@router.get("/fleet/summary", response_model=FleetSummary)
+def summary(session: SessionDep, _: CurrentReader, worst: Annotated[int, Query(ge=0, le=100)] = 10) -> FleetSummary:
+    """Counts by status and by alarm state, and the actuators to look at first."""
+    by_status = {"ok": 0, "watch": 0, "alarm": 0, "unknown": 0}
+    for status, n in session.execute(select(Actuator.status, func.count()).group_by(Actuator.status)):
+        by_status[status] = n
+    open_alarms = dict(
+        session.execute(select(Alarm.state, func.count()).where(Alarm.is_open.is_(True)).group_by(Alarm.state)).all()
+    )
+    rows = session.scalars(
+        select(Actuator).where(Actuator.status.in_(("alarm", "watch")))
+        .order_by((Actuator.status == "alarm").desc(), Actuator.worst_change_pct.desc().nulls_last()).limit(worst)
+    )  # fmt: skip
+    return FleetSummary(count=sum(by_status.values()), by_status=by_status,
+                        open_alarms={str(k): int(v) for k, v in open_alarms.items()},
+                        worst=[actuator_public(session, a) for a in rows])  # fmt: skip
+
+
+@router.get("/fleet/thresholds")
+def read_fleet_thresholds(session: SessionDep, _: CurrentReader) -> dict[str, Any]:
+    """The fleet's health thresholds (defaults merged with the fleet overrides)."""
+    return fleet_thresholds(session)
+
+
+@router.put("/fleet/thresholds")
+def write_fleet_thresholds(
+    session: SessionDep,
+    settings: SettingsDep,
+    who: Annotated[Principal, Depends(requires("fleet_settings"))],
+    body: Annotated[dict[str, Any], Body(examples=[{"watch_pct": {"D": 15.0}, "alarm_pct": {"D": 30.0}}])],
+) -> dict[str, Any]:
+    """Set fleet-wide threshold overrides (admin); every actuator is re-assessed with them."""
+    result = set_fleet_thresholds(session, body)
+    for a in session.scalars(select(Actuator)):
+        refresh_health(session, a, settings)
+    audit(session, who, "fleet.thresholds", "fleet", **body)
+    session.commit()
+    return result
+
+
+@router.get("/audit")
+def read_audit(
+    session: SessionDep,
+    who: CurrentReader,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> dict[str, Any]:
+    """The audit log, newest first (admin and maintainer keys)."""
+    if who.role not in ("admin", "maintainer"):
+        raise Problem(403, "the audit log is for maintainer and admin keys")
+    count = session.scalar(select(func.count()).select_from(AuditEntry)) or 0
+    rows = session.scalars(select(AuditEntry).order_by(AuditEntry.id.desc()).limit(limit).offset(offset))
+    data = [{"at": e.at.isoformat(), "actor": e.actor, "role": e.role, "action": e.action, "target": e.target,
+             "detail": e.detail} for e in rows]  # fmt: skip
+    return {"data": data, "count": count}

@@ -1,0 +1,123 @@
+"""The FastAPI application: REST API v1, migrations at start, the analysis pool."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from backend.analysis_service import AnalysisPool
+from backend.api.routes import actuators, alarms, fleet, tests
+from backend.config import Settings, get_settings
+from backend.errors import install_handlers, problem_response
+from backend.retention import purge_all
+from db.migrate import upgrade
+from db.session import make_engine, make_sessionmaker
+
+__all__ = ["create_app"]
+
+log = logging.getLogger("ema.backend")
+
+FRONTEND = Path(__file__).resolve().parents[1] / "frontend" / "dist"
+
+DESCRIPTION = """
+Condition monitoring of electro-mechanical actuators: upload perturbation tests (`ema.test/1`),
+read each actuator's six physical parameters, baseline, trend and health, and manage alarms.
+
+Every write needs `Authorization: Bearer <key>` with a role that may do it (viewer, maintainer,
+gateway, admin); reads need a key unless the server runs with `EMA_PUBLIC_READ=1`. Errors are
+RFC 9457 problem details (`application/problem+json`).
+"""
+
+
+class BodyLimit:
+    """Refuse request bodies over a size with 413, by Content-Length or while streaming."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope.get("headers", [])).get(b"content-length")
+        if length is not None and length.isdigit() and int(length) > self.max_bytes:
+            await self._too_large(scope, receive, send)
+            return
+        seen = 0
+
+        async def limited() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise _TooLarge
+            return message
+
+        try:
+            await self.app(scope, limited, send)
+        except _TooLarge:
+            await self._too_large(scope, receive, send)
+
+    async def _too_large(self, scope: Scope, receive: Receive, send: Send) -> None:
+        response = problem_response(413, f"the request body exceeds {self.max_bytes} bytes (EMA_MAX_BODY_BYTES)")
+        await response(scope, receive, send)
+
+
+class _TooLarge(Exception):
+    pass
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the application; the database is migrated and the workers start in the lifespan."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine = make_engine(settings.url)
+        await asyncio.to_thread(upgrade, engine)
+        app.state.engine = engine
+        app.state.sessions = make_sessionmaker(engine)
+        app.state.pool = AnalysisPool(settings.analysis_workers)
+        app.state.locks = {}
+        await app.state.pool.start()
+        with app.state.sessions() as session:
+            purged = purge_all(session, settings)
+            session.commit()
+        if purged:
+            log.info("retention: dropped the raw signals of %d tests", purged)
+        try:
+            yield
+        finally:
+            app.state.pool.close()
+            engine.dispose()
+
+    app = FastAPI(
+        title="EMA fleet health",
+        version="1.0.0",
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        generate_unique_id_function=lambda route: f"{route.tags[0]}-{route.name}" if route.tags else route.name,
+    )
+    app.state.settings = settings
+    install_handlers(app)
+    for module in (actuators, tests, alarms, fleet):
+        app.include_router(module.router, prefix="/api/v1")
+
+    @app.get("/healthz", include_in_schema=False)
+    def healthz() -> JSONResponse:
+        return JSONResponse({"status": "ok"})
+
+    if FRONTEND.is_dir():
+        app.mount("/", StaticFiles(directory=FRONTEND, html=True), name="frontend")
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # type: ignore[arg-type]
+    return app

@@ -1,0 +1,110 @@
+"""Storing an analysed upload: idempotency on test_uid, the actuator, the test row, health, audit."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.analysis_service import Processed
+from backend.audit import audit
+from backend.auth import Principal
+from backend.config import Settings
+from backend.errors import Problem
+from backend.health_service import refresh_health
+from backend.retention import purge_actuator
+from db.models import PARAMS, Actuator, TestRun
+
+__all__ = ["register_actuator", "store_upload"]
+
+
+def register_actuator(
+    session: Session,
+    who: Principal,
+    actuator_id: str,
+    constants: dict[str, float],
+    *,
+    name: str = "",
+    known: dict[str, float] | None = None,
+    tags: dict[str, str] | None = None,
+    thresholds: dict[str, object] | None = None,
+) -> Actuator:
+    """Add an actuator to the registry (the caller checked that it is new and allowed)."""
+    a = Actuator(actuator_id=actuator_id, name=name, amplifier_gain=constants["amplifier_gain"],
+                 gear_ratio=constants["gear_ratio"], screw_lead_m=constants["screw_lead_m"], known=known,
+                 tags=tags or {}, thresholds=thresholds, status="unknown", blame=[])  # fmt: skip
+    session.add(a)
+    session.flush()
+    audit(session, who, "actuator.register", actuator_id, constants=constants, known=known, tags=tags or {})
+    return a
+
+
+def _constants_mismatch(a: Actuator, constants: dict[str, float]) -> str | None:
+    for key in ("amplifier_gain", "gear_ratio", "screw_lead_m"):
+        registered = float(getattr(a, key))
+        if abs(constants[key] - registered) > 1e-9 * max(abs(registered), 1.0):
+            return f"{key} is {constants[key]:g} in the record but {registered:g} in the registry"
+    return None
+
+
+def store_upload(session: Session, done: Processed, who: Principal, settings: Settings) -> tuple[int, TestRun, Actuator]:
+    """Store a processed upload; returns (HTTP status, test, actuator): 201 new, 200 repeated.
+
+    Raises
+    ------
+    Problem
+        409 for a used test_uid with different content or constants that contradict the
+        registry, 404 for an unknown actuator that this key may not register.
+    """
+    assert done.meta is not None and done.analysis is not None
+    meta = done.meta
+    existing = session.scalar(select(TestRun).where(TestRun.test_uid == meta["test_uid"]))
+    if existing is not None:
+        return _repeat(session, existing, done)
+    a = session.scalar(select(Actuator).where(Actuator.actuator_id == meta["actuator_id"]).with_for_update())
+    if a is None:
+        if who.role == "gateway" and settings.gateway_may_register:
+            a = register_actuator(session, who, meta["actuator_id"], meta["constants"], known=meta["known"])
+        else:
+            raise Problem(404, f"actuator {meta['actuator_id']!r} is not registered; register it first with "
+                          "POST /api/v1/actuators", actuator_id=meta["actuator_id"])  # fmt: skip
+    mismatch = _constants_mismatch(a, meta["constants"])
+    if mismatch:
+        raise Problem(409, f"the record does not match actuator {a.actuator_id}: {mismatch}; fix the gateway's "
+                      "configuration or register the actuator under a new id")  # fmt: skip
+    t = _test_row(a, done, who)
+    session.add(t)
+    session.flush()
+    a.tests_count += 1
+    refresh_health(session, a, settings)
+    purge_actuator(session, a, settings)
+    audit(session, who, "test.upload", t.test_uid, actuator_id=a.actuator_id, accepted=t.accepted)
+    return 201, t, a
+
+
+def _repeat(session: Session, existing: TestRun, done: Processed) -> tuple[int, TestRun, Actuator]:
+    if existing.digest != done.digest:
+        raise Problem(409, f"test_uid {existing.test_uid} was already used for a different record; every test "
+                      "needs its own UUID")  # fmt: skip
+    a = session.get(Actuator, existing.actuator_pk)
+    assert a is not None
+    return 200, existing, a
+
+
+def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:
+    assert done.meta is not None and done.analysis is not None
+    res, meta = done.analysis, done.meta
+    params, std, fits = res["parameters"], res["std"], res["fit_percent"]
+    t = TestRun(
+        test_uid=meta["test_uid"], actuator_pk=a.id, started_at=datetime.fromisoformat(meta["started_at"]),
+        uploaded_by=who.name, digest=done.digest, sample_rate_hz=meta["sample_rate_hz"],
+        n_samples=meta["n_samples"], raw=done.raw or None, raw_bytes=len(done.raw), accepted=bool(res["accepted"]),
+        reasons=list(res["reasons"]), fit_current=fits.get("current"), fit_speed=fits.get("speed"),
+        fit_overall=fits.get("overall"), diagnostics=res.get("diagnostics", {}),
+    )  # fmt: skip
+    if t.accepted:
+        for k in PARAMS:
+            setattr(t, f"p_{k}", float(params[k]))
+            setattr(t, f"s_{k}", float(std[k]))
+    return t

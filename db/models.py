@@ -1,0 +1,243 @@
+"""SQLAlchemy 2 models: the fleet registry, tests with their analyses, baselines, alarms, audit.
+
+The tables hold what the service needs to answer quickly: per-test parameters are columns (a
+trend of 1,000 tests is one indexed range scan, no JSON to parse), and each actuator row carries
+its current health so that a fleet page of 10,000 actuators sorts and filters on indexed columns.
+The raw signals are one compressed float32 blob per test (`backend.storage`).
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    TypeDecorator,
+)
+from sqlalchemy.engine import Dialect
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+__all__ = [
+    "PARAMS",
+    "Actuator",
+    "Alarm",
+    "AlarmEvent",
+    "ApiKey",
+    "AuditEntry",
+    "Base",
+    "Baseline",
+    "FleetSetting",
+    "TestRun",
+]
+
+PARAMS = ("R", "L", "D", "J", "Kt", "Ke")
+
+
+def utcnow() -> datetime:
+    """Timezone-aware now (UTC)."""
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Timestamps stored as UTC and always read back timezone-aware (SQLite forgets the zone)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError("naive datetime: timestamps must carry a timezone")
+        return value.astimezone(UTC)
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+class Base(DeclarativeBase):
+    """Declarative base with JSON for dicts and lists."""
+
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        dict[str, Any]: JSON,
+        list[Any]: JSON,
+        datetime: UTCDateTime,
+    }
+
+
+class ApiKey(Base):
+    """An API key: only its SHA-256 is stored; the prefix lets a person tell keys apart."""
+
+    __tablename__ = "api_keys"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100))
+    prefix: Mapped[str] = mapped_column(String(16), index=True)
+    key_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    revoked_at: Mapped[datetime | None] = mapped_column(default=None)
+
+
+class Actuator(Base):
+    """One actuator of the fleet, with its current health (denormalised for the fleet list)."""
+
+    __tablename__ = "actuators"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    actuator_id: Mapped[str] = mapped_column(String(64), unique=True)
+    name: Mapped[str] = mapped_column(String(200), default="", index=True)
+    amplifier_gain: Mapped[float] = mapped_column(Float)
+    gear_ratio: Mapped[float] = mapped_column(Float)
+    screw_lead_m: Mapped[float] = mapped_column(Float)
+    known: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    tags: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    thresholds: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    status: Mapped[str] = mapped_column(String(16), default="unknown", index=True)
+    blame: Mapped[list[Any]] = mapped_column(default=list)
+    fault: Mapped[str | None] = mapped_column(String(32), default=None)
+    worst_change_pct: Mapped[float | None] = mapped_column(Float, default=None, index=True)
+    worst_parameter: Mapped[str | None] = mapped_column(String(4), default=None)
+    time_to_alarm: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    open_alarms: Mapped[int] = mapped_column(Integer, default=0)
+    latest_test_id: Mapped[int | None] = mapped_column(Integer, default=None)  # no FK: avoids a cycle
+    last_test_at: Mapped[datetime | None] = mapped_column(default=None, index=True)
+    tests_count: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+class TestRun(Base):
+    """One uploaded perturbation test and its analysis (kept forever; the raw data may expire)."""
+
+    __tablename__ = "tests"
+    __test__ = False  # not a pytest class
+    __table_args__ = (Index("ix_tests_actuator_started", "actuator_pk", "started_at"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    test_uid: Mapped[str] = mapped_column(String(36), unique=True)
+    actuator_pk: Mapped[int] = mapped_column(ForeignKey("actuators.id", ondelete="CASCADE"))
+    started_at: Mapped[datetime] = mapped_column()
+    received_at: Mapped[datetime] = mapped_column(default=utcnow)
+    uploaded_by: Mapped[str] = mapped_column(String(100), default="")
+    digest: Mapped[str] = mapped_column(String(64))
+    sample_rate_hz: Mapped[float | None] = mapped_column(Float, default=None)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    raw: Mapped[bytes | None] = mapped_column(LargeBinary, default=None, deferred=True)
+    raw_bytes: Mapped[int] = mapped_column(Integer, default=0)
+    raw_purged_at: Mapped[datetime | None] = mapped_column(default=None)
+    accepted: Mapped[bool] = mapped_column(Boolean)
+    reasons: Mapped[list[Any]] = mapped_column(default=list)
+    fit_current: Mapped[float | None] = mapped_column(Float, default=None)
+    fit_speed: Mapped[float | None] = mapped_column(Float, default=None)
+    fit_overall: Mapped[float | None] = mapped_column(Float, default=None)
+    p_R: Mapped[float | None] = mapped_column(Float, default=None)
+    p_L: Mapped[float | None] = mapped_column(Float, default=None)
+    p_D: Mapped[float | None] = mapped_column(Float, default=None)
+    p_J: Mapped[float | None] = mapped_column(Float, default=None)
+    p_Kt: Mapped[float | None] = mapped_column(Float, default=None)
+    p_Ke: Mapped[float | None] = mapped_column(Float, default=None)
+    s_R: Mapped[float | None] = mapped_column(Float, default=None)
+    s_L: Mapped[float | None] = mapped_column(Float, default=None)
+    s_D: Mapped[float | None] = mapped_column(Float, default=None)
+    s_J: Mapped[float | None] = mapped_column(Float, default=None)
+    s_Kt: Mapped[float | None] = mapped_column(Float, default=None)
+    s_Ke: Mapped[float | None] = mapped_column(Float, default=None)
+    diagnostics: Mapped[dict[str, Any]] = mapped_column(default=dict, deferred=True)
+    baseline_id: Mapped[int | None] = mapped_column(ForeignKey("baselines.id"), default=None)
+    status: Mapped[str | None] = mapped_column(String(16), default=None)
+    health: Mapped[dict[str, Any] | None] = mapped_column(default=None, deferred=True)
+
+    def parameters(self) -> dict[str, float]:
+        """The six estimates (empty when refused)."""
+        if not self.accepted:
+            return {}
+        return {k: float(getattr(self, f"p_{k}")) for k in PARAMS}
+
+    def stds(self) -> dict[str, float]:
+        """Their standard deviations (empty when refused)."""
+        if not self.accepted:
+            return {}
+        return {k: float(getattr(self, f"s_{k}")) for k in PARAMS}
+
+
+class Baseline(Base):
+    """A baseline: the mean and spread of the first accepted tests since a point in time."""
+
+    __tablename__ = "baselines"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    actuator_pk: Mapped[int] = mapped_column(ForeignKey("actuators.id", ondelete="CASCADE"), index=True)
+    state: Mapped[str] = mapped_column(String(16))  # forming | active | superseded
+    since: Mapped[datetime] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(100), default="system")
+    reason: Mapped[str] = mapped_column(Text, default="")
+    n_required: Mapped[int] = mapped_column(Integer, default=5)
+    parameters: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    std: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    test_uids: Mapped[list[Any]] = mapped_column(default=list)
+    activated_at: Mapped[datetime | None] = mapped_column(default=None)
+
+
+class Alarm(Base):
+    """An alarm with the ISA-18.2 style lifecycle; at most one open per actuator and cause."""
+
+    __tablename__ = "alarms"
+    __table_args__ = (Index("ix_alarms_actuator_cause_open", "actuator_pk", "cause", "is_open"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    actuator_pk: Mapped[int] = mapped_column(ForeignKey("actuators.id", ondelete="CASCADE"))
+    cause: Mapped[str] = mapped_column(String(32))
+    severity: Mapped[str] = mapped_column(String(16))
+    state: Mapped[str] = mapped_column(String(32), index=True)
+    is_open: Mapped[bool] = mapped_column(Boolean, default=True)
+    parameters: Mapped[list[Any]] = mapped_column(default=list)
+    message: Mapped[str] = mapped_column(Text, default="")
+    raised_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+    cleared_at: Mapped[datetime | None] = mapped_column(default=None)
+    acknowledged_by: Mapped[str | None] = mapped_column(String(100), default=None)
+    acknowledged_at: Mapped[datetime | None] = mapped_column(default=None)
+    comment: Mapped[str | None] = mapped_column(Text, default=None)
+
+
+class AlarmEvent(Base):
+    """What happened to an alarm, by whom and when (its history)."""
+
+    __tablename__ = "alarm_events"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    alarm_pk: Mapped[int] = mapped_column(ForeignKey("alarms.id", ondelete="CASCADE"), index=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    kind: Mapped[str] = mapped_column(String(32))
+    actor: Mapped[str] = mapped_column(String(100))
+    detail: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
+class AuditEntry(Base):
+    """Every write: who, what, when."""
+
+    __tablename__ = "audit_log"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    actor: Mapped[str] = mapped_column(String(100))
+    role: Mapped[str] = mapped_column(String(16))
+    action: Mapped[str] = mapped_column(String(64))
+    target: Mapped[str] = mapped_column(String(200))
+    detail: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
+class FleetSetting(Base):
+    """Fleet-wide settings, such as the health thresholds."""
+
+    __tablename__ = "fleet_settings"
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    value: Mapped[dict[str, Any]] = mapped_column()
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
