@@ -69,7 +69,9 @@ class BodyLimit:
             await self._too_large(scope, receive, send)
 
     async def _too_large(self, scope: Scope, receive: Receive, send: Send) -> None:
-        response = problem_response(413, f"the request body exceeds {self.max_bytes} bytes (EMA_MAX_BODY_BYTES)")
+        response = problem_response(
+            413, f"the request body exceeds {self.max_bytes} bytes (EMA_MAX_BODY_BYTES)"
+        )
         await response(scope, receive, send)
 
 
@@ -106,7 +108,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="1.0.0",
         description=DESCRIPTION,
         lifespan=lifespan,
-        generate_unique_id_function=lambda route: f"{route.tags[0]}-{route.name}" if route.tags else route.name,
+        generate_unique_id_function=lambda route: (
+            f"{route.tags[0]}-{route.name}" if route.tags else route.name
+        ),
     )
     app.state.settings = settings
     install_handlers(app)

@@ -15,9 +15,14 @@ from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import Problem
-from backend.health_service import effective_thresholds, rebaseline, refresh_health, trend_data, validate_thresholds
+from backend.health_service import (
+    effective_thresholds,
+    rebaseline,
+    refresh_health,
+    trend_data,
+    validate_thresholds,
+)
 from backend.ingest import register_actuator
-from backend.plots import render_trend
 from backend.schemas import (
     ActuatorCreate,
     ActuatorPublic,
@@ -50,11 +55,15 @@ def get_actuator(session: Session, actuator_id: str) -> Actuator:
     """The actuator or a 404 that says how to register it."""
     a = session.scalar(select(Actuator).where(Actuator.actuator_id == actuator_id))
     if a is None:
-        raise Problem(404, f"actuator {actuator_id!r} is not registered (POST /api/v1/actuators registers it)")
+        raise Problem(
+            404, f"actuator {actuator_id!r} is not registered (POST /api/v1/actuators registers it)"
+        )
     return a
 
 
-@router.post("/actuators", status_code=201, response_model=ActuatorPublic, responses={409: PROBLEM, 422: PROBLEM})
+@router.post(
+    "/actuators", status_code=201, response_model=ActuatorPublic, responses={409: PROBLEM, 422: PROBLEM}
+)
 def create_actuator(
     body: ActuatorCreate,
     session: SessionDep,
@@ -78,7 +87,9 @@ def list_actuators(
     _: CurrentReader,
     status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
     q: Annotated[str | None, Query(max_length=100, description="search in id, name and tags")] = None,
-    sort: Annotated[str, Query(description="field, '-' for descending; 'health' puts alarms first")] = "health",
+    sort: Annotated[
+        str, Query(description="field, '-' for descending; 'health' puts alarms first")
+    ] = "health",
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> ActuatorsPublic:
@@ -138,7 +149,9 @@ def read_actuator(actuator_id: str, session: SessionDep, _: CurrentReader) -> Ac
     return actuator_public(session, get_actuator(session, actuator_id))
 
 
-@router.patch("/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM, 422: PROBLEM})
+@router.patch(
+    "/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM, 422: PROBLEM}
+)
 def update_actuator(
     actuator_id: str,
     body: ActuatorUpdate,
@@ -176,14 +189,22 @@ def list_tests(
         where.append(TestRun.accepted.is_(accepted))
     count = session.scalar(select(func.count()).select_from(TestRun).where(*where)) or 0
     rows = session.scalars(
-        select(TestRun).where(*where).order_by(TestRun.started_at.desc(), TestRun.id.desc()).limit(limit).offset(offset)
+        select(TestRun)
+        .where(*where)
+        .order_by(TestRun.started_at.desc(), TestRun.id.desc())
+        .limit(limit)
+        .offset(offset)
     )
     return TestsPublic(data=[test_public(t, a.actuator_id) for t in rows], count=count)
 
 
 @router.get("/actuators/{actuator_id}/trend", responses={404: PROBLEM})
-def trend(actuator_id: str, session: SessionDep, _: CurrentReader,
-          limit: Annotated[int, Query(ge=1, le=10000)] = 1000) -> JSONResponse:
+def trend(
+    actuator_id: str,
+    session: SessionDep,
+    _: CurrentReader,
+    limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
+) -> JSONResponse:
     """Per-test parameters, % change against the baseline each is compared with, and thresholds.
 
     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
@@ -192,13 +213,17 @@ def trend(actuator_id: str, session: SessionDep, _: CurrentReader,
     return JSONResponse(trend_data(session, a, limit))
 
 
-@router.get("/actuators/{actuator_id}/trend.svg", responses={200: {"content": {"image/svg+xml": {}}}, 404: PROBLEM})
+@router.get(
+    "/actuators/{actuator_id}/trend.svg", responses={200: {"content": {"image/svg+xml": {}}}, 404: PROBLEM}
+)
 async def trend_svg(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
     """The six parameters as % change against baseline, with watch/alarm bands (paper Figs. 10/11)."""
     return Response(await _render(session, actuator_id, "svg"), media_type="image/svg+xml")
 
 
-@router.get("/actuators/{actuator_id}/trend.png", responses={200: {"content": {"image/png": {}}}, 404: PROBLEM})
+@router.get(
+    "/actuators/{actuator_id}/trend.png", responses={200: {"content": {"image/png": {}}}, 404: PROBLEM}
+)
 async def trend_png(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
     """The same trend plot as a PNG image."""
     return Response(await _render(session, actuator_id, "png"), media_type="image/png")
@@ -206,6 +231,7 @@ async def trend_png(actuator_id: str, session: SessionDep, _: CurrentReader) -> 
 
 async def _render(session: Session, actuator_id: str, fmt: str) -> bytes:
     from backend.health_service import trend_plot_input
+    from backend.plots import render_trend
 
     a = get_actuator(session, actuator_id)
     data = trend_plot_input(session, a)
@@ -216,7 +242,9 @@ async def _render(session: Session, actuator_id: str, fmt: str) -> bytes:
 def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> BaselinesPublic:
     """The actuator's baselines, newest first: the active one, any forming, and the history."""
     a = get_actuator(session, actuator_id)
-    rows = list(session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id).order_by(Baseline.id.desc())))
+    rows = list(
+        session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id).order_by(Baseline.id.desc()))
+    )
     return BaselinesPublic(data=[baseline_public(b) for b in rows], count=len(rows))
 
 

@@ -52,7 +52,9 @@ def list_alarms(
 
 def _alarm(session: SessionDep, alarm_id: int) -> tuple[Alarm, str]:
     row = session.execute(
-        select(Alarm, Actuator.actuator_id).join(Actuator, Actuator.id == Alarm.actuator_pk).where(Alarm.id == alarm_id)
+        select(Alarm, Actuator.actuator_id)
+        .join(Actuator, Actuator.id == Alarm.actuator_pk)
+        .where(Alarm.id == alarm_id)
     ).first()
     if row is None:
         raise Problem(404, f"no alarm {alarm_id}")
@@ -84,7 +86,9 @@ def ack_alarm(
     """Acknowledge an alarm with a comment (maintainer or admin)."""
     alarm, aid = _alarm(session, alarm_id)
     if not acknowledge(session, alarm, who.name, body.comment):
-        raise Problem(409, f"alarm {alarm_id} is {alarm.state.replace('_', ' ')}: there is nothing to acknowledge")
+        raise Problem(
+            409, f"alarm {alarm_id} is {alarm.state.replace('_', ' ')}: there is nothing to acknowledge"
+        )
     a = session.get(Actuator, alarm.actuator_pk)
     if a is not None:
         a.open_alarms = int(session.scalar(

@@ -22,13 +22,17 @@ router = APIRouter(tags=["fleet"])
 
 
 @router.get("/fleet/summary", response_model=FleetSummary)
-def summary(session: SessionDep, _: CurrentReader, worst: Annotated[int, Query(ge=0, le=100)] = 10) -> FleetSummary:
+def summary(
+    session: SessionDep, _: CurrentReader, worst: Annotated[int, Query(ge=0, le=100)] = 10
+) -> FleetSummary:
     """Counts by status and by alarm state, and the actuators to look at first."""
     by_status = {"ok": 0, "watch": 0, "alarm": 0, "unknown": 0}
     for status, n in session.execute(select(Actuator.status, func.count()).group_by(Actuator.status)):
         by_status[status] = n
     open_alarms = dict(
-        session.execute(select(Alarm.state, func.count()).where(Alarm.is_open.is_(True)).group_by(Alarm.state)).all()
+        session.execute(
+            select(Alarm.state, func.count()).where(Alarm.is_open.is_(True)).group_by(Alarm.state)
+        ).all()
     )
     rows = session.scalars(
         select(Actuator).where(Actuator.status.in_(("alarm", "watch")))

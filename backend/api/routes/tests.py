@@ -43,9 +43,13 @@ RECORD_SCHEMA = TestRecord.model_json_schema(by_alias=True)
         413: {**PROBLEM, "description": "body too large"},
         422: {**PROBLEM, "description": "malformed record: which field and why"},
     },
-    openapi_extra={"requestBody": {"required": True, "content": {"application/json": {"schema": RECORD_SCHEMA}}}},
+    openapi_extra={
+        "requestBody": {"required": True, "content": {"application/json": {"schema": RECORD_SCHEMA}}}
+    },
 )
-async def upload_test(request: Request, who: Annotated[Principal, Depends(requires("upload_test"))]) -> JSONResponse:
+async def upload_test(
+    request: Request, who: Annotated[Principal, Depends(requires("upload_test"))]
+) -> JSONResponse:
     """Analyse and store a perturbation test. Repeating the same record (same test_uid and
     content) returns 200 with the stored result and changes nothing, so a gateway can retry
     safely."""
@@ -78,7 +82,9 @@ def _store(request: Request, done: Any, who: Principal) -> tuple[int, dict[str, 
 
 def _load(session: SessionDep, test_uid: str) -> tuple[TestRun, Actuator]:
     row = session.execute(
-        select(TestRun, Actuator).join(Actuator, Actuator.id == TestRun.actuator_pk).where(TestRun.test_uid == test_uid)
+        select(TestRun, Actuator)
+        .join(Actuator, Actuator.id == TestRun.actuator_pk)
+        .where(TestRun.test_uid == test_uid)
     ).first()
     if row is None:
         raise Problem(404, f"no test with test_uid {test_uid!r}")
@@ -107,7 +113,11 @@ def get_raw(test_uid: str, session: SessionDep, _: CurrentReader) -> JSONRespons
         raise Problem(410, f"test {test_uid} has no stored signals (its record had unequal signal lengths)")
     signals = unpack_signals(blob)
     rate = t.sample_rate_hz or 1.0
-    out: dict[str, Any] = {"test_uid": t.test_uid, "actuator_id": a.actuator_id, "sample_rate_hz": t.sample_rate_hz}
+    out: dict[str, Any] = {
+        "test_uid": t.test_uid,
+        "actuator_id": a.actuator_id,
+        "sample_rate_hz": t.sample_rate_hz,
+    }
     out["t"] = (np.arange(t.n_samples) / rate).round(9).tolist()
     out.update({k: v.tolist() for k, v in signals.items()})
     if t.accepted:

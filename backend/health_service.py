@@ -1,0 +1,242 @@
+"""Health of stored actuators: baselines, per-test assessment, status, alarms, trends.
+
+The statistics are `actuator.health` (pure); this module feeds it the stored series and writes
+back what it concludes. The assessment of a baseline period is recomputed from the stored tests
+on every change, so a late upload (store-and-forward) lands in time order and re-baselines or new
+thresholds apply to the whole period; only rows whose assessment can have changed are written.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from actuator import health
+from backend.alarms import Condition, sync_alarms
+from backend.config import Settings
+from backend.errors import Problem
+from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
+
+__all__ = [
+    "effective_thresholds",
+    "fleet_thresholds",
+    "rebaseline",
+    "refresh_health",
+    "set_fleet_thresholds",
+    "thresholds_for",
+    "trend_data",
+    "validate_thresholds",
+]
+
+EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+FLEET_KEY = "thresholds"
+
+
+def _fleet_override(session: Session) -> dict[str, Any] | None:
+    row = session.get(FleetSetting, FLEET_KEY)
+    return dict(row.value) if row is not None else None
+
+
+def thresholds_for(session: Session, a: Actuator) -> health.Thresholds:
+    """Defaults, then the fleet's overrides, then the actuator's."""
+    return health.Thresholds().merged(_fleet_override(session), a.thresholds)
+
+
+def validate_thresholds(override: dict[str, Any]) -> None:
+    """Raise a 422 that names the bad key when an override is invalid."""
+    try:
+        health.Thresholds().merged(override)
+    except (ValueError, TypeError) as exc:
+        raise Problem(422, f"thresholds: {exc}") from None
+
+
+def effective_thresholds(session: Session, a: Actuator) -> dict[str, Any]:
+    return thresholds_for(session, a).to_json()
+
+
+def fleet_thresholds(session: Session) -> dict[str, Any]:
+    return health.Thresholds().merged(_fleet_override(session)).to_json()
+
+
+def set_fleet_thresholds(session: Session, override: dict[str, Any]) -> dict[str, Any]:
+    """Store the fleet's threshold overrides (validated); returns the merged result."""
+    validate_thresholds(override)
+    row = session.get(FleetSetting, FLEET_KEY)
+    if row is None:
+        session.add(FleetSetting(key=FLEET_KEY, value=override))
+    else:
+        row.value = override
+    session.flush()
+    return fleet_thresholds(session)
+
+
+def _current_baseline(session: Session, a: Actuator) -> Baseline:
+    """The active or forming baseline; the first one forms from the first accepted tests."""
+    b = session.scalar(
+        select(Baseline).where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
+        .order_by(Baseline.id.desc()).limit(1)
+    )  # fmt: skip
+    if b is None:
+        b = Baseline(actuator_pk=a.id, state="forming", since=EPOCH, created_by="system",
+                     reason="the first accepted tests of the actuator")  # fmt: skip
+        session.add(b)
+        session.flush()
+    return b
+
+
+def rebaseline(session: Session, a: Actuator, settings: Settings, *, since: datetime, reason: str,
+               actor: str) -> Baseline:  # fmt: skip
+    """Start a new baseline from ``since``; the old one is kept as history."""
+    for old in session.scalars(
+        select(Baseline).where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
+    ):  # fmt: skip
+        old.state = "superseded"
+    b = Baseline(actuator_pk=a.id, state="forming", since=since, created_by=actor, reason=reason)
+    session.add(b)
+    session.flush()
+    refresh_health(session, a, settings, full=True)
+    return b
+
+
+def _estimate(t: TestRun) -> health.TestEstimate:
+    return health.TestEstimate(test_id=t.test_uid, time_s=t.started_at.timestamp(), parameters=t.parameters(),
+                               std=t.stds(), accepted=t.accepted)  # fmt: skip
+
+
+def refresh_health(session: Session, a: Actuator, settings: Settings, *, full: bool = False) -> None:
+    """Re-assess the actuator's current baseline period and update tests, actuator and alarms.
+
+    Parameters
+    ----------
+    full : bool
+        Rewrite every test of the period (after a re-baseline or a threshold change); otherwise
+        only the tests from the first one not yet assessed against this baseline.
+    """
+    del settings  # the thresholds carry everything the assessment needs
+    th = thresholds_for(session, a)
+    b = _current_baseline(session, a)
+    rows = list(session.scalars(
+        select(TestRun).where(TestRun.actuator_pk == a.id, TestRun.started_at >= b.since)
+        .order_by(TestRun.started_at, TestRun.id)
+    ))  # fmt: skip
+    given = None
+    if b.state == "active" and b.parameters and b.std:
+        given = health.Baseline(parameters=b.parameters, std=b.std, n=len(b.test_uids), since=b.since.timestamp(),
+                                test_ids=list(b.test_uids))  # fmt: skip
+    series = health.assess_series([_estimate(t) for t in rows], th, given)
+    if b.state == "forming" and series.baseline is not None:
+        _activate(b, series.baseline)
+    _write_points(rows, series, b, full)
+    _update_actuator(session, a, series, b)
+
+
+def _activate(b: Baseline, formed: health.Baseline) -> None:
+    b.state = "active"
+    b.parameters = dict(formed.parameters)
+    b.std = dict(formed.std)
+    b.test_uids = list(formed.test_ids)
+    b.n_required = formed.n
+    b.activated_at = utcnow()
+
+
+def _write_points(rows: list[TestRun], series: health.SeriesHealth, b: Baseline, full: bool) -> None:
+    points = {p.test_id: p for p in series.points}
+    first_dirty = 0 if full else next((k for k, t in enumerate(rows) if t.baseline_id != b.id), len(rows))
+    for t in rows[first_dirty:]:
+        point = points.get(t.test_uid)
+        t.baseline_id = b.id
+        t.status = point.status if point is not None else None
+        t.health = point.to_json() if point is not None else None
+
+
+def _update_actuator(session: Session, a: Actuator, series: health.SeriesHealth, b: Baseline) -> None:
+    latest = session.scalar(
+        select(TestRun).where(TestRun.actuator_pk == a.id, TestRun.accepted.is_(True))
+        .order_by(TestRun.started_at.desc(), TestRun.id.desc()).limit(1)
+    )  # fmt: skip
+    newest = session.scalar(select(TestRun.started_at).where(TestRun.actuator_pk == a.id)
+                            .order_by(TestRun.started_at.desc()).limit(1))  # fmt: skip
+    a.latest_test_id = latest.id if latest is not None else None
+    a.last_test_at = newest
+    a.status = series.status if b.state == "active" else "unknown"
+    a.blame = list(series.blame) if b.state == "active" else []
+    a.fault = ",".join(series.faults) if b.state == "active" and series.faults else None
+    last = series.points[-1] if series.points and b.state == "active" else None
+    if last is not None and last.parameters:
+        worst = max(last.parameters, key=lambda p: abs(last.parameters[p].change_pct))
+        a.worst_parameter, a.worst_change_pct = worst, round(abs(last.parameters[worst].change_pct), 4)
+    else:
+        a.worst_parameter, a.worst_change_pct = None, None
+    tta = series.time_to_alarm if b.state == "active" else None
+    a.time_to_alarm = _projection_json(tta) if tta is not None else None
+    sync_alarms(session, a, _conditions(last, series) if last is not None else [])
+
+
+def _projection_json(p: health.Projection) -> dict[str, Any]:
+    return {"parameter": p.parameter, "seconds": p.seconds, "low_s": p.low_s, "high_s": p.high_s,
+            "threshold_pct": p.threshold_pct, "confidence": p.confidence, "n_tests": p.n_tests,
+            "slope_pct_per_day": p.slope_pct_per_s * 86400.0}  # fmt: skip
+
+
+def _conditions(last: health.PointHealth, series: health.SeriesHealth) -> list[Condition]:
+    out = []
+    for fault in series.faults:
+        params = [p for p in health.FAULT_FAMILIES[fault] if last.parameters[p].level != "ok"]
+        if not params:
+            continue
+        severity = "alarm" if any(last.parameters[p].level == "alarm" for p in params) else "watch"
+        changes = ", ".join(f"{p} {last.parameters[p].change_pct:+.1f} %" for p in params)
+        out.append(
+            Condition(fault, severity, tuple(params), f"{health.FAULT_DESCRIPTIONS[fault]} ({changes})")
+        )
+    return out
+
+
+def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, Any]:
+    """The actuator's last ``limit`` tests as columns, each compared with its own baseline."""
+    cols = [TestRun.test_uid, TestRun.started_at, TestRun.accepted, TestRun.baseline_id, TestRun.status]
+    cols += [getattr(TestRun, f"p_{k}") for k in PARAMS] + [getattr(TestRun, f"s_{k}") for k in PARAMS]
+    rows = session.execute(
+        select(*cols).where(TestRun.actuator_pk == a.id).order_by(TestRun.started_at.desc(), TestRun.id.desc())
+        .limit(limit)
+    ).all()[::-1]  # fmt: skip
+    baselines = {b.id: b for b in session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id))}
+    th = thresholds_for(session, a)
+    out: dict[str, Any] = {
+        "actuator_id": a.actuator_id,
+        "status": a.status,
+        "t": [r[1].isoformat() for r in rows],
+        "test_uid": [r[0] for r in rows],
+        "accepted": [bool(r[2]) for r in rows],
+        "baseline_id": [r[3] for r in rows],
+        "status_at_test": [r[4] for r in rows],
+        "thresholds": {"watch_pct": th.watch_pct, "alarm_pct": th.alarm_pct},
+        "baselines": [
+            {
+                "baseline_id": b.id,
+                "state": b.state,
+                "since": b.since.isoformat(),
+                "reason": b.reason,
+                "activated_at": b.activated_at.isoformat() if b.activated_at else None,
+                "parameters": b.parameters,
+            }
+            for b in sorted(baselines.values(), key=lambda b: b.id)
+        ],  # fmt: skip
+        "parameters": {},
+    }
+    for j, k in enumerate(PARAMS):
+        values, stds, change, std_pct = [], [], [], []
+        for r in rows:
+            v, s = r[5 + j], r[11 + j]
+            base = baselines.get(r[3]) if r[3] is not None else None
+            ref = (base.parameters or {}).get(k) if base is not None else None
+            values.append(v)
+            stds.append(s)
+            ok = v is not None and ref
+            change.append(round(100.0 * (v - ref) / ref, 6) if ok else None)
+            std_pct.append(round(100.0 * s / ref, 6) if ok and s is not None else None)
+        out["parameters"][k] = {"value": values, "std": stds, "change_pct": change, "std_pct": std_pct}
+    return out
