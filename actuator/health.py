@@ -41,17 +41,20 @@ run length (`cusum_arl`, checked against Brook & Evans 1972 and by Monte Carlo i
   baseline's own error shifts every later test, and averaged over that error the rate at the
   boundary is one in 130 tests.
 * Below the threshold the rate falls steeply. At 1 u below it is one in 2.0e7 tests with an exact
-  baseline and one in 4.1e4 averaged over 5-test baselines; at 2 u below it is one in 4.8e8.
-* A healthy reference actuator sits more than 25 u below every default watch threshold, so its
+  baseline and one in 4.1e4 averaged over 5-test baselines; at 2 u below, one in 9.3e11 and
+  one in 4.8e8.
+* A healthy actuator with the reference noise sits far below every default watch threshold
+  (13.7 u at the closest over the 2,000 fault-free tests of ``bench/health.py``), so its
   false-alarm rate is nil for practical purposes.
 * The bank of twelve watch detectors (six parameters, two directions) can only have one direction
   of each parameter near a threshold at a time, and Kt and Ke are one estimate under the Kt = Ke
   closure. The actuator's false-watch ARL is therefore at least the per-detector ARL / 5: 26 tests
   in the worst case (every parameter on its threshold), 8,100 tests with every parameter 1 u
   below its threshold (5-test baseline).
-* Detection: a change 1, 2 or 3 u beyond the threshold is signalled after 10.4, 4.0 and 2.6 tests
-  on average; 5.5 u or more beyond it, after the first test. For the reference actuator,
-  u(D) = 0.4 % of D, so friction 1 % past its threshold is signalled within about two tests.
+* Detection: a change 1, 2, 3 or 5 u beyond the threshold is signalled after 10.4, 4.0, 2.6 or
+  1.7 tests on average, and a single test 5.5 u or more beyond it signals by itself. For the
+  reference actuator u(D) is about 0.4 % of D, so friction 1 % past its threshold (2.5 u) is
+  signalled after 3.1 tests on average and 2 % past it after 1.7.
 
 Why these details:
 
