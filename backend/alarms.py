@@ -30,19 +30,31 @@ class Condition:
     message: str
 
 
-def sync_alarms(session: Session, actuator: Actuator, conditions: list[Condition], actor: str = "system") -> None:
+def sync_alarms(
+    session: Session, actuator: Actuator, conditions: list[Condition], actor: str = "system"
+) -> None:
     """Bring the actuator's alarms in line with the current conditions (one per cause)."""
     now = utcnow()
     open_alarms = {
         a.cause: a
-        for a in session.scalars(select(Alarm).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True)))
+        for a in session.scalars(
+            select(Alarm).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True))
+        )
     }
     current = {c.cause: c for c in conditions}
     for cause, cond in current.items():
         alarm = open_alarms.get(cause)
         if alarm is None:
-            alarm = Alarm(actuator_pk=actuator.id, cause=cause, severity=cond.severity, state="active_unacknowledged",
-                          parameters=list(cond.parameters), message=cond.message, raised_at=now, updated_at=now)
+            alarm = Alarm(
+                actuator_pk=actuator.id,
+                cause=cause,
+                severity=cond.severity,
+                state="active_unacknowledged",
+                parameters=list(cond.parameters),
+                message=cond.message,
+                raised_at=now,
+                updated_at=now,
+            )
             session.add(alarm)
             session.flush()
             _event(session, alarm, "raised", actor, severity=cond.severity, parameters=list(cond.parameters))
@@ -55,8 +67,14 @@ def sync_alarms(session: Session, actuator: Actuator, conditions: list[Condition
             worse = SEVERITY_RANK[cond.severity] > SEVERITY_RANK[alarm.severity]
             if worse and alarm.state == "active_acknowledged":
                 alarm.state = "active_unacknowledged"  # a worse condition needs a new acknowledgement
-            _event(session, alarm, "escalated" if worse else "updated", actor, severity=cond.severity,
-                   parameters=list(cond.parameters))
+            _event(
+                session,
+                alarm,
+                "escalated" if worse else "updated",
+                actor,
+                severity=cond.severity,
+                parameters=list(cond.parameters),
+            )
         alarm.severity = cond.severity
         alarm.parameters = list(cond.parameters)
         alarm.message = cond.message
@@ -70,8 +88,10 @@ def sync_alarms(session: Session, actuator: Actuator, conditions: list[Condition
         alarm.updated_at = now
         _event(session, alarm, "returned_to_normal", actor)
     session.flush()
-    actuator.open_alarms = int(
-        len(session.scalars(select(Alarm.id).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True))).all())
+    actuator.open_alarms = len(
+        session.scalars(
+            select(Alarm.id).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True))
+        ).all()
     )
 
 

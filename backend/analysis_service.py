@@ -55,8 +55,11 @@ def process_upload(body: bytes) -> Processed:
     except RecordError as exc:
         return Processed(error=str(exc))
     s = record.signals
-    signals = {k: np.asarray([np.nan if v is None else v for v in vals], dtype=float)
-               for k, vals in (("u", s.u), ("i", s.i), ("w", s.w), ("x", s.x)) if vals is not None}
+    signals = {
+        k: np.asarray([np.nan if v is None else v for v in vals], dtype=float)
+        for k, vals in (("u", s.u), ("i", s.i), ("w", s.w), ("x", s.x))
+        if vals is not None
+    }
     meta = {
         "test_uid": str(record.test_uid),
         "actuator_id": record.actuator_id,
@@ -92,7 +95,9 @@ class AnalysisPool:
     async def start(self) -> None:
         """Start the workers now, so the first upload does not wait for imports."""
         loop = asyncio.get_running_loop()
-        await asyncio.gather(*(loop.run_in_executor(self._executor, _warm) for _ in range(max(self.workers, 1))))
+        await asyncio.gather(
+            *(loop.run_in_executor(self._executor, _warm) for _ in range(max(self.workers, 1)))
+        )
 
     async def process(self, body: bytes) -> Processed:
         """Run `process_upload` in a worker."""

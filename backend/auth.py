@@ -18,15 +18,35 @@ ROLES = ("viewer", "maintainer", "gateway", "admin")
 # What each role may do. Reads are separate: every role may read (and anyone, with public reads).
 PERMISSIONS: dict[str, frozenset[str]] = {
     "viewer": frozenset(),
-    "gateway": frozenset({"upload_test", "register_new_actuator", "read_test_requests", "update_test_request"}),
+    "gateway": frozenset(
+        {"upload_test", "register_new_actuator", "read_test_requests", "update_test_request"}
+    ),
     "maintainer": frozenset(
-        {"upload_test", "register_actuator", "register_new_actuator", "update_actuator", "ack_alarm",
-         "rebaseline", "request_test", "read_test_requests"}
+        {
+            "upload_test",
+            "register_actuator",
+            "register_new_actuator",
+            "update_actuator",
+            "ack_alarm",
+            "rebaseline",
+            "request_test",
+            "read_test_requests",
+        }
     ),
     "admin": frozenset(
-        {"upload_test", "register_actuator", "register_new_actuator", "update_actuator", "ack_alarm",
-         "rebaseline", "request_test", "read_test_requests", "update_test_request", "fleet_settings",
-         "delete_actuator"}
+        {
+            "upload_test",
+            "register_actuator",
+            "register_new_actuator",
+            "update_actuator",
+            "ack_alarm",
+            "rebaseline",
+            "request_test",
+            "read_test_requests",
+            "update_test_request",
+            "fleet_settings",
+            "delete_actuator",
+        }
     ),
 }
 

@@ -10,7 +10,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-__all__ = ["Problem", "install_handlers", "problem_response"]
+__all__ = ["PROBLEM", "Problem", "install_handlers", "problem_response"]
+
+PROBLEM: dict[str, Any] = {"content": {"application/problem+json": {}}}
+"""OpenAPI response entry for an error answered with problem details."""
 
 log = logging.getLogger("ema.backend")
 
@@ -30,7 +33,7 @@ TITLES = {
 }
 
 
-class Problem(Exception):
+class Problem(Exception):  # noqa: N818 - it is the RFC 9457 name
     """Raise to answer with a problem-details document."""
 
     def __init__(self, status: int, detail: str, *, title: str | None = None, **extra: Any) -> None:
@@ -43,7 +46,12 @@ class Problem(Exception):
 
 def problem_response(status: int, detail: str, title: str | None = None, **extra: Any) -> JSONResponse:
     """A ``application/problem+json`` response."""
-    body = {"type": "about:blank", "title": title or TITLES.get(status, "Error"), "status": status, "detail": detail}
+    body = {
+        "type": "about:blank",
+        "title": title or TITLES.get(status, "Error"),
+        "status": status,
+        "detail": detail,
+    }
     body.update(extra)
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
     return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=headers)
@@ -67,7 +75,9 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = [{"field": _field(tuple(e.get("loc", ()))), "message": e.get("msg", "")} for e in exc.errors()[:20]]
+        errors = [
+            {"field": _field(tuple(e.get("loc", ()))), "message": e.get("msg", "")} for e in exc.errors()[:20]
+        ]
         first = errors[0] if errors else {"field": "body", "message": "invalid"}
         detail = f"{first['field']}: {first['message']}"
         if len(errors) > 1:

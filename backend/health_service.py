@@ -76,23 +76,31 @@ def set_fleet_thresholds(session: Session, override: dict[str, Any]) -> dict[str
 def _current_baseline(session: Session, a: Actuator) -> Baseline:
     """The active or forming baseline; the first one forms from the first accepted tests."""
     b = session.scalar(
-        select(Baseline).where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
-        .order_by(Baseline.id.desc()).limit(1)
-    )  # fmt: skip
+        select(Baseline)
+        .where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
+        .order_by(Baseline.id.desc())
+        .limit(1)
+    )
     if b is None:
-        b = Baseline(actuator_pk=a.id, state="forming", since=EPOCH, created_by="system",
-                     reason="the first accepted tests of the actuator")  # fmt: skip
+        b = Baseline(
+            actuator_pk=a.id,
+            state="forming",
+            since=EPOCH,
+            created_by="system",
+            reason="the first accepted tests of the actuator",
+        )
         session.add(b)
         session.flush()
     return b
 
 
-def rebaseline(session: Session, a: Actuator, settings: Settings, *, since: datetime, reason: str,
-               actor: str) -> Baseline:  # fmt: skip
+def rebaseline(
+    session: Session, a: Actuator, settings: Settings, *, since: datetime, reason: str, actor: str
+) -> Baseline:
     """Start a new baseline from ``since``; the old one is kept as history."""
     for old in session.scalars(
         select(Baseline).where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
-    ):  # fmt: skip
+    ):
         old.state = "superseded"
     b = Baseline(actuator_pk=a.id, state="forming", since=since, created_by=actor, reason=reason)
     session.add(b)
@@ -102,8 +110,13 @@ def rebaseline(session: Session, a: Actuator, settings: Settings, *, since: date
 
 
 def _estimate(t: TestRun) -> health.TestEstimate:
-    return health.TestEstimate(test_id=t.test_uid, time_s=t.started_at.timestamp(), parameters=t.parameters(),
-                               std=t.stds(), accepted=t.accepted)  # fmt: skip
+    return health.TestEstimate(
+        test_id=t.test_uid,
+        time_s=t.started_at.timestamp(),
+        parameters=t.parameters(),
+        std=t.stds(),
+        accepted=t.accepted,
+    )
 
 
 def refresh_health(session: Session, a: Actuator, settings: Settings, *, full: bool = False) -> None:
@@ -118,14 +131,22 @@ def refresh_health(session: Session, a: Actuator, settings: Settings, *, full: b
     del settings  # the thresholds carry everything the assessment needs
     th = thresholds_for(session, a)
     b = _current_baseline(session, a)
-    rows = list(session.scalars(
-        select(TestRun).where(TestRun.actuator_pk == a.id, TestRun.started_at >= b.since)
-        .order_by(TestRun.started_at, TestRun.id)
-    ))  # fmt: skip
+    rows = list(
+        session.scalars(
+            select(TestRun)
+            .where(TestRun.actuator_pk == a.id, TestRun.started_at >= b.since)
+            .order_by(TestRun.started_at, TestRun.id)
+        )
+    )
     given = None
     if b.state == "active" and b.parameters and b.std:
-        given = health.Baseline(parameters=b.parameters, std=b.std, n=len(b.test_uids), since=b.since.timestamp(),
-                                test_ids=list(b.test_uids))  # fmt: skip
+        given = health.Baseline(
+            parameters=b.parameters,
+            std=b.std,
+            n=len(b.test_uids),
+            since=b.since.timestamp(),
+            test_ids=list(b.test_uids),
+        )
     series = health.assess_series([_estimate(t) for t in rows], th, given)
     if b.state == "forming" and series.baseline is not None:
         _activate(b, series.baseline)
@@ -154,11 +175,17 @@ def _write_points(rows: list[TestRun], series: health.SeriesHealth, b: Baseline,
 
 def _update_actuator(session: Session, a: Actuator, series: health.SeriesHealth, b: Baseline) -> None:
     latest = session.scalar(
-        select(TestRun).where(TestRun.actuator_pk == a.id, TestRun.accepted.is_(True))
-        .order_by(TestRun.started_at.desc(), TestRun.id.desc()).limit(1)
-    )  # fmt: skip
-    newest = session.scalar(select(TestRun.started_at).where(TestRun.actuator_pk == a.id)
-                            .order_by(TestRun.started_at.desc()).limit(1))  # fmt: skip
+        select(TestRun)
+        .where(TestRun.actuator_pk == a.id, TestRun.accepted.is_(True))
+        .order_by(TestRun.started_at.desc(), TestRun.id.desc())
+        .limit(1)
+    )
+    newest = session.scalar(
+        select(TestRun.started_at)
+        .where(TestRun.actuator_pk == a.id)
+        .order_by(TestRun.started_at.desc())
+        .limit(1)
+    )
     a.latest_test_id = latest.id if latest is not None else None
     a.last_test_at = newest
     a.status = series.status if b.state == "active" else "unknown"
@@ -176,9 +203,16 @@ def _update_actuator(session: Session, a: Actuator, series: health.SeriesHealth,
 
 
 def _projection_json(p: health.Projection) -> dict[str, Any]:
-    return {"parameter": p.parameter, "seconds": p.seconds, "low_s": p.low_s, "high_s": p.high_s,
-            "threshold_pct": p.threshold_pct, "confidence": p.confidence, "n_tests": p.n_tests,
-            "slope_pct_per_day": p.slope_pct_per_s * 86400.0}  # fmt: skip
+    return {
+        "parameter": p.parameter,
+        "seconds": p.seconds,
+        "low_s": p.low_s,
+        "high_s": p.high_s,
+        "threshold_pct": p.threshold_pct,
+        "confidence": p.confidence,
+        "n_tests": p.n_tests,
+        "slope_pct_per_day": p.slope_pct_per_s * 86400.0,
+    }
 
 
 def _conditions(last: health.PointHealth, series: health.SeriesHealth) -> list[Condition]:
@@ -199,10 +233,12 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
     """The actuator's last ``limit`` tests as columns, each compared with its own baseline."""
     cols = [TestRun.test_uid, TestRun.started_at, TestRun.accepted, TestRun.baseline_id, TestRun.status]
     cols += [getattr(TestRun, f"p_{k}") for k in PARAMS] + [getattr(TestRun, f"s_{k}") for k in PARAMS]
-    rows = session.execute(
-        select(*cols).where(TestRun.actuator_pk == a.id).order_by(TestRun.started_at.desc(), TestRun.id.desc())
+    rows: list[Any] = list(session.execute(
+        select(*cols)
+        .where(TestRun.actuator_pk == a.id)
+        .order_by(TestRun.started_at.desc(), TestRun.id.desc())
         .limit(limit)
-    ).all()[::-1]  # fmt: skip
+    ).all())[::-1]
     baselines = {b.id: b for b in session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id))}
     th = thresholds_for(session, a)
     out: dict[str, Any] = {
@@ -224,7 +260,7 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
                 "parameters": b.parameters,
             }
             for b in sorted(baselines.values(), key=lambda b: b.id)
-        ],  # fmt: skip
+        ],
         "parameters": {},
     }
     for j, k in enumerate(PARAMS):

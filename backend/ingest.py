@@ -31,9 +31,18 @@ def register_actuator(
     thresholds: dict[str, object] | None = None,
 ) -> Actuator:
     """Add an actuator to the registry (the caller checked that it is new and allowed)."""
-    a = Actuator(actuator_id=actuator_id, name=name, amplifier_gain=constants["amplifier_gain"],
-                 gear_ratio=constants["gear_ratio"], screw_lead_m=constants["screw_lead_m"], known=known,
-                 tags=tags or {}, thresholds=thresholds, status="unknown", blame=[])  # fmt: skip
+    a = Actuator(
+        actuator_id=actuator_id,
+        name=name,
+        amplifier_gain=constants["amplifier_gain"],
+        gear_ratio=constants["gear_ratio"],
+        screw_lead_m=constants["screw_lead_m"],
+        known=known,
+        tags=tags or {},
+        thresholds=thresholds,
+        status="unknown",
+        blame=[],
+    )
     session.add(a)
     session.flush()
     audit(session, who, "actuator.register", actuator_id, constants=constants, known=known, tags=tags or {})
@@ -48,7 +57,9 @@ def _constants_mismatch(a: Actuator, constants: dict[str, float]) -> str | None:
     return None
 
 
-def store_upload(session: Session, done: Processed, who: Principal, settings: Settings) -> tuple[int, TestRun, Actuator]:
+def store_upload(
+    session: Session, done: Processed, who: Principal, settings: Settings
+) -> tuple[int, TestRun, Actuator]:
     """Store a processed upload; returns (HTTP status, test, actuator): 201 new, 200 repeated.
 
     Raises
@@ -67,12 +78,19 @@ def store_upload(session: Session, done: Processed, who: Principal, settings: Se
         if who.role == "gateway" and settings.gateway_may_register:
             a = register_actuator(session, who, meta["actuator_id"], meta["constants"], known=meta["known"])
         else:
-            raise Problem(404, f"actuator {meta['actuator_id']!r} is not registered; register it first with "
-                          "POST /api/v1/actuators", actuator_id=meta["actuator_id"])  # fmt: skip
+            raise Problem(
+                404,
+                f"actuator {meta['actuator_id']!r} is not registered; register it first with "
+                "POST /api/v1/actuators",
+                actuator_id=meta["actuator_id"],
+            )
     mismatch = _constants_mismatch(a, meta["constants"])
     if mismatch:
-        raise Problem(409, f"the record does not match actuator {a.actuator_id}: {mismatch}; fix the gateway's "
-                      "configuration or register the actuator under a new id")  # fmt: skip
+        raise Problem(
+            409,
+            f"the record does not match actuator {a.actuator_id}: {mismatch}; fix the gateway's "
+            "configuration or register the actuator under a new id",
+        )
     t = _test_row(a, done, who)
     session.add(t)
     session.flush()
@@ -85,8 +103,11 @@ def store_upload(session: Session, done: Processed, who: Principal, settings: Se
 
 def _repeat(session: Session, existing: TestRun, done: Processed) -> tuple[int, TestRun, Actuator]:
     if existing.digest != done.digest:
-        raise Problem(409, f"test_uid {existing.test_uid} was already used for a different record; every test "
-                      "needs its own UUID")  # fmt: skip
+        raise Problem(
+            409,
+            f"test_uid {existing.test_uid} was already used for a different record; every test "
+            "needs its own UUID",
+        )
     a = session.get(Actuator, existing.actuator_pk)
     assert a is not None
     return 200, existing, a
@@ -97,12 +118,22 @@ def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:
     res, meta = done.analysis, done.meta
     params, std, fits = res["parameters"], res["std"], res["fit_percent"]
     t = TestRun(
-        test_uid=meta["test_uid"], actuator_pk=a.id, started_at=datetime.fromisoformat(meta["started_at"]),
-        uploaded_by=who.name, digest=done.digest, sample_rate_hz=meta["sample_rate_hz"],
-        n_samples=meta["n_samples"], raw=done.raw or None, raw_bytes=len(done.raw), accepted=bool(res["accepted"]),
-        reasons=list(res["reasons"]), fit_current=fits.get("current"), fit_speed=fits.get("speed"),
-        fit_overall=fits.get("overall"), diagnostics=res.get("diagnostics", {}),
-    )  # fmt: skip
+        test_uid=meta["test_uid"],
+        actuator_pk=a.id,
+        started_at=datetime.fromisoformat(meta["started_at"]),
+        uploaded_by=who.name,
+        digest=done.digest,
+        sample_rate_hz=meta["sample_rate_hz"],
+        n_samples=meta["n_samples"],
+        raw=done.raw or None,
+        raw_bytes=len(done.raw),
+        accepted=bool(res["accepted"]),
+        reasons=list(res["reasons"]),
+        fit_current=fits.get("current"),
+        fit_speed=fits.get("speed"),
+        fit_overall=fits.get("overall"),
+        diagnostics=res.get("diagnostics", {}),
+    )
     if t.accepted:
         for k in PARAMS:
             setattr(t, f"p_{k}", float(params[k]))

@@ -14,7 +14,10 @@ __all__ = ["model_output"]
 
 
 def model_output(
-    parameters: dict[str, float], u: NDArray[np.float64], rate_hz: float, amplifier_gain: float,
+    parameters: dict[str, float],
+    u: NDArray[np.float64],
+    rate_hz: float,
+    amplifier_gain: float,
     diagnostics: dict[str, Any] | None = None,
 ) -> NDArray[np.float64]:
     """Current [A] and speed [rad/s] of the model with these parameters, from rest, shape (2, n).

@@ -19,18 +19,27 @@ def purge_actuator(session: Session, a: Actuator, settings: Settings) -> int:
         return 0
     keep_ids: set[int] | None = None
     if settings.retention_last_n is not None:
-        keep_ids = set(session.scalars(
-            select(TestRun.id).where(TestRun.actuator_pk == a.id)
-            .order_by(TestRun.started_at.desc(), TestRun.id.desc()).limit(settings.retention_last_n)
-        ))  # fmt: skip
+        keep_ids = set(
+            session.scalars(
+                select(TestRun.id)
+                .where(TestRun.actuator_pk == a.id)
+                .order_by(TestRun.started_at.desc(), TestRun.id.desc())
+                .limit(settings.retention_last_n)
+            )
+        )
     rows = session.execute(
-        select(TestRun.id, TestRun.received_at).where(TestRun.actuator_pk == a.id, TestRun.raw_purged_at.is_(None))
+        select(TestRun.id, TestRun.received_at).where(
+            TestRun.actuator_pk == a.id, TestRun.raw_purged_at.is_(None)
+        )
     ).all()
-    cutoff = utcnow() - timedelta(days=settings.retention_days) if settings.retention_days is not None else None
+    cutoff = (
+        utcnow() - timedelta(days=settings.retention_days) if settings.retention_days is not None else None
+    )
     drop = [
-        tid for tid, received in rows
+        tid
+        for tid, received in rows
         if (keep_ids is not None and tid not in keep_ids) or (cutoff is not None and received < cutoff)
-    ]  # fmt: skip
+    ]
     if drop:
         session.execute(update(TestRun).where(TestRun.id.in_(drop)).values(raw=None, raw_purged_at=utcnow()))
     return len(drop)

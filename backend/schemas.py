@@ -42,7 +42,9 @@ class ActuatorCreate(BaseModel):
     """Register an actuator."""
 
     model_config = ConfigDict(extra="forbid")
-    actuator_id: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._:-]+$", examples=["EMA-0001"])
+    actuator_id: str = Field(
+        min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._:-]+$", examples=["EMA-0001"]
+    )
     name: str = Field(default="", max_length=200, examples=["left aileron, tail 42"])
     constants: ConstantsModel
     known: dict[str, float] | None = Field(default=None, description="known Ke, Kt or J (SI)")

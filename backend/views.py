@@ -25,30 +25,45 @@ def analysis_public(t: TestRun) -> AnalysisPublic:
     fits = {}
     if t.fit_overall is not None:
         fits = {"current": t.fit_current or 0.0, "speed": t.fit_speed or 0.0, "overall": t.fit_overall}
-    return AnalysisPublic(parameters=t.parameters(), std=t.stds(), fit_percent=fits, accepted=t.accepted,
-                          reasons=list(t.reasons))
+    return AnalysisPublic(
+        parameters=t.parameters(),
+        std=t.stds(),
+        fit_percent=fits,
+        accepted=t.accepted,
+        reasons=list(t.reasons),
+    )
 
 
 def baseline_public(b: Baseline) -> BaselinePublic:
     return BaselinePublic(
-        baseline_id=b.id, state=b.state, parameters=b.parameters, std=b.std, since=b.since, created_at=b.created_at,
-        created_by=b.created_by, reason=b.reason, tests=list(b.test_uids), tests_required=b.n_required,
+        baseline_id=b.id,
+        state=b.state,
+        parameters=b.parameters,
+        std=b.std,
+        since=b.since,
+        created_at=b.created_at,
+        created_by=b.created_by,
+        reason=b.reason,
+        tests=list(b.test_uids),
+        tests_required=b.n_required,
         activated_at=b.activated_at,
-    )  # fmt: skip
+    )
 
 
 def _current_baseline(session: Session, a: Actuator) -> Baseline | None:
     """The active baseline, else the one forming."""
     rows = session.scalars(
-        select(Baseline).where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
+        select(Baseline)
+        .where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
         .order_by(Baseline.id.desc())
-    ).all()  # fmt: skip
+    ).all()
     active = [b for b in rows if b.state == "active"]
     return active[0] if active else (rows[0] if rows else None)
 
 
-def actuator_public(session: Session, a: Actuator, latest: TestRun | None = None,
-                    baseline: Baseline | None | bool = True) -> ActuatorPublic:
+def actuator_public(
+    session: Session, a: Actuator, latest: TestRun | None = None, baseline: Baseline | bool | None = True
+) -> ActuatorPublic:
     """An actuator with its latest accepted analysis and its baseline.
 
     ``latest`` and ``baseline`` may be passed in by list views that loaded them in bulk.
@@ -57,32 +72,61 @@ def actuator_public(session: Session, a: Actuator, latest: TestRun | None = None
         latest = session.get(TestRun, a.latest_test_id)
     b = _current_baseline(session, a) if baseline is True else (baseline or None)
     return ActuatorPublic(
-        actuator_id=a.actuator_id, name=a.name,
-        constants=ConstantsModel(amplifier_gain=a.amplifier_gain, gear_ratio=a.gear_ratio,
-                                 screw_lead_m=a.screw_lead_m),
-        known=a.known, tags=a.tags or {}, thresholds=a.thresholds, status=a.status,  # type: ignore[arg-type]
-        blame=list(a.blame or []), fault=a.fault, worst_change_pct=a.worst_change_pct,
-        worst_parameter=a.worst_parameter, time_to_alarm=a.time_to_alarm, open_alarms=a.open_alarms,
-        tests_count=a.tests_count, last_test_at=a.last_test_at,
+        actuator_id=a.actuator_id,
+        name=a.name,
+        constants=ConstantsModel(
+            amplifier_gain=a.amplifier_gain, gear_ratio=a.gear_ratio, screw_lead_m=a.screw_lead_m
+        ),
+        known=a.known,
+        tags=a.tags or {},
+        thresholds=a.thresholds,
+        status=a.status,
+        blame=list(a.blame or []),
+        fault=a.fault,
+        worst_change_pct=a.worst_change_pct,
+        worst_parameter=a.worst_parameter,
+        time_to_alarm=a.time_to_alarm,
+        open_alarms=a.open_alarms,
+        tests_count=a.tests_count,
+        last_test_at=a.last_test_at,
         latest=analysis_public(latest) if latest is not None else None,
-        baseline=baseline_public(b) if b is not None else None, created_at=a.created_at, updated_at=a.updated_at,
-    )  # fmt: skip
+        baseline=baseline_public(b) if b is not None else None,
+        created_at=a.created_at,
+        updated_at=a.updated_at,
+    )
 
 
 def test_public(t: TestRun, actuator_id: str, health: dict[str, Any] | None = None) -> TestPublic:
     return TestPublic(
-        test_uid=t.test_uid, actuator_id=actuator_id, started_at=t.started_at, received_at=t.received_at,
-        uploaded_by=t.uploaded_by, sample_rate_hz=t.sample_rate_hz, n_samples=t.n_samples,
-        raw_available=t.raw_purged_at is None and t.raw_bytes > 0, stored_bytes=t.raw_bytes,
-        analysis=analysis_public(t), status=t.status, baseline_id=t.baseline_id,  # type: ignore[arg-type]
+        test_uid=t.test_uid,
+        actuator_id=actuator_id,
+        started_at=t.started_at,
+        received_at=t.received_at,
+        uploaded_by=t.uploaded_by,
+        sample_rate_hz=t.sample_rate_hz,
+        n_samples=t.n_samples,
+        raw_available=t.raw_purged_at is None and t.raw_bytes > 0,
+        stored_bytes=t.raw_bytes,
+        analysis=analysis_public(t),
+        status=t.status,
+        baseline_id=t.baseline_id,
         health=health,
-    )  # fmt: skip
+    )
 
 
 def alarm_public(alarm: Alarm, actuator_id: str) -> AlarmPublic:
     return AlarmPublic(
-        alarm_id=alarm.id, actuator_id=actuator_id, cause=alarm.cause, state=alarm.state,  # type: ignore[arg-type]
-        severity=alarm.severity, parameters=list(alarm.parameters), message=alarm.message,  # type: ignore[arg-type]
-        raised_at=alarm.raised_at, updated_at=alarm.updated_at, cleared_at=alarm.cleared_at,
-        acknowledged_by=alarm.acknowledged_by, acknowledged_at=alarm.acknowledged_at, comment=alarm.comment,
-    )  # fmt: skip
+        alarm_id=alarm.id,
+        actuator_id=actuator_id,
+        cause=alarm.cause,
+        state=alarm.state,
+        severity=alarm.severity,
+        parameters=list(alarm.parameters),
+        message=alarm.message,
+        raised_at=alarm.raised_at,
+        updated_at=alarm.updated_at,
+        cleared_at=alarm.cleared_at,
+        acknowledged_by=alarm.acknowledged_by,
+        acknowledged_at=alarm.acknowledged_at,
+        comment=alarm.comment,
+    )

@@ -50,8 +50,11 @@ def get_reader(request: Request, credentials: Credentials) -> Principal:
         return who
     if request.app.state.settings.public_read:
         return Principal("public", "public")
-    raise Problem(401, "this read needs an API key (Authorization: Bearer <key>); "
-                  "or start the server with EMA_PUBLIC_READ=1")  # fmt: skip
+    raise Problem(
+        401,
+        "this read needs an API key (Authorization: Bearer <key>); "
+        "or start the server with EMA_PUBLIC_READ=1",
+    )
 
 
 CurrentReader = Annotated[Principal, Depends(get_reader)]

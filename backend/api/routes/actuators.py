@@ -8,13 +8,13 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Depends, Query, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
-from sqlalchemy import func, or_, select
+from sqlalchemy import ColumnElement, func, or_, select
 from sqlalchemy.orm import Session
 
 from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import Problem
+from backend.errors import PROBLEM, Problem
 from backend.health_service import (
     effective_thresholds,
     rebaseline,
@@ -39,7 +39,6 @@ from db.models import Actuator, Baseline, TestRun
 __all__ = ["router"]
 
 router = APIRouter(tags=["actuators"])
-PROBLEM = {"content": {"application/problem+json": {}}}
 SORTS = {
     "actuator_id": Actuator.actuator_id,
     "name": Actuator.name,
@@ -71,12 +70,23 @@ def create_actuator(
 ) -> ActuatorPublic:
     """Register an actuator with its constants (and optionally a known Ke/Kt/J, tags, thresholds)."""
     if session.scalar(select(Actuator.id).where(Actuator.actuator_id == body.actuator_id)) is not None:
-        raise Problem(409, f"actuator {body.actuator_id!r} is already registered; PATCH it to change name, "
-                      "tags or thresholds")  # fmt: skip
+        raise Problem(
+            409,
+            f"actuator {body.actuator_id!r} is already registered; PATCH it to change name, "
+            "tags or thresholds",
+        )
     if body.thresholds is not None:
         validate_thresholds(body.thresholds)
-    a = register_actuator(session, who, body.actuator_id, body.constants.model_dump(), name=body.name,
-                          known=body.known, tags=body.tags, thresholds=body.thresholds)  # fmt: skip
+    a = register_actuator(
+        session,
+        who,
+        body.actuator_id,
+        body.constants.model_dump(),
+        name=body.name,
+        known=body.known,
+        tags=body.tags,
+        thresholds=body.thresholds,
+    )
     session.commit()
     return actuator_public(session, a)
 
@@ -94,7 +104,7 @@ def list_actuators(
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> ActuatorsPublic:
     """The fleet, with each actuator's health; filter by status, search, sort, paginate."""
-    where = []
+    where: list[ColumnElement[bool]] = []
     if status:
         where.append(Actuator.status.in_(status))
     if q:
@@ -134,9 +144,10 @@ def _latest_tests(session: Session, rows: list[Actuator]) -> dict[int, TestRun]:
 def _baselines(session: Session, rows: list[Actuator]) -> dict[int, Baseline | None]:
     out: dict[int, Baseline | None] = {a.id: None for a in rows}
     for b in session.scalars(
-        select(Baseline).where(Baseline.actuator_pk.in_(list(out)), Baseline.state.in_(("active", "forming")))
+        select(Baseline)
+        .where(Baseline.actuator_pk.in_(list(out)), Baseline.state.in_(("active", "forming")))
         .order_by(Baseline.id)
-    ):  # fmt: skip
+    ):
         current = out.get(b.actuator_pk)
         if current is None or current.state != "active" or b.state == "active":
             out[b.actuator_pk] = b
@@ -184,7 +195,7 @@ def list_tests(
 ) -> TestsPublic:
     """The actuator's tests with their analyses, newest first (refused ones with their reasons)."""
     a = get_actuator(session, actuator_id)
-    where = [TestRun.actuator_pk == a.id]
+    where: list[ColumnElement[bool]] = [TestRun.actuator_pk == a.id]
     if accepted is not None:
         where.append(TestRun.accepted.is_(accepted))
     count = session.scalar(select(func.count()).select_from(TestRun).where(*where)) or 0
@@ -248,8 +259,12 @@ def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> B
     return BaselinesPublic(data=[baseline_public(b) for b in rows], count=len(rows))
 
 
-@router.post("/actuators/{actuator_id}/baselines", status_code=201, response_model=BaselinePublic,
-             responses={404: PROBLEM, 422: PROBLEM})  # fmt: skip
+@router.post(
+    "/actuators/{actuator_id}/baselines",
+    status_code=201,
+    response_model=BaselinePublic,
+    responses={404: PROBLEM, 422: PROBLEM},
+)
 def create_baseline(
     actuator_id: str,
     body: RebaselineRequest,

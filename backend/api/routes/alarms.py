@@ -5,13 +5,13 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query
-from sqlalchemy import func, select
+from sqlalchemy import ColumnElement, func, select
 
 from backend.alarms import acknowledge
 from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import Problem
+from backend.errors import PROBLEM, Problem
 from backend.schemas import AckRequest, AlarmEventPublic, AlarmPublic, AlarmsPublic
 from backend.views import alarm_public
 from db.models import Actuator, Alarm, AlarmEvent
@@ -19,7 +19,6 @@ from db.models import Actuator, Alarm, AlarmEvent
 __all__ = ["router"]
 
 router = APIRouter(tags=["alarms"])
-PROBLEM = {"content": {"application/problem+json": {}}}
 State = Literal["active_unacknowledged", "active_acknowledged", "cleared_unacknowledged", "cleared"]
 
 
@@ -35,7 +34,7 @@ def list_alarms(
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> AlarmsPublic:
     """Alarms, newest first, filterable by state, severity, actuator and open/closed."""
-    where = []
+    where: list[ColumnElement[bool]] = []
     if state:
         where.append(Alarm.state.in_(state))
     if severity:
@@ -91,9 +90,14 @@ def ack_alarm(
         )
     a = session.get(Actuator, alarm.actuator_pk)
     if a is not None:
-        a.open_alarms = int(session.scalar(
-            select(func.count()).select_from(Alarm).where(Alarm.actuator_pk == a.id, Alarm.is_open.is_(True))
-        ) or 0)  # fmt: skip
+        a.open_alarms = int(
+            session.scalar(
+                select(func.count())
+                .select_from(Alarm)
+                .where(Alarm.actuator_pk == a.id, Alarm.is_open.is_(True))
+            )
+            or 0
+        )
     audit(session, who, "alarm.ack", str(alarm_id), actuator_id=aid, comment=body.comment)
     session.commit()
     return alarm_public(alarm, aid)

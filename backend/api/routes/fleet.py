@@ -35,12 +35,17 @@ def summary(
         ).all()
     )
     rows = session.scalars(
-        select(Actuator).where(Actuator.status.in_(("alarm", "watch")))
-        .order_by((Actuator.status == "alarm").desc(), Actuator.worst_change_pct.desc().nulls_last()).limit(worst)
-    )  # fmt: skip
-    return FleetSummary(count=sum(by_status.values()), by_status=by_status,
-                        open_alarms={str(k): int(v) for k, v in open_alarms.items()},
-                        worst=[actuator_public(session, a) for a in rows])  # fmt: skip
+        select(Actuator)
+        .where(Actuator.status.in_(("alarm", "watch")))
+        .order_by((Actuator.status == "alarm").desc(), Actuator.worst_change_pct.desc().nulls_last())
+        .limit(worst)
+    )
+    return FleetSummary(
+        count=sum(by_status.values()),
+        by_status=by_status,
+        open_alarms={str(k): int(v) for k, v in open_alarms.items()},
+        worst=[actuator_public(session, a) for a in rows],
+    )
 
 
 @router.get("/fleet/thresholds")
@@ -77,6 +82,15 @@ def read_audit(
         raise Problem(403, "the audit log is for maintainer and admin keys")
     count = session.scalar(select(func.count()).select_from(AuditEntry)) or 0
     rows = session.scalars(select(AuditEntry).order_by(AuditEntry.id.desc()).limit(limit).offset(offset))
-    data = [{"at": e.at.isoformat(), "actor": e.actor, "role": e.role, "action": e.action, "target": e.target,
-             "detail": e.detail} for e in rows]  # fmt: skip
+    data = [
+        {
+            "at": e.at.isoformat(),
+            "actor": e.actor,
+            "role": e.role,
+            "action": e.action,
+            "target": e.target,
+            "detail": e.detail,
+        }
+        for e in rows
+    ]
     return {"data": data, "count": count}

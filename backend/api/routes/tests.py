@@ -14,7 +14,7 @@ from sqlalchemy.exc import IntegrityError
 
 from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.auth import Principal
-from backend.errors import Problem
+from backend.errors import PROBLEM, Problem
 from backend.ingest import store_upload
 from backend.model_output import model_output
 from backend.schemas import TestPublic
@@ -27,7 +27,6 @@ __all__ = ["router"]
 
 router = APIRouter(tags=["tests"])
 
-PROBLEM = {"content": {"application/problem+json": {}}}
 RECORD_SCHEMA = TestRecord.model_json_schema(by_alias=True)
 
 
@@ -106,8 +105,11 @@ def get_raw(test_uid: str, session: SessionDep, _: CurrentReader) -> JSONRespons
     accepted test, ``model_i`` [A] and ``model_w`` [rad/s]."""
     t, a = _load(session, test_uid)
     if t.raw_purged_at is not None:
-        raise Problem(410, f"the raw signals of test {test_uid} were dropped by the retention policy on "
-                      f"{t.raw_purged_at:%Y-%m-%d}; its analysis is kept")  # fmt: skip
+        raise Problem(
+            410,
+            f"the raw signals of test {test_uid} were dropped by the retention policy on "
+            f"{t.raw_purged_at:%Y-%m-%d}; its analysis is kept",
+        )
     blob = session.scalar(select(TestRun.raw).where(TestRun.id == t.id))
     if not blob:
         raise Problem(410, f"test {test_uid} has no stored signals (its record had unequal signal lengths)")

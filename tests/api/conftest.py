@@ -1,0 +1,114 @@
+"""Fixtures for the API tests: every test runs on SQLite and on the local PostgreSQL.
+
+PostgreSQL: one scratch database per test session (created in the server's ``test`` database's
+cluster, migrated once, dropped at the end); tables are emptied before each test. SQLite: a new
+file per test. The application is the real one (`backend.app.create_app`), driven over HTTP by
+httpx through Starlette's test client; analysis runs in threads so the tests stay fast.
+"""
+
+from __future__ import annotations
+
+import json
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import psycopg
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import text
+
+from actuator.params import REFERENCE, PhysicalParams
+from actuator.perturbation import run_test
+from backend.app import create_app
+from backend.auth import create_key
+from backend.config import Settings
+from db.migrate import upgrade
+from db.models import Base
+from db.session import make_engine
+from ema.record import record_from_trajectory
+
+PG_ADMIN = "postgresql://postgres@127.0.0.1:5432/test"
+
+
+@pytest.fixture(scope="session")
+def pg_url() -> Iterator[str]:
+    """A scratch PostgreSQL database, migrated to head."""
+    name = f"ema_test_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    url = f"postgresql://postgres@127.0.0.1:5432/{name}"
+    engine = make_engine(url)
+    upgrade(engine)
+    engine.dispose()
+    yield url
+    with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'ema.db'}"
+    url: str = request.getfixturevalue("pg_url")
+    engine = make_engine(url)
+    with engine.begin() as conn:
+        tables = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
+        conn.execute(text(f"TRUNCATE {tables} RESTART IDENTITY CASCADE"))
+    engine.dispose()
+    return url
+
+
+@pytest.fixture
+def settings(db_url: str, tmp_path: Path) -> Settings:
+    return Settings(data_dir=tmp_path, database_url=db_url, analysis_workers=0)
+
+
+class Api:
+    """A test client with one key per role."""
+
+    def __init__(self, client: TestClient, keys: dict[str, str]) -> None:
+        self.client = client
+        self.keys = keys
+
+    def h(self, role: str | None) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.keys[role]}"} if role else {}
+
+    def get(self, path: str, role: str | None = "viewer", **kw: Any) -> Any:
+        return self.client.get(path, headers=self.h(role), **kw)
+
+    def post(self, path: str, body: Any = None, role: str | None = "maintainer", **kw: Any) -> Any:
+        return self.client.post(path, json=body, headers=self.h(role), **kw)
+
+    def upload(self, record: dict[str, Any], role: str | None = "gateway") -> Any:
+        return self.client.post("/api/v1/tests", content=json.dumps(record), headers=self.h(role))
+
+
+@pytest.fixture
+def api(settings: Settings) -> Iterator[Api]:
+    app = create_app(settings)
+    with TestClient(app) as client:
+        with app.state.sessions() as session:
+            keys = {role: create_key(session, role) for role in ("viewer", "maintainer", "gateway", "admin")}
+            session.commit()
+        yield Api(client, keys)
+
+
+def make_record(
+    seed: int,
+    actuator_id: str = "EMA-0001",
+    params: PhysicalParams = REFERENCE,
+    started_at: str | None = None,
+) -> dict[str, Any]:
+    """An ema.test/1 record of a simulated 4 s test (distinct uid per seed and plant)."""
+    from datetime import UTC, datetime, timedelta
+
+    when = datetime(2026, 1, 1, tzinfo=UTC) + timedelta(days=seed)
+    rec = record_from_trajectory(run_test(params, seed=seed), 1000.0, actuator_id=actuator_id, started_at=when)
+    if started_at is not None:
+        rec["started_at"] = started_at
+    return rec
+
+
+CONSTANTS = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}
