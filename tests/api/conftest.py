@@ -105,7 +105,9 @@ def make_record(
     from datetime import UTC, datetime, timedelta
 
     when = datetime(2026, 1, 1, tzinfo=UTC) + timedelta(days=seed)
-    rec = record_from_trajectory(run_test(params, seed=seed), 1000.0, actuator_id=actuator_id, started_at=when)
+    rec = record_from_trajectory(
+        run_test(params, seed=seed), 1000.0, actuator_id=actuator_id, started_at=when
+    )
     if started_at is not None:
         rec["started_at"] = started_at
     return rec

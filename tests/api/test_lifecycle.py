@@ -11,8 +11,15 @@ from tests.api.conftest import CONSTANTS, Api, make_record
 
 
 def test_actuator_lifecycle(api: Api) -> None:
-    r = api.post("/api/v1/actuators", {"actuator_id": "EMA-0001", "name": "left aileron", "constants": CONSTANTS,
-                                        "tags": {"aircraft": "G-ABCD"}})
+    r = api.post(
+        "/api/v1/actuators",
+        {
+            "actuator_id": "EMA-0001",
+            "name": "left aileron",
+            "constants": CONSTANTS,
+            "tags": {"aircraft": "G-ABCD"},
+        },
+    )
     assert r.status_code == 201, r.text
     assert r.json()["status"] == "unknown" and r.json()["baseline"] is None
 
@@ -44,7 +51,10 @@ def test_actuator_lifecycle(api: Api) -> None:
     assert alarm["state"] == "active_unacknowledged" and alarm["severity"] == "alarm"
     assert alarm["parameters"] == ["D"] and alarm["cause"] == "friction"
 
-    assert api.post(f"/api/v1/alarms/{alarm['alarm_id']}/ack", {"comment": "x"}, role="viewer").status_code == 403
+    assert (
+        api.post(f"/api/v1/alarms/{alarm['alarm_id']}/ack", {"comment": "x"}, role="viewer").status_code
+        == 403
+    )
     assert api.post(f"/api/v1/alarms/{alarm['alarm_id']}/ack", {"comment": ""}).status_code == 422
     r = api.post(f"/api/v1/alarms/{alarm['alarm_id']}/ack", {"comment": "brake inspection booked"})
     assert r.status_code == 200, r.text
@@ -53,8 +63,9 @@ def test_actuator_lifecycle(api: Api) -> None:
     assert acked["acknowledged_by"].startswith("maintainer key")
     assert api.post(f"/api/v1/alarms/{alarm['alarm_id']}/ack", {"comment": "again"}).status_code == 409
 
-    r = api.post("/api/v1/actuators/EMA-0001/baselines", {"reason": "brake adjusted",
-                                                           "since": "2026-01-09T00:00:00Z"})
+    r = api.post(
+        "/api/v1/actuators/EMA-0001/baselines", {"reason": "brake adjusted", "since": "2026-01-09T00:00:00Z"}
+    )
     assert r.status_code == 201, r.text
     assert r.json()["state"] == "forming"
     a = api.get("/api/v1/actuators/EMA-0001").json()
@@ -125,15 +136,25 @@ def test_thresholds_per_actuator_and_fleet(api: Api) -> None:
         api.upload(make_record(300 + seed, actuator_id="EMA-0003"))
     api.upload(make_record(305, actuator_id="EMA-0003", params=REFERENCE.scaled(D=1.3)))
     assert api.get("/api/v1/actuators/EMA-0003").json()["status"] == "alarm"
-    r = api.client.patch("/api/v1/actuators/EMA-0003", json={"thresholds": {"watch_pct": {"D": 40.0},
-                         "alarm_pct": {"D": 60.0}}}, headers=api.h("maintainer"))
+    r = api.client.patch(
+        "/api/v1/actuators/EMA-0003",
+        json={"thresholds": {"watch_pct": {"D": 40.0}, "alarm_pct": {"D": 60.0}}},
+        headers=api.h("maintainer"),
+    )
     assert r.status_code == 200, r.text
     assert r.json()["status"] == "ok", "re-assessed with the looser thresholds"
-    bad = api.client.patch("/api/v1/actuators/EMA-0003", json={"thresholds": {"watch_pct": {"Q": 1.0}}},
-                           headers=api.h("maintainer"))
+    bad = api.client.patch(
+        "/api/v1/actuators/EMA-0003",
+        json={"thresholds": {"watch_pct": {"Q": 1.0}}},
+        headers=api.h("maintainer"),
+    )
     assert bad.status_code == 422 and "Q" in bad.json()["detail"]
-    assert api.client.put("/api/v1/fleet/thresholds", json={"watch_pct": {"R": 4.0}},
-                          headers=api.h("maintainer")).status_code == 403
+    assert (
+        api.client.put(
+            "/api/v1/fleet/thresholds", json={"watch_pct": {"R": 4.0}}, headers=api.h("maintainer")
+        ).status_code
+        == 403
+    )
     r = api.client.put("/api/v1/fleet/thresholds", json={"watch_pct": {"R": 4.0}}, headers=api.h("admin"))
     assert r.status_code == 200 and r.json()["watch_pct"]["R"] == 4.0
     eff = api.get("/api/v1/actuators/EMA-0003/thresholds").json()
