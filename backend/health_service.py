@@ -18,6 +18,7 @@ from actuator import health
 from backend.alarms import Condition, sync_alarms
 from backend.config import Settings
 from backend.errors import Problem
+from backend.plots import TrendData
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "set_fleet_thresholds",
     "thresholds_for",
     "trend_data",
+    "trend_plot_input",
     "validate_thresholds",
 ]
 
@@ -233,12 +235,14 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
     """The actuator's last ``limit`` tests as columns, each compared with its own baseline."""
     cols = [TestRun.test_uid, TestRun.started_at, TestRun.accepted, TestRun.baseline_id, TestRun.status]
     cols += [getattr(TestRun, f"p_{k}") for k in PARAMS] + [getattr(TestRun, f"s_{k}") for k in PARAMS]
-    rows: list[Any] = list(session.execute(
-        select(*cols)
-        .where(TestRun.actuator_pk == a.id)
-        .order_by(TestRun.started_at.desc(), TestRun.id.desc())
-        .limit(limit)
-    ).all())[::-1]
+    rows: list[Any] = list(
+        session.execute(
+            select(*cols)
+            .where(TestRun.actuator_pk == a.id)
+            .order_by(TestRun.started_at.desc(), TestRun.id.desc())
+            .limit(limit)
+        ).all()
+    )[::-1]
     baselines = {b.id: b for b in session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id))}
     th = thresholds_for(session, a)
     out: dict[str, Any] = {
@@ -276,3 +280,26 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
             std_pct.append(round(100.0 * s / ref, 6) if ok and s is not None else None)
         out["parameters"][k] = {"value": values, "std": stds, "change_pct": change, "std_pct": std_pct}
     return out
+
+
+def trend_plot_input(session: Session, a: Actuator, limit: int = 1000) -> TrendData:
+    """The trend of `trend_data` in the shape `backend.plots.render_trend` draws."""
+    d = trend_data(session, a, limit)
+    times = [datetime.fromisoformat(t) for t in d["t"]]
+    first = d["baseline_id"][0] if d["baseline_id"] else None
+    switches = [
+        times[k] for k in range(1, len(times)) if d["baseline_id"][k] not in (d["baseline_id"][k - 1], first)
+    ]
+    return TrendData(
+        actuator_id=a.actuator_id,
+        status=a.status,
+        times=times,
+        change_pct={k: v["change_pct"] for k, v in d["parameters"].items()},
+        std_pct={k: v["std_pct"] for k, v in d["parameters"].items()},
+        watch_pct=d["thresholds"]["watch_pct"],
+        alarm_pct=d["thresholds"]["alarm_pct"],
+        baseline_times=switches,
+        accepted=d["accepted"],
+        blame=list(a.blame or []),
+        fault=a.fault,
+    )

@@ -159,3 +159,19 @@ def test_thresholds_per_actuator_and_fleet(api: Api) -> None:
     assert r.status_code == 200 and r.json()["watch_pct"]["R"] == 4.0
     eff = api.get("/api/v1/actuators/EMA-0003/thresholds").json()
     assert eff["watch_pct"]["R"] == 4.0 and eff["watch_pct"]["D"] == 40.0
+
+
+def test_trend_images(api: Api) -> None:
+    for seed in range(5):
+        api.upload(make_record(400 + seed, actuator_id="EMA-0004"))
+    api.upload(make_record(405, actuator_id="EMA-0004", params=REFERENCE.scaled(D=1.25)))
+    svg = api.get("/api/v1/actuators/EMA-0004/trend.svg")
+    assert svg.status_code == 200 and svg.headers["content-type"].startswith("image/svg+xml")
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(svg.content)
+    assert root.tag.endswith("svg")
+    assert b"EMA-0004" in svg.content
+    png = api.get("/api/v1/actuators/EMA-0004/trend.png")
+    assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n" and len(png.content) > 10_000
+    assert api.get("/api/v1/actuators/NOPE/trend.png").status_code == 404

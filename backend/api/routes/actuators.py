@@ -20,9 +20,11 @@ from backend.health_service import (
     rebaseline,
     refresh_health,
     trend_data,
+    trend_plot_input,
     validate_thresholds,
 )
 from backend.ingest import register_actuator
+from backend.plots import render_trend
 from backend.schemas import (
     ActuatorCreate,
     ActuatorPublic,
@@ -241,9 +243,6 @@ async def trend_png(actuator_id: str, session: SessionDep, _: CurrentReader) -> 
 
 
 async def _render(session: Session, actuator_id: str, fmt: str) -> bytes:
-    from backend.health_service import trend_plot_input
-    from backend.plots import render_trend
-
     a = get_actuator(session, actuator_id)
     data = trend_plot_input(session, a)
     return await run_in_threadpool(render_trend, data, fmt)
