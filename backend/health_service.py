@@ -11,6 +11,8 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -267,18 +269,35 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
         ],
         "parameters": {},
     }
+    # Columns with numpy: the reference value of every row is its own baseline's.
+    base_ids = [r[3] for r in rows]
     for j, k in enumerate(PARAMS):
-        values, stds, change, std_pct = [], [], [], []
-        for r in rows:
-            v, s = r[5 + j], r[11 + j]
-            base = baselines.get(r[3]) if r[3] is not None else None
-            ref = (base.parameters or {}).get(k) if base is not None else None
-            values.append(v)
-            stds.append(s)
-            ok = v is not None and ref
-            change.append(round(100.0 * (v - ref) / ref, 6) if ok else None)
-            std_pct.append(round(100.0 * s / ref, 6) if ok and s is not None else None)
-        out["parameters"][k] = {"value": values, "std": stds, "change_pct": change, "std_pct": std_pct}
+        values = np.array([np.nan if r[5 + j] is None else r[5 + j] for r in rows], dtype=float)
+        stds = np.array([np.nan if r[11 + j] is None else r[11 + j] for r in rows], dtype=float)
+        ref = np.array([_ref(baselines, b, k) for b in base_ids], dtype=float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            change = 100.0 * (values - ref) / ref
+            std_pct = 100.0 * stds / ref
+        out["parameters"][k] = {
+            "value": _nullable(values),
+            "std": _nullable(stds),
+            "change_pct": _nullable(np.round(change, 6)),
+            "std_pct": _nullable(np.round(std_pct, 6)),
+        }
+    return out
+
+
+def _ref(baselines: dict[int, Baseline], baseline_id: int | None, k: str) -> float:
+    b = baselines.get(baseline_id) if baseline_id is not None else None
+    value = (b.parameters or {}).get(k) if b is not None else None
+    return float(value) if value else np.nan
+
+
+def _nullable(x: NDArray[np.float64]) -> list[float | None]:
+    """A JSON-ready list with NaN as null."""
+    out: list[float | None] = x.tolist()
+    if np.isnan(x).any():
+        out = [None if v != v else v for v in out]
     return out
 
 

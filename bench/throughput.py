@@ -9,16 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
@@ -27,12 +22,13 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.params import REFERENCE  # noqa: E402
-from actuator.perturbation import run_test  # noqa: E402
-from backend.auth import create_key  # noqa: E402
-from db.migrate import upgrade  # noqa: E402
-from db.session import make_engine, make_sessionmaker  # noqa: E402
-from ema.record import record_from_trajectory  # noqa: E402
+from actuator.params import REFERENCE
+from actuator.perturbation import run_test
+from backend.auth import create_key
+from bench.serve import serve
+from db.migrate import upgrade
+from db.session import make_engine, make_sessionmaker
+from ema.record import record_from_trajectory
 
 PG_ADMIN = "postgresql://postgres@127.0.0.1:5432/test"
 
@@ -72,38 +68,6 @@ def run(url: str, payload: list[bytes], key: str, clients: int) -> tuple[float, 
     for c in pool_clients:
         c.close()
     return elapsed, latencies, codes
-
-
-@contextmanager
-def serve(db_url: str, workers: int, data_dir: Path) -> Iterator[str]:
-    """``ema serve`` in its own process (as in production), on a free loopback port."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    env = {
-        **os.environ,
-        "EMA_DATABASE_URL": db_url,
-        "EMA_ANALYSIS_WORKERS": str(workers),
-        "EMA_DATA_DIR": str(data_dir),
-    }
-    ema = Path(sys.executable).with_name("ema")
-    proc = subprocess.Popen([str(ema), "serve", "--port", str(port), "--log-level", "warning"], env=env)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("ema serve did not start")
-            time.sleep(0.1)
-        yield url
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
 
 
 def database(kind: str, tmp: Path) -> tuple[str, str | None]:
