@@ -121,7 +121,8 @@ def seed(url: str, n_actuators: int, n_tests: int, rng: np.random.Generator) -> 
             done += len(batch)
         conn.exec_driver_sql(f"UPDATE actuators SET tests_count = {per}")
         conn.exec_driver_sql(
-            "UPDATE actuators SET latest_test_id = (SELECT max(t.id) FROM tests t WHERE t.actuator_pk = actuators.id),"
+            "UPDATE actuators SET"
+            " latest_test_id = (SELECT max(t.id) FROM tests t WHERE t.actuator_pk = actuators.id),"
             " last_test_at = (SELECT max(t.started_at) FROM tests t WHERE t.actuator_pk = actuators.id)"
         )
     print(f"\r  seeded {n_actuators:,} actuators and {done:,} tests", file=sys.stderr)
