@@ -54,6 +54,9 @@ _TEXT = "#333333"
 # Matplotlib's font cache and the rcParams that canvases read while drawing are process-wide.
 _LOCK = threading.Lock()
 
+# Figure fractions of the 11 x 6.8 in figure: title block on top, legend row at the bottom.
+_GRID = {"left": 0.065, "right": 0.99, "top": 0.865, "bottom": 0.135, "wspace": 0.2, "hspace": 0.24}
+
 Time = datetime | float
 
 
@@ -223,9 +226,11 @@ def _series(data: TrendData, p: str, x: np.ndarray, keep: np.ndarray) -> _Series
 
 
 def _figure(data: TrendData) -> Figure:
-    fig = Figure(figsize=(11.0, 6.8), layout="constrained")
+    fig = Figure(figsize=(11.0, 6.8))
     fig.set_facecolor("white")
-    axes = fig.subplots(2, 3, sharex=True)
+    # Fixed margins rather than constrained layout: the labels are all of known, short form, and
+    # the layout solver would double the drawing time of every request.
+    axes = fig.subplots(2, 3, sharex=True, gridspec_kw=_GRID)
     n = len(data.times)
     x = np.array([_date_num(t) for t in data.times], dtype=float)
     keep = np.ones(n, dtype=bool) if data.accepted is None else np.array(data.accepted, dtype=bool)
@@ -320,7 +325,8 @@ def _time_axis(axes: np.ndarray, series: Mapping[str, _Series], cuts: np.ndarray
     for ax in axes.ravel():
         ax.set_xlim(lo - pad, hi + pad)
         ax.xaxis.set_major_locator(locator)
-        ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))  # type: ignore[no-untyped-call]
+        formatter = mdates.ConciseDateFormatter(locator)  # type: ignore[no-untyped-call]
+        ax.xaxis.set_major_formatter(formatter)
     for ax in axes[-1]:
         ax.set_xlabel("test time (UTC)", fontsize=9.5, color=_TEXT)
 
@@ -359,7 +365,14 @@ def _legend(fig: Figure, baselines: bool, levels: bool) -> None:
     ]
     if baselines:
         handles.append(Line2D([], [], color=_BASELINE, ls=(0, (4, 3)), lw=1.1, label="new baseline"))
-    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), frameon=False, fontsize=9)
+    fig.legend(
+        handles=handles,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncols=len(handles),
+        frameon=False,
+        fontsize=9,
+    )
 
 
 def _n_shown(series: Mapping[str, _Series]) -> int:
@@ -379,5 +392,5 @@ def _title_text(data: TrendData, series: Mapping[str, _Series]) -> tuple[str, st
 def _draw_titles(fig: Figure, data: TrendData, series: Mapping[str, _Series]) -> None:
     head, sub = _title_text(data, series)
     colour = _STATUS_COLOURS.get(data.status, _TEXT)
-    fig.suptitle(head + "\n", fontsize=13.5, fontweight="bold", color=colour)
-    fig.text(0.5, 0.945, sub, ha="center", va="top", fontsize=10, color=_TEXT)
+    fig.text(0.5, 0.975, head, ha="center", va="top", fontsize=13.5, fontweight="bold", color=colour)
+    fig.text(0.5, 0.93, sub, ha="center", va="top", fontsize=10, color=_TEXT)
