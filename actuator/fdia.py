@@ -1,0 +1,683 @@
+"""Sensor fault detection, isolation and accommodation (FDIA) with a bank of observers (paper, 5).
+
+After Clark (1975), each test is an observer that leaves one sensor out, so that a fault of a
+sensor shows in the tests that use it and not in the others. On the common model with the
+current demand as input there are four relations between the three sensors and the known demand:
+
+==========  ==================================================  ==================  =============
+observer    model                                               uses                model error
+==========  ==================================================  ==================  =============
+C           current loop: the current follows the demand        demand, current     small
+K           kinematics: ``dx/dt = lead / (2 pi N) w``           speed, position     none
+V           mechanics: ``dw/dt = (Kt I - D w) / J``             current, speed      D, J, Kt, load
+P           mechanics and kinematics, with a load state          current, position   D, J, Kt, load
+==========  ==================================================  ==================  =============
+
+A fault of the current sensor shows in C (and, through their input, in V and P, which then switch
+to the reconstructed current at once); a fault of the speed sensor in K and V; a fault of the
+position sensor in K and P. So C isolates the current sensor on its own; K says "speed or
+position", and V and P say which. K is exact (no model error at all), so its threshold comes from
+the sensor noise alone; V and P carry the model error, and their thresholds grow with the
+acceleration the model predicts (a relative error on Kt/J and D/J, plus an unmodelled torque).
+
+Each test's residual is its observer's one-step innovation, normalised by its standard deviation
+(from the noise model, plus the model-error term), and decided by a two-sided CUSUM: a large jump
+raises the alarm within a sample or two, a small persistent offset accumulates until it does. The
+allowance and the threshold of the CUSUM are the hold time of the detection.
+
+Observability decides reconstruction. Position is observable only from the position sensor: the
+current and speed observers can only integrate it. So
+
+* a flagged current is replaced by C run open loop on the demand (the drive's loop holds it);
+* a flagged speed by P's estimate (from position and current);
+* a flagged position by dead reckoning: the last healthy position plus the integral of the speed
+  (measured, or P's estimate) -- it drifts slowly, with the speed noise;
+* speed and position flagged together leave only the current: V is run open loop and position is
+  its integral. That is the weakest case, and it is allowed because the design permits two faults.
+
+A reading that stops changing while the sensor's noise says it should (``frozen_samples``
+identical samples) is flagged as well: that catches a lost or stuck sensor while the actuator is at
+rest, where no model can see it. A flag clears when its sensor agrees with the reconstruction for
+``clear_samples`` samples *and* its reading is alive again; the observers that use it are then
+re-synchronised to the measurement.
+
+What the scheme cannot do: tell a slow drift of the speed sensor from a slow drift of the position
+sensor (at rest in closed loop both leave the position reading still and the speed reading
+non-zero, and no current distinguishes them); such a fault raises the kinematic alarm
+(`FdiaStep.unisolated`) but no sensor flag. With two sensors flagged the third is not checked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import linalg
+
+from actuator.model import zoh
+from actuator.params import (
+    REFERENCE_CONSTANTS,
+    REFERENCE_LIMITS,
+    Constants,
+    DriveLimits,
+    PhysicalParams,
+)
+from actuator.simulate import SensorNoise
+
+__all__ = ["FdiaConfig", "FdiaDesign", "FdiaStep", "ObserverBank", "design_fdia"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FdiaConfig:
+    """Assumptions and tuning of the observer bank.
+
+    Parameters
+    ----------
+    noise : SensorNoise
+        Standard deviation of each sensor's noise (the sensors' specification) [A, rad/s, m].
+    model_error : float
+        Relative error allowed on the design model's Kt/J and D/J (0.25: a plant 10 % off in
+        every parameter is inside).
+    unmodelled_torque_nm : float or None
+        Torque the model may miss (Coulomb friction, load) [N m]; None: 2.5 % of the rated
+        torque ``Kt * current_limit``.
+    current_loop_tau_s : float
+        Nominal time constant of the drive's current loop [s].
+    current_loop_error : float
+        Relative error of the current-loop model after a change of the demand.
+    accel_noise : float
+        Acceleration the speed observers treat as random [rad/s^2 per sample]: their bandwidth.
+    load_noise : float
+        Random-walk step of P's load state [rad/s^2 per sample].
+    allowance : float
+        CUSUM allowance ``k`` [standard deviations].
+    threshold : float
+        CUSUM threshold ``h`` [standard deviations].
+    frozen_samples : int
+        Identical consecutive readings that flag a sensor (0: never).
+    clear_samples : int
+        Consistent, live samples that clear a flag.
+    """
+
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    model_error: float = 0.25
+    unmodelled_torque_nm: float | None = None
+    current_loop_tau_s: float = 1.0 / (2.0 * math.pi * 500.0)
+    current_loop_error: float = 0.3
+    accel_noise: float = 300.0
+    load_noise: float = 5.0
+    allowance: float = 1.0
+    threshold: float = 12.0
+    frozen_samples: int = 25
+    clear_samples: int = 40
+
+
+@dataclass(frozen=True)
+class FdiaDesign:
+    """Precomputed gains and residual statistics of the bank (plain floats for the hot path)."""
+
+    dt: float
+    config: FdiaConfig
+    c: float  # position per motor radian [m/rad]
+    R: float
+    Ke: float
+    dt_over_L: float  # [A/(V s) * s]
+    a_e: float  # electrical decay over a sample
+    emf_lag_gain: float  # current lag per acceleration [A per rad/s^2]
+    supply_v: float
+    a11: float  # speed decay over a sample
+    b1: float  # speed gain of the current over a sample [rad/s per A]
+    gamma: float  # Kt / J
+    beta: float  # D / J
+    i_now: float  # weights of the present and previous current sample in the average over a sample
+    i_prev: float
+    a_c: float  # current-loop decay over a sample
+    k_c: float
+    s_c: float  # innovation variance of C [A^2]
+    k_k: float
+    s_k: float  # [m^2]
+    k_v: float
+    s_v: float  # [(rad/s)^2]
+    g_v: float  # innovation per (rad/s^2) of acceleration error, held [s]
+    lam_v: float
+    phi: tuple[tuple[float, float, float], ...]
+    gam: tuple[float, float, float]
+    k_p: tuple[float, float, float]
+    s_p: float  # [m^2]
+    pww: float  # posterior variance of P's speed [(rad/s)^2]
+    g_p: float  # peak innovation per (rad/s^2) of acceleration error [m s^2]
+    lam_p: float
+    a_unmodelled: float  # [rad/s^2]
+
+
+def _scalar_gain(a: float, q: float, r: float) -> tuple[float, float]:
+    """Steady-state Kalman gain and prior variance of ``x+ = a x + w``, ``y = x + v``."""
+    p = float(linalg.solve_discrete_are(*(np.array([[v]]) for v in (a, 1.0, q, r)))[0, 0])
+    return p / (p + r), p
+
+
+def _kinematic_innovation_variance(k: float, alpha: float, sw: float, sx: float) -> float:
+    """Exact innovation variance of K, whose input noise is shared by two successive samples."""
+    # xi = [e_post(k), n_w(k)]; innovation = e_post(k-1) - alpha n_w(k-1) - alpha n_w(k) + n_x(k)
+    A = np.array([[1.0 - k, -(1.0 - k) * alpha], [0.0, 0.0]])
+    B = np.array([[-(1.0 - k) * alpha, -k], [1.0, 0.0]])
+    Q = B @ np.diag([sw**2, sx**2]) @ B.T
+    sigma = linalg.solve_discrete_lyapunov(A, Q)
+    c = np.array([1.0, -alpha])
+    return float(c @ sigma @ c + alpha**2 * sw**2 + sx**2)
+
+
+def design_fdia(
+    params: PhysicalParams,
+    *,
+    dt: float = 1e-3,
+    constants: Constants = REFERENCE_CONSTANTS,
+    limits: DriveLimits = REFERENCE_LIMITS,
+    config: FdiaConfig | None = None,
+) -> FdiaDesign:
+    """Design the observer bank from physical parameters.
+
+    Parameters
+    ----------
+    params : PhysicalParams
+        Design model [SI] (nominal, or the latest estimate).
+    dt : float
+        Sample period [s].
+    constants : Constants
+        Gear ratio and screw lead.
+    limits : DriveLimits
+        Supply voltage (for the current-loop model) and current limit.
+    config : FdiaConfig, optional
+        Noise and tuning.
+
+    Returns
+    -------
+    FdiaDesign
+    """
+    cfg = config or FdiaConfig()
+    n = cfg.noise
+    if min(n.i, n.w, n.x) <= 0:
+        raise ValueError("the observer bank needs a positive noise level for every sensor")
+    c = constants.position_per_rad
+    beta, gamma = params.D / params.J, params.Kt / params.J
+    a11 = math.exp(-beta * dt)
+    b1 = gamma * (1.0 - a11) / beta
+    # The current settles on the demand with the loop's time constant: its average over a sample
+    # is a blend of the samples at both ends.
+    tau = cfg.current_loop_tau_s
+    a_c = math.exp(-dt / tau)
+    rho = tau / dt * (1.0 - a_c)
+    i_now = (1.0 - rho) / (1.0 - a_c)
+    i_prev = 1.0 - i_now
+    i_noise = b1**2 * (i_now**2 + i_prev**2) * n.i**2
+    k_c, p_c = _scalar_gain(a_c, (cfg.current_loop_error * 0.1) ** 2, n.i**2)
+    alpha = c * dt / 2.0
+    k_k, _ = _scalar_gain(1.0, 2.0 * alpha**2 * n.w**2, n.x**2)
+    s_k = _kinematic_innovation_variance(k_k, alpha, n.w, n.x)
+    k_v, p_v = _scalar_gain(a11, (cfg.accel_noise * dt) ** 2 + i_noise, n.w**2)
+    lam_v = a11 * (1.0 - k_v)
+    phi, gam, k_p, s_p, pww, g_p, lam_p = _position_observer(params, c, dt, cfg, i_noise)
+    torque = cfg.unmodelled_torque_nm
+    if torque is None:
+        torque = 0.025 * params.Kt * limits.current_limit_a
+    return FdiaDesign(
+        dt=dt,
+        config=cfg,
+        c=c,
+        R=params.R,
+        Ke=params.Ke,
+        dt_over_L=dt / params.L,
+        a_e=math.exp(-dt * params.R / params.L),
+        emf_lag_gain=params.Ke * tau / params.R,
+        supply_v=limits.supply_v,
+        a11=a11,
+        b1=b1,
+        gamma=gamma,
+        beta=beta,
+        i_now=i_now,
+        i_prev=i_prev,
+        a_c=a_c,
+        k_c=k_c,
+        s_c=p_c + n.i**2,
+        k_k=k_k,
+        s_k=s_k,
+        k_v=k_v,
+        s_v=p_v + n.w**2,
+        g_v=dt / (1.0 - lam_v),
+        lam_v=lam_v,
+        phi=phi,
+        gam=gam,
+        k_p=k_p,
+        s_p=s_p,
+        pww=pww,
+        g_p=g_p,
+        lam_p=lam_p,
+        a_unmodelled=torque / params.J,
+    )
+
+
+def _position_observer(
+    p: PhysicalParams, c: float, dt: float, cfg: FdiaConfig, i_noise: float
+) -> tuple[
+    tuple[tuple[float, float, float], ...],
+    tuple[float, float, float],
+    tuple[float, float, float],
+    float,
+    float,
+    float,
+    float,
+]:
+    """Observer P on ``[x, w, d]`` (position, speed, load acceleration) from the position sensor."""
+    Ac = np.array([[0.0, c, 0.0], [0.0, -p.D / p.J, 1.0], [0.0, 0.0, 0.0]])
+    Bc = np.array([[0.0], [p.Kt / p.J], [0.0]])
+    Phi, Gam = zoh(Ac, Bc, dt)
+    Q = np.diag([0.0, (cfg.accel_noise * dt) ** 2 + i_noise, cfg.load_noise**2])
+    H = np.array([[1.0, 0.0, 0.0]])
+    Rm = np.array([[cfg.noise.x**2]])
+    P = linalg.solve_discrete_are(Phi.T, H.T, Q, Rm)
+    S = float((H @ P @ H.T)[0, 0] + Rm[0, 0])
+    K = (P @ H.T / S)[:, 0]
+    post = (np.eye(3) - np.outer(K, H[0])) @ P
+    # Innovation response to a unit step of unmodelled acceleration: its peak, and how fast the
+    # filter forgets (the spectral radius of the error dynamics).
+    E = (np.eye(3) - np.outer(K, H[0])) @ Phi
+    drive = Gam[:, 0] / (p.Kt / p.J)  # the state change per sample of 1 rad/s^2
+    err = np.zeros(3)
+    peak = 0.0
+    for _ in range(2000):
+        prior = Phi @ err + drive
+        peak = max(peak, abs(float(prior[0])))
+        err = prior - K * prior[0]
+    lam = float(max(abs(np.linalg.eigvals(E))))
+    phi = tuple(tuple(float(v) for v in row) for row in Phi)
+    gam = (float(Gam[0, 0]), float(Gam[1, 0]), float(Gam[2, 0]))
+    kp = (float(K[0]), float(K[1]), float(K[2]))
+    return phi, gam, kp, S, float(post[1, 1]), peak, lam  # type: ignore[return-value]
+
+
+@dataclass(slots=True)
+class FdiaStep:
+    """What the bank gives the loop at one sample.
+
+    Attributes
+    ----------
+    i_used, w_used, x_used : float
+        The signals for feedback: measured, or reconstructed while flagged [A, rad/s, m].
+    i_hat, w_hat, x_hat : float
+        The reconstructions from the observers that do not use the sensor [A, rad/s, m].
+    residual_current, residual_velocity, residual_position : float
+        Each sensor's reading minus its reconstruction [A, rad/s, m].
+    threshold_current, threshold_velocity, threshold_position : float
+        Five standard deviations of that residual [A, rad/s, m]: beyond this a reading is not
+        consistent (the flags come from the CUSUM tests, `statistics`).
+    fault_current, fault_velocity, fault_position : bool
+        The flags.
+    unisolated : bool
+        The kinematic test has alarmed without isolating speed or position.
+    statistics : tuple of float
+        CUSUM statistics of the tests C, K, V, P [standard deviations]; the alarm level is
+        `FdiaConfig.threshold`.
+    """
+
+    i_used: float
+    w_used: float
+    x_used: float
+    i_hat: float
+    w_hat: float
+    x_hat: float
+    residual_current: float
+    residual_velocity: float
+    residual_position: float
+    threshold_current: float
+    threshold_velocity: float
+    threshold_position: float
+    fault_current: bool
+    fault_velocity: bool
+    fault_position: bool
+    unisolated: bool
+    statistics: tuple[float, float, float, float]
+
+
+class _Cusum:
+    """Two-sided CUSUM of a normalised residual, with a slowly decaying memory of its peak."""
+
+    __slots__ = ("g", "hi", "k", "lo", "peak")
+
+    def __init__(self, k: float) -> None:
+        self.k = k
+        self.hi = 0.0
+        self.lo = 0.0
+        self.g = 0.0
+        self.peak = 0.0
+
+    def update(self, z: float) -> float:
+        hi = self.hi + z - self.k
+        lo = self.lo - z - self.k
+        self.hi = hi if hi > 0.0 else 0.0
+        self.lo = lo if lo > 0.0 else 0.0
+        g = self.hi if self.hi > self.lo else self.lo
+        self.g = g
+        decayed = self.peak - 0.05
+        self.peak = g if g > decayed else decayed
+        return g
+
+    def reset(self) -> None:
+        self.hi = self.lo = self.g = self.peak = 0.0
+
+
+class _Liveness:
+    """Counts identical consecutive readings: a healthy, noisy sensor never repeats for long."""
+
+    __slots__ = ("last", "same")
+
+    def __init__(self) -> None:
+        self.last = math.nan
+        self.same = 0
+
+    def update(self, y: float) -> int:
+        self.same = self.same + 1 if y == self.last else 0
+        self.last = y
+        return self.same
+
+
+class ObserverBank:
+    """The four observers, their tests, the flags and the reconstructions for one actuator.
+
+    Parameters
+    ----------
+    design : FdiaDesign
+        From `design_fdia`.
+    accommodate : bool
+        Replace flagged signals by their reconstructions (detection runs either way).
+
+    Notes
+    -----
+    Call `update` once per sample with the readings, then `set_demand` with the current demand
+    that the controller applied; time enters only through the sample index.
+    """
+
+    def __init__(self, design: FdiaDesign, *, accommodate: bool = True) -> None:
+        self.accommodate = accommodate
+        self._design(design)
+        self.reset()
+
+    def _design(self, d: FdiaDesign) -> None:
+        self.design = d
+        cfg = d.config
+        self._h = cfg.threshold
+        self._frozen = cfg.frozen_samples
+        self._clear = cfg.clear_samples
+        self._eps = cfg.model_error
+
+    def redesign(self, design: FdiaDesign) -> None:
+        """New gains and statistics (a new estimate); the states and flags carry over."""
+        self._design(design)
+
+    def reset(self) -> None:
+        """Start from rest, with no flags."""
+        k = self.design.config.allowance
+        self.tests = (_Cusum(k), _Cusum(k), _Cusum(k), _Cusum(k))  # C, K, V, P
+        self.live = (_Liveness(), _Liveness(), _Liveness())
+        self.flags = [False, False, False]
+        self._ok = [0, 0, 0]
+        self.demand = 0.0
+        self.i_hat = 0.0
+        self.x_k = 0.0
+        self.w_v = 0.0
+        self.x_p = self.w_p = self.d_p = 0.0
+        self._acc_v = self._acc_p = 0.0
+        self._emf_lag = 0.0
+        self._jump = 0.0
+        self._var_dr = 0.0
+        self._prev: tuple[float, float, float] | None = None  # i_used, w_used, w_meas of k-1
+
+    def set_demand(self, i_demand: float) -> None:
+        """The current demand applied from this sample to the next [A]."""
+        self.demand = i_demand
+
+    # --- one sample ---------------------------------------------------------------------------
+
+    def update(self, i_meas: float, w_meas: float, x_meas: float) -> FdiaStep:
+        """Run the observers and the tests on one sample of readings [A, rad/s, m]."""
+        d = self.design
+        if self._prev is None:  # first sample: the observers start on the readings
+            self.x_k = self.x_p = x_meas
+            self.w_v = self.w_p = w_meas
+            self.i_hat = i_meas
+            self._prev = (i_meas, w_meas, w_meas)
+        i_best_prev, w_best_prev, w_meas_prev = self._prev
+        frozen = self._frozen_sensors(i_meas, w_meas, x_meas)
+        i_best, r_c, s_c = self._current(i_meas, w_best_prev, frozen[0])
+        i_avg = d.i_now * i_best + d.i_prev * i_best_prev
+        accel = abs(d.gamma * i_avg) + d.beta * abs(self.w_v)
+        r_v, s_v = self._speed(i_avg, accel, w_meas)
+        r_p, s_p = self._position(i_avg, accel, x_meas)
+        if not self.flags[1]:
+            w_pair = (w_meas_prev, w_meas)
+        else:  # the speed is reconstructed: integrate the reconstruction
+            w_pair = (w_best_prev, self._w_v_prior if self.flags[2] else self._p_prior[1])
+        r_k, s_k, x_dr = self._kinematic(w_pair, x_meas)
+        unisolated = self._decide(r_k / math.sqrt(s_k), r_v / math.sqrt(s_v), r_p / math.sqrt(s_p), frozen)
+        w_best, w_hat, x_hat, r_w, s_w, r_x, s_x = self._accommodate(w_meas, x_meas, x_dr)
+        self._prev = (i_best, w_best, w_meas)
+        acc = self.accommodate
+        flags = self.flags
+        t = self.tests
+        return FdiaStep(
+            i_best if acc else i_meas,
+            w_best if acc else w_meas,
+            (x_hat if flags[2] else x_meas) if acc else x_meas,
+            self.i_hat,
+            w_hat,
+            x_hat,
+            r_c,
+            r_w,
+            r_x,
+            5.0 * math.sqrt(s_c),
+            5.0 * math.sqrt(s_w),
+            5.0 * math.sqrt(s_x),
+            flags[0],
+            flags[1],
+            flags[2],
+            unisolated,
+            (t[0].g, t[1].g, t[2].g, t[3].g),
+        )
+
+    def _frozen_sensors(self, i_m: float, w_m: float, x_m: float) -> tuple[bool, bool, bool]:
+        n = self._frozen
+        if n <= 0:
+            return (False, False, False)
+        li, lw, lx = self.live
+        return (li.update(i_m) >= n, lw.update(w_m) >= n, lx.update(x_m) >= n)
+
+    def _current(self, i_m: float, w_prev: float, frozen: bool) -> tuple[float, float, float]:
+        """Observer C on the demand; test, flag and reconstruction of the current."""
+        d = self.design
+        # The drive cannot push more current than the supply allows against the back-emf and the
+        # resistance, neither in steady state nor in how fast the current can change.
+        emf = d.Ke * w_prev
+        i0 = self.i_hat
+        hi = (d.supply_v - emf) / d.R
+        lo = (-d.supply_v - emf) / d.R
+        # The PI lags a rising back-emf: a ramp error Ke (dw/dt) tau / R, seen through the winding.
+        accel = d.gamma * self.demand - d.beta * w_prev
+        self._emf_lag = d.a_e * self._emf_lag + (1.0 - d.a_e) * d.emf_lag_gain * accel
+        target = min(max(self.demand - self._emf_lag, lo), hi)
+        step = target - i0
+        change = (1.0 - d.a_c) * step
+        up = (d.supply_v - emf - d.R * i0) * d.dt_over_L
+        down = (-d.supply_v - emf - d.R * i0) * d.dt_over_L
+        change = min(max(change, down), up)
+        prior = i0 + change
+        r = i_m - prior
+        # After a large change of the demand the drive's PI may saturate and recover over a few
+        # samples (its integrator is frozen meanwhile): the test remembers such changes briefly.
+        jump = abs(step)
+        self._jump = jump if jump > 0.6 * self._jump else 0.6 * self._jump
+        s = d.s_c + (d.config.current_loop_error * self._jump) ** 2 + (self._eps * self._emf_lag) ** 2
+        z = r / math.sqrt(s)
+        g = self.tests[0].update(z)
+        if not self.flags[0]:
+            self.i_hat = prior + d.k_c * r
+            if (g > self._h or frozen) and self._can_flag():
+                self._raise(0)
+        else:
+            self.i_hat = prior
+            self._recover(0, z, frozen)
+        return (self.i_hat if self.flags[0] else i_m), r, s
+
+    def _kinematic(self, w_pair: tuple[float, float], x_m: float) -> tuple[float, float, float]:
+        """Observer K: position from the integral of speed, corrected by the position sensor."""
+        d = self.design
+        alpha = d.c * d.dt / 2.0
+        prior = self.x_k + alpha * (w_pair[0] + w_pair[1])
+        self._var_dr += 2.0 * alpha**2 * d.config.noise.w**2
+        return x_m - prior, d.s_k, prior
+
+    def _speed(self, i_avg: float, accel: float, w_m: float) -> tuple[float, float]:
+        """Observer V: speed from the current, corrected by the speed sensor."""
+        d = self.design
+        prior = d.a11 * self.w_v + d.b1 * i_avg
+        self._acc_v = max(accel, d.lam_v * self._acc_v)
+        m = d.g_v * (self._eps * self._acc_v + d.a_unmodelled)
+        self._w_v_prior = prior
+        return w_m - prior, d.s_v + m * m
+
+    def _position(self, i_avg: float, accel: float, x_m: float) -> tuple[float, float]:
+        """Observer P: position and speed from the current, corrected by the position sensor."""
+        d = self.design
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = d.phi
+        x, w, ld = self.x_p, self.w_p, self.d_p
+        g0, g1, g2 = d.gam
+        self._p_prior = (
+            p00 * x + p01 * w + p02 * ld + g0 * i_avg,
+            p10 * x + p11 * w + p12 * ld + g1 * i_avg,
+            p20 * x + p21 * w + p22 * ld + g2 * i_avg,
+        )
+        self._acc_p = max(accel, d.lam_p * self._acc_p)
+        m = d.g_p * (self._eps * self._acc_p + d.a_unmodelled)
+        return x_m - self._p_prior[0], d.s_p + m * m
+
+    # --- decisions ------------------------------------------------------------------------------
+
+    def _can_flag(self) -> bool:
+        return sum(self.flags) < 2
+
+    def _raise(self, n: int) -> None:
+        self.flags[n] = True
+        self._ok[n] = 0
+        if n == 2:
+            self._var_dr = self.design.config.noise.x**2
+
+    def _decide(self, z_k: float, z_v: float, z_p: float, frozen: tuple[bool, bool, bool]) -> bool:
+        """Update the K, V, P tests and the speed and position flags; True if K alarms unisolated."""
+        tc, tk, tv, tp = self.tests
+        h = self._h
+        w_flag, x_flag = self.flags[1], self.flags[2]
+        gv = tv.update(z_v)
+        gp = tp.update(z_p)
+        gk = tk.update(z_k) if not (w_flag or x_flag) else 0.0
+        unisolated = False
+        current_quiet = tc.peak < h
+        if not w_flag and not x_flag:
+            if frozen[1] and self._can_flag():
+                self._raise(1)
+            elif frozen[2] and self._can_flag():
+                self._raise(2)
+            elif gk > h:
+                culprit = self._isolate(tv.peak, tp.peak)
+                if culprit is None:
+                    unisolated = True
+                elif self._can_flag():
+                    self._raise(culprit)
+            elif gv > h and tp.peak < h / 2 and current_quiet and self._can_flag():
+                self._raise(1)
+            elif gp > h and tv.peak < h / 2 and current_quiet and self._can_flag():
+                self._raise(2)
+        elif w_flag and not x_flag:
+            if (frozen[2] or (gp > h and current_quiet)) and self._can_flag():
+                self._raise(2)
+        elif x_flag and not w_flag:
+            if (frozen[1] or (gv > h and current_quiet)) and self._can_flag():
+                self._raise(1)
+        return unisolated
+
+    def _isolate(self, ev: float, ep: float) -> int | None:
+        """Speed (1) or position (2) from the evidence of V and P, or None when they do not tell."""
+        floor = self._h / 3.0
+        if ev > floor and ev > 2.0 * ep:
+            return 1
+        if ep > floor and ep > 2.0 * ev:
+            return 2
+        return None
+
+    def _recover(self, n: int, z: float, frozen: bool) -> None:
+        """Clear flag n after ``clear_samples`` consistent samples of a live reading."""
+        if frozen or self.live[n].same >= 5 or abs(z) > 5.0:
+            self._ok[n] = 0
+            return
+        if abs(z) < 3.0:
+            self._ok[n] += 1
+        if self._ok[n] >= self._clear:
+            self.flags[n] = False
+            self._ok[n] = 0
+            self._on_clear(n)
+
+    def _on_clear(self, n: int) -> None:
+        tc, tk, tv, tp = self.tests
+        if n == 0:
+            tc.reset()
+        tk.reset()
+        if n == 1:
+            tv.reset()
+            self.w_v = self.live[1].last
+        if n == 2:
+            tp.reset()
+            self.x_k = self.x_p = self.live[2].last
+
+    # --- reconstruction -------------------------------------------------------------------------
+
+    def _accommodate(
+        self, w_m: float, x_m: float, x_dr: float
+    ) -> tuple[float, float, float, float, float, float, float]:
+        """Observer updates (skipping flagged sensors), reconstructions and recovery tests."""
+        d = self.design
+        w_flag, x_flag = self.flags[1], self.flags[2]
+        prior = self._w_v_prior
+        self.w_v = prior if w_flag else prior + d.k_v * (w_m - prior)
+        px, pw, pd = self._p_prior
+        if not x_flag:
+            r_p = x_m - px
+            kx, kw, kd = d.k_p
+            px, pw, pd = px + kx * r_p, pw + kw * r_p, pd + kd * r_p
+        self.x_p, self.w_p, self.d_p = px, pw, pd
+        # Reconstructions from the observers that do not use the sensor.
+        w_hat = self.w_v if (w_flag and x_flag) else self.w_p
+        m_w = d.g_v * (self._eps * self._acc_v + d.a_unmodelled)
+        s_w = d.config.noise.w**2 + d.pww + m_w * m_w
+        s_x = d.config.noise.x**2 + self._var_dr
+        r_w = w_m - w_hat
+        r_x = x_m - x_dr
+        if w_flag:
+            self._recover(1, r_w / math.sqrt(s_w), False)
+        if x_flag:
+            self._recover(2, r_x / math.sqrt(s_x), False)
+        w_flag, x_flag = self.flags[1], self.flags[2]
+        # K follows the position used; while the position is flagged P follows the reckoning,
+        # while the speed is flagged V follows P.
+        if x_flag:
+            self.x_k = self.x_p = x_dr
+            if not w_flag:
+                self.w_p = self.w_v
+        elif w_flag:
+            self.x_k = x_m
+            self.w_v = self.w_p
+        else:
+            self.x_k = x_dr + d.k_k * (x_m - x_dr)
+            self._var_dr = 0.0
+        w_best = w_hat if w_flag else w_m
+        return w_best, w_hat, x_dr, r_w, s_w, r_x, s_x

@@ -1,0 +1,151 @@
+"""One control step of the position loop: the observer bank, then the PIP law, on one actuator.
+
+`ControlStep` is the single piece of loop code: the scenario runner drives it in simulated time
+and the gateway drives it in wall-clock time over CAN, once per sample, with the three readings and
+the position demand. It never reads a clock; the sample period is the one it was designed for.
+
+`ControlStep.redesign` re-tunes the PIP gains and the observers from new physical parameters (the
+latest condition-monitoring estimate) without a bump: the incremental law carries its last demand
+over, and the observers keep their states and flags.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from actuator.fdia import FdiaConfig, FdiaDesign, FdiaStep, ObserverBank, design_fdia
+from actuator.params import (
+    REFERENCE_CONSTANTS,
+    REFERENCE_LIMITS,
+    Constants,
+    DriveLimits,
+    PhysicalParams,
+)
+from actuator.pip import PipController, PipDesign, design_pip
+
+__all__ = ["ControlStep", "LoopDesign", "LoopOutput", "design_loop"]
+
+
+@dataclass(frozen=True)
+class LoopDesign:
+    """The PIP gains and the observer bank designed from one set of physical parameters.
+
+    Attributes
+    ----------
+    params : PhysicalParams
+        The design model [SI].
+    pip : PipDesign
+    fdia : FdiaDesign
+    """
+
+    params: PhysicalParams
+    pip: PipDesign
+    fdia: FdiaDesign
+
+
+def design_loop(
+    params: PhysicalParams,
+    *,
+    dt: float = 1e-3,
+    wn_hz: float = 2.0,
+    zeta: float = 0.5,
+    third_pole_factor: float = 10.0,
+    constants: Constants = REFERENCE_CONSTANTS,
+    limits: DriveLimits = REFERENCE_LIMITS,
+    fdia: FdiaConfig | None = None,
+) -> LoopDesign:
+    """Design the PIP controller and the observer bank from physical parameters.
+
+    Parameters
+    ----------
+    params : PhysicalParams
+        Design model [SI].
+    dt : float
+        Sample period [s].
+    wn_hz, zeta, third_pole_factor : float
+        Closed-loop specification (see `actuator.pip.design_pip`).
+    constants, limits
+        Known constants and drive limits.
+    fdia : FdiaConfig, optional
+        Sensor noise and tuning of the observer bank.
+    """
+    pip = design_pip(
+        params,
+        dt=dt,
+        wn_hz=wn_hz,
+        zeta=zeta,
+        third_pole_factor=third_pole_factor,
+        constants=constants,
+        current_limit_a=limits.current_limit_a,
+    )
+    bank = design_fdia(params, dt=dt, constants=constants, limits=limits, config=fdia)
+    return LoopDesign(params, pip, bank)
+
+
+@dataclass(slots=True)
+class LoopOutput:
+    """The result of one control step.
+
+    Attributes
+    ----------
+    i_demand : float
+        Current demand to send to the drive [A], within the current limit.
+    fdia : FdiaStep
+        Used signals, reconstructions, residuals, thresholds and flags.
+    """
+
+    i_demand: float
+    fdia: FdiaStep
+
+
+class ControlStep:
+    """Observer bank plus incremental PIP law for one actuator, one sample per `step` call.
+
+    Parameters
+    ----------
+    design : LoopDesign
+        From `design_loop`.
+    accommodate : bool
+        Feed reconstructed signals to the controller while a sensor is flagged (detection runs
+        either way).
+
+    Examples
+    --------
+    >>> from actuator.params import REFERENCE
+    >>> loop = ControlStep(design_loop(REFERENCE))
+    >>> out = loop.step(0.0, 0.0, 0.0, 0.001)  # at rest, 1 mm demanded
+    >>> round(out.i_demand, 3)  # the integral gain times the error, at the first sample
+    0.466
+    """
+
+    def __init__(self, design: LoopDesign, *, accommodate: bool = True) -> None:
+        self.design = design
+        self.pip = PipController(design.pip)
+        self.bank = ObserverBank(design.fdia, accommodate=accommodate)
+
+    @property
+    def dt(self) -> float:
+        """Sample period the loop is designed for [s]."""
+        return self.design.pip.dt
+
+    def step(self, i_meas: float, w_meas: float, x_meas: float, x_demand: float) -> LoopOutput:
+        """One sample: readings [A, rad/s, m] and position demand [m] -> current demand and FDIA."""
+        f = self.bank.update(i_meas, w_meas, x_meas)
+        u = self.pip.step(f.w_used, f.x_used, x_demand)
+        self.bank.set_demand(u)
+        return LoopOutput(u, f)
+
+    def redesign(self, design: LoopDesign) -> None:
+        """Re-tune gains and observers from a new design; demand, states and flags carry over."""
+        if design.pip.dt != self.design.pip.dt:
+            raise ValueError(
+                f"the new design is for dt={design.pip.dt}, the loop runs at {self.design.pip.dt}"
+            )
+        self.design = design
+        self.pip.retune(design.pip)
+        self.bank.redesign(design.fdia)
+
+    def reset(self) -> None:
+        """Start again from rest, with no flags."""
+        self.pip.reset()
+        self.bank.reset()
