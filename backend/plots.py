@@ -88,7 +88,8 @@ class TrendData:
     blame : sequence of str
         Parameters to blame; named in the subtitle and their panel titles marked.
     fault : str or None
-        The suggested fault, for the subtitle.
+        The suggested fault for the subtitle: fault codes of `actuator.health.FAULT_FAMILIES`
+        (comma-separated; shown in words) or free text.
     """
 
     actuator_id: str
@@ -148,7 +149,7 @@ def trend_from_series(series: SeriesHealth, actuator_id: str, thresholds: Thresh
         alarm_pct=thresholds.alarm_pct,
         levels={p: [None if ph is None else ph.level for ph in v] for p, v in per.items()},
         blame=list(series.blame),
-        fault=", ".join(FAULT_DESCRIPTIONS[f].split(":")[0] for f in series.faults) or None,
+        fault=",".join(series.faults) or None,
     )
 
 
@@ -385,8 +386,14 @@ def _title_text(data: TrendData, series: Mapping[str, _Series]) -> tuple[str, st
     if data.blame:
         sub += "  ·  to blame: " + ", ".join(data.blame)
         if data.fault:
-            sub += f" ({data.fault})"
+            sub += f" ({_fault_text(data.fault)})"
     return f"{data.actuator_id}  —  status: {data.status.upper()}", sub
+
+
+def _fault_text(fault: str) -> str:
+    """Fault codes ("winding,friction") in words; any other text as given."""
+    words = [FAULT_DESCRIPTIONS.get(c.strip(), c.strip()).split(":")[0] for c in fault.split(",")]
+    return ", ".join(w for w in words if w)
 
 
 def _draw_titles(fig: Figure, data: TrendData, series: Mapping[str, _Series]) -> None:

@@ -117,7 +117,7 @@ def test_refused_tests_are_not_plotted() -> None:
 def test_epoch_seconds_draw_as_the_datetimes() -> None:
     data = _data(6)
     as_epoch = TrendData(
-        **{**data.__dict__, "times": [t.timestamp() for t in data.times]},  # type: ignore[arg-type]
+        **{**data.__dict__, "times": [t.timestamp() for t in data.times]},
     )
     assert render_trend(data, "svg") == render_trend(as_epoch, "svg")
 
@@ -150,10 +150,11 @@ def test_from_an_assessed_series() -> None:
         )
     health = assess_series(tests, TH)
     data = trend_from_series(health, "EMA-0007", TH)
-    assert data.status == "alarm" and list(data.blame) == ["D"]
+    assert data.status == "alarm" and list(data.blame) == ["D"] and data.fault == "friction"
     assert data.levels is not None and data.levels["D"][-1] == "alarm"
     texts = _texts(render_trend(data, "svg"))
     assert any("EMA-0007" in t and "ALARM" in t for t in texts)
+    assert any("to blame: D (friction rising)" in t for t in texts)  # the code in words
 
 
 def test_bad_input_is_refused() -> None:
