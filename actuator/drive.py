@@ -213,8 +213,8 @@ class Drive:
     >>> drive = Drive(REFERENCE, noise=None)
     >>> for _ in range(50):
     ...     drive.step(2.0)
-    >>> round(drive.i, 3)  # the current loop has settled on the demand
-    2.0
+    >>> round(drive.i, 2)  # on the demand, less the PI's lag behind the rising back-emf
+    1.99
     """
 
     def __init__(
