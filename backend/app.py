@@ -14,7 +14,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
-from backend.api.routes import actuators, alarms, fleet, tests
+from backend.api.routes import actuators, alarms, fleet, test_requests, tests
 from backend.config import Settings, get_settings
 from backend.errors import install_handlers, problem_response
 from backend.retention import purge_all
@@ -114,7 +114,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     install_handlers(app)
-    for module in (actuators, tests, alarms, fleet):
+    for module in (actuators, tests, alarms, fleet, test_requests):
         app.include_router(module.router, prefix="/api/v1")
 
     @app.get("/healthz", include_in_schema=False)

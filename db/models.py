@@ -37,6 +37,7 @@ __all__ = [
     "Base",
     "Baseline",
     "FleetSetting",
+    "TestRequest",
     "TestRun",
 ]
 
@@ -241,3 +242,20 @@ class FleetSetting(Base):
     key: Mapped[str] = mapped_column(String(64), primary_key=True)
     value: Mapped[dict[str, Any]] = mapped_column()
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+class TestRequest(Base):
+    """A perturbation test asked for by a person or a maintenance system; a gateway runs it."""
+
+    __tablename__ = "test_requests"
+    __test__ = False
+    id: Mapped[int] = mapped_column(primary_key=True)
+    actuator_pk: Mapped[int] = mapped_column(ForeignKey("actuators.id", ondelete="CASCADE"), index=True)
+    state: Mapped[str] = mapped_column(String(16), index=True)  # pending | running | done | failed
+    requested_at: Mapped[datetime] = mapped_column(default=utcnow)
+    requested_by: Mapped[str] = mapped_column(String(100))
+    claimed_at: Mapped[datetime | None] = mapped_column(default=None)
+    claimed_by: Mapped[str | None] = mapped_column(String(100), default=None)
+    completed_at: Mapped[datetime | None] = mapped_column(default=None)
+    test_uid: Mapped[str | None] = mapped_column(String(36), default=None)
+    detail: Mapped[str] = mapped_column(Text, default="")

@@ -1,0 +1,172 @@
+"""On-demand perturbation tests: a maintainer asks, a gateway claims, runs and completes."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, Query
+from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import ColumnElement, func, select, update
+from sqlalchemy.orm import Session
+
+from backend.api.deps import SessionDep, requires
+from backend.api.routes.actuators import get_actuator
+from backend.audit import audit
+from backend.auth import Principal
+from backend.errors import PROBLEM, Problem
+from db.models import Actuator, TestRequest, utcnow
+
+__all__ = ["router"]
+
+router = APIRouter(tags=["test-requests"])
+State = Literal["pending", "running", "done", "failed"]
+
+
+class TestRequestPublic(BaseModel):
+    """A request for a perturbation test and what became of it."""
+
+    __test__ = False
+    request_id: int
+    actuator_id: str
+    state: State
+    requested_at: datetime
+    requested_by: str
+    claimed_at: datetime | None
+    claimed_by: str | None
+    completed_at: datetime | None
+    test_uid: str | None
+    detail: str
+
+
+class TestRequestsPublic(BaseModel):
+    __test__ = False
+    data: list[TestRequestPublic]
+    count: int
+
+
+class CompleteRequest(BaseModel):
+    """The gateway's answer: the uploaded test, or why there is none."""
+
+    model_config = ConfigDict(extra="forbid")
+    ok: bool
+    test_uid: str | None = Field(default=None, description="the uploaded test (when ok)")
+    detail: str = Field(default="", max_length=2000)
+
+
+def _public(r: TestRequest, actuator_id: str) -> TestRequestPublic:
+    return TestRequestPublic(
+        request_id=r.id,
+        actuator_id=actuator_id,
+        state=r.state,
+        requested_at=r.requested_at,  # type: ignore[arg-type]
+        requested_by=r.requested_by,
+        claimed_at=r.claimed_at,
+        claimed_by=r.claimed_by,
+        completed_at=r.completed_at,
+        test_uid=r.test_uid,
+        detail=r.detail,
+    )
+
+
+def _load(session: Session, request_id: int) -> tuple[TestRequest, str]:
+    row = session.execute(
+        select(TestRequest, Actuator.actuator_id)
+        .join(Actuator, Actuator.id == TestRequest.actuator_pk)
+        .where(TestRequest.id == request_id)
+    ).first()
+    if row is None:
+        raise Problem(404, f"no test request {request_id}")
+    return row[0], row[1]
+
+
+@router.post(
+    "/actuators/{actuator_id}/test-requests",
+    status_code=201,
+    response_model=TestRequestPublic,
+    responses={404: PROBLEM},
+)
+def request_test(
+    actuator_id: str, session: SessionDep, who: Annotated[Principal, Depends(requires("request_test"))]
+) -> TestRequestPublic:
+    """Ask the actuator's gateway for a new perturbation test (it runs when the actuator is idle)."""
+    a = get_actuator(session, actuator_id)
+    r = TestRequest(actuator_pk=a.id, state="pending", requested_by=who.name)
+    session.add(r)
+    session.flush()
+    audit(session, who, "test_request.create", actuator_id, request_id=r.id)
+    session.commit()
+    return _public(r, a.actuator_id)
+
+
+@router.get("/test-requests", response_model=TestRequestsPublic)
+def list_requests(
+    session: SessionDep,
+    _: Annotated[Principal, Depends(requires("read_test_requests"))],
+    state: Annotated[list[State] | None, Query()] = None,
+    actuator_id: str | None = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> TestRequestsPublic:
+    """Test requests, oldest first (a gateway polls ``state=pending``)."""
+    where: list[ColumnElement[bool]] = []
+    if state:
+        where.append(TestRequest.state.in_(state))
+    if actuator_id:
+        where.append(Actuator.actuator_id == actuator_id)
+    base = select(TestRequest, Actuator.actuator_id).join(Actuator, Actuator.id == TestRequest.actuator_pk)
+    base = base.where(*where)
+    count = session.scalar(select(func.count()).select_from(base.subquery())) or 0
+    rows = session.execute(base.order_by(TestRequest.id).limit(limit).offset(offset))
+    return TestRequestsPublic(data=[_public(r, aid) for r, aid in rows], count=count)
+
+
+@router.post(
+    "/test-requests/{request_id}/claim",
+    response_model=TestRequestPublic,
+    responses={404: PROBLEM, 409: PROBLEM},
+)
+def claim(
+    request_id: int, session: SessionDep, who: Annotated[Principal, Depends(requires("update_test_request"))]
+) -> TestRequestPublic:
+    """Take a pending request (exactly one gateway gets it: the update is conditional)."""
+    _load(session, request_id)
+    done = session.execute(
+        update(TestRequest)
+        .where(TestRequest.id == request_id, TestRequest.state == "pending")
+        .values(state="running", claimed_at=utcnow(), claimed_by=who.name)
+    )
+    if done.rowcount != 1:  # type: ignore[attr-defined]
+        session.rollback()
+        r, _aid = _load(session, request_id)
+        raise Problem(409, f"test request {request_id} is {r.state}, not pending")
+    session.commit()
+    r, aid = _load(session, request_id)
+    session.refresh(r)
+    return _public(r, aid)
+
+
+@router.post(
+    "/test-requests/{request_id}/complete",
+    response_model=TestRequestPublic,
+    responses={404: PROBLEM, 409: PROBLEM},
+)
+def complete(
+    request_id: int,
+    body: CompleteRequest,
+    session: SessionDep,
+    who: Annotated[Principal, Depends(requires("update_test_request"))],
+) -> TestRequestPublic:
+    """Report the outcome of a claimed request: the uploaded test, or the reason for failing."""
+    r, aid = _load(session, request_id)
+    if r.state != "running":
+        raise Problem(409, f"test request {request_id} is {r.state}; only a running request can be completed")
+    if body.ok and not body.test_uid:
+        raise Problem(422, "test_uid: required when ok is true")
+    r.state = "done" if body.ok else "failed"
+    r.completed_at = utcnow()
+    r.test_uid = body.test_uid
+    r.detail = body.detail
+    audit(session, who, "test_request.complete", aid, request_id=r.id, ok=body.ok, test_uid=body.test_uid)
+    session.commit()
+    return _public(r, aid)

@@ -1,0 +1,39 @@
+"""On-demand tests: maintainer asks, one gateway claims, completes; roles enforced."""
+
+from __future__ import annotations
+
+from tests.api.conftest import CONSTANTS, Api
+
+
+def test_request_claim_complete(api: Api) -> None:
+    api.post("/api/v1/actuators", {"actuator_id": "EMA-0001", "constants": CONSTANTS})
+    assert api.post("/api/v1/actuators/EMA-0001/test-requests", role="viewer").status_code == 403
+    assert api.post("/api/v1/actuators/NOPE/test-requests").status_code == 404
+    r = api.post("/api/v1/actuators/EMA-0001/test-requests")
+    assert r.status_code == 201 and r.json()["state"] == "pending"
+    rid = r.json()["request_id"]
+    pending = api.get("/api/v1/test-requests", role="gateway", params={"state": "pending"}).json()
+    assert [p["request_id"] for p in pending["data"]] == [rid]
+    assert api.get("/api/v1/test-requests", role="viewer").status_code == 403
+    claimed = api.post(f"/api/v1/test-requests/{rid}/claim", role="gateway")
+    assert claimed.status_code == 200 and claimed.json()["state"] == "running"
+    assert api.post(f"/api/v1/test-requests/{rid}/claim", role="gateway").status_code == 409, (
+        "claimed once only"
+    )
+    assert api.post(f"/api/v1/test-requests/{rid}/complete", {"ok": True}, role="gateway").status_code == 422
+    uid = "00000000-0000-4000-8000-000000000001"
+    done = api.post(f"/api/v1/test-requests/{rid}/complete", {"ok": True, "test_uid": uid}, role="gateway")
+    assert done.status_code == 200 and done.json()["state"] == "done" and done.json()["test_uid"] == uid
+    again = api.post(f"/api/v1/test-requests/{rid}/complete", {"ok": False, "detail": "x"}, role="gateway")
+    assert again.status_code == 409
+    assert api.get("/api/v1/test-requests", role="gateway", params={"state": "pending"}).json()["count"] == 0
+
+
+def test_failed_request_keeps_its_reason(api: Api) -> None:
+    api.post("/api/v1/actuators", {"actuator_id": "EMA-0002", "constants": CONSTANTS})
+    rid = api.post("/api/v1/actuators/EMA-0002/test-requests").json()["request_id"]
+    api.post(f"/api/v1/test-requests/{rid}/claim", role="gateway")
+    r = api.post(
+        f"/api/v1/test-requests/{rid}/complete", {"ok": False, "detail": "node went silent"}, role="gateway"
+    )
+    assert r.json()["state"] == "failed" and r.json()["detail"] == "node went silent"
