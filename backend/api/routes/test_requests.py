@@ -59,7 +59,7 @@ def _public(r: TestRequest, actuator_id: str) -> TestRequestPublic:
         request_id=r.id,
         actuator_id=actuator_id,
         state=r.state,
-        requested_at=r.requested_at,  # type: ignore[arg-type]
+        requested_at=r.requested_at,
         requested_by=r.requested_by,
         claimed_at=r.claimed_at,
         claimed_by=r.claimed_by,
