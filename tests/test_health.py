@@ -10,6 +10,7 @@ tests/test_analysis.py, and bench/health.py runs the whole chain.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import random
@@ -334,6 +335,9 @@ def test_series_is_json_friendly(rng: np.random.Generator) -> None:
     health = assess_series(_series(30, lambda i: {"D": 1.0 + 0.01 * max(0, i - 5)}, rng))
     text = json.dumps(health.to_json(), allow_nan=False)
     assert '"blame": ["D"]' in text
+    # The hand-written JSON of a point is exactly what dataclasses.asdict gives.
+    assert all(pt.to_json() == dataclasses.asdict(pt) for pt in health.points)
+    assert health.to_json() == dataclasses.asdict(health)
 
 
 # --- thresholds ----------------------------------------------------------------------------------
@@ -370,6 +374,7 @@ def test_overrides_merge_fleet_then_actuator() -> None:
             r"D: the watch threshold \(25 %\) must be below the alarm threshold \(20 %\)",
         ),
         ({"alarm_pct": 20.0}, "alarm_pct must be a mapping"),
+        ([("cusum_h", 6.0)], "a thresholds override must be a mapping, got list"),
         ({"n_baseline": 0}, "n_baseline must be an integer >= 1"),
         ({"n_baseline": 2.5}, "n_baseline must be an integer"),
         ({"cusum_h": 0.0}, "cusum_h must be a number > 0"),
