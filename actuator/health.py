@@ -522,6 +522,11 @@ class DetectorState:
         """All statistics at zero: the state right after a baseline is formed."""
         return cls({p: dict.fromkeys(_DETECTOR_NAMES, 0.0) for p in PARAMETER_NAMES})
 
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> DetectorState:
+        """The state from ``dataclasses.asdict`` of one (``{"cusum": {...}}``), e.g. as stored."""
+        return cls({p: {d: float(data["cusum"][p][d]) for d in _DETECTOR_NAMES} for p in PARAMETER_NAMES})
+
 
 _DETECTOR_NAMES = ("up_watch", "down_watch", "up_alarm", "down_alarm")
 
@@ -529,6 +534,9 @@ _DETECTOR_NAMES = ("up_watch", "down_watch", "up_alarm", "down_alarm")
 @dataclass(frozen=True)
 class Projection:
     """When one parameter's trend reaches its alarm threshold.
+
+    The status follows a little later: the alarm detector needs the change to be past the
+    threshold by enough to be sure (see the detector design above).
 
     Attributes
     ----------

@@ -338,6 +338,21 @@ def test_series_is_json_friendly(rng: np.random.Generator) -> None:
     # The hand-written JSON of a point is exactly what dataclasses.asdict gives.
     assert all(pt.to_json() == dataclasses.asdict(pt) for pt in health.points)
     assert health.to_json() == dataclasses.asdict(health)
+    stored = json.loads(json.dumps(dataclasses.asdict(health.state)))
+    assert DetectorState.from_json(stored) == health.state
+
+
+def test_incremental_assessment_equals_the_whole_series(rng: np.random.Generator) -> None:
+    # The backend may carry the detector state from test to test instead of re-walking.
+    tests = _series(20, lambda i: {"D": 1.0 + 0.02 * max(0, i - 8)}, rng)
+    whole = assess_series(tests)
+    assert whole.baseline is not None
+    head = assess_series(tests[:12])
+    state = DetectorState.from_json(json.loads(json.dumps(dataclasses.asdict(head.state))))
+    for test, expected in zip(tests[12:], whole.points[12:], strict=True):
+        point, state = assess_test(test, whole.baseline, state)
+        assert point == expected
+    assert state == whole.state
 
 
 # --- thresholds ----------------------------------------------------------------------------------
