@@ -42,7 +42,7 @@ def seed(url: str, n_actuators: int, n_tests: int, rng: np.random.Generator) -> 
     upgrade(engine)
     truth = REFERENCE.as_dict()
     statuses = rng.choice(["ok", "watch", "alarm", "unknown"], size=n_actuators, p=[0.9, 0.06, 0.02, 0.02])
-    per = max(1, (n_tests - 1000) // max(n_actuators - 1, 1))
+    per = max(1, -(-(n_tests - 1000) // max(n_actuators - 1, 1)))  # ceil: at least n_tests in all
     with engine.begin() as conn:
         conn.execute(
             insert(Actuator),

@@ -1,0 +1,68 @@
+"""`ema keys create` and `ema serve` as a user runs them."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from ema.cli import main
+
+EMA = str(Path(sys.executable).with_name("ema"))
+
+
+def test_keys_create_prints_a_working_key_once(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    url = f"sqlite:///{tmp_path / 'k.db'}"
+    assert main(["keys", "create", "--role", "maintainer", "--name", "cmms", "--db", url]) == 0
+    out, err = capsys.readouterr()
+    key = out.strip()
+    assert key.startswith("ema_ma_") and len(key) > 40
+    assert "shown only now" in err
+    from backend.auth import lookup_key
+    from db.session import make_engine, make_sessionmaker
+
+    engine = make_engine(url)
+    with make_sessionmaker(engine)() as session:
+        who = lookup_key(session, key)
+    engine.dispose()
+    assert who is not None and who.role == "maintainer" and who.name.startswith("cmms")
+
+
+def test_keys_create_rejects_an_unknown_role(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["keys", "create", "--role", "root"])
+    assert exc.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_serve_migrates_and_answers(tmp_path: Path) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    db = tmp_path / "data" / "ema.db"
+    proc = subprocess.Popen(
+        [EMA, "serve", "--port", str(port), "--public-read"], cwd=tmp_path, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                r = httpx.get(f"http://127.0.0.1:{port}/api/v1/actuators", timeout=1)
+                break
+            except httpx.TransportError:
+                assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+                assert time.monotonic() < deadline, "ema serve did not come up"
+                time.sleep(0.1)
+        assert r.status_code == 200 and r.json() == {"data": [], "count": 0}
+        assert db.exists(), "the embedded SQLite file is created under ./data on first start"
+        spec = httpx.get(f"http://127.0.0.1:{port}/openapi.json").json()
+        assert "/api/v1/tests" in spec["paths"] and spec["info"]["title"] == "EMA fleet health"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
