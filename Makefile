@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint typecheck pytest bench figures lock clean
+.PHONY: setup demo serve test lint typecheck pytest bench figures lock clean
 
 setup: $(STAMP)
 
@@ -20,6 +20,10 @@ $(STAMP): requirements.lock pyproject.toml
 demo: setup
 	$(BIN)/ema demo
 
+# The backend alone, embedded SQLite under ./data, reads open to anyone on this machine.
+serve: setup
+	$(BIN)/ema serve --public-read
+
 lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
@@ -27,13 +31,19 @@ lint: setup
 typecheck: setup
 	$(BIN)/mypy
 
+# The database tests run on SQLite and on the PostgreSQL at 127.0.0.1:5432 (database "test").
 pytest: setup
+	scripts/ensure-postgres.sh
 	$(BIN)/pytest -q
 
 test: lint typecheck pytest
 
 bench: setup
 	$(BIN)/python bench/estimation.py
+	$(BIN)/python bench/health.py
+	scripts/ensure-postgres.sh
+	$(BIN)/python bench/throughput.py
+	$(BIN)/python bench/scale.py
 
 figures: setup
 	$(BIN)/python docs/make_figures.py
