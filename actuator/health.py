@@ -34,7 +34,8 @@ change is beyond the practical threshold, and answers only when the data say so 
 confidence of its design, so that the noise of the tests never raises a level.
 
 With the defaults ``k = 0.5`` and ``h = 5`` (in units of ``u``), by the integral equation of the
-run length (`cusum_arl`, checked against Brook & Evans 1972 and by Monte Carlo in the tests):
+run length (`cusum_arl`, checked against Brook & Evans 1972 and by Monte Carlo in the tests) and
+its average over the error of the baseline (`false_signal_rate`):
 
 * A parameter whose true change sits exactly on its threshold raises a false signal once in
   ARL0 = 931 tests per detector when the baseline is exact. With a 5-test baseline, the
@@ -102,6 +103,7 @@ __all__ = [
     "blame_and_faults",
     "cusum_arl",
     "cusum_update",
+    "false_signal_rate",
     "form_baseline",
     "project_time_to_alarm",
 ]
@@ -666,6 +668,37 @@ def cusum_arl(k: float, h: float, shift: float = 0.0, scale: float = 1.0, nodes:
     a[:, 0] -= stats.norm.cdf((k - s - shift) / scale)
     a[:, 1:] -= w[None, :] * stats.norm.pdf((y[None, :] - s[:, None] + k - shift) / scale) / scale
     return float(np.linalg.solve(a, np.ones(nodes + 1))[0])
+
+
+def false_signal_rate(k: float, h: float, margin: float = 0.0, n_baseline: int | None = None) -> float:
+    """Rate of false signals of one threshold CUSUM: the reciprocal ARL, per test.
+
+    Parameters
+    ----------
+    k, h : float
+        Reference value and decision interval [-].
+    margin : float
+        How far the true change is inside the threshold, in units of the combined uncertainty
+        ``u`` [-] (0: on the threshold).
+    n_baseline : int, optional
+        With an exact baseline (None), ``1 / cusum_arl(k, h, -margin)``. With a baseline of
+        ``n`` tests, its error ``e ~ N(0, spread^2 / n)`` is common to every later test: given
+        ``e``, the standardised observations are ``N(-margin - e', n / (n + 1))`` with
+        ``e' ~ N(0, 1 / (n + 1))``, and the rate is averaged over ``e'`` (Gauss-Hermite, 40 nodes).
+
+    Returns
+    -------
+    float
+        Expected false signals per test [1/test].
+    """
+    if n_baseline is None:
+        return 1.0 / cusum_arl(k, h, -margin)
+    scale = math.sqrt(n_baseline / (n_baseline + 1.0))
+    offset = math.sqrt(1.0 / (n_baseline + 1.0))
+    nodes, weights = np.polynomial.hermite_e.hermegauss(40)
+    weights = weights / weights.sum()
+    rates = [1.0 / cusum_arl(k, h, -margin + offset * float(e), scale) for e in nodes]
+    return float(np.dot(weights, rates))
 
 
 def _parameter_health(

@@ -30,6 +30,7 @@ from actuator.health import (
     assess_test,
     cusum_arl,
     cusum_update,
+    false_signal_rate,
     form_baseline,
     project_time_to_alarm,
 )
@@ -219,6 +220,47 @@ def test_noise_does_not_raise_a_level_and_one_wild_test_does_not_stick() -> None
 )
 def test_cusum_arl_matches_the_published_values(k: float, h: float, shift: float, published: float) -> None:
     assert cusum_arl(k, h, shift) == pytest.approx(published, rel=0.005)
+
+
+def test_false_signal_rates_of_the_design() -> None:
+    # The figures of the module docstring (k = 0.5, h = 5).
+    assert 1.0 / false_signal_rate(0.5, 5.0) == pytest.approx(cusum_arl(0.5, 5.0), rel=1e-12)
+    assert 1.0 / false_signal_rate(0.5, 5.0, 0.0, n_baseline=5) == pytest.approx(130.0, rel=0.01)
+    assert 1.0 / false_signal_rate(0.5, 5.0, 1.0) == pytest.approx(2.0e7, rel=0.01)
+    assert 1.0 / false_signal_rate(0.5, 5.0, 1.0, n_baseline=5) == pytest.approx(4.07e4, rel=0.01)
+    assert 1.0 / false_signal_rate(0.5, 5.0, 2.0, n_baseline=5) == pytest.approx(4.78e8, rel=0.01)
+    # A long baseline is nearly exact: the average tends to the exact-baseline rate.
+    assert false_signal_rate(0.5, 5.0, 0.0, n_baseline=10**6) == pytest.approx(1.0 / 930.9, rel=0.01)
+
+
+def test_baseline_averaged_rate_matches_monte_carlo() -> None:
+    # Small h (3) so that signals are frequent: 600 actuators with 5-test baselines, the true
+    # change on the watch threshold of D, 60 tests each; a detector restarts after each signal,
+    # so the signals per test estimate the averaged rate. Tolerance: 4 standard errors over
+    # actuators (their rates differ with their baselines). The exact-baseline rate is half as
+    # large, and must be told apart.
+    th = Thresholds(cusum_h=3.0)
+    rng = np.random.default_rng(13)
+    rates = []
+    for _ in range(600):
+        base_err = rng.standard_normal() / math.sqrt(5.0)  # mean of 5 tests, in test std
+        baseline = Baseline(dict(NOMINAL), {p: 0.01 * v for p, v in NOMINAL.items()}, n=5)
+        baseline.parameters["D"] = NOMINAL["D"] * (1.0 + 0.01 * base_err)
+        state, signals = DetectorState.initial(), 0
+        for i in range(60):
+            # True D on its watch threshold relative to the true nominal; test std 1 %.
+            d_true = NOMINAL["D"] * (1.0 + th.watch_pct["D"] / 100.0)
+            test = _test_at(i, {}, std_rel=0.01)
+            test.parameters["D"] = d_true + 0.01 * NOMINAL["D"] * rng.standard_normal()
+            point, state = assess_test(test, baseline, state, th)
+            if point.parameters["D"].level != "ok":
+                signals += 1
+                state = DetectorState.initial()
+        rates.append(signals / 60.0)
+    expected = false_signal_rate(0.5, 3.0, 0.0, n_baseline=5)
+    se = np.std(rates) / math.sqrt(len(rates))
+    assert abs(np.mean(rates) - expected) < 4.0 * se + 0.02 * expected, (np.mean(rates), expected, se)
+    assert abs(np.mean(rates) - false_signal_rate(0.5, 3.0)) > 4.0 * se
 
 
 def test_detector_run_length_at_the_threshold_matches_the_design_by_monte_carlo() -> None:
