@@ -175,3 +175,27 @@ def test_trend_images(api: Api) -> None:
     png = api.get("/api/v1/actuators/EMA-0004/trend.png")
     assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n" and len(png.content) > 10_000
     assert api.get("/api/v1/actuators/NOPE/trend.png").status_code == 404
+
+
+def test_alarm_returns_to_normal_before_acknowledgement(api: Api) -> None:
+    for seed in range(5):
+        api.upload(make_record(500 + seed, actuator_id="EMA-0005"))
+    worn = REFERENCE.scaled(D=1.3)
+    api.upload(make_record(505, actuator_id="EMA-0005", params=worn))
+    alarm = api.get("/api/v1/alarms", params={"actuator_id": "EMA-0005"}).json()["data"][0]
+    assert alarm["state"] == "active_unacknowledged"
+    for seed in range(506, 509):  # the fault goes away (a sticking brake freed itself)
+        api.upload(make_record(seed, actuator_id="EMA-0005"))
+    a = api.get("/api/v1/actuators/EMA-0005").json()
+    assert a["status"] == "ok"
+    alarm = api.get(f"/api/v1/alarms/{alarm['alarm_id']}").json()
+    assert alarm["state"] == "cleared_unacknowledged", "it stays open until someone acknowledges it"
+    assert a["open_alarms"] == 1
+    assert api.get("/api/v1/alarms", params={"open": True}).json()["count"] == 1
+    r = api.post(f"/api/v1/alarms/{alarm['alarm_id']}/ack", {"comment": "brake freed, monitoring"})
+    assert r.json()["state"] == "cleared"
+    assert api.get("/api/v1/actuators/EMA-0005").json()["open_alarms"] == 0
+    # The fault comes back: a new alarm, the closed one stays history.
+    api.upload(make_record(509, actuator_id="EMA-0005", params=worn))
+    alarms = api.get("/api/v1/alarms", params={"actuator_id": "EMA-0005"}).json()
+    assert alarms["count"] == 2 and alarms["data"][0]["state"] == "active_unacknowledged"
