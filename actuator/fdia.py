@@ -97,6 +97,8 @@ class FdiaConfig:
         CUSUM allowance ``k`` [standard deviations].
     threshold : float
         CUSUM threshold ``h`` [standard deviations].
+    variance_allowance, variance_threshold : float
+        Allowance and threshold of the CUSUM on the squared normalised residual [variances].
     frozen_samples : int
         Identical consecutive readings that flag a sensor (0: never).
     clear_samples : int
@@ -112,6 +114,8 @@ class FdiaConfig:
     load_noise: float = 5.0
     allowance: float = 1.0
     threshold: float = 12.0
+    variance_allowance: float = 4.0
+    variance_threshold: float = 50.0
     frozen_samples: int = 25
     clear_samples: int = 40
 
@@ -127,6 +131,7 @@ class FdiaDesign:
     Ke: float
     dt_over_L: float  # [A/(V s) * s]
     a_e: float  # electrical decay over a sample
+    kp_nominal: float  # proportional gain of the drive's PI, L / tau [V/A]
     emf_lag_gain: float  # current lag per acceleration [A per rad/s^2]
     supply_v: float
     a11: float  # speed decay over a sample
@@ -232,6 +237,7 @@ def design_fdia(
         Ke=params.Ke,
         dt_over_L=dt / params.L,
         a_e=math.exp(-dt * params.R / params.L),
+        kp_nominal=params.L / tau,
         emf_lag_gain=params.Ke * tau / params.R,
         supply_v=limits.supply_v,
         a11=a11,
@@ -343,30 +349,40 @@ class FdiaStep:
 
 
 class _Cusum:
-    """Two-sided CUSUM of a normalised residual, with a slowly decaying memory of its peak."""
+    """CUSUMs of a normalised residual: two-sided on its mean, one-sided on its square.
 
-    __slots__ = ("g", "hi", "k", "lo", "peak")
+    The mean tests catch offsets (a bias, a loss while moving); the square catches a residual
+    that has become too large in spread without a consistent sign (extra noise, a lost current
+    while the loop's own noise drives it). ``g`` is the larger, on the scale of the mean test's
+    threshold. ``peak`` remembers it, decaying slowly, as the evidence for isolation.
+    """
 
-    def __init__(self, k: float) -> None:
+    __slots__ = ("g", "hi", "k", "k2", "lo", "peak", "ratio", "var")
+
+    def __init__(self, k: float, k2: float, ratio: float) -> None:
         self.k = k
-        self.hi = 0.0
-        self.lo = 0.0
-        self.g = 0.0
-        self.peak = 0.0
+        self.k2 = k2
+        self.ratio = ratio
+        self.hi = self.lo = self.var = self.g = self.peak = 0.0
 
     def update(self, z: float) -> float:
         hi = self.hi + z - self.k
         lo = self.lo - z - self.k
+        var = self.var + z * z - self.k2
         self.hi = hi if hi > 0.0 else 0.0
         self.lo = lo if lo > 0.0 else 0.0
+        self.var = var if var > 0.0 else 0.0
         g = self.hi if self.hi > self.lo else self.lo
+        gv = self.var * self.ratio
+        if gv > g:
+            g = gv
         self.g = g
         decayed = self.peak - 0.05
         self.peak = g if g > decayed else decayed
         return g
 
     def reset(self) -> None:
-        self.hi = self.lo = self.g = self.peak = 0.0
+        self.hi = self.lo = self.var = self.g = self.peak = 0.0
 
 
 class _Liveness:
@@ -412,6 +428,7 @@ class ObserverBank:
         self._frozen = cfg.frozen_samples
         self._clear = cfg.clear_samples
         self._eps = cfg.model_error
+        self._excited = (10.0 * cfg.noise.i, 10.0 * cfg.noise.w, 10.0 * cfg.noise.x)
 
     def redesign(self, design: FdiaDesign) -> None:
         """New gains and statistics (a new estimate); the states and flags carry over."""
@@ -419,11 +436,14 @@ class ObserverBank:
 
     def reset(self) -> None:
         """Start from rest, with no flags."""
-        k = self.design.config.allowance
-        self.tests = (_Cusum(k), _Cusum(k), _Cusum(k), _Cusum(k))  # C, K, V, P
+        cfg = self.design.config
+        k, k2, ratio = cfg.allowance, cfg.variance_allowance, cfg.threshold / cfg.variance_threshold
+        self.tests = tuple(_Cusum(k, k2, ratio) for _ in range(4))  # C, K, V, P
         self.live = (_Liveness(), _Liveness(), _Liveness())
         self.flags = [False, False, False]
         self._ok = [0, 0, 0]
+        self._seen = [0.0, 0.0, 0.0]
+        self._frozen_reason = [False, False, False]
         self.demand = 0.0
         self.i_hat = 0.0
         self.x_k = 0.0
@@ -517,17 +537,20 @@ class ObserverBank:
         # After a large change of the demand the drive's PI may saturate and recover over a few
         # samples (its integrator is frozen meanwhile): the test remembers such changes briefly.
         jump = abs(step)
+        if d.kp_nominal * jump + abs(emf) + d.R * abs(i0) < 0.9 * d.supply_v:
+            jump = 0.0  # the PI stays linear: the first-order model holds
         self._jump = jump if jump > 0.6 * self._jump else 0.6 * self._jump
-        s = d.s_c + (d.config.current_loop_error * self._jump) ** 2 + (self._eps * self._emf_lag) ** 2
+        s = d.s_c + (d.config.current_loop_error * d.a_c * step) ** 2
+        s += (d.config.current_loop_error * self._jump) ** 2 + (self._eps * self._emf_lag) ** 2
         z = r / math.sqrt(s)
         g = self.tests[0].update(z)
         if not self.flags[0]:
             self.i_hat = prior + d.k_c * r
             if (g > self._h or frozen) and self._can_flag():
-                self._raise(0)
+                self._raise(0, frozen)
         else:
             self.i_hat = prior
-            self._recover(0, z, frozen)
+            self._recover(0, z, frozen, prior)
         return (self.i_hat if self.flags[0] else i_m), r, s
 
     def _kinematic(self, w_pair: tuple[float, float], x_m: float) -> tuple[float, float, float]:
@@ -567,9 +590,11 @@ class ObserverBank:
     def _can_flag(self) -> bool:
         return sum(self.flags) < 2
 
-    def _raise(self, n: int) -> None:
+    def _raise(self, n: int, frozen: bool = False) -> None:
         self.flags[n] = True
         self._ok[n] = 0
+        self._seen[n] = 0.0
+        self._frozen_reason[n] = frozen
         if n == 2:
             self._var_dr = self.design.config.noise.x**2
 
@@ -585,9 +610,9 @@ class ObserverBank:
         current_quiet = tc.peak < h
         if not w_flag and not x_flag:
             if frozen[1] and self._can_flag():
-                self._raise(1)
+                self._raise(1, True)
             elif frozen[2] and self._can_flag():
-                self._raise(2)
+                self._raise(2, True)
             elif gk > h:
                 culprit = self._isolate(tv.peak, tp.peak)
                 if culprit is None:
@@ -600,10 +625,10 @@ class ObserverBank:
                 self._raise(2)
         elif w_flag and not x_flag:
             if (frozen[2] or (gp > h and current_quiet)) and self._can_flag():
-                self._raise(2)
+                self._raise(2, frozen[2])
         elif x_flag and not w_flag:
             if (frozen[1] or (gv > h and current_quiet)) and self._can_flag():
-                self._raise(1)
+                self._raise(1, frozen[1])
         return unisolated
 
     def _isolate(self, ev: float, ep: float) -> int | None:
@@ -615,14 +640,25 @@ class ObserverBank:
             return 2
         return None
 
-    def _recover(self, n: int, z: float, frozen: bool) -> None:
-        """Clear flag n after ``clear_samples`` consistent samples of a live reading."""
+    def _recover(self, n: int, z: float, frozen: bool, value: float) -> None:
+        """Clear flag n once the sensor has shown itself healthy.
+
+        It must agree with its reconstruction (``value``) for ``clear_samples`` samples with a
+        live reading. A flag raised by a model test must also have seen the signal away from zero
+        (ten noise standard deviations) meanwhile: a gain fault, or a loss, is invisible at zero,
+        so agreement there proves nothing. A flag whose reading was seen frozen clears on a live,
+        agreeing reading alone: that the reading moves again is the evidence.
+        """
+        if frozen:
+            self._frozen_reason[n] = True
         if frozen or self.live[n].same >= 5 or abs(z) > 5.0:
             self._ok[n] = 0
+            self._seen[n] = 0.0
             return
         if abs(z) < 3.0:
             self._ok[n] += 1
-        if self._ok[n] >= self._clear:
+            self._seen[n] = max(self._seen[n], abs(value))
+        if self._ok[n] >= self._clear and (self._frozen_reason[n] or self._seen[n] > self._excited[n]):
             self.flags[n] = False
             self._ok[n] = 0
             self._on_clear(n)
@@ -663,9 +699,9 @@ class ObserverBank:
         r_w = w_m - w_hat
         r_x = x_m - x_dr
         if w_flag:
-            self._recover(1, r_w / math.sqrt(s_w), False)
+            self._recover(1, r_w / math.sqrt(s_w), self.live[1].same >= self._frozen > 0, w_hat)
         if x_flag:
-            self._recover(2, r_x / math.sqrt(s_x), False)
+            self._recover(2, r_x / math.sqrt(s_x), self.live[2].same >= self._frozen > 0, x_dr)
         w_flag, x_flag = self.flags[1], self.flags[2]
         # K follows the position used; while the position is flagged P follows the reckoning,
         # while the speed is flagged V follows P.

@@ -69,11 +69,17 @@ def register(sub: Any) -> None:
         description="Run the backend. Settings come from EMA_* variables (EMA_DATABASE_URL, "
         "EMA_DATA_DIR, EMA_PUBLIC_READ, ...); the database is created and migrated at start.",
     )
-    serve.add_argument("--db", metavar="URL", help="database URL (default: SQLite under EMA_DATA_DIR, ./data)")
+    serve.add_argument(
+        "--db", metavar="URL", help="database URL (default: SQLite under EMA_DATA_DIR, ./data)"
+    )
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    serve.add_argument("--port", type=int, default=int(os.environ.get("EMA_PORT", "8000")), help="default 8000")
+    serve.add_argument(
+        "--port", type=int, default=int(os.environ.get("EMA_PORT", "8000")), help="default 8000"
+    )
     serve.add_argument("--public-read", action="store_true", help="allow reads without a key")
-    serve.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    serve.add_argument(
+        "--log-level", default="info", choices=("critical", "error", "warning", "info", "debug")
+    )
     serve.add_argument("--access-log", action="store_true", help="log every request")
     serve.set_defaults(func=cmd_serve)
 
