@@ -169,3 +169,34 @@ def test_unknown_test_and_alarm_are_404(api: Api) -> None:
     assert api.get("/api/v1/tests/00000000-0000-0000-0000-000000000000").status_code == 404
     assert api.get("/api/v1/alarms/999").status_code == 404
     assert api.get("/api/v1/actuators/NOPE").status_code == 404
+
+
+def test_retention_by_age(settings: Settings) -> None:
+    from datetime import timedelta
+
+    from fastapi.testclient import TestClient
+    from sqlalchemy import update
+
+    from backend.auth import create_key
+    from db.models import TestRun, utcnow
+
+    settings.retention_days = 30
+    app = create_app(settings)
+    with TestClient(app) as client:
+        with app.state.sessions() as session:
+            key = create_key(session, "gateway")
+            session.commit()
+        h = {"Authorization": f"Bearer {key}"}
+        old, new = make_record(1), make_record(2)
+        client.post("/api/v1/tests", content=json.dumps(old), headers=h)
+        with app.state.sessions() as session:  # pretend the first upload is 40 days old
+            session.execute(
+                update(TestRun)
+                .where(TestRun.test_uid == old["test_uid"])
+                .values(received_at=utcnow() - timedelta(days=40))
+            )
+            session.commit()
+        client.post("/api/v1/tests", content=json.dumps(new), headers=h)
+        assert client.get(f"/api/v1/tests/{old['test_uid']}/raw", headers=h).status_code == 410
+        assert client.get(f"/api/v1/tests/{new['test_uid']}/raw", headers=h).status_code == 200
+        assert client.get(f"/api/v1/tests/{old['test_uid']}", headers=h).json()["analysis"]["accepted"]
