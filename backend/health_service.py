@@ -309,8 +309,19 @@ def trend_plot_input(session: Session, a: Actuator, limit: int = 1000) -> TrendD
     switches = [
         times[k] for k in range(1, len(times)) if d["baseline_id"][k] not in (d["baseline_id"][k - 1], first)
     ]
+    # Colour the points by their level: read from each test's stored assessment.
+    stored = dict(
+        session.execute(select(TestRun.test_uid, TestRun.health).where(TestRun.actuator_pk == a.id)).all()
+    )
+    levels = {
+        k: [
+            ((stored.get(uid) or {}).get("parameters", {}).get(k) or {}).get("level") for uid in d["test_uid"]
+        ]
+        for k in PARAMS
+    }
     return TrendData(
         actuator_id=a.actuator_id,
+        levels=levels,
         status=a.status,
         times=times,
         change_pct={k: v["change_pct"] for k, v in d["parameters"].items()},
