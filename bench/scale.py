@@ -120,10 +120,12 @@ def seed(url: str, n_actuators: int, n_tests: int, rng: np.random.Generator) -> 
             conn.execute(insert(TestRun), batch)
             done += len(batch)
         conn.exec_driver_sql(f"UPDATE actuators SET tests_count = {per}")
+        # One grouped pass (a correlated subquery per actuator is a million-row scan each on a
+        # PostgreSQL table that has no statistics yet).
         conn.exec_driver_sql(
-            "UPDATE actuators SET"
-            " latest_test_id = (SELECT max(t.id) FROM tests t WHERE t.actuator_pk = actuators.id),"
-            " last_test_at = (SELECT max(t.started_at) FROM tests t WHERE t.actuator_pk = actuators.id)"
+            "UPDATE actuators SET latest_test_id = m.mx, last_test_at = m.mt FROM "
+            "(SELECT actuator_pk, max(id) AS mx, max(started_at) AS mt FROM tests GROUP BY actuator_pk) AS m "
+            "WHERE m.actuator_pk = actuators.id"
         )
     print(f"\r  seeded {n_actuators:,} actuators and {done:,} tests", file=sys.stderr)
     with make_sessionmaker(engine)() as session:
