@@ -66,7 +66,7 @@ from actuator.params import (
 )
 from actuator.simulate import SensorNoise
 
-__all__ = ["FdiaConfig", "FdiaDesign", "FdiaStep", "ObserverBank", "design_fdia"]
+__all__ = ["FdiaConfig", "FdiaDesign", "FdiaStep", "Gains", "ObserverBank", "design_fdia", "kalman_gains"]
 
 Array = NDArray[np.float64]
 
@@ -121,42 +121,144 @@ class FdiaConfig:
 
 
 @dataclass(frozen=True)
+class Gains:
+    """Kalman gains of an observer with one measurement, from its start to the steady state.
+
+    Attributes
+    ----------
+    gain : tuple of tuple of float
+        Gain vector at each sample after a (re)start; the last one holds from then on.
+    variance : tuple of float
+        Innovation variance at each sample after a (re)start; the last one holds from then on.
+    """
+
+    gain: tuple[tuple[float, ...], ...]
+    variance: tuple[float, ...]
+
+    @property
+    def steady_gain(self) -> tuple[float, ...]:
+        """The steady-state gain vector."""
+        return self.gain[-1]
+
+    @property
+    def steady_variance(self) -> float:
+        """The steady-state innovation variance."""
+        return self.variance[-1]
+
+
+def kalman_gains(Phi: Array, H: Array, Q: Array, r: float, P0: Array, max_samples: int = 2000) -> Gains:
+    """Time-varying Kalman gains from the initial covariance until they converge.
+
+    The gains of a Kalman filter do not depend on the data, so the start-up of each observer is
+    computed once, at design time, and its residuals are scaled correctly from the first sample.
+
+    Parameters
+    ----------
+    Phi : ndarray, shape (n, n)
+        State transition over a sample.
+    H : ndarray, shape (n,)
+        Measurement row.
+    Q : ndarray, shape (n, n)
+        Process noise covariance per sample.
+    r : float
+        Measurement noise variance.
+    P0 : ndarray, shape (n, n)
+        Covariance of the state the observer starts from (before its first measurement).
+    max_samples : int
+        Longest start-up kept.
+    """
+    P_ss = linalg.solve_discrete_are(Phi.T, H[:, None], Q, np.array([[r]]))
+    s_ss = float(H @ P_ss @ H + r)
+    k_ss = P_ss @ H / s_ss
+    gains: list[tuple[float, ...]] = []
+    variances: list[float] = []
+    P = np.array(P0, dtype=float)
+    for _ in range(max_samples):
+        s = float(H @ P @ H + r)
+        k = P @ H / s
+        gains.append(tuple(float(v) for v in k))
+        variances.append(s)
+        if np.allclose(k, k_ss, rtol=1e-3, atol=0.0) and abs(s - s_ss) < 1e-3 * s_ss:
+            break
+        P = Phi @ (P - np.outer(k, H @ P)) @ Phi.T + Q
+    gains.append(tuple(float(v) for v in k_ss))
+    variances.append(s_ss)
+    return Gains(tuple(gains), tuple(variances))
+
+
+@dataclass(frozen=True)
 class FdiaDesign:
-    """Precomputed gains and residual statistics of the bank (plain floats for the hot path)."""
+    """The observer bank designed from one set of physical parameters (floats for the hot path).
+
+    Attributes
+    ----------
+    dt : float
+        Sample period [s].
+    config : FdiaConfig
+        The assumptions it was designed with.
+    c : float
+        Position per motor radian [m/rad].
+    R, L, Ke : float
+        Design model [ohm, H, V s/rad].
+    gamma, beta : float
+        ``Kt / J`` [rad/s^2 per A] and ``D / J`` [1/s].
+    supply_v : float
+        Supply voltage [V].
+    a11, b1 : float
+        Speed decay and gain of the current over a sample (eq. 3).
+    i_now, i_prev : float
+        Weights of the present and previous current sample in the current averaged over a sample.
+    a_c, a_e : float
+        Decay over a sample of the current loop and of the winding.
+    emf_lag_gain : float
+        Current the PI lags a rising back-emf by, per unit of acceleration [A per rad/s^2].
+    k_c, s_c : float
+        Gain and innovation variance [A^2] of C.
+    k_obs, v_obs, p_obs : Gains
+        Gains of K (on position), V (on speed) and P (on position, speed, load acceleration).
+    s_k : float
+        Exact steady innovation variance of K [m^2] (its input noise is shared by two samples).
+    phi, gam : tuple
+        P's transition matrix and current input over a sample.
+    pww : float
+        Steady posterior variance of P's speed [(rad/s)^2].
+    g_v, lam_v, g_p, lam_p : float
+        Innovation of V [rad/s] and peak innovation of P [m] per rad/s^2 of unmodelled
+        acceleration, and how fast each observer forgets it (per sample).
+    a_unmodelled : float
+        Unmodelled acceleration the tests tolerate [rad/s^2].
+    """
 
     dt: float
     config: FdiaConfig
-    c: float  # position per motor radian [m/rad]
+    c: float
     R: float
+    L: float
     Ke: float
-    dt_over_L: float  # [A/(V s) * s]
-    a_e: float  # electrical decay over a sample
-    kp_nominal: float  # proportional gain of the drive's PI, L / tau [V/A]
-    emf_lag_gain: float  # current lag per acceleration [A per rad/s^2]
+    gamma: float
+    beta: float
     supply_v: float
-    a11: float  # speed decay over a sample
-    b1: float  # speed gain of the current over a sample [rad/s per A]
-    gamma: float  # Kt / J
-    beta: float  # D / J
-    i_now: float  # weights of the present and previous current sample in the average over a sample
+    a11: float
+    b1: float
+    i_now: float
     i_prev: float
-    a_c: float  # current-loop decay over a sample
+    a_c: float
+    a_e: float
+    emf_lag_gain: float
     k_c: float
-    s_c: float  # innovation variance of C [A^2]
-    k_k: float
-    s_k: float  # [m^2]
-    k_v: float
-    s_v: float  # [(rad/s)^2]
-    g_v: float  # innovation per (rad/s^2) of acceleration error, held [s]
+    s_c: float
+    k_obs: Gains
+    s_k: float
+    v_obs: Gains
+    p_obs: Gains
+    phi: tuple[tuple[float, ...], ...]
+    gam: tuple[float, ...]
+    pww: float
+    g_v: float
     lam_v: float
-    phi: tuple[tuple[float, float, float], ...]
-    gam: tuple[float, float, float]
-    k_p: tuple[float, float, float]
-    s_p: float  # [m^2]
-    pww: float  # posterior variance of P's speed [(rad/s)^2]
-    g_p: float  # peak innovation per (rad/s^2) of acceleration error [m s^2]
+    g_p: float
     lam_p: float
-    a_unmodelled: float  # [rad/s^2]
+    a_unmodelled: float
 
 
 def _scalar_gain(a: float, q: float, r: float) -> tuple[float, float]:
@@ -174,6 +276,15 @@ def _kinematic_innovation_variance(k: float, alpha: float, sw: float, sx: float)
     sigma = linalg.solve_discrete_lyapunov(A, Q)
     c = np.array([1.0, -alpha])
     return float(c @ sigma @ c + alpha**2 * sw**2 + sx**2)
+
+
+def _current_weights(tau: float, dt: float) -> tuple[float, float, float]:
+    """Decay of the current loop over a sample, and the weights of the samples at both ends in the
+    current averaged over the sample (a first-order loop settling on a held demand)."""
+    a_c = math.exp(-dt / tau)
+    rho = tau / dt * (1.0 - a_c)
+    i_now = (1.0 - rho) / (1.0 - a_c)
+    return a_c, i_now, 1.0 - i_now
 
 
 def design_fdia(
@@ -195,7 +306,7 @@ def design_fdia(
     constants : Constants
         Gear ratio and screw lead.
     limits : DriveLimits
-        Supply voltage (for the current-loop model) and current limit.
+        Supply voltage (for the current-loop model) and current limit (for the rated torque).
     config : FdiaConfig, optional
         Noise and tuning.
 
@@ -211,86 +322,76 @@ def design_fdia(
     beta, gamma = params.D / params.J, params.Kt / params.J
     a11 = math.exp(-beta * dt)
     b1 = gamma * (1.0 - a11) / beta
-    # The current settles on the demand with the loop's time constant: its average over a sample
-    # is a blend of the samples at both ends.
     tau = cfg.current_loop_tau_s
-    a_c = math.exp(-dt / tau)
-    rho = tau / dt * (1.0 - a_c)
-    i_now = (1.0 - rho) / (1.0 - a_c)
-    i_prev = 1.0 - i_now
-    i_noise = b1**2 * (i_now**2 + i_prev**2) * n.i**2
+    a_c, i_now, i_prev = _current_weights(tau, dt)
+    i_noise = b1**2 * (i_now**2 + i_prev**2) * n.i**2  # the measured current drives V and P
     k_c, p_c = _scalar_gain(a_c, (cfg.current_loop_error * 0.1) ** 2, n.i**2)
     alpha = c * dt / 2.0
-    k_k, _ = _scalar_gain(1.0, 2.0 * alpha**2 * n.w**2, n.x**2)
-    s_k = _kinematic_innovation_variance(k_k, alpha, n.w, n.x)
-    k_v, p_v = _scalar_gain(a11, (cfg.accel_noise * dt) ** 2 + i_noise, n.w**2)
-    lam_v = a11 * (1.0 - k_v)
-    phi, gam, k_p, s_p, pww, g_p, lam_p = _position_observer(params, c, dt, cfg, i_noise)
+    one = np.eye(1)
+    k_obs = kalman_gains(one, one[0], 2.0 * alpha**2 * n.w**2 * one, n.x**2, n.x**2 * one)
+    s_k = _kinematic_innovation_variance(k_obs.steady_gain[0], alpha, n.w, n.x)
+    q_v = (cfg.accel_noise * dt) ** 2 + i_noise
+    v_obs = kalman_gains(a11 * one, one[0], q_v * one, n.w**2, n.w**2 * one)
+    lam_v = a11 * (1.0 - v_obs.steady_gain[0])
     torque = cfg.unmodelled_torque_nm
     if torque is None:
         torque = 0.025 * params.Kt * limits.current_limit_a
+    a_unmodelled = torque / params.J
+    Phi, Gam, p_obs, pww, g_p, lam_p = _position_observer(params, c, dt, cfg, q_v, a_unmodelled)
     return FdiaDesign(
         dt=dt,
         config=cfg,
         c=c,
         R=params.R,
+        L=params.L,
         Ke=params.Ke,
-        dt_over_L=dt / params.L,
-        a_e=math.exp(-dt * params.R / params.L),
-        kp_nominal=params.L / tau,
-        emf_lag_gain=params.Ke * tau / params.R,
+        gamma=gamma,
+        beta=beta,
         supply_v=limits.supply_v,
         a11=a11,
         b1=b1,
-        gamma=gamma,
-        beta=beta,
         i_now=i_now,
         i_prev=i_prev,
         a_c=a_c,
+        a_e=math.exp(-dt * params.R / params.L),
+        emf_lag_gain=params.Ke * tau / params.R,
         k_c=k_c,
         s_c=p_c + n.i**2,
-        k_k=k_k,
+        k_obs=k_obs,
         s_k=s_k,
-        k_v=k_v,
-        s_v=p_v + n.w**2,
+        v_obs=v_obs,
+        p_obs=p_obs,
+        phi=tuple(tuple(float(v) for v in row) for row in Phi),
+        gam=tuple(float(v) for v in Gam[:, 0]),
+        pww=pww,
         g_v=dt / (1.0 - lam_v),
         lam_v=lam_v,
-        phi=phi,
-        gam=gam,
-        k_p=k_p,
-        s_p=s_p,
-        pww=pww,
         g_p=g_p,
         lam_p=lam_p,
-        a_unmodelled=torque / params.J,
+        a_unmodelled=a_unmodelled,
     )
 
 
 def _position_observer(
-    p: PhysicalParams, c: float, dt: float, cfg: FdiaConfig, i_noise: float
-) -> tuple[
-    tuple[tuple[float, float, float], ...],
-    tuple[float, float, float],
-    tuple[float, float, float],
-    float,
-    float,
-    float,
-    float,
-]:
-    """Observer P on ``[x, w, d]`` (position, speed, load acceleration) from the position sensor."""
+    p: PhysicalParams, c: float, dt: float, cfg: FdiaConfig, q_w: float, a_unmodelled: float
+) -> tuple[Array, Array, Gains, float, float, float]:
+    """Observer P on ``[x, w, d]`` (position, speed, load acceleration) from the position sensor.
+
+    Returns its transition and input matrices, its gains, the steady posterior variance of its
+    speed, the peak of its innovation for a unit step of unmodelled acceleration, and the rate at
+    which it forgets such an error (the spectral radius of its error dynamics).
+    """
     Ac = np.array([[0.0, c, 0.0], [0.0, -p.D / p.J, 1.0], [0.0, 0.0, 0.0]])
     Bc = np.array([[0.0], [p.Kt / p.J], [0.0]])
     Phi, Gam = zoh(Ac, Bc, dt)
-    Q = np.diag([0.0, (cfg.accel_noise * dt) ** 2 + i_noise, cfg.load_noise**2])
-    H = np.array([[1.0, 0.0, 0.0]])
-    Rm = np.array([[cfg.noise.x**2]])
-    P = linalg.solve_discrete_are(Phi.T, H.T, Q, Rm)
-    S = float((H @ P @ H.T)[0, 0] + Rm[0, 0])
-    K = (P @ H.T / S)[:, 0]
-    post = (np.eye(3) - np.outer(K, H[0])) @ P
-    # Innovation response to a unit step of unmodelled acceleration: its peak, and how fast the
-    # filter forgets (the spectral radius of the error dynamics).
-    E = (np.eye(3) - np.outer(K, H[0])) @ Phi
+    Q = np.diag([0.0, q_w, cfg.load_noise**2])
+    H = np.array([1.0, 0.0, 0.0])
+    r = cfg.noise.x**2
+    P0 = np.diag([r, cfg.noise.w**2, a_unmodelled**2])
+    gains = kalman_gains(Phi, H, Q, r, P0)
+    K = np.array(gains.steady_gain)
+    P_ss = linalg.solve_discrete_are(Phi.T, H[:, None], Q, np.array([[r]]))
+    post = P_ss - np.outer(K, H @ P_ss)
     drive = Gam[:, 0] / (p.Kt / p.J)  # the state change per sample of 1 rad/s^2
     err = np.zeros(3)
     peak = 0.0
@@ -298,11 +399,9 @@ def _position_observer(
         prior = Phi @ err + drive
         peak = max(peak, abs(float(prior[0])))
         err = prior - K * prior[0]
+    E = (np.eye(3) - np.outer(K, H)) @ Phi
     lam = float(max(abs(np.linalg.eigvals(E))))
-    phi = tuple(tuple(float(v) for v in row) for row in Phi)
-    gam = (float(Gam[0, 0]), float(Gam[1, 0]), float(Gam[2, 0]))
-    kp = (float(K[0]), float(K[1]), float(K[2]))
-    return phi, gam, kp, S, float(post[1, 1]), peak, lam  # type: ignore[return-value]
+    return Phi, Gam, gains, float(post[1, 1]), peak, lam
 
 
 @dataclass(slots=True)
@@ -408,12 +507,14 @@ class ObserverBank:
     design : FdiaDesign
         From `design_fdia`.
     accommodate : bool
-        Replace flagged signals by their reconstructions (detection runs either way).
+        Replace flagged signals by their reconstructions in what `update` returns as used
+        (detection, isolation and the reconstructions themselves run either way).
 
     Notes
     -----
     Call `update` once per sample with the readings, then `set_demand` with the current demand
-    that the controller applied; time enters only through the sample index.
+    the controller applied; time enters only through the sample index. The hot path uses plain
+    floats and precomputed gains: no array is allocated per sample.
     """
 
     def __init__(self, design: FdiaDesign, *, accommodate: bool = True) -> None:
@@ -429,6 +530,8 @@ class ObserverBank:
         self._clear = cfg.clear_samples
         self._eps = cfg.model_error
         self._excited = (10.0 * cfg.noise.i, 10.0 * cfg.noise.w, 10.0 * cfg.noise.x)
+        self._kp_nominal = d.L / cfg.current_loop_tau_s
+        self._s_k_extra = d.s_k - d.k_obs.steady_variance  # K's shared input noise
 
     def redesign(self, design: FdiaDesign) -> None:
         """New gains and statistics (a new estimate); the states and flags carry over."""
@@ -444,16 +547,19 @@ class ObserverBank:
         self._ok = [0, 0, 0]
         self._seen = [0.0, 0.0, 0.0]
         self._frozen_reason = [False, False, False]
+        self._age = [0, 0, 0]  # samples since K, V, P (re)started: which start-up gain applies
         self.demand = 0.0
         self.i_hat = 0.0
         self.x_k = 0.0
         self.w_v = 0.0
         self.x_p = self.w_p = self.d_p = 0.0
+        self._w_v_prior = 0.0
+        self._p_prior = (0.0, 0.0, 0.0)
         self._acc_v = self._acc_p = 0.0
         self._emf_lag = 0.0
         self._jump = 0.0
         self._var_dr = 0.0
-        self._prev: tuple[float, float, float] | None = None  # i_used, w_used, w_meas of k-1
+        self._prev: tuple[float, float, float] | None = None  # best i and w, and measured w, of k-1
 
     def set_demand(self, i_demand: float) -> None:
         """The current demand applied from this sample to the next [A]."""
@@ -474,15 +580,15 @@ class ObserverBank:
         i_best, r_c, s_c = self._current(i_meas, w_best_prev, frozen[0])
         i_avg = d.i_now * i_best + d.i_prev * i_best_prev
         accel = abs(d.gamma * i_avg) + d.beta * abs(self.w_v)
-        r_v, s_v = self._speed(i_avg, accel, w_meas)
-        r_p, s_p = self._position(i_avg, accel, x_meas)
+        z_v = self._speed(i_avg, accel, w_meas)
+        z_p = self._position(i_avg, accel, x_meas)
         if not self.flags[1]:
             w_pair = (w_meas_prev, w_meas)
         else:  # the speed is reconstructed: integrate the reconstruction
             w_pair = (w_best_prev, self._w_v_prior if self.flags[2] else self._p_prior[1])
-        r_k, s_k, x_dr = self._kinematic(w_pair, x_meas)
-        unisolated = self._decide(r_k / math.sqrt(s_k), r_v / math.sqrt(s_v), r_p / math.sqrt(s_p), frozen)
-        w_best, w_hat, x_hat, r_w, s_w, r_x, s_x = self._accommodate(w_meas, x_meas, x_dr)
+        z_k, x_dr = self._kinematic(w_pair, x_meas)
+        unisolated = self._decide(z_k, z_v, z_p, frozen)
+        w_best, w_hat, r_w, s_w, r_x, s_x = self._accommodate(w_meas, x_meas, x_dr)
         self._prev = (i_best, w_best, w_meas)
         acc = self.accommodate
         flags = self.flags
@@ -490,10 +596,10 @@ class ObserverBank:
         return FdiaStep(
             i_best if acc else i_meas,
             w_best if acc else w_meas,
-            (x_hat if flags[2] else x_meas) if acc else x_meas,
+            x_dr if (acc and flags[2]) else x_meas,
             self.i_hat,
             w_hat,
-            x_hat,
+            x_dr,
             r_c,
             r_w,
             r_x,
@@ -514,34 +620,22 @@ class ObserverBank:
         li, lw, lx = self.live
         return (li.update(i_m) >= n, lw.update(w_m) >= n, lx.update(x_m) >= n)
 
+    def _gain(self, n: int, gains: Gains) -> tuple[tuple[float, ...], float]:
+        """The gain and innovation variance of observer n (0: K, 1: V, 2: P) at its present age."""
+        age = self._age[n]
+        last = len(gains.variance) - 1
+        if age < last:
+            self._age[n] = age + 1
+            return gains.gain[age], gains.variance[age]
+        return gains.gain[last], gains.variance[last]
+
+    # --- the four observers ---------------------------------------------------------------------
+
     def _current(self, i_m: float, w_prev: float, frozen: bool) -> tuple[float, float, float]:
-        """Observer C on the demand; test, flag and reconstruction of the current."""
+        """Observer C on the demand: test, flag and reconstruction of the current."""
         d = self.design
-        # The drive cannot push more current than the supply allows against the back-emf and the
-        # resistance, neither in steady state nor in how fast the current can change.
-        emf = d.Ke * w_prev
-        i0 = self.i_hat
-        hi = (d.supply_v - emf) / d.R
-        lo = (-d.supply_v - emf) / d.R
-        # The PI lags a rising back-emf: a ramp error Ke (dw/dt) tau / R, seen through the winding.
-        accel = d.gamma * self.demand - d.beta * w_prev
-        self._emf_lag = d.a_e * self._emf_lag + (1.0 - d.a_e) * d.emf_lag_gain * accel
-        target = min(max(self.demand - self._emf_lag, lo), hi)
-        step = target - i0
-        change = (1.0 - d.a_c) * step
-        up = (d.supply_v - emf - d.R * i0) * d.dt_over_L
-        down = (-d.supply_v - emf - d.R * i0) * d.dt_over_L
-        change = min(max(change, down), up)
-        prior = i0 + change
+        prior, s = self._current_prior(w_prev)
         r = i_m - prior
-        # After a large change of the demand the drive's PI may saturate and recover over a few
-        # samples (its integrator is frozen meanwhile): the test remembers such changes briefly.
-        jump = abs(step)
-        if d.kp_nominal * jump + abs(emf) + d.R * abs(i0) < 0.9 * d.supply_v:
-            jump = 0.0  # the PI stays linear: the first-order model holds
-        self._jump = jump if jump > 0.6 * self._jump else 0.6 * self._jump
-        s = d.s_c + (d.config.current_loop_error * d.a_c * step) ** 2
-        s += (d.config.current_loop_error * self._jump) ** 2 + (self._eps * self._emf_lag) ** 2
         z = r / math.sqrt(s)
         g = self.tests[0].update(z)
         if not self.flags[0]:
@@ -553,25 +647,60 @@ class ObserverBank:
             self._recover(0, z, frozen, prior)
         return (self.i_hat if self.flags[0] else i_m), r, s
 
-    def _kinematic(self, w_pair: tuple[float, float], x_m: float) -> tuple[float, float, float]:
-        """Observer K: position from the integral of speed, corrected by the position sensor."""
+    def _current_prior(self, w_prev: float) -> tuple[float, float]:
+        """C's prediction of the current [A] and the variance of its residual [A^2].
+
+        The drive's loop settles on the demand within a sample, less its lag behind a rising
+        back-emf (a PI's ramp error, ``Ke tau dw/dt / R``); it cannot push more current than the
+        supply allows against the back-emf and the resistance, nor change it faster.
+        """
+        d = self.design
+        emf = d.Ke * w_prev
+        i0 = self.i_hat
+        accel = d.gamma * self.demand - d.beta * w_prev
+        self._emf_lag = d.a_e * self._emf_lag + (1.0 - d.a_e) * d.emf_lag_gain * accel
+        hi = (d.supply_v - emf) / d.R
+        lo = (-d.supply_v - emf) / d.R
+        target = min(max(self.demand - self._emf_lag, lo), hi)
+        step = target - i0
+        slew = d.dt / d.L
+        change = min(
+            max((1.0 - d.a_c) * step, (-d.supply_v - emf - d.R * i0) * slew),
+            (d.supply_v - emf - d.R * i0) * slew,
+        )
+        # After a change the PI cannot follow linearly (it saturates, its integrator frozen) the
+        # drive recovers over a few samples: the test remembers such changes briefly.
+        jump = abs(step)
+        if self._kp_nominal * jump + abs(emf) + d.R * abs(i0) < 0.9 * d.supply_v:
+            jump = 0.0
+        self._jump = jump if jump > 0.6 * self._jump else 0.6 * self._jump
+        e = d.config.current_loop_error
+        s = d.s_c + (e * d.a_c * step) ** 2 + (e * self._jump) ** 2 + (self._eps * self._emf_lag) ** 2
+        return i0 + change, s
+
+    def _kinematic(self, w_pair: tuple[float, float], x_m: float) -> tuple[float, float]:
+        """Observer K: position from the integral of speed. Returns its z and its prior [m]."""
         d = self.design
         alpha = d.c * d.dt / 2.0
         prior = self.x_k + alpha * (w_pair[0] + w_pair[1])
         self._var_dr += 2.0 * alpha**2 * d.config.noise.w**2
-        return x_m - prior, d.s_k, prior
+        gain, s = self._gain(0, d.k_obs)
+        self._k_gain = gain[0]
+        return (x_m - prior) / math.sqrt(s + self._s_k_extra), prior
 
-    def _speed(self, i_avg: float, accel: float, w_m: float) -> tuple[float, float]:
-        """Observer V: speed from the current, corrected by the speed sensor."""
+    def _speed(self, i_avg: float, accel: float, w_m: float) -> float:
+        """Observer V: speed from the current. Returns its normalised innovation."""
         d = self.design
         prior = d.a11 * self.w_v + d.b1 * i_avg
         self._acc_v = max(accel, d.lam_v * self._acc_v)
         m = d.g_v * (self._eps * self._acc_v + d.a_unmodelled)
         self._w_v_prior = prior
-        return w_m - prior, d.s_v + m * m
+        gain, s = self._gain(1, d.v_obs)
+        self._v_gain = gain[0]
+        return (w_m - prior) / math.sqrt(s + m * m)
 
-    def _position(self, i_avg: float, accel: float, x_m: float) -> tuple[float, float]:
-        """Observer P: position and speed from the current, corrected by the position sensor."""
+    def _position(self, i_avg: float, accel: float, x_m: float) -> float:
+        """Observer P: position, speed and load from the current. Returns its normalised innovation."""
         d = self.design
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = d.phi
         x, w, ld = self.x_p, self.w_p, self.d_p
@@ -583,7 +712,8 @@ class ObserverBank:
         )
         self._acc_p = max(accel, d.lam_p * self._acc_p)
         m = d.g_p * (self._eps * self._acc_p + d.a_unmodelled)
-        return x_m - self._p_prior[0], d.s_p + m * m
+        self._p_gain, s = self._gain(2, d.p_obs)
+        return (x_m - self._p_prior[0]) / math.sqrt(s + m * m)
 
     # --- decisions ------------------------------------------------------------------------------
 
@@ -599,37 +729,41 @@ class ObserverBank:
             self._var_dr = self.design.config.noise.x**2
 
     def _decide(self, z_k: float, z_v: float, z_p: float, frozen: tuple[bool, bool, bool]) -> bool:
-        """Update the K, V, P tests and the speed and position flags; True if K alarms unisolated."""
+        """Update the K, V, P tests and the speed and position flags; True if K alarms unisolated.
+
+        K (speed against position, exact) says that one of them is wrong; V and P, which use one
+        each, say which. Without K, V or P alone flags its sensor only while the other is quiet
+        and the current is trusted: a disturbance or model error upsets both alike.
+        """
         tc, tk, tv, tp = self.tests
         h = self._h
         w_flag, x_flag = self.flags[1], self.flags[2]
         gv = tv.update(z_v)
         gp = tp.update(z_p)
         gk = tk.update(z_k) if not (w_flag or x_flag) else 0.0
-        unisolated = False
         current_quiet = tc.peak < h
-        if not w_flag and not x_flag:
-            if frozen[1] and self._can_flag():
-                self._raise(1, True)
-            elif frozen[2] and self._can_flag():
-                self._raise(2, True)
-            elif gk > h:
-                culprit = self._isolate(tv.peak, tp.peak)
-                if culprit is None:
-                    unisolated = True
-                elif self._can_flag():
-                    self._raise(culprit)
-            elif gv > h and tp.peak < h / 2 and current_quiet and self._can_flag():
-                self._raise(1)
-            elif gp > h and tv.peak < h / 2 and current_quiet and self._can_flag():
-                self._raise(2)
-        elif w_flag and not x_flag:
-            if (frozen[2] or (gp > h and current_quiet)) and self._can_flag():
+        if not self._can_flag():
+            return False
+        if w_flag:
+            if frozen[2] or (gp > h and current_quiet):
                 self._raise(2, frozen[2])
-        elif x_flag and not w_flag:
-            if (frozen[1] or (gv > h and current_quiet)) and self._can_flag():
+            return False
+        if x_flag:
+            if frozen[1] or (gv > h and current_quiet):
                 self._raise(1, frozen[1])
-        return unisolated
+            return False
+        if frozen[1] or frozen[2]:
+            self._raise(1 if frozen[1] else 2, True)
+        elif gk > h:
+            culprit = self._isolate(tv.peak, tp.peak)
+            if culprit is None:
+                return True
+            self._raise(culprit)
+        elif gv > h and tp.peak < h / 2 and current_quiet:
+            self._raise(1)
+        elif gp > h and tv.peak < h / 2 and current_quiet:
+            self._raise(2)
+        return False
 
     def _isolate(self, ev: float, ep: float) -> int | None:
         """Speed (1) or position (2) from the evidence of V and P, or None when they do not tell."""
@@ -664,31 +798,40 @@ class ObserverBank:
             self._on_clear(n)
 
     def _on_clear(self, n: int) -> None:
+        """Re-synchronise the observers that use sensor n to its reading, and restart their tests."""
         tc, tk, tv, tp = self.tests
         if n == 0:
             tc.reset()
+            return
         tk.reset()
+        self._age[0] = 0
         if n == 1:
             tv.reset()
+            self._age[1] = 0
             self.w_v = self.live[1].last
-        if n == 2:
+        else:
             tp.reset()
+            self._age[2] = 0
             self.x_k = self.x_p = self.live[2].last
 
     # --- reconstruction -------------------------------------------------------------------------
 
     def _accommodate(
         self, w_m: float, x_m: float, x_dr: float
-    ) -> tuple[float, float, float, float, float, float, float]:
-        """Observer updates (skipping flagged sensors), reconstructions and recovery tests."""
+    ) -> tuple[float, float, float, float, float, float]:
+        """Measurement updates (skipping flagged sensors), reconstructions and recovery tests.
+
+        Returns the best speed (measured or reconstructed), the speed reconstruction, and the
+        speed and position residuals against their reconstructions with their variances.
+        """
         d = self.design
         w_flag, x_flag = self.flags[1], self.flags[2]
         prior = self._w_v_prior
-        self.w_v = prior if w_flag else prior + d.k_v * (w_m - prior)
+        self.w_v = prior if w_flag else prior + self._v_gain * (w_m - prior)
         px, pw, pd = self._p_prior
         if not x_flag:
             r_p = x_m - px
-            kx, kw, kd = d.k_p
+            kx, kw, kd = self._p_gain
             px, pw, pd = px + kx * r_p, pw + kw * r_p, pd + kd * r_p
         self.x_p, self.w_p, self.d_p = px, pw, pd
         # Reconstructions from the observers that do not use the sensor.
@@ -698,13 +841,19 @@ class ObserverBank:
         s_x = d.config.noise.x**2 + self._var_dr
         r_w = w_m - w_hat
         r_x = x_m - x_dr
+        frozen_after = self._frozen
         if w_flag:
-            self._recover(1, r_w / math.sqrt(s_w), self.live[1].same >= self._frozen > 0, w_hat)
+            self._recover(1, r_w / math.sqrt(s_w), 0 < frozen_after <= self.live[1].same, w_hat)
         if x_flag:
-            self._recover(2, r_x / math.sqrt(s_x), self.live[2].same >= self._frozen > 0, x_dr)
+            self._recover(2, r_x / math.sqrt(s_x), 0 < frozen_after <= self.live[2].same, x_dr)
+        self._follow(x_m, x_dr)
+        w_best = w_hat if self.flags[1] else w_m
+        return w_best, w_hat, r_w, s_w, r_x, s_x
+
+    def _follow(self, x_m: float, x_dr: float) -> None:
+        """K follows the position used; while the position is flagged P follows the reckoning,
+        while the speed is flagged V follows P."""
         w_flag, x_flag = self.flags[1], self.flags[2]
-        # K follows the position used; while the position is flagged P follows the reckoning,
-        # while the speed is flagged V follows P.
         if x_flag:
             self.x_k = self.x_p = x_dr
             if not w_flag:
@@ -713,7 +862,5 @@ class ObserverBank:
             self.x_k = x_m
             self.w_v = self.w_p
         else:
-            self.x_k = x_dr + d.k_k * (x_m - x_dr)
+            self.x_k = x_dr + self._k_gain * (x_m - x_dr)
             self._var_dr = 0.0
-        w_best = w_hat if w_flag else w_m
-        return w_best, w_hat, x_dr, r_w, s_w, r_x, s_x
