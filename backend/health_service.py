@@ -12,6 +12,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
+import orjson
 from numpy.typing import NDArray
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -31,6 +32,7 @@ __all__ = [
     "set_fleet_thresholds",
     "thresholds_for",
     "trend_data",
+    "trend_json",
     "trend_plot_input",
     "validate_thresholds",
 ]
@@ -234,7 +236,10 @@ def _conditions(last: health.PointHealth, series: health.SeriesHealth) -> list[C
 
 
 def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, Any]:
-    """The actuator's last ``limit`` tests as columns, each compared with its own baseline."""
+    """The actuator's last ``limit`` tests as columns, each compared with its own baseline.
+
+    The per-parameter columns are numpy arrays (NaN for none): serialise with `trend_json`.
+    """
     cols = [TestRun.test_uid, TestRun.started_at, TestRun.accepted, TestRun.baseline_id, TestRun.status]
     cols += [getattr(TestRun, f"p_{k}") for k in PARAMS] + [getattr(TestRun, f"s_{k}") for k in PARAMS]
     rows: list[Any] = list(
@@ -269,35 +274,29 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
         ],
         "parameters": {},
     }
-    # Columns with numpy: the reference value of every row is its own baseline's.
-    base_ids = [r[3] for r in rows]
+    # Columns with numpy: the reference value of every row is its own baseline's. NaN stands for
+    # "none" (a refused test, no baseline yet) and is written as null by orjson.
+    n = len(rows)
+    data = np.array([[np.nan if v is None else v for v in r[5:17]] for r in rows], dtype=float).reshape(n, 12)
+    refs = {
+        bid: [float((b.parameters or {}).get(k) or np.nan) for k in PARAMS] for bid, b in baselines.items()
+    }
+    nan6 = [np.nan] * 6
+    ref = np.array([refs.get(r[3], nan6) if r[3] is not None else nan6 for r in rows], dtype=float).reshape(
+        n, 6
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        change = np.round(100.0 * (data[:, :6] - ref) / ref, 6)
+        std_pct = np.round(100.0 * data[:, 6:] / ref, 6)
+    # Rows of the transposes are contiguous, as orjson needs.
+    data_t, change_t, std_t = data.T.copy(), change.T.copy(), std_pct.T.copy()
     for j, k in enumerate(PARAMS):
-        values = np.array([np.nan if r[5 + j] is None else r[5 + j] for r in rows], dtype=float)
-        stds = np.array([np.nan if r[11 + j] is None else r[11 + j] for r in rows], dtype=float)
-        ref = np.array([_ref(baselines, b, k) for b in base_ids], dtype=float)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            change = 100.0 * (values - ref) / ref
-            std_pct = 100.0 * stds / ref
         out["parameters"][k] = {
-            "value": _nullable(values),
-            "std": _nullable(stds),
-            "change_pct": _nullable(np.round(change, 6)),
-            "std_pct": _nullable(np.round(std_pct, 6)),
+            "value": data_t[j],
+            "std": data_t[6 + j],
+            "change_pct": change_t[j],
+            "std_pct": std_t[j],
         }
-    return out
-
-
-def _ref(baselines: dict[int, Baseline], baseline_id: int | None, k: str) -> float:
-    b = baselines.get(baseline_id) if baseline_id is not None else None
-    value = (b.parameters or {}).get(k) if b is not None else None
-    return float(value) if value else np.nan
-
-
-def _nullable(x: NDArray[np.float64]) -> list[float | None]:
-    """A JSON-ready list with NaN as null."""
-    out: list[float | None] = x.tolist()
-    if np.isnan(x).any():
-        out = [None if v != v else v for v in out]
     return out
 
 
@@ -324,8 +323,8 @@ def trend_plot_input(session: Session, a: Actuator, limit: int = 1000) -> TrendD
         levels=levels,
         status=a.status,
         times=times,
-        change_pct={k: v["change_pct"] for k, v in d["parameters"].items()},
-        std_pct={k: v["std_pct"] for k, v in d["parameters"].items()},
+        change_pct={k: _nullable(v["change_pct"]) for k, v in d["parameters"].items()},
+        std_pct={k: _nullable(v["std_pct"]) for k, v in d["parameters"].items()},
         watch_pct=d["thresholds"]["watch_pct"],
         alarm_pct=d["thresholds"]["alarm_pct"],
         baseline_times=switches,
@@ -333,3 +332,13 @@ def trend_plot_input(session: Session, a: Actuator, limit: int = 1000) -> TrendD
         blame=list(a.blame or []),
         fault=a.fault,
     )
+
+
+def _nullable(x: NDArray[np.float64]) -> list[float | None]:
+    """A list with NaN as None."""
+    return [None if v != v else v for v in x.tolist()]
+
+
+def trend_json(data: dict[str, Any]) -> bytes:
+    """`trend_data` as JSON, NaN as null (orjson: the 1,000-test trend is 400 kB of numbers)."""
+    return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)

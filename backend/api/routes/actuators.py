@@ -20,6 +20,7 @@ from backend.health_service import (
     rebaseline,
     refresh_health,
     trend_data,
+    trend_json,
     trend_plot_input,
     validate_thresholds,
 )
@@ -223,7 +224,7 @@ def trend(
     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
     ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds`` and ``baselines``."""
     a = get_actuator(session, actuator_id)
-    return JSONResponse(trend_data(session, a, limit))
+    return Response(trend_json(trend_data(session, a, limit)), media_type="application/json")
 
 
 @router.get(
