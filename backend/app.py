@@ -114,7 +114,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     install_handlers(app)
-    common = {
+    common: dict[int | str, dict[str, Any]] = {
         401: {**PROBLEM, "description": "no key, or an unknown one"},
         403: {**PROBLEM, "description": "the key's role may not do this"},
         422: {**PROBLEM, "description": "invalid parameters: which one and why"},

@@ -309,7 +309,7 @@ def trend_plot_input(session: Session, a: Actuator, limit: int = 1000) -> TrendD
         times[k] for k in range(1, len(times)) if d["baseline_id"][k] not in (d["baseline_id"][k - 1], first)
     ]
     # Colour the points by their level: read from each test's stored assessment.
-    stored = dict(
+    stored: dict[str, Any] = dict(
         session.execute(select(TestRun.test_uid, TestRun.health).where(TestRun.actuator_pk == a.id)).all()
     )
     levels = {

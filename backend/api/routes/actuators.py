@@ -7,7 +7,6 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
 from sqlalchemy import ColumnElement, func, or_, select
 from sqlalchemy.orm import Session
 
@@ -218,7 +217,7 @@ def trend(
     session: SessionDep,
     _: CurrentReader,
     limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
-) -> JSONResponse:
+) -> Response:
     """Per-test parameters, % change against the baseline each is compared with, and thresholds.
 
     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
