@@ -134,12 +134,18 @@ class _SensorChannel:
     """Noise, rounding and faults of one sensor; seeded, with its noise drawn in blocks."""
 
     def __init__(
-        self, std: float, lsb: float | None, faults: Sequence[SensorFault], rng: np.random.Generator
+        self,
+        std: float,
+        lsb: float | None,
+        faults: Sequence[SensorFault],
+        rng: np.random.Generator,
+        fault_rng: np.random.Generator,
     ) -> None:
         self.std = std
         self.lsb = lsb
         self.faults = tuple(faults)
         self._rng = rng
+        self._fault_rng = fault_rng
         self._block: list[float] = []
         self._fault_block: list[float] = []
         self._stuck: dict[int, float] = {}
@@ -174,7 +180,7 @@ class _SensorChannel:
             return y * fault.magnitude
         # noise: a separate stream, so that adding a noise fault leaves the base noise unchanged
         if not self._fault_block:
-            self._fault_block = self._rng.standard_normal(_NOISE_BLOCK).tolist()
+            self._fault_block = self._fault_rng.standard_normal(_NOISE_BLOCK).tolist()
         return y + fault.magnitude * self._fault_block.pop()
 
 
@@ -277,12 +283,12 @@ class Drive:
         faults: Sequence[SensorFault],
         seed: int,
     ) -> None:
-        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)]
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]
         stds = (noise.i, noise.w, noise.x) if noise is not None else (0.0, 0.0, 0.0)
         lsbs = (quantisation.i, quantisation.w, quantisation.x) if quantisation else (None,) * 3
         self._sensors = [
-            _SensorChannel(std, lsb, [f for f in faults if f.sensor == name], rng)
-            for name, std, lsb, rng in zip(SENSORS, stds, lsbs, streams, strict=True)
+            _SensorChannel(std, lsb, [f for f in faults if f.sensor == name], streams[n], streams[3 + n])
+            for n, (name, std, lsb) in enumerate(zip(SENSORS, stds, lsbs, strict=True))
         ]
 
     # --- stepping -----------------------------------------------------------------------------
