@@ -1,0 +1,314 @@
+"""The physics inside a simulated node: the common model stepped by a voltage or a current demand.
+
+`Plant` is the interface a node drives: ``step(demand, dt)`` holds a `VoltageDemand` (amplifier
+input, open loop: the perturbation test) or a `CurrentDemand` (the drive's own current loop
+closes on it: the mode a position loop on the gateway uses) over ``dt`` seconds. `ModelPlant`
+implements both on the common model of `actuator.model`; another implementation (say the PI drive
+of `actuator.drive`) can be given to a node instead without touching the node.
+
+`Sensors` turns the true state into readings: white noise, ADC rounding and the sensor faults of
+`actuator.drive.SensorFault`, in the node's own time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Protocol, TypeAlias
+
+import numpy as np
+
+from actuator.drive import SensorFault
+from actuator.model import state_space, zoh
+from actuator.params import REFERENCE_CONSTANTS, REFERENCE_LIMITS, Constants, DriveLimits, PhysicalParams
+from actuator.simulate import Quantisation, SensorNoise
+
+__all__ = [
+    "CurrentDemand",
+    "Demand",
+    "ModelPlant",
+    "Plant",
+    "PlantState",
+    "Sensors",
+    "VoltageDemand",
+]
+
+_NOISE_BLOCK = 4096  # noise drawn per generator call, not per reading
+
+
+@dataclass(frozen=True)
+class VoltageDemand:
+    """Hold the amplifier input at ``u`` [V]; the motor sees ``Ag u`` clipped to the supply."""
+
+    u: float
+
+
+@dataclass(frozen=True)
+class CurrentDemand:
+    """Ask the drive's current loop for ``i`` [A] (clamped to the current limit)."""
+
+    i: float
+
+
+Demand: TypeAlias = VoltageDemand | CurrentDemand
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """True motor current [A], shaft speed [rad/s] and ballscrew position [m]."""
+
+    i: float
+    w: float
+    x: float
+
+
+class Plant(Protocol):
+    """What a simulated node needs of its physics."""
+
+    constants: Constants
+    limits: DriveLimits
+
+    @property
+    def state(self) -> PlantState:
+        """The true state now."""
+        ...
+
+    def set_params(self, params: PhysicalParams) -> None:
+        """Change the physical parameters (ageing) from now on."""
+        ...
+
+    def step(self, demand: Demand, dt: float) -> None:
+        """Hold ``demand`` over ``dt`` seconds and advance the state."""
+        ...
+
+    def settle(self) -> None:
+        """Jump to rest (zero current and speed, position kept): the drive has been off long enough."""
+        ...
+
+
+@dataclass(frozen=True)
+class _Discrete:
+    """Exact ZOH matrices of one plant at one step length, as nested lists (fast scalar access)."""
+
+    ad: list[list[float]]
+    bd: list[list[float]]  # columns: motor volts, friction torque
+
+
+@lru_cache(maxsize=256)
+def _discrete(p: PhysicalParams, gear_ratio: float, lead_m: float, h: float) -> _Discrete:
+    A, B, _ = state_space(p, Constants(1.0, gear_ratio, lead_m))
+    Bt = np.hstack([B, np.array([[0.0], [-1.0 / p.J], [0.0]])])
+    Ad, Bd = zoh(A, Bt, h)
+    return _Discrete(Ad.tolist(), Bd.tolist())
+
+
+class ModelPlant:
+    """The common model with the drive's limits, Coulomb friction and a PI current loop.
+
+    Parameters
+    ----------
+    params : PhysicalParams
+        True parameters [SI].
+    constants : Constants
+        Amplifier gain, gear ratio, screw lead.
+    limits : DriveLimits
+        Supply (motor voltage clip) and current limit (the current is clamped to it).
+    coulomb_nm : float
+        Coulomb friction at the motor shaft [N m]; with it the step is sub-stepped with
+        stick-slip at zero speed, as in `actuator.simulate`.
+    current_loop_hz : float
+        Bandwidth of the PI current loop used for `CurrentDemand` [Hz]; its gains cancel the
+        electrical pole of the parameters given at construction (the drive's nameplate).
+    substeps : int
+        Sub-steps per step on the non-linear paths and for the current loop.
+
+    Notes
+    -----
+    With no Coulomb friction and the current within its limit a voltage step is the exact ZOH
+    step of the linear model, so a test run on a node reproduces `actuator.simulate.simulate`.
+    """
+
+    def __init__(
+        self,
+        params: PhysicalParams,
+        *,
+        constants: Constants = REFERENCE_CONSTANTS,
+        limits: DriveLimits = REFERENCE_LIMITS,
+        coulomb_nm: float = 0.0,
+        current_loop_hz: float = 500.0,
+        substeps: int = 10,
+    ) -> None:
+        if coulomb_nm < 0:
+            raise ValueError(f"coulomb_nm cannot be negative, got {coulomb_nm}")
+        self.constants = constants
+        self.limits = limits
+        self.params = params
+        self.coulomb_nm = float(coulomb_nm)
+        self.substeps = int(substeps)
+        wc = 2.0 * math.pi * current_loop_hz
+        self._kp = params.L * wc
+        self._ki = params.R * wc
+        self._z = 0.0  # PI integrator [V]
+        self._i = self._w = self._x = 0.0
+
+    @property
+    def state(self) -> PlantState:
+        """The true state now."""
+        return PlantState(self._i, self._w, self._x)
+
+    def set_params(self, params: PhysicalParams) -> None:
+        """New true parameters from now on (the current loop keeps its nameplate gains)."""
+        self.params = params
+
+    def settle(self) -> None:
+        """Zero current and speed, the position kept (the end of a long rest)."""
+        self._i = self._w = 0.0
+        self._z = 0.0
+
+    def step(self, demand: Demand, dt: float) -> None:
+        """Hold a demand over ``dt`` [s]."""
+        if isinstance(demand, VoltageDemand):
+            self._step_voltage(demand.u, dt)
+        else:
+            self._step_current(demand.i, dt)
+
+    def _mats(self, h: float) -> _Discrete:
+        c = self.constants
+        return _discrete(self.params, c.gear_ratio, c.screw_lead_m, h)
+
+    def _step_voltage(self, u: float, dt: float) -> None:
+        vmax = self.limits.supply_v
+        v = min(max(self.constants.amplifier_gain * u, -vmax), vmax)
+        if self.coulomb_nm == 0.0:
+            m = self._mats(dt)
+            ad, bd = m.ad, m.bd
+            i_, w_, x_ = self._i, self._w, self._x
+            i_n = ad[0][0] * i_ + ad[0][1] * w_ + bd[0][0] * v
+            if abs(i_n) <= self.limits.current_limit_a:
+                self._w = ad[1][0] * i_ + ad[1][1] * w_ + bd[1][0] * v
+                self._x = x_ + ad[2][0] * i_ + ad[2][1] * w_ + bd[2][0] * v
+                self._i = i_n
+                return
+        h = dt / self.substeps
+        for _ in range(self.substeps):
+            self._substep(v, h)
+
+    def _step_current(self, i_demand: float, dt: float) -> None:
+        imax, vmax = self.limits.current_limit_a, self.limits.supply_v
+        demand = min(max(i_demand, -imax), imax)
+        h = dt / self.substeps
+        for _ in range(self.substeps):
+            err = demand - self._i
+            v = self._kp * err + self._z
+            if -vmax < v < vmax:
+                self._z += self._ki * h * err
+            else:  # anti-windup: hold the integrator while the voltage saturates
+                v = min(max(v, -vmax), vmax)
+            self._substep(v, h)
+
+    def _substep(self, v: float, h: float) -> None:
+        """One sub-step with Coulomb friction held over it, stick-slip and the current clamp."""
+        m = self._mats(h)
+        ad, bd = m.ad, m.bd
+        i_, w_ = self._i, self._w
+        tc = self.coulomb_nm
+        drive = self.params.Kt * i_
+        if tc > 0.0 and w_ == 0.0 and abs(drive) <= tc:
+            # stuck shaft: only the current moves, dI/dt = (-R I + v) / L
+            p = self.params
+            e = math.exp(-p.R / p.L * h)
+            i_n, w_n = e * i_ + (1.0 - e) / p.R * v, 0.0
+        else:
+            direction = (1.0 if w_ > 0.0 else -1.0) if w_ != 0.0 else (1.0 if drive >= 0.0 else -1.0)
+            tf = tc * direction
+            i_n = ad[0][0] * i_ + ad[0][1] * w_ + bd[0][0] * v + bd[0][1] * tf
+            w_n = ad[1][0] * i_ + ad[1][1] * w_ + bd[1][0] * v + bd[1][1] * tf
+            self._x += ad[2][0] * i_ + ad[2][1] * w_ + bd[2][0] * v + bd[2][1] * tf
+            if tc > 0.0 and w_n * direction < 0.0:
+                w_n = 0.0  # friction cannot reverse the motion: the shaft sticks
+        imax = self.limits.current_limit_a
+        self._i = min(max(i_n, -imax), imax)
+        self._w = w_n
+
+
+class _Channel:
+    """Noise, rounding and faults of one sensor."""
+
+    def __init__(
+        self, std: float, lsb: float | None, faults: Sequence[SensorFault], rng: np.random.Generator
+    ) -> None:
+        self.std = std
+        self.lsb = lsb
+        self.faults = tuple(faults)
+        self._rng = rng
+        self._block: list[float] = []
+        self._stuck: dict[int, float] = {}
+
+    def _gauss(self) -> float:
+        if not self._block:
+            self._block = self._rng.standard_normal(_NOISE_BLOCK).tolist()
+        return self._block.pop()
+
+    def read(self, truth: float, t: float) -> float:
+        y = truth + self.std * self._gauss() if self.std > 0.0 else truth
+        if self.lsb:
+            y = self.lsb * round(y / self.lsb)
+        for n, fault in enumerate(self.faults):
+            if fault.active(t):
+                y = self._apply(n, fault, y, t)
+            else:
+                self._stuck.pop(n, None)
+        return y
+
+    def _apply(self, n: int, fault: SensorFault, y: float, t: float) -> float:
+        kind = fault.kind
+        if kind == "loss":
+            return 0.0
+        if kind == "stuck":
+            return self._stuck.setdefault(n, y)
+        if kind == "bias":
+            return y + fault.magnitude
+        if kind == "drift":
+            return y + fault.magnitude * (t - fault.start_s)
+        if kind == "gain":
+            return y * fault.magnitude
+        return y + fault.magnitude * self._gauss()  # "noise"
+
+
+class Sensors:
+    """Current, speed and position sensors of a node.
+
+    Parameters
+    ----------
+    noise : SensorNoise or None
+        White-noise standard deviations (None: exact readings).
+    quantisation : Quantisation or None
+        ADC rounding after the noise (None: none).
+    faults : sequence of SensorFault
+        Faults of the readings, in the node's time [s].
+    seed : int
+        Seed of the noise (one independent stream per sensor).
+    """
+
+    def __init__(
+        self,
+        noise: SensorNoise | None = None,
+        quantisation: Quantisation | None = None,
+        faults: Sequence[SensorFault] = (),
+        seed: int = 0,
+    ) -> None:
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)]
+        stds = (noise.i, noise.w, noise.x) if noise is not None else (0.0, 0.0, 0.0)
+        lsbs = (quantisation.i, quantisation.w, quantisation.x) if quantisation else (None,) * 3
+        names = ("current", "velocity", "position")
+        self._ch = [
+            _Channel(std, lsb, [f for f in faults if f.sensor == name], rng)
+            for name, std, lsb, rng in zip(names, stds, lsbs, streams, strict=True)
+        ]
+
+    def read(self, state: PlantState, t: float) -> tuple[float, float, float]:
+        """Readings of current [A], speed [rad/s] and position [m] at time ``t`` [s]."""
+        ci, cw, cx = self._ch
+        return ci.read(state.i, t), cw.read(state.w, t), cx.read(state.x, t)
