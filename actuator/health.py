@@ -106,6 +106,7 @@ __all__ = [
     "false_signal_rate",
     "form_baseline",
     "project_time_to_alarm",
+    "summarise",
 ]
 
 LEVELS: tuple[str, ...] = ("ok", "watch", "alarm")
@@ -506,6 +507,35 @@ class PointHealth:
             "faults": list(self.faults),
         }
 
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> PointHealth:
+        """Inverse of `to_json` (a point as stored)."""
+        per = {
+            p: ParameterHealth(
+                float(v["change_pct"]),
+                float(v["std_pct"]),
+                float(v["z"]),
+                {d: float(x) for d, x in v["cusum"].items()},
+                str(v["level"]),
+            )
+            for p, v in data["parameters"].items()
+        }
+        return cls(
+            str(data["test_id"]),
+            float(data["time_s"]),
+            bool(data["in_baseline"]),
+            str(data["status"]),
+            per,
+            list(data["blame"]),
+            list(data["faults"]),
+        )
+
+    def detector_state(self) -> DetectorState:
+        """The detectors after this test (all zero for a baseline member)."""
+        if not self.parameters:
+            return DetectorState.initial()
+        return DetectorState({p: dict(ph.cusum) for p, ph in self.parameters.items()})
+
 
 @dataclass(frozen=True)
 class DetectorState:
@@ -884,6 +914,17 @@ def assess_series(
         elif baseline is not None:
             point, state = _assess(test, baseline, state, thresholds)
             points.append(point)
+    return _summarise(points, baseline, state, thresholds)
+
+
+def summarise(
+    points: list[PointHealth], baseline: Baseline | None, state: DetectorState, thresholds: Thresholds
+) -> SeriesHealth:
+    """The series' state from its points: status, blame and faults of the last, and projections.
+
+    Only the last ``thresholds.trend_window`` assessed points matter, so an incremental caller
+    (`assess_test` on a new test) passes just those, not the whole history.
+    """
     return _summarise(points, baseline, state, thresholds)
 
 

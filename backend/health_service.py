@@ -125,7 +125,9 @@ def _estimate(t: TestRun) -> health.TestEstimate:
     )
 
 
-def refresh_health(session: Session, a: Actuator, settings: Settings, *, full: bool = False) -> None:
+def refresh_health(
+    session: Session, a: Actuator, settings: Settings, *, full: bool = False, new: TestRun | None = None
+) -> None:
     """Re-assess the actuator's current baseline period and update tests, actuator and alarms.
 
     Parameters
@@ -133,10 +135,18 @@ def refresh_health(session: Session, a: Actuator, settings: Settings, *, full: b
     full : bool
         Rewrite every test of the period (after a re-baseline or a threshold change); otherwise
         only the tests from the first one not yet assessed against this baseline.
+    new : TestRun, optional
+        A test just stored. When it is the newest of an active baseline's period (the usual
+        upload) only it is assessed, continuing the detectors from the previous test: the cost
+        does not grow with the actuator's history. Otherwise the whole period is walked again.
     """
     del settings  # the thresholds carry everything the assessment needs
     th = thresholds_for(session, a)
     b = _current_baseline(session, a)
+    given = _given_baseline(b)
+    if not full and new is not None and given is not None and _is_newest(session, a, b, new):
+        _assess_newest(session, a, b, given, new, th)
+        return
     rows = list(
         session.scalars(
             select(TestRun)
@@ -144,20 +154,61 @@ def refresh_health(session: Session, a: Actuator, settings: Settings, *, full: b
             .order_by(TestRun.started_at, TestRun.id)
         )
     )
-    given = None
-    if b.state == "active" and b.parameters and b.std:
-        given = health.Baseline(
-            parameters=b.parameters,
-            std=b.std,
-            n=len(b.test_uids),
-            since=b.since.timestamp(),
-            test_ids=list(b.test_uids),
-        )
     series = health.assess_series([_estimate(t) for t in rows], th, given)
     if b.state == "forming" and series.baseline is not None:
         _activate(b, series.baseline)
+        full = True  # the members were stored before the baseline existed: write them all
     _write_points(rows, series, b, full)
     _update_actuator(session, a, series, b)
+
+
+def _given_baseline(b: Baseline) -> health.Baseline | None:
+    if b.state != "active" or not b.parameters or not b.std:
+        return None
+    return health.Baseline(
+        parameters=b.parameters,
+        std=b.std,
+        n=len(b.test_uids),
+        since=b.since.timestamp(),
+        test_ids=list(b.test_uids),
+    )
+
+
+def _is_newest(session: Session, a: Actuator, b: Baseline, new: TestRun) -> bool:
+    """No other test of the period is later (nor at the same time with a later id)."""
+    later = session.scalar(
+        select(TestRun.id)
+        .where(TestRun.actuator_pk == a.id, TestRun.started_at >= b.since, TestRun.id != new.id)
+        .where(
+            (TestRun.started_at > new.started_at)
+            | ((TestRun.started_at == new.started_at) & (TestRun.id > new.id))
+        )
+        .limit(1)
+    )
+    return later is None
+
+
+def _assess_newest(
+    session: Session, a: Actuator, b: Baseline, given: health.Baseline, new: TestRun, th: health.Thresholds
+) -> None:
+    """`refresh_health` for a new latest test: one detector step from the stored state."""
+    stored = session.scalars(
+        select(TestRun.health)
+        .where(TestRun.actuator_pk == a.id, TestRun.started_at >= b.since, TestRun.id != new.id)
+        .where(TestRun.accepted.is_(True), TestRun.health.is_not(None))
+        .order_by(TestRun.started_at.desc(), TestRun.id.desc())
+        .limit(th.trend_window)
+    ).all()
+    points = [health.PointHealth.from_json(h) for h in reversed(stored)]
+    state = points[-1].detector_state() if points else health.DetectorState.initial()
+    new.baseline_id = b.id
+    if new.accepted:
+        point, state = health.assess_test(_estimate(new), given, state, th)
+        points.append(point)
+        new.status, new.health = point.status, point.to_json()
+    else:
+        new.status, new.health = None, None
+    _update_actuator(session, a, health.summarise(points, given, state, th), b)
 
 
 def _activate(b: Baseline, formed: health.Baseline) -> None:

@@ -95,7 +95,7 @@ def store_upload(
     session.add(t)
     session.flush()
     a.tests_count += 1
-    refresh_health(session, a, settings)
+    refresh_health(session, a, settings, new=t)
     purge_actuator(session, a, settings)
     audit(session, who, "test.upload", t.test_uid, actuator_id=a.actuator_id, accepted=t.accepted)
     return 201, t, a
