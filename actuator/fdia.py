@@ -426,6 +426,8 @@ class FdiaStep:
     statistics : tuple of float
         CUSUM statistics of the tests C, K, V, P [standard deviations]; the alarm level is
         `FdiaConfig.threshold`.
+    z : tuple of float
+        The normalised residuals of C, K, V, P at this sample (unit variance when healthy).
     """
 
     i_used: float
@@ -445,6 +447,7 @@ class FdiaStep:
     fault_position: bool
     unisolated: bool
     statistics: tuple[float, float, float, float]
+    z: tuple[float, float, float, float]
 
 
 class _Cusum:
@@ -555,10 +558,16 @@ class ObserverBank:
         self.x_p = self.w_p = self.d_p = 0.0
         self._w_v_prior = 0.0
         self._p_prior = (0.0, 0.0, 0.0)
+        self._z_c = 0.0
+        self._k_gain = self.design.k_obs.steady_gain[0]
+        self._v_gain = self.design.v_obs.steady_gain[0]
+        self._p_gain = self.design.p_obs.steady_gain
         self._acc_v = self._acc_p = 0.0
         self._emf_lag = 0.0
         self._jump = 0.0
         self._var_dr = 0.0
+        self._w_err = self._dr_bound = 0.0
+        self._resynced = False
         self._prev: tuple[float, float, float] | None = None  # best i and w, and measured w, of k-1
 
     def set_demand(self, i_demand: float) -> None:
@@ -611,6 +620,7 @@ class ObserverBank:
             flags[2],
             unisolated,
             (t[0].g, t[1].g, t[2].g, t[3].g),
+            (self._z_c, z_k, z_v, z_p),
         )
 
     def _frozen_sensors(self, i_m: float, w_m: float, x_m: float) -> tuple[bool, bool, bool]:
@@ -637,6 +647,7 @@ class ObserverBank:
         prior, s = self._current_prior(w_prev)
         r = i_m - prior
         z = r / math.sqrt(s)
+        self._z_c = z
         g = self.tests[0].update(z)
         if not self.flags[0]:
             self.i_hat = prior + d.k_c * r
@@ -661,13 +672,12 @@ class ObserverBank:
         self._emf_lag = d.a_e * self._emf_lag + (1.0 - d.a_e) * d.emf_lag_gain * accel
         hi = (d.supply_v - emf) / d.R
         lo = (-d.supply_v - emf) / d.R
-        target = min(max(self.demand - self._emf_lag, lo), hi)
+        wanted = self.demand - self._emf_lag
+        target = min(max(wanted, lo), hi)
         step = target - i0
         slew = d.dt / d.L
-        change = min(
-            max((1.0 - d.a_c) * step, (-d.supply_v - emf - d.R * i0) * slew),
-            (d.supply_v - emf - d.R * i0) * slew,
-        )
+        free = (1.0 - d.a_c) * step
+        change = min(max(free, (-d.supply_v - emf - d.R * i0) * slew), (d.supply_v - emf - d.R * i0) * slew)
         # After a change the PI cannot follow linearly (it saturates, its integrator frozen) the
         # drive recovers over a few samples: the test remembers such changes briefly.
         jump = abs(step)
@@ -676,6 +686,10 @@ class ObserverBank:
         self._jump = jump if jump > 0.6 * self._jump else 0.6 * self._jump
         e = d.config.current_loop_error
         s = d.s_c + (e * d.a_c * step) ** 2 + (e * self._jump) ** 2 + (self._eps * self._emf_lag) ** 2
+        # Near the supply limit the current depends on Ke and R, known only to the model error.
+        margin = self._eps * (abs(emf) / d.R + abs(target))
+        if wanted > hi - margin or wanted < lo + margin or change != free:
+            s += margin * margin
         return i0 + change, s
 
     def _kinematic(self, w_pair: tuple[float, float], x_m: float) -> tuple[float, float]:
@@ -684,6 +698,13 @@ class ObserverBank:
         alpha = d.c * d.dt / 2.0
         prior = self.x_k + alpha * (w_pair[0] + w_pair[1])
         self._var_dr += 2.0 * alpha**2 * d.config.noise.w**2
+        if self.flags[1] and self.flags[2]:
+            # Speed from the model alone: its error grows with the model error, and the
+            # reckoned position's with its integral (a bound, not a variance).
+            self._w_err += d.dt * (self._eps * self._acc_v + d.a_unmodelled)
+            self._dr_bound += d.c * d.dt * self._w_err
+        else:
+            self._w_err = 0.0
         gain, s = self._gain(0, d.k_obs)
         self._k_gain = gain[0]
         return (x_m - prior) / math.sqrt(s + self._s_k_extra), prior
@@ -812,7 +833,8 @@ class ObserverBank:
         else:
             tp.reset()
             self._age[2] = 0
-            self.x_k = self.x_p = self.live[2].last
+            self.x_p = self.live[2].last
+            self._resynced = True
 
     # --- reconstruction -------------------------------------------------------------------------
 
@@ -838,7 +860,7 @@ class ObserverBank:
         w_hat = self.w_v if (w_flag and x_flag) else self.w_p
         m_w = d.g_v * (self._eps * self._acc_v + d.a_unmodelled)
         s_w = d.config.noise.w**2 + d.pww + m_w * m_w
-        s_x = d.config.noise.x**2 + self._var_dr
+        s_x = d.config.noise.x**2 + self._var_dr + self._dr_bound**2
         r_w = w_m - w_hat
         r_x = x_m - x_dr
         frozen_after = self._frozen
@@ -861,6 +883,11 @@ class ObserverBank:
         elif w_flag:
             self.x_k = x_m
             self.w_v = self.w_p
+        elif self._resynced:  # the position flag has just cleared: K restarts on the reading
+            self._resynced = False
+            self.x_k = x_m
+            self._var_dr = 0.0
         else:
             self.x_k = x_dr + self._k_gain * (x_m - x_dr)
             self._var_dr = 0.0
+            self._dr_bound = 0.0

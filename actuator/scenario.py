@@ -87,6 +87,10 @@ _EXTRA_COLUMNS: tuple[str, ...] = (
     "stat_k",
     "stat_v",
     "stat_p",
+    "z_c",
+    "z_k",
+    "z_v",
+    "z_p",
 )
 
 
@@ -480,6 +484,7 @@ def _record(cols: dict[str, Array], k: int, t: float, x_d: float, drive: Drive, 
         f.threshold_position,
         float(f.unisolated),
         *f.statistics,
+        *f.z,
     )
     for name, value in zip(cols, row, strict=True):
         cols[name][k] = value
