@@ -1,0 +1,26 @@
+# One image for the backend and the gateway: the locked Python dependencies, the project, and the
+# dashboard built into frontend/dist (served by `ema serve` at /).
+FROM node:20-bookworm-slim AS frontend
+WORKDIR /src/frontend
+COPY frontend/package.json frontend/package-lock.json ./
+RUN npm ci
+COPY frontend/ ./
+RUN npm run build
+
+FROM python:3.11-slim-bookworm
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 RERUN_ANALYTICS=0
+WORKDIR /app
+COPY requirements.lock ./
+RUN pip install --no-cache-dir --require-hashes -r requirements.lock
+COPY pyproject.toml README.md ./
+COPY actuator/ actuator/
+COPY backend/ backend/
+COPY db/ db/
+COPY ema/ ema/
+COPY gateway/ gateway/
+COPY --from=frontend /src/frontend/dist frontend/dist
+RUN pip install --no-cache-dir --no-deps -e .
+RUN useradd --create-home ema && mkdir -p /data /spool && chown ema /data /spool
+USER ema
+EXPOSE 8000
+CMD ["ema", "serve", "--host", "0.0.0.0", "--port", "8000"]
