@@ -87,12 +87,9 @@ def sync_alarms(
         alarm.cleared_at = now
         alarm.updated_at = now
         _event(session, alarm, "returned_to_normal", actor)
-    session.flush()
-    actuator.open_alarms = len(
-        session.scalars(
-            select(Alarm.id).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True))
-        ).all()
-    )
+    still_open = [a for a in open_alarms.values() if a.is_open]
+    raised = [c for c in current if c not in open_alarms]
+    actuator.open_alarms = len(still_open) + len(raised)
 
 
 def acknowledge(session: Session, alarm: Alarm, actor: str, comment: str) -> bool:

@@ -208,7 +208,7 @@ def _assess_newest(
         new.status, new.health = point.status, point.to_json()
     else:
         new.status, new.health = None, None
-    _update_actuator(session, a, health.summarise(points, given, state, th), b)
+    _update_actuator(session, a, health.summarise(points, given, state, th), b, newest=new)
 
 
 def _activate(b: Baseline, formed: health.Baseline) -> None:
@@ -230,21 +230,30 @@ def _write_points(rows: list[TestRun], series: health.SeriesHealth, b: Baseline,
         t.health = point.to_json() if point is not None else None
 
 
-def _update_actuator(session: Session, a: Actuator, series: health.SeriesHealth, b: Baseline) -> None:
-    latest = session.scalar(
-        select(TestRun)
-        .where(TestRun.actuator_pk == a.id, TestRun.accepted.is_(True))
-        .order_by(TestRun.started_at.desc(), TestRun.id.desc())
-        .limit(1)
-    )
-    newest = session.scalar(
-        select(TestRun.started_at)
-        .where(TestRun.actuator_pk == a.id)
-        .order_by(TestRun.started_at.desc())
-        .limit(1)
-    )
-    a.latest_test_id = latest.id if latest is not None else None
-    a.last_test_at = newest
+def _update_actuator(
+    session: Session, a: Actuator, series: health.SeriesHealth, b: Baseline, newest: TestRun | None = None
+) -> None:
+    """Carry the series' conclusions to the actuator row and its alarms.
+
+    ``newest`` is a test known to be the actuator's latest (the usual upload): then the latest
+    accepted test and time need no query when it was accepted.
+    """
+    if newest is not None and newest.accepted:
+        a.latest_test_id, a.last_test_at = newest.id, newest.started_at
+    else:
+        latest = session.scalar(
+            select(TestRun.id)
+            .where(TestRun.actuator_pk == a.id, TestRun.accepted.is_(True))
+            .order_by(TestRun.started_at.desc(), TestRun.id.desc())
+            .limit(1)
+        )
+        a.latest_test_id = latest
+        a.last_test_at = session.scalar(
+            select(TestRun.started_at)
+            .where(TestRun.actuator_pk == a.id)
+            .order_by(TestRun.started_at.desc())
+            .limit(1)
+        )
     a.status = series.status if b.state == "active" else "unknown"
     a.blame = list(series.blame) if b.state == "active" else []
     a.fault = ",".join(series.faults) if b.state == "active" and series.faults else None
