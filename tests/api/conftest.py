@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import json
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -85,14 +86,31 @@ class Api:
         return self.client.post("/api/v1/tests", content=json.dumps(record), headers=self.h(role))
 
 
-@pytest.fixture
-def api(settings: Settings) -> Iterator[Api]:
+@contextmanager
+def running_api(settings: Settings) -> Iterator[Api]:
+    """The application with these settings, and one key per role."""
     app = create_app(settings)
     with TestClient(app) as client:
         with app.state.sessions() as session:
             keys = {role: create_key(session, role) for role in ("viewer", "maintainer", "gateway", "admin")}
             session.commit()
         yield Api(client, keys)
+
+
+@pytest.fixture
+def api(settings: Settings) -> Iterator[Api]:
+    with running_api(settings) as running:
+        yield running
+
+
+@pytest.fixture
+def api_with(settings: Settings) -> Callable[..., AbstractContextManager[Api]]:
+    """``with api_with(retention_last_n=2) as api:``: the application with changed settings."""
+
+    def start(**changes: Any) -> AbstractContextManager[Api]:
+        return running_api(settings.model_copy(update=changes))
+
+    return start
 
 
 def make_record(
@@ -112,5 +130,7 @@ def make_record(
         rec["started_at"] = started_at
     return rec
 
+
+ApiWith = Callable[..., AbstractContextManager[Api]]
 
 CONSTANTS = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}

@@ -7,9 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from backend.app import create_app
-from backend.config import Settings
-from tests.api.conftest import CONSTANTS, Api, make_record
+from tests.api.conftest import CONSTANTS, Api, ApiWith, make_record
 
 
 def _count_tests(api: Api, actuator_id: str = "EMA-0001") -> int:
@@ -48,21 +46,9 @@ def test_unknown_actuator_is_404_with_a_hint_unless_a_gateway_registers_it(api: 
     assert a["constants"] == CONSTANTS
 
 
-def test_gateway_auto_registration_can_be_switched_off(settings: Settings) -> None:
-    from fastapi.testclient import TestClient
-
-    from backend.auth import create_key
-
-    settings.gateway_may_register = False
-    app = create_app(settings)
-    with TestClient(app) as client:
-        with app.state.sessions() as session:
-            key = create_key(session, "gateway")
-            session.commit()
-        r = client.post(
-            "/api/v1/tests", content=json.dumps(make_record(1)), headers={"Authorization": f"Bearer {key}"}
-        )
-        assert r.status_code == 404
+def test_gateway_auto_registration_can_be_switched_off(api_with: ApiWith) -> None:
+    with api_with(gateway_may_register=False) as api:
+        assert api.upload(make_record(1)).status_code == 404
 
 
 def test_constants_that_contradict_the_registry_are_409(api: Api) -> None:
@@ -97,20 +83,9 @@ def test_body_that_is_not_json_is_422(api: Api) -> None:
     assert r.status_code == 422 and "not JSON" in r.json()["detail"]
 
 
-def test_oversized_body_is_413(settings: Settings) -> None:
-    from fastapi.testclient import TestClient
-
-    from backend.auth import create_key
-
-    settings.max_body_bytes = 10_000
-    app = create_app(settings)
-    with TestClient(app) as client:
-        with app.state.sessions() as session:
-            key = create_key(session, "gateway")
-            session.commit()
-        r = client.post(
-            "/api/v1/tests", content=json.dumps(make_record(1)), headers={"Authorization": f"Bearer {key}"}
-        )
+def test_oversized_body_is_413(api_with: ApiWith) -> None:
+    with api_with(max_body_bytes=10_000) as api:
+        r = api.upload(make_record(1))
         assert r.status_code == 413
         assert "10000 bytes" in r.json()["detail"]
 
@@ -142,26 +117,15 @@ def test_raw_signals_and_model_output_round_trip(api: Api) -> None:
     assert np.std(np.asarray(raw["w"]) - raw["model_w"]) == pytest.approx(1.0, rel=0.1)
 
 
-def test_retention_drops_raw_data_but_keeps_analyses(settings: Settings) -> None:
-    from fastapi.testclient import TestClient
-
-    from backend.auth import create_key
-
-    settings.retention_last_n = 2
-    app = create_app(settings)
-    with TestClient(app) as client:
-        with app.state.sessions() as session:
-            key = create_key(session, "gateway")
-            session.commit()
-        h = {"Authorization": f"Bearer {key}"}
+def test_retention_drops_raw_data_but_keeps_analyses(api_with: ApiWith) -> None:
+    with api_with(retention_last_n=2) as api:
         recs = [make_record(s) for s in range(4)]
         for rec in recs:
-            assert client.post("/api/v1/tests", content=json.dumps(rec), headers=h).status_code == 201
-        codes = [client.get(f"/api/v1/tests/{rec['test_uid']}/raw", headers=h).status_code for rec in recs]
+            assert api.upload(rec).status_code == 201
+        codes = [api.get(f"/api/v1/tests/{rec['test_uid']}/raw").status_code for rec in recs]
         assert codes == [410, 410, 200, 200]
-        gone = client.get(f"/api/v1/tests/{recs[0]['test_uid']}/raw", headers=h).json()
-        assert "retention" in gone["detail"]
-        kept = client.get(f"/api/v1/tests/{recs[0]['test_uid']}", headers=h).json()
+        assert "retention" in api.get(f"/api/v1/tests/{recs[0]['test_uid']}/raw").json()["detail"]
+        kept = api.get(f"/api/v1/tests/{recs[0]['test_uid']}").json()
         assert kept["analysis"]["accepted"] is True and kept["raw_available"] is False
 
 
@@ -171,32 +135,24 @@ def test_unknown_test_and_alarm_are_404(api: Api) -> None:
     assert api.get("/api/v1/actuators/NOPE").status_code == 404
 
 
-def test_retention_by_age(settings: Settings) -> None:
+def test_retention_by_age(api_with: ApiWith) -> None:
     from datetime import timedelta
 
-    from fastapi.testclient import TestClient
     from sqlalchemy import update
 
-    from backend.auth import create_key
     from db.models import TestRun, utcnow
 
-    settings.retention_days = 30
-    app = create_app(settings)
-    with TestClient(app) as client:
-        with app.state.sessions() as session:
-            key = create_key(session, "gateway")
-            session.commit()
-        h = {"Authorization": f"Bearer {key}"}
+    with api_with(retention_days=30) as api:
         old, new = make_record(1), make_record(2)
-        client.post("/api/v1/tests", content=json.dumps(old), headers=h)
-        with app.state.sessions() as session:  # pretend the first upload is 40 days old
+        api.upload(old)
+        with api.client.app.state.sessions() as session:  # type: ignore[attr-defined]
+            # Pretend the first upload is 40 days old.
+            stamp = utcnow() - timedelta(days=40)
             session.execute(
-                update(TestRun)
-                .where(TestRun.test_uid == old["test_uid"])
-                .values(received_at=utcnow() - timedelta(days=40))
+                update(TestRun).where(TestRun.test_uid == old["test_uid"]).values(received_at=stamp)
             )
             session.commit()
-        client.post("/api/v1/tests", content=json.dumps(new), headers=h)
-        assert client.get(f"/api/v1/tests/{old['test_uid']}/raw", headers=h).status_code == 410
-        assert client.get(f"/api/v1/tests/{new['test_uid']}/raw", headers=h).status_code == 200
-        assert client.get(f"/api/v1/tests/{old['test_uid']}", headers=h).json()["analysis"]["accepted"]
+        api.upload(new)
+        assert api.get(f"/api/v1/tests/{old['test_uid']}/raw").status_code == 410
+        assert api.get(f"/api/v1/tests/{new['test_uid']}/raw").status_code == 200
+        assert api.get(f"/api/v1/tests/{old['test_uid']}").json()["analysis"]["accepted"]
