@@ -262,10 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
     # Commands of the other parts of the product register themselves (imported here, not at the
     # top, so that `ema analyze` does not pay for importing a web framework).
-    from ema import cli_control, cli_service
+    from ema import cli_control, cli_gateway, cli_service
 
     cli_control.register(sub)
     cli_service.register(sub)
+    cli_gateway.register(sub)
     return parser
 
 

@@ -466,15 +466,21 @@ class NodeHost:
         Distinct node ids.
     protocol : Protocol
         For decoding the gateway's frames.
+    epoch_offset : float
+        Added to the nodes' times to stamp their frames [s]: the UNIX time of time 0 when the
+        nodes run on simulated time, so that logs carry calendar times.
     """
 
-    def __init__(self, bus: can.BusABC, nodes: list[SimulatedNode], protocol: Protocol) -> None:
+    def __init__(
+        self, bus: can.BusABC, nodes: list[SimulatedNode], protocol: Protocol, epoch_offset: float = 0.0
+    ) -> None:
         ids = [n.node_id for n in nodes]
         if len(set(ids)) != len(ids):
             raise ValueError(f"node ids must be distinct, got {ids}")
         self.bus = bus
         self.nodes = {n.node_id: n for n in nodes}
         self.proto = protocol
+        self.epoch_offset = epoch_offset
         self.frames_sent = 0
 
     def poll(self, now: float) -> int:
@@ -486,6 +492,7 @@ class NodeHost:
             out.extend(node.advance(now))
         out.sort(key=lambda m: m.timestamp)  # stable: each node's own order is kept
         for msg in out:
+            msg.timestamp += self.epoch_offset
             self.bus.send(msg)
         self.frames_sent += len(out)
         return len(out)

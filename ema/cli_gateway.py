@@ -1,0 +1,389 @@
+"""``ema gateway``: the CAN gateway, with optional simulated actuators on a virtual bus.
+
+Progress is logged in plain words on stderr, stamped with the gateway's clock (the simulated one
+under ``--sim-time``). Errors a user can cause (a bus that will not open, a bad option) are one
+line and a non-zero exit status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import random
+import signal
+import sys
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+log = logging.getLogger("gateway")
+
+
+class _GatewayError(Exception):
+    """A one-line problem to report with exit status 1."""
+
+
+class _ClockFormatter(logging.Formatter):
+    def __init__(self, clock: Any) -> None:
+        super().__init__("%(message)s")
+        self.clock = clock
+
+    def format(self, record: logging.LogRecord) -> str:
+        stamp = self.clock.utcnow().strftime("%H:%M:%S.%f")[:-3]
+        return f"{stamp} {super().format(record)}"
+
+
+def _setup_logging(clock: Any, verbosity: int) -> logging.Handler:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_ClockFormatter(clock))
+    logger = logging.getLogger("gateway")
+    logger.handlers = [handler]
+    logger.propagate = False
+    logger.setLevel(
+        {0: logging.INFO, 1: logging.DEBUG}.get(verbosity, logging.WARNING if verbosity < 0 else 10)
+    )
+    return handler
+
+
+def _settings(args: argparse.Namespace) -> Any:
+    from pydantic import SecretStr, ValidationError
+
+    from gateway.settings import GatewaySettings
+
+    overrides: dict[str, Any] = {}
+    for opt, name in (
+        ("can_interface", "can_interface"),
+        ("can_channel", "can_channel"),
+        ("can_bitrate", "can_bitrate"),
+        ("backend", "backend_url"),
+        ("spool", "spool_dir"),
+    ):
+        value = getattr(args, opt)
+        if value is not None:
+            overrides[name] = value
+    if args.api_key:
+        overrides["api_key"] = SecretStr(args.api_key)
+    try:
+        return GatewaySettings(**overrides)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise _GatewayError(f"bad setting {'.'.join(map(str, err['loc']))}: {err['msg']}") from None
+
+
+def _config(args: argparse.Namespace) -> Any:
+    from actuator.perturbation import PerturbationDesign
+    from gateway.capture import TestPlan
+    from gateway.service import ServiceConfig
+
+    design = PerturbationDesign(args.signal, args.amplitude, args.bandwidth, args.offset)
+    return ServiceConfig(
+        plan=TestPlan(args.duration, args.rate, design),
+        test_every_s=None if args.test_every <= 0 else args.test_every,
+        first_test_after_s=0.0,
+        max_parallel=args.max_parallel,
+        can_log_dir=Path(args.save_can) if args.save_can else None,
+        can_log_format=args.can_log_format,
+    )
+
+
+class _Gateway:
+    """Everything one ``ema gateway`` run wires together."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        from gateway.bus import open_bus
+        from gateway.clock import SimClock, SystemClock
+        from gateway.fleet import simulated_fleet
+        from gateway.node import NodeHost, SimulatedNode
+        from gateway.protocol import Protocol
+        from gateway.service import GatewayService, InlineJobs, ThreadJobs
+        from gateway.spool import Spool
+        from gateway.uploader import Backend
+
+        self.args = args
+        self.settings = s = _settings(args)
+        self.sim = bool(args.sim_time)
+        self.clock: Any = SimClock(datetime.now(UTC).replace(microsecond=0)) if self.sim else SystemClock()
+        self.handler = _setup_logging(self.clock, args.verbose - args.quiet)
+        proto = Protocol.load()
+        try:
+            config = _config(args)
+            config.plan.check(proto)
+            fleet = (
+                simulated_fleet(
+                    args.simulate,
+                    seed=args.seed or 0,
+                    stories=args.story.split(","),
+                    ageing_rate=args.age_rate * 24,
+                )
+                if args.simulate
+                else []
+            )
+        except ValueError as exc:
+            raise _UsageError(str(exc)) from None
+        self.spool = Spool(s.spool_dir)
+        key = s.api_key.get_secret_value() if s.api_key else None
+        self.backend = Backend(s.backend_url, key)
+        self.bus = open_bus(s, preserve_timestamps=self.sim)
+        self.node_bus = None
+        self.host = None
+        if fleet:
+            self.node_bus = open_bus(s, preserve_timestamps=self.sim)
+            now = self.clock.monotonic()
+            nodes = [SimulatedNode(cfg, proto, boot_at=now) for cfg in fleet]
+            offset = self.clock.utcnow().timestamp() - now
+            self.host = NodeHost(self.node_bus, nodes, proto, epoch_offset=offset if self.sim else 0.0)
+        self.jobs: Any = InlineJobs() if self.sim else ThreadJobs()
+        self.service = GatewayService(
+            proto,
+            self.bus.send,
+            self.clock,
+            self.spool,
+            self.backend,
+            config,
+            self.jobs,
+            random.Random(args.seed),
+        )
+        self.stopping = False
+        self._announce(fleet)
+
+    def _announce(self, fleet: list[Any]) -> None:
+        s, a = self.settings, self.args
+        where = f"{s.can_interface}:{s.can_channel}" + (f" at {s.can_bitrate} bit/s" if s.can_bitrate else "")
+        sims = ""
+        if fleet:
+            stories = ", ".join(f"{c.serial_number:04d} {c.story.describe()}" for c in fleet)
+            when = "simulated" if self.sim else "real"
+            sims = f"; {len(fleet)} simulated actuator(s) on {when} time ({stories})"
+        log.info("gateway on %s%s", where, sims)
+        key = "with a gateway key" if self.backend.has_key else "WITHOUT an API key (tests stay in the spool)"
+        log.info("backend %s %s; spool %s", s.backend_url, key, self.spool.dir)
+        if len(self.spool):
+            log.info("%d item(s) from earlier runs wait in the spool", len(self.spool))
+        if a.rerun:
+            log.info(
+                "Rerun view %r requested: it belongs to the live control loop, not part of this gateway",
+                a.rerun,
+            )
+
+    def loop(self, stop: Callable[[], bool], max_s: float | None = None) -> None:
+        """Run the service until ``stop()`` (or ``max_s`` on the gateway's clock, or a signal)."""
+        from gateway.runtime import run_realtime, run_simulated
+
+        t0 = self.clock.monotonic()
+
+        def done() -> bool:
+            late = max_s is not None and self.clock.monotonic() - t0 >= max_s
+            return self.stopping or late or stop()
+
+        if self.sim:
+            assert self.host is not None
+            run_simulated(self.service, self.bus, self.host, self.clock, done)
+        else:
+            run_realtime(self.service, self.bus, done, host=self.host)
+
+    def close(self) -> None:
+        for bus in (self.bus, self.node_bus):
+            if bus is not None:
+                bus.shutdown()
+        if hasattr(self.jobs, "shutdown"):
+            self.jobs.shutdown()
+        self.backend.close()
+        logging.getLogger("gateway").removeHandler(self.handler)
+
+
+class _UsageError(Exception):
+    """A bad option: exit status 2."""
+
+
+def _once(gw: _Gateway, discover_s: float) -> int:
+    svc = gw.service
+    svc.once = True  # no scheduled tests while listening: the one test each starts after
+    gw.loop(lambda: False, max_s=discover_s)
+    found = [st for st in svc.nodes.values() if st.identity is not None]
+    if not found:
+        s = gw.settings
+        raise _GatewayError(
+            f"no actuator answered on {s.can_interface}:{s.can_channel} within {discover_s:g} s"
+        )
+    log.info("once: %d actuator(s) found: %s", len(found), ", ".join(st.name for st in found))
+    svc.start_once()
+    plan, cfg = svc.config.plan, svc.config
+    rounds = -(-len(found) // cfg.max_parallel)
+    limit = rounds * cfg.max_attempts * (plan.duration_s + 5.0) + 30.0
+    gw.loop(lambda: svc.once_done, max_s=limit)
+    if not svc.once_done:
+        log.warning("once: gave up waiting after %.0f s", limit)
+    report = svc.drain_now()
+    failed = sum(st.failures for st in found)
+    waiting = len(gw.spool)
+    log.info(
+        "once: %d test(s) captured, %d failed; %d uploaded; %d item(s) in the spool",
+        len(svc.records),
+        failed,
+        len(svc.uploaded),
+        waiting,
+    )
+    if waiting and report is not None and report.error:
+        print(
+            f"ema gateway: {report.error}: {waiting} item(s) kept in the spool {gw.spool.dir}; "
+            "they go up on the next run",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def cmd_gateway(args: argparse.Namespace) -> int:
+    """Run the gateway (``--once``: test every actuator found once, upload, exit)."""
+    from gateway.bus import BusOpenError
+
+    if args.sim_time and not args.simulate:
+        raise _usage(args, "--sim-time runs simulated actuators: give --simulate N")
+    if args.simulate and (args.can_interface or "virtual") != "virtual":
+        raise _usage(
+            args, "--simulate puts the actuators on a virtual bus: drop --can-interface or use virtual"
+        )
+    try:
+        gw = _Gateway(args)
+    except _UsageError as exc:
+        raise _usage(args, str(exc)) from None
+    except (BusOpenError, _GatewayError, OSError) as exc:
+        print(f"ema gateway: {exc}", file=sys.stderr)
+        return 1
+    previous = _on_sigterm(gw)
+    try:
+        if args.once:
+            return _once(gw, args.discover)
+        gw.loop(lambda: False, max_s=args.run_for)
+        log.info("stopped; %d item(s) wait in the spool %s", len(gw.spool), gw.spool.dir)
+        return 0
+    except _GatewayError as exc:
+        print(f"ema gateway: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        log.info("interrupted; %d item(s) wait in the spool %s", len(gw.spool), gw.spool.dir)
+        return 0
+    except Exception as exc:  # python-can raises CanError subclasses on a failing bus
+        import can
+
+        if isinstance(exc, can.CanError):
+            print(f"ema gateway: the CAN bus failed: {exc}", file=sys.stderr)
+            return 1
+        raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        gw.close()
+
+
+def _on_sigterm(gw: _Gateway) -> Any:
+    """Stop the loop cleanly on SIGTERM (docker stop); returns the previous handler."""
+
+    def stop(signum: int, frame: Any) -> None:
+        gw.stopping = True
+
+    try:
+        return signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread (tests): the spool makes a hard stop safe anyway
+        return None
+
+
+def _usage(args: argparse.Namespace, text: str) -> Exception:
+    from ema.cli import UsageError
+
+    return UsageError(text)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return v
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"cannot be negative, got {text}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    v = _count(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return v
+
+
+def register(sub: Any) -> None:
+    """Add ``gateway`` to the ``ema`` parser."""
+    g = sub.add_parser(
+        "gateway",
+        help="run the CAN gateway: find actuators, run perturbation tests, upload (store and forward)",
+        description="Find the actuators on a CAN bus, run perturbation tests on a schedule and when the "
+        "backend asks, upload the records (kept in a spool until the backend confirms them). "
+        "Settings also come from EMA_CAN_INTERFACE, EMA_CAN_CHANNEL, EMA_CAN_BITRATE, EMA_BACKEND_URL, "
+        "EMA_API_KEY and EMA_SPOOL_DIR.",
+    )
+    bus = g.add_argument_group("bus")
+    bus.add_argument("--can-interface", metavar="I", help="python-can interface (default virtual; socketcan)")
+    bus.add_argument("--can-channel", metavar="C", help="channel (default ema; can0 for socketcan)")
+    bus.add_argument("--can-bitrate", type=_count, metavar="B", help="bit/s, where the interface sets it")
+    sim = g.add_argument_group("simulation")
+    sim.add_argument(
+        "--simulate", type=_count, default=0, metavar="N", help="N simulated actuators in-process"
+    )
+    sim.add_argument(
+        "--story",
+        default="healthy",
+        metavar="S,..",
+        help="health stories, one for all or one per node: healthy, friction[:PCT_PER_DAY], "
+        "winding[:R_PCT:L_PCT] (default healthy)",
+    )
+    sim.add_argument(
+        "--age-rate", type=float, default=1.0 / 24, metavar="DAYS", help="days of ageing per hour"
+    )
+    sim.add_argument(
+        "--sim-time", action="store_true", help="run on simulated time, as fast as the CPU allows"
+    )
+    sim.add_argument("--seed", type=int, default=None, help="seed of the fleet, test seeds and uids")
+    up = g.add_argument_group("upload")
+    up.add_argument("--backend", metavar="URL", help="backend URL (default http://127.0.0.1:8000)")
+    up.add_argument("--api-key", metavar="K", help="a gateway key (default: EMA_API_KEY)")
+    up.add_argument("--spool", metavar="DIR", help="store-and-forward directory (default data/spool)")
+    tests = g.add_argument_group("tests")
+    tests.add_argument("--once", action="store_true", help="test every actuator found once, upload, exit")
+    tests.add_argument(
+        "--discover", type=_positive_float, default=1.0, metavar="S", help="--once: listen S s"
+    )
+    tests.add_argument(
+        "--test-every",
+        type=float,
+        default=86400.0,
+        metavar="S",
+        help="seconds between tests (0: on request only)",
+    )
+    tests.add_argument("--duration", type=_positive_float, default=4.0, metavar="S", help="test length (4 s)")
+    tests.add_argument(
+        "--rate", type=_positive_float, default=1000.0, metavar="HZ", help="sample rate (1000)"
+    )
+    tests.add_argument("--signal", choices=("noise", "prbs"), default="noise", help="excitation")
+    tests.add_argument("--amplitude", type=_positive_float, default=2.0, metavar="V", help="RMS (2 V)")
+    tests.add_argument("--bandwidth", type=_positive_float, default=100.0, metavar="HZ", help="(100 Hz)")
+    tests.add_argument("--offset", type=float, default=2.0, metavar="V", help="DC offset (2 V)")
+    tests.add_argument("--max-parallel", type=_positive_int, default=4, metavar="N", help="tests at once (4)")
+    tests.add_argument("--save-can", metavar="DIR", help="save each test's raw CAN frames in DIR")
+    tests.add_argument("--can-log-format", choices=("blf", "asc"), default="blf", help="format of those logs")
+    g.add_argument("--rerun", metavar="MODE", help="live Rerun view of the control loop (passed on)")
+    g.add_argument("--run-for", type=_positive_float, metavar="S", help="stop after S seconds")
+    g.add_argument("-v", "--verbose", action="count", default=0, help="more detail")
+    g.add_argument("-q", "--quiet", action="count", default=0, help="warnings only")
+    g.set_defaults(func=cmd_gateway)

@@ -1,0 +1,661 @@
+"""The gateway service: discovery, scheduling, capture, spooling and the backend's test requests.
+
+`GatewayService.tick` is called by a run loop (`gateway.runtime`) with the frames that arrived
+since the last call; it never blocks. Everything that talks to the backend runs as a job on a
+`Jobs` executor: a worker thread on a live bus (an upload being analysed must not stall the CAN
+reading), inline in simulated time (tests are deterministic).
+
+What it does, in the order a node meets it:
+
+1. **Discovery.** Nodes announce themselves with heartbeats; a node heard without its identity
+   is asked for it (GatewayHeartbeat.IdentifyRequest). With Identity and Constants it is
+   *found*; a node with no heartbeat for ``silent_after_s`` is *silent* until it is heard again.
+2. **Registry.** A found actuator is looked up at the backend; an unknown one is registered
+   (``POST /actuators``, or by its first upload when the key may only register that way). An
+   actuator already registered is never changed: constants that disagree are reported.
+3. **Tests.** Per actuator on a schedule (``test_every_s``) and on request from the backend
+   (polled: ``GET /test-requests?state=pending``, claimed, answered after the upload); a test
+   starts only when the node is off and at rest and fewer than ``max_parallel`` run. A failed
+   attempt is retried (``max_attempts``); a test that still fails is recorded with its reason in
+   the spool's ``failures.jsonl``, and a request it answered is completed as failed.
+4. **Store and forward.** A record goes to the spool first, then up (`gateway.uploader`).
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+from functools import partial
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
+
+import can
+
+from gateway import protocol as wire
+from gateway.canlog import write_can_log
+from gateway.capture import Capture, Failure, NodeIdentity, TestPlan, Timeouts
+from gateway.clock import Clock
+from gateway.protocol import Protocol as Wire
+from gateway.spool import Spool
+from gateway.uploader import Backend, BackendUnavailableError, DrainReport, Uploader, problem_detail
+
+__all__ = ["GatewayService", "InlineJobs", "Jobs", "NodeState", "ServiceConfig", "ThreadJobs"]
+
+log = logging.getLogger("gateway")
+
+T = TypeVar("T")
+
+
+class Jobs(Protocol):
+    """Where the service runs what talks to the backend."""
+
+    def submit(self, fn: Callable[[], T]) -> Future[T]:
+        """Run ``fn``; its result (or exception) arrives in the future."""
+        ...
+
+
+class InlineJobs:
+    """Run jobs at once, in the caller's thread (simulated time, tests)."""
+
+    def submit(self, fn: Callable[[], T]) -> Future[T]:
+        """Run ``fn`` now; the returned future is already done."""
+        fut: Future[T] = Future()
+        try:
+            fut.set_result(fn())
+        except Exception as exc:
+            fut.set_exception(exc)
+        return fut
+
+
+class ThreadJobs:
+    """Run jobs one at a time on a worker thread (a live bus)."""
+
+    def __init__(self) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gateway-backend")
+
+    def submit(self, fn: Callable[[], T]) -> Future[T]:
+        """Queue ``fn`` for the worker."""
+        return self._pool.submit(fn)
+
+    def shutdown(self) -> None:
+        """Finish the queued jobs and stop the worker."""
+        self._pool.shutdown(wait=True)
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """How the gateway behaves.
+
+    Parameters
+    ----------
+    plan : TestPlan
+        The perturbation test (its seed is drawn anew for every test).
+    test_every_s : float or None
+        Interval of scheduled tests per actuator [s]; None: only tests the backend asks for.
+    first_test_after_s : float
+        Delay from discovery to an actuator's first scheduled test [s].
+    max_parallel : int
+        Tests running at once on the bus. One 1 kHz test is about 1000 frames/s, an eighth of a
+        1 Mbit/s bus: keep this at 4 or less on a real bus.
+    max_attempts : int
+        Attempts per test before it is recorded as failed.
+    retry_after_s : float
+        Wait between attempts [s] (the node must also be at rest again).
+    silent_after_s : float
+        A node without a heartbeat for this long is silent [s].
+    identify_every_s : float
+        Period of the identify requests [s] (so that a logger on the bus catches the identities).
+    request_poll_s : float
+        Period of polling the backend for test requests [s].
+    timeouts : Timeouts
+        Capture time-outs.
+    can_log_dir : Path or None
+        Save each test's raw frames here (None: do not).
+    can_log_format : {"blf", "asc"}
+        Format of those logs.
+    """
+
+    plan: TestPlan = field(default_factory=TestPlan)
+    test_every_s: float | None = 24 * 3600.0
+    first_test_after_s: float = 0.0
+    max_parallel: int = 4
+    max_attempts: int = 3
+    retry_after_s: float = 1.0
+    silent_after_s: float = 1.0
+    identify_every_s: float = 10.0
+    request_poll_s: float = 5.0
+    timeouts: Timeouts = field(default_factory=Timeouts)
+    can_log_dir: Path | None = None
+    can_log_format: str = "blf"
+
+
+@dataclass
+class NodeState:
+    """What the gateway knows of one node id."""
+
+    node_id: int
+    identity: NodeIdentity | None = None
+    heartbeat: wire.Heartbeat | None = None
+    heard_at: float = -1e300
+    silent: bool = False
+    ident_frames: dict[str, tuple[Any, can.Message]] = field(default_factory=dict)
+    capture: Capture | None = None
+    attempts: int = 0
+    not_before: float = 0.0
+    ended_at: float = -1e300
+    due_at: float | None = None
+    requests: list[int] = field(default_factory=list)
+    registry: str = "unchecked"  # unchecked | checking | known | new | mismatch
+    registry_after: float = 0.0
+    last_failure: str = ""
+    tests_done: int = 0
+    failures: int = 0
+
+    @property
+    def name(self) -> str:
+        """``EMA-0003 (node 3)`` or ``node 3``."""
+        return (
+            f"{self.identity.actuator_id} (node {self.node_id})" if self.identity else f"node {self.node_id}"
+        )
+
+
+class GatewayService:
+    """The gateway's logic on one bus.
+
+    Parameters
+    ----------
+    proto : Protocol
+        The CAN protocol.
+    send : callable
+        Puts a frame on the bus (raises ``can.CanError`` on failure).
+    clock : Clock
+        Monotonic time for time-outs and schedules, UTC time for records.
+    spool : Spool
+        Store-and-forward directory.
+    backend : Backend or None
+        The backend (None: spool only).
+    config : ServiceConfig
+        Behaviour.
+    jobs : Jobs
+        Executor for backend calls.
+    rng : random.Random, optional
+        Test seeds, test uids and upload jitter (seed it for reproducible runs).
+    """
+
+    def __init__(
+        self,
+        proto: Wire,
+        send: Callable[[can.Message], None],
+        clock: Clock,
+        spool: Spool,
+        backend: Backend | None = None,
+        config: ServiceConfig | None = None,
+        jobs: Jobs | None = None,
+        rng: random.Random | None = None,
+    ) -> None:
+        self.proto = proto
+        self._send = send
+        self.clock = clock
+        self.spool = spool
+        self.backend = backend
+        self.config = config or ServiceConfig()
+        self.config.plan.check(proto)
+        self.jobs: Jobs = jobs or InlineJobs()
+        self.rng = rng or random.Random()
+        self.uploader = Uploader(spool, backend, clock, self.rng) if backend else None
+        self.nodes: dict[int, NodeState] = {}
+        self.once = False
+        self.records: list[dict[str, Any]] = []  # captured this run (for callers and tests)
+        self.last_drain: DrainReport | None = None
+        self.uploaded: list[str] = []  # test_uids the backend confirmed this run
+        self._drain: Future[DrainReport] | None = None
+        self._poll: Future[list[dict[str, Any]]] | None = None
+        self._claims: dict[int, tuple[Future[Any], str]] = {}
+        self._registry_jobs: dict[int, Future[str]] = {}
+        self._hb_counter = 0
+        self._next_hb = 0.0
+        self._next_identify = 0.0
+        self._next_poll = 0.0
+        self._claimed: set[int] = set()
+
+    # --- the loop -----------------------------------------------------------------------------
+
+    def tick(self, frames: Iterable[can.Message] = ()) -> None:
+        """Take the frames that arrived, then do whatever is due now."""
+        now = self.clock.monotonic()
+        for msg in frames:
+            self._frame(msg, now)
+        self._gateway_heartbeat(now)
+        self._notice_silence(now)
+        self._finish_captures(now)
+        self._collect_jobs()
+        self._start_tests(now)
+        self._backend_jobs(now)
+
+    @property
+    def busy(self) -> bool:
+        """A test is running or a backend job is in flight."""
+        return any(s.capture for s in self.nodes.values()) or bool(
+            self._drain or self._poll or self._claims or self._registry_jobs
+        )
+
+    def start_once(self) -> None:
+        """Test every actuator found so far once, now (``ema gateway --once``)."""
+        self.once = True
+        for st in self.nodes.values():
+            if st.identity is not None and not st.silent:
+                st.due_at = self.clock.monotonic()
+
+    @property
+    def once_done(self) -> bool:
+        """In once mode: every actuator's test has its outcome and no job is in flight."""
+        pending = any(s.due_at is not None or s.capture or s.requests for s in self.nodes.values())
+        return self.once and not pending and not (self._poll or self._claims or self._registry_jobs)
+
+    def on_bus_error(self, what: str) -> None:
+        """A controller error or an error frame: every running test is spoiled."""
+        for st in self.nodes.values():
+            if st.capture is not None:
+                st.capture.on_bus_error(what)
+
+    # --- frames -------------------------------------------------------------------------------
+
+    def _frame(self, msg: can.Message, now: float) -> None:
+        if msg.is_error_frame:
+            self.on_bus_error("error frame")
+            return
+        try:
+            d = self.proto.decode(msg)
+        except wire.FrameError as exc:
+            st = self.nodes.get(msg.arbitration_id & 0xF)
+            if st is not None and st.capture is not None:
+                st.capture.on_bus_error(str(exc))
+            return
+        if d is None or d.node is None:
+            return
+        st = self.nodes.setdefault(d.node, NodeState(d.node))
+        p = d.payload
+        if isinstance(p, wire.Heartbeat):
+            self._heard(st, p, now)
+        elif isinstance(p, wire.Identity | wire.Constants):
+            self._identity_frame(st, p, msg, now)
+        elif isinstance(p, wire.TestData | wire.TestEnd) and st.capture is not None:
+            st.capture.on_frame(msg, d, now)
+
+    def _heard(self, st: NodeState, hb: wire.Heartbeat, now: float) -> None:
+        st.heartbeat = hb
+        st.heard_at = now
+        if st.silent:
+            st.silent = False
+            log.info("%s is back on the bus", st.name)
+        if st.identity is None and now >= self._next_identify:
+            self._identify(now)
+
+    def _identity_frame(
+        self, st: NodeState, p: wire.Identity | wire.Constants, msg: can.Message, now: float
+    ) -> None:
+        st.ident_frames[p.KIND] = (p, msg)
+        if len(st.ident_frames) < 2:
+            return
+        ident_p = st.ident_frames["Identity"][0]
+        const_p = st.ident_frames["Constants"][0]
+        assert isinstance(ident_p, wire.Identity) and isinstance(const_p, wire.Constants)
+        ident = NodeIdentity.from_frames(st.node_id, ident_p, const_p)
+        if ident == st.identity:
+            return
+        if st.identity is not None:
+            log.warning(
+                "node %d now reports %s (was %s)", st.node_id, ident.actuator_id, st.identity.actuator_id
+            )
+        st.identity = ident
+        st.registry = "unchecked"
+        st.heard_at = max(st.heard_at, now)
+        c = ident.constants
+        log.info(
+            "found %s: Ag %g, N %g, lead %g mm; supply %g V, current limit %g A%s",
+            st.name,
+            c.amplifier_gain,
+            c.gear_ratio,
+            1e3 * c.screw_lead_m,
+            ident.supply_v,
+            ident.current_limit_a,
+            f", known Ke {ident.known_ke:g}" if ident.known_ke else "",
+        )
+        if self.config.test_every_s is not None and not self.once:
+            st.due_at = now + self.config.first_test_after_s
+
+    def _identify(self, now: float) -> None:
+        self._emit(wire.GatewayHeartbeat(self._hb_counter, identify_request=1), None)
+        self._hb_counter = (self._hb_counter + 1) % 256
+        self._next_identify = now + min(1.0, self.config.identify_every_s)
+
+    def _gateway_heartbeat(self, now: float) -> None:
+        if now < self._next_hb:
+            return
+        identify = now >= self._next_identify
+        self._emit(wire.GatewayHeartbeat(self._hb_counter, identify_request=int(identify)), None)
+        self._hb_counter = (self._hb_counter + 1) % 256
+        self._next_hb = now + 0.1
+        if identify:
+            self._next_identify = now + self.config.identify_every_s
+
+    def _emit(self, payload: wire.Payload, node: int | None) -> can.Message:
+        msg = self.proto.encode(payload, node, timestamp=self.clock.utcnow().timestamp())
+        self._send(msg)
+        return msg
+
+    def _notice_silence(self, now: float) -> None:
+        for st in self.nodes.values():
+            if not st.silent and st.heartbeat is not None and now - st.heard_at > self.config.silent_after_s:
+                st.silent = True
+                log.warning("%s is silent: no heartbeat for %.1f s", st.name, now - st.heard_at)
+                waiting = st.attempts > 0 or st.requests or (self.once and st.due_at is not None)
+                if st.capture is None and st.identity is not None and waiting:
+                    reason = st.last_failure or "the node went silent before its test"
+                    self._give_up(st, Failure(f"{reason}; then the node went silent", False), now)
+
+    # --- tests --------------------------------------------------------------------------------
+
+    def _idle(self, st: NodeState) -> bool:
+        hb = st.heartbeat
+        return (
+            hb is not None
+            and not st.silent
+            and st.capture is None
+            and st.heard_at > st.ended_at  # a heartbeat from after the last test
+            and hb.mode == wire.NodeMode.OFF
+            and bool(hb.at_rest)
+        )
+
+    def _start_tests(self, now: float) -> None:
+        running = sum(1 for s in self.nodes.values() if s.capture is not None)
+        for st in sorted(self.nodes.values(), key=lambda s: s.node_id):
+            if running >= self.config.max_parallel:
+                return
+            wanted = bool(st.requests) or (st.due_at is not None and now >= st.due_at)
+            if st.identity is None or not wanted or now < st.not_before or not self._idle(st):
+                continue
+            self._start(st, now)
+            running += 1
+
+    def _start(self, st: NodeState, now: float) -> None:
+        assert st.identity is not None
+        plan = replace(self.config.plan, seed=self.rng.randrange(4096))
+        preamble = [m for _, m in st.ident_frames.values()]
+        cap = Capture(self.proto, st.identity, plan, now, self.clock.utcnow(), self.config.timeouts, preamble)
+        st.attempts += 1
+        st.capture = cap
+        why = "once" if self.once else "scheduled"
+        if st.requests:
+            why = f"requested ({', '.join(f'request {r}' for r in st.requests)})"
+        log.info(
+            "testing %s: %g s of %s at %g Hz, %s, attempt %d of %d",
+            st.name,
+            plan.duration_s,
+            plan.design.signal,
+            plan.rate_hz,
+            why,
+            st.attempts,
+            self.config.max_attempts,
+        )
+        try:
+            cap.on_command_sent(self._emit(plan.command(), st.node_id))
+        except can.CanError as exc:
+            cap.on_bus_error(f"cannot send the test command: {exc}")
+
+    def _finish_captures(self, now: float) -> None:
+        for st in self.nodes.values():
+            cap = st.capture
+            if cap is None:
+                continue
+            outcome = cap.poll(now)
+            if outcome is None:
+                continue
+            st.capture = None
+            st.ended_at = now
+            self._save_can_log(st, cap, outcome)
+            if isinstance(outcome, Failure):
+                self._failed(st, cap, outcome, now)
+            else:
+                self._captured(st, cap, outcome, now)
+
+    def _captured(self, st: NodeState, cap: Capture, record: dict[str, Any], now: float) -> None:
+        # build_record drew a random uuid4: never from the seeded rng, or two runs with one
+        # seed would reuse uids for different records (the backend would refuse them, 409)
+        self.spool.put_test(record)
+        self.records.append(record)
+        dup = f", {cap.assembly.duplicates} repeated frame(s) dropped" if cap.assembly.duplicates else ""
+        log.info(
+            "captured test %s of %s: %d samples%s; spooled",
+            record["test_uid"],
+            st.name,
+            cap.plan.n_samples,
+            dup,
+        )
+        for rid in st.requests:
+            self.spool.put_completion(rid, True, record["test_uid"], f"test {record['test_uid']} captured")
+        self._test_over(st, now)
+        st.tests_done += 1
+
+    def _failed(self, st: NodeState, cap: Capture, failure: Failure, now: float) -> None:
+        if st.heartbeat is not None and st.heartbeat.mode == wire.NodeMode.TESTING:
+            # the stream is spoiled: stop the node rather than let it run to the end
+            self._emit(wire.TestCommand(int(wire.Command.ABORT)), st.node_id)
+        st.last_failure = failure.reason
+        if failure.retry and st.attempts < self.config.max_attempts and not st.silent:
+            log.warning("test of %s failed (%s); trying again", st.name, failure.reason)
+            st.not_before = now + self.config.retry_after_s
+            return
+        self._give_up(st, failure, now)
+
+    def _give_up(self, st: NodeState, failure: Failure, now: float) -> None:
+        attempts = st.attempts
+        log.error("test of %s failed after %d attempt(s): %s", st.name, attempts, failure.reason)
+        assert st.identity is not None
+        self.spool.record_failure(
+            {
+                "actuator_id": st.identity.actuator_id,
+                "node_id": st.node_id,
+                "at": self.clock.utcnow().isoformat(),
+                "attempts": attempts,
+                "reason": failure.reason,
+                "requests": list(st.requests),
+            }
+        )
+        for rid in st.requests:
+            self.spool.put_completion(
+                rid, False, None, f"the test failed after {attempts} attempt(s): {failure.reason}"
+            )
+        self._test_over(st, now)
+        st.failures += 1
+
+    def _test_over(self, st: NodeState, now: float) -> None:
+        st.attempts = 0
+        st.last_failure = ""
+        st.requests = []
+        st.not_before = now + self.config.retry_after_s
+        every = self.config.test_every_s
+        st.due_at = None if (self.once or every is None) else now + every
+        self._kick_drain()
+
+    def _save_can_log(self, st: NodeState, cap: Capture, outcome: dict[str, Any] | Failure) -> None:
+        directory = self.config.can_log_dir
+        if directory is None or st.identity is None:
+            return
+        stamp = cap.started_at.strftime("%Y%m%dT%H%M%S%fZ")
+        tag = "failed" if isinstance(outcome, Failure) else "ok"
+        path = directory / f"{st.identity.actuator_id}-{stamp}-{tag}.{self.config.can_log_format}"
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            write_can_log(path, cap.frames)
+        except (OSError, ValueError) as exc:
+            log.warning("cannot save the CAN log %s: %s", path, exc)
+            return
+        if isinstance(outcome, dict):
+            outcome.setdefault("excitation", {})["can_log"] = path.name
+        log.info("saved the raw CAN frames of the test in %s", path)
+
+    # --- backend ------------------------------------------------------------------------------
+
+    def _kick_drain(self) -> None:
+        if self.uploader is not None and self._drain is None and self.uploader.due:
+            self._drain = self.jobs.submit(self.uploader.drain)
+
+    def drain_now(self) -> DrainReport | None:
+        """One upload pass now, ignoring the backoff, in the caller's thread (the end of ``--once``)."""
+        if self.uploader is None:
+            return None
+        if self._drain is not None:
+            self._drain.result()
+            self._collect_jobs()
+        self.last_drain = self.uploader.drain(force=True)
+        self.uploaded.extend(self.last_drain.uploaded)
+        return self.last_drain
+
+    def _backend_jobs(self, now: float) -> None:
+        if self.backend is None or self.uploader is None:
+            return
+        if self._drain is None and self.uploader.due and len(self.spool):
+            self._drain = self.jobs.submit(self.uploader.drain)
+        if not self.backend.has_key:
+            return
+        for st in self.nodes.values():
+            if (
+                st.identity is not None
+                and st.registry == "unchecked"
+                and now >= st.registry_after
+                and st.node_id not in self._registry_jobs
+            ):
+                st.registry = "checking"
+                st.registry_after = now + 30.0  # if this check fails, the next one waits
+                ident = st.identity
+                self._registry_jobs[st.node_id] = self.jobs.submit(partial(self._check_registry, ident))
+        if self._poll is None and now >= self._next_poll and self._known_ids():
+            self._next_poll = now + self.config.request_poll_s
+            self._poll = self.jobs.submit(self.backend.pending_requests)
+        self._collect_jobs()
+
+    def _known_ids(self) -> dict[str, NodeState]:
+        return {s.identity.actuator_id: s for s in self.nodes.values() if s.identity is not None}
+
+    def _collect_jobs(self) -> None:
+        if self._drain is not None and self._drain.done():
+            fut, self._drain = self._drain, None
+            try:
+                self.last_drain = fut.result()
+            except Exception as exc:  # a bug or a full disk: say it, keep running
+                log.error("upload pass failed: %s", exc)
+            else:
+                self.uploaded.extend(self.last_drain.uploaded)
+        if self._poll is not None and self._poll.done():
+            fut_p, self._poll = self._poll, None
+            self._requests_listed(fut_p)
+        for rid, (fut_c, actuator_id) in list(self._claims.items()):
+            if fut_c.done():
+                del self._claims[rid]
+                self._claimed_result(rid, actuator_id, fut_c)
+        for node_id, fut_r in list(self._registry_jobs.items()):
+            if fut_r.done():
+                del self._registry_jobs[node_id]
+                self._registry_result(self.nodes[node_id], fut_r)
+
+    def _requests_listed(self, fut: Future[list[dict[str, Any]]]) -> None:
+        try:
+            pending = fut.result()
+        except BackendUnavailableError as exc:
+            log.debug("cannot poll test requests: %s", exc)
+            return
+        ours = self._known_ids()
+        assert self.backend is not None
+        backend = self.backend
+        for req in pending:
+            rid, aid = req.get("request_id"), req.get("actuator_id")
+            if isinstance(rid, int) and aid in ours and rid not in self._claimed and rid not in self._claims:
+                self._claims[rid] = (self.jobs.submit(partial(backend.claim, rid)), str(aid))
+
+    def _claimed_result(self, rid: int, actuator_id: str, fut: Future[Any]) -> None:
+        try:
+            r = fut.result()
+        except BackendUnavailableError as exc:
+            log.debug("cannot claim test request %d: %s", rid, exc)
+            return
+        if r.status_code != 200:
+            log.info(
+                "test request %d for %s went to another gateway: %s", rid, actuator_id, problem_detail(r)
+            )
+            return
+        self._claimed.add(rid)
+        st = self._known_ids().get(actuator_id)
+        who = r.json().get("requested_by", "someone")
+        if st is None:
+            self.spool.put_completion(rid, False, None, f"{actuator_id} is no longer on this gateway's bus")
+            return
+        st.requests.append(rid)
+        log.info("test of %s requested by %s (request %d): claimed", st.name, who, rid)
+
+    def _check_registry(self, ident: NodeIdentity) -> str:
+        """Look the actuator up; register it when new. Runs as a job; returns the outcome."""
+        assert self.backend is not None
+        r = self.backend.get_actuator(ident.actuator_id)
+        if r.status_code == 200:
+            mismatch = _constants_mismatch(ident, r.json().get("constants") or {})
+            return f"mismatch:{mismatch}" if mismatch else "known"
+        if r.status_code != 404:
+            return f"error:{problem_detail(r)}"
+        c = ident.constants
+        body: dict[str, Any] = {
+            "actuator_id": ident.actuator_id,
+            "name": f"serial {ident.serial_number}",
+            "constants": {
+                "amplifier_gain": c.amplifier_gain,
+                "gear_ratio": c.gear_ratio,
+                "screw_lead_m": c.screw_lead_m,
+            },
+        }
+        if ident.known_ke is not None:
+            body["known"] = {"Ke": ident.known_ke}
+        r = self.backend.register_actuator(body)
+        if r.status_code == 201:
+            return "registered"
+        if r.status_code == 409:
+            return "known"
+        if r.status_code == 403:
+            return "new"
+        return f"error:{problem_detail(r)}"
+
+    def _registry_result(self, st: NodeState, fut: Future[str]) -> None:
+        try:
+            outcome = fut.result()
+        except BackendUnavailableError as exc:
+            st.registry = "unchecked"  # look again on a later tick
+            log.debug("cannot look up %s: %s", st.name, exc)
+            return
+        kind, _, detail = outcome.partition(":")
+        st.registry = {"registered": "known", "error": "unchecked"}.get(kind, kind)
+        if kind == "registered":
+            log.info("registered %s at the backend", st.name)
+        elif kind == "new":
+            log.info("%s is new to the backend: its first upload registers it", st.name)
+        elif kind == "mismatch":
+            log.warning(
+                "%s is registered with other constants (%s); its tests will be refused until the node "
+                "or the registry is corrected: the gateway never changes a registered actuator",
+                st.name,
+                detail,
+            )
+        elif kind == "error":
+            log.warning("cannot check %s at the backend: %s", st.name, detail)
+
+
+def _constants_mismatch(ident: NodeIdentity, registered: dict[str, Any]) -> str | None:
+    c = ident.constants
+    ours = {"amplifier_gain": c.amplifier_gain, "gear_ratio": c.gear_ratio, "screw_lead_m": c.screw_lead_m}
+    diffs = []
+    for key, value in ours.items():
+        theirs = registered.get(key)
+        if isinstance(theirs, int | float) and abs(float(theirs) - value) > 1e-9 * max(abs(value), 1.0):
+            diffs.append(f"{key} {value:g} on the node, {float(theirs):g} registered")
+    return "; ".join(diffs) or None

@@ -1,0 +1,27 @@
+"""Gateway settings from the environment (``EMA_*``), overridden by ``ema gateway`` options.
+
+There is no default API key: a gateway without one captures and spools, and says that it cannot
+upload until it is given one (``--api-key`` or ``EMA_API_KEY``, a key of role ``gateway``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["GatewaySettings"]
+
+
+class GatewaySettings(BaseSettings):
+    """Every field can be set as ``EMA_<NAME>``, e.g. ``EMA_CAN_INTERFACE=socketcan``."""
+
+    model_config = SettingsConfigDict(env_prefix="EMA_", extra="ignore")
+
+    can_interface: str = Field(default="virtual", description="python-can interface: virtual, socketcan, ...")
+    can_channel: str = Field(default="ema", description="channel: a name for virtual, can0 for socketcan")
+    can_bitrate: int | None = Field(default=None, gt=0, description="bit/s, for interfaces that set it")
+    backend_url: str = Field(default="http://127.0.0.1:8000", description="the backend's base URL")
+    api_key: SecretStr | None = Field(default=None, description="a gateway key; no default")
+    spool_dir: Path = Field(default=Path("data/spool"), description="store-and-forward directory")

@@ -1,0 +1,198 @@
+"""Store-and-forward: the gateway's spool directory.
+
+Every captured record is written here (atomically) before any upload is tried, and removed only
+after the backend has confirmed it; the answer to an on-demand test request waits here too,
+behind its test. Items are numbered in the order they were spooled and go up in that order.
+
+Crash safety, step by step:
+
+- an item is written to a hidden temporary file, flushed to disk, then renamed to its final name
+  (a rename is atomic), and the directory entry is flushed: after a crash the item is either
+  wholly there or not there at all; left-over temporary files are deleted at start;
+- an item is removed only after the backend answered 200/201 for it; a crash between the answer
+  and the removal uploads it again on restart, and the backend, idempotent on ``test_uid``,
+  answers 200 without storing it twice;
+- a file that cannot be read back (corrupted, truncated by a disk fault) is moved to
+  ``quarantine/`` with a ``.reason`` file beside it, and the rest goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from ema.record import RecordError, parse_record
+
+__all__ = ["Spool", "SpoolCorruptError", "SpoolItem", "atomic_write"]
+
+log = logging.getLogger(__name__)
+
+_NAME = re.compile(r"^(\d{10})-(test|complete)-([A-Za-z0-9-]+)\.json$")
+Kind = Literal["test", "complete"]
+
+
+class SpoolCorruptError(ValueError):
+    """A spool file that cannot be read back; the message says what is wrong (one line)."""
+
+
+@dataclass(frozen=True)
+class SpoolItem:
+    """One spooled item: a test record or the completion of a test request.
+
+    Attributes
+    ----------
+    path : Path
+        Its file.
+    seq : int
+        Its place in the upload order.
+    kind : {"test", "complete"}
+        A test record, or the answer to a test request.
+    key : str
+        The test's ``test_uid``, or the request id.
+    """
+
+    path: Path
+    seq: int
+    kind: Kind
+    key: str
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # some platforms cannot open a directory: the rename is still atomic
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a crash leaves the old state or the new, never a part."""
+    tmp = path.with_name(f".tmp-{path.name}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+class Spool:
+    """The spool directory.
+
+    Parameters
+    ----------
+    directory : Path
+        Created if missing; ``quarantine/`` and ``failures.jsonl`` live inside it.
+    """
+
+    def __init__(self, directory: Path) -> None:
+        self.dir = Path(directory)
+        self.quarantine_dir = self.dir / "quarantine"
+        try:
+            self.quarantine_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OSError(f"cannot use the spool directory {self.dir}: {exc.strerror or exc}") from None
+        for stale in self.dir.glob(".tmp-*"):
+            # a write that never completed: its item was never in the spool
+            stale.unlink(missing_ok=True)
+        self._seq = max((item.seq for item in self.pending()), default=0)
+
+    # --- writing ------------------------------------------------------------------------------
+
+    def _put(self, kind: Kind, key: str, body: dict[str, Any]) -> SpoolItem:
+        self._seq += 1
+        path = self.dir / f"{self._seq:010d}-{kind}-{key}.json"
+        atomic_write(path, json.dumps(body, separators=(",", ":")).encode())
+        return SpoolItem(path, self._seq, kind, key)
+
+    def put_test(self, record: dict[str, Any]) -> SpoolItem:
+        """Spool a test record (``ema.test/1``); returns its item."""
+        return self._put("test", str(record["test_uid"]), record)
+
+    def put_completion(self, request_id: int, ok: bool, test_uid: str | None, detail: str) -> SpoolItem:
+        """Spool the answer to test request ``request_id`` (it goes up after the tests before it)."""
+        body = {"request_id": request_id, "ok": ok, "test_uid": test_uid, "detail": detail}
+        return self._put("complete", str(request_id), body)
+
+    def record_failure(self, entry: dict[str, Any]) -> None:
+        """Append a failed test (actuator, reason, attempts, time) to ``failures.jsonl``."""
+        line = (json.dumps(entry, separators=(",", ":"), default=str) + "\n").encode()
+        with open(self.dir / "failures.jsonl", "ab") as f:
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+
+    def failures(self) -> list[dict[str, Any]]:
+        """The recorded failures, oldest first."""
+        path = self.dir / "failures.jsonl"
+        if not path.exists():
+            return []
+        return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+
+    # --- reading ------------------------------------------------------------------------------
+
+    def pending(self) -> list[SpoolItem]:
+        """Items waiting for the backend, in upload order."""
+        items = []
+        for path in self.dir.iterdir():
+            m = _NAME.match(path.name)
+            if m and path.is_file():
+                kind: Kind = "test" if m.group(2) == "test" else "complete"
+                items.append(SpoolItem(path, int(m.group(1)), kind, m.group(3)))
+        return sorted(items, key=lambda it: it.seq)
+
+    def __len__(self) -> int:
+        return len(self.pending())
+
+    def load(self, item: SpoolItem) -> dict[str, Any]:
+        """The item's content, checked.
+
+        Raises
+        ------
+        SpoolCorruptError
+            If the file is not JSON, or not what its name says (a record with another uid).
+        """
+        try:
+            data = json.loads(item.path.read_bytes())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise SpoolCorruptError(f"{item.path.name} cannot be read back: {exc}") from None
+        if not isinstance(data, dict):
+            raise SpoolCorruptError(f"{item.path.name} holds no JSON object")
+        if item.kind == "test":
+            try:
+                record = parse_record(data)
+            except RecordError as exc:
+                raise SpoolCorruptError(f"{item.path.name} is not a valid test record: {exc}") from None
+            if str(record.test_uid) != item.key:
+                raise SpoolCorruptError(f"{item.path.name} holds test {record.test_uid}, not {item.key}")
+        elif not isinstance(data.get("request_id"), int) or not isinstance(data.get("ok"), bool):
+            raise SpoolCorruptError(f"{item.path.name} is not a test-request completion")
+        return data
+
+    # --- removing -----------------------------------------------------------------------------
+
+    def remove(self, item: SpoolItem) -> None:
+        """Delete an item the backend has confirmed."""
+        item.path.unlink(missing_ok=True)
+        _fsync_dir(self.dir)
+
+    def quarantine(self, item: SpoolItem, reason: str) -> Path:
+        """Move an item aside with its reason; returns its new path."""
+        target = self.quarantine_dir / item.path.name
+        atomic_write(target.with_name(target.name + ".reason"), (reason + "\n").encode())
+        os.replace(item.path, target)
+        _fsync_dir(self.dir)
+        log.warning("spool: %s moved to %s: %s", item.path.name, self.quarantine_dir, reason)
+        return target
+
+    def rewrite(self, item: SpoolItem, body: dict[str, Any]) -> None:
+        """Replace an item's content in place (atomically), keeping its place in the order."""
+        atomic_write(item.path, json.dumps(body, separators=(",", ":")).encode())
