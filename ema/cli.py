@@ -162,6 +162,10 @@ def _table(name: str, result: AnalysisResult) -> str:
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Analyse test records; with ``--json`` one result per line in input order."""
+    if not args.files and not args.can_log:
+        raise UsageError("give test record files, or --can-log F (a raw CAN log) with --dbc")
+    if args.dbc and not args.can_log:
+        raise UsageError("--dbc decodes a --can-log; give the log too")
     status = 0
     for name in args.files:
         try:
@@ -177,6 +181,43 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             print(json.dumps({"file": name, **result.to_json()}))
         else:
             print(_table(name, result))
+        sys.stdout.flush()
+    for name in args.can_log:
+        status |= _analyze_can_log(name, args.dbc, args.json)
+    return status
+
+
+def _analyze_can_log(name: str, dbc: str | None, as_json: bool) -> int:
+    """Analyse every perturbation test in a raw CAN log (decoded with the DBC); 1 if any fails."""
+    from ema.record import parse_record
+    from gateway.canlog import tests_from_log
+    from gateway.protocol import DBC_PATH, Protocol, ProtocolError
+
+    try:
+        found = tests_from_log(Path(name), Protocol.load(dbc or DBC_PATH))
+    except (ValueError, ProtocolError) as exc:
+        print(f"ema analyze: {name}: {exc}", file=sys.stderr)
+        return 1
+    if not found:
+        print(f"ema analyze: {name}: no perturbation test in this CAN log", file=sys.stderr)
+        return 1
+    status = 0
+    for n, test in enumerate(found, 1):
+        label = f"{name} test {n} ({test.actuator_id or f'node {test.node_id}'})"
+        where = {"file": name, "test": n, "node_id": test.node_id, "actuator_id": test.actuator_id}
+        if test.record is None:
+            status = 1
+            reason = test.failure or "incomplete test"
+            print(f"ema analyze: {label}: {reason}", file=sys.stderr)
+            if as_json:
+                print(json.dumps({**where, **AnalysisResult(reasons=[reason]).to_json(), "error": reason}))
+            continue
+        record = parse_record(test.record)
+        result = analyze_record(record)
+        if as_json:
+            print(json.dumps({**where, "test_uid": str(record.test_uid), **result.to_json()}))
+        else:
+            print(_table(label, result))
         sys.stdout.flush()
     return status
 
@@ -250,8 +291,16 @@ def build_parser() -> argparse.ArgumentParser:
         description="Estimate the six physical parameters (with standard deviations and R_T^2 fit) "
         "from ema.test/1 records. Exit status 1 if any file could not be read.",
     )
-    ana.add_argument("files", nargs="+", metavar="F", help="test record files (JSON)")
+    ana.add_argument("files", nargs="*", metavar="F", help="test record files (JSON)")
     ana.add_argument("--json", action="store_true", help="one JSON result per line, in input order")
+    ana.add_argument(
+        "--can-log",
+        action="append",
+        default=[],
+        metavar="F",
+        help="a raw CAN log (.blf, .asc, ...) of perturbation tests: every test in it is analysed",
+    )
+    ana.add_argument("--dbc", metavar="F", help="the protocol for --can-log (default: gateway/ema.dbc)")
     ana.set_defaults(func=cmd_analyze)
 
     demo = sub.add_parser("demo", help="simulate a test and analyse it, end to end")
