@@ -1,0 +1,417 @@
+"""Live Rerun view of the position loop and its fault flags, behind a thin adapter.
+
+One fixed entity-path scheme per actuator (``/{actuator_id}/...``), on one timeline ``time``
+(seconds: simulated in a scenario, wall-clock in the gateway)::
+
+    position/demand, position/measured, position/used        [mm]
+    speed/measured, speed/reconstructed                      [rad/s]
+    current/measured, current/reconstructed, current/demand  [A]
+    residual/{current,velocity,position}/value               reading minus reconstruction [A, rad/s, mm]
+    residual/{current,velocity,position}/upper, .../lower    +/- its threshold
+    flags/current, flags/velocity, flags/position            0 or 1
+    flags/unisolated                                         1 while the kinematic test alarms unisolated
+    timing/period_ms, timing/lateness_ms, timing/compute_us  the loop's timing
+    events                                                   text: re-designs, flags raised and cleared
+
+The default blueprint is laid out like the paper's Fig. 8: position, speed, current and flags
+stacked on a shared time axis, with the residuals and the timing beside them; one tab per actuator.
+
+Modes: ``off``; ``save:FILE.rrd`` (record to a file); ``serve`` (a gRPC stream and the web viewer
+on loopback ports: the bundled ``rerun`` server is started with ``--bind 127.0.0.1``, because
+``RecordingStream.serve_grpc`` listens on every interface). Live samples are buffered and sent in
+columns (``send_columns``) every `flush_rows` samples, so that logging costs the 1 kHz loop little.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+import urllib.parse
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Literal
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from numpy.typing import NDArray
+
+from actuator.loop import LoopOutput
+
+__all__ = [
+    "SERIES",
+    "RerunMode",
+    "RerunView",
+    "blueprint",
+    "entity",
+    "parse_mode",
+    "serve_command",
+    "viewer_url",
+]
+
+SENSOR_NAMES = ("current", "velocity", "position")
+_MM = 1e3  # position is shown in millimetres
+
+# Series of the view: path under the actuator -> (legend name, colour).
+SERIES: dict[str, tuple[str, tuple[int, int, int]]] = {
+    "position/demand": ("demand", (120, 120, 120)),
+    "position/measured": ("measured", (31, 95, 168)),
+    "position/used": ("used", (209, 73, 91)),
+    "speed/measured": ("measured", (31, 95, 168)),
+    "speed/reconstructed": ("reconstructed", (230, 140, 20)),
+    "current/measured": ("measured", (31, 95, 168)),
+    "current/reconstructed": ("reconstructed", (230, 140, 20)),
+    "current/demand": ("demand", (120, 120, 120)),
+    **{f"residual/{s}/value": (f"{s} residual", (31, 95, 168)) for s in SENSOR_NAMES},
+    **{f"residual/{s}/upper": ("threshold", (209, 73, 91)) for s in SENSOR_NAMES},
+    **{f"residual/{s}/lower": ("-threshold", (209, 73, 91)) for s in SENSOR_NAMES},
+    "flags/current": ("current", (46, 139, 87)),
+    "flags/velocity": ("velocity", (230, 140, 20)),
+    "flags/position": ("position", (148, 0, 211)),
+    "flags/unisolated": ("unisolated", (120, 120, 120)),
+    "timing/period_ms": ("period [ms]", (31, 95, 168)),
+    "timing/lateness_ms": ("lateness [ms]", (209, 73, 91)),
+    "timing/compute_us": ("compute [us]", (46, 139, 87)),
+}
+"""Every scalar series of the view, with its legend name and colour."""
+
+_STEP_SERIES = tuple(k for k in SERIES if not k.startswith("timing/"))
+
+
+def entity(actuator_id: str, series: str) -> str:
+    """The entity path of a series of one actuator, e.g. ``/EMA-0001/position/used``."""
+    return f"/{rr.escape_entity_path_part(actuator_id)}/{series}"
+
+
+@dataclass(frozen=True)
+class RerunMode:
+    """Where the view goes: ``off``, ``serve`` (loopback), or ``save`` to ``path``."""
+
+    kind: Literal["off", "serve", "save"]
+    path: Path | None = None
+
+
+def parse_mode(text: str) -> RerunMode:
+    """Parse ``off``, ``serve`` or ``save:FILE.rrd``.
+
+    Raises
+    ------
+    ValueError
+        Saying what is allowed.
+    """
+    if text in ("off", "serve"):
+        return RerunMode(text)  # type: ignore[arg-type]
+    kind, sep, rest = text.partition(":")
+    if kind == "save" and sep:
+        if not rest.endswith(".rrd") or rest == ".rrd":
+            raise ValueError(f"--rerun save:FILE needs a file name ending in .rrd, got {rest!r}")
+        return RerunMode("save", Path(rest))
+    raise ValueError(f"--rerun must be off, serve or save:FILE.rrd; got {text!r}")
+
+
+def _fig8_column(a: str) -> rrb.Vertical:
+    link = rrb.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
+    return rrb.Vertical(
+        rrb.TimeSeriesView(origin=entity(a, "position"), name=f"{a} position [mm]", axis_x=link),
+        rrb.TimeSeriesView(origin=entity(a, "speed"), name="speed [rad/s]", axis_x=link),
+        rrb.TimeSeriesView(origin=entity(a, "current"), name="current [A]", axis_x=link),
+        rrb.TimeSeriesView(
+            origin=entity(a, "flags"),
+            name="fault flags",
+            axis_x=link,
+            axis_y=rrb.ScalarAxis(range=(-0.1, 1.1), zoom_lock=True),
+        ),
+    )
+
+
+def _side_column(a: str) -> rrb.Vertical:
+    link = rrb.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
+    units = {"current": "A", "velocity": "rad/s", "position": "mm"}
+    views: list[rrb.TimeSeriesView | rrb.TextLogView] = [
+        rrb.TimeSeriesView(origin=entity(a, f"residual/{s}"), name=f"{s} residual [{units[s]}]", axis_x=link)
+        for s in SENSOR_NAMES
+    ]
+    views.append(rrb.TimeSeriesView(origin=entity(a, "timing"), name="loop timing", axis_x=link))
+    views.append(rrb.TextLogView(origin=entity(a, "events"), name="events"))
+    return rrb.Vertical(*views)
+
+
+def blueprint(actuators: Sequence[str]) -> rrb.Blueprint:
+    """Fig. 8 per actuator (position, speed, current, flags stacked), residuals and timing beside."""
+    tabs = [rrb.Horizontal(_fig8_column(a), _side_column(a), column_shares=[3, 2], name=a) for a in actuators]
+    return rrb.Blueprint(rrb.Tabs(*tabs) if len(tabs) > 1 else tabs[0], collapse_panels=True)
+
+
+def free_port() -> int:
+    """A TCP port free on the loopback interface now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def serve_command(grpc_port: int, web_port: int) -> list[str]:
+    """The command that hosts the gRPC stream and the web viewer on loopback only."""
+    return [
+        sys.executable,
+        "-m",
+        "rerun",
+        "--serve-web",
+        "--bind",
+        "127.0.0.1",
+        "--port",
+        str(grpc_port),
+        "--web-viewer-port",
+        str(web_port),
+    ]
+
+
+def grpc_url(grpc_port: int) -> str:
+    """Where the SDK sends data to the loopback server."""
+    return f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+
+
+def viewer_url(grpc_port: int, web_port: int) -> str:
+    """The address to open in a browser: the web viewer, told where the stream is."""
+    return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url(grpc_port), safe='')}"
+
+
+class RerunView:
+    """The adapter: one recording, with the fixed entity paths, for a set of actuators.
+
+    Parameters
+    ----------
+    mode : RerunMode or str
+        ``off``, ``serve`` or ``save:FILE.rrd``.
+    actuators : sequence of str
+        Actuator ids, for the blueprint's tabs.
+    application_id : str
+        Rerun application id.
+    recording_id : str, optional
+        Rerun recording id (default: a new one).
+    flush_rows : int
+        Live samples buffered per actuator before they are sent.
+    grpc_port, web_port : int, optional
+        Loopback ports of ``serve`` (default: free ones).
+
+    Attributes
+    ----------
+    url : str or None
+        The web viewer's address in ``serve`` mode.
+    """
+
+    def __init__(
+        self,
+        mode: RerunMode | str,
+        actuators: Sequence[str],
+        *,
+        application_id: str = "ema_fleet_health",
+        recording_id: str | None = None,
+        flush_rows: int = 100,
+        grpc_port: int | None = None,
+        web_port: int | None = None,
+    ) -> None:
+        self.mode = parse_mode(mode) if isinstance(mode, str) else mode
+        self.actuators = tuple(actuators)
+        self.flush_rows = max(1, flush_rows)
+        self.url: str | None = None
+        self._server: subprocess.Popen[bytes] | None = None
+        self._rows: dict[str, dict[str, list[float]]] = {}
+        self._timing: dict[str, dict[str, list[float]]] = {}
+        self.rec: rr.RecordingStream | None = None
+        if self.mode.kind == "off":
+            return
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        bp = blueprint(self.actuators)
+        if self.mode.kind == "save":
+            assert self.mode.path is not None
+            self.mode.path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(self.mode.path, default_blueprint=bp)
+        else:
+            self._serve(grpc_port or free_port(), web_port or free_port(), bp)
+        for a in self.actuators:
+            self._style(a)
+
+    @property
+    def enabled(self) -> bool:
+        """False in ``off`` mode: every call is then a no-op."""
+        return self.rec is not None
+
+    def _serve(self, grpc_port: int, web_port: int, bp: rrb.Blueprint) -> None:
+        self._server = subprocess.Popen(
+            serve_command(grpc_port, web_port), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
+        deadline = time.monotonic() + 20.0
+        while True:
+            if self._server.poll() is not None:
+                err = self._server.stderr.read().decode(errors="replace") if self._server.stderr else ""
+                raise RuntimeError(f"the Rerun server did not start: {err.strip()[-300:]}")
+            try:
+                with socket.create_connection(("127.0.0.1", grpc_port), timeout=0.2):
+                    break
+            except OSError:
+                if time.monotonic() > deadline:
+                    self._server.terminate()
+                    raise RuntimeError(
+                        f"the Rerun server did not open port {grpc_port} within 20 s"
+                    ) from None
+                time.sleep(0.1)
+        assert self.rec is not None
+        self.rec.connect_grpc(grpc_url(grpc_port), default_blueprint=bp)
+        self.url = viewer_url(grpc_port, web_port)
+
+    def _style(self, a: str) -> None:
+        assert self.rec is not None
+        for series, (name, colour) in SERIES.items():
+            self.rec.log(entity(a, series), rr.SeriesLines(names=name, colors=[colour]), static=True)
+
+    # --- a whole run at once (scenarios) ---------------------------------------------------------
+
+    def log_columns(
+        self,
+        actuator: str,
+        columns: Mapping[str, NDArray[np.float64]],
+        step_seconds: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Send a scenario's columns (`actuator.scenario.ScenarioResult.columns`) in one batch."""
+        if self.rec is None:
+            return
+        c = columns
+        values = {
+            "position/demand": c["x_demand"] * _MM,
+            "position/measured": c["x_meas"] * _MM,
+            "position/used": c["x_used"] * _MM,
+            "speed/measured": c["w_meas"],
+            "speed/reconstructed": c["w_hat"],
+            "current/measured": c["i_meas"],
+            "current/reconstructed": c["i_hat"],
+            "current/demand": c["i_demand"],
+            "flags/current": c["fault_current"],
+            "flags/velocity": c["fault_velocity"],
+            "flags/position": c["fault_position"],
+            "flags/unisolated": c["unisolated"],
+        }
+        for s in SENSOR_NAMES:
+            scale = _MM if s == "position" else 1.0
+            values[f"residual/{s}/value"] = c[f"residual_{s}"] * scale
+            values[f"residual/{s}/upper"] = c[f"threshold_{s}"] * scale
+            values[f"residual/{s}/lower"] = -c[f"threshold_{s}"] * scale
+        if step_seconds is not None:
+            values["timing/compute_us"] = step_seconds * 1e6
+        self._send(actuator, np.asarray(c["t"], dtype=float), values)
+
+    def _send(self, actuator: str, t: NDArray[np.float64], values: Mapping[str, NDArray[np.float64]]) -> None:
+        assert self.rec is not None
+        index = [rr.TimeColumn("time", duration=t)]
+        for series, v in values.items():
+            self.rec.send_columns(
+                entity(actuator, series), indexes=index, columns=rr.Scalars.columns(scalars=v)
+            )
+
+    # --- live, one sample at a time (the gateway) -------------------------------------------------
+
+    def record(
+        self,
+        actuator: str,
+        t: float,
+        x_demand: float,
+        reading: tuple[float, float, float],
+        out: LoopOutput,
+    ) -> None:
+        """Buffer one control step: time [s], demand [m], readings (i, w, x), the loop's output."""
+        if self.rec is None:
+            return
+        f = out.fdia
+        i_m, w_m, x_m = reading
+        row = (
+            x_demand * _MM,
+            x_m * _MM,
+            f.x_used * _MM,
+            w_m,
+            f.w_hat,
+            i_m,
+            f.i_hat,
+            out.i_demand,
+            f.residual_current,
+            f.residual_velocity,
+            f.residual_position * _MM,
+            f.threshold_current,
+            f.threshold_velocity,
+            f.threshold_position * _MM,
+            -f.threshold_current,
+            -f.threshold_velocity,
+            -f.threshold_position * _MM,
+            float(f.fault_current),
+            float(f.fault_velocity),
+            float(f.fault_position),
+            float(f.unisolated),
+        )
+        buf = self._rows.setdefault(actuator, {"t": [], **{k: [] for k in _STEP_SERIES}})
+        buf["t"].append(t)
+        for key, v in zip(_STEP_SERIES, row, strict=True):
+            buf[key].append(v)
+        if len(buf["t"]) >= self.flush_rows:
+            self._flush_buffer(actuator, buf)
+
+    def record_timing(
+        self, actuator: str, t: float, period_s: float, lateness_s: float, compute_s: float
+    ) -> None:
+        """Buffer the loop timing of one step: period, lateness behind its deadline, compute time [s]."""
+        if self.rec is None:
+            return
+        keys = ("timing/period_ms", "timing/lateness_ms", "timing/compute_us")
+        buf = self._timing.setdefault(actuator, {"t": [], **{k: [] for k in keys}})
+        buf["t"].append(t)
+        for key, v in zip(keys, (period_s * 1e3, lateness_s * 1e3, compute_s * 1e6), strict=True):
+            buf[key].append(v)
+        if len(buf["t"]) >= self.flush_rows:
+            self._flush_buffer(actuator, buf)
+
+    def event(self, actuator: str, t: float, text: str, level: str = "INFO") -> None:
+        """A text event on the actuator's log (a re-design, a flag raised or cleared)."""
+        if self.rec is None:
+            return
+        self.rec.set_time("time", duration=t)
+        self.rec.log(entity(actuator, "events"), rr.TextLog(text, level=level))
+
+    def _flush_buffer(self, actuator: str, buf: dict[str, list[float]]) -> None:
+        if not buf["t"]:
+            return
+        t = np.asarray(buf["t"], dtype=float)
+        self._send(actuator, t, {k: np.asarray(v, dtype=float) for k, v in buf.items() if k != "t"})
+        for v in buf.values():
+            v.clear()
+
+    def flush(self) -> None:
+        """Send everything buffered."""
+        if self.rec is None:
+            return
+        for a, buf in (*self._rows.items(), *self._timing.items()):
+            self._flush_buffer(a, buf)
+        self.rec.flush()
+
+    def close(self) -> None:
+        """Flush, finish the file or stream, and stop a server this view started."""
+        if self.rec is None:
+            return
+        self.flush()
+        self.rec.disconnect()
+        self.rec = None
+        if self._server is not None:
+            self._server.terminate()
+            try:
+                self._server.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self._server.kill()
+            self._server = None
+
+    def __enter__(self) -> RerunView:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
