@@ -1,0 +1,202 @@
+/** The trend JSON (columnar, GET /actuators/{id}/trend) -> what the plots draw. */
+
+import { PARAMS, PARAM_INFO, type Param } from "./params";
+
+export interface TrendParameter {
+  value: (number | null)[];
+  std: (number | null)[];
+  change_pct: (number | null)[];
+  std_pct: (number | null)[];
+}
+
+export interface TrendBaseline {
+  baseline_id: number;
+  state: "forming" | "active" | "superseded";
+  since: string;
+  reason: string;
+  activated_at: string | null;
+  parameters: Record<string, number> | null;
+}
+
+/** The columnar trend of one actuator, as the backend answers it. */
+export interface Trend {
+  actuator_id: string;
+  status: string;
+  t: string[];
+  test_uid: string[];
+  accepted: boolean[];
+  baseline_id: (number | null)[];
+  status_at_test: (string | null)[];
+  thresholds: { watch_pct: Record<string, number>; alarm_pct: Record<string, number> };
+  baselines: TrendBaseline[];
+  parameters: Record<string, TrendParameter>;
+}
+
+export type TrendMode = "change" | "absolute";
+
+/** A stretch of tests compared with one baseline, and its bands in the plotted unit. */
+export interface Segment {
+  from: number;
+  to: number;
+  baselineId: number | null;
+  center: number | null;
+  watch: [number, number] | null;
+  alarm: [number, number] | null;
+}
+
+export interface ParamSeries {
+  param: Param;
+  mode: TrendMode;
+  /** Test times [s since epoch]. */
+  x: number[];
+  /** Plotted value per test (null: refused test or no baseline to compare with). */
+  y: (number | null)[];
+  /** Whisker ends: y ± one standard deviation. */
+  lo: (number | null)[];
+  hi: (number | null)[];
+  /** Points that will be drawn. */
+  points: number;
+  segments: Segment[];
+  /** Times where the baseline changes (not the first one). */
+  baselineChanges: { x: number; baselineId: number | null; reason: string }[];
+  /** Times of refused tests. */
+  refused: number[];
+  /** Latest plotted value and its std, for the plot's header. */
+  last: { y: number; std: number; x: number } | null;
+  /** A y range that holds the data with its whiskers and the alarm band. */
+  range: [number, number];
+  unit: string;
+}
+
+export function times(trend: Trend): number[] {
+  return trend.t.map((s) => Date.parse(s) / 1000);
+}
+
+/** Index ranges of consecutive tests with the same baseline. */
+export function baselineRuns(ids: (number | null)[]): { start: number; end: number; id: number | null }[] {
+  const runs: { start: number; end: number; id: number | null }[] = [];
+  for (let i = 0; i < ids.length; i++) {
+    const id = ids[i] ?? null;
+    const last = runs[runs.length - 1];
+    if (last && last.id === id) last.end = i;
+    else runs.push({ start: i, end: i, id });
+  }
+  return runs;
+}
+
+/** One parameter's series in % change against baseline, or in absolute display units. */
+export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: number[] = times(trend)): ParamSeries {
+  const col = trend.parameters[param];
+  const n = trend.t.length;
+  const info = PARAM_INFO[param];
+  const y: (number | null)[] = new Array(n);
+  const lo: (number | null)[] = new Array(n);
+  const hi: (number | null)[] = new Array(n);
+  let points = 0;
+  let last: ParamSeries["last"] = null;
+  let ymin = Infinity;
+  let ymax = -Infinity;
+  const values = mode === "change" ? col?.change_pct : col?.value;
+  const stds = mode === "change" ? col?.std_pct : col?.std;
+  const scale = mode === "change" ? 1 : info.scale;
+  for (let i = 0; i < n; i++) {
+    const v = values?.[i];
+    const s = stds?.[i];
+    if (v === null || v === undefined || !Number.isFinite(v) || !trend.accepted[i]) {
+      y[i] = lo[i] = hi[i] = null;
+      continue;
+    }
+    const yv = v * scale;
+    const sv = s === null || s === undefined || !Number.isFinite(s) ? 0 : s * scale;
+    y[i] = yv;
+    lo[i] = yv - sv;
+    hi[i] = yv + sv;
+    if (yv - sv < ymin) ymin = yv - sv;
+    if (yv + sv > ymax) ymax = yv + sv;
+    points++;
+    last = { y: yv, std: sv, x: x[i] };
+  }
+  const watchPct = trend.thresholds.watch_pct[param];
+  const alarmPct = trend.thresholds.alarm_pct[param];
+  const byId = new Map(trend.baselines.map((b) => [b.baseline_id, b]));
+  const runs = baselineRuns(trend.baseline_id);
+  // Where one baseline hands over to the next: mid-way between their tests.
+  const edge = (start: number) => (start === 0 ? x[0] : (x[start - 1] + x[start]) / 2);
+  const segments: Segment[] = runs.map((r, k) => {
+    const from = edge(r.start);
+    const to = k + 1 < runs.length ? edge(runs[k + 1].start) : x[r.end];
+    if (mode === "change") {
+      return {
+        from,
+        to,
+        baselineId: r.id,
+        center: 0,
+        watch: watchPct !== undefined ? [-watchPct, watchPct] : null,
+        alarm: alarmPct !== undefined ? [-alarmPct, alarmPct] : null,
+      };
+    }
+    const ref = r.id !== null ? byId.get(r.id)?.parameters?.[param] : undefined;
+    if (ref === undefined || ref === null) {
+      return { from, to, baselineId: r.id, center: null, watch: null, alarm: null };
+    }
+    const c = ref * scale;
+    const band = (pct: number | undefined): [number, number] | null =>
+      pct === undefined ? null : [c * (1 - pct / 100), c * (1 + pct / 100)];
+    return { from, to, baselineId: r.id, center: c, watch: band(watchPct), alarm: band(alarmPct) };
+  });
+  // Keep the alarm band in view (the context of every point), without squashing large changes.
+  for (const s of segments) {
+    const band = s.alarm ?? s.watch;
+    if (band) {
+      const pad = (band[1] - band[0]) * 0.1;
+      ymin = Math.min(ymin, band[0] - pad);
+      ymax = Math.max(ymax, band[1] + pad);
+    }
+  }
+  if (!Number.isFinite(ymin) || !Number.isFinite(ymax)) {
+    [ymin, ymax] = mode === "change" ? [-1, 1] : [0, 1];
+  } else if (ymin === ymax) {
+    [ymin, ymax] = [ymin - 1, ymax + 1];
+  }
+  const baselineChanges = runs.slice(1).map((r) => ({
+    x: edge(r.start),
+    baselineId: r.id,
+    reason: (r.id !== null && byId.get(r.id)?.reason) || "new baseline",
+  }));
+  const refused: number[] = [];
+  for (let i = 0; i < n; i++) if (!trend.accepted[i]) refused.push(x[i]);
+  return {
+    param,
+    mode,
+    x,
+    y,
+    lo,
+    hi,
+    points,
+    segments,
+    baselineChanges,
+    refused,
+    last,
+    range: [ymin, ymax],
+    unit: mode === "change" ? "%" : info.displayUnit,
+  };
+}
+
+/** All six series, sharing one time column. */
+export function allSeries(trend: Trend, mode: TrendMode): ParamSeries[] {
+  const x = times(trend);
+  return PARAMS.map((p) => paramSeries(trend, p, mode, x));
+}
+
+/** How many trend points each parameter has (accepted tests with a value to plot). */
+export function pointCounts(trend: Trend, mode: TrendMode = "change"): Record<Param, number> {
+  const out = {} as Record<Param, number>;
+  for (const s of allSeries(trend, mode)) out[s.param] = s.points;
+  return out;
+}
+
+/** The level of a change against the thresholds (for the header's colour cue, not the detector). */
+export function bandOf(changePct: number, watchPct: number, alarmPct: number): "ok" | "watch" | "alarm" {
+  const a = Math.abs(changePct);
+  return a >= alarmPct ? "alarm" : a >= watchPct ? "watch" : "ok";
+}
