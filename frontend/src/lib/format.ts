@@ -27,9 +27,9 @@ export function formatNumber(x: number | null | undefined, significant = 4): str
   if (x === 0) return "0";
   const abs = Math.abs(x);
   let s: string;
-  if (abs >= 1e6 || abs < 1e-3) s = x.toExponential(significant - 1).replace("e", "e");
+  if (abs >= 1e6 || abs < 1e-3) s = x.toExponential(significant - 1).replace("e+", "e");
   else s = Number(x.toPrecision(significant)).toString();
-  return s.replace("-", MINUS);
+  return s.replace(/-/g, MINUS);
 }
 
 /** A parameter's SI value in its display unit: ("L", 0.00125) -> "1.250 mH". */
