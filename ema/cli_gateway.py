@@ -36,16 +36,22 @@ class _ClockFormatter(logging.Formatter):
         return f"{stamp} {super().format(record)}"
 
 
-def _setup_logging(clock: Any, verbosity: int) -> logging.Handler:
+def _setup_logging(clock: Any, verbosity: int) -> Callable[[], None]:
+    """Log the gateway's progress on stderr; returns what undoes it."""
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_ClockFormatter(clock))
     logger = logging.getLogger("gateway")
-    logger.handlers = [handler]
+    saved = (logger.level, logger.propagate)
+    logger.addHandler(handler)
     logger.propagate = False
-    logger.setLevel(
-        {0: logging.INFO, 1: logging.DEBUG}.get(verbosity, logging.WARNING if verbosity < 0 else 10)
-    )
-    return handler
+    logger.setLevel(logging.DEBUG if verbosity > 0 else logging.INFO if verbosity == 0 else logging.WARNING)
+
+    def undo() -> None:
+        logger.removeHandler(handler)
+        logger.setLevel(saved[0])
+        logger.propagate = saved[1]
+
+    return undo
 
 
 def _settings(args: argparse.Namespace) -> Any:
@@ -106,7 +112,7 @@ class _Gateway:
         self.settings = s = _settings(args)
         self.sim = bool(args.sim_time)
         self.clock: Any = SimClock(datetime.now(UTC).replace(microsecond=0)) if self.sim else SystemClock()
-        self.handler = _setup_logging(self.clock, args.verbose - args.quiet)
+        self.undo_logging = _setup_logging(self.clock, args.verbose - args.quiet)
         proto = Protocol.load()
         try:
             config = _config(args)
@@ -191,7 +197,7 @@ class _Gateway:
         if hasattr(self.jobs, "shutdown"):
             self.jobs.shutdown()
         self.backend.close()
-        logging.getLogger("gateway").removeHandler(self.handler)
+        self.undo_logging()
 
 
 class _UsageError(Exception):

@@ -14,7 +14,6 @@ never ends), bus errors, and the raw frames of the test for a CAN log.
 
 from __future__ import annotations
 
-import math
 import uuid
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -182,7 +181,7 @@ class TestAssembly:
 
     def __init__(self, plan: TestPlan, proto: Protocol) -> None:
         self.plan = plan
-        self.lsb = {k: proto.resolution("TestData", k) for k in ("voltage", "current", "speed", "position")}
+        self.proto = proto
         self.rows: list[tuple[float, float, float, float]] = []
         self.duplicates = 0
         self.end: wire.TestEnd | None = None
@@ -262,21 +261,15 @@ class TestAssembly:
         if self.end is None or self.error is not None:
             raise RuntimeError("the test is not complete")
         a = np.asarray(self.rows, dtype=float).reshape(-1, 4)
-        lsb = self.lsb
+        grid = self.proto.on_grid
         out = {
-            "u": _rounded(a[:, 0], lsb["voltage"]),
-            "i": _rounded(a[:, 1], lsb["current"]),
-            "w": _rounded(a[:, 2], lsb["speed"]),
+            "u": grid("TestData", "voltage", a[:, 0]).tolist(),
+            "i": grid("TestData", "current", a[:, 1]).tolist(),
+            "w": grid("TestData", "speed", a[:, 2]).tolist(),
         }
         if not self.end.clipped & wire.CLIPPED_X:
-            out["x"] = _rounded(self.end.start_position + a[:, 3], lsb["position"])
+            out["x"] = grid("TestData", "position", self.end.start_position + a[:, 3]).tolist()
         return out
-
-
-def _rounded(v: np.ndarray, lsb: float) -> list[float]:
-    """Values on a step of ``lsb`` printed without float noise (JSON stays short and exact)."""
-    decimals = max(0, -math.floor(math.log10(lsb))) + 2
-    return [float(x) for x in np.round(v, decimals)]
 
 
 def build_record(

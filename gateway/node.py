@@ -174,6 +174,7 @@ class SimulatedNode:
         self._next_hb = boot_at
         self._next_step = boot_at
         self._silent_until = -np.inf
+        self._away = False
         self._fault_clears_at = np.inf
         self._out: list[can.Message] = []
         self._limits: dict[tuple[str, str], tuple[float, float]] = {}
@@ -200,6 +201,7 @@ class SimulatedNode:
         A test in progress is lost (no TestEnd); the node comes back with a fresh identity.
         """
         self._silent_until = until
+        self._away = True
         if self._test is not None:
             self._test = None
             self.mode = wire.NodeMode.OFF
@@ -232,25 +234,28 @@ class SimulatedNode:
 
     def advance(self, until: float) -> list[can.Message]:
         """Run the node up to time ``until`` [s]; returns the frames it sent, in time order."""
-        was_silent = self.silent
         while True:
             stepping = not self._settled or self.mode != wire.NodeMode.OFF
             t_next = min(self._next_hb, self._next_step) if stepping else self._next_hb
             if t_next > until:
                 break
             self.t = t_next
-            if was_silent and not self.silent:
-                was_silent = False
-                self._send_identity()  # back on the bus: as after power-up
+            self._check_back()
             if stepping and t_next >= self._next_step:
                 self._step()
             if t_next >= self._next_hb:
                 self._heartbeat()
         self.t = max(self.t, until)
+        self._check_back()
         out, self._out = self._out, []
         if self.silent:
             return []
         return out
+
+    def _check_back(self) -> None:
+        if self._away and not self.silent:
+            self._away = False
+            self._send_identity()  # back on the bus: as after power-up
 
     def _emit(self, payload: wire.Payload) -> None:
         if not self.silent:
@@ -371,11 +376,10 @@ class SimulatedNode:
             cmd.offset,
         )
         u = design.input(n, cmd.sample_rate, split_seed(cmd.seed)[0])
-        lsb = self.proto.resolution("TestData", "voltage")
         lo, hi = self.proto.limits("TestData", "voltage")
         clipped = wire.CLIPPED_U if (u.min() < lo or u.max() > hi) else 0
         # The node applies exactly what it reports: its excitation on the protocol's voltage step.
-        u = np.clip(lsb * np.round(u / lsb), lo, hi)
+        u = self.proto.on_grid("TestData", "voltage", np.clip(u, lo, hi))
         _, _, x0 = self.sensors.read(self.plant.state, self.t - self.boot_at)
         self._test = _Test(cmd, n, u, self.t, self._position_lsb(x0), clipped)
         self.mode = wire.NodeMode.TESTING

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
@@ -29,8 +30,10 @@ from typing import Any, ClassVar, TypeAlias
 
 import can
 import cantools
+import numpy as np
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "DBC_PATH",
@@ -360,6 +363,14 @@ class Protocol:
         """One least-significant bit of a field [its unit]."""
         return float(self.message(kind).get_signal_by_name(_signal_name(field)).scale)
 
+    def on_grid(self, kind: str, field: str, values: ArrayLike) -> NDArray[np.float64]:
+        """Values rounded to a field's step and written without float noise (``3.3375``, not
+        ``3.3375000000000004``): what a frame carries, as exact decimals."""
+        lsb = self.resolution(kind, field)
+        decimals = max(0, -math.floor(math.log10(lsb))) + 2
+        out: NDArray[np.float64] = np.round(lsb * np.round(np.asarray(values, dtype=float) / lsb), decimals)
+        return out
+
     def limits(self, kind: str, field: str) -> tuple[float, float]:
         """The encodable range ``(minimum, maximum)`` of a field [its unit]."""
         sig = self.message(kind).get_signal_by_name(_signal_name(field))
@@ -429,7 +440,7 @@ def _load(path: str) -> Protocol:
     except OSError as exc:
         raise ProtocolError(f"cannot read the DBC file {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # cantools raises its own parse errors; say which file
-        raise ProtocolError(f"{path} is not a usable DBC file: {exc}") from None
+        raise ProtocolError(f"{path} is not a usable DBC file: {' '.join(str(exc).split())}") from None
     if not isinstance(db, Database):
         raise ProtocolError(f"{path} is not a CAN database")
     return Protocol(db)

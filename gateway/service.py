@@ -211,6 +211,7 @@ class GatewayService:
         self.records: list[dict[str, Any]] = []  # captured this run (for callers and tests)
         self.last_drain: DrainReport | None = None
         self.uploaded: list[str] = []  # test_uids the backend confirmed this run
+        self.attempt_failures: list[tuple[str, str]] = []  # (actuator_id, reason) of failed attempts
         self._drain: Future[DrainReport] | None = None
         self._poll: Future[list[dict[str, Any]]] | None = None
         self._claims: dict[int, tuple[Future[Any], str]] = {}
@@ -445,6 +446,7 @@ class GatewayService:
             # the stream is spoiled: stop the node rather than let it run to the end
             self._emit(wire.TestCommand(int(wire.Command.ABORT)), st.node_id)
         st.last_failure = failure.reason
+        self.attempt_failures.append((st.identity.actuator_id if st.identity else st.name, failure.reason))
         if failure.retry and st.attempts < self.config.max_attempts and not st.silent:
             log.warning("test of %s failed (%s); trying again", st.name, failure.reason)
             st.not_before = now + self.config.retry_after_s
