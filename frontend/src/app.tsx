@@ -11,7 +11,17 @@ import { ActuatorPage } from "./pages/Actuator";
 import { AlarmsPage } from "./pages/Alarms";
 import { FleetPage } from "./pages/Fleet";
 
-export function App({ api, keys, initialRerun }: { api: Api; keys: KeyStore; initialRerun: string }) {
+export function App({
+  api,
+  keys,
+  initialRerun,
+  refreshMs,
+}: {
+  api: Api;
+  keys: KeyStore;
+  initialRerun: string;
+  refreshMs: number;
+}) {
   const route = useRoute();
   const key = useKey(keys);
   const [signIn, setSignIn] = useState<{ open: boolean; reason?: string }>({ open: false });
@@ -33,16 +43,17 @@ export function App({ api, keys, initialRerun }: { api: Api; keys: KeyStore; ini
       signIn: (reason?: string) => setSignIn({ open: true, reason }),
       notify,
       rerunUrl,
+      refreshMs,
       setRerunUrl: (u: string) => {
         setRerun(u);
         saveRerunUrl(u, window.localStorage);
       },
     }),
-    [api, keys, notify, rerunUrl],
+    [api, keys, notify, rerunUrl, refreshMs],
   );
 
   // The open-alarm count in the navigation, kept fresh.
-  const summary = useResource(`nav:${key ?? ""}`, (s) => api.fleetSummary(s), { refreshMs: 30_000 });
+  const summary = useResource(`nav:${key ?? ""}`, (s) => api.fleetSummary(s), { refreshMs: refreshMs ? Math.max(refreshMs, 30_000) : 0 });
   const openAlarms = summary.data
     ? (summary.data.open_alarms["active_unacknowledged"] ?? 0) + (summary.data.open_alarms["cleared_unacknowledged"] ?? 0)
     : 0;
@@ -108,9 +119,12 @@ export function App({ api, keys, initialRerun }: { api: Api; keys: KeyStore; ini
         </div>
       </header>
       <main id="main" tabIndex={-1} class="page">
-        {route.name === "fleet" && <FleetPage params={route.params} />}
-        {route.name === "actuator" && <ActuatorPage id={route.id} params={route.params} onRerunSettings={() => setRerunOpen(true)} />}
-        {route.name === "alarms" && <AlarmsPage params={route.params} />}
+        {/* keyed by the key in use: signing in or out reloads what the page shows */}
+        {route.name === "fleet" && <FleetPage key={`f:${key ?? ""}`} params={route.params} />}
+        {route.name === "actuator" && (
+          <ActuatorPage key={`a:${key ?? ""}`} id={route.id} params={route.params} onRerunSettings={() => setRerunOpen(true)} />
+        )}
+        {route.name === "alarms" && <AlarmsPage key={`l:${key ?? ""}`} params={route.params} />}
         {route.name === "not-found" && (
           <div class="empty">
             <h2 class="empty-title">No page at {route.path}</h2>

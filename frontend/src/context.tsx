@@ -11,6 +11,8 @@ export interface AppContext {
   /** Announce something to screen readers and show it briefly. */
   notify: (message: string) => void;
   rerunUrl: string;
+  /** How often the lists refresh themselves [ms] (0: never); `?refresh=SECONDS` sets it. */
+  refreshMs: number;
   setRerunUrl: (url: string) => void;
 }
 

@@ -5,7 +5,7 @@ import { render } from "preact";
 import { createApi } from "./api/client";
 import { App } from "./app";
 import { KeyStore } from "./lib/auth";
-import { initialRerunUrl } from "./lib/settings";
+import { initialRerunUrl, refreshPeriodMs } from "./lib/settings";
 
 function storage(kind: "sessionStorage" | "localStorage"): Storage | null {
   try {
@@ -19,4 +19,6 @@ const keys = new KeyStore(storage("sessionStorage"));
 const api = createApi({ baseUrl: new URL(".", location.href).href.replace(/\/$/, ""), getKey: () => keys.get() });
 const rerun = initialRerunUrl(location.search, storage("localStorage"));
 
-render(<App api={api} keys={keys} initialRerun={rerun} />, document.getElementById("app")!);
+const refreshMs = refreshPeriodMs(location.search, 15_000);
+
+render(<App api={api} keys={keys} initialRerun={rerun} refreshMs={refreshMs} />, document.getElementById("app")!);

@@ -30,6 +30,15 @@ export function saveRerunUrl(url: string, storage: Pick<Storage, "setItem" | "re
   }
 }
 
+/** Auto-refresh period from `?refresh=SECONDS` (0 switches it off; at least 2 s), else the default. */
+export function refreshPeriodMs(search: string, defaultMs: number): number {
+  const raw = new URLSearchParams(search).get("refresh");
+  if (raw === null || raw.trim() === "") return defaultMs;
+  const s = Number(raw);
+  if (!Number.isFinite(s) || s < 0) return defaultMs;
+  return s === 0 ? 0 : Math.max(2, s) * 1000;
+}
+
 /** The link for one actuator, or null when none is configured or it is not an http(s) URL. */
 export function rerunLink(template: string, actuatorId: string): string | null {
   const t = template.trim();

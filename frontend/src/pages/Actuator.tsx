@@ -36,7 +36,8 @@ export function ActuatorPage({
   params: URLSearchParams;
   onRerunSettings: () => void;
 }) {
-  const { api } = useApp();
+  const { api, refreshMs } = useApp();
+  const slow = refreshMs ? Math.max(refreshMs, 30_000) : undefined;
   const mode: TrendMode = params.get("mode") === "absolute" ? "absolute" : "change";
   const testsPage = Math.max(1, Number(params.get("tp")) || 1);
   const selectedTest = params.get("test");
@@ -47,9 +48,9 @@ export function ActuatorPage({
     replaceHash(href(`/actuators/${encodeURIComponent(id)}`, p));
   };
 
-  const actuator = useResource(`a:${id}`, (s) => api.getActuator(id, s), { refreshMs: 30_000 });
-  const trend = useResource(`trend:${id}`, (s) => api.trend(id, 1000, s), { refreshMs: 60_000 });
-  const alarms = useResource(`alarms:${id}`, (s) => api.listAlarms({ actuator_id: id, limit: 100 }, s), { refreshMs: 30_000 });
+  const actuator = useResource(`a:${id}`, (s) => api.getActuator(id, s), { refreshMs: slow });
+  const trend = useResource(`trend:${id}`, (s) => api.trend(id, 1000, s), { refreshMs: slow && 2 * slow });
+  const alarms = useResource(`alarms:${id}`, (s) => api.listAlarms({ actuator_id: id, limit: 100 }, s), { refreshMs: slow });
   const tests = useResource(`tests:${id}:${testsPage}`, (s) =>
     api.listTests(id, { limit: TESTS_PAGE, offset: (testsPage - 1) * TESTS_PAGE }, s),
   );
@@ -441,7 +442,15 @@ function TrendLegend() {
 }
 
 function TrendGrid({ trend, mode }: { trend: Trend; mode: TrendMode }) {
-  const series = useMemo(() => allSeries(trend, mode), [trend, mode]);
+  // Render timing: from the data in hand to all six plots drawn (data-render-ms on the grid).
+  const drawn = useRef(new Set<string>());
+  const started = useRef(0);
+  const grid = useRef<HTMLDivElement>(null);
+  const series = useMemo(() => {
+    drawn.current = new Set();
+    started.current = performance.now();
+    return allSeries(trend, mode);
+  }, [trend, mode]);
   const xRange = useMemo((): [number, number] => {
     const x = series[0].x;
     const lo = x[0];
@@ -449,16 +458,14 @@ function TrendGrid({ trend, mode }: { trend: Trend; mode: TrendMode }) {
     const pad = Math.max((hi - lo) * 0.02, 3600);
     return [lo - pad, hi + pad];
   }, [series]);
-  const drawn = useRef(new Set<string>());
-  const grid = useRef<HTMLDivElement>(null);
-  drawn.current = new Set();
   const onDrawn = useCallback((param: string) => {
     drawn.current.add(param);
     if (drawn.current.size === PARAMS.length) {
       performance.mark("ema:trend-drawn");
-      grid.current?.setAttribute("data-drawn", "true");
+      grid.current?.setAttribute("data-drawn", mode);
+      grid.current?.setAttribute("data-render-ms", (performance.now() - started.current).toFixed(1));
     }
-  }, []);
+  }, [mode]);
   const [showTable, setShowTable] = useState(false);
   return (
     <>
@@ -468,7 +475,7 @@ function TrendGrid({ trend, mode }: { trend: Trend; mode: TrendMode }) {
         data-testid="trend-grid"
         data-mode={mode}
         data-tests={trend.t.length}
-        data-drawn="false"
+        data-drawn="none"
       >
         {series.map((s) => (
           <TrendPlot key={`${s.param}:${mode}`} series={s} syncKey={`trend-${trend.actuator_id}`} xRange={xRange} onDrawn={onDrawn} />

@@ -28,7 +28,7 @@ function list<T extends string>(params: URLSearchParams, name: string, allowed: 
 }
 
 export function AlarmsPage({ params }: { params: URLSearchParams }) {
-  const { api } = useApp();
+  const { api, refreshMs } = useApp();
   const now = useNow(30_000);
   const states = list(params, "state", ALARM_STATES);
   const severities = list(params, "severity", SEVERITIES);
@@ -59,7 +59,7 @@ export function AlarmsPage({ params }: { params: URLSearchParams }) {
     offset: (page - 1) * PAGE,
   };
   const key = JSON.stringify(query);
-  const alarms = useResource(`alarms:${key}`, (s) => api.listAlarms(query, s), { refreshMs: 20_000 });
+  const alarms = useResource(`alarms:${key}`, (s) => api.listAlarms(query, s), { refreshMs: refreshMs || undefined });
   const data = alarms.data;
   const pages = data ? Math.max(1, Math.ceil(data.count / PAGE)) : 1;
   const filtered = states.length > 0 || severities.length > 0 || actuator !== "";

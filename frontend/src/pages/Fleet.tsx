@@ -30,8 +30,6 @@ import { useDebounced, useNow, useResource } from "../lib/hooks";
 import { actuatorHref, href, navigate, replaceHash } from "../lib/router";
 import { STATUSES, STATUS_GLYPH, STATUS_HINT, STATUS_LABEL, faultLabel, type Status } from "../lib/status";
 
-export const FLEET_REFRESH_MS = 15_000;
-
 function setQuery(q: FleetQuery, push = false) {
   const h = href("/", fleetQueryToParams(q));
   if (push) navigate(h);
@@ -39,7 +37,7 @@ function setQuery(q: FleetQuery, push = false) {
 }
 
 export function FleetPage({ params }: { params: URLSearchParams }) {
-  const { api } = useApp();
+  const { api, refreshMs: period } = useApp();
   const query = parseFleetQuery(params);
   const [search, setSearch] = useState(query.q);
   const debounced = useDebounced(search, 250);
@@ -55,7 +53,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
 
   const apiQuery = fleetApiQuery(query);
   const listKey = JSON.stringify(apiQuery);
-  const refreshMs = paused ? undefined : FLEET_REFRESH_MS;
+  const refreshMs = paused || !period ? undefined : period;
   const list = useResource(`fleet:${listKey}`, (s) => api.listActuators(apiQuery, s), { refreshMs });
   const summary = useResource("summary", (s) => api.fleetSummary(s), { refreshMs });
 
@@ -71,6 +69,8 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
   useLayoutEffect(() => {
     if (data && list.dataKey && !performance.getEntriesByName("ema:fleet-rendered").length) {
       performance.mark("ema:fleet-rendered");
+      // After the browser has painted it (a frame, then a task): the first meaningful paint.
+      requestAnimationFrame(() => window.setTimeout(() => performance.mark("ema:fleet-painted"), 0));
     }
   }, [data, list.dataKey]);
 
@@ -89,6 +89,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
           </p>
         </div>
         <RefreshStatus
+          period={period}
           updatedAt={list.updatedAt}
           now={now}
           paused={paused}
@@ -379,6 +380,7 @@ function Pager({
 }
 
 function RefreshStatus({
+  period,
   updatedAt,
   now,
   paused,
@@ -386,6 +388,7 @@ function RefreshStatus({
   onRefresh,
   stale,
 }: {
+  period: number;
   updatedAt: number | undefined;
   now: number;
   paused: boolean;
@@ -395,15 +398,17 @@ function RefreshStatus({
 }) {
   const ago = updatedAt ? Math.max(0, Math.round((now - updatedAt) / 1000)) : null;
   return (
-    <div class="refresh" data-testid="refresh">
+    <div class="refresh" data-testid="refresh" data-updated={updatedAt}>
       <span class={`refresh-dot${paused ? " paused" : ""}${stale ? " stale" : ""}`} aria-hidden="true" />
       <span class="muted small">
         {ago === null ? "Loading…" : ago < 5 ? "Updated just now" : `Updated ${ago < 60 ? `${ago} s` : `${Math.round(ago / 60)} min`} ago`}
-        {paused ? " · auto-refresh paused" : ` · refreshes every ${FLEET_REFRESH_MS / 1000} s`}
+        {!period ? " · auto-refresh off" : paused ? " · auto-refresh paused" : ` · refreshes every ${period / 1000} s`}
       </span>
-      <button type="button" class="btn btn-ghost btn-sm" onClick={onPause} aria-pressed={paused}>
-        {paused ? "Resume" : "Pause"}
-      </button>
+      {period > 0 && (
+        <button type="button" class="btn btn-ghost btn-sm" onClick={onPause} aria-pressed={paused}>
+          {paused ? "Resume" : "Pause"}
+        </button>
+      )}
       <button type="button" class="btn btn-ghost btn-sm" onClick={onRefresh}>
         Refresh
       </button>

@@ -1,0 +1,413 @@
+// End-to-end tests of the dashboard in headless chromium against a real `ema serve`.
+//
+// The suite seeds its own SQLite database through the real pipeline (e2e/seed.py: simulated
+// perturbation tests uploaded over the API), serves it on a free loopback port with public reads,
+// and drives the built dashboard (frontend/dist). A second, empty server without public reads
+// covers the first-run and sign-in states. Screenshots of every page go to docs/screenshots/.
+
+import assert from "node:assert/strict";
+import { mkdirSync } from "node:fs";
+import { join } from "node:path";
+import { after, before, describe, it } from "node:test";
+import { apiGet, launchBrowser, makeKey, readJson, removeDir, runPython, SCREENSHOTS, startServer, tempDir } from "./lib.mjs";
+
+const LABEL = { ok: "OK", watch: "Watch", alarm: "Alarm", unknown: "No baseline" };
+const POINT = [43, 89, 195]; // the trend points' colour (#2b59c3)
+
+let tmp;
+let seed;
+let server;
+let empty;
+let emptyKey;
+let browser;
+
+before(async () => {
+  tmp = tempDir();
+  const db = join(tmp, "ema.db");
+  runPython("e2e/seed.py", [db, join(tmp, "seed.json")], "seeding the e2e database");
+  seed = readJson(join(tmp, "seed.json"));
+  const emptyUrl = `sqlite:///${join(tmp, "empty.db")}`;
+  emptyKey = makeKey(emptyUrl, "viewer");
+  [server, empty, browser] = await Promise.all([
+    startServer({ dbUrl: `sqlite:///${db}`, publicRead: true, dataDir: tmp }),
+    startServer({ dbUrl: emptyUrl, publicRead: false, dataDir: tmp }),
+    launchBrowser(),
+  ]);
+  mkdirSync(SCREENSHOTS, { recursive: true });
+});
+
+after(async () => {
+  await browser?.close();
+  await Promise.all([server?.stop(), empty?.stop()]);
+  removeDir(tmp);
+});
+
+/** A fresh page (own sessionStorage) that fails the test on any page error. */
+async function open(path = "", { width = 1440, height = 900, query = "" } = {}) {
+  const context = await browser.newContext({ viewport: { width, height }, deviceScaleFactor: 1 });
+  const page = await context.newPage();
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(e.message));
+  page.on("console", (m) => {
+    if (m.type() === "error" && !/status of 40[13]/.test(m.text())) errors.push(m.text());
+  });
+  await page.goto(`${server.url}${query}#${path}`);
+  page.assertNoErrors = () => assert.deepEqual(errors, [], "no errors in the page");
+  return page;
+}
+
+async function rows(page) {
+  await page.waitForSelector("[data-testid=fleet-table][data-ready=true]");
+  return page.$$eval("[data-testid=fleet-row]", (trs) =>
+    trs.map((tr) => ({
+      id: tr.dataset.actuator,
+      status: tr.dataset.status,
+      label: tr.querySelector(".badge")?.textContent?.replace(/[●◆▲○]/g, "").trim(),
+    })),
+  );
+}
+
+/** Wait until the fleet table shows the result of a query that satisfies `pred`. */
+async function waitRows(page, pred, what) {
+  const deadline = Date.now() + 10_000;
+  for (;;) {
+    const r = await rows(page);
+    if (pred(r)) return r;
+    if (Date.now() > deadline) assert.fail(`${what}: got ${JSON.stringify(r)}`);
+    await page.waitForTimeout(50);
+  }
+}
+
+async function signIn(page, key) {
+  await page.getByRole("button", { name: "Sign in" }).first().click();
+  await page.locator("dialog[open] input[name=api-key]").fill(key);
+  await page.locator("dialog[open] button[type=submit]").click();
+}
+
+describe("fleet overview", () => {
+  it("lists every actuator with its status in colour and in words", async () => {
+    const page = await open("/");
+    const got = await rows(page);
+    assert.equal(got.length, Object.keys(seed.status).length);
+    for (const r of got) {
+      assert.equal(r.status, seed.status[r.id], `${r.id} status`);
+      assert.equal(r.label, LABEL[r.status], `${r.id} says its status in words`);
+    }
+    // health order: alarms first, then watch, then no baseline, then ok
+    const rank = { alarm: 0, watch: 1, unknown: 2, ok: 3 };
+    const ranks = got.map((r) => rank[r.status]);
+    assert.deepEqual(ranks, [...ranks].sort((a, b) => a - b));
+    assert.deepEqual(got.slice(0, 3).map((r) => r.id), ["EMA-0002", "EMA-0003", "EMA-0004"]);
+    // the summary bar counts by status
+    for (const s of ["ok", "watch", "alarm", "unknown"]) {
+      const n = Object.values(seed.status).filter((x) => x === s).length;
+      const text = await page.textContent(`[data-testid=summary-${s}] .summary-count`);
+      assert.equal(text.trim(), String(n), `summary count of ${s}`);
+    }
+    // worst change, blame and time-to-alarm of the actuators that have them
+    const alarmRow = page.locator("[data-actuator=EMA-0002]");
+    assert.match(await alarmRow.textContent(), /\+(29|30|31)\.\d\s%D/);
+    assert.match(await alarmRow.textContent(), /friction rising/);
+    assert.match(await page.locator("[data-actuator=EMA-0003]").textContent(), /winding degrading/);
+    await page.screenshot({ path: join(SCREENSHOTS, "fleet.png") });
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
+  it("searches by id and name, filters by status, sorts, and keeps it in the URL", async () => {
+    const page = await open("/");
+    await rows(page);
+    await page.fill("[data-testid=search]", "tail 17");
+    let got = await waitRows(page, (r) => r.length === 2, "search 'tail 17'");
+    assert.deepEqual(got.map((r) => r.id).sort(), ["EMA-0003", "EMA-0004"]);
+    assert.match(await page.evaluate(() => location.hash), /q=tail\+17/);
+    await page.fill("[data-testid=search]", "ema-0005");
+    got = await waitRows(page, (r) => r.length === 1, "search by id, any case");
+    assert.equal(got[0].id, "EMA-0005");
+    await page.fill("[data-testid=search]", "no such actuator");
+    await page.waitForSelector("[data-testid=empty]");
+    assert.match(await page.textContent("[data-testid=empty]"), /No actuator matches/);
+    await page.fill("[data-testid=search]", "");
+    await waitRows(page, (r) => r.length === 6, "search cleared");
+
+    await page.click("[data-testid=summary-alarm]");
+    got = await waitRows(page, (r) => r.length === 1, "filter alarm");
+    assert.deepEqual(got.map((r) => r.status), ["alarm"]);
+    assert.equal(await page.getAttribute("[data-testid=summary-alarm]", "aria-pressed"), "true");
+    await page.click("[data-testid=summary-ok]");
+    got = await waitRows(page, (r) => r.length === 4, "filter alarm + ok");
+    assert.ok(got.every((r) => r.status === "alarm" || r.status === "ok"));
+    assert.match(await page.evaluate(() => location.hash), /status=alarm%2Cok/);
+    // the place survives a reload (state in the URL)
+    await page.reload();
+    got = await waitRows(page, (r) => r.length === 4, "filter after reload");
+    await page.click("[data-testid=summary-alarm]");
+    await page.click("[data-testid=summary-ok]");
+    await waitRows(page, (r) => r.length === 6, "filters off");
+
+    await page.click("[data-testid=sort-actuator_id]");
+    got = await waitRows(page, (r) => r[0].id === "EMA-0001", "sort by id");
+    assert.deepEqual(got.map((r) => r.id), ["EMA-0001", "EMA-0002", "EMA-0003", "EMA-0004", "EMA-0005", "EMA-0006"]);
+    assert.equal(await page.getAttribute("th:has([data-testid=sort-actuator_id])", "aria-sort"), "ascending");
+    await page.click("[data-testid=sort-actuator_id]");
+    got = await waitRows(page, (r) => r[0].id === "EMA-0006", "sort by id, descending");
+    await page.click("[data-testid=sort-actuator_id]");
+    await waitRows(page, (r) => r[0].id === "EMA-0002", "back to health order");
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
+  it("refreshes itself without losing the user's place", async () => {
+    const page = await open("/?status=ok", { query: "?refresh=2" });
+    await waitRows(page, (r) => r.length === 3, "ok filter");
+    await page.focus("[data-testid=sort-last_test_at]");
+    const first = Number(await page.getAttribute("[data-testid=refresh]", "data-updated"));
+    await page.waitForFunction(
+      (t) => Number(document.querySelector("[data-testid=refresh]")?.getAttribute("data-updated")) > t,
+      first,
+      { timeout: 10_000 },
+    );
+    const got = await rows(page);
+    assert.equal(got.length, 3, "still filtered");
+    assert.equal(await page.evaluate(() => document.activeElement?.getAttribute("data-testid")), "sort-last_test_at");
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
+  it("reads at a tablet's width", async () => {
+    const page = await open("/", { width: 820, height: 1180 });
+    await rows(page);
+    const overflow = await page.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
+    assert.ok(overflow <= 0, `no sideways scrolling of the page (${overflow} px)`);
+    await page.screenshot({ path: join(SCREENSHOTS, "fleet-tablet.png") });
+    await page.context().close();
+  });
+});
+
+/** Pixels of the points' colour on each trend canvas (a blank canvas has none). */
+async function canvasInk(page) {
+  return page.$$eval(
+    "[data-testid=trend-grid] figure",
+    (figs, color) =>
+      figs.map((f) => {
+        const c = f.querySelector("canvas");
+        const ctx = c.getContext("2d");
+        const { data } = ctx.getImageData(0, 0, c.width, c.height);
+        let ink = 0;
+        for (let i = 0; i < data.length; i += 4) {
+          if (Math.abs(data[i] - color[0]) < 12 && Math.abs(data[i + 1] - color[1]) < 12 && Math.abs(data[i + 2] - color[2]) < 12 && data[i + 3] > 200) ink++;
+        }
+        return { param: f.dataset.param, points: Number(f.dataset.points), ink };
+      }),
+    POINT,
+  );
+}
+
+describe("actuator page", () => {
+  it("draws the six trend plots with one point per accepted test", async () => {
+    const id = "EMA-0002";
+    const trend = await apiGet(server.url, `api/v1/actuators/${id}/trend`);
+    const page = await open(`/actuators/${id}`);
+    await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    const plots = await canvasInk(page);
+    assert.deepEqual(plots.map((p) => p.param), ["R", "L", "D", "J", "Kt", "Ke"]);
+    for (const p of plots) {
+      const expected = trend.parameters[p.param].change_pct.filter((v, i) => v !== null && trend.accepted[i]).length;
+      assert.equal(p.points, expected, `${p.param}: points drawn`);
+      assert.equal(expected, seed.tests[id], `${p.param}: every test of ${id} is accepted and plotted`);
+      assert.ok(p.ink > 10 * expected, `${p.param}: the canvas shows the points (${p.ink} px)`);
+    }
+    // the fit of the latest test: measured and model current and speed, with R_T^2
+    await page.waitForSelector("[data-testid=signal-current] canvas");
+    assert.match(await page.textContent("[data-testid=signal-current]"), /RT2 = \d\d\.\d %/);
+    assert.match(await page.textContent("[data-testid=signal-speed]"), /RT2 = \d\d\.\d %/);
+    await page.waitForTimeout(150);
+    await page.screenshot({ path: join(SCREENSHOTS, "actuator.png"), fullPage: true });
+
+    await page.click("[data-testid=mode-absolute]");
+    await page.waitForSelector("[data-testid=trend-grid][data-drawn=absolute]");
+    const abs = await canvasInk(page);
+    assert.deepEqual(abs.map((p) => p.points), plots.map((p) => p.points), "same points in SI units");
+    assert.ok(abs.every((p) => p.ink > 0));
+    assert.match(await page.textContent("[data-testid=trend-L]"), /\[mH\]/);
+    await page.screenshot({ path: join(SCREENSHOTS, "actuator-absolute.png"), fullPage: false });
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
+  it("marks the baseline change and lists refused tests with their reasons", async () => {
+    const page = await open("/actuators/EMA-0005");
+    await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    const refused = page.locator("[data-testid=test-row][data-accepted=false]");
+    await refused.first().waitFor();
+    assert.match(await refused.first().textContent(), /refused.*at least 1 s is needed/);
+    const plots = await canvasInk(page);
+    assert.ok(plots.every((p) => p.points === seed.tests["EMA-0005"] - 1), "the refused test is not plotted");
+    await page.context().close();
+
+    const p6 = await open("/actuators/EMA-0006");
+    await p6.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    const label = await p6.getAttribute("[data-testid=trend-D] .trend-canvas", "aria-label");
+    assert.match(label, /1 baseline change/);
+    assert.match(await p6.textContent(".baselines"), /brake adjusted/);
+    await p6.screenshot({ path: join(SCREENSHOTS, "actuator-rebaselined.png") });
+    p6.assertNoErrors();
+    await p6.context().close();
+  });
+
+  it("reads at a tablet's width", async () => {
+    const page = await open("/actuators/EMA-0003", { width: 820, height: 1180 });
+    await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    await page.waitForSelector("[data-testid=signal-current] canvas");
+    const overflow = await page.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
+    assert.ok(overflow <= 0, `no sideways scrolling of the page (${overflow} px)`);
+    await page.screenshot({ path: join(SCREENSHOTS, "actuator-tablet.png"), fullPage: true });
+    await page.context().close();
+  });
+});
+
+describe("actions", () => {
+  it("refuses an action without a key, in the page, with the server's reason", async () => {
+    const alarm = seed.alarms.find((a) => a.actuator_id === "EMA-0003");
+    const page = await open("/actuators/EMA-0003");
+    await page.click(`[data-alarm="${alarm.alarm_id}"] [data-testid=ack]`);
+    await page.fill("dialog[open] textarea[name=comment]", "checking the harness connector");
+    await page.click("dialog[open] button[type=submit]");
+    const error = page.locator("dialog[open] [data-testid=error]");
+    await error.waitFor();
+    const text = await error.textContent();
+    assert.match(text, /Not acknowledged/);
+    assert.match(text, /ack alarm needs an API key \(Authorization: Bearer <key>\)/);
+    assert.match(text, /Sign in with an API key/);
+    assert.ok(await error.getByRole("button", { name: "Sign in" }).isVisible());
+    await page.screenshot({ path: join(SCREENSHOTS, "refused-without-key.png") });
+    await page.keyboard.press("Escape");
+    const still = await apiGet(server.url, `api/v1/alarms/${alarm.alarm_id}`);
+    assert.equal(still.state, "active_unacknowledged", "nothing changed in the API");
+
+    // the other actions say the same
+    await page.click("[data-testid=request-test]");
+    await page.waitForSelector(".act-head [data-testid=error]");
+    assert.match(await page.textContent(".act-head [data-testid=error]"), /request test needs an API key/);
+
+    // a viewer key is refused with 403 and says which role it would need
+    await signIn(page, seed.keys.viewer);
+    await page.waitForSelector("[data-testid=auth] .key-badge");
+    await page.click(`[data-alarm="${alarm.alarm_id}"] [data-testid=ack]`);
+    await page.fill("dialog[open] textarea[name=comment]", "x");
+    await page.click("dialog[open] button[type=submit]");
+    await page.locator("dialog[open] [data-testid=error]").waitFor();
+    assert.match(await page.textContent("dialog[open] [data-testid=error]"), /a viewer key may not ack alarm/);
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
+  it("refuses a sign-in with an unknown key", async () => {
+    const page = await open("/");
+    await signIn(page, "ema_ma_not-a-real-key");
+    await page.locator("dialog[open] [data-testid=error]").waitFor();
+    assert.match(await page.textContent("dialog[open] [data-testid=error]"), /the API key is unknown or revoked/);
+    assert.equal(await page.evaluate(() => sessionStorage.getItem("ema.apiKey")), null);
+    await page.context().close();
+  });
+
+  it("acknowledges an alarm from the alarms page, and the API has it", async () => {
+    const alarm = seed.alarms.find((a) => a.actuator_id === "EMA-0002");
+    const page = await open("/alarms");
+    await page.waitForSelector("[data-testid=alarm-row]");
+    assert.equal(await page.locator("[data-testid=alarm-row]").count(), seed.alarms.length);
+    await signIn(page, seed.keys.maintainer);
+    await page.waitForSelector("[data-testid=auth] .key-badge");
+    assert.match(await page.textContent("[data-testid=auth]"), /maintainer/);
+    assert.equal(await page.evaluate(() => sessionStorage.getItem("ema.apiKey")), seed.keys.maintainer);
+
+    const row = page.locator(`[data-testid=alarm-row][data-alarm="${alarm.alarm_id}"]`);
+    await row.locator("[data-testid=ack]").click();
+    // the comment is required
+    await page.click("dialog[open] button[type=submit]");
+    assert.match(await page.textContent("dialog[open] #ack-comment-hint"), /Write a comment/);
+    assert.equal((await apiGet(server.url, `api/v1/alarms/${alarm.alarm_id}`)).state, "active_unacknowledged");
+    await page.fill("dialog[open] textarea[name=comment]", "brake inspection booked for Monday");
+    await page.click("dialog[open] button[type=submit]");
+    await page.waitForSelector(`[data-testid=alarm-row][data-alarm="${alarm.alarm_id}"][data-state=active_acknowledged]`);
+    assert.equal(await page.locator("dialog[open]").count(), 0);
+
+    const now = await apiGet(server.url, `api/v1/alarms/${alarm.alarm_id}`);
+    assert.equal(now.state, "active_acknowledged");
+    assert.equal(now.comment, "brake inspection booked for Monday");
+    assert.match(now.acknowledged_by, /^e2e maintainer/);
+    // who did what, in the page's history
+    await page.waitForSelector(`#history-${alarm.alarm_id} [data-testid=timeline] .ev-acknowledged`);
+    const history = await page.textContent(`#history-${alarm.alarm_id}`);
+    assert.match(history, /Raised.*by system/);
+    assert.match(history, /Acknowledged.*by e2e maintainer.*brake inspection booked for Monday/);
+
+    // filters by state and severity
+    await page.click("[data-testid=state-active_acknowledged]");
+    await page.waitForFunction(() => [...document.querySelectorAll("[data-testid=alarm-row]")].every((r) => r.dataset.state === "active_acknowledged"));
+    assert.equal(await page.locator("[data-testid=alarm-row]").count(), 1);
+    await page.click("[data-testid=state-active_acknowledged]");
+    await page.click("[data-testid=severity-watch]");
+    await page.waitForFunction(() => {
+      const r = [...document.querySelectorAll("[data-testid=alarm-row]")];
+      return r.length > 0 && r.every((x) => x.dataset.severity === "watch");
+    });
+    await page.click("[data-testid=severity-watch]");
+    await page.waitForFunction((n) => document.querySelectorAll("[data-testid=alarm-row]").length === n, seed.alarms.length);
+    // open another alarm's history for the picture
+    const cleared = seed.alarms.find((a) => a.actuator_id === "EMA-0006");
+    await page.click(`[data-testid=alarm-row][data-alarm="${cleared.alarm_id}"] [data-testid=history]`);
+    await page.waitForSelector(`#history-${cleared.alarm_id} [data-testid=timeline]`);
+    await page.mouse.move(0, 0);
+    await page.waitForTimeout(5200); // let the toast go
+    await page.screenshot({ path: join(SCREENSHOTS, "alarms.png"), fullPage: true });
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
+  it("is usable from the keyboard alone", async () => {
+    const page = await open("/");
+    await rows(page);
+    // skip link, then the main navigation, then into the page
+    await page.keyboard.press("Tab");
+    assert.equal(await page.evaluate(() => document.activeElement?.textContent), "Skip to content");
+    await page.keyboard.press("Enter");
+    const focusables = [];
+    for (let i = 0; i < 30; i++) {
+      await page.keyboard.press("Tab");
+      focusables.push(await page.evaluate(() => document.activeElement?.getAttribute("data-testid") ?? document.activeElement?.textContent?.trim()));
+    }
+    assert.ok(focusables.includes("summary-alarm"), "status filters take focus");
+    assert.ok(focusables.includes("search"), "search takes focus");
+    assert.ok(focusables.includes("sort-worst_change_pct"), "sorting takes focus");
+    assert.ok(focusables.includes("EMA-0002"), "actuator links take focus");
+    // open an actuator with Enter on its link
+    await page.focus("a.actuator-link >> text=EMA-0002");
+    await page.keyboard.press("Enter");
+    await page.waitForSelector("[data-testid=actuator-page][data-actuator=EMA-0002]");
+    await page.context().close();
+  });
+});
+
+describe("first run", () => {
+  it("asks for a key when public reads are off, then explains how to connect a gateway", async () => {
+    const context = await browser.newContext({ viewport: { width: 1440, height: 900 } });
+    const page = await context.newPage();
+    await page.goto(empty.url);
+    await page.waitForSelector("[data-testid=error]");
+    assert.match(await page.textContent("[data-testid=error]"), /this read needs an API key/);
+    await page.locator("[data-testid=error]").getByRole("button", { name: "Sign in" }).click();
+    assert.match(await page.textContent("[data-testid=signin-reason]"), /needs an API key/);
+    await page.fill("dialog[open] input[name=api-key]", emptyKey);
+    await page.click("dialog[open] button[type=submit]");
+    await page.waitForSelector("[data-testid=empty]");
+    const text = await page.textContent("[data-testid=empty]");
+    assert.match(text, /No actuators yet/);
+    assert.match(text, /ema keys create --role gateway/);
+    assert.ok(text.includes(`ema gateway --backend ${empty.url.replace(/\/$/, "")} --api-key KEY`), text);
+    await page.mouse.move(0, 0);
+    await page.waitForTimeout(5200);
+    await page.screenshot({ path: join(SCREENSHOTS, "empty-fleet.png") });
+    await context.close();
+  });
+});
