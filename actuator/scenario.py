@@ -46,8 +46,10 @@ __all__ = [
     "ScenarioError",
     "ScenarioResult",
     "Setpoint",
+    "identify",
     "parse_scenario",
     "run_scenario",
+    "scenario_design",
     "setpoint_value",
 ]
 

@@ -16,8 +16,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from actuator.drive import Drive, SensorFault
+from actuator.loop import ControlStep, design_loop
 from actuator.pip import design_pip, step_metrics
 from actuator.scenario import CSV_COLUMNS, Scenario, ScenarioError, parse_scenario, run_scenario
+from actuator.simulate import SensorNoise
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "docs" / "scenarios"
 
@@ -238,3 +241,25 @@ def test_identified_design_is_refused_with_the_analysis_reasons_when_the_test_ca
     s = parse_scenario({"control": {"design_model": "identified"}, "plant": {"noise": 1000.0}})
     with pytest.raises(ScenarioError, match="perturbation test was refused"):
         run_scenario(s)
+
+
+def test_redesign_from_an_estimate_mid_run_is_bumpless_and_keeps_the_flags() -> None:
+    s = _load("fig5_friction_inertia_identified.toml")
+    truth = s.plant
+    drive = Drive(truth, noise=SensorNoise(), faults=[SensorFault("current", "loss", 0.5)], seed=2)
+    loop = ControlStep(design_loop(s.plant.scaled(D=1 / 1.3, J=1 / 1.3)))  # the nominal model
+    demands, flags = [], []
+    for k in range(3000):
+        r = drive.read()
+        if k == 1000:  # at rest, the current sensor flagged: the estimate arrives
+            before = loop.bank.flags.copy()
+            loop.redesign(design_loop(truth))
+            assert loop.bank.flags == before == [True, False, False]
+        out = loop.step(r.i, r.w, r.x, 0.001 if k < 2000 else 0.0)
+        demands.append(out.i_demand)
+        flags.append(out.fdia.fault_current)
+        drive.step(out.i_demand)
+    jump = abs(demands[1000] - demands[999])
+    typical = np.median(np.abs(np.diff(demands[900:1000])))
+    assert jump < 5 * typical  # no bump: the incremental law carries its demand over
+    assert all(flags[600:]) and loop.design.pip.k_w == pytest.approx(design_pip(truth).k_w)
