@@ -7,7 +7,7 @@ current demand as input there are four relations between the three sensors and t
 ==========  ==================================================  ==================  =============
 observer    model                                               uses                model error
 ==========  ==================================================  ==================  =============
-C           current loop: the current follows the demand        demand, current     small
+C           current loop: the current follows the demand        demand, current     lag, supply
 K           kinematics: ``dx/dt = lead / (2 pi N) w``           speed, position     none
 V           mechanics: ``dw/dt = (Kt I - D w) / J``             current, speed      D, J, Kt, load
 P           mechanics and kinematics, with a load state          current, position   D, J, Kt, load
@@ -21,25 +21,28 @@ the sensor noise alone; V and P carry the model error, and their thresholds grow
 acceleration the model predicts (a relative error on Kt/J and D/J, plus an unmodelled torque).
 
 Each test's residual is its observer's one-step innovation, normalised by its standard deviation
-(from the noise model, plus the model-error term), and decided by a two-sided CUSUM: a large jump
-raises the alarm within a sample or two, a small persistent offset accumulates until it does. The
-allowance and the threshold of the CUSUM are the hold time of the detection.
+(the Kalman filter's innovation variance from the noise model, exact from the first sample thanks
+to precomputed start-up gains, plus the model-error term), and decided by a two-sided CUSUM on its
+mean and a CUSUM on its square: a large jump raises the alarm within a sample or two, a small
+persistent offset or extra noise accumulates until it does. The allowances and thresholds of the
+CUSUMs are the hold time of the detection.
 
 Observability decides reconstruction. Position is observable only from the position sensor: the
 current and speed observers can only integrate it. So
 
 * a flagged current is replaced by C run open loop on the demand (the drive's loop holds it);
 * a flagged speed by P's estimate (from position and current);
-* a flagged position by dead reckoning: the last healthy position plus the integral of the speed
-  (measured, or P's estimate) -- it drifts slowly, with the speed noise;
+* a flagged position by dead reckoning: the last healthy position plus the integral of the
+  measured speed -- a random walk driven by the speed noise;
 * speed and position flagged together leave only the current: V is run open loop and position is
   its integral. That is the weakest case, and it is allowed because the design permits two faults.
 
 A reading that stops changing while the sensor's noise says it should (``frozen_samples``
 identical samples) is flagged as well: that catches a lost or stuck sensor while the actuator is at
 rest, where no model can see it. A flag clears when its sensor agrees with the reconstruction for
-``clear_samples`` samples *and* its reading is alive again; the observers that use it are then
-re-synchronised to the measurement.
+``clear_samples`` samples *and* its reading is alive; a flag raised by a model test also needs the
+signal to have been away from zero meanwhile (agreement at zero proves nothing against a gain
+fault). The observers that use the sensor are then re-synchronised to the measurement.
 
 What the scheme cannot do: tell a slow drift of the speed sensor from a slow drift of the position
 sensor (at rest in closed loop both leave the position reading still and the speed reading
@@ -313,6 +316,13 @@ def design_fdia(
     Returns
     -------
     FdiaDesign
+
+    Examples
+    --------
+    >>> from actuator.params import REFERENCE
+    >>> d = design_fdia(REFERENCE)
+    >>> round(math.sqrt(d.s_k) * 1e6, 2)  # K's innovation std [um]: position noise and integrated speed noise
+    1.04
     """
     cfg = config or FdiaConfig()
     n = cfg.noise
