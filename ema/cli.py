@@ -162,10 +162,10 @@ def _table(name: str, result: AnalysisResult) -> str:
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Analyse test records; with ``--json`` one result per line in input order."""
-    if not args.files and not args.can_log:
-        raise UsageError("give test record files, or --can-log F (a raw CAN log) with --dbc")
     if args.dbc and not args.can_log:
         raise UsageError("--dbc decodes a --can-log; give the log too")
+    if not args.files and not args.can_log:
+        raise UsageError("give test record files, or --can-log F (a raw CAN log) with --dbc")
     status = 0
     for name in args.files:
         try:

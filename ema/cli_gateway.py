@@ -99,8 +99,21 @@ class _Gateway:
     """Everything one ``ema gateway`` run wires together."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        from gateway.bus import open_bus
         from gateway.clock import SimClock, SystemClock
+
+        self.args = args
+        self.settings = _settings(args)
+        self.sim = bool(args.sim_time)
+        self.clock: Any = SimClock(datetime.now(UTC).replace(microsecond=0)) if self.sim else SystemClock()
+        self.undo_logging = _setup_logging(self.clock, args.verbose - args.quiet)
+        try:
+            self._wire(args)
+        except BaseException:
+            self.undo_logging()
+            raise
+
+    def _wire(self, args: argparse.Namespace) -> None:
+        from gateway.bus import open_bus
         from gateway.fleet import simulated_fleet
         from gateway.node import NodeHost, SimulatedNode
         from gateway.protocol import Protocol
@@ -108,11 +121,7 @@ class _Gateway:
         from gateway.spool import Spool
         from gateway.uploader import Backend
 
-        self.args = args
-        self.settings = s = _settings(args)
-        self.sim = bool(args.sim_time)
-        self.clock: Any = SimClock(datetime.now(UTC).replace(microsecond=0)) if self.sim else SystemClock()
-        self.undo_logging = _setup_logging(self.clock, args.verbose - args.quiet)
+        s = self.settings
         proto = Protocol.load()
         try:
             config = _config(args)

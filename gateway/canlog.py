@@ -11,6 +11,7 @@ and every ten seconds).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
@@ -36,7 +37,11 @@ def write_can_log(path: Path, frames: list[can.Message]) -> Path:
     tmp = path.with_name(f".tmp-{path.name}")
     with can.Logger(tmp) as writer:
         for msg in frames:
-            writer.on_message_received(msg)
+            # One bus per log: the channel is left out (a virtual bus's channel is a free-form
+            # name, which BLF would try to read as a channel number).
+            out = copy.copy(msg)
+            out.channel = None
+            writer.on_message_received(out)
     os.replace(tmp, path)
     return path
 

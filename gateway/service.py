@@ -480,7 +480,12 @@ class GatewayService:
         st.requests = []
         st.not_before = now + self.config.retry_after_s
         every = self.config.test_every_s
-        st.due_at = None if (self.once or every is None) else now + every
+        if self.once or every is None:
+            st.due_at = None
+        elif st.due_at is None or st.due_at <= now:
+            # a scheduled test: keep the cadence of the schedule, not of the test ends
+            st.due_at = max(now, (st.due_at if st.due_at is not None else now) + every)
+        # else: a requested test in between leaves the schedule as it was
         self._kick_drain()
 
     def _save_can_log(self, st: NodeState, cap: Capture, outcome: dict[str, Any] | Failure) -> None:
