@@ -1,0 +1,232 @@
+"""Gateway benchmarks: decode and capture throughput, 8 actuators at 1 kHz live, CAN vs direct.
+
+Run: ``.venv/bin/python bench/gateway.py [--realtime 8 16] [--seeds 10]``.
+
+1. **Throughput** (simulated time): the frames of N simultaneous 4 s, 1 kHz tests are generated
+   once, then fed to the gateway service; its CPU time per frame (decode, integrity checks,
+   record assembly, spooling) gives the frames/s one core decodes and so the largest number of
+   1 kHz actuators one core can capture at once.
+2. **Real time**: N simulated actuators on a virtual bus (their own thread, on the system clock),
+   the gateway reading through python-can's Notifier, all N tests at once: frames lost (none
+   allowed), wall time, and the CPU the gateway's threads used against the nodes' thread.
+3. **CAN vs direct**: the same simulated test analysed from the record captured over CAN and from
+   the node's own unrounded readings: the difference, in standard deviations of the estimate, is
+   the effect of the protocol's quantisation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import tempfile
+import threading
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from actuator.params import PARAMETER_NAMES
+from ema.record import analyze_record, parse_record
+from gateway import protocol as wire
+from gateway.capture import NodeIdentity, TestAssembly, TestPlan, build_record
+from gateway.clock import SimClock, SystemClock
+from gateway.fleet import simulated_fleet
+from gateway.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.protocol import Protocol
+from gateway.runtime import run_realtime
+from gateway.service import GatewayService, InlineJobs, ServiceConfig
+from gateway.spool import Spool
+
+PROTO = Protocol.load()
+
+
+def _frames_of_tests(n: int, plan: TestPlan) -> tuple[list[can.Message], list[can.Message]]:
+    """The frames N nodes send before (identities) and while each runs one test."""
+    nodes = [SimulatedNode(c, PROTO) for c in simulated_fleet(n, seed=1)]
+    head: list[can.Message] = []
+    for node in nodes:
+        head += node.advance(0.5)
+        node.receive(wire.Decoded(node.node_id, plan.command(), 0.5))
+    frames: list[can.Message] = []
+    t = 0.5
+    while t < 0.5 + plan.duration_s + 0.1:
+        t += 0.01
+        batch: list[can.Message] = []
+        for node in nodes:
+            batch += node.advance(t)
+        frames += sorted(batch, key=lambda m: m.timestamp)
+    return head, frames
+
+
+def throughput(n: int = 8) -> dict[str, float]:
+    """Gateway CPU per frame on pre-generated traffic (no node simulation in the timing)."""
+    plan = TestPlan(duration_s=4.0)
+    head, body = _frames_of_tests(n, plan)
+    with tempfile.TemporaryDirectory() as tmp:
+        clock = SimClock()
+        cfg = ServiceConfig(plan=plan, max_parallel=n)
+        svc = GatewayService(
+            PROTO, lambda m: None, clock, Spool(Path(tmp)), None, cfg, InlineJobs(), random.Random(0)
+        )
+        svc.tick(head)
+        clock.advance(0.5)
+        svc.tick()  # starts the n captures (their commands go nowhere: the traffic is recorded)
+        chunks = [body[k : k + 500] for k in range(0, len(body), 500)]
+        t0 = time.process_time()
+        for chunk in chunks:
+            clock.advance(0.01)
+            svc.tick(chunk)
+        clock.advance(0.2)
+        svc.tick()
+        cpu = time.process_time() - t0
+        assert len(svc.records) == n, (len(svc.records), svc.attempt_failures)
+    data = sum(1 for m in body if m.arbitration_id & ~0xF == 0x280)
+    per_frame = cpu / len(body)
+    return {
+        "frames": len(body),
+        "test_data_frames": data,
+        "cpu_s": cpu,
+        "frames_per_cpu_s": len(body) / cpu,
+        "capture_cpu_s_per_test": cpu / n,
+        "actuators_1khz_per_core": 1.0 / (per_frame * (data / n / plan.duration_s + 10)),
+    }
+
+
+def realtime(n: int, duration_s: float = 4.0) -> dict[str, Any]:
+    """N nodes testing at once on the real clock; the gateway on its Notifier."""
+    ch = f"bench-{random.getrandbits(32):08x}"
+    gw_bus = can.Bus(interface="virtual", channel=ch)
+    node_bus = can.Bus(interface="virtual", channel=ch)
+    clock = SystemClock()
+    nodes = [SimulatedNode(c, PROTO, boot_at=clock.monotonic()) for c in simulated_fleet(n, seed=2)]
+    host = NodeHost(node_bus, nodes, PROTO)
+    stop = threading.Event()
+    node_cpu = {"s": 0.0}
+
+    def run_nodes() -> None:
+        t0 = time.thread_time()
+        while not stop.is_set():
+            host.poll(clock.monotonic())
+            time.sleep(0.0005)
+        node_cpu["s"] = time.thread_time() - t0
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = ServiceConfig(plan=TestPlan(duration_s=duration_s), max_parallel=n, max_attempts=1)
+        svc = GatewayService(
+            PROTO, gw_bus.send, clock, Spool(Path(tmp)), None, cfg, InlineJobs(), random.Random(0)
+        )
+        svc.once = True
+        thread = threading.Thread(target=run_nodes, daemon=True)
+        thread.start()
+        t_start = time.monotonic()
+        cpu0 = time.process_time()
+        run_realtime(svc, gw_bus, lambda: time.monotonic() - t_start > 0.5)
+        svc.start_once()
+        t_tests = time.monotonic()
+        run_realtime(svc, gw_bus, lambda: svc.once_done or time.monotonic() - t_tests > duration_s + 10)
+        wall = time.monotonic() - t_tests
+        stop.set()
+        thread.join()
+        cpu = time.process_time() - cpu0
+    gw_bus.shutdown()
+    node_bus.shutdown()
+    sent = sum(node.tests_run for node in nodes)
+    return {
+        "n": n,
+        "records": len(svc.records),
+        "tests_completed_by_nodes": sent,
+        "failures": svc.attempt_failures,
+        "wall_s": wall,
+        "cpu_total_s": cpu,
+        "cpu_nodes_s": node_cpu["s"],
+        "cpu_gateway_s": cpu - node_cpu["s"],
+        "frames_sent": host.frames_sent,
+    }
+
+
+def fidelity(seeds: int = 10) -> dict[str, Any]:
+    """Estimates from the CAN record against those from the node's own readings, same test."""
+    diffs: dict[str, list[float]] = {p: [] for p in PARAMETER_NAMES}
+    rel: dict[str, list[float]] = {p: [] for p in PARAMETER_NAMES}
+    for seed in range(seeds):
+        node = SimulatedNode(NodeConfig(node_id=0, serial_number=1, seed=seed), PROTO)
+        frames = node.advance(0.5)
+        ident = [PROTO.decode(f).payload for f in frames]  # type: ignore[union-attr]
+        plan = TestPlan(duration_s=4.0, seed=seed)
+        node.receive(wire.Decoded(0, plan.command(), 0.5))
+        asm = TestAssembly(plan, PROTO)
+        t = 0.5
+        while not asm.finished:
+            t += 0.05
+            for f in node.advance(t):
+                d = PROTO.decode(f)
+                assert d is not None
+                asm.add(d.payload)
+        idp = next(p for p in ident if isinstance(p, wire.Identity))
+        cp = next(p for p in ident if isinstance(p, wire.Constants))
+        nid = NodeIdentity.from_frames(0, idp, cp)
+        can_rec = build_record(nid, plan, asm.signals(), datetime.now(UTC))
+        tr = node.last_test
+        assert tr is not None
+        direct = dict(can_rec)
+        direct["signals"] = {"u": tr.u.tolist(), "i": tr.i.tolist(), "w": tr.w.tolist(), "x": tr.x.tolist()}
+        a = analyze_record(parse_record(can_rec))
+        b = analyze_record(parse_record(direct))
+        assert a.accepted and b.accepted
+        for p in PARAMETER_NAMES:
+            diffs[p].append((a.parameters[p] - b.parameters[p]) / b.std[p])
+            rel[p].append((a.parameters[p] - b.parameters[p]) / b.parameters[p])
+    return {
+        p: {
+            "mean_abs_std": float(np.mean(np.abs(diffs[p]))),
+            "max_abs_std": float(np.max(np.abs(diffs[p]))),
+            "max_abs_rel_pct": 100 * float(np.max(np.abs(rel[p]))),
+        }
+        for p in PARAMETER_NAMES
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--realtime", type=int, nargs="*", default=[8, 16], metavar="N")
+    ap.add_argument("--seeds", type=int, default=10)
+    args = ap.parse_args()
+
+    th = throughput(8)
+    print("1. throughput (8 simultaneous 4 s tests at 1 kHz, gateway side only)")
+    print(
+        f"   {th['frames']:.0f} frames ({th['test_data_frames']:.0f} test data) in {th['cpu_s']:.2f} s CPU: "
+        f"{th['frames_per_cpu_s']:,.0f} frames/s per core"
+    )
+    print(f"   capture of one 4 s test: {th['capture_cpu_s_per_test']:.3f} s CPU")
+    n_core = th["actuators_1khz_per_core"]
+    print(f"   largest number of 1 kHz actuators one core decodes and captures at once: {n_core:.0f}")
+    for n in args.realtime:
+        rt = realtime(n)
+        lost = "none lost" if rt["records"] == n and not rt["failures"] else f"FAILURES {rt['failures']}"
+        print(
+            f"2. real time, {n} actuators at 1 kHz at once: {rt['records']}/{n} records, {lost}; "
+            f"{rt['wall_s']:.2f} s wall for the 4 s tests"
+        )
+        print(
+            f"   CPU: gateway {rt['cpu_gateway_s']:.2f} s ({100 * rt['cpu_gateway_s'] / rt['wall_s']:.0f} % "
+            f"of a core, with python-can's reading and the loop's idle polling), simulated nodes "
+            f"{rt['cpu_nodes_s']:.2f} s"
+        )
+    fi = fidelity(args.seeds)
+    print(f"3. CAN record vs the node's own readings, same test ({args.seeds} seeds): |difference| in std")
+    for p, v in fi.items():
+        print(
+            f"   {p:<3} mean {v['mean_abs_std']:.3f} std, max {v['max_abs_std']:.3f} std "
+            f"({v['max_abs_rel_pct']:.4f} % of the value)"
+        )
+
+
+if __name__ == "__main__":
+    main()
