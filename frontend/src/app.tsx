@@ -30,6 +30,8 @@ export function App({
   const [toast, setToast] = useState<{ id: number; text: string } | null>(null);
 
   const notify = useCallback((text: string) => setToast({ id: Date.now(), text }), []);
+  const [version, setVersion] = useState(0);
+  const changed = useCallback(() => setVersion((v) => v + 1), []);
   useEffect(() => {
     if (!toast) return undefined;
     const id = window.setTimeout(() => setToast(null), 5000);
@@ -42,6 +44,7 @@ export function App({
       keys,
       signIn: (reason?: string) => setSignIn({ open: true, reason }),
       notify,
+      changed,
       rerunUrl,
       refreshMs,
       setRerunUrl: (u: string) => {
@@ -49,11 +52,11 @@ export function App({
         saveRerunUrl(u, window.localStorage);
       },
     }),
-    [api, keys, notify, rerunUrl, refreshMs],
+    [api, keys, notify, changed, rerunUrl, refreshMs],
   );
 
   // The open-alarm count in the navigation, kept fresh.
-  const summary = useResource(`nav:${key ?? ""}`, (s) => api.fleetSummary(s), { refreshMs: refreshMs ? Math.max(refreshMs, 30_000) : 0 });
+  const summary = useResource(`nav:${key ?? ""}:${version}`, (s) => api.fleetSummary(s), { refreshMs: refreshMs ? Math.max(refreshMs, 30_000) : 0 });
   const openAlarms = summary.data
     ? (summary.data.open_alarms["active_unacknowledged"] ?? 0) + (summary.data.open_alarms["cleared_unacknowledged"] ?? 0)
     : 0;

@@ -10,6 +10,8 @@ export interface AppContext {
   signIn: (reason?: string) => void;
   /** Announce something to screen readers and show it briefly. */
   notify: (message: string) => void;
+  /** Something was changed through the API (an acknowledgement, a re-baseline): refresh the counts. */
+  changed: () => void;
   rerunUrl: string;
   /** How often the lists refresh themselves [ms] (0: never); `?refresh=SECONDS` sets it. */
   refreshMs: number;

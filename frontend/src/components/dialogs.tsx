@@ -99,13 +99,14 @@ export function AckDialog({
   onClose: () => void;
   onDone: (a: Alarm) => void;
 }) {
-  const { api, notify } = useApp();
+  const { api, notify, changed } = useApp();
   const [comment, setComment] = useState("");
   const [touched, setTouched] = useState(false);
   const { busy, error, submit, setError } = useSubmit(
     () => api.ackAlarm(alarm!.alarm_id, comment.trim()),
     (a) => {
       notify(`Alarm ${a.alarm_id} on ${a.actuator_id} acknowledged.`);
+      changed();
       setComment("");
       setTouched(false);
       onDone(a);
@@ -187,11 +188,12 @@ export function RebaselineDialog({
   onClose: () => void;
   onDone: () => void;
 }) {
-  const { api, notify } = useApp();
+  const { api, notify, changed } = useApp();
   const [reason, setReason] = useState("");
   const { busy, error, submit, setError } = useSubmit(
     () => api.rebaseline(actuatorId, reason.trim()),
     (b) => {
+      changed();
       notify(`A new baseline is forming for ${actuatorId} from the next ${b.tests_required} accepted tests.`);
       setReason("");
       onDone();

@@ -15,6 +15,12 @@ import {
   type Status,
 } from "../lib/status";
 
+/** Text with `code` spans (the advice lines name commands). */
+export function RichText({ text }: { text: string }) {
+  const parts = text.split("`");
+  return <>{parts.map((p, i) => (i % 2 ? <code key={i}>{p}</code> : p))}</>;
+}
+
 export function StatusBadge({ status, large }: { status: Status; large?: boolean }) {
   return (
     <span class={`badge badge-${status}${large ? " badge-lg" : ""}`} title={STATUS_HINT[status]} data-status={status}>
@@ -84,7 +90,11 @@ export function ErrorPanel({
       <p class="error-detail" data-testid="error-detail">
         {error.detail}
       </p>
-      {advice && <p class="error-advice">{advice}</p>}
+      {advice && (
+        <p class="error-advice">
+          <RichText text={advice} />
+        </p>
+      )}
       {(onRetry || needsKey) && (
         <div class="error-actions">
           {needsKey && (

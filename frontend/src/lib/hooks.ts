@@ -1,6 +1,6 @@
 /** Small hooks: data loading with auto-refresh, the route, the signed-in key. */
 
-import { useCallback, useEffect, useRef, useState } from "preact/hooks";
+import { useCallback, useEffect, useLayoutEffect, useRef, useState } from "preact/hooks";
 import { asApiError, type ApiError } from "../api/client";
 import { parseHash, type Route } from "./router";
 import type { KeyStore } from "./auth";
@@ -65,7 +65,8 @@ export function useResource<T>(
     [key],
   );
 
-  useEffect(() => {
+  // A layout effect: the request leaves right after the render, not a frame later.
+  useLayoutEffect(() => {
     if (!enabled) return undefined;
     run(false);
     return () => ctrl.current?.abort();

@@ -51,8 +51,12 @@ export function ActuatorPage({
   const actuator = useResource(`a:${id}`, (s) => api.getActuator(id, s), { refreshMs: slow });
   const trend = useResource(`trend:${id}`, (s) => api.trend(id, 1000, s), { refreshMs: slow && 2 * slow });
   const alarms = useResource(`alarms:${id}`, (s) => api.listAlarms({ actuator_id: id, limit: 100 }, s), { refreshMs: slow });
-  const tests = useResource(`tests:${id}:${testsPage}`, (s) =>
-    api.listTests(id, { limit: TESTS_PAGE, offset: (testsPage - 1) * TESTS_PAGE }, s),
+  // What is below the fold waits for the trend, so that the plots come first.
+  const trendSettled = trend.data !== undefined || trend.error !== undefined;
+  const tests = useResource(
+    `tests:${id}:${testsPage}`,
+    (s) => api.listTests(id, { limit: TESTS_PAGE, offset: (testsPage - 1) * TESTS_PAGE }, s),
+    { enabled: trendSettled },
   );
   const reloadAll = () => {
     actuator.reload();
@@ -160,7 +164,7 @@ export function ActuatorPage({
             onRetry={tests.reload}
           />
         </section>
-        <BaselinesCard id={id} />
+        {trendSettled && <BaselinesCard id={id} />}
       </div>
     </div>
   );

@@ -128,7 +128,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
         ))}
       </section>
 
-      <div class="toolbar" role="search">
+      <div class="toolbar" role="search" hidden={data !== undefined && data.count === 0 && !filtered}>
         <label class="search">
           <span class="visually-hidden">Search actuators by id or name</span>
           <svg class="search-icon" viewBox="0 0 16 16" aria-hidden="true">
@@ -142,7 +142,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
             data-testid="search"
             onInput={(e: JSX.TargetedEvent<HTMLInputElement>) => setSearch(e.currentTarget.value)}
             onKeyDown={(e) => {
-              if (e.key === "Enter") setQuery({ ...query, q: search, page: 1 });
+              if (e.key === "Enter") setQuery({ ...query, q: e.currentTarget.value, page: 1 });
             }}
           />
         </label>
