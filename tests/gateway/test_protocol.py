@@ -185,3 +185,15 @@ def test_the_ranges_hold_the_reference_actuator() -> None:
     assert travel < PROTO.limits("TestData", "position")[1] / 2
     # the applied input is sent in steps of 12.5 mV; the node rounds its excitation to them
     assert PROTO.resolution("TestData", "voltage") == 0.0125
+
+
+def test_the_protocol_tables_of_the_docs_are_generated_from_the_dbc() -> None:
+    from gateway.dbc_doc import protocol_tables, replace_tables
+
+    doc = (DBC_PATH.parents[1] / "docs" / "gateway.md").read_text(encoding="utf-8")
+    tables = protocol_tables(PROTO)
+    assert replace_tables(doc, tables) == doc, "run: python -m gateway.dbc_doc --write docs/gateway.md"
+    for cls in PAYLOADS:
+        assert f"**{cls.KIND}**" in doc
+        for f in dataclasses.fields(cls):
+            assert f"| {''.join(p.capitalize() for p in f.name.split('_'))} |" in tables
