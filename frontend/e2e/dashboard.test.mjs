@@ -389,6 +389,41 @@ describe("actions", () => {
   });
 });
 
+describe("maintenance", () => {
+  it("re-baselines with a reason, requests a test, and links the live view", async () => {
+    const rerun = encodeURIComponent("http://127.0.0.1:9090/?actuator={actuator_id}");
+    const page = await open("/actuators/EMA-0001", { query: `?rerun=${rerun}` });
+    await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    assert.equal(await page.getAttribute("[data-testid=live-view]", "href"), "http://127.0.0.1:9090/?actuator=EMA-0001");
+    await signIn(page, seed.keys.maintainer);
+    await page.waitForSelector("[data-testid=auth] .key-badge");
+    await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+
+    await page.click("[data-testid=request-test]");
+    await page.waitForSelector(".act-head .callout-ok");
+    assert.match(await page.textContent(".act-head .callout-ok"), /Test request #\d+ is pending/);
+    const requests = await apiGet(server.url, "api/v1/test-requests?actuator_id=EMA-0001", seed.keys.maintainer);
+    assert.equal(requests.count, 1);
+    assert.equal(requests.data[0].state, "pending");
+    assert.match(requests.data[0].requested_by, /^e2e maintainer/);
+
+    await page.click("[data-testid=rebaseline]");
+    const submit = page.locator("dialog[open] button[type=submit]");
+    assert.equal(await submit.isDisabled(), true, "a reason is required");
+    await page.fill("dialog[open] input[name=reason]", "ballscrew replaced");
+    await submit.click();
+    await page.waitForFunction(() => document.querySelector(".stats")?.textContent?.includes("forming"));
+    const baselines = await apiGet(server.url, "api/v1/actuators/EMA-0001/baselines");
+    assert.equal(baselines.data[0].state, "forming");
+    assert.equal(baselines.data[0].reason, "ballscrew replaced");
+    const a = await apiGet(server.url, "api/v1/actuators/EMA-0001");
+    assert.equal(a.status, "unknown");
+    await page.waitForSelector("[data-testid=actuator-page] .badge-unknown");
+    page.assertNoErrors();
+    await page.context().close();
+  });
+});
+
 describe("first run", () => {
   it("asks for a key when public reads are off, then explains how to connect a gateway", async () => {
     const context = await browser.newContext({ viewport: { width: 1440, height: 900 } });

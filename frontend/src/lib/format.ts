@@ -95,19 +95,26 @@ export interface TimeToAlarm {
   confidence?: number;
 }
 
-/** A time-to-alarm projection: "3.7 d (2.6–5.0 d) · L", or "at threshold" when already crossed. */
-export function formatTimeToAlarm(tta: TimeToAlarm | null | undefined, withParameter = true): string {
-  if (!tta || !Number.isFinite(tta.seconds)) return "—";
-  const p = withParameter && tta.parameter ? ` · ${tta.parameter}` : "";
-  if (tta.seconds <= 0) return `at threshold${p}`;
+/** The pieces of a time-to-alarm projection: "3.7 d", " (2.6–5.0 d)", " · L". */
+export function timeToAlarmParts(tta: TimeToAlarm | null | undefined): { main: string; range: string; param: string } | null {
+  if (!tta || !Number.isFinite(tta.seconds)) return null;
+  const param = tta.parameter ? ` · ${tta.parameter}` : "";
+  if (tta.seconds <= 0) return { main: "at threshold", range: "", param };
   const main = formatDuration(tta.seconds);
+  let range = "";
   if (tta.low_s !== undefined && tta.high_s !== undefined && Number.isFinite(tta.high_s)) {
     const [lo, hi] = [formatDuration(tta.low_s), formatDuration(tta.high_s)];
     const unit = (x: string) => x.split(THIN)[1];
-    const range = unit(lo) === unit(hi) ? `${lo.split(THIN)[0]}–${hi}` : `${lo}–${hi}`;
-    return `${main} (${range})${p}`;
+    range = ` (${unit(lo) === unit(hi) ? `${lo.split(THIN)[0]}–${hi}` : `${lo}–${hi}`})`;
   }
-  return `${main}${p}`;
+  return { main, range, param };
+}
+
+/** A time-to-alarm projection: "3.7 d (2.6–5.0 d) · L", or "at threshold" when already crossed. */
+export function formatTimeToAlarm(tta: TimeToAlarm | null | undefined, withParameter = true): string {
+  const p = timeToAlarmParts(tta);
+  if (!p) return "—";
+  return `${p.main}${p.range}${withParameter ? p.param : ""}`;
 }
 
 /** The signed % change of the latest estimate against the baseline, from an actuator's fields. */

@@ -570,7 +570,12 @@ function Signals({ uid, onLatest }: { uid: string; onLatest?: () => void }) {
       {analysis && !analysis.accepted && (
         <p class="callout callout-warn">Refused: {analysis.reasons.join("; ")}. There is no model output for it.</p>
       )}
-      {raw.error && <ErrorPanel error={raw.error} compact what="Signals" onRetry={raw.error.status === 410 ? undefined : raw.reload} />}
+      {raw.error && raw.error.status === 410 && (
+        <p class="callout callout-info" data-testid="raw-gone">
+          {raw.error.detail}. Pick a newer test in the list below to see its signals.
+        </p>
+      )}
+      {raw.error && raw.error.status !== 410 && <ErrorPanel error={raw.error} compact what="Signals" onRetry={raw.reload} />}
       {!raw.data && !raw.error && <Spinner label="Loading signals…" />}
       {raw.data && lines && (
         <div class="signals-grid">

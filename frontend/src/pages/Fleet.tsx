@@ -22,8 +22,8 @@ import {
   formatDateTime,
   formatPct,
   formatRelative,
-  formatTimeToAlarm,
   signedChange,
+  timeToAlarmParts,
   type TimeToAlarm,
 } from "../lib/format";
 import { useDebounced, useNow, useResource } from "../lib/hooks";
@@ -212,12 +212,13 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
                 <tr>
                   <SortHeader field="status" label="Status" sort={query.sort} onSort={sortBy} />
                   <SortHeader field="actuator_id" label="Actuator" sort={query.sort} onSort={sortBy} />
-                  <SortHeader field="worst_change_pct" label="Worst change" sort={query.sort} onSort={sortBy} num />
+                  <SortHeader field="worst_change_pct" label="Worst change" short="Change" sort={query.sort} onSort={sortBy} num />
                   <th scope="col">To blame</th>
                   <SortHeader field="last_test_at" label="Last test" sort={query.sort} onSort={sortBy} />
-                  <SortHeader field="open_alarms" label="Open alarms" sort={query.sort} onSort={sortBy} num />
+                  <SortHeader field="open_alarms" label="Open alarms" short="Alarms" sort={query.sort} onSort={sortBy} num />
                   <th scope="col" class="num">
-                    Time to alarm
+                    <span class="label-long">Time to alarm</span>
+                    <span class="label-short" aria-hidden="true">To alarm</span>
                   </th>
                 </tr>
               </thead>
@@ -247,9 +248,11 @@ function SortHeader({
   sort,
   onSort,
   num,
+  short,
 }: {
   field: string;
   label: string;
+  short?: string;
   sort: string;
   onSort: (f: string) => void;
   num?: boolean;
@@ -258,7 +261,16 @@ function SortHeader({
   return (
     <th scope="col" aria-sort={dir} class={num ? "num" : undefined}>
       <button type="button" class="sort" onClick={() => onSort(field)} data-testid={`sort-${field}`}>
-        {label}
+        {short ? (
+          <>
+            <span class="label-long">{label}</span>
+            <span class="label-short" aria-hidden="true">
+              {short}
+            </span>
+          </>
+        ) : (
+          label
+        )}
         <span class={`sort-arrow sort-${dir}`} aria-hidden="true">
           {dir === "ascending" ? "↑" : dir === "descending" ? "↓" : "↕"}
         </span>
@@ -268,9 +280,12 @@ function SortHeader({
 }
 
 function FleetRow({ a, now }: { a: Actuator; now: number }) {
-  const change = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
-  const shown = change ?? (a.worst_change_pct ?? null);
+  // The API's worst change (from the health series) with the sign of latest against baseline.
+  const sign = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
+  const shown = a.worst_change_pct ?? sign;
+  const change = shown === null ? null : sign === null ? null : sign < 0 ? -Math.abs(shown) : Math.abs(shown);
   const tta = a.time_to_alarm as TimeToAlarm | null;
+  const ttaParts = timeToAlarmParts(tta);
   const link = actuatorHref(a.actuator_id);
   return (
     <tr
@@ -316,7 +331,17 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
         <Time iso={a.last_test_at} text={formatRelative(a.last_test_at, now)} />
       </td>
       <td class="num">{a.open_alarms ? <span class="alarm-count">{a.open_alarms}</span> : <span class="muted">0</span>}</td>
-      <td class="num">{tta ? <span title={ttaTitle(tta)}>{formatTimeToAlarm(tta)}</span> : <span class="muted">—</span>}</td>
+      <td class="num">
+        {tta && ttaParts ? (
+          <span class="tta" title={ttaTitle(tta)}>
+            {ttaParts.main}
+            <span class="tta-range">{ttaParts.range}</span>
+            <span class="tta-param">{ttaParts.param}</span>
+          </span>
+        ) : (
+          <span class="muted">—</span>
+        )}
+      </td>
     </tr>
   );
 }
