@@ -69,7 +69,16 @@ from actuator.params import (
 )
 from actuator.simulate import SensorNoise
 
-__all__ = ["FdiaConfig", "FdiaDesign", "FdiaStep", "Gains", "ObserverBank", "design_fdia", "kalman_gains"]
+__all__ = [
+    "FdiaConfig",
+    "FdiaDesign",
+    "FdiaStep",
+    "Gains",
+    "ObserverBank",
+    "design_fdia",
+    "kalman_gains",
+    "model_error_from_estimate",
+]
 
 Array = NDArray[np.float64]
 
@@ -83,8 +92,13 @@ class FdiaConfig:
     noise : SensorNoise
         Standard deviation of each sensor's noise (the sensors' specification) [A, rad/s, m].
     model_error : float
-        Relative error allowed on the design model's Kt/J and D/J (0.25: a plant 10 % off in
-        every parameter is inside).
+        Relative error allowed on the design model's Kt/J (0.25: a plant 10 % off in every
+        parameter is inside; an identified model can narrow it, `model_error_from_estimate`).
+    friction_error : float or None
+        Relative error allowed on D/J (None: ``model_error``). An estimate's D is the equivalent
+        viscous friction at the test's speed when there is Coulomb friction, so keep this wide.
+    electrical_error : float or None
+        Relative error allowed on R and Ke in the current-loop model (None: ``model_error``).
     unmodelled_torque_nm : float or None
         Torque the model may miss (Coulomb friction, load) [N m]; None: 2.5 % of the rated
         torque ``Kt * current_limit``.
@@ -93,9 +107,10 @@ class FdiaConfig:
     current_loop_error : float
         Relative error of the current-loop model after a change of the demand.
     accel_noise : float
-        Acceleration the speed observers treat as random [rad/s^2 per sample]: their bandwidth.
+        Acceleration the speed observers treat as random, as a fraction of the actuator's largest
+        (``Kt/J`` times the current limit), per sample: their bandwidth.
     load_noise : float
-        Random-walk step of P's load state [rad/s^2 per sample].
+        Random-walk step of P's load state, as a fraction of the largest acceleration, per sample.
     allowance : float
         CUSUM allowance ``k`` [standard deviations].
     threshold : float
@@ -110,11 +125,13 @@ class FdiaConfig:
 
     noise: SensorNoise = field(default_factory=SensorNoise)
     model_error: float = 0.25
+    friction_error: float | None = None
+    electrical_error: float | None = None
     unmodelled_torque_nm: float | None = None
     current_loop_tau_s: float = 1.0 / (2.0 * math.pi * 500.0)
     current_loop_error: float = 0.3
-    accel_noise: float = 300.0
-    load_noise: float = 5.0
+    accel_noise: float = 0.06
+    load_noise: float = 0.001
     allowance: float = 1.0
     threshold: float = 12.0
     variance_allowance: float = 4.0
@@ -264,6 +281,30 @@ class FdiaDesign:
     a_unmodelled: float
 
 
+def model_error_from_estimate(
+    parameters: dict[str, float], std: dict[str, float], *, n_std: float = 5.0, floor: float = 0.05
+) -> float:
+    """A `FdiaConfig.model_error` for a design from an estimate: ``n_std`` of its Kt/J uncertainty.
+
+    Parameters
+    ----------
+    parameters, std : dict
+        The analysis result's ``parameters`` and ``std`` [SI].
+    n_std : float
+        Standard deviations allowed.
+    floor : float
+        Smallest relative error allowed: the plant may change between tests, and the current loop
+        is not ideal.
+
+    Returns
+    -------
+    float
+        Relative error of Kt/J, between ``floor`` and 0.25.
+    """
+    rel = math.hypot(std["Kt"] / parameters["Kt"], std["J"] / parameters["J"])
+    return min(0.25, max(floor, n_std * rel))
+
+
 def _scalar_gain(a: float, q: float, r: float) -> tuple[float, float]:
     """Steady-state Kalman gain and prior variance of ``x+ = a x + w``, ``y = x + v``."""
     p = float(linalg.solve_discrete_are(*(np.array([[v]]) for v in (a, 1.0, q, r)))[0, 0])
@@ -340,14 +381,15 @@ def design_fdia(
     one = np.eye(1)
     k_obs = kalman_gains(one, one[0], 2.0 * alpha**2 * n.w**2 * one, n.x**2, n.x**2 * one)
     s_k = _kinematic_innovation_variance(k_obs.steady_gain[0], alpha, n.w, n.x)
-    q_v = (cfg.accel_noise * dt) ** 2 + i_noise
+    a_max = gamma * limits.current_limit_a  # the largest acceleration [rad/s^2]: the scale of the tuning
+    q_v = (cfg.accel_noise * a_max * dt) ** 2 + i_noise
     v_obs = kalman_gains(a11 * one, one[0], q_v * one, n.w**2, n.w**2 * one)
     lam_v = a11 * (1.0 - v_obs.steady_gain[0])
     torque = cfg.unmodelled_torque_nm
     if torque is None:
         torque = 0.025 * params.Kt * limits.current_limit_a
     a_unmodelled = torque / params.J
-    Phi, Gam, p_obs, pww, g_p, lam_p = _position_observer(params, c, dt, cfg, q_v, a_unmodelled)
+    Phi, Gam, p_obs, pww, g_p, lam_p = _position_observer(params, c, dt, cfg, q_v, a_unmodelled, a_max)
     return FdiaDesign(
         dt=dt,
         config=cfg,
@@ -383,7 +425,7 @@ def design_fdia(
 
 
 def _position_observer(
-    p: PhysicalParams, c: float, dt: float, cfg: FdiaConfig, q_w: float, a_unmodelled: float
+    p: PhysicalParams, c: float, dt: float, cfg: FdiaConfig, q_w: float, a_unmodelled: float, a_max: float
 ) -> tuple[Array, Array, Gains, float, float, float]:
     """Observer P on ``[x, w, d]`` (position, speed, load acceleration) from the position sensor.
 
@@ -394,7 +436,7 @@ def _position_observer(
     Ac = np.array([[0.0, c, 0.0], [0.0, -p.D / p.J, 1.0], [0.0, 0.0, 0.0]])
     Bc = np.array([[0.0], [p.Kt / p.J], [0.0]])
     Phi, Gam = zoh(Ac, Bc, dt)
-    Q = np.diag([0.0, q_w, cfg.load_noise**2])
+    Q = np.diag([0.0, q_w, (cfg.load_noise * a_max) ** 2])
     H = np.array([1.0, 0.0, 0.0])
     r = cfg.noise.x**2
     P0 = np.diag([r, cfg.noise.w**2, a_unmodelled**2])
@@ -542,6 +584,8 @@ class ObserverBank:
         self._frozen = cfg.frozen_samples
         self._clear = cfg.clear_samples
         self._eps = cfg.model_error
+        self._eps_d = cfg.model_error if cfg.friction_error is None else cfg.friction_error
+        self._eps_e = cfg.model_error if cfg.electrical_error is None else cfg.electrical_error
         self._excited = (10.0 * cfg.noise.i, 10.0 * cfg.noise.w, 10.0 * cfg.noise.x)
         self._kp_nominal = d.L / cfg.current_loop_tau_s
         self._s_k_extra = d.s_k - d.k_obs.steady_variance  # K's shared input noise
@@ -572,7 +616,8 @@ class ObserverBank:
         self._k_gain = self.design.k_obs.steady_gain[0]
         self._v_gain = self.design.v_obs.steady_gain[0]
         self._p_gain = self.design.p_obs.steady_gain
-        self._acc_v = self._acc_p = 0.0
+        self._acc_p = self._accel = 0.0
+        self._y_i = self._y_w = self._m_v = 0.0
         self._emf_lag = 0.0
         self._jump = 0.0
         self._var_dr = 0.0
@@ -598,7 +643,8 @@ class ObserverBank:
         frozen = self._frozen_sensors(i_meas, w_meas, x_meas)
         i_best, r_c, s_c = self._current(i_meas, w_best_prev, frozen[0])
         i_avg = d.i_now * i_best + d.i_prev * i_best_prev
-        accel = abs(d.gamma * i_avg) + d.beta * abs(self.w_v)
+        # The acceleration the model may have wrong: its relative errors times what it predicts.
+        accel = self._eps * abs(d.gamma * i_avg) + self._eps_d * d.beta * abs(self.w_v)
         z_v = self._speed(i_avg, accel, w_meas)
         z_p = self._position(i_avg, accel, x_meas)
         if not self.flags[1]:
@@ -695,9 +741,9 @@ class ObserverBank:
             jump = 0.0
         self._jump = jump if jump > 0.6 * self._jump else 0.6 * self._jump
         e = d.config.current_loop_error
-        s = d.s_c + (e * d.a_c * step) ** 2 + (e * self._jump) ** 2 + (self._eps * self._emf_lag) ** 2
+        s = d.s_c + (e * d.a_c * step) ** 2 + (e * self._jump) ** 2 + (self._eps_e * self._emf_lag) ** 2
         # Near the supply limit the current depends on Ke and R, known only to the model error.
-        margin = self._eps * (abs(emf) / d.R + abs(target))
+        margin = self._eps_e * (abs(emf) / d.R + abs(target))
         if wanted > hi - margin or wanted < lo + margin or change != free:
             s += margin * margin
         return i0 + change, s
@@ -711,7 +757,7 @@ class ObserverBank:
         if self.flags[1] and self.flags[2]:
             # Speed from the model alone: its error grows with the model error, and the
             # reckoned position's with its integral (a bound, not a variance).
-            self._w_err += d.dt * (self._eps * self._acc_v + d.a_unmodelled)
+            self._w_err += d.dt * (self._accel + d.a_unmodelled)
             self._dr_bound += d.c * d.dt * self._w_err
         else:
             self._w_err = 0.0
@@ -723,8 +769,14 @@ class ObserverBank:
         """Observer V: speed from the current. Returns its normalised innovation."""
         d = self.design
         prior = d.a11 * self.w_v + d.b1 * i_avg
-        self._acc_v = max(accel, d.lam_v * self._acc_v)
-        m = d.g_v * (self._eps * self._acc_v + d.a_unmodelled)
+        # A relative error of Kt/J or D/J reaches V's innovation through its error dynamics (pole
+        # lam_v): the bound is that filter applied to the modelled acceleration, with its sign, so
+        # that zero-mean current noise does not widen the test as a sustained acceleration would.
+        lam = d.lam_v
+        self._y_i = lam * self._y_i + d.dt * d.gamma * i_avg
+        self._y_w = lam * self._y_w + d.dt * d.beta * self.w_v
+        self._m_v = m = self._eps * abs(self._y_i) + self._eps_d * abs(self._y_w) + d.g_v * d.a_unmodelled
+        self._accel = accel
         self._w_v_prior = prior
         gain, s = self._gain(1, d.v_obs)
         self._v_gain = gain[0]
@@ -742,7 +794,7 @@ class ObserverBank:
             p20 * x + p21 * w + p22 * ld + g2 * i_avg,
         )
         self._acc_p = max(accel, d.lam_p * self._acc_p)
-        m = d.g_p * (self._eps * self._acc_p + d.a_unmodelled)
+        m = d.g_p * (self._acc_p + d.a_unmodelled)
         self._p_gain, s = self._gain(2, d.p_obs)
         return (x_m - self._p_prior[0]) / math.sqrt(s + m * m)
 
@@ -868,7 +920,7 @@ class ObserverBank:
         self.x_p, self.w_p, self.d_p = px, pw, pd
         # Reconstructions from the observers that do not use the sensor.
         w_hat = self.w_v if (w_flag and x_flag) else self.w_p
-        m_w = d.g_v * (self._eps * self._acc_v + d.a_unmodelled)
+        m_w = self._m_v
         s_w = d.config.noise.w**2 + d.pww + m_w * m_w
         s_x = d.config.noise.x**2 + self._var_dr + self._dr_bound**2
         r_w = w_m - w_hat

@@ -10,17 +10,19 @@ Everything is seeded: the same scenario gives the same numbers.
 (`actuator.perturbation.run_test`), estimates it with `actuator.analysis.analyze`, and designs the
 PIP gains and the observers from the estimate; ``"nominal"`` designs from the reference actuator.
 
-Keys beyond DESIGN.md (all optional): ``[plant] noise`` (multiple of the reference sensor noise,
-default 1), ``[plant] current_loop_hz`` (default 500), ``[setpoint] offset_m`` (default 0),
-``[control] third_pole_factor`` (default 10). This module does no I/O: the caller parses the file
-(``tomllib``) and writes the CSV.
+Keys beyond DESIGN.md (all optional): ``[plant] nameplate`` (absolute parameters of the design
+model, SI; default the reference actuator: the true plant is the nameplate times ``scale``),
+``[plant] noise`` (multiple of the reference sensor noise, default 1), ``[plant] quantise`` (round
+the readings to 12-bit ADC steps, default false), ``[plant] current_loop_hz`` (default 500),
+``[setpoint] offset_m`` (default 0), ``[control] third_pole_factor`` (default 10). This module does
+no I/O: the caller parses the file (``tomllib``) and writes the CSV.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -28,7 +30,7 @@ from numpy.typing import NDArray
 
 from actuator.analysis import AnalysisResult, analyze
 from actuator.drive import FAULT_KINDS, SENSORS, CurrentLoop, Drive, SensorFault
-from actuator.fdia import FdiaConfig
+from actuator.fdia import FdiaConfig, model_error_from_estimate
 from actuator.loop import ControlStep, LoopDesign, design_loop
 from actuator.params import (
     PARAMETER_NAMES,
@@ -38,7 +40,7 @@ from actuator.params import (
     PhysicalParams,
 )
 from actuator.perturbation import run_test
-from actuator.simulate import SensorNoise
+from actuator.simulate import Quantisation, SensorNoise
 
 __all__ = [
     "CSV_COLUMNS",
@@ -142,8 +144,10 @@ class Scenario:
     rate_hz: float = 1000.0
     seed: int = 1
     scale: Mapping[str, float] = field(default_factory=dict)
+    nameplate_values: Mapping[str, float] = field(default_factory=dict)
     coulomb_nm: float = 0.0
     noise: float = 1.0
+    quantise: bool = False
     current_loop_hz: float = 500.0
     setpoint: Setpoint = field(default_factory=Setpoint)
     wn_hz: float = 2.0
@@ -154,9 +158,14 @@ class Scenario:
     faults: tuple[SensorFault, ...] = ()
 
     @property
+    def nameplate(self) -> PhysicalParams:
+        """The design model of a nominal design: the reference actuator, or ``[plant] nameplate``."""
+        return REFERENCE.with_values(**dict(self.nameplate_values))
+
+    @property
     def plant(self) -> PhysicalParams:
-        """The true plant: the reference actuator scaled by ``[plant] scale``."""
-        return REFERENCE.scaled(**dict(self.scale))
+        """The true plant: the nameplate scaled by ``[plant] scale``."""
+        return self.nameplate.scaled(**dict(self.scale))
 
     @property
     def sensor_noise(self) -> SensorNoise:
@@ -167,7 +176,7 @@ class Scenario:
 # --- parsing and validation ------------------------------------------------------------------
 
 _TOP = {"duration_s", "rate_hz", "seed", "plant", "setpoint", "control", "fdia", "fault"}
-_PLANT = {"scale", "coulomb_Nm", "noise", "current_loop_hz"}
+_PLANT = {"scale", "nameplate", "coulomb_Nm", "noise", "quantise", "current_loop_hz"}
 _SETPOINT = {"kind", "amplitude_m", "period_s", "offset_m"}
 _CONTROL = {"wn_hz", "zeta", "design_model", "third_pole_factor"}
 _FDIA = {"enabled"}
@@ -239,7 +248,11 @@ def parse_scenario(data: Mapping[str, Any]) -> Scenario:
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ScenarioError(f"scenario seed: must be a non-negative integer, got {_show(seed)}")
     plant = _table(data, "plant", _PLANT)
-    scale = _scale(plant.get("scale", {}))
+    scale = _parameters(plant.get("scale", {}), "scale", "{D = 1.2}", high=100.0)
+    nameplate = _parameters(plant.get("nameplate", {}), "nameplate", "{R = 2.0, J = 5e-4}", high=math.inf)
+    quantise = plant.get("quantise", False)
+    if not isinstance(quantise, bool):
+        raise ScenarioError(f"[plant] quantise: must be true or false, got {_show(quantise)}")
     setpoint = _setpoint(_table(data, "setpoint", _SETPOINT))
     control = _table(data, "control", _CONTROL)
     fdia = _table(data, "fdia", _FDIA)
@@ -258,6 +271,8 @@ def parse_scenario(data: Mapping[str, Any]) -> Scenario:
         rate_hz=rate,
         seed=seed,
         scale=scale,
+        nameplate_values=nameplate,
+        quantise=quantise,
         coulomb_nm=_number(plant, "coulomb_Nm", "[plant]", 0.0, low=0.0),
         noise=_number(plant, "noise", "[plant]", 1.0, low=0.0, high=1000.0),
         current_loop_hz=current_loop_hz,
@@ -271,11 +286,12 @@ def parse_scenario(data: Mapping[str, Any]) -> Scenario:
     )
 
 
-def _scale(value: Any) -> dict[str, float]:
+def _parameters(value: Any, key: str, example: str, *, high: float) -> dict[str, float]:
+    where = f"[plant] {key}"
     if not isinstance(value, Mapping):
-        raise ScenarioError(f"[plant] scale: must be a table like {{D = 1.2}}, got {_show(value)}")
-    _no_unknown(value, set(PARAMETER_NAMES), "[plant] scale")
-    return {k: _number(value, k, "[plant] scale", 1.0, low=0.0, strict=True, high=100.0) for k in value}
+        raise ScenarioError(f"{where}: must be a table like {example}, got {_show(value)}")
+    _no_unknown(value, set(PARAMETER_NAMES), where)
+    return {k: _number(value, k, where, 1.0, low=0.0, strict=True, high=high) for k in value}
 
 
 def _setpoint(table: Mapping[str, Any]) -> Setpoint:
@@ -351,7 +367,16 @@ class ScenarioResult:
 
 def _fdia_config(s: Scenario) -> FdiaConfig:
     if s.noise > 0:
-        return FdiaConfig(noise=s.sensor_noise, current_loop_tau_s=1.0 / (2.0 * math.pi * s.current_loop_hz))
+        noise = s.sensor_noise
+        if s.quantise:  # rounding to a step q adds the variance q^2 / 12
+            q = Quantisation()
+            noise = SensorNoise(
+                *(
+                    math.sqrt(sd**2 + (lsb or 0.0) ** 2 / 12)
+                    for sd, lsb in ((noise.i, q.i), (noise.w, q.w), (noise.x, q.x))
+                )
+            )
+        return FdiaConfig(noise=noise, current_loop_tau_s=1.0 / (2.0 * math.pi * s.current_loop_hz))
     # Noise-free readings: the bank still needs a scale for its residuals, and a reading that never
     # changes at rest is then healthy, so the frozen-reading check is off.
     return FdiaConfig(
@@ -364,7 +389,14 @@ def _fdia_config(s: Scenario) -> FdiaConfig:
 def identify(s: Scenario) -> AnalysisResult:
     """Run and analyse a perturbation test on the scenario's true plant (seeded by the scenario)."""
     seed = int(np.random.SeedSequence([s.seed, 7]).generate_state(1)[0])
-    traj = run_test(s.plant, rate_hz=s.rate_hz, seed=seed, noise=s.sensor_noise, coulomb_nm=s.coulomb_nm)
+    traj = run_test(
+        s.plant,
+        rate_hz=s.rate_hz,
+        seed=seed,
+        noise=s.sensor_noise,
+        quantisation=Quantisation() if s.quantise else None,
+        coulomb_nm=s.coulomb_nm,
+    )
     return analyze(
         traj.u,
         traj.i,
@@ -384,7 +416,7 @@ def scenario_design(s: Scenario) -> tuple[LoopDesign, AnalysisResult | None]:
         If the perturbation test of an ``identified`` design is refused by the analysis.
     """
     estimate = None
-    params = REFERENCE
+    params = s.nameplate
     if s.design_model == "identified":
         estimate = identify(s)
         if not estimate.accepted:
@@ -393,6 +425,14 @@ def scenario_design(s: Scenario) -> tuple[LoopDesign, AnalysisResult | None]:
                 + "; ".join(estimate.reasons)
             )
         params = PhysicalParams(**estimate.parameters)
+    fdia = _fdia_config(s)
+    if estimate is not None:  # the estimate's own uncertainty bounds the model error of Kt/J
+        fdia = replace(
+            fdia,
+            model_error=model_error_from_estimate(estimate.parameters, estimate.std),
+            friction_error=fdia.model_error,
+            electrical_error=fdia.model_error,
+        )
     design = design_loop(
         params,
         dt=1.0 / s.rate_hz,
@@ -401,7 +441,7 @@ def scenario_design(s: Scenario) -> tuple[LoopDesign, AnalysisResult | None]:
         third_pole_factor=s.third_pole_factor,
         constants=REFERENCE_CONSTANTS,
         limits=REFERENCE_LIMITS,
-        fdia=_fdia_config(s),
+        fdia=fdia,
     )
     return design, estimate
 
@@ -432,9 +472,11 @@ def run_scenario(
     drive = Drive(
         s.plant,
         rate_hz=s.rate_hz,
+        nameplate=s.nameplate,
         current_loop=CurrentLoop(bandwidth_hz=s.current_loop_hz),
         coulomb_nm=s.coulomb_nm,
         noise=s.sensor_noise if s.noise > 0 else None,
+        quantisation=Quantisation() if s.quantise else None,
         faults=s.faults,
         seed=s.seed,
     )

@@ -18,7 +18,7 @@ from numpy.testing import assert_allclose
 from scipy import linalg
 
 from actuator.drive import Drive
-from actuator.fdia import FdiaConfig, ObserverBank, design_fdia, kalman_gains
+from actuator.fdia import FdiaConfig, ObserverBank, design_fdia, kalman_gains, model_error_from_estimate
 from actuator.params import PARAMETER_NAMES, REFERENCE
 from actuator.scenario import parse_scenario, run_scenario
 from actuator.simulate import SensorNoise
@@ -242,3 +242,52 @@ def test_no_false_flags_with_a_plant_10_percent_off_and_coulomb_friction() -> No
         c = _run(duration_s=20.0, seed=seed, plant={"scale": scale, "coulomb_Nm": 0.01})
         flags = {s: int(c[FLAG[s]].sum()) for s in SENSORS} | {"unisolated": int(c["unisolated"].sum())}
         assert flags == dict.fromkeys((*SENSORS, "unisolated"), 0), f"seed {seed}: {flags}"
+
+
+# --- another actuator: nothing above is tuned to the reference one ---------------------------------
+
+OTHER = {"R": 2.0, "L": 3e-3, "D": 1e-3, "J": 5e-4, "Kt": 0.1, "Ke": 0.1}
+OTHER_STEPS = {"kind": "steps", "amplitude_m": 0.0005, "period_s": 4.0}
+
+
+def _run_other(**kw: object) -> dict[str, np.ndarray]:
+    plant = {"nameplate": OTHER} | dict(kw.pop("plant", {}))  # type: ignore[call-overload]
+    spec = {"duration_s": 4.0, "setpoint": OTHER_STEPS, "plant": plant} | kw
+    return run_scenario(parse_scenario(spec)).columns
+
+
+def test_model_error_from_an_estimate_is_n_std_of_kt_over_j_between_floor_and_cap() -> None:
+    p = {"Kt": 0.05, "J": 1e-4}
+    assert model_error_from_estimate(p, {"Kt": 0.05 * 0.003, "J": 1e-4 * 0.004}) == pytest.approx(0.025 * 2)
+    assert model_error_from_estimate(p, {"Kt": 0.0, "J": 1e-4 * 0.001}) == 0.05  # the floor
+    assert model_error_from_estimate(p, {"Kt": 0.05 * 0.2, "J": 0.0}) == 0.25  # the cap
+
+
+@pytest.mark.parametrize("start", STARTS)
+@pytest.mark.parametrize("kind", ["loss", "bias"])
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_another_actuator_identified_detects_and_isolates_loss_and_bias(
+    sensor: str, kind: str, start: float
+) -> None:
+    ranges = {"current": 10.4, "velocity": 86.9, "position": 0.66e-3}  # its fault-free run's ranges
+    m = 0.05 * ranges[sensor] if kind == "bias" else 0.0
+    c = _run_other(
+        duration_s=start + 1.0,
+        control={"design_model": "identified"},
+        fault=[{"sensor": sensor, "kind": kind, "start_s": start, "magnitude": m}],
+    )
+    after = c["t"] >= start
+    observable = np.flatnonzero(after & (np.abs(c[MEAS[sensor]] - c[TRUE[sensor]]) > 5 * STD[sensor]))
+    t_det = _first(c, FLAG[sensor], start)
+    assert [s for s in SENSORS if s != sensor and c[FLAG[s]].any()] == []
+    assert t_det is not None and t_det - c["t"][observable[0]] <= (0.020 if kind == "loss" else 0.200)
+
+
+@pytest.mark.parametrize("design_model", ["nominal", "identified"])
+def test_another_actuator_raises_no_false_flags(design_model: str) -> None:
+    for seed in range(3):
+        rng = np.random.default_rng(2000 + seed)
+        scale = {k: float(1 + rng.uniform(-0.1, 0.1)) for k in PARAMETER_NAMES}
+        plant = {"scale": scale, "coulomb_Nm": 0.02, "quantise": True}  # 2 % of its rated torque
+        c = _run_other(duration_s=20.0, seed=seed, plant=plant, control={"design_model": design_model})
+        assert not any(c[k].any() for k in (*FLAG.values(), "unisolated")), f"seed {seed}"
