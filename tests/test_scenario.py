@@ -72,6 +72,12 @@ def test_the_design_md_example_parses() -> None:
     assert (f.sensor, f.kind, f.start_s, f.end_s) == ("velocity", "loss", 2.8, 7.4)
 
 
+def test_the_plant_is_the_nameplate_times_the_scale() -> None:
+    s = parse_scenario({"plant": {"nameplate": {"R": 2.0, "J": 5e-4}, "scale": {"J": 1.1}, "quantise": True}})
+    assert (s.nameplate.R, s.nameplate.J, s.nameplate.L) == (2.0, 5e-4, 1.25e-3)
+    assert (s.plant.R, s.plant.J) == (2.0, pytest.approx(5.5e-4)) and s.quantise
+
+
 def test_an_empty_scenario_takes_the_documented_defaults() -> None:
     s = parse_scenario({})
     assert (s.duration_s, s.rate_hz, s.wn_hz, s.zeta, s.design_model) == (10.0, 1000.0, 2.0, 0.5, "nominal")
@@ -85,6 +91,9 @@ def test_an_empty_scenario_takes_the_documented_defaults() -> None:
         ({"plant": {"scal": {}}}, r"\[plant\]: unknown key 'scal'; allowed: coulomb_Nm"),
         ({"plant": {"scale": {"Q": 1.0}}}, r"\[plant\] scale: unknown key 'Q'; allowed: D, J, Ke, Kt, L, R"),
         ({"plant": {"scale": {"D": 0.0}}}, r"\[plant\] scale D: must be > 0"),
+        ({"plant": {"nameplate": {"R": -2.0}}}, r"\[plant\] nameplate R: must be > 0"),
+        ({"plant": {"nameplate": {"Rs": 2.0}}}, r"\[plant\] nameplate: unknown key 'Rs'"),
+        ({"plant": {"quantise": 1}}, r"\[plant\] quantise: must be true or false"),
         ({"duration_s": -1.0}, r"scenario duration_s: must be > 0"),
         ({"duration_s": "ten"}, r"scenario duration_s: must be a finite number, got 'ten' \(str\)"),
         ({"rate_hz": True}, r"scenario rate_hz: must be a finite number, got True \(bool\)"),
