@@ -45,6 +45,14 @@ describe("the typed client", () => {
     expect(JSON.parse(f.calls[1].body!)).toEqual({ comment: "brake inspection booked" });
   });
 
+  it("lets a call bring its own key (checking a new key while signed in with another)", async () => {
+    const f = fakeFetch(json(200, { count: 0, by_status: {}, open_alarms: {}, worst: [] }));
+    const api = createApi({ baseUrl: "http://h", fetch: f.fetch, getKey: () => "ema_vi_old" });
+    await api.fleetSummary(undefined, { Authorization: "Bearer ema_ma_new" });
+    expect(f.calls[0].auth).toBe("Bearer ema_ma_new");
+    expect(f.calls[0].url).toBe("http://h/api/v1/fleet/summary?worst=0");
+  });
+
   it("turns a refusal into an ApiError with the server's detail", async () => {
     const detail = "ack alarm needs an API key (Authorization: Bearer <key>)";
     const f = fakeFetch(json(401, { type: "about:blank", title: "Authentication required", status: 401, detail }, PROBLEM));

@@ -137,8 +137,9 @@ export function createApi(opts: ApiOptions = {}) {
   });
   const auth: Middleware = {
     onRequest({ request }) {
+      // A call may bring its own key (checking one at sign-in); otherwise the session's.
       const key = getKey();
-      if (key) request.headers.set("Authorization", `Bearer ${key}`);
+      if (key && !request.headers.has("Authorization")) request.headers.set("Authorization", `Bearer ${key}`);
       return request;
     },
   };
