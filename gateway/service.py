@@ -221,6 +221,11 @@ class GatewayService:
         self._next_identify = 0.0
         self._next_poll = 0.0
         self._claimed: set[int] = set()
+        # What the spool holds, without listing the directory every tick: the count the last
+        # upload pass left plus what was put since it started (an overestimate is harmless).
+        self._puts = 0
+        self._puts_at_drain = 0
+        self._waiting = len(spool)
 
     # --- the loop -----------------------------------------------------------------------------
 
@@ -427,6 +432,7 @@ class GatewayService:
         # build_record drew a random uuid4: never from the seeded rng, or two runs with one
         # seed would reuse uids for different records (the backend would refuse them, 409)
         self.spool.put_test(record)
+        self._puts += 1
         self.records.append(record)
         dup = f", {cap.assembly.duplicates} repeated frame(s) dropped" if cap.assembly.duplicates else ""
         log.info(
@@ -438,6 +444,7 @@ class GatewayService:
         )
         for rid in st.requests:
             self.spool.put_completion(rid, True, record["test_uid"], f"test {record['test_uid']} captured")
+            self._puts += 1
         self._test_over(st, now)
         st.tests_done += 1
 
@@ -471,6 +478,7 @@ class GatewayService:
             self.spool.put_completion(
                 rid, False, None, f"the test failed after {attempts} attempt(s): {failure.reason}"
             )
+            self._puts += 1
         self._test_over(st, now)
         st.failures += 1
 
@@ -509,7 +517,17 @@ class GatewayService:
 
     def _kick_drain(self) -> None:
         if self.uploader is not None and self._drain is None and self.uploader.due:
-            self._drain = self.jobs.submit(self.uploader.drain)
+            self._submit_drain()
+
+    def _submit_drain(self) -> None:
+        assert self.uploader is not None
+        self._puts_at_drain = self._puts
+        self._drain = self.jobs.submit(self.uploader.drain)
+
+    def _drained(self, report: DrainReport) -> None:
+        self.last_drain = report
+        self.uploaded.extend(report.uploaded)
+        self._waiting = report.waiting
 
     def drain_now(self) -> DrainReport | None:
         """One upload pass now, ignoring the backoff, in the caller's thread (the end of ``--once``)."""
@@ -518,15 +536,15 @@ class GatewayService:
         if self._drain is not None:
             self._drain.result()
             self._collect_jobs()
-        self.last_drain = self.uploader.drain(force=True)
-        self.uploaded.extend(self.last_drain.uploaded)
+        self._puts_at_drain = self._puts
+        self._drained(self.uploader.drain(force=True))
         return self.last_drain
 
     def _backend_jobs(self, now: float) -> None:
         if self.backend is None or self.uploader is None:
             return
-        if self._drain is None and self.uploader.due and len(self.spool):
-            self._drain = self.jobs.submit(self.uploader.drain)
+        if self._drain is None and self.uploader.due and self._waiting + self._puts - self._puts_at_drain > 0:
+            self._submit_drain()
         if not self.backend.has_key:
             return
         for st in self.nodes.values():
@@ -540,7 +558,7 @@ class GatewayService:
                 st.registry_after = now + 30.0  # if this check fails, the next one waits
                 ident = st.identity
                 self._registry_jobs[st.node_id] = self.jobs.submit(partial(self._check_registry, ident))
-        if self._poll is None and now >= self._next_poll and self._known_ids():
+        if not self.once and self._poll is None and now >= self._next_poll and self._known_ids():
             self._next_poll = now + self.config.request_poll_s
             self._poll = self.jobs.submit(self.backend.pending_requests)
         self._collect_jobs()
@@ -552,11 +570,9 @@ class GatewayService:
         if self._drain is not None and self._drain.done():
             fut, self._drain = self._drain, None
             try:
-                self.last_drain = fut.result()
+                self._drained(fut.result())
             except Exception as exc:  # a bug or a full disk: say it, keep running
                 log.error("upload pass failed: %s", exc)
-            else:
-                self.uploaded.extend(self.last_drain.uploaded)
         if self._poll is not None and self._poll.done():
             fut_p, self._poll = self._poll, None
             self._requests_listed(fut_p)
@@ -599,6 +615,7 @@ class GatewayService:
         who = r.json().get("requested_by", "someone")
         if st is None:
             self.spool.put_completion(rid, False, None, f"{actuator_id} is no longer on this gateway's bus")
+            self._puts += 1
             return
         st.requests.append(rid)
         log.info("test of %s requested by %s (request %d): claimed", st.name, who, rid)

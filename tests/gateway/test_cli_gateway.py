@@ -198,3 +198,37 @@ def test_once_on_real_time_with_the_worker_thread(tmp_path: Path, capsys: pytest
     records = [load_record(i.path) for i in Spool(tmp_path / "s").pending()]
     assert sorted(r.actuator_id for r in records) == ["EMA-0001", "EMA-0002"]
     assert all(len(r.signals.u) == 300 for r in records)
+
+
+def test_a_friction_story_shows_in_the_backend_trend(
+    backend: LiveBackend, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a day of ageing per minute, a test per minute: six tests over five days of +5 %/day friction
+    argv = ["--simulate", "1", "--story", "friction:5", "--age-rate", "60", "--test-every", "60"]
+    argv += ["--sim-time", "--run-for", "305", "--seed", "3", "--spool", str(tmp_path / "spool")]
+    assert _gateway(*argv, "--backend", backend.url, "--api-key", backend.keys["gateway"]) == 0
+    with backend.client("viewer") as v:
+        tests = v.get("/actuators/EMA-0001/tests", params={"limit": 50}).json()["data"]
+    tests.sort(key=lambda t: t["started_at"])
+    assert len(tests) == 6
+    from datetime import datetime
+
+    d0 = unit_params(0, 3).D
+    t0 = datetime.fromisoformat(tests[0]["started_at"])
+    for t in tests:
+        # the first test starts within a second of power-up: its age is under 0.02 day
+        age_days = (datetime.fromisoformat(t["started_at"]) - t0).total_seconds() / 60.0
+        est, std = t["analysis"]["parameters"]["D"], t["analysis"]["std"]["D"]
+        truth = d0 * (1 + 0.05 * age_days)
+        assert abs(est - truth) <= 4 * std + 0.05 * 0.02 * d0, (age_days, est, truth, std)
+    assert tests[-1]["analysis"]["parameters"]["D"] > 1.2 * tests[0]["analysis"]["parameters"]["D"]
+
+
+def test_the_api_key_comes_from_the_environment(
+    backend: LiveBackend, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("EMA_API_KEY", backend.keys["gateway"])
+    monkeypatch.setenv("EMA_BACKEND_URL", backend.url)
+    argv = ["--simulate", "1", "--once", "--sim-time", "--duration", "1", "--spool", str(tmp_path / "s")]
+    assert _gateway(*argv) == 0
+    assert "1 uploaded" in capsys.readouterr().err and backend.count_tests() == 1
