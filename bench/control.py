@@ -216,12 +216,24 @@ def detection(pool: Any) -> list[dict[str, Any]]:
 # --- 4: false flags ---------------------------------------------------------------------------------
 
 
+OTHER = {"R": 2.0, "L": 3e-3, "D": 1e-3, "J": 5e-4, "Kt": 0.1, "Ke": 0.1}
+"""A second actuator, so that nothing is tuned to the reference one."""
+
+
 def _false_flags(args: tuple[int, float, str]) -> dict[str, Any]:
     seed, seconds, setpoint = args
     rng = np.random.default_rng(1000 + seed)
     scale = {k: float(1 + rng.uniform(-0.1, 0.1)) for k in PARAMETER_NAMES}
-    sp = {"steps": STEPS, "saturating": {"kind": "steps", "amplitude_m": 0.005, "period_s": 4.0}}[setpoint]
-    c = _run(duration_s=seconds, seed=seed, setpoint=sp, plant={"scale": scale, "coulomb_Nm": COULOMB_NM})
+    plant: dict[str, Any] = {"scale": scale, "coulomb_Nm": COULOMB_NM}
+    extra: dict[str, Any] = {}
+    sp = {"steps": STEPS, "saturating": {"kind": "steps", "amplitude_m": 0.005, "period_s": 4.0}}.get(
+        setpoint
+    )
+    if setpoint == "other":  # its Coulomb friction is 2 % of its own rated torque; quantised readings
+        sp = {"kind": "steps", "amplitude_m": 0.0005, "period_s": 4.0}
+        plant |= {"nameplate": OTHER, "coulomb_Nm": 0.02 * 0.1 * 10.0, "quantise": True}
+        extra = {"control": {"design_model": "identified"}}
+    c = _run(duration_s=seconds, seed=seed, setpoint=sp, plant=plant, **extra)
     return {
         "seed": seed,
         "setpoint": setpoint,
@@ -232,23 +244,27 @@ def _false_flags(args: tuple[int, float, str]) -> dict[str, Any]:
 
 
 def false_flags(pool: Any, seeds: int, seconds: float) -> dict[str, Any]:
-    jobs = [(s, seconds, "steps") for s in range(seeds)] + [
-        (s, seconds / 10, "saturating") for s in range(seeds)
-    ]
+    jobs = [(s, seconds, "steps") for s in range(seeds)]
+    jobs += [(s, seconds / 10, kind) for kind in ("saturating", "other") for s in range(seeds)]
     rows = pool.map(_false_flags, jobs)
     print(
         f"\n4. False flags: {seeds} seeds, plant off by up to 10 % in every parameter, "
         f"Coulomb {COULOMB_NM:g} N m, reference noise (alarm threshold of every statistic: 12)"
     )
     out: dict[str, Any] = {}
-    for setpoint, secs in (("steps", seconds), ("saturating", seconds / 10)):
+    labels = {
+        "steps": "1 mm steps",
+        "saturating": "5 mm steps (current saturates)",
+        "other": "other actuator, identified, quantised",
+    }
+    for setpoint, secs in (("steps", seconds), ("saturating", seconds / 10), ("other", seconds / 10)):
         sel = [r for r in rows if r["setpoint"] == setpoint]
         events = sum(r["flag_events"] for r in sel)
         unisolated = sum(r["flag_samples"]["unisolated"] for r in sel)
         peak = {k: max(r["max_statistic"][k] for r in sel) for k in "ckvp"}
-        label = "1 mm steps" if setpoint == "steps" else "5 mm steps (current saturates)"
+        label = labels[setpoint]
         print(
-            f"   {label:<32} {len(sel)} x {secs:g} s: {events} flag events, {unisolated} unisolated samples; "
+            f"   {label:<38} {len(sel)} x {secs:g} s: {events} flag events, {unisolated} unisolated samples; "
             f"largest statistic C {peak['c']:.1f}, K {peak['k']:.1f}, V {peak['v']:.1f}, P {peak['p']:.1f}"
         )
         out[setpoint] = {"runs": len(sel), "seconds": secs, "flag_events": events, "peak": peak, "rows": sel}
