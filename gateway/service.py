@@ -431,8 +431,17 @@ class GatewayService:
     def _captured(self, st: NodeState, cap: Capture, record: dict[str, Any], now: float) -> None:
         # build_record drew a random uuid4: never from the seeded rng, or two runs with one
         # seed would reuse uids for different records (the backend would refuse them, 409)
-        self.spool.put_test(record)
-        self._puts += 1
+        try:
+            self.spool.put_test(record)
+            self._puts += 1
+            for rid in st.requests:
+                self.spool.put_completion(
+                    rid, True, record["test_uid"], f"test {record['test_uid']} captured"
+                )
+                self._puts += 1
+        except OSError as exc:
+            self._give_up(st, Failure(f"cannot write the record to the spool: {exc}", False), now)
+            return
         self.records.append(record)
         dup = f", {cap.assembly.duplicates} repeated frame(s) dropped" if cap.assembly.duplicates else ""
         log.info(
@@ -442,9 +451,6 @@ class GatewayService:
             cap.plan.n_samples,
             dup,
         )
-        for rid in st.requests:
-            self.spool.put_completion(rid, True, record["test_uid"], f"test {record['test_uid']} captured")
-            self._puts += 1
         self._test_over(st, now)
         st.tests_done += 1
 
@@ -464,21 +470,22 @@ class GatewayService:
         attempts = st.attempts
         log.error("test of %s failed after %d attempt(s): %s", st.name, attempts, failure.reason)
         assert st.identity is not None
-        self.spool.record_failure(
-            {
-                "actuator_id": st.identity.actuator_id,
-                "node_id": st.node_id,
-                "at": self.clock.utcnow().isoformat(),
-                "attempts": attempts,
-                "reason": failure.reason,
-                "requests": list(st.requests),
-            }
-        )
-        for rid in st.requests:
-            self.spool.put_completion(
-                rid, False, None, f"the test failed after {attempts} attempt(s): {failure.reason}"
-            )
-            self._puts += 1
+        entry = {
+            "actuator_id": st.identity.actuator_id,
+            "node_id": st.node_id,
+            "at": self.clock.utcnow().isoformat(),
+            "attempts": attempts,
+            "reason": failure.reason,
+            "requests": list(st.requests),
+        }
+        try:
+            self.spool.record_failure(entry)
+            for rid in st.requests:
+                detail = f"the test failed after {attempts} attempt(s): {failure.reason}"
+                self.spool.put_completion(rid, False, None, detail)
+                self._puts += 1
+        except OSError as exc:  # the disk is full or gone: the log line above is all there is
+            log.error("cannot write to the spool %s: %s", self.spool.dir, exc)
         self._test_over(st, now)
         st.failures += 1
 
@@ -571,8 +578,11 @@ class GatewayService:
             fut, self._drain = self._drain, None
             try:
                 self._drained(fut.result())
-            except Exception as exc:  # a bug or a full disk: say it, keep running
-                log.error("upload pass failed: %s", exc)
+            except Exception as exc:  # a full disk, a bug: say it, back off, keep running
+                assert self.uploader is not None
+                wait = self.uploader.defer(str(exc))
+                self._waiting = max(self._waiting, 1)  # unknown: assume something waits
+                log.error("upload pass failed: %s; next try in %.1f s", exc, wait)
         if self._poll is not None and self._poll.done():
             fut_p, self._poll = self._poll, None
             self._requests_listed(fut_p)

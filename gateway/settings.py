@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["GatewaySettings"]
@@ -25,3 +25,10 @@ class GatewaySettings(BaseSettings):
     backend_url: str = Field(default="http://127.0.0.1:8000", description="the backend's base URL")
     api_key: SecretStr | None = Field(default=None, description="a gateway key; no default")
     spool_dir: Path = Field(default=Path("data/spool"), description="store-and-forward directory")
+
+    @field_validator("backend_url")
+    @classmethod
+    def _http(cls, v: str) -> str:
+        if not v.startswith(("http://", "https://")):
+            raise ValueError(f"{v!r} is not an http:// or https:// URL")
+        return v.rstrip("/")

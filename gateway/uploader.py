@@ -227,6 +227,14 @@ class Uploader:
         self._after(report)
         return report
 
+    def defer(self, reason: str) -> float:
+        """Count a failed pass that ended in an unexpected error; returns the wait [s]."""
+        self.failures += 1
+        wait = self.backoff.delay(self.failures, self.rng)
+        self.next_try = self.clock.monotonic() + wait
+        self.last_error = reason
+        return wait
+
     def _after(self, report: DrainReport) -> None:
         if report.error is None:
             if self.failures:

@@ -232,3 +232,10 @@ def test_the_api_key_comes_from_the_environment(
     argv = ["--simulate", "1", "--once", "--sim-time", "--duration", "1", "--spool", str(tmp_path / "s")]
     assert _gateway(*argv) == 0
     assert "1 uploaded" in capsys.readouterr().err and backend.count_tests() == 1
+
+
+def test_a_backend_url_that_is_not_http_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert _gateway("--simulate", "1", "--sim-time", "--backend", "ftp://x", "--spool", str(tmp_path)) == 1
+    assert _one_line(capsys.readouterr().err).startswith("ema gateway: bad setting backend_url:")

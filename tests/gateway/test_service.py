@@ -6,6 +6,7 @@ ran on simulated time, and the rig's own counts (tests started, at most so many 
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Callable
 
@@ -155,3 +156,43 @@ def test_node_constants_reach_the_record(rig_factory: Callable[..., Rig]) -> Non
     assert rec["known"] == {"Ke": 0.05}
     assert rec["excitation"]["node_id"] == 3
     assert wire.TestCommand in {type(rig.proto.decode(m).payload) for m in rig.sent}  # type: ignore[union-attr]
+
+
+def test_a_full_disk_is_a_recorded_failure_and_the_gateway_keeps_running(
+    rig_factory: Callable[..., Rig], monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    rig = rig_factory([quiet_node(0)], config=ServiceConfig(plan=PLAN, test_every_s=5.0))
+
+    def full(record: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rig.spool, "put_test", full)
+    with caplog.at_level(logging.ERROR, logger="gateway"):
+        rig.run(
+            3.0, until=lambda: rig.service.nodes.get(0) is not None and rig.service.nodes[0].failures == 1
+        )
+    assert "cannot write the record to the spool: [Errno 28] No space left on device" in caplog.text
+    assert rig.spool.failures()[0]["reason"].startswith("cannot write the record to the spool")
+    monkeypatch.undo()  # space again: the next scheduled test is spooled
+    rig.run(8.0, until=lambda: bool(rig.service.records))
+    assert len(rig.spool) == 1
+
+
+def test_an_unexpected_error_in_an_upload_pass_backs_off(
+    rig_factory: Callable[..., Rig], backend: LiveBackend, caplog: pytest.LogCaptureFixture
+) -> None:
+    rig = rig_factory([quiet_node(0)], config=ServiceConfig(plan=PLAN), backend=backend.gateway())
+    uploader = rig.service.uploader
+    assert uploader is not None
+    calls = []
+
+    def broken(force: bool = False) -> object:
+        calls.append(rig.clock.monotonic())
+        raise RuntimeError("the spool directory was unmounted")
+
+    uploader.drain = broken  # type: ignore[method-assign]
+    with caplog.at_level(logging.ERROR, logger="gateway"):
+        rig.run(5.0)
+    assert "upload pass failed: the spool directory was unmounted; next try in" in caplog.text
+    assert 2 <= len(calls) <= 4  # about 1, 2 and 4 s apart, not once per tick
+    assert all(b - a >= 0.5 for a, b in itertools.pairwise(calls))
