@@ -59,6 +59,7 @@ describe("trend transforms", () => {
       { x: (Date.UTC(2026, 0, 3) + Date.UTC(2026, 0, 4)) / 2000, baselineId: 2, reason: "brake adjusted" },
     ]);
     expect(s.segments.map((g) => g.baselineId)).toEqual([1, 2]);
+    expect(s.breaks).toEqual([3]); // the line is not drawn from the old baseline's tests to the new one's
     expect(s.segments[0].to).toBe(s.segments[1].from);
   });
 

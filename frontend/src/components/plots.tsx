@@ -90,6 +90,33 @@ function drawBands(u: uPlot, s: ParamSeries) {
   ctx.restore();
 }
 
+/** The trend line through each baseline's points (not across a baseline change). */
+function drawLine(u: uPlot, s: ParamSeries) {
+  const ctx = u.ctx;
+  const breaks = new Set(s.breaks);
+  ctx.save();
+  ctx.beginPath();
+  ctx.rect(u.bbox.left, u.bbox.top, u.bbox.width, u.bbox.height);
+  ctx.clip();
+  ctx.strokeStyle = COLORS.line;
+  ctx.lineWidth = devicePixelRatio;
+  ctx.lineJoin = "round";
+  ctx.beginPath();
+  let pen = false;
+  for (let i = 0; i < s.x.length; i++) {
+    if (breaks.has(i)) pen = false;
+    const y = s.y[i];
+    if (y === null) continue;
+    const px = u.valToPos(s.x[i], "x", true);
+    const py = u.valToPos(y, "y", true);
+    if (pen) ctx.lineTo(px, py);
+    else ctx.moveTo(px, py);
+    pen = true;
+  }
+  ctx.stroke();
+  ctx.restore();
+}
+
 /** ±1σ whiskers, drawn before the points so the points stay on top. */
 function drawWhiskers(u: uPlot, s: ParamSeries) {
   const ctx = u.ctx;
@@ -177,8 +204,11 @@ export function TrendPlot({
   syncKey,
   xRange,
   onDrawn,
+  flag,
 }: {
   series: ParamSeries;
+  /** The parameter is to blame for the actuator's watch or alarm. */
+  flag?: "watch" | "alarm";
   height?: number;
   syncKey: string;
   xRange: [number, number];
@@ -235,15 +265,20 @@ export function TrendPlot({
         {},
         {
           label: s.param,
-          stroke: COLORS.line,
+          stroke: COLORS.point,
           width: 1,
-          spanGaps: false,
+          paths: () => null,
           points: { show: true, size: s.points > 300 ? 3.5 : 5, stroke: COLORS.point, fill: COLORS.point, width: 1 },
         },
       ],
       hooks: {
         drawClear: [(u) => drawBands(u, s)],
-        drawAxes: [(u) => drawWhiskers(u, s)],
+        drawAxes: [
+          (u) => {
+            drawLine(u, s);
+            drawWhiskers(u, s);
+          },
+        ],
         draw: [
           (u) => {
             drawMarks(u, s);
@@ -292,12 +327,18 @@ export function TrendPlot({
     (series.baselineChanges.length ? `, ${series.baselineChanges.length} baseline change(s)` : "") +
     (series.refused.length ? `, ${series.refused.length} refused test(s)` : "");
   return (
-    <figure class="trend-plot" ref={fig} data-param={series.param} data-testid={`trend-${series.param}`}>
+    <figure
+      class={`trend-plot${flag ? ` trend-flag trend-flag-${flag}` : ""}`}
+      ref={fig}
+      data-param={series.param}
+      data-testid={`trend-${series.param}`}
+    >
       <figcaption class="trend-head">
         <span class="trend-symbol">{series.param}</span>
         <span class="trend-name">
           {info.name} <span class="muted">[{series.unit}]</span>
         </span>
+        {flag && <span class={`blame-tag blame-${flag}`}>to blame</span>}
         <span class="trend-last" title="latest accepted test">
           {lastText}
         </span>

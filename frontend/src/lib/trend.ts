@@ -59,6 +59,8 @@ export interface ParamSeries {
   segments: Segment[];
   /** Times where the baseline changes (not the first one). */
   baselineChanges: { x: number; baselineId: number | null; reason: string }[];
+  /** Indices where a new baseline starts (the trend line is not drawn across them). */
+  breaks: number[];
   /** Times of refused tests. */
   refused: number[];
   /** Latest plotted value and its std, for the plot's header. */
@@ -175,6 +177,7 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
     points,
     segments,
     baselineChanges,
+    breaks: runs.slice(1).map((r) => r.start),
     refused,
     last,
     range: [ymin, ymax],

@@ -127,7 +127,14 @@ export function ActuatorPage({
             </p>
           </EmptyState>
         )}
-        {trend.data && trend.data.t.length > 0 && <TrendGrid trend={trend.data} mode={mode} />}
+        {trend.data && trend.data.t.length > 0 && (
+          <TrendGrid
+            trend={trend.data}
+            mode={mode}
+            blame={a.blame}
+            level={a.status === "alarm" || a.status === "watch" ? a.status : undefined}
+          />
+        )}
       </section>
 
       <section class="card" aria-labelledby="fit-h">
@@ -445,7 +452,17 @@ function TrendLegend() {
   );
 }
 
-function TrendGrid({ trend, mode }: { trend: Trend; mode: TrendMode }) {
+function TrendGrid({
+  trend,
+  mode,
+  blame,
+  level,
+}: {
+  trend: Trend;
+  mode: TrendMode;
+  blame: string[];
+  level?: "watch" | "alarm";
+}) {
   // Render timing: from the data in hand to all six plots drawn (data-render-ms on the grid).
   const drawn = useRef(new Set<string>());
   const started = useRef(0);
@@ -482,7 +499,14 @@ function TrendGrid({ trend, mode }: { trend: Trend; mode: TrendMode }) {
         data-drawn="none"
       >
         {series.map((s) => (
-          <TrendPlot key={`${s.param}:${mode}`} series={s} syncKey={`trend-${trend.actuator_id}`} xRange={xRange} onDrawn={onDrawn} />
+          <TrendPlot
+            key={`${s.param}:${mode}`}
+            series={s}
+            syncKey={`trend-${trend.actuator_id}`}
+            xRange={xRange}
+            onDrawn={onDrawn}
+            flag={level && blame.includes(s.param) ? level : undefined}
+          />
         ))}
       </div>
       <details class="trend-table" onToggle={(e: JSX.TargetedEvent<HTMLDetailsElement>) => setShowTable(e.currentTarget.open)}>
