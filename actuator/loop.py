@@ -11,9 +11,18 @@ over, and the observers keep their states and flags.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
 
-from actuator.fdia import FdiaConfig, FdiaDesign, FdiaStep, ObserverBank, design_fdia
+from actuator.fdia import (
+    FdiaConfig,
+    FdiaDesign,
+    FdiaStep,
+    ObserverBank,
+    design_fdia,
+    model_error_from_estimate,
+)
 from actuator.params import (
     REFERENCE_CONSTANTS,
     REFERENCE_LIMITS,
@@ -23,7 +32,7 @@ from actuator.params import (
 )
 from actuator.pip import PipController, PipDesign, design_pip
 
-__all__ = ["ControlStep", "LoopDesign", "LoopOutput", "design_loop"]
+__all__ = ["ControlStep", "LoopDesign", "LoopOutput", "design_from_estimate", "design_loop"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +89,40 @@ def design_loop(
     )
     bank = design_fdia(params, dt=dt, constants=constants, limits=limits, config=fdia)
     return LoopDesign(params, pip, bank)
+
+
+def design_from_estimate(
+    parameters: Mapping[str, float],
+    std: Mapping[str, float],
+    *,
+    fdia: FdiaConfig | None = None,
+    **spec: Any,
+) -> LoopDesign:
+    """Design from a condition-monitoring estimate (the analysis result's ``parameters`` and ``std``).
+
+    The PIP gains and the observers come from the estimated parameters; the observers' allowance on
+    Kt/J narrows to the estimate's uncertainty (`actuator.fdia.model_error_from_estimate`), while
+    D/J and the electrical parameters keep the base allowance (an estimated D is the equivalent
+    viscous friction when there is Coulomb friction).
+
+    Parameters
+    ----------
+    parameters, std : mapping
+        ``{R, L, D, J, Kt, Ke}`` and their standard deviations [SI].
+    fdia : FdiaConfig, optional
+        Base configuration of the bank (sensor noise, tuning).
+    **spec
+        Passed to `design_loop` (``dt``, ``wn_hz``, ``zeta``, ``third_pole_factor``, ``constants``,
+        ``limits``).
+    """
+    base = fdia or FdiaConfig()
+    config = replace(
+        base,
+        model_error=model_error_from_estimate(dict(parameters), dict(std)),
+        friction_error=base.model_error if base.friction_error is None else base.friction_error,
+        electrical_error=base.model_error if base.electrical_error is None else base.electrical_error,
+    )
+    return design_loop(PhysicalParams(**parameters), fdia=config, **spec)
 
 
 @dataclass(slots=True)

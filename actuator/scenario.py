@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 
 from actuator.analysis import AnalysisResult, analyze
 from actuator.drive import FAULT_KINDS, SENSORS, CurrentLoop, Drive, SensorFault
-from actuator.fdia import FdiaConfig, model_error_from_estimate
-from actuator.loop import ControlStep, LoopDesign, design_loop
+from actuator.fdia import FdiaConfig
+from actuator.loop import ControlStep, LoopDesign, design_from_estimate, design_loop
 from actuator.params import (
     PARAMETER_NAMES,
     REFERENCE,
@@ -415,34 +415,23 @@ def scenario_design(s: Scenario) -> tuple[LoopDesign, AnalysisResult | None]:
     ScenarioError
         If the perturbation test of an ``identified`` design is refused by the analysis.
     """
-    estimate = None
-    params = s.nameplate
-    if s.design_model == "identified":
-        estimate = identify(s)
-        if not estimate.accepted:
-            raise ScenarioError(
-                "[control] design_model = 'identified': the perturbation test was refused: "
-                + "; ".join(estimate.reasons)
-            )
-        params = PhysicalParams(**estimate.parameters)
-    fdia = _fdia_config(s)
-    if estimate is not None:  # the estimate's own uncertainty bounds the model error of Kt/J
-        fdia = replace(
-            fdia,
-            model_error=model_error_from_estimate(estimate.parameters, estimate.std),
-            friction_error=fdia.model_error,
-            electrical_error=fdia.model_error,
+    spec: dict[str, Any] = {
+        "dt": 1.0 / s.rate_hz,
+        "wn_hz": s.wn_hz,
+        "zeta": s.zeta,
+        "third_pole_factor": s.third_pole_factor,
+        "constants": REFERENCE_CONSTANTS,
+        "limits": REFERENCE_LIMITS,
+    }
+    if s.design_model == "nominal":
+        return design_loop(s.nameplate, fdia=_fdia_config(s), **spec), None
+    estimate = identify(s)
+    if not estimate.accepted:
+        raise ScenarioError(
+            "[control] design_model = 'identified': the perturbation test was refused: "
+            + "; ".join(estimate.reasons)
         )
-    design = design_loop(
-        params,
-        dt=1.0 / s.rate_hz,
-        wn_hz=s.wn_hz,
-        zeta=s.zeta,
-        third_pole_factor=s.third_pole_factor,
-        constants=REFERENCE_CONSTANTS,
-        limits=REFERENCE_LIMITS,
-        fdia=fdia,
-    )
+    design = design_from_estimate(estimate.parameters, estimate.std, fdia=_fdia_config(s), **spec)
     return design, estimate
 
 
