@@ -19,6 +19,7 @@ from scipy import linalg
 
 from actuator.drive import Drive
 from actuator.fdia import FdiaConfig, ObserverBank, design_fdia, kalman_gains, model_error_from_estimate
+from actuator.loop import design_from_estimate, design_loop
 from actuator.params import PARAMETER_NAMES, REFERENCE
 from actuator.scenario import parse_scenario, run_scenario
 from actuator.simulate import SensorNoise
@@ -291,3 +292,14 @@ def test_another_actuator_raises_no_false_flags(design_model: str) -> None:
         plant = {"scale": scale, "coulomb_Nm": 0.02, "quantise": True}  # 2 % of its rated torque
         c = _run_other(duration_s=20.0, seed=seed, plant=plant, control={"design_model": design_model})
         assert not any(c[k].any() for k in (*FLAG.values(), "unisolated")), f"seed {seed}"
+
+
+def test_design_from_an_estimate_narrows_only_the_kt_over_j_allowance() -> None:
+    params = REFERENCE.scaled(D=1.3, J=1.3).as_dict()
+    std = {k: 0.002 * v for k, v in params.items()}
+    d = design_from_estimate(params, std, wn_hz=3.0)
+    cfg = d.fdia.config
+    assert cfg.model_error == model_error_from_estimate(params, std) == 0.05  # 5 x 0.28 % < the floor
+    assert cfg.friction_error == cfg.electrical_error == FdiaConfig().model_error == 0.25
+    on_params = design_loop(REFERENCE.scaled(D=1.3, J=1.3), wn_hz=3.0)
+    assert (d.pip.k_w, d.pip.k_x, d.pip.k_i) == (on_params.pip.k_w, on_params.pip.k_x, on_params.pip.k_i)
