@@ -44,7 +44,7 @@ describe("numbers and parameters", () => {
   it("puts parameters in their display units", () => {
     expect(formatParam("L", 0.00125)).toBe(`1.250${NB}mH`);
     expect(formatParam("R", 1.0)).toBe(`1.000${NB}Ω`);
-    expect(formatParam("D", 3.0e-4)).toBe(`3.000${NB}10⁻⁴ N·m·s/rad`);
+    expect(formatParam("D", 3.0e-4)).toBe(`3.000${NB}×10⁻⁴ N·m·s/rad`);
     expect(formatParam("Kt", 0.05)).toBe(`0.05000${NB}N·m/A`);
     expect(formatParam("J", undefined)).toBe("—");
   });

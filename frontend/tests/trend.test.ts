@@ -73,7 +73,7 @@ describe("trend transforms", () => {
 
   it("in absolute mode scales to display units and centres the bands on each baseline", () => {
     const s = paramSeries(sample(), "D", "absolute");
-    expect(s.unit).toBe("10⁻⁴ N·m·s/rad");
+    expect(s.unit).toBe("×10⁻⁴ N·m·s/rad");
     expect(s.y[0]).toBeCloseTo(3, 10);
     expect(s.y[4]).toBeCloseTo(4.1, 10);
     expect(s.hi[4]! - s.y[4]!).toBeCloseTo(0.04, 10);

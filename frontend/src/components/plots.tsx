@@ -320,10 +320,10 @@ export function TrendPlot({
 
   const last = series.last;
   const lastText =
-    last === null ? "no estimate" : series.mode === "change" ? formatPct(last.y) : `${formatNumber(last.y, 4)} ${series.unit}`;
+    last === null ? "no estimate" : series.mode === "change" ? formatPct(last.y) : formatNumber(last.y, 4);
   const caption =
     `${series.param} (${info.name}), ${series.mode === "change" ? "% change against baseline" : `in ${series.unit}`}: ` +
-    `${series.points} accepted tests, latest ${lastText}` +
+    `${series.points} accepted tests, latest ${lastText}${series.mode === "change" ? "" : ` ${series.unit}`}` +
     (series.baselineChanges.length ? `, ${series.baselineChanges.length} baseline change(s)` : "") +
     (series.refused.length ? `, ${series.refused.length} refused test(s)` : "");
   return (

@@ -23,11 +23,11 @@ export const PARAM_INFO: Record<Param, ParamInfo> = {
     symbol: "D",
     name: "viscous friction",
     unit: "N·m·s/rad",
-    displayUnit: "10⁻⁴ N·m·s/rad",
+    displayUnit: "×10⁻⁴ N·m·s/rad",
     scale: 1e4,
     family: "friction",
   },
-  J: { symbol: "J", name: "inertia", unit: "kg·m²", displayUnit: "10⁻⁴ kg·m²", scale: 1e4, family: "inertia" },
+  J: { symbol: "J", name: "inertia", unit: "kg·m²", displayUnit: "×10⁻⁴ kg·m²", scale: 1e4, family: "inertia" },
   Kt: { symbol: "Kt", name: "torque constant", unit: "N·m/A", displayUnit: "N·m/A", scale: 1, family: "magnet" },
   Ke: { symbol: "Ke", name: "back-emf constant", unit: "V·s/rad", displayUnit: "V·s/rad", scale: 1, family: "magnet" },
 };
