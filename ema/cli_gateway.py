@@ -92,6 +92,7 @@ def _config(args: argparse.Namespace) -> Any:
         max_parallel=args.max_parallel,
         can_log_dir=Path(args.save_can) if args.save_can else None,
         can_log_format=args.can_log_format,
+        rerun=args.rerun,
     )
 
 

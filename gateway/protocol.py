@@ -36,8 +36,23 @@ from cantools.database.can import Message as DbcMessage
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "BROADCAST_KINDS",
+    "CLIPPED_I",
+    "CLIPPED_U",
+    "CLIPPED_W",
+    "CLIPPED_X",
     "DBC_PATH",
+    "FAULT_CURRENT_SENSOR",
+    "FAULT_DEMAND_TIMEOUT",
+    "FAULT_INTERNAL",
+    "FAULT_OVERCURRENT",
+    "FAULT_OVERTEMPERATURE",
+    "FAULT_POSITION_SENSOR",
+    "FAULT_SPEED_SENSOR",
+    "FAULT_SUPPLY",
     "MAX_NODES",
+    "PAYLOADS",
+    "PROTOCOL_VERSION",
     "Command",
     "Constants",
     "ControlDemand",

@@ -116,6 +116,8 @@ class ServiceConfig:
         Save each test's raw frames here (None: do not).
     can_log_format : {"blf", "asc"}
         Format of those logs.
+    rerun : str or None
+        The ``--rerun`` mode, kept for the live control loop's Rerun view (not used by the tests).
     """
 
     plan: TestPlan = field(default_factory=TestPlan)
@@ -130,6 +132,7 @@ class ServiceConfig:
     timeouts: Timeouts = field(default_factory=Timeouts)
     can_log_dir: Path | None = None
     can_log_format: str = "blf"
+    rerun: str | None = None
 
 
 @dataclass
@@ -221,6 +224,7 @@ class GatewayService:
         self._next_identify = 0.0
         self._next_poll = 0.0
         self._claimed: set[int] = set()
+        self._send_warned_at = -1e300
         # What the spool holds, without listing the directory every tick: the count the last
         # upload pass left plus what was put since it started (an overestimate is harmless).
         self._puts = 0
@@ -334,7 +338,7 @@ class GatewayService:
             st.due_at = now + self.config.first_test_after_s
 
     def _identify(self, now: float) -> None:
-        self._emit(wire.GatewayHeartbeat(self._hb_counter, identify_request=1), None)
+        self._try_emit(wire.GatewayHeartbeat(self._hb_counter, identify_request=1), None)
         self._hb_counter = (self._hb_counter + 1) % 256
         self._next_identify = now + min(1.0, self.config.identify_every_s)
 
@@ -342,16 +346,31 @@ class GatewayService:
         if now < self._next_hb:
             return
         identify = now >= self._next_identify
-        self._emit(wire.GatewayHeartbeat(self._hb_counter, identify_request=int(identify)), None)
+        self._try_emit(wire.GatewayHeartbeat(self._hb_counter, identify_request=int(identify)), None)
         self._hb_counter = (self._hb_counter + 1) % 256
         self._next_hb = now + 0.1
         if identify:
             self._next_identify = now + self.config.identify_every_s
 
     def _emit(self, payload: wire.Payload, node: int | None) -> can.Message:
+        """Encode and send; raises ``can.CanError`` if the bus refuses the frame."""
         msg = self.proto.encode(payload, node, timestamp=self.clock.utcnow().timestamp())
         self._send(msg)
         return msg
+
+    def _try_emit(self, payload: wire.Payload, node: int | None) -> None:
+        """Send a frame that may be lost (heartbeats, aborts): a refusal is logged, once a while.
+
+        On a bus with no other node nothing acknowledges a frame and the controller's queue
+        fills; the gateway must keep listening rather than stop.
+        """
+        try:
+            self._emit(payload, node)
+        except can.CanError as exc:
+            now = self.clock.monotonic()
+            if now >= self._send_warned_at + 60.0:
+                self._send_warned_at = now
+                log.warning("cannot send on the bus (%s); is anything else on it?", exc)
 
     def _notice_silence(self, now: float) -> None:
         for st in self.nodes.values():
@@ -457,7 +476,7 @@ class GatewayService:
     def _failed(self, st: NodeState, cap: Capture, failure: Failure, now: float) -> None:
         if st.heartbeat is not None and st.heartbeat.mode == wire.NodeMode.TESTING:
             # the stream is spoiled: stop the node rather than let it run to the end
-            self._emit(wire.TestCommand(int(wire.Command.ABORT)), st.node_id)
+            self._try_emit(wire.TestCommand(int(wire.Command.ABORT)), st.node_id)
         st.last_failure = failure.reason
         self.attempt_failures.append((st.identity.actuator_id if st.identity else st.name, failure.reason))
         if failure.retry and st.attempts < self.config.max_attempts and not st.silent:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import logging
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -196,3 +197,26 @@ def test_an_unexpected_error_in_an_upload_pass_backs_off(
     assert "upload pass failed: the spool directory was unmounted; next try in" in caplog.text
     assert 2 <= len(calls) <= 4  # about 1, 2 and 4 s apart, not once per tick
     assert all(b - a >= 0.5 for a, b in itertools.pairwise(calls))
+
+
+def test_a_bus_that_refuses_frames_does_not_stop_the_gateway(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import can
+
+    from gateway.clock import SimClock
+    from gateway.protocol import Protocol
+    from gateway.service import GatewayService
+    from gateway.spool import Spool
+
+    def refuse(msg: can.Message) -> None:
+        raise can.CanOperationError("Transmit buffer full")  # nothing acknowledges on an empty bus
+
+    clock = SimClock()
+    svc = GatewayService(Protocol.load(), refuse, clock, Spool(tmp_path), config=ServiceConfig(plan=PLAN))
+    with caplog.at_level(logging.WARNING, logger="gateway"):
+        for _ in range(300):  # 30 s of heartbeats
+            clock.advance(0.1)
+            svc.tick()
+    warnings = [r for r in caplog.records if "cannot send on the bus" in r.getMessage()]
+    assert len(warnings) == 1  # said once a minute, not ten times a second
