@@ -59,7 +59,9 @@ def main(db: Path, keys_out: Path) -> int:
     app = create_app(settings)
     with TestClient(app) as client:
         with app.state.sessions() as session:
-            keys = {role: create_key(session, role, f"e2e {role}") for role in ("maintainer", "viewer", "gateway")}
+            keys = {
+                role: create_key(session, role, f"e2e {role}") for role in ("maintainer", "viewer", "gateway")
+            }
             session.commit()
         hm = {"Authorization": f"Bearer {keys['maintainer']}"}
         hg = {"Authorization": f"Bearer {keys['gateway']}"}
@@ -114,7 +116,9 @@ def main(db: Path, keys_out: Path) -> int:
     out = {
         "keys": keys,
         "status": expect,
-        "alarms": [{k: a[k] for k in ("alarm_id", "actuator_id", "state", "severity")} for a in alarms["data"]],
+        "alarms": [
+            {k: a[k] for k in ("alarm_id", "actuator_id", "state", "severity")} for a in alarms["data"]
+        ],
         "tests": {a["actuator_id"]: a["tests_count"] for a in fleet["data"]},
     }
     keys_out.write_text(json.dumps(out, indent=2))

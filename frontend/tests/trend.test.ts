@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { allSeries, bandOf, baselineRuns, paramSeries, pointCounts, type Trend } from "../src/lib/trend";
+import { allSeries, baselineRuns, paramSeries, pointCounts, type Trend } from "../src/lib/trend";
 
 const PARAM = (change: (number | null)[], value: (number | null)[], std: (number | null)[]) => ({
   value,
@@ -118,11 +118,5 @@ describe("trend transforms", () => {
       { start: 6, end: 6, id: 3 },
     ]);
     expect(baselineRuns([])).toEqual([]);
-  });
-
-  it("names the band a change is in", () => {
-    expect(bandOf(4, 5, 10)).toBe("ok");
-    expect(bandOf(-5, 5, 10)).toBe("watch");
-    expect(bandOf(12, 5, 10)).toBe("alarm");
   });
 });

@@ -197,9 +197,3 @@ export function pointCounts(trend: Trend, mode: TrendMode = "change"): Record<Pa
   for (const s of allSeries(trend, mode)) out[s.param] = s.points;
   return out;
 }
-
-/** The level of a change against the thresholds (for the header's colour cue, not the detector). */
-export function bandOf(changePct: number, watchPct: number, alarmPct: number): "ok" | "watch" | "alarm" {
-  const a = Math.abs(changePct);
-  return a >= alarmPct ? "alarm" : a >= watchPct ? "watch" : "ok";
-}

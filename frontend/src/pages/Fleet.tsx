@@ -28,7 +28,7 @@ import {
 } from "../lib/format";
 import { useDebounced, useNow, useResource } from "../lib/hooks";
 import { actuatorHref, href, navigate, replaceHash } from "../lib/router";
-import { STATUSES, STATUS_GLYPH, STATUS_HINT, STATUS_LABEL, faultLabel, type Status } from "../lib/status";
+import { STATUSES, STATUS_GLYPH, STATUS_HINT, STATUS_LABEL, faultLabel } from "../lib/status";
 
 function setQuery(q: FleetQuery, push = false) {
   const h = href("/", fleetQueryToParams(q));
@@ -459,4 +459,3 @@ function NoActuators() {
   );
 }
 
-export type { Status };
