@@ -365,12 +365,18 @@ def register(sub: Any) -> None:
         "winding[:R_PCT:L_PCT] (default healthy)",
     )
     sim.add_argument(
-        "--age-rate", type=float, default=1.0 / 24, metavar="DAYS", help="days of ageing per hour"
+        "--age-rate",
+        type=float,
+        default=1.0 / 24,
+        metavar="DAYS",
+        help="days of ageing per hour (1/24: real time)",
     )
     sim.add_argument(
         "--sim-time", action="store_true", help="run on simulated time, as fast as the CPU allows"
     )
-    sim.add_argument("--seed", type=int, default=None, help="seed of the fleet, test seeds and uids")
+    sim.add_argument(
+        "--seed", type=int, default=None, help="seed of the simulated fleet and the test excitations"
+    )
     up = g.add_argument_group("upload")
     up.add_argument("--backend", metavar="URL", help="backend URL (default http://127.0.0.1:8000)")
     up.add_argument("--api-key", metavar="K", help="a gateway key (default: EMA_API_KEY)")
@@ -378,14 +384,18 @@ def register(sub: Any) -> None:
     tests = g.add_argument_group("tests")
     tests.add_argument("--once", action="store_true", help="test every actuator found once, upload, exit")
     tests.add_argument(
-        "--discover", type=_positive_float, default=1.0, metavar="S", help="--once: listen S s"
+        "--discover",
+        type=_positive_float,
+        default=1.0,
+        metavar="S",
+        help="with --once: listen S s for actuators (1)",
     )
     tests.add_argument(
         "--test-every",
         type=float,
         default=86400.0,
         metavar="S",
-        help="seconds between tests (0: on request only)",
+        help="seconds between tests of an actuator (86400; 0: on request only)",
     )
     tests.add_argument("--duration", type=_positive_float, default=4.0, metavar="S", help="test length (4 s)")
     tests.add_argument(
@@ -393,7 +403,9 @@ def register(sub: Any) -> None:
     )
     tests.add_argument("--signal", choices=("noise", "prbs"), default="noise", help="excitation")
     tests.add_argument("--amplitude", type=_positive_float, default=2.0, metavar="V", help="RMS (2 V)")
-    tests.add_argument("--bandwidth", type=_positive_float, default=100.0, metavar="HZ", help="(100 Hz)")
+    tests.add_argument(
+        "--bandwidth", type=_positive_float, default=100.0, metavar="HZ", help="noise bandwidth (100 Hz)"
+    )
     tests.add_argument("--offset", type=float, default=2.0, metavar="V", help="DC offset (2 V)")
     tests.add_argument("--max-parallel", type=_positive_int, default=4, metavar="N", help="tests at once (4)")
     tests.add_argument("--save-can", metavar="DIR", help="save each test's raw CAN frames in DIR")
