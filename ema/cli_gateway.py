@@ -133,6 +133,7 @@ class _Gateway:
                     seed=args.seed or 0,
                     stories=args.story.split(","),
                     ageing_rate=args.age_rate * 24,
+                    age_days=args.start_age,
                 )
                 if args.simulate
                 else []
@@ -370,6 +371,9 @@ def register(sub: Any) -> None:
         default=1.0 / 24,
         metavar="DAYS",
         help="days of ageing per hour (1/24: real time)",
+    )
+    sim.add_argument(
+        "--start-age", type=float, default=0.0, metavar="DAYS", help="age of the actuators at start [days]"
     )
     sim.add_argument(
         "--sim-time", action="store_true", help="run on simulated time, as fast as the CPU allows"

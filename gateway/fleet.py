@@ -33,6 +33,7 @@ def simulated_fleet(
     stories: Sequence[str] = ("healthy",),
     ageing_rate: float = 1.0,
     spread: float = 0.03,
+    age_days: float = 0.0,
 ) -> list[NodeConfig]:
     """``n`` node configurations (1-16).
 
@@ -48,6 +49,8 @@ def simulated_fleet(
         Days of ageing per day of node time.
     spread : float
         Relative std of the manufacturing spread.
+    age_days : float
+        Age of every node at power-up [days] (a demo continues a seeded history).
 
     Raises
     ------
@@ -56,6 +59,8 @@ def simulated_fleet(
     """
     if not 1 <= n <= MAX_NODES:
         raise ValueError(f"--simulate takes 1 to {MAX_NODES} nodes (one bus), got {n}")
+    if age_days < 0:
+        raise ValueError(f"the start age cannot be negative, got {age_days:g} days")
     if len(stories) not in (1, n):
         raise ValueError(f"give one story for all nodes or one per node ({n}), got {len(stories)}")
     out = []
@@ -63,7 +68,12 @@ def simulated_fleet(
         story: HealthStory = parse_story(stories[k if len(stories) == n else 0], unit_params(k, seed, spread))
         out.append(
             NodeConfig(
-                node_id=k, serial_number=k + 1, story=story, ageing_rate=ageing_rate, seed=seed * 1000 + k
+                node_id=k,
+                serial_number=k + 1,
+                story=story,
+                age_days=age_days,
+                ageing_rate=ageing_rate,
+                seed=seed * 1000 + k,
             )
         )
     return out

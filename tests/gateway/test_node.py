@@ -250,3 +250,14 @@ def test_go_silent_stops_every_frame_and_the_node_comes_back_with_its_identity(
     assert b.run(0.9) == []
     back = b.run(0.3)
     assert _of(back, wire.Identity) and _of(back, wire.Heartbeat)
+
+
+def test_a_fleet_can_start_old() -> None:
+    from gateway.fleet import simulated_fleet, unit_params
+
+    (cfg,) = simulated_fleet(1, seed=5, stories=["friction:2"], age_days=10.0)
+    node = SimulatedNode(cfg, PROTO)
+    assert node.age_days == 10.0
+    assert node.params.D == pytest.approx(unit_params(0, 5).D * 1.2)
+    with pytest.raises(ValueError, match="the start age cannot be negative"):
+        simulated_fleet(1, age_days=-1.0)
