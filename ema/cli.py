@@ -223,7 +223,11 @@ def _analyze_can_log(name: str, dbc: str | None, as_json: bool) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Simulate a test on the reference actuator, analyse it, and compare with the truth."""
+    """The whole product on simulated hardware (``--quick``: one test analysed, no services)."""
+    if not args.quick:
+        from ema.demo import run_demo
+
+        return run_demo(args)
     from actuator.analysis import analyze
 
     print("EMA fleet health demo: one perturbation test on the simulated reference actuator")
@@ -303,10 +307,32 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--dbc", metavar="F", help="the protocol for --can-log (default: gateway/ema.dbc)")
     ana.set_defaults(func=cmd_analyze)
 
-    demo = sub.add_parser("demo", help="simulate a test and analyse it, end to end")
+    demo = sub.add_parser(
+        "demo",
+        help="run the whole product on simulated actuators (backend, gateway, dashboard)",
+        description="Start the backend (SQLite under --data-dir, reads open), seed months of daily tests "
+        "of twelve simulated actuators with different health stories, and run the gateway with them "
+        "on a virtual CAN bus, testing every few seconds. Prints the dashboard URL; Ctrl-C stops it all. "
+        "--quick instead simulates and analyses one test and prints the six parameters.",
+    )
+    demo.add_argument("--quick", action="store_true", help="one test, analysed and compared with the truth")
     demo.add_argument("--seed", type=int, default=1)
     demo.add_argument(
-        "--friction", type=_positive(float), default=1.0, help="true D as a multiple of nominal"
+        "--friction", type=_positive(float), default=1.0, help="--quick: true D as a multiple of nominal"
+    )
+    demo.add_argument("--data-dir", default="data/demo", help="where the demo keeps its database and logs")
+    demo.add_argument("--keep", action="store_true", help="keep the data of a previous run")
+    demo.add_argument("--port", type=int, default=8000, help="backend port (a free one if taken)")
+    demo.add_argument("--days", type=_positive(int), default=30, help="days of history to seed (default 30)")
+    demo.add_argument(
+        "--test-every",
+        type=_positive(float),
+        default=10.0,
+        metavar="S",
+        help="seconds between live tests of each actuator (default 10)",
+    )
+    demo.add_argument(
+        "--run-for", type=_positive(float), default=None, metavar="S", help="stop after S seconds"
     )
     demo.set_defaults(func=cmd_demo)
     # Commands of the other parts of the product register themselves (imported here, not at the

@@ -209,7 +209,7 @@ def test_analyze_of_a_record_with_null_samples_is_refused(
 
 
 def test_demo_exits_0_and_compares_with_the_truth(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo"]) == 0
+    assert main(["demo", "--quick"]) == 0
     out = capsys.readouterr().out
     assert "simulated test: accepted" in out
     assert "error/std" in out
