@@ -41,12 +41,14 @@ test: lint typecheck pytest
 bench: setup
 	$(BIN)/python bench/estimation.py
 	$(BIN)/python bench/health.py
+	$(BIN)/python bench/control.py
 	scripts/ensure-postgres.sh
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/scale.py
 
 figures: setup
 	$(BIN)/python docs/make_figures.py
+	$(BIN)/python docs/make_control_figures.py
 
 # Re-pin every dependency (needs network to the package index).
 lock:
