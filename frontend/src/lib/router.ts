@@ -34,7 +34,10 @@ export function replaceHash(h: string): void {
   window.dispatchEvent(new HashChangeEvent("hashchange"));
 }
 
+/** Go to a route, as a new history entry. The route is told at once (a real `location.hash`
+ * assignment would announce it a task later); back and forward fire `hashchange` as usual. */
 export function navigate(h: string): void {
   if (location.hash === h) return;
-  location.hash = h;
+  history.pushState(null, "", h);
+  window.dispatchEvent(new HashChangeEvent("hashchange"));
 }
