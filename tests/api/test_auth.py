@@ -6,7 +6,7 @@ import pytest
 
 from backend.app import create_app
 from backend.config import Settings
-from tests.api.conftest import CONSTANTS, Api, make_record
+from tests.api.conftest import CONSTANTS, Api, ApiWith, make_record
 
 WRITE = {"POST", "PUT", "PATCH", "DELETE"}
 
@@ -56,11 +56,28 @@ def test_unknown_key_is_401(api: Api) -> None:
 
 
 @pytest.mark.parametrize(
-    ("role", "code"), [("viewer", 403), ("gateway", 403), ("maintainer", 201), ("admin", 201)]
+    ("role", "code"), [("viewer", 403), ("gateway", 201), ("maintainer", 201), ("admin", 201)]
 )
 def test_who_may_register_an_actuator(api: Api, role: str, code: int) -> None:
     r = api.post("/api/v1/actuators", {"actuator_id": f"EMA-{role}", "constants": CONSTANTS}, role=role)
     assert r.status_code == code, r.text
+
+
+def test_gateway_may_register_but_never_change(api: Api) -> None:
+    assert (
+        api.post(
+            "/api/v1/actuators", {"actuator_id": "EMA-G", "constants": CONSTANTS}, role="gateway"
+        ).status_code
+        == 201
+    )
+    again = api.post("/api/v1/actuators", {"actuator_id": "EMA-G", "constants": CONSTANTS}, role="gateway")
+    assert again.status_code == 409
+
+
+def test_gateway_registration_can_be_switched_off(api_with: ApiWith) -> None:
+    with api_with(gateway_may_register=False) as api:
+        r = api.post("/api/v1/actuators", {"actuator_id": "EMA-G", "constants": CONSTANTS}, role="gateway")
+        assert r.status_code == 403 and "EMA_GATEWAY_MAY_REGISTER" in r.json()["detail"]
 
 
 def test_viewer_may_not_upload(api: Api) -> None:

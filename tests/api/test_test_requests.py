@@ -37,3 +37,22 @@ def test_failed_request_keeps_its_reason(api: Api) -> None:
         f"/api/v1/test-requests/{rid}/complete", {"ok": False, "detail": "node went silent"}, role="gateway"
     )
     assert r.json()["state"] == "failed" and r.json()["detail"] == "node went silent"
+
+
+def test_a_claim_left_running_goes_back_to_pending(api: Api) -> None:
+    from datetime import timedelta
+
+    from sqlalchemy import update
+
+    from db.models import TestRequest, utcnow
+
+    api.post("/api/v1/actuators", {"actuator_id": "EMA-0003", "constants": CONSTANTS})
+    rid = api.post("/api/v1/actuators/EMA-0003/test-requests").json()["request_id"]
+    api.post(f"/api/v1/test-requests/{rid}/claim", role="gateway")
+    assert api.get("/api/v1/test-requests", role="gateway", params={"state": "pending"}).json()["count"] == 0
+    with api.client.app.state.sessions() as session:  # type: ignore[attr-defined]
+        session.execute(update(TestRequest).values(claimed_at=utcnow() - timedelta(minutes=11)))
+        session.commit()
+    pending = api.get("/api/v1/test-requests", role="gateway", params={"state": "pending"}).json()
+    assert [p["request_id"] for p in pending["data"]] == [rid], "its gateway died: another may take it"
+    assert api.post(f"/api/v1/test-requests/{rid}/claim", role="gateway").status_code == 200

@@ -51,7 +51,7 @@ def test_scheduled_tests_per_actuator_never_more_than_max_parallel(rig_factory: 
     assert len(rig.spool) == 12 and rig.service.attempt_failures == []
 
 
-def test_a_new_actuator_is_registered_by_its_first_upload_and_a_registered_one_is_never_changed(
+def test_a_new_actuator_is_registered_when_found_and_a_registered_one_is_never_changed(
     rig_factory: Callable[..., Rig], backend: LiveBackend, caplog: pytest.LogCaptureFixture
 ) -> None:
     with backend.client("maintainer") as m:
@@ -61,7 +61,8 @@ def test_a_new_actuator_is_registered_by_its_first_upload_and_a_registered_one_i
     rig = rig_factory([quiet_node(0), quiet_node(1)], config=cfg, backend=backend.gateway())
     with caplog.at_level(logging.INFO, logger="gateway"):
         rig.run(5.0, until=lambda: len(rig.service.uploaded) == 1 and len(rig.spool) == 0)
-    assert "EMA-0001 (node 0) is new to the backend: its first upload registers it" in caplog.text
+    # A gateway key may register a new actuator (POST /actuators), never change one.
+    assert "registered EMA-0001 (node 0) at the backend" in caplog.text
     assert (
         "EMA-0002 (node 1) is registered with other constants (gear_ratio 10 on the node, 12 registered)"
         in (caplog.text)

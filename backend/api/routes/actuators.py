@@ -68,9 +68,15 @@ def get_actuator(session: Session, actuator_id: str) -> Actuator:
 def create_actuator(
     body: ActuatorCreate,
     session: SessionDep,
-    who: Annotated[Principal, Depends(requires("register_actuator"))],
+    settings: SettingsDep,
+    who: Annotated[Principal, Depends(requires("register_new_actuator"))],
 ) -> ActuatorPublic:
-    """Register an actuator with its constants (and optionally a known Ke/Kt/J, tags, thresholds)."""
+    """Register an actuator with its constants (and optionally a known Ke/Kt/J, tags, thresholds).
+
+    Gateway keys may register actuators they find (unless EMA_GATEWAY_MAY_REGISTER is off) but,
+    like everyone, never change one: an existing id is 409."""
+    if who.role == "gateway" and not settings.gateway_may_register:
+        raise Problem(403, "gateway keys may not register actuators here (EMA_GATEWAY_MAY_REGISTER is off)")
     if session.scalar(select(Actuator.id).where(Actuator.actuator_id == body.actuator_id)) is not None:
         raise Problem(
             409,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import datetime, timedelta
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query
@@ -52,6 +52,19 @@ class CompleteRequest(BaseModel):
     ok: bool
     test_uid: str | None = Field(default=None, description="the uploaded test (when ok)")
     detail: str = Field(default="", max_length=2000)
+
+
+STALE_CLAIM = timedelta(minutes=10)
+
+
+def _requeue_stale(session: Session) -> None:
+    cutoff = utcnow() - STALE_CLAIM
+    stale = (TestRequest.state == "running") & (TestRequest.claimed_at < cutoff)
+    changed = session.execute(
+        update(TestRequest).where(stale).values(state="pending", claimed_by=None, claimed_at=None)
+    )
+    if changed.rowcount:  # type: ignore[attr-defined]
+        session.commit()
 
 
 def _public(r: TestRequest, actuator_id: str) -> TestRequestPublic:
@@ -108,7 +121,11 @@ def list_requests(
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> TestRequestsPublic:
-    """Test requests, oldest first (a gateway polls ``state=pending``)."""
+    """Test requests, oldest first (a gateway polls ``state=pending``).
+
+    A request claimed more than ten minutes ago and never completed (its gateway died) goes back
+    to ``pending``, so another gateway can take it."""
+    _requeue_stale(session)
     where: list[ColumnElement[bool]] = []
     if state:
         where.append(TestRequest.state.in_(state))
