@@ -103,3 +103,25 @@ def test_keys_are_stored_only_as_hashes(api: Api, settings: Settings) -> None:
     for key in api.keys.values():
         assert all(key != h and key not in h for h, _ in stored)
         assert any(key.startswith(prefix) for _, prefix in stored)
+
+
+def test_openapi_refs_resolve_from_the_root(settings: Settings) -> None:
+    """Strict tools (client generators) need every $ref to point into components.schemas."""
+    spec = create_app(settings).openapi()
+    refs: set[str] = set()
+
+    def walk(node: object) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                refs.add(value) if key == "$ref" else walk(value)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value)
+
+    walk(spec)
+    assert refs, "the document has references"
+    schemas = spec["components"]["schemas"]
+    assert all(r.startswith("#/components/schemas/") and r.rsplit("/", 1)[1] in schemas for r in refs)
+    body = spec["paths"]["/api/v1/tests"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert body == {"$ref": "#/components/schemas/TestRecord"}
+    assert "signals" in schemas["TestRecord"]["properties"]

@@ -27,7 +27,13 @@ __all__ = ["router"]
 
 router = APIRouter(tags=["tests"])
 
-RECORD_SCHEMA = TestRecord.model_json_schema(by_alias=True)
+# The record's schema lives in components.schemas (see backend.app), so that its $refs resolve
+# from the document root and strict OpenAPI tools (client generators) accept the document.
+RECORD_SCHEMA = TestRecord.model_json_schema(by_alias=True, ref_template="#/components/schemas/{model}")
+RECORD_DEFS = {
+    "TestRecord": {k: v for k, v in RECORD_SCHEMA.items() if k != "$defs"},
+    **RECORD_SCHEMA["$defs"],
+}
 
 
 @router.post(
@@ -43,7 +49,10 @@ RECORD_SCHEMA = TestRecord.model_json_schema(by_alias=True)
         422: {**PROBLEM, "description": "malformed record: which field and why"},
     },
     openapi_extra={
-        "requestBody": {"required": True, "content": {"application/json": {"schema": RECORD_SCHEMA}}}
+        "requestBody": {
+            "required": True,
+            "content": {"application/json": {"schema": {"$ref": "#/components/schemas/TestRecord"}}},
+        }
     },
 )
 async def upload_test(

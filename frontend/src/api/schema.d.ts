@@ -16,6 +16,9 @@ export interface paths {
         /**
          * Create Actuator
          * @description Register an actuator with its constants (and optionally a known Ke/Kt/J, tags, thresholds).
+         *
+         *     Gateway keys may register actuators they find (unless EMA_GATEWAY_MAY_REGISTER is off) but,
+         *     like everyone, never change one: an existing id is 409.
          */
         post: operations["actuators-create_actuator"];
         delete?: never;
@@ -350,6 +353,9 @@ export interface paths {
         /**
          * List Requests
          * @description Test requests, oldest first (a gateway polls ``state=pending``).
+         *
+         *     A request claimed more than ten minutes ago and never completed (its gateway died) goes back
+         *     to ``pending``, so another gateway can take it.
          */
         get: operations["test-requests-list_requests"];
         put?: never;
@@ -842,10 +848,16 @@ export interface components {
          * @description Drive limits (an extension of ``ema.test/1``): used by the saturation rules.
          */
         RecordLimits: {
-            /** Current Limit A */
-            current_limit_a?: number | null;
-            /** Supply V */
-            supply_v?: number | null;
+            /**
+             * Current Limit A
+             * @default null
+             */
+            current_limit_a: number | null;
+            /**
+             * Supply V
+             * @default null
+             */
+            supply_v: number | null;
         };
         /**
          * RecordSignals
@@ -858,8 +870,11 @@ export interface components {
             u: (number | null)[];
             /** W */
             w: (number | null)[];
-            /** X */
-            x?: (number | null)[] | null;
+            /**
+             * X
+             * @default null
+             */
+            x: (number | null)[] | null;
         } & {
             [key: string]: unknown;
         };
@@ -901,6 +916,47 @@ export interface components {
             test_uid: string;
             /** Uploaded By */
             uploaded_by: string;
+        };
+        /**
+         * TestRecord
+         * @description One perturbation test, as uploaded by a gateway (DESIGN.md, ``ema.test/1``).
+         */
+        TestRecord: {
+            /** Actuator Id */
+            actuator_id: string;
+            constants: components["schemas"]["RecordConstants"];
+            /**
+             * Known
+             * @default null
+             */
+            known: {
+                [key: string]: number;
+            } | null;
+            /** @default null */
+            limits: components["schemas"]["RecordLimits"] | null;
+            /**
+             * Sample Rate Hz
+             * @default null
+             */
+            sample_rate_hz: number | null;
+            /**
+             * Schema
+             * @constant
+             */
+            schema: "ema.test/1";
+            signals: components["schemas"]["RecordSignals"];
+            /**
+             * Started At
+             * Format: date-time
+             */
+            started_at: string;
+            /**
+             * Test Uid
+             * Format: uuid
+             */
+            test_uid: string;
+        } & {
+            [key: string]: unknown;
         };
         /**
          * TestRequestPublic
@@ -2523,36 +2579,7 @@ export interface operations {
         };
         requestBody: {
             content: {
-                "application/json": {
-                    /** Actuator Id */
-                    actuator_id: string;
-                    constants: components["schemas"]["RecordConstants"];
-                    /** Known */
-                    known?: {
-                        [key: string]: number;
-                    } | null;
-                    limits?: components["schemas"]["RecordLimits"] | null;
-                    /** Sample Rate Hz */
-                    sample_rate_hz?: number | null;
-                    /**
-                     * Schema
-                     * @constant
-                     */
-                    schema: "ema.test/1";
-                    signals: components["schemas"]["RecordSignals"];
-                    /**
-                     * Started At
-                     * Format: date-time
-                     */
-                    started_at: string;
-                    /**
-                     * Test Uid
-                     * Format: uuid
-                     */
-                    test_uid: string;
-                } & {
-                    [key: string]: unknown;
-                };
+                "application/json": components["schemas"]["TestRecord"];
             };
         };
         responses: {
