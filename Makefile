@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo serve test lint typecheck pytest bench figures lock clean
+.PHONY: setup demo serve test lint typecheck pytest frontend frontend-test bench figures lock clean
 
 setup: $(STAMP)
 
@@ -17,7 +17,7 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --no-deps -e .
 	@touch $(STAMP)
 
-demo: setup
+demo: setup frontend
 	$(BIN)/ema demo
 
 # The backend alone, embedded SQLite under ./data, reads open to anyone on this machine.
@@ -36,7 +36,15 @@ pytest: setup
 	scripts/ensure-postgres.sh
 	$(BIN)/pytest -q
 
-test: lint typecheck pytest
+# The dashboard: npm packages from the lock file, Debian's chromium if missing, build, Vitest,
+# end-to-end tests in headless chromium against a real ema serve.
+frontend-test: setup
+	frontend/scripts/test.sh
+
+frontend: setup
+	cd frontend && npm ci --no-audit --no-fund && npm run build
+
+test: lint typecheck pytest frontend-test
 
 bench: setup
 	$(BIN)/python bench/estimation.py
@@ -45,6 +53,8 @@ bench: setup
 	scripts/ensure-postgres.sh
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/scale.py
+	$(BIN)/python bench/gateway.py
+	cd frontend && npm run bench
 
 figures: setup
 	$(BIN)/python docs/make_figures.py

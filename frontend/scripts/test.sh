@@ -19,7 +19,7 @@ if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
   exit 1
 fi
 if [[ ! -x "$root/.venv/bin/ema" ]]; then
-  echo "frontend: $root/.venv/bin/ema is missing: set up the Python environment first (make install)" >&2
+  echo "frontend: $root/.venv/bin/ema is missing: set up the Python environment first (make setup)" >&2
   exit 1
 fi
 
