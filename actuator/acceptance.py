@@ -39,6 +39,9 @@ class AcceptanceConfig:
     coulomb_score : float
         Chi-square evidence (one degree of freedom) above which Coulomb friction is estimated
         as well; D is then the equivalent viscous friction at the test's mean speed.
+    max_reversals_with_coulomb : int
+        With significant Coulomb friction, a test whose speed changes sign more often than this
+        is refused: the stick-slip at reversals biases J by several % (see bench/estimation.py).
     """
 
     min_duration_s: float = 1.0
@@ -47,6 +50,7 @@ class AcceptanceConfig:
     max_relative_std: float = 0.25
     clip_fraction: float = 0.01
     coulomb_score: float = 25.0
+    max_reversals_with_coulomb: int = 10
 
 
 def check_raw(

@@ -198,6 +198,14 @@ def _estimate(
     params, std, coulomb = _physical(u, y, ml, dt, amplifier_gain, fixed, closure, config)
     if coulomb is not None:
         ml = coulomb.pop("fit")
+        reversals = _reversals(ml.yhat[1], float(np.sqrt(ml.noise_var[1])))
+        if reversals > config.max_reversals_with_coulomb:
+            reason = (
+                f"the motor reverses {reversals} times during the test while Coulomb friction "
+                f"({coulomb['torque_Nm']:.3g} N m) is significant: the stick-slip at each reversal is "
+                "outside the model; test with a DC offset (the default design) so that it turns one way"
+            )
+            return AnalysisResult(reasons=[reason])
     fits = {
         "current": fit_percent(y[0], ml.yhat[0]),
         "speed": fit_percent(y[1], ml.yhat[1]),
@@ -225,6 +233,12 @@ def _estimate(
     if keep_model_output:
         result.model_output = ml.yhat
     return result
+
+
+def _reversals(speed: Array, noise_std: float) -> int:
+    """How often the (model) speed changes sign, ignoring wiggles within the noise around zero."""
+    moving = np.sign(speed[np.abs(speed) > 3.0 * noise_std])
+    return int(np.count_nonzero(np.diff(moving) != 0))
 
 
 def _physical(

@@ -168,3 +168,18 @@ def test_analysis_is_deterministic() -> None:
     a = analyze(traj.u, traj.i, traj.w, 1000.0)
     b = analyze(traj.u, traj.i, traj.w, 1000.0)
     assert a.parameters == b.parameters and a.std == b.std
+
+
+def test_zero_mean_test_with_coulomb_friction_is_refused_with_a_reason() -> None:
+    """Coulomb friction with a motor that keeps reversing biases J by ~5 % (bench/estimation.py):
+    such a record is refused, naming the remedy, instead of giving numbers outside 3 std + 2 %."""
+    tr = run_test(REFERENCE, seed=3, design=PerturbationDesign(offset_v=0.0), coulomb_nm=0.025)
+    result = analyze(tr.u, tr.i, tr.w, 1000.0)
+    assert result.accepted is False and result.parameters == {}
+    assert "reverses" in result.reasons[0] and "DC offset" in result.reasons[0]
+    # The same plant tested with the default design (a DC offset) is accepted and J is right.
+    tr = run_test(REFERENCE, seed=3, coulomb_nm=0.025)
+    result = analyze(tr.u, tr.i, tr.w, 1000.0)
+    assert result.accepted
+    assert abs(result.parameters["J"] / REFERENCE.J - 1) < 3 * result.std["J"] / REFERENCE.J + 0.02
+    assert result.diagnostics["coulomb"]["torque_Nm"] == pytest.approx(0.025, rel=0.1)
