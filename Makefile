@@ -44,7 +44,8 @@ frontend-test: setup
 frontend: setup
 	cd frontend && npm ci --no-audit --no-fund && npm run build
 
-test: lint typecheck pytest frontend-test
+# The dashboard first: the demo test of pytest serves its build.
+test: lint typecheck frontend-test pytest
 
 bench: setup
 	$(BIN)/python bench/estimation.py
