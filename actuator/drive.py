@@ -43,6 +43,7 @@ __all__ = [
     "FaultKind",
     "Reading",
     "Sensor",
+    "SensorChannel",
     "SensorFault",
 ]
 
@@ -130,7 +131,7 @@ class Reading:
     x: float
 
 
-class _SensorChannel:
+class SensorChannel:
     """Noise, rounding and faults of one sensor; seeded, with its noise drawn in blocks."""
 
     def __init__(
@@ -287,7 +288,7 @@ class Drive:
         stds = (noise.i, noise.w, noise.x) if noise is not None else (0.0, 0.0, 0.0)
         lsbs = (quantisation.i, quantisation.w, quantisation.x) if quantisation else (None,) * 3
         self._sensors = [
-            _SensorChannel(std, lsb, [f for f in faults if f.sensor == name], streams[n], streams[3 + n])
+            SensorChannel(std, lsb, [f for f in faults if f.sensor == name], streams[n], streams[3 + n])
             for n, (name, std, lsb) in enumerate(zip(SENSORS, stds, lsbs, strict=True))
         ]
 

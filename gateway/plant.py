@@ -20,7 +20,7 @@ from typing import Protocol, TypeAlias
 
 import numpy as np
 
-from actuator.drive import SensorFault
+from actuator.drive import SensorChannel, SensorFault
 from actuator.model import state_space, zoh
 from actuator.params import REFERENCE_CONSTANTS, REFERENCE_LIMITS, Constants, DriveLimits, PhysicalParams
 from actuator.simulate import Quantisation, SensorNoise
@@ -35,7 +35,6 @@ __all__ = [
     "VoltageDemand",
 ]
 
-_NOISE_BLOCK = 4096  # noise drawn per generator call, not per reading
 
 
 @dataclass(frozen=True)
@@ -233,50 +232,6 @@ class ModelPlant:
         self._w = w_n
 
 
-class _Channel:
-    """Noise, rounding and faults of one sensor."""
-
-    def __init__(
-        self, std: float, lsb: float | None, faults: Sequence[SensorFault], rng: np.random.Generator
-    ) -> None:
-        self.std = std
-        self.lsb = lsb
-        self.faults = tuple(faults)
-        self._rng = rng
-        self._block: list[float] = []
-        self._stuck: dict[int, float] = {}
-
-    def _gauss(self) -> float:
-        if not self._block:
-            self._block = self._rng.standard_normal(_NOISE_BLOCK).tolist()
-        return self._block.pop()
-
-    def read(self, truth: float, t: float) -> float:
-        y = truth + self.std * self._gauss() if self.std > 0.0 else truth
-        if self.lsb:
-            y = self.lsb * round(y / self.lsb)
-        for n, fault in enumerate(self.faults):
-            if fault.active(t):
-                y = self._apply(n, fault, y, t)
-            else:
-                self._stuck.pop(n, None)
-        return y
-
-    def _apply(self, n: int, fault: SensorFault, y: float, t: float) -> float:
-        kind = fault.kind
-        if kind == "loss":
-            return 0.0
-        if kind == "stuck":
-            return self._stuck.setdefault(n, y)
-        if kind == "bias":
-            return y + fault.magnitude
-        if kind == "drift":
-            return y + fault.magnitude * (t - fault.start_s)
-        if kind == "gain":
-            return y * fault.magnitude
-        return y + fault.magnitude * self._gauss()  # "noise"
-
-
 class Sensors:
     """Current, speed and position sensors of a node.
 
@@ -299,13 +254,14 @@ class Sensors:
         faults: Sequence[SensorFault] = (),
         seed: int = 0,
     ) -> None:
-        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)]
+        # Three noise streams, and three for noise faults (adding one leaves the base noise as it was).
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]
         stds = (noise.i, noise.w, noise.x) if noise is not None else (0.0, 0.0, 0.0)
         lsbs = (quantisation.i, quantisation.w, quantisation.x) if quantisation else (None,) * 3
         names = ("current", "velocity", "position")
         self._ch = [
-            _Channel(std, lsb, [f for f in faults if f.sensor == name], rng)
-            for name, std, lsb, rng in zip(names, stds, lsbs, streams, strict=True)
+            SensorChannel(std, lsb, [f for f in faults if f.sensor == name], streams[n], streams[3 + n])
+            for n, (name, std, lsb) in enumerate(zip(names, stds, lsbs, strict=True))
         ]
 
     def read(self, state: PlantState, t: float) -> tuple[float, float, float]:
