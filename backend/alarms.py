@@ -34,6 +34,8 @@ def sync_alarms(
     session: Session, actuator: Actuator, conditions: list[Condition], actor: str = "system"
 ) -> None:
     """Bring the actuator's alarms in line with the current conditions (one per cause)."""
+    if not conditions and actuator.open_alarms == 0:
+        return  # the usual healthy test: nothing to raise, nothing open to clear
     now = utcnow()
     open_alarms = {
         a.cause: a

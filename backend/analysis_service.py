@@ -17,9 +17,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import orjson
 
+from actuator.analysis import analyze
 from backend.storage import pack_signals
-from ema.record import RecordError, analyze_record, parse_record
+from ema.record import RecordError, parse_record
 
 __all__ = ["AnalysisPool", "Processed", "process_upload"]
 
@@ -47,8 +49,8 @@ def _digest(meta: dict[str, Any], signals: dict[str, np.ndarray]) -> str:
 def process_upload(body: bytes) -> Processed:
     """Parse, validate, analyse and pack one uploaded record (runs in a worker)."""
     try:
-        data = json.loads(body)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        data = orjson.loads(body)  # several times faster than json for 16,000 numbers
+    except orjson.JSONDecodeError as exc:
         return Processed(error=f"the body is not JSON: {exc}")
     try:
         record = parse_record(data)
@@ -56,9 +58,7 @@ def process_upload(body: bytes) -> Processed:
         return Processed(error=str(exc))
     s = record.signals
     signals = {
-        k: np.asarray([np.nan if v is None else v for v in vals], dtype=float)
-        for k, vals in (("u", s.u), ("i", s.i), ("w", s.w), ("x", s.x))
-        if vals is not None
+        k: _samples(vals) for k, vals in (("u", s.u), ("i", s.i), ("w", s.w), ("x", s.x)) if vals is not None
     }
     meta = {
         "test_uid": str(record.test_uid),
@@ -70,10 +70,28 @@ def process_upload(body: bytes) -> Processed:
         "limits": record.limits.model_dump() if record.limits else None,
         "n_samples": max((v.size for v in signals.values()), default=0),
     }
-    result = analyze_record(record)
+    limits = record.limits
+    result = analyze(
+        signals["u"],
+        signals["i"],
+        signals["w"],
+        record.sample_rate_hz,
+        amplifier_gain=record.constants.amplifier_gain,
+        known=record.known,
+        supply_v=limits.supply_v if limits else None,
+        current_limit_a=limits.current_limit_a if limits else None,
+    )
     lengths = {v.size for v in signals.values()}
     raw = pack_signals(signals) if len(lengths) == 1 else b""
     return Processed(meta=meta, digest=_digest(meta, signals), analysis=result.to_json(), raw=raw)
+
+
+def _samples(values: list[float | None]) -> np.ndarray:
+    """Samples as floats; JSON nulls become NaN (which the acceptance rules then refuse)."""
+    try:
+        return np.asarray(values, dtype=float)
+    except TypeError:
+        return np.asarray([np.nan if v is None else v for v in values], dtype=float)
 
 
 def _warm() -> int:

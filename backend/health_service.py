@@ -144,7 +144,7 @@ def refresh_health(
     th = thresholds_for(session, a)
     b = _current_baseline(session, a)
     given = _given_baseline(b)
-    if not full and new is not None and given is not None and _is_newest(session, a, b, new):
+    if not full and new is not None and given is not None and _is_newest(a, new):
         _assess_newest(session, a, b, given, new, th)
         return
     rows = list(
@@ -174,18 +174,9 @@ def _given_baseline(b: Baseline) -> health.Baseline | None:
     )
 
 
-def _is_newest(session: Session, a: Actuator, b: Baseline, new: TestRun) -> bool:
-    """No other test of the period is later (nor at the same time with a later id)."""
-    later = session.scalar(
-        select(TestRun.id)
-        .where(TestRun.actuator_pk == a.id, TestRun.started_at >= b.since, TestRun.id != new.id)
-        .where(
-            (TestRun.started_at > new.started_at)
-            | ((TestRun.started_at == new.started_at) & (TestRun.id > new.id))
-        )
-        .limit(1)
-    )
-    return later is None
+def _is_newest(a: Actuator, new: TestRun) -> bool:
+    """No other test of the actuator is later: ``last_test_at`` is kept by every assessment."""
+    return a.last_test_at is None or new.started_at >= a.last_test_at
 
 
 def _assess_newest(
