@@ -18,11 +18,11 @@ services:
 
   backend:
     build: .
-    command: ["ema", "serve", "--host", "0.0.0.0", "--port", "8000"]
+    command: ["ema", "serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "2"]
     environment:
       EMA_DATABASE_URL: postgresql://ema:${EMA_DB_PASSWORD:-ema}@postgres:5432/ema
       EMA_PUBLIC_READ: ${EMA_PUBLIC_READ:-0}
-      EMA_ANALYSIS_WORKERS: ${EMA_ANALYSIS_WORKERS:-2}
+      EMA_ANALYSIS_WORKERS: ${EMA_ANALYSIS_WORKERS:-1}  # per server process
       EMA_RETENTION_DAYS: ${EMA_RETENTION_DAYS:-365}
     ports:
       - "8000:8000"

@@ -17,7 +17,7 @@ __all__ = ["serve"]
 
 
 @contextmanager
-def serve(db_url: str, workers: int, data_dir: Path) -> Iterator[str]:
+def serve(db_url: str, workers: int, data_dir: Path, server_workers: int = 1) -> Iterator[str]:
     """``ema serve`` in its own process (as in production), on a free loopback port."""
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
@@ -29,7 +29,10 @@ def serve(db_url: str, workers: int, data_dir: Path) -> Iterator[str]:
         "EMA_DATA_DIR": str(data_dir),
     }
     ema = Path(sys.executable).with_name("ema")
-    proc = subprocess.Popen([str(ema), "serve", "--port", str(port), "--log-level", "warning"], env=env)
+    proc = subprocess.Popen(
+        [str(ema), "serve", "--port", str(port), "--log-level", "warning", "--workers", str(server_workers)],
+        env=env,
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 60

@@ -83,14 +83,20 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tests", type=int, default=240, help="uploads per database (default 240)")
     parser.add_argument("--clients", type=int, default=8)
-    parser.add_argument("--workers", type=int, default=2, help="analysis worker processes")
+    parser.add_argument("--workers", type=int, default=2, help="analysis worker processes per server process")
+    parser.add_argument(
+        "--server-workers",
+        type=int,
+        default=1,
+        help="ema serve processes on PostgreSQL (SQLite always has one)",
+    )
     parser.add_argument("--db", nargs="+", default=["sqlite", "postgresql"], choices=["sqlite", "postgresql"])
     args = parser.parse_args()
     payload = bodies(args.tests + args.clients, actuators=24)
     size = np.mean([len(b) for b in payload]) / 1e3
     print(
         f"{args.tests} uploads of {size:.0f} kB records, {args.clients} concurrent clients, "
-        f"{args.workers} analysis workers"
+        "2 analysis worker processes in all; PostgreSQL with --server-workers processes of ema serve"
     )
     for kind in args.db:
         with tempfile.TemporaryDirectory() as tmp:
@@ -101,14 +107,17 @@ def main() -> int:
                 key = create_key(session, "gateway")
                 session.commit()
             engine.dispose()
-            with serve(url, args.workers, Path(tmp)) as base:
+            server_workers = args.server_workers if kind == "postgresql" else 1
+            workers = args.workers if args.workers is not None else max(1, 2 // server_workers)
+            with serve(url, workers, Path(tmp), server_workers) as base:
                 elapsed, lat, codes = run(base, payload, key, args.clients)
             if pg_name:
                 with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
                     conn.execute(f'DROP DATABASE IF EXISTS "{pg_name}" WITH (FORCE)')
         ok = sum(c == 201 for c in codes)
+        label = kind if kind == "sqlite" else f"{kind} ({server_workers} server processes)"
         print(
-            f"{kind:<11} {ok / elapsed:6.1f} tests/s ({ok}/{len(codes)} stored in {elapsed:.1f} s); latency "
+            f"{label:<11} {ok / elapsed:6.1f} tests/s ({ok}/{len(codes)} stored in {elapsed:.1f} s); latency "
             f"p50 {1e3 * np.percentile(lat, 50):.0f} ms, p95 {1e3 * np.percentile(lat, 95):.0f} ms "
             "(target >= 60 tests/s)"
         )

@@ -31,10 +31,26 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = _settings(args)
     if args.public_read:
         settings.public_read = True
-    app = create_app(settings)
     where = settings.url.split("@")[-1] if "@" in settings.url else settings.url
     print(f"ema serve: database {where}; API at http://{args.host}:{args.port}/docs", file=sys.stderr)
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, access_log=args.access_log)
+    common = {
+        "host": args.host,
+        "port": args.port,
+        "log_level": args.log_level,
+        "access_log": args.access_log,
+    }
+    if args.workers > 1:
+        if settings.url.startswith("sqlite"):
+            print(
+                "ema serve: --workers needs PostgreSQL (SQLite has one writer; use 1 worker)", file=sys.stderr
+            )
+            return 2
+        # Each worker process builds the app from the environment: pass the command line's choices on.
+        os.environ["EMA_DATABASE_URL"] = settings.url
+        os.environ["EMA_PUBLIC_READ"] = "1" if settings.public_read else "0"
+        uvicorn.run("backend.app:create_app", factory=True, workers=args.workers, **common)
+        return 0
+    uvicorn.run(create_app(settings), **common)
     return 0
 
 
@@ -77,6 +93,12 @@ def register(sub: Any) -> None:
         "--port", type=int, default=int(os.environ.get("EMA_PORT", "8000")), help="default 8000"
     )
     serve.add_argument("--public-read", action="store_true", help="allow reads without a key")
+    serve.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="server processes (PostgreSQL only; each has its analysis pool)",
+    )
     serve.add_argument(
         "--log-level", default="info", choices=("critical", "error", "warning", "info", "debug")
     )
