@@ -36,7 +36,6 @@ __all__ = [
 ]
 
 
-
 @dataclass(frozen=True)
 class VoltageDemand:
     """Hold the amplifier input at ``u`` [V]; the motor sees ``Ag u`` clipped to the supply."""
