@@ -414,7 +414,9 @@ def register(sub: Any) -> None:
     tests.add_argument("--max-parallel", type=_positive_int, default=4, metavar="N", help="tests at once (4)")
     tests.add_argument("--save-can", metavar="DIR", help="save each test's raw CAN frames in DIR")
     tests.add_argument("--can-log-format", choices=("blf", "asc"), default="blf", help="format of those logs")
-    g.add_argument("--rerun", metavar="MODE", help="live Rerun view of the control loop (passed on)")
+    g.add_argument(
+        "--rerun", metavar="MODE", help="live Rerun view of the control loop (not yet: accepted and reported)"
+    )
     g.add_argument("--run-for", type=_positive_float, metavar="S", help="stop after S seconds")
     g.add_argument("-v", "--verbose", action="count", default=0, help="more detail")
     g.add_argument("-q", "--quiet", action="count", default=0, help="warnings only")
