@@ -16,38 +16,17 @@ __all__ = ["ROLES", "Principal", "create_key", "hash_key", "lookup_key", "may"]
 ROLES = ("viewer", "maintainer", "gateway", "admin")
 
 # What each role may do. Reads are separate: every role may read (and anyone, with public reads).
+_GATEWAY = frozenset({"upload_test", "register_new_actuator", "read_test_requests", "update_test_request"})
+_MAINTAINER = frozenset(
+    {"upload_test", "register_new_actuator", "update_actuator", "ack_alarm", "rebaseline", "request_test",
+     "read_test_requests"}
+)  # fmt: skip
 PERMISSIONS: dict[str, frozenset[str]] = {
     "viewer": frozenset(),
-    "gateway": frozenset(
-        {"upload_test", "register_new_actuator", "read_test_requests", "update_test_request"}
-    ),
-    "maintainer": frozenset(
-        {
-            "upload_test",
-            "register_actuator",
-            "register_new_actuator",
-            "update_actuator",
-            "ack_alarm",
-            "rebaseline",
-            "request_test",
-            "read_test_requests",
-        }
-    ),
-    "admin": frozenset(
-        {
-            "upload_test",
-            "register_actuator",
-            "register_new_actuator",
-            "update_actuator",
-            "ack_alarm",
-            "rebaseline",
-            "request_test",
-            "read_test_requests",
-            "update_test_request",
-            "fleet_settings",
-            "delete_actuator",
-        }
-    ),
+    "gateway": _GATEWAY,
+    "maintainer": _MAINTAINER,
+    # An admin may do all a maintainer may, what a gateway does with test requests, and more.
+    "admin": _MAINTAINER | {"update_test_request", "fleet_settings"},
 }
 
 
