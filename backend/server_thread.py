@@ -1,18 +1,22 @@
-"""Run the backend with uvicorn in a background thread on a loopback port (tests, benches, demo)."""
+"""Run the backend on a loopback port for tests, benches and the demo: in a background thread
+(`ServerThread`), or wait for one started as its own process (`wait_until_up`)."""
 
 from __future__ import annotations
 
 import socket
+import subprocess
 import threading
 import time
 from types import TracebackType
+from typing import Any
 
+import httpx
 import uvicorn
 
 from backend.app import create_app
 from backend.config import Settings
 
-__all__ = ["ServerThread"]
+__all__ = ["ServerThread", "wait_until_up"]
 
 
 class ServerThread:
@@ -41,3 +45,27 @@ class ServerThread:
         self.server.should_exit = True
         self.thread.join(timeout=30.0)
         self.sock.close()
+
+
+def wait_until_up(
+    base_url: str, proc: subprocess.Popen[Any], timeout_s: float = 60.0, hint: str = ""
+) -> None:
+    """Wait until ``ema serve`` started as ``proc`` answers ``GET /healthz`` at ``base_url``.
+
+    Raises
+    ------
+    RuntimeError
+        If the process ends first or does not answer within ``timeout_s`` [s]; ``hint`` (e.g.
+        where its log is) ends the message.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the backend stopped at start (exit {proc.returncode}){hint}")
+        try:
+            if httpx.get(f"{base_url}/healthz", timeout=1.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.1)
+    raise RuntimeError(f"the backend did not answer within {timeout_s:.0f} s{hint}")

@@ -6,12 +6,11 @@ import os
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-import httpx
+from backend.server_thread import wait_until_up
 
 __all__ = ["serve"]
 
@@ -35,16 +34,7 @@ def serve(db_url: str, workers: int, data_dir: Path, server_workers: int = 1) ->
     )
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("ema serve did not start")
-            time.sleep(0.1)
+        wait_until_up(url, proc)
         yield url
     finally:
         proc.terminate()

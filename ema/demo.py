@@ -83,22 +83,6 @@ def _process(args: list[str], env: dict[str, str], log: Path) -> Iterator[subpro
                 proc.wait()
 
 
-def _wait_for(url: str, proc: subprocess.Popen[bytes], log: Path, timeout_s: float = 60.0) -> None:
-    import httpx
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"the backend stopped at start; see {log}")
-        try:
-            if httpx.get(url, timeout=1.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.2)
-    raise RuntimeError(f"the backend did not answer within {timeout_s:.0f} s; see {log}")
-
-
 def _make_key(db_url: str) -> str:
     from backend.auth import create_key
     from db.migrate import upgrade
@@ -187,7 +171,9 @@ def run_demo(args: argparse.Namespace) -> int:
     key = _make_key(paths.db_url)
     print(f"EMA fleet health demo (data in {paths.root}, logs in {paths.root}/*.log)", file=sys.stderr)
     with _process([_ema(), "serve", "--port", str(port)], env, paths.root / "backend.log") as backend:
-        _wait_for(f"{base}/healthz", backend, paths.root / "backend.log")
+        from backend.server_thread import wait_until_up
+
+        wait_until_up(base, backend, hint=f"; see {paths.root / 'backend.log'}")
         if not args.keep or not any(paths.spool.glob("*")):
             seed_history(base, key, days=args.days, seed=args.seed)
         gateway_args = [

@@ -5,12 +5,12 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
+from backend.server_thread import wait_until_up
 from ema.cli import main
 
 EMA = str(Path(sys.executable).with_name("ema"))
@@ -49,15 +49,8 @@ def test_serve_migrates_and_answers(tmp_path: Path) -> None:
         [EMA, "serve", "--port", str(port), "--public-read"], cwd=tmp_path, stderr=subprocess.PIPE, text=True
     )
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                r = httpx.get(f"http://127.0.0.1:{port}/api/v1/actuators", timeout=1)
-                break
-            except httpx.TransportError:
-                assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-                assert time.monotonic() < deadline, "ema serve did not come up"
-                time.sleep(0.1)
+        wait_until_up(f"http://127.0.0.1:{port}", proc)
+        r = httpx.get(f"http://127.0.0.1:{port}/api/v1/actuators", timeout=5)
         assert r.status_code == 200 and r.json() == {"data": [], "count": 0}
         assert db.exists(), "the embedded SQLite file is created under ./data on first start"
         spec = httpx.get(f"http://127.0.0.1:{port}/openapi.json").json()

@@ -8,13 +8,13 @@ import os
 import socket
 import subprocess
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
 
 from backend.auth import create_key
+from backend.server_thread import wait_until_up
 from db.session import make_engine, make_sessionmaker
 from tests.api.conftest import make_record
 
@@ -46,15 +46,7 @@ def test_two_server_processes_on_postgresql(pg_url: str, tmp_path: Path) -> None
     )
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert proc.poll() is None and time.monotonic() < deadline, "ema serve --workers 2 did not start"
-            time.sleep(0.2)
+        wait_until_up(base, proc)
         records = [make_record(seed, actuator_id=f"EMA-W{seed % 2}") for seed in range(14)]
         bodies = [json.dumps(r) for r in records] + [json.dumps(records[3])]
         headers = {"Authorization": f"Bearer {key}", "Content-Type": "application/json"}
