@@ -25,6 +25,7 @@ from backend.plots import TrendData
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
 
 __all__ = [
+    "current_baseline",
     "effective_thresholds",
     "fleet_thresholds",
     "rebaseline",
@@ -79,14 +80,21 @@ def set_fleet_thresholds(session: Session, override: dict[str, Any]) -> dict[str
     return fleet_thresholds(session)
 
 
-def _current_baseline(session: Session, a: Actuator) -> Baseline:
-    """The active or forming baseline; the first one forms from the first accepted tests."""
-    b = session.scalar(
+def current_baseline(session: Session, a: Actuator) -> Baseline | None:
+    """The actuator's baseline in force: active, or forming after a re-baseline.
+
+    There is at most one that is not superseded (`rebaseline` supersedes the others)."""
+    return session.scalar(
         select(Baseline)
         .where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
         .order_by(Baseline.id.desc())
         .limit(1)
     )
+
+
+def _current_baseline(session: Session, a: Actuator) -> Baseline:
+    """`current_baseline`; the first one, forming from the first accepted tests, is made here."""
+    b = current_baseline(session, a)
     if b is None:
         b = Baseline(
             actuator_pk=a.id,

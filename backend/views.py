@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from backend.health_service import current_baseline
 from backend.schemas import (
     ActuatorPublic,
     AlarmPublic,
@@ -50,17 +50,6 @@ def baseline_public(b: Baseline) -> BaselinePublic:
     )
 
 
-def _current_baseline(session: Session, a: Actuator) -> Baseline | None:
-    """The active baseline, else the one forming."""
-    rows = session.scalars(
-        select(Baseline)
-        .where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
-        .order_by(Baseline.id.desc())
-    ).all()
-    active = [b for b in rows if b.state == "active"]
-    return active[0] if active else (rows[0] if rows else None)
-
-
 def actuator_public(
     session: Session, a: Actuator, latest: TestRun | None = None, baseline: Baseline | bool | None = True
 ) -> ActuatorPublic:
@@ -70,7 +59,7 @@ def actuator_public(
     """
     if latest is None and a.latest_test_id is not None:
         latest = session.get(TestRun, a.latest_test_id)
-    b = _current_baseline(session, a) if baseline is True else (baseline or None)
+    b = current_baseline(session, a) if baseline is True else (baseline or None)
     return ActuatorPublic(
         actuator_id=a.actuator_id,
         name=a.name,

@@ -156,9 +156,7 @@ def _baselines(session: Session, rows: list[Actuator]) -> dict[int, Baseline | N
         .where(Baseline.actuator_pk.in_(list(out)), Baseline.state.in_(("active", "forming")))
         .order_by(Baseline.id)
     ):
-        current = out.get(b.actuator_pk)
-        if current is None or current.state != "active" or b.state == "active":
-            out[b.actuator_pk] = b
+        out[b.actuator_pk] = b  # at most one is not superseded (as health_service.current_baseline)
     return out
 
 
