@@ -73,6 +73,9 @@ class SensorFault:
         The sensor is healthy again from this instant [s] (``inf``: never).
     magnitude : float
         In the sensor's unit: A, rad/s or m (per second for a drift; a factor for a gain).
+    every_s : float
+        Repeat period [s] (``inf``: once): the fault then acts over ``[start_s, end_s)`` and every
+        ``every_s`` after (a live demo that shows detection again and again).
     """
 
     sensor: Sensor
@@ -80,10 +83,17 @@ class SensorFault:
     start_s: float
     end_s: float = math.inf
     magnitude: float = 0.0
+    every_s: float = math.inf
+
+    def since(self, t: float) -> float:
+        """Time since the fault (this repetition of it) began [s]; negative before the first."""
+        if t < self.start_s or math.isinf(self.every_s):
+            return t - self.start_s
+        return (t - self.start_s) % self.every_s
 
     def active(self, t: float) -> bool:
         """Whether the fault acts at time ``t`` [s]."""
-        return self.start_s <= t < self.end_s
+        return 0.0 <= self.since(t) < self.end_s - self.start_s
 
 
 @dataclass(frozen=True)
@@ -176,7 +186,7 @@ class SensorChannel:
         if kind == "bias":
             return y + fault.magnitude
         if kind == "drift":
-            return y + fault.magnitude * (t - fault.start_s)
+            return y + fault.magnitude * fault.since(t)
         if kind == "gain":
             return y * fault.magnitude
         # noise: a separate stream, so that adding a noise fault leaves the base noise unchanged

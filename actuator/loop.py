@@ -151,6 +151,11 @@ class ControlStep:
     accommodate : bool
         Feed reconstructed signals to the controller while a sensor is flagged (detection runs
         either way).
+    demand_delay : {0, 1}
+        Samples between a reading and the moment its demand acts. 0: the demand computed from
+        sample k acts from sample k on (the scenario runner's drive). 1: it acts from sample k+1
+        (a drive on a bus latches each demand at its next sample), so the observers are told
+        that the demand of sample k-1 acts over the coming interval.
 
     Examples
     --------
@@ -161,10 +166,14 @@ class ControlStep:
     0.466
     """
 
-    def __init__(self, design: LoopDesign, *, accommodate: bool = True) -> None:
+    def __init__(self, design: LoopDesign, *, accommodate: bool = True, demand_delay: int = 0) -> None:
+        if demand_delay not in (0, 1):
+            raise ValueError(f"demand_delay must be 0 or 1 sample, got {demand_delay}")
         self.design = design
         self.pip = PipController(design.pip)
         self.bank = ObserverBank(design.fdia, accommodate=accommodate)
+        self.demand_delay = demand_delay
+        self._acting = 0.0  # with a delay: the demand acting over the coming interval [A]
 
     @property
     def dt(self) -> float:
@@ -175,7 +184,11 @@ class ControlStep:
         """One sample: readings [A, rad/s, m] and position demand [m] -> current demand and FDIA."""
         f = self.bank.update(i_meas, w_meas, x_meas)
         u = self.pip.step(f.w_used, f.x_used, x_demand)
-        self.bank.set_demand(u)
+        if self.demand_delay:
+            self.bank.set_demand(self._acting)
+            self._acting = u
+        else:
+            self.bank.set_demand(u)
         return LoopOutput(u, f)
 
     def redesign(self, design: LoopDesign) -> None:
@@ -192,3 +205,4 @@ class ControlStep:
         """Start again from rest, with no flags."""
         self.pip.reset()
         self.bank.reset()
+        self._acting = 0.0

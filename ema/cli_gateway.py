@@ -79,6 +79,80 @@ def _settings(args: argparse.Namespace) -> Any:
         raise _GatewayError(f"bad setting {'.'.join(map(str, err['loc']))}: {err['msg']}") from None
 
 
+def _loop_config(args: argparse.Namespace) -> Any:
+    """The closed-loop settings (``--closed-loop`` and the ``--loop-*`` options), or None."""
+    if not args.closed_loop:
+        return None
+    from actuator.scenario import Setpoint
+    from gateway.control import LoopConfig, parse_selection
+
+    return LoopConfig(
+        select=parse_selection(args.closed_loop),
+        setpoint=Setpoint(args.loop_profile, args.loop_amplitude * 1e-3, args.loop_period),
+        wn_hz=args.loop_wn_hz,
+        zeta=args.loop_zeta,
+        accommodate=not args.no_accommodation,
+    )
+
+
+_FAULT_KEYS = {"node", "sensor", "kind", "start", "end", "magnitude", "every"}
+
+
+def _sensor_fault(text: str) -> tuple[str, Any]:
+    """Parse ``node=1,sensor=velocity,kind=loss,start=20,end=24[,magnitude=M][,every=S]``."""
+    from actuator.drive import FAULT_KINDS, SENSORS, SensorFault
+
+    example = "node=1,sensor=velocity,kind=loss,start=20,end=24,every=30"
+    fields: dict[str, str] = {}
+    for part in text.split(","):
+        key, sep, value = part.partition("=")
+        if not sep or key.strip() not in _FAULT_KEYS:
+            raise ValueError(
+                f"--sensor-fault {text!r}: {part!r} is not one of {sorted(_FAULT_KEYS)}=VALUE; e.g. {example}"
+            )
+        fields[key.strip()] = value.strip()
+    missing = [k for k in ("node", "sensor", "kind", "start") if k not in fields]
+    if missing:
+        raise ValueError(f"--sensor-fault {text!r} needs {', '.join(missing)}; e.g. {example}")
+    if fields["sensor"] not in SENSORS:
+        raise ValueError(
+            f"--sensor-fault sensor must be one of {', '.join(SENSORS)}, got {fields['sensor']!r}"
+        )
+    if fields["kind"] not in FAULT_KINDS:
+        raise ValueError(
+            f"--sensor-fault kind must be one of {', '.join(FAULT_KINDS)}, got {fields['kind']!r}"
+        )
+    try:
+        numbers = {k: float(fields[k]) for k in ("start", "end", "magnitude", "every") if k in fields}
+    except ValueError:
+        raise ValueError(
+            f"--sensor-fault {text!r}: start, end, magnitude and every are numbers (s, s, unit, s)"
+        ) from None
+    start, end = numbers["start"], numbers.get("end", float("inf"))
+    if not 0 <= start < end:
+        raise ValueError(f"--sensor-fault needs 0 <= start < end, got start={start:g}, end={end:g}")
+    every = numbers.get("every", float("inf"))
+    if every <= end - start:
+        raise ValueError(f"--sensor-fault every={every:g} must be longer than the fault ({end - start:g} s)")
+    fault = SensorFault(fields["sensor"], fields["kind"], start, end, numbers.get("magnitude", 0.0), every)
+    return fields["node"], fault
+
+
+def _with_faults(fleet: list[Any], specs: list[str]) -> list[Any]:
+    """The simulated fleet with the ``--sensor-fault`` faults on their nodes."""
+    from dataclasses import replace
+
+    faults: dict[int, list[Any]] = {}
+    for text in specs:
+        node, fault = _sensor_fault(text)
+        match = [c for c in fleet if node in (str(c.node_id), f"EMA-{c.serial_number:04d}")]
+        if not match:
+            names = ", ".join(f"{c.node_id} (EMA-{c.serial_number:04d})" for c in fleet)
+            raise ValueError(f"--sensor-fault node={node}: no simulated node has that id; they are {names}")
+        faults.setdefault(match[0].node_id, []).append(fault)
+    return [replace(c, faults=(*c.faults, *faults.get(c.node_id, ()))) for c in fleet]
+
+
 def _config(args: argparse.Namespace) -> Any:
     from actuator.perturbation import PerturbationDesign
     from gateway.capture import TestPlan
@@ -138,6 +212,11 @@ class _Gateway:
                 if args.simulate
                 else []
             )
+            if args.sensor_fault:
+                if not fleet:
+                    raise ValueError("--sensor-fault acts on simulated actuators: give --simulate N")
+                fleet = _with_faults(fleet, args.sensor_fault)
+            loop_config = _loop_config(args)
         except ValueError as exc:
             raise _UsageError(str(exc)) from None
         self.spool = Spool(s.spool_dir)
@@ -153,6 +232,10 @@ class _Gateway:
             offset = self.clock.utcnow().timestamp() - now
             self.host = NodeHost(self.node_bus, nodes, proto, epoch_offset=offset if self.sim else 0.0)
         self.jobs: Any = InlineJobs() if self.sim else ThreadJobs()
+        self.view: Any = None
+        self.loops = None
+        if loop_config is not None:
+            self.loops = self._loops(proto, loop_config)
         self.service = GatewayService(
             proto,
             self.bus.send,
@@ -162,9 +245,46 @@ class _Gateway:
             config,
             self.jobs,
             random.Random(args.seed),
+            loops=self.loops,
         )
         self.stopping = False
         self._announce(fleet)
+
+    def _loops(self, proto: Any, config: Any) -> Any:
+        """The live loops, with their own job worker (a design must not wait behind an upload)."""
+        from gateway.control import LiveLoops
+        from gateway.rerun_process import RerunProcess
+        from gateway.rerun_view import RerunView, parse_mode
+        from gateway.service import InlineJobs, ThreadJobs
+
+        try:
+            parsed = parse_mode(self.args.rerun or "off")
+        except ValueError as exc:
+            raise _UsageError(str(exc)) from None
+        if parsed.kind != "off":
+            # on simulated time the view is written in step (deterministic); live, a child
+            # process sends it, so that logging never holds up the loop
+            self.view = self._view_or_fail(
+                (lambda: RerunView(parsed, ())) if self.sim else (lambda: RerunProcess(parsed))
+            )
+        self.loop_jobs: Any = InlineJobs() if self.sim else ThreadJobs()
+        wall = (lambda: self.clock.utcnow().timestamp()) if self.sim else None
+        return LiveLoops(
+            proto,
+            self.bus.send,
+            self.clock,
+            config,
+            self.loop_jobs,
+            estimates=self.backend,
+            view=self.view,
+            wall=wall,
+        )
+
+    def _view_or_fail(self, make: Callable[[], Any]) -> Any:
+        try:
+            return make()
+        except (RuntimeError, OSError) as exc:
+            raise _GatewayError(f"cannot start the Rerun view: {exc}") from None
 
     def _announce(self, fleet: list[Any]) -> None:
         s, a = self.settings, self.args
@@ -179,11 +299,26 @@ class _Gateway:
         log.info("backend %s %s; spool %s", s.backend_url, key, self.spool.dir)
         if len(self.spool):
             log.info("%d item(s) from earlier runs wait in the spool", len(self.spool))
-        if a.rerun:
+        if self.loops is not None:
+            c = self.loops.config
+            which = "every actuator" if c.select == ("all",) else ", ".join(c.select)
+            sp = c.setpoint
             log.info(
-                "Rerun view %r requested: it belongs to the live control loop, not part of this gateway",
-                a.rerun,
+                "closed loop on %s: PIP at %g Hz, zeta %g, %s of %g mm every %g s; FDIA %s",
+                which,
+                c.wn_hz,
+                c.zeta,
+                sp.kind,
+                1e3 * sp.amplitude_m,
+                sp.period_s,
+                "accommodating" if c.accommodate else "detecting only",
             )
+        if self.view is not None and getattr(self.view, "url", None):
+            log.info("Rerun viewer: %s", self.view.url)
+        elif a.rerun and a.rerun.startswith("save:"):
+            log.info("recording the live loops to %s", a.rerun[5:])
+        elif a.rerun and a.rerun != "off" and self.loops is None:
+            log.warning("--rerun %s shows the closed loops: give --closed-loop too", a.rerun)
 
     def loop(self, stop: Callable[[], bool], max_s: float | None = None) -> None:
         """Run the service until ``stop()`` (or ``max_s`` on the gateway's clock, or a signal)."""
@@ -199,9 +334,15 @@ class _Gateway:
             assert self.host is not None
             run_simulated(self.service, self.bus, self.host, self.clock, done)
         else:
-            run_realtime(self.service, self.bus, done, host=self.host)
+            run_realtime(self.service, self.bus, done, host=self.host, spin=self.args.loop_wait == "spin")
 
     def close(self) -> None:
+        if self.loops is not None:
+            self.loops.close()
+        if self.view is not None:
+            self.view.close()
+        if hasattr(getattr(self, "loop_jobs", None), "shutdown"):
+            self.loop_jobs.shutdown()
         for bus in (self.bus, self.node_bus):
             if bus is not None:
                 bus.shutdown()
@@ -258,6 +399,8 @@ def cmd_gateway(args: argparse.Namespace) -> int:
 
     if args.sim_time and not args.simulate:
         raise _usage(args, "--sim-time runs simulated actuators: give --simulate N")
+    if args.once and args.closed_loop:
+        raise _usage(args, "--once tests and exits; drop --closed-loop (or --once)")
     if args.simulate and (args.can_interface or "virtual") != "virtual":
         raise _usage(
             args, "--simulate puts the actuators on a virtual bus: drop --can-interface or use virtual"
@@ -414,8 +557,62 @@ def register(sub: Any) -> None:
     tests.add_argument("--max-parallel", type=_positive_int, default=4, metavar="N", help="tests at once (4)")
     tests.add_argument("--save-can", metavar="DIR", help="save each test's raw CAN frames in DIR")
     tests.add_argument("--can-log-format", choices=("blf", "asc"), default="blf", help="format of those logs")
-    g.add_argument(
-        "--rerun", metavar="MODE", help="live Rerun view of the control loop (not yet: accepted and reported)"
+    loop = g.add_argument_group(
+        "closed loop",
+        "Run the PIP position loop with the FDIA observer bank at the nodes' control rate (1 kHz), "
+        "over CAN: the gateway answers each Feedback frame with a current demand. A loop hands its "
+        "actuator over for each perturbation test and re-designs itself from the backend's latest "
+        "accepted estimate when it changes.",
+    )
+    loop.add_argument(
+        "--closed-loop",
+        metavar="WHICH",
+        help="'all', or actuator ids and node ids, e.g. EMA-0001,EMA-0002 or 0,1",
+    )
+    loop.add_argument(
+        "--loop-profile", choices=("steps", "sine", "hold"), default="steps", help="position demand (steps)"
+    )
+    loop.add_argument(
+        "--loop-amplitude",
+        type=_positive_float,
+        default=1.0,
+        metavar="MM",
+        help="step or sine amplitude (1 mm)",
+    )
+    loop.add_argument(
+        "--loop-period", type=_positive_float, default=4.0, metavar="S", help="profile period (4 s)"
+    )
+    loop.add_argument(
+        "--loop-wn-hz", type=_positive_float, default=2.0, metavar="HZ", help="natural frequency (2 Hz)"
+    )
+    loop.add_argument(
+        "--loop-zeta", type=_positive_float, default=0.5, metavar="Z", help="damping ratio (0.5)"
+    )
+    loop.add_argument(
+        "--no-accommodation",
+        action="store_true",
+        help="FDIA detects and flags only; the controller keeps the measured signals",
+    )
+    loop.add_argument(
+        "--loop-wait",
+        choices=("sleep", "spin"),
+        default="sleep",
+        help="between samples: sleep, or spin (wakes within microseconds; takes a core)",
+    )
+    loop.add_argument(
+        "--rerun",
+        metavar="MODE",
+        help="live view of the loops: serve (web viewer on loopback; its URL is logged), "
+        "save:FILE.rrd, or off (default)",
+    )
+    sim.add_argument(
+        "--sensor-fault",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="a sensor fault on a simulated node, times in seconds from start, e.g. "
+        "node=1,sensor=velocity,kind=loss,start=20,end=24,every=30 (kinds: loss, stuck, bias, "
+        "drift, noise, gain; magnitude=M in the sensor's unit); repeatable",
     )
     g.add_argument("--run-for", type=_positive_float, metavar="S", help="stop after S seconds")
     g.add_argument("-v", "--verbose", action="count", default=0, help="more detail")

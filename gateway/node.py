@@ -13,6 +13,7 @@ A node is pure: frames in (`receive`), frames out (`advance`), time given by the
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -165,6 +166,8 @@ class SimulatedNode:
         self.fault_bits = 0
         self.tests_run = 0
         self.last_test: TestTrace | None = None
+        self.controlled_samples = 0  # samples stepped in Voltage/Current mode
+        self.late_demands = 0  # of those, samples whose demand did not answer the last feedback
         self._demand: Demand = VoltageDemand(0.0)
         self._last_demand_t = boot_at
         self._settled = True
@@ -173,6 +176,9 @@ class SimulatedNode:
         self._fb_counter = 0
         self._next_hb = boot_at
         self._next_step = boot_at
+        self._k = 0  # index of the next sample on the node's free-running control clock
+        self._demand_counter = -1
+        self._fb_last: int | None = None
         self._silent_until = -np.inf
         self._away = False
         self._fault_clears_at = np.inf
@@ -232,11 +238,16 @@ class SimulatedNode:
 
     # --- time ---------------------------------------------------------------------------------
 
+    def next_event(self) -> float:
+        """When the node next has something to do (a sample or a heartbeat) [s]."""
+        stepping = not self._settled or self.mode != wire.NodeMode.OFF
+        return min(self._next_hb, self._next_step) if stepping else self._next_hb
+
     def advance(self, until: float) -> list[can.Message]:
         """Run the node up to time ``until`` [s]; returns the frames it sent, in time order."""
         while True:
             stepping = not self._settled or self.mode != wire.NodeMode.OFF
-            t_next = min(self._next_hb, self._next_step) if stepping else self._next_hb
+            t_next = self.next_event()
             if t_next > until:
                 break
             self.t = t_next
@@ -289,9 +300,11 @@ class SimulatedNode:
                 self.fault_bits |= wire.FAULT_DEMAND_TIMEOUT
                 self._off()
             else:
+                self._count_demand()
                 self._feedback()
         self.plant.step(self._demand, dt)
-        self._next_step += dt
+        self._k += 1
+        self._next_step = self._grid(self._k)
         s = self.plant.state
         if self.mode == wire.NodeMode.OFF and abs(s.w) < REST_SPEED and abs(s.i) < REST_SPEED:
             self.plant.settle()
@@ -301,12 +314,33 @@ class SimulatedNode:
         self.mode = wire.NodeMode.OFF
         self._demand = VoltageDemand(0.0)
 
+    def _grid(self, k: int) -> float:
+        """Time of sample ``k`` of the control clock, which runs from power-up at the control rate [s].
+
+        From the count, not by accumulation: no drift, and a fixed phase a gateway can lock to.
+        """
+        return self.boot_at + k / self.config.control_rate_hz
+
+    def _resync(self) -> None:
+        """Next control sample: the first grid instant not before now."""
+        k = math.ceil((self.t - self.boot_at) * self.config.control_rate_hz - 1e-9)
+        self._k = max(self._k, k)
+        self._next_step = self._grid(self._k)
+
+    def _count_demand(self) -> None:
+        """Count a sample whose demand is not the answer to the feedback before it (a missed deadline)."""
+        if self._fb_last is not None:
+            self.controlled_samples += 1
+            if self._demand_counter != self._fb_last:
+                self.late_demands += 1
+
     # --- control ------------------------------------------------------------------------------
 
     def _on_demand(self, d: wire.ControlDemand) -> None:
         if self._test is not None:
             return  # a test owns the drive until it ends or is aborted
         self._last_demand_t = self.t
+        self._demand_counter = d.counter
         if d.mode == wire.DemandMode.VOLTAGE:
             self._activate(wire.NodeMode.VOLTAGE, VoltageDemand(d.voltage_demand))
         elif d.mode == wire.DemandMode.CURRENT:
@@ -317,7 +351,9 @@ class SimulatedNode:
     def _activate(self, mode: wire.NodeMode, demand: Demand) -> None:
         if self.mode == wire.NodeMode.OFF:
             self.fault_bits &= ~wire.FAULT_DEMAND_TIMEOUT
-            self._next_step = max(self._next_step, self.t)
+            self._fb_last = None  # the first sample answers no feedback
+            if self._settled:
+                self._resync()
         self.mode = mode
         self._demand = demand
         self._settled = False
@@ -332,6 +368,7 @@ class SimulatedNode:
                 position=self._clip("Feedback", "position", x),
             )
         )
+        self._fb_last = self._fb_counter
         self._fb_counter = (self._fb_counter + 1) % 256
 
     def _clip(self, kind: str, name: str, value: float) -> float:
@@ -421,7 +458,7 @@ class SimulatedNode:
             self.params, test.command.sample_rate, test.u[: test.k].copy(), *tr[:3], *tr[3:]
         )
         self._off()
-        self._next_step = max(self._next_step, self.t)
+        self._resync()
 
     def _send_identity(self) -> None:
         c, lim = self.config.constants, self.config.limits
@@ -500,6 +537,10 @@ class NodeHost:
             self.bus.send(msg)
         self.frames_sent += len(out)
         return len(out)
+
+    def next_event(self) -> float:
+        """When the next node has something to do [s]: a run loop may sleep until then."""
+        return min((n.next_event() for n in self.nodes.values()), default=float("inf"))
 
     def _dispatch(self, msg: can.Message) -> None:
         try:

@@ -50,6 +50,7 @@ __all__ = [
     "entity",
     "parse_mode",
     "serve_command",
+    "step_row",
     "viewer_url",
 ]
 
@@ -225,7 +226,7 @@ class RerunView:
         if self.mode.kind == "off":
             return
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        bp = blueprint(self.actuators)
+        bp = blueprint(self.actuators) if self.actuators else None
         if self.mode.kind == "save":
             assert self.mode.path is not None
             self.mode.path.parent.mkdir(parents=True, exist_ok=True)
@@ -240,7 +241,15 @@ class RerunView:
         """False in ``off`` mode: every call is then a no-op."""
         return self.rec is not None
 
-    def _serve(self, grpc_port: int, web_port: int, bp: rrb.Blueprint) -> None:
+    def add_actuator(self, actuator: str) -> None:
+        """Give a newly found actuator its series styles and its tab (the blueprint is sent again)."""
+        if self.rec is None or actuator in self.actuators:
+            return
+        self.actuators = (*self.actuators, actuator)
+        self._style(actuator)
+        self.rec.send_blueprint(blueprint(self.actuators), make_active=True, make_default=True)
+
+    def _serve(self, grpc_port: int, web_port: int, bp: rrb.Blueprint | None) -> None:
         self._server = subprocess.Popen(
             serve_command(grpc_port, web_port), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
         )
@@ -324,37 +333,35 @@ class RerunView:
         """Buffer one control step: time [s], demand [m], readings (i, w, x), the loop's output."""
         if self.rec is None:
             return
-        f = out.fdia
-        i_m, w_m, x_m = reading
-        row = (
-            x_demand * _MM,
-            x_m * _MM,
-            f.x_used * _MM,
-            w_m,
-            f.w_hat,
-            i_m,
-            f.i_hat,
-            out.i_demand,
-            f.residual_current,
-            f.residual_velocity,
-            f.residual_position * _MM,
-            f.threshold_current,
-            f.threshold_velocity,
-            f.threshold_position * _MM,
-            -f.threshold_current,
-            -f.threshold_velocity,
-            -f.threshold_position * _MM,
-            float(f.fault_current),
-            float(f.fault_velocity),
-            float(f.fault_position),
-            float(f.unisolated),
-        )
+        self.record_row(actuator, t, step_row(x_demand, reading, out))
+
+    def record_row(self, actuator: str, t: float, row: Sequence[float]) -> None:
+        """Buffer one step already made into a row by `step_row`."""
+        if self.rec is None:
+            return
         buf = self._rows.setdefault(actuator, {"t": [], **{k: [] for k in _STEP_SERIES}})
         buf["t"].append(t)
         for key, v in zip(_STEP_SERIES, row, strict=True):
             buf[key].append(v)
         if len(buf["t"]) >= self.flush_rows:
             self._flush_buffer(actuator, buf)
+
+    def send_rows(self, actuator: str, rows: NDArray[np.float64]) -> None:
+        """Send a block of steps at once: column 0 the time [s], then `step_row`'s values."""
+        if self.rec is None or not len(rows):
+            return
+        self._send(actuator, rows[:, 0], {k: rows[:, n + 1] for n, k in enumerate(_STEP_SERIES)})
+
+    def send_timing(self, actuator: str, rows: NDArray[np.float64]) -> None:
+        """Send a block of timing rows: time [s], period [s], lateness [s], compute [s]."""
+        if self.rec is None or not len(rows):
+            return
+        values = {
+            "timing/period_ms": rows[:, 1] * 1e3,
+            "timing/lateness_ms": rows[:, 2] * 1e3,
+            "timing/compute_us": rows[:, 3] * 1e6,
+        }
+        self._send(actuator, rows[:, 0], values)
 
     def record_timing(
         self, actuator: str, t: float, period_s: float, lateness_s: float, compute_s: float
@@ -415,3 +422,32 @@ class RerunView:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def step_row(x_demand: float, reading: tuple[float, float, float], out: LoopOutput) -> tuple[float, ...]:
+    """The view's values of one control step, in the order of the step series (mm for positions)."""
+    f = out.fdia
+    i_m, w_m, x_m = reading
+    return (
+        x_demand * _MM,
+        x_m * _MM,
+        f.x_used * _MM,
+        w_m,
+        f.w_hat,
+        i_m,
+        f.i_hat,
+        out.i_demand,
+        f.residual_current,
+        f.residual_velocity,
+        f.residual_position * _MM,
+        f.threshold_current,
+        f.threshold_velocity,
+        f.threshold_position * _MM,
+        -f.threshold_current,
+        -f.threshold_velocity,
+        -f.threshold_position * _MM,
+        float(f.fault_current),
+        float(f.fault_velocity),
+        float(f.fault_position),
+        float(f.unisolated),
+    )

@@ -1,14 +1,16 @@
 """Run loops: the service (and any simulated nodes) on real time or on simulated time.
 
-`run_realtime` is the loop of a live gateway: a python-can `Notifier` thread reads the bus into a
-`BufferedReader` (so frames are queued while the loop is busy), and the loop hands them to the
-service about every millisecond. `run_simulated` advances a `SimClock` in small steps and polls
-the simulated nodes and the service in turn: no sleeping, the same code paths, as fast as the CPU
-allows, and deterministic for a given seed.
+`run_realtime` is the loop of a live gateway, in one thread: it reads the bus (the interface
+queues frames while the loop is busy), hands the frames to the service at once, which answers a
+Feedback frame with its demand in the same call, and waits for the next frame, or, with
+simulated nodes in the process, for the next node sample. `run_simulated` advances a `SimClock`
+in small steps and polls the simulated nodes and the service in turn: no sleeping, the same
+code paths, as fast as the CPU allows, and deterministic for a given seed.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 
@@ -21,13 +23,17 @@ from gateway.service import GatewayService
 __all__ = ["run_realtime", "run_simulated"]
 
 
-def _drain_reader(reader: can.BufferedReader, first_timeout: float) -> list[can.Message]:
+def _drain(bus: can.BusABC) -> list[can.Message]:
     frames = []
-    msg = reader.get_message(timeout=first_timeout)
-    while msg is not None:
+    while (msg := bus.recv(timeout=0.0)) is not None:
         frames.append(msg)
-        msg = reader.get_message(timeout=0.0)
     return frames
+
+
+def _wait_until(clock: SystemClock, t: float, spin: bool) -> None:
+    """Wait until ``clock.monotonic() >= t``: sleeping, or yielding the CPU but keeping it busy."""
+    while (left := t - clock.monotonic()) > 0:
+        time.sleep(0 if spin else left)
 
 
 def run_realtime(
@@ -38,6 +44,7 @@ def run_realtime(
     host: NodeHost | None = None,
     clock: SystemClock | None = None,
     period_s: float = 0.001,
+    spin: bool = False,
 ) -> None:
     """Run until ``stop()`` is true (checked every loop).
 
@@ -54,7 +61,10 @@ def run_realtime(
     clock : SystemClock, optional
         The clock the nodes run on (the service has its own).
     period_s : float
-        Longest wait for a frame per loop [s].
+        Longest wait between two ticks of the service [s].
+    spin : bool
+        Wait by yielding the CPU in a busy loop rather than sleeping: a live loop then wakes
+        within microseconds, and a virtual machine does not park its idle CPU; it costs a core.
 
     Raises
     ------
@@ -62,21 +72,26 @@ def run_realtime(
         If the bus fails in a way that does not go away (the caller reports it).
     """
     clock = clock or SystemClock()
-    reader = can.BufferedReader()
-    notifier = can.Notifier(bus, [reader], timeout=0.1)
+    saved = sys.getswitchinterval()
+    if service.loops is not None:
+        # the backend worker thread must not hold the interpreter for the default 5 ms
+        sys.setswitchinterval(min(saved, 0.0005))
+    waiting: list[can.Message] = []
     try:
         while not stop():
             if host is not None:
                 host.poll(clock.monotonic())
-            wait = 0.0 if host is not None else period_s
-            frames = _drain_reader(reader, wait)
-            if notifier.exception is not None:
-                raise notifier.exception
+            frames = waiting + _drain(bus)
             service.tick(frames)
-            if host is not None and not frames:
-                time.sleep(period_s)  # the simulated nodes pace themselves on the clock
+            if host is not None:
+                # the next sample or heartbeat of a node: a demand sent now reaches it before that
+                _wait_until(clock, min(host.next_event(), clock.monotonic() + period_s), spin)
+                waiting = []
+            else:
+                msg = bus.recv(timeout=period_s)  # wakes as soon as a frame arrives
+                waiting = [msg] if msg is not None else []
     finally:
-        notifier.stop()
+        sys.setswitchinterval(saved)
 
 
 def run_simulated(
@@ -88,6 +103,7 @@ def run_simulated(
     *,
     step_s: float = 0.002,
     idle_step_s: float = 0.02,
+    loop_step_s: float = 0.001,
     max_s: float | None = None,
 ) -> float:
     """Run on simulated time until ``stop()`` is true or ``max_s`` simulated seconds passed.
@@ -107,6 +123,8 @@ def run_simulated(
     step_s, idle_step_s : float
         Time step while a test runs, and while none does [s] (the nodes step their physics at
         their own rates inside a step; the step only sets how often frames change hands).
+    loop_step_s : float
+        Time step with live loops: their nodes' control period [s].
     max_s : float, optional
         Upper bound of the run [simulated s].
 
@@ -116,6 +134,11 @@ def run_simulated(
         Simulated seconds the run took.
     """
     t0 = clock.monotonic()
+    if service.loops is not None:
+        # one node sample per step, and polls half-way between samples: each demand reaches its
+        # node before the next sample, exactly as on a live bus that keeps its deadlines
+        step_s = min(step_s, loop_step_s)
+        clock.advance(0.5 * step_s)
     while not stop():
         if max_s is not None and clock.monotonic() - t0 >= max_s:
             break

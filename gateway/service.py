@@ -38,6 +38,7 @@ from gateway import protocol as wire
 from gateway.canlog import write_can_log
 from gateway.capture import Capture, Failure, NodeIdentity, TestPlan, Timeouts
 from gateway.clock import Clock
+from gateway.control import LiveLoops
 from gateway.protocol import Protocol as Wire
 from gateway.spool import Spool
 from gateway.uploader import Backend, BackendUnavailableError, DrainReport, Uploader, problem_detail
@@ -186,6 +187,9 @@ class GatewayService:
         Executor for backend calls.
     rng : random.Random, optional
         Test seeds, test uids and upload jitter (seed it for reproducible runs).
+    loops : LiveLoops, optional
+        The live position loops (``ema gateway --closed-loop``): they get the Feedback frames,
+        and hand a node over for its perturbation tests.
     """
 
     def __init__(
@@ -198,6 +202,7 @@ class GatewayService:
         config: ServiceConfig | None = None,
         jobs: Jobs | None = None,
         rng: random.Random | None = None,
+        loops: LiveLoops | None = None,
     ) -> None:
         self.proto = proto
         self._send = send
@@ -209,6 +214,7 @@ class GatewayService:
         self.jobs: Jobs = jobs or InlineJobs()
         self.rng = rng or random.Random()
         self.uploader = Uploader(spool, backend, clock, self.rng) if backend else None
+        self.loops = loops
         self.nodes: dict[int, NodeState] = {}
         self.once = False
         self.records: list[dict[str, Any]] = []  # captured this run (for callers and tests)
@@ -243,13 +249,18 @@ class GatewayService:
         self._finish_captures(now)
         self._collect_jobs()
         self._start_tests(now)
+        if self.loops is not None:
+            self._supervise_loops(self.loops, now)
+            self.loops.tick(now)
         self._backend_jobs(now)
 
     @property
     def busy(self) -> bool:
         """A test is running or a backend job is in flight."""
-        return any(s.capture for s in self.nodes.values()) or bool(
-            self._drain or self._poll or self._claims or self._registry_jobs
+        return (
+            any(s.capture for s in self.nodes.values())
+            or bool(self._drain or self._poll or self._claims or self._registry_jobs)
+            or (self.loops is not None and self.loops.active)
         )
 
     def start_once(self) -> None:
@@ -292,6 +303,9 @@ class GatewayService:
             self._heard(st, p, now)
         elif isinstance(p, wire.Identity | wire.Constants):
             self._identity_frame(st, p, msg, now)
+        elif isinstance(p, wire.Feedback):
+            if self.loops is not None:
+                self.loops.on_feedback(d.node, p, msg, now)
         elif isinstance(p, wire.TestData | wire.TestEnd) and st.capture is not None:
             st.capture.on_frame(msg, d, now)
 
@@ -395,16 +409,36 @@ class GatewayService:
             and bool(hb.at_rest)
         )
 
+    def _test_wanted(self, st: NodeState, now: float) -> bool:
+        wanted = bool(st.requests) or (st.due_at is not None and now >= st.due_at)
+        return st.identity is not None and wanted and now >= st.not_before
+
     def _start_tests(self, now: float) -> None:
         running = sum(1 for s in self.nodes.values() if s.capture is not None)
         for st in sorted(self.nodes.values(), key=lambda s: s.node_id):
             if running >= self.config.max_parallel:
                 return
-            wanted = bool(st.requests) or (st.due_at is not None and now >= st.due_at)
-            if st.identity is None or not wanted or now < st.not_before or not self._idle(st):
+            if not self._test_wanted(st, now):
+                continue
+            if self.loops is not None and self.loops.holds(st.node_id):
+                # a slot is free: the loop hands the node over; the test starts once it is at rest
+                self.loops.release(st.node_id, "a perturbation test is due")
+                continue
+            if not self._idle(st):
                 continue
             self._start(st, now)
             running += 1
+
+    def _supervise_loops(self, loops: LiveLoops, now: float) -> None:
+        """Engage the closed loop of every free node it selects; let go of silent ones."""
+        for st in self.nodes.values():
+            if st.identity is None or not loops.selects(st.identity):
+                continue
+            if loops.holds(st.node_id):
+                if st.silent:
+                    loops.release(st.node_id, "the node went silent")
+            elif self._idle(st) and not self._test_wanted(st, now):
+                loops.engage(st.identity, now)
 
     def _start(self, st: NodeState, now: float) -> None:
         assert st.identity is not None

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import random
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,7 +32,7 @@ import httpx
 from gateway.clock import Clock
 from gateway.spool import Spool, SpoolCorruptError, SpoolItem
 
-__all__ = ["Backend", "BackendUnavailableError", "Backoff", "DrainReport", "Uploader"]
+__all__ = ["Backend", "BackendUnavailableError", "Backoff", "DrainReport", "Estimate", "Uploader"]
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +157,35 @@ class Backend:
     def register_actuator(self, body: dict[str, Any]) -> httpx.Response:
         """``POST /actuators``: 201 registered, 409 exists, 403 this key may not."""
         return self._request("POST", "/actuators", json=body)
+
+    def latest_estimate(self, actuator_id: str) -> Estimate | None:
+        """The newest accepted analysis of an actuator (None: none yet, or not registered).
+
+        Raises
+        ------
+        BackendUnavailableError
+            If the backend cannot be reached or refuses the request.
+        """
+        r = self._request("GET", f"/actuators/{actuator_id}/tests", params={"accepted": "true", "limit": 1})
+        if r.status_code == 404:
+            return None
+        if r.status_code != 200:
+            raise BackendUnavailableError(f"cannot read the tests of {actuator_id}: {problem_detail(r)}")
+        for row in r.json().get("data", []):
+            a = row.get("analysis") or {}
+            params, std = a.get("parameters"), a.get("std")
+            if a.get("accepted") and isinstance(params, dict) and isinstance(std, dict):
+                return Estimate(str(row.get("test_uid")), params, std)
+        return None
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """An accepted condition-monitoring estimate: its test, the parameters and their std [SI]."""
+
+    test_uid: str
+    parameters: Mapping[str, float]
+    std: Mapping[str, float]
 
 
 @dataclass

@@ -1,0 +1,627 @@
+"""The live position loop over CAN: one `actuator.loop.ControlStep` per closed-loop actuator.
+
+The gateway closes the loop the way the paper does: the node's drive runs its own fast current
+loop, the gateway sends it a current demand. Each Feedback frame (current, speed, position at the
+node's control rate) is answered at once with a ControlDemand whose counter echoes the feedback's;
+the drive latches a demand at its next sample, so the loop is designed with one sample of demand
+delay (`ControlStep(demand_delay=1)`).
+
+What `LiveLoops` does for each actuator it controls:
+
+* **Engage** when the service says the node is free (off, at rest, no test due): design the loop
+  (from the backend's latest accepted estimate when there is one, else from the nameplate: the
+  reference actuator with the node's own constants and limits), send a first demand of 0 A, then
+  follow the feedback. The demand first returns the actuator to ``home`` at ``return_speed``
+  (a perturbation test leaves it about a centimetre away), then runs the position profile.
+* **Release** for a perturbation test (the service asks): demand Off; the node coasts to rest and
+  the test runs; the loop engages again afterwards.
+* **Re-design** when the backend's latest accepted estimate changes (polled every
+  ``estimate_poll_s``): gains and observers from the estimate (`design_from_estimate`), bumpless.
+  Designs are computed as jobs, off the loop's thread: one takes about 20 ms.
+* **Time** every step: the period between feedback frames, the lateness of the demand (send time
+  minus the feedback's reception time) and the compute time. A demand misses its deadline when it
+  leaves more than one control period after its feedback, or after the next feedback arrived.
+  Figures go to the log every ``report_every_s`` and, per step, to the Rerun view.
+* **Stop** a loop whose feedback stops for ``feedback_timeout_s`` (the node went silent or turned
+  its drive off on a demand time-out), and engage it again when the node is free.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import can
+
+from actuator.loop import ControlStep, LoopDesign, LoopOutput, design_from_estimate, design_loop
+from actuator.params import PARAMETER_NAMES, REFERENCE, DriveLimits, PhysicalParams
+from actuator.scenario import Setpoint, setpoint_value
+from gateway import protocol as wire
+from gateway.capture import NodeIdentity
+from gateway.clock import Clock
+from gateway.protocol import Protocol as Wire
+from gateway.uploader import Estimate
+
+__all__ = [
+    "EstimateSource",
+    "LiveLoops",
+    "LoopConfig",
+    "LoopTiming",
+    "LoopView",
+    "TimingSummary",
+    "parse_selection",
+]
+
+log = logging.getLogger("gateway")
+
+_ACTUATOR_ID = re.compile(r"^EMA-\d{4}$")
+LATENESS_BIN_S = 50e-6  # the lateness histogram's bin [s]
+LATENESS_BINS = 200  # up to 10 ms; later ones share the last bin
+
+
+def parse_selection(text: str) -> tuple[str, ...]:
+    """Parse ``--closed-loop``: ``all``, or a comma list of actuator ids (EMA-0001) and node ids (0-15).
+
+    Raises
+    ------
+    ValueError
+        Naming the item that is neither.
+    """
+    items = tuple(s.strip() for s in text.split(",") if s.strip())
+    if not items:
+        raise ValueError("--closed-loop needs 'all' or a list such as EMA-0001,EMA-0002 or 0,1")
+    if items == ("all",):
+        return items
+    for s in items:
+        if not (_ACTUATOR_ID.match(s) or (s.isdigit() and 0 <= int(s) < wire.MAX_NODES)):
+            raise ValueError(
+                f"--closed-loop item {s!r} is neither an actuator id like EMA-0001 nor a node id "
+                f"0-{wire.MAX_NODES - 1} (or give 'all')"
+            )
+    return items
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """How the live loops run.
+
+    Parameters
+    ----------
+    select : tuple of str
+        ``("all",)`` or actuator ids and node ids (see `parse_selection`).
+    setpoint : Setpoint
+        The position profile, about ``home`` [m, s].
+    home_m : float
+        Operating position the loop returns to after engaging [m].
+    return_speed_m_s : float
+        Speed of that return [m/s].
+    wn_hz, zeta, third_pole_factor : float
+        Closed-loop specification (`actuator.pip.design_pip`).
+    accommodate : bool
+        Feed reconstructions to the controller while a sensor is flagged.
+    estimate_poll_s : float
+        How often to ask the backend for each actuator's latest accepted estimate [s].
+    report_every_s : float
+        Period of the timing lines in the log [s].
+    feedback_timeout_s : float
+        A running loop without feedback this long is stopped [s].
+    engage_timeout_s : float
+        An engaged node that sends no feedback this long is given up on (tried again later) [s].
+    """
+
+    select: tuple[str, ...] = ("all",)
+    setpoint: Setpoint = field(default_factory=Setpoint)
+    home_m: float = 0.0
+    return_speed_m_s: float = 0.005
+    wn_hz: float = 2.0
+    zeta: float = 0.5
+    third_pole_factor: float = 10.0
+    accommodate: bool = True
+    estimate_poll_s: float = 5.0
+    report_every_s: float = 10.0
+    feedback_timeout_s: float = 0.05
+    engage_timeout_s: float = 0.5
+
+    def selects(self, ident: NodeIdentity) -> bool:
+        """Whether this actuator runs in closed loop."""
+        return (
+            self.select == ("all",) or ident.actuator_id in self.select or str(ident.node_id) in self.select
+        )
+
+
+class EstimateSource(Protocol):
+    """Where the latest accepted estimates come from (`gateway.uploader.Backend`)."""
+
+    def latest_estimate(self, actuator_id: str) -> Estimate | None:
+        """The newest accepted estimate of an actuator, or None."""
+        ...
+
+
+class Jobs(Protocol):
+    """Where designs and backend calls run (`gateway.service.ThreadJobs` or `InlineJobs`)."""
+
+    def submit(self, fn: Callable[[], Any]) -> Future[Any]:
+        """Run ``fn``; its result arrives in the future."""
+        ...
+
+
+class LoopView(Protocol):
+    """What the loops send to the live view (`gateway.rerun_process.RerunProcess`, `RerunView`)."""
+
+    def add_actuator(self, actuator: str) -> None:
+        """Give the actuator its tab."""
+        ...
+
+    def record(
+        self, actuator: str, t: float, x_demand: float, reading: tuple[float, float, float], out: LoopOutput
+    ) -> None:
+        """One control step."""
+        ...
+
+    def record_timing(
+        self, actuator: str, t: float, period_s: float, lateness_s: float, compute_s: float
+    ) -> None:
+        """The timing of one step."""
+        ...
+
+    def event(self, actuator: str, t: float, text: str, level: str = "INFO") -> None:
+        """A text event."""
+        ...
+
+
+@dataclass(frozen=True)
+class TimingSummary:
+    """Loop timing over a window or a whole run (times in seconds).
+
+    Attributes
+    ----------
+    steps, missed : int
+        Control steps, and those whose demand missed its deadline.
+    period_mean, period_std : float
+        Mean and standard deviation (jitter) of the interval between feedback frames.
+    lateness_p50, lateness_p99, lateness_max : float
+        Demand send time minus feedback reception time.
+    compute_mean : float
+        Mean compute time of a step (observers and PIP).
+    """
+
+    steps: int
+    missed: int
+    period_mean: float
+    period_std: float
+    lateness_p50: float
+    lateness_p99: float
+    lateness_max: float
+    compute_mean: float
+
+    @property
+    def missed_fraction(self) -> float:
+        """Missed deadlines per step."""
+        return self.missed / self.steps if self.steps else 0.0
+
+    def describe(self) -> str:
+        """One line for the log."""
+        if not self.steps:
+            return "no steps"
+        return (
+            f"{self.steps} steps, period {1e3 * self.period_mean:.3f} ms +/- {1e3 * self.period_std:.3f}, "
+            f"lateness p50 {1e3 * self.lateness_p50:.2f} ms p99 {1e3 * self.lateness_p99:.2f} ms "
+            f"max {1e3 * self.lateness_max:.2f} ms, compute {1e6 * self.compute_mean:.0f} us, "
+            f"{self.missed} missed deadline(s) ({100 * self.missed_fraction:.2f} %)"
+        )
+
+
+class LoopTiming:
+    """Timing statistics of one loop: a lateness histogram and running sums (constant memory).
+
+    Parameters
+    ----------
+    period_s : float
+        The control period: the deadline of a demand after its feedback [s].
+    """
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.hist = [0] * LATENESS_BINS
+        self.steps = self.missed = 0
+        self._n_period = 0
+        self._sum_p = self._sum_p2 = self._sum_c = 0.0
+        self._max = 0.0
+
+    def add(self, period: float | None, lateness: float, compute: float, missed: bool) -> None:
+        """Count one step [s]."""
+        self.steps += 1
+        self.missed += missed
+        b = int(lateness / LATENESS_BIN_S) if lateness > 0 else 0
+        self.hist[min(b, LATENESS_BINS - 1)] += 1
+        self._max = max(self._max, lateness)
+        self._sum_c += compute
+        if period is not None:
+            self._n_period += 1
+            self._sum_p += period
+            self._sum_p2 += period * period
+
+    def late_again(self) -> None:
+        """The previous step's demand left after the next feedback arrived: count it missed."""
+        self.missed += 1
+
+    def _quantile(self, q: float) -> float:
+        target = q * self.steps
+        seen = 0
+        for b, n in enumerate(self.hist):
+            seen += n
+            if seen >= target and n:
+                return min((b + 1) * LATENESS_BIN_S, self._max)  # the bin's upper edge
+        return 0.0
+
+    def summary(self) -> TimingSummary:
+        """The figures so far."""
+        n = self._n_period
+        mean = self._sum_p / n if n else 0.0
+        var = max(0.0, self._sum_p2 / n - mean * mean) if n else 0.0
+        return TimingSummary(
+            self.steps,
+            self.missed,
+            mean,
+            math.sqrt(var),
+            self._quantile(0.5),
+            self._quantile(0.99),
+            self._max,
+            self._sum_c / self.steps if self.steps else 0.0,
+        )
+
+
+@dataclass
+class _Loop:
+    """One actuator's loop."""
+
+    ident: NodeIdentity
+    state: str = "off"  # off | designing | engaging | running
+    step: ControlStep | None = None
+    design: LoopDesign | None = None
+    design_from: str = "nameplate"
+    design_job: Future[tuple[LoopDesign, str]] | None = None
+    estimate_job: Future[Estimate | None] | None = None
+    next_estimate_at: float = 0.0
+    engaged_at: float = 0.0
+    heard_at: float = 0.0
+    k: int = 0  # samples since the loop engaged
+    counter: int | None = None
+    start_x: float = 0.0
+    home_at_k: int = 0
+    last_rx: float | None = None
+    last_tx: float = 0.0
+    flags: tuple[bool, bool, bool] = (False, False, False)
+    timing: LoopTiming | None = None
+    window: LoopTiming | None = None
+
+    @property
+    def name(self) -> str:
+        return self.ident.actuator_id
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.ident.control_rate_hz
+
+
+_SENSORS = ("current", "velocity", "position")
+
+
+class LiveLoops:
+    """The closed loops of one gateway.
+
+    Parameters
+    ----------
+    proto : Protocol
+        The CAN protocol.
+    send : callable
+        Puts a frame on the bus (raises ``can.CanError``).
+    clock : Clock
+        The gateway's clock (time-outs, polls, reports).
+    config : LoopConfig
+        Which actuators, the profile and the specification.
+    jobs : Jobs
+        Where designs and estimate requests run.
+    estimates : EstimateSource, optional
+        The backend (None: nameplate designs only).
+    view : LoopView, optional
+        The live view (Rerun).
+    wall : callable, optional
+        Time base of the frames' timestamps [s] (``time.time`` on a live bus; on simulated time
+        the clock's UTC time).
+    """
+
+    def __init__(
+        self,
+        proto: Wire,
+        send: Callable[[can.Message], None],
+        clock: Clock,
+        config: LoopConfig,
+        jobs: Jobs,
+        *,
+        estimates: EstimateSource | None = None,
+        view: LoopView | None = None,
+        wall: Callable[[], float] | None = None,
+    ) -> None:
+        self.proto = proto
+        self._send = send
+        self.clock = clock
+        self.config = config
+        self.jobs = jobs
+        self.estimates = estimates
+        self.view = view
+        self.wall = wall or time.time
+        self.loops: dict[int, _Loop] = {}
+        self._next_report = clock.monotonic() + config.report_every_s
+        self._nameplates: dict[tuple[Any, ...], LoopDesign] = {}
+        self._t0 = self.wall()  # the view's time axis starts when the gateway does
+
+    # --- what the service asks ----------------------------------------------------------------
+
+    def selects(self, ident: NodeIdentity) -> bool:
+        """Whether the actuator runs in closed loop."""
+        return self.config.selects(ident)
+
+    def holds(self, node_id: int) -> bool:
+        """Whether a loop drives the node now (or has just asked it to)."""
+        lp = self.loops.get(node_id)
+        return lp is not None and lp.state in ("engaging", "running")
+
+    @property
+    def active(self) -> bool:
+        """Any loop running or engaging."""
+        return any(lp.state in ("engaging", "running") for lp in self.loops.values())
+
+    def engage(self, ident: NodeIdentity, now: float) -> None:
+        """The node is free: start its loop (after its design is ready)."""
+        lp = self.loops.get(ident.node_id)
+        if lp is None or lp.ident != ident:
+            lp = self.loops[ident.node_id] = _Loop(ident)
+            lp.timing = LoopTiming(lp.dt)
+            lp.window = LoopTiming(lp.dt)
+            if self.view is not None:
+                self.view.add_actuator(lp.name)
+        if lp.state != "off":
+            return
+        if lp.design is None:
+            if lp.design_job is None:
+                lp.design_job = self.jobs.submit(lambda: (self._nameplate_design(ident), "nameplate"))
+            lp.state = "designing"
+            return
+        self._start(lp, now)
+
+    def release(self, node_id: int, why: str) -> None:
+        """Stop the node's loop and turn its drive off (for a test, or because it went silent)."""
+        lp = self.loops.get(node_id)
+        if lp is None or lp.state not in ("engaging", "running"):
+            return
+        self._demand(lp, wire.DemandMode.OFF, 0.0, 0)
+        self._stop(lp, f"loop of {lp.name} released: {why}")
+
+    def close(self) -> None:
+        """Turn every driven node off and log the run's timing."""
+        for node_id in list(self.loops):
+            self.release(node_id, "the gateway stops")
+        for lp in self.loops.values():
+            if lp.timing is not None and lp.timing.steps:
+                log.info("loop of %s over the run: %s", lp.name, lp.timing.summary().describe())
+
+    def summaries(self) -> dict[str, TimingSummary]:
+        """Each loop's timing over the run, by actuator id."""
+        return {lp.name: lp.timing.summary() for lp in self.loops.values() if lp.timing is not None}
+
+    # --- the hot path -------------------------------------------------------------------------
+
+    def on_feedback(self, node_id: int, fb: wire.Feedback, msg: can.Message, now: float) -> None:
+        """One control step: answer a feedback frame with a demand, now."""
+        lp = self.loops.get(node_id)
+        if lp is None or lp.state not in ("engaging", "running") or lp.step is None:
+            return
+        timing, window = lp.timing, lp.window
+        assert timing is not None and window is not None
+        rx = msg.timestamp
+        if lp.last_rx is not None and rx < lp.last_tx:
+            timing.late_again()  # this feedback was waiting before the last demand left
+            window.late_again()
+        if lp.state == "engaging":
+            lp.state = "running"
+            lp.start_x = fb.position
+            lp.k = 0
+            dist = abs(self.config.home_m - fb.position)
+            lp.home_at_k = math.ceil(dist / self.config.return_speed_m_s / lp.dt)
+            text = f"loop engaged at {1e3 * fb.position:.2f} mm ({lp.design_from} design)"
+            log.info("%s: %s", lp.name, text)
+            self._event(lp, text)
+        else:
+            lp.k += (fb.counter - lp.counter) % 256 if lp.counter is not None else 1
+        lp.counter = fb.counter
+        lp.heard_at = now
+        x_d = self._demand_at(lp)
+        c0 = time.perf_counter()
+        out = lp.step.step(fb.current, fb.speed, fb.position, x_d)
+        compute = time.perf_counter() - c0
+        self._demand(lp, wire.DemandMode.CURRENT, out.i_demand, fb.counter)
+        tx = self.wall()
+        lateness = tx - rx
+        period = rx - lp.last_rx if lp.last_rx is not None else None
+        missed = lateness > lp.dt
+        timing.add(period, lateness, compute, missed)
+        window.add(period, lateness, compute, missed)
+        lp.last_rx, lp.last_tx = rx, tx
+        t = lp.k * lp.dt
+        if self.view is not None:
+            tv = rx - self._t0
+            self.view.record(lp.name, tv, x_d, (fb.current, fb.speed, fb.position), out)
+            self.view.record_timing(lp.name, tv, period or lp.dt, lateness, compute)
+        f = out.fdia
+        flags = (f.fault_current, f.fault_velocity, f.fault_position)
+        if flags != lp.flags:
+            self._flags_changed(lp, flags, t)
+
+    def _demand_at(self, lp: _Loop) -> float:
+        """Position demand [m]: back home at the return speed, then the profile about home."""
+        home = self.config.home_m
+        if lp.k < lp.home_at_k:
+            frac = lp.k / lp.home_at_k
+            return lp.start_x + (home - lp.start_x) * frac
+        return home + setpoint_value(self.config.setpoint, (lp.k - lp.home_at_k) * lp.dt)
+
+    def _flags_changed(self, lp: _Loop, flags: tuple[bool, bool, bool], t: float) -> None:
+        for name, old, new in zip(_SENSORS, lp.flags, flags, strict=True):
+            if new and not old:
+                log.warning("%s: %s sensor fault flagged; the loop uses its reconstruction", lp.name, name)
+                self._event(lp, f"{name} sensor fault flagged", "WARN")
+            elif old and not new:
+                log.info("%s: %s sensor healthy again; its reading is used again", lp.name, name)
+                self._event(lp, f"{name} sensor healthy again")
+        lp.flags = flags
+
+    # --- housekeeping -------------------------------------------------------------------------
+
+    def tick(self, now: float) -> None:
+        """Collect designs and estimates, poll the backend, stop loops that lost their node, report."""
+        for lp in self.loops.values():
+            self._collect(lp, now)
+            if lp.state == "running" and now - lp.heard_at > self.config.feedback_timeout_s:
+                self._stop(
+                    lp, f"no feedback from {lp.name} for {1e3 * (now - lp.heard_at):.0f} ms: loop stopped"
+                )
+            elif lp.state == "engaging" and now - lp.engaged_at > self.config.engage_timeout_s:
+                self._stop(lp, f"{lp.name} sent no feedback after its first demand: loop not started")
+            self._poll_estimate(lp, now)
+        if now >= self._next_report:
+            self._next_report = now + self.config.report_every_s
+            self._report()
+
+    def _collect(self, lp: _Loop, now: float) -> None:
+        if lp.design_job is not None and lp.design_job.done():
+            job, lp.design_job = lp.design_job, None
+            try:
+                design, source = job.result()
+            except Exception as exc:  # a design that cannot be made: keep what runs
+                log.warning("cannot design the loop of %s: %s", lp.name, exc)
+                if lp.state == "designing":
+                    lp.state = "off"
+                return
+            self._apply(lp, design, source, now)
+        if lp.estimate_job is not None and lp.estimate_job.done():
+            ejob, lp.estimate_job = lp.estimate_job, None
+            try:
+                estimate = ejob.result()
+            except Exception as exc:
+                log.debug("cannot fetch the estimate of %s: %s", lp.name, exc)
+                return
+            if estimate is not None and estimate.test_uid != lp.design_from and lp.design_job is None:
+                ident = lp.ident
+                lp.design_job = self.jobs.submit(
+                    lambda: (self._estimate_design(ident, estimate), estimate.test_uid)
+                )
+
+    def _apply(self, lp: _Loop, design: LoopDesign, source: str, now: float) -> None:
+        old = lp.design_from
+        lp.design, lp.design_from = design, source
+        if lp.step is None:
+            lp.step = ControlStep(design, accommodate=self.config.accommodate, demand_delay=1)
+        else:
+            lp.step.redesign(design)
+        if source != "nameplate":
+            p = design.params
+            g = design.pip
+            log.info(
+                "%s: loop re-designed from test %s (was %s): R %.3g ohm, L %.3g H, D %.3g, J %.3g, "
+                "Kt %.3g; gains kw %.3g kx %.3g ki %.3g",
+                lp.name,
+                source,
+                old,
+                p.R,
+                p.L,
+                p.D,
+                p.J,
+                p.Kt,
+                g.k_w,
+                g.k_x,
+                g.k_i,
+            )
+            self._event(lp, f"re-designed from test {source}")
+        if lp.state == "designing":
+            lp.state = "off"
+            self._start(lp, now)
+
+    def _poll_estimate(self, lp: _Loop, now: float) -> None:
+        if self.estimates is None or lp.estimate_job is not None or now < lp.next_estimate_at:
+            return
+        lp.next_estimate_at = now + self.config.estimate_poll_s
+        source, aid = self.estimates, lp.name
+        lp.estimate_job = self.jobs.submit(lambda: source.latest_estimate(aid))
+
+    def _report(self) -> None:
+        for lp in self.loops.values():
+            w = lp.window
+            if w is not None and w.steps:
+                log.info("loop of %s: %s", lp.name, w.summary().describe())
+                lp.window = LoopTiming(lp.dt)
+
+    # --- designs ------------------------------------------------------------------------------
+
+    def _spec(self, ident: NodeIdentity) -> dict[str, Any]:
+        c = self.config
+        return {
+            "dt": 1.0 / ident.control_rate_hz,
+            "wn_hz": c.wn_hz,
+            "zeta": c.zeta,
+            "third_pole_factor": c.third_pole_factor,
+            "constants": ident.constants,
+            "limits": DriveLimits(ident.supply_v, ident.current_limit_a),
+        }
+
+    def _nameplate_design(self, ident: NodeIdentity) -> LoopDesign:
+        """The reference actuator's parameters with the node's own constants and limits (cached)."""
+        key = (ident.constants, ident.supply_v, ident.current_limit_a, ident.control_rate_hz)
+        if key not in self._nameplates:
+            self._nameplates[key] = design_loop(REFERENCE, **self._spec(ident))
+        return self._nameplates[key]
+
+    def _estimate_design(self, ident: NodeIdentity, estimate: Estimate) -> LoopDesign:
+        params = {k: float(estimate.parameters[k]) for k in PARAMETER_NAMES}
+        std = {k: float(estimate.std.get(k, 0.0)) for k in PARAMETER_NAMES}
+        PhysicalParams(**params)  # refuses non-physical values with a clear message
+        return design_from_estimate(params, std, **self._spec(ident))
+
+    # --- frames and events --------------------------------------------------------------------
+
+    def _start(self, lp: _Loop, now: float) -> None:
+        assert lp.design is not None
+        if lp.step is None:
+            lp.step = ControlStep(lp.design, accommodate=self.config.accommodate, demand_delay=1)
+        lp.step.reset()
+        lp.counter = None
+        lp.last_rx = None
+        lp.flags = (False, False, False)
+        lp.engaged_at = lp.heard_at = now
+        if self._demand(lp, wire.DemandMode.CURRENT, 0.0, 0):
+            lp.state = "engaging"
+
+    def _stop(self, lp: _Loop, text: str) -> None:
+        lp.state = "off"
+        log.info("%s", text)
+        self._event(lp, text)
+
+    def _demand(self, lp: _Loop, mode: wire.DemandMode, current: float, counter: int) -> bool:
+        payload = wire.ControlDemand(mode=int(mode), counter=counter, current_demand=current)
+        try:
+            self._send(self.proto.encode(payload, lp.ident.node_id, timestamp=self.wall()))
+        except can.CanError as exc:
+            log.warning("cannot send a demand to %s: %s", lp.name, exc)
+            return False
+        return True
+
+    def _event(self, lp: _Loop, text: str, level: str = "INFO") -> None:
+        if self.view is not None:
+            t = lp.last_rx if lp.last_rx is not None else self.wall()
+            self.view.event(lp.name, t - self._t0, text, level)
