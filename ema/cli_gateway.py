@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import random
 import signal
 import sys
@@ -132,7 +133,7 @@ def _sensor_fault(text: str) -> tuple[str, Any]:
     if not 0 <= start < end:
         raise ValueError(f"--sensor-fault needs 0 <= start < end, got start={start:g}, end={end:g}")
     every = numbers.get("every", float("inf"))
-    if every <= end - start:
+    if math.isfinite(every) and not every > end - start:
         raise ValueError(f"--sensor-fault every={every:g} must be longer than the fault ({end - start:g} s)")
     fault = SensorFault(fields["sensor"], fields["kind"], start, end, numbers.get("magnitude", 0.0), every)
     return fields["node"], fault

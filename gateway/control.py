@@ -40,7 +40,7 @@ from typing import Any, Protocol
 import can
 
 from actuator.loop import ControlStep, LoopDesign, LoopOutput, design_from_estimate, design_loop
-from actuator.params import PARAMETER_NAMES, REFERENCE, DriveLimits, PhysicalParams
+from actuator.params import PARAMETER_NAMES, REFERENCE, DriveLimits
 from actuator.scenario import Setpoint, setpoint_value
 from gateway import protocol as wire
 from gateway.capture import NodeIdentity
@@ -286,6 +286,8 @@ class _Loop:
     step: ControlStep | None = None
     design: LoopDesign | None = None
     design_from: str = "nameplate"
+    refusing: str | None = None  # the estimate a design job is working on
+    refused: str | None = None  # an estimate no design could be made from: not tried again
     design_job: Future[tuple[LoopDesign, str]] | None = None
     estimate_job: Future[Estimate | None] | None = None
     next_estimate_at: float = 0.0
@@ -391,6 +393,7 @@ class LiveLoops:
             return
         if lp.design is None:
             if lp.design_job is None:
+                lp.refusing = None
                 lp.design_job = self.jobs.submit(lambda: (self._nameplate_design(ident), "nameplate"))
             lp.state = "designing"
             return
@@ -505,7 +508,11 @@ class LiveLoops:
             try:
                 design, source = job.result()
             except Exception as exc:  # a design that cannot be made: keep what runs
-                log.warning("cannot design the loop of %s: %s", lp.name, exc)
+                log.warning(
+                    "cannot design the loop of %s: %s; it keeps its %s design", lp.name, exc, lp.design_from
+                )
+                if lp.refusing is not None:
+                    lp.refused = lp.refusing
                 if lp.state == "designing":
                     lp.state = "off"
                 return
@@ -517,8 +524,10 @@ class LiveLoops:
             except Exception as exc:
                 log.debug("cannot fetch the estimate of %s: %s", lp.name, exc)
                 return
-            if estimate is not None and estimate.test_uid != lp.design_from and lp.design_job is None:
+            fresh = estimate is not None and estimate.test_uid not in (lp.design_from, lp.refused)
+            if estimate is not None and fresh and lp.design_job is None:
                 ident = lp.ident
+                lp.refusing = estimate.test_uid
                 lp.design_job = self.jobs.submit(
                     lambda: (self._estimate_design(ident, estimate), estimate.test_uid)
                 )
@@ -588,9 +597,16 @@ class LiveLoops:
         return self._nameplates[key]
 
     def _estimate_design(self, ident: NodeIdentity, estimate: Estimate) -> LoopDesign:
-        params = {k: float(estimate.parameters[k]) for k in PARAMETER_NAMES}
-        std = {k: float(estimate.std.get(k, 0.0)) for k in PARAMETER_NAMES}
-        PhysicalParams(**params)  # refuses non-physical values with a clear message
+        """The design from an estimate; ValueError naming what makes it unusable."""
+        try:
+            params = {k: float(estimate.parameters[k]) for k in PARAMETER_NAMES}
+            std = {k: float(estimate.std.get(k, 0.0)) for k in PARAMETER_NAMES}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"the estimate of test {estimate.test_uid} is incomplete ({exc})") from None
+        bad = [f"{k}={v:g}" for k, v in params.items() if not (math.isfinite(v) and v > 0)]
+        bad += [f"std {k}={v:g}" for k, v in std.items() if not (math.isfinite(v) and v >= 0)]
+        if bad:
+            raise ValueError(f"the estimate of test {estimate.test_uid} is not physical: {', '.join(bad)}")
         return design_from_estimate(params, std, **self._spec(ident))
 
     # --- frames and events --------------------------------------------------------------------

@@ -180,7 +180,7 @@ def test_user_errors_are_one_line(
 
 
 def test_once_on_real_time_with_the_worker_thread(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # the live code path: a Notifier thread reading the bus, backend calls on a worker thread
+    # the live code path: the real-time runner reading the bus, backend calls on a worker thread
     argv = [
         "--simulate",
         "2",
