@@ -19,6 +19,7 @@ from functools import lru_cache
 from typing import Protocol, TypeAlias
 
 import numpy as np
+from numpy.typing import NDArray
 
 from actuator.drive import SensorChannel, SensorFault
 from actuator.model import state_space, zoh
@@ -100,6 +101,45 @@ def _discrete(p: PhysicalParams, gear_ratio: float, lead_m: float, h: float) -> 
     Bt = np.hstack([B, np.array([[0.0], [-1.0 / p.J], [0.0]])])
     Ad, Bd = zoh(A, Bt, h)
     return _Discrete(Ad.tolist(), Bd.tolist())
+
+
+@dataclass(frozen=True)
+class _CurrentLoopMap:
+    """A whole control period of the PI current loop and the linear motor, as matrices.
+
+    On ``s = [i, w, x, z, i_demand]`` (``z`` the PI integrator): ``after @ s`` is the state after
+    the period; ``volts @ s`` the voltage at each sub-step and ``currents @ s`` the current after
+    each. Valid while no sub-step saturates the voltage or the current (the caller checks both).
+    """
+
+    after: NDArray[np.float64]
+    volts: NDArray[np.float64]
+    currents: NDArray[np.float64]
+
+
+@lru_cache(maxsize=256)
+def _current_loop_map(
+    p: PhysicalParams, gear_ratio: float, lead_m: float, h: float, substeps: int, kp: float, ki: float
+) -> _CurrentLoopMap:
+    d = _discrete(p, gear_ratio, lead_m, h)
+    a, b = d.ad, d.bd
+    m = np.array(
+        [
+            [a[0][0] - b[0][0] * kp, a[0][1], 0.0, b[0][0], b[0][0] * kp],
+            [a[1][0] - b[1][0] * kp, a[1][1], 0.0, b[1][0], b[1][0] * kp],
+            [a[2][0] - b[2][0] * kp, a[2][1], 1.0, b[2][0], b[2][0] * kp],
+            [-ki * h, 0.0, 0.0, 1.0, ki * h],
+            [0.0, 0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+    v_row = np.array([-kp, 0.0, 0.0, 1.0, kp])
+    power = np.eye(5)
+    volts, currents = [], []
+    for _ in range(substeps):
+        volts.append(v_row @ power)
+        power = m @ power
+        currents.append(power[0].copy())
+    return _CurrentLoopMap(power, np.array(volts), np.array(currents))
 
 
 class ModelPlant:
@@ -196,6 +236,8 @@ class ModelPlant:
     def _step_current(self, i_demand: float, dt: float) -> None:
         imax, vmax = self.limits.current_limit_a, self.limits.supply_v
         demand = min(max(i_demand, -imax), imax)
+        if self.coulomb_nm == 0.0 and self._step_current_linear(demand, dt):
+            return
         h = dt / self.substeps
         for _ in range(self.substeps):
             err = demand - self._i
@@ -205,6 +247,25 @@ class ModelPlant:
             else:  # anti-windup: hold the integrator while the voltage saturates
                 v = min(max(v, -vmax), vmax)
             self._substep(v, h)
+
+    def _step_current_linear(self, demand: float, dt: float) -> bool:
+        """The period in three small matrix products when nothing saturates (the usual case).
+
+        Returns False, having changed nothing, when a sub-step would saturate the voltage or the
+        current: the caller then takes the sub-steps one by one. Exactly the sub-stepped result
+        otherwise (same arithmetic, regrouped).
+        """
+        c = self.constants
+        m = _current_loop_map(
+            self.params, c.gear_ratio, c.screw_lead_m, dt / self.substeps, self.substeps, self._kp, self._ki
+        )
+        s = np.array([self._i, self._w, self._x, self._z, demand])
+        vmax, imax = self.limits.supply_v, self.limits.current_limit_a
+        if np.abs(m.volts @ s).max() >= vmax or np.abs(m.currents @ s).max() > imax:
+            return False
+        i, w, x, z, _ = (m.after @ s).tolist()
+        self._i, self._w, self._x, self._z = i, w, x, z
+        return True
 
     def _substep(self, v: float, h: float) -> None:
         """One sub-step with Coulomb friction held over it, stick-slip and the current clamp."""
