@@ -180,11 +180,20 @@ class ControlStep:
         """Sample period the loop is designed for [s]."""
         return self.design.pip.dt
 
-    def step(self, i_meas: float, w_meas: float, x_meas: float, x_demand: float) -> LoopOutput:
-        """One sample: readings [A, rad/s, m] and position demand [m] -> current demand and FDIA."""
+    def step(
+        self, i_meas: float, w_meas: float, x_meas: float, x_demand: float, acting: float | None = None
+    ) -> LoopOutput:
+        """One sample: readings [A, rad/s, m] and position demand [m] -> current demand and FDIA.
+
+        ``acting`` [A], when the caller knows it, is the demand the drive applies from this
+        sample to the next (with a delay, a demand that came late leaves the one before it
+        acting for another sample); the observers predict with it.
+        """
         f = self.bank.update(i_meas, w_meas, x_meas)
         u = self.pip.step(f.w_used, f.x_used, x_demand)
-        if self.demand_delay:
+        if acting is not None:
+            self.bank.set_demand(acting)
+        elif self.demand_delay:
             self.bank.set_demand(self._acting)
             self._acting = u
         else:

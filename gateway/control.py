@@ -32,6 +32,7 @@ import logging
 import math
 import re
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
@@ -299,7 +300,9 @@ class _Loop:
     home_at_k: int = 0
     last_rx: float | None = None
     last_tx: float = 0.0
+    last_missed: bool = False
     flags: tuple[bool, bool, bool] = (False, False, False)
+    sent: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=16))  # (send time, A)
     timing: LoopTiming | None = None
     window: LoopTiming | None = None
 
@@ -363,6 +366,7 @@ class LiveLoops:
         self._next_report = clock.monotonic() + config.report_every_s
         self._nameplates: dict[tuple[Any, ...], LoopDesign] = {}
         self._t0 = self.wall()  # the view's time axis starts when the gateway does
+        self._demand_range = proto.limits("ControlDemand", "current_demand")
 
     # --- what the service asks ----------------------------------------------------------------
 
@@ -421,15 +425,21 @@ class LiveLoops:
 
     # --- the hot path -------------------------------------------------------------------------
 
-    def on_feedback(self, node_id: int, fb: wire.Feedback, msg: can.Message, now: float) -> None:
-        """One control step: answer a feedback frame with a demand, now."""
+    def on_feedback(
+        self, node_id: int, fb: wire.Feedback, msg: can.Message, now: float, answer: bool = True
+    ) -> None:
+        """One control step: answer a feedback frame with a demand, now.
+
+        ``answer=False``: a newer feedback of the node is already here (the gateway fell behind):
+        the observers and the law take the sample, but no demand is sent; it would be too late.
+        """
         lp = self.loops.get(node_id)
         if lp is None or lp.state not in ("engaging", "running") or lp.step is None:
             return
         timing, window = lp.timing, lp.window
         assert timing is not None and window is not None
         rx = msg.timestamp
-        if lp.last_rx is not None and rx < lp.last_tx:
+        if lp.last_rx is not None and rx < lp.last_tx and not lp.last_missed:
             timing.late_again()  # this feedback was waiting before the last demand left
             window.late_again()
         if lp.state == "engaging":
@@ -447,13 +457,17 @@ class LiveLoops:
         lp.heard_at = now
         x_d = self._demand_at(lp)
         c0 = time.perf_counter()
-        out = lp.step.step(fb.current, fb.speed, fb.position, x_d)
+        out = lp.step.step(fb.current, fb.speed, fb.position, x_d, self._acting(lp, rx))
         compute = time.perf_counter() - c0
-        self._demand(lp, wire.DemandMode.CURRENT, out.i_demand, fb.counter)
+        if answer:
+            self._demand(lp, wire.DemandMode.CURRENT, out.i_demand, fb.counter)
         tx = self.wall()
+        if answer:
+            lp.sent.append((tx, out.i_demand))
         lateness = tx - rx
         period = rx - lp.last_rx if lp.last_rx is not None else None
-        missed = lateness > lp.dt
+        missed = lateness > lp.dt or not answer
+        lp.last_missed = missed
         timing.add(period, lateness, compute, missed)
         window.add(period, lateness, compute, missed)
         lp.last_rx, lp.last_tx = rx, tx
@@ -466,6 +480,23 @@ class LiveLoops:
         flags = (f.fault_current, f.fault_velocity, f.fault_position)
         if flags != lp.flags:
             self._flags_changed(lp, flags, t)
+
+    @staticmethod
+    def _acting(lp: _Loop, rx: float) -> float:
+        """The demand the drive latched at this feedback's sample: the last one sent before it [A].
+
+        A demand that left after the feedback of the next sample came too late for that sample;
+        the one before it acted once more. Telling the observers so keeps a late demand from
+        looking like a current-sensor fault.
+        """
+        if not lp.sent:
+            return 0.0
+        acting = lp.sent[0][1]  # nothing older is known: the oldest is the best guess
+        for tx, u in lp.sent:
+            if tx >= rx:
+                break
+            acting = u
+        return acting
 
     def _demand_at(self, lp: _Loop) -> float:
         """Position demand [m]: back home at the return speed, then the profile about home."""
@@ -616,11 +647,13 @@ class LiveLoops:
         if lp.step is None:
             lp.step = ControlStep(lp.design, accommodate=self.config.accommodate, demand_delay=1)
         lp.step.reset()
+        lp.sent.clear()
         lp.counter = None
         lp.last_rx = None
         lp.flags = (False, False, False)
         lp.engaged_at = lp.heard_at = now
         if self._demand(lp, wire.DemandMode.CURRENT, 0.0, 0):
+            lp.sent.append((self.wall(), 0.0))
             lp.state = "engaging"
 
     def _stop(self, lp: _Loop, text: str) -> None:
@@ -629,9 +662,13 @@ class LiveLoops:
         self._event(lp, text)
 
     def _demand(self, lp: _Loop, mode: wire.DemandMode, current: float, counter: int) -> bool:
+        lo, hi = self._demand_range
+        current = min(max(current, lo), hi)
         payload = wire.ControlDemand(mode=int(mode), counter=counter, current_demand=current)
         try:
-            self._send(self.proto.encode(payload, lp.ident.node_id, timestamp=self.wall()))
+            # unchecked (a third of an encode's cost): the demand was clipped into its signal above
+            msg = self.proto.encode(payload, lp.ident.node_id, timestamp=self.wall(), check=False)
+            self._send(msg)
         except can.CanError as exc:
             log.warning("cannot send a demand to %s: %s", lp.name, exc)
             return False

@@ -268,9 +268,9 @@ class SimulatedNode:
             self._away = False
             self._send_identity()  # back on the bus: as after power-up
 
-    def _emit(self, payload: wire.Payload) -> None:
+    def _emit(self, payload: wire.Payload, check: bool = True) -> None:
         if not self.silent:
-            self._out.append(self.proto.encode(payload, self.node_id, timestamp=self.t))
+            self._out.append(self.proto.encode(payload, self.node_id, timestamp=self.t, check=check))
 
     def _heartbeat(self) -> None:
         if self.t >= self._fault_clears_at:
@@ -366,7 +366,8 @@ class SimulatedNode:
                 current=self._clip("Feedback", "current", i),
                 speed=self._clip("Feedback", "speed", w),
                 position=self._clip("Feedback", "position", x),
-            )
+            ),
+            check=False,  # every value clipped into its signal's range just above
         )
         self._fb_last = self._fb_counter
         self._fb_counter = (self._fb_counter + 1) % 256

@@ -394,20 +394,25 @@ class Protocol:
 
     # --- encode / decode ----------------------------------------------------------------------
 
-    def encode(self, payload: Payload, node: int | None = None, timestamp: float = 0.0) -> can.Message:
+    def encode(
+        self, payload: Payload, node: int | None = None, timestamp: float = 0.0, *, check: bool = True
+    ) -> can.Message:
         """A CAN frame carrying ``payload`` for ``node`` (None only for broadcast kinds).
+
+        ``check=False`` skips cantools' range checks (a third of the cost of an encode): only for
+        the 1 kHz control frames, whose senders clip every value into its signal's range first.
 
         Raises
         ------
         FrameError
-            If a value lies outside its signal's range.
+            If a value lies outside its signal's range (with ``check``).
         """
         kind = payload.KIND
         msg = self.message(kind, node)
         codec = self._codecs[kind]
         values = {sig: getattr(payload, name) for name, sig, _ in codec.fields}
         try:
-            data = msg.encode(values, strict=True)
+            data = msg.encode(values, strict=check)
         except (cantools.database.EncodeError, ValueError) as exc:
             raise FrameError(f"cannot encode {msg.name}: {exc}") from None
         return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False, timestamp=timestamp)

@@ -138,7 +138,8 @@ def run_simulated(
         # one node sample per step, and polls half-way between samples: each demand reaches its
         # node before the next sample, exactly as on a live bus that keeps its deadlines
         step_s = min(step_s, loop_step_s)
-        clock.advance(0.5 * step_s)
+        phase = (clock.monotonic() / step_s) % 1.0  # nodes sample on multiples of the step
+        clock.advance(((0.5 - phase) % 1.0) * step_s)
     while not stop():
         if max_s is not None and clock.monotonic() - t0 >= max_s:
             break

@@ -49,6 +49,8 @@ log = logging.getLogger("gateway")
 
 T = TypeVar("T")
 
+HOUSEKEEPING_S = 0.002  # [s] period of everything in a tick but the frames
+
 
 class Jobs(Protocol):
     """Where the service runs what talks to the backend."""
@@ -215,6 +217,7 @@ class GatewayService:
         self.rng = rng or random.Random()
         self.uploader = Uploader(spool, backend, clock, self.rng) if backend else None
         self.loops = loops
+        self._feedback_ids = {proto.message("Feedback", n).frame_id: n for n in range(wire.MAX_NODES)}
         self.nodes: dict[int, NodeState] = {}
         self.once = False
         self.records: list[dict[str, Any]] = []  # captured this run (for callers and tests)
@@ -226,6 +229,7 @@ class GatewayService:
         self._claims: dict[int, tuple[Future[Any], str]] = {}
         self._registry_jobs: dict[int, Future[str]] = {}
         self._hb_counter = 0
+        self._next_housekeeping = -1e300
         self._next_hb = 0.0
         self._next_identify = 0.0
         self._next_poll = 0.0
@@ -240,10 +244,27 @@ class GatewayService:
     # --- the loop -----------------------------------------------------------------------------
 
     def tick(self, frames: Iterable[can.Message] = ()) -> None:
-        """Take the frames that arrived, then do whatever is due now."""
+        """Take the frames that arrived, then do whatever is due now.
+
+        Frames are handled at once (a Feedback frame is answered within this call); the rest,
+        which walks every node, runs at most every `HOUSEKEEPING_S`: at 1 kHz with live loops
+        the gateway ticks several times a millisecond.
+        """
         now = self.clock.monotonic()
-        for msg in frames:
-            self._frame(msg, now)
+        batch = list(frames)
+        # After a stall several Feedback frames of a node arrive at once: only the newest is
+        # worth a demand (the node has sampled again since the others)
+        newest = {}
+        if self.loops is not None:
+            for n, msg in enumerate(batch):
+                node = self._feedback_ids.get(msg.arbitration_id)
+                if node is not None:
+                    newest[node] = n
+        for n, msg in enumerate(batch):
+            self._frame(msg, now, newest.get(msg.arbitration_id & 0xF, n) == n)
+        if now < self._next_housekeeping:
+            return
+        self._next_housekeeping = now + HOUSEKEEPING_S
         self._gateway_heartbeat(now)
         self._notice_silence(now)
         self._finish_captures(now)
@@ -284,7 +305,7 @@ class GatewayService:
 
     # --- frames -------------------------------------------------------------------------------
 
-    def _frame(self, msg: can.Message, now: float) -> None:
+    def _frame(self, msg: can.Message, now: float, newest: bool = True) -> None:
         if msg.is_error_frame:
             self.on_bus_error("error frame")
             return
@@ -305,7 +326,7 @@ class GatewayService:
             self._identity_frame(st, p, msg, now)
         elif isinstance(p, wire.Feedback):
             if self.loops is not None:
-                self.loops.on_feedback(d.node, p, msg, now)
+                self.loops.on_feedback(d.node, p, msg, now, answer=newest)
         elif isinstance(p, wire.TestData | wire.TestEnd) and st.capture is not None:
             st.capture.on_frame(msg, d, now)
 
