@@ -590,8 +590,7 @@ class LiveLoops:
             )
             self._event(lp, f"re-designed from test {source}")
         if lp.state == "designing":
-            lp.state = "off"
-            self._start(lp, now)
+            lp.state = "off"  # the service engages it at its next tick if the node is still free
 
     def _poll_estimate(self, lp: _Loop, now: float) -> None:
         if self.estimates is None or lp.estimate_job is not None or now < lp.next_estimate_at:
