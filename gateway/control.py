@@ -112,6 +112,9 @@ class LoopConfig:
         Period of the timing lines in the log [s].
     feedback_timeout_s : float
         A running loop without feedback this long is stopped [s].
+    restart_gap_s : float
+        A loop whose feedback resumes after a silence this long, or with frames missing, starts
+        again from the readings [s] (the observers need consecutive samples).
     engage_timeout_s : float
         An engaged node that sends no feedback this long is given up on (tried again later) [s].
     """
@@ -127,6 +130,7 @@ class LoopConfig:
     estimate_poll_s: float = 5.0
     report_every_s: float = 10.0
     feedback_timeout_s: float = 0.05
+    restart_gap_s: float = 0.05
     engage_timeout_s: float = 0.5
 
     def selects(self, ident: NodeIdentity) -> bool:
@@ -442,6 +446,15 @@ class LiveLoops:
         if lp.last_rx is not None and rx < lp.last_tx and not lp.last_missed:
             timing.late_again()  # this feedback was waiting before the last demand left
             window.late_again()
+        if lp.state == "running" and lp.counter is not None and lp.last_rx is not None:
+            gap = self._gap(lp, fb, rx)
+            if gap:
+                # the observers need every sample: without them, begin again from the readings
+                log.warning("%s: %s: the loop starts again from the readings", lp.name, gap)
+                self._event(lp, f"{gap}: restarted", "WARN")
+                lp.step.reset()
+                lp.flags = (False, False, False)
+                lp.state = "engaging"
         if lp.state == "engaging":
             lp.state = "running"
             lp.start_x = fb.position
@@ -452,7 +465,7 @@ class LiveLoops:
             log.info("%s: %s", lp.name, text)
             self._event(lp, text)
         else:
-            lp.k += (fb.counter - lp.counter) % 256 if lp.counter is not None else 1
+            lp.k += 1
         lp.counter = fb.counter
         lp.heard_at = now
         x_d = self._demand_at(lp)
@@ -480,6 +493,17 @@ class LiveLoops:
         flags = (f.fault_current, f.fault_velocity, f.fault_position)
         if flags != lp.flags:
             self._flags_changed(lp, flags, t)
+
+    def _gap(self, lp: _Loop, fb: wire.Feedback, rx: float) -> str:
+        """Why the samples are not consecutive ('' when they are): frames lost, or a long silence
+        (after which the node's demand watchdog may have turned its drive off)."""
+        assert lp.counter is not None and lp.last_rx is not None
+        jump = (fb.counter - lp.counter) % 256
+        if jump != 1:
+            return f"{(jump - 1) % 256} feedback frame(s) missing"
+        if rx - lp.last_rx > self.config.restart_gap_s:
+            return f"no feedback for {1e3 * (rx - lp.last_rx):.0f} ms"
+        return ""
 
     @staticmethod
     def _acting(lp: _Loop, rx: float) -> float:

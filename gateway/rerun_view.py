@@ -24,6 +24,9 @@ columns (``send_columns``) every `flush_rows` samples, so that logging costs the
 
 from __future__ import annotations
 
+import ctypes
+import importlib.util
+import signal
 import socket
 import subprocess
 import sys
@@ -154,12 +157,29 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _rerun_binary() -> list[str]:
+    """The bundled viewer binary itself: ``python -m rerun`` would run it as a grandchild, which a
+    terminate() of the wrapper leaves running."""
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        binary = Path(spec.origin).with_name("rerun")
+        if binary.exists():
+            return [str(binary)]
+    return [sys.executable, "-m", "rerun"]
+
+
+def _die_with_parent() -> None:
+    """In the server's process before exec: SIGTERM it when the process that started it dies."""
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG, Linux
+    except (OSError, AttributeError):
+        pass
+
+
 def serve_command(grpc_port: int, web_port: int) -> list[str]:
     """The command that hosts the gRPC stream and the web viewer on loopback only."""
     return [
-        sys.executable,
-        "-m",
-        "rerun",
+        *_rerun_binary(),
         "--serve-web",
         "--bind",
         "127.0.0.1",
@@ -251,7 +271,10 @@ class RerunView:
 
     def _serve(self, grpc_port: int, web_port: int, bp: rrb.Blueprint | None) -> None:
         self._server = subprocess.Popen(
-            serve_command(grpc_port, web_port), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+            serve_command(grpc_port, web_port),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         )
         deadline = time.monotonic() + 20.0
         while True:

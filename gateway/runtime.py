@@ -10,6 +10,7 @@ code paths, as fast as the CPU allows, and deterministic for a given seed.
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from collections.abc import Callable
@@ -76,6 +77,8 @@ def run_realtime(
     if service.loops is not None:
         # the backend worker thread must not hold the interpreter for the default 5 ms
         sys.setswitchinterval(min(saved, 0.0005))
+        # what exists at start lives for the run: out of the collector's way, shorter pauses
+        gc.freeze()
     waiting: list[can.Message] = []
     try:
         while not stop():

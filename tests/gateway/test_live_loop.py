@@ -379,3 +379,35 @@ def test_sample_times_follow_the_nodes_control_clock(rigs: Any) -> None:
     # on the 1 kHz grid from power-up, no drift (timestamps are UNIX times: 0.2 us resolution)
     assert np.allclose(k, np.round(k), atol=1e-3)
     assert math.isclose(float(np.diff(c["t"]).max()), 1e-3, abs_tol=1e-6)
+
+
+def test_lost_feedback_frames_restart_the_loop_from_the_readings_without_a_flag(
+    rigs: Any, caplog: Any
+) -> None:
+    rig = rigs([node()])
+    tick = rig.service.tick
+    lost = 0
+
+    def lossy(frames: Any = ()) -> None:
+        nonlocal lost
+        kept = []
+        for m in frames:
+            in_window = 1.0 <= rig.clock.monotonic() < 1.012
+            if in_window and m.arbitration_id == rig.proto.message("Feedback", 0).frame_id:
+                lost += 1
+                continue
+            kept.append(m)
+        tick(kept)
+
+    rig.service.tick = lossy  # type: ignore[method-assign]
+    with caplog.at_level(logging.INFO, logger="gateway"):
+        rig.run(4.0)
+    assert lost >= 10
+    messages = [r.getMessage() for r in caplog.records]
+    assert any(f"{lost} feedback frame(s) missing: the loop starts again" in m for m in messages), messages
+    assert sum("loop engaged" in m for m in messages) == 2
+    c = rig.view.columns()
+    assert not (c["f_i"].any() or c["f_w"].any() or c["f_x"].any())
+    assert rig.loops.loops[0].state == "running" and rig.nodes[0].fault_bits == 0
+    tail = c["t"] > c["t"][-1] - 0.3
+    assert np.max(np.abs(c["x"][tail] - c["x_d"][tail])) < 0.2e-3
