@@ -4,8 +4,11 @@ It starts the backend (SQLite under ``data/demo``, reads open), makes a gateway 
 of daily perturbation tests of twelve simulated actuators with different health stories through
 the real upload pipeline (so the trends have a shape from the first minute), then starts the
 gateway with the same twelve actuators on a virtual CAN bus, aged as far as the history, testing
-every few seconds and ageing quickly so that one of them trips an alarm during the demo. It
-prints the dashboard's URL and stops everything on Ctrl-C.
+every few seconds and ageing quickly so that one of them trips an alarm during the demo. The
+gateway also closes the 1 kHz position loop (PIP with the FDIA observer bank) on three of them,
+one with a recurring speed-sensor loss, and serves the live Rerun view of those loops. The demo
+prints the dashboard's URL (carrying the viewer's, for the actuator pages' "live view" link) and
+the Rerun viewer's URL, and stops everything on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -13,19 +16,19 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 __all__ = ["STORIES", "run_demo"]
 
@@ -38,6 +41,16 @@ STORIES = (
 )  # fmt: skip
 HISTORY_DAYS = 30
 AGE_RATE_DAYS_PER_HOUR = 60.0  # live: one day of ageing a minute
+# The live closed loops: two healthy actuators, one of them with a faulty sensor and the other
+# for comparison, and EMA-0012, whose loop re-designs itself from the estimates as its friction
+# rises. Each loop hands its actuator over for the perturbation tests and engages again after.
+LOOP_ACTUATORS = ("EMA-0001", "EMA-0002", "EMA-0012")
+# EMA-0001's speed sensor reads zero for 4 s every 30 s, first 20 s after the gateway starts: the
+# observer bank flags it and the loop runs on the reconstructed speed (the paper's Fig. 8), live.
+SENSOR_FAULT = "node=EMA-0001,sensor=velocity,kind=loss,start=20,end=24,every=30"
+VIEWER_WAIT_S = 60.0  # the Rerun server takes a few seconds to start
+STOP_WAIT_S = 8.0  # Ctrl-C: what the components get to stop before they are killed
+_VIEWER_LINE = re.compile(r"Rerun viewer: (http\S+)")
 
 
 @dataclass(frozen=True)
@@ -67,20 +80,45 @@ def _ema() -> str:
     return str(Path(sys.executable).with_name("ema"))
 
 
-@contextmanager
-def _process(args: list[str], env: dict[str, str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
+def _start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
+    """A component in a session of its own (a terminal's Ctrl-C reaches the demo only)."""
     with log.open("ab") as out:
-        proc = subprocess.Popen(args, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
+        return subprocess.Popen(args, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _stop(procs: list[subprocess.Popen[bytes]], timeout: float = STOP_WAIT_S) -> None:
+    """Stop the components, the last started first (the gateway lets go of the backend before
+    the backend goes): SIGTERM (both stop cleanly on it, and they ignore SIGINT when the demo was
+    started in the background), a kill for one still running at its share of ``timeout``; then
+    end whatever they left behind in their process groups (a Rerun server)."""
+    deadline = time.monotonic() + timeout
+    for n, p in enumerate(reversed(procs)):
+        if p.poll() is None:
+            p.terminate()
+        left = deadline - time.monotonic()
+        try:
+            p.wait(timeout=max(0.0, left * (1.0 if n == len(procs) - 1 else 0.75)))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    for p in procs:
+        _end_group(p.pid)
+
+
+def _end_group(pgid: int) -> None:
+    """End the processes left in a component's process group (its pid: it led a new session)."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(pgid, sig)
+        except (ProcessLookupError, PermissionError):
+            return
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
             try:
-                proc.wait(timeout=8)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+                os.killpg(pgid, 0)
+            except (ProcessLookupError, PermissionError):
+                return
+            time.sleep(0.05)
 
 
 def _make_key(db_url: str) -> str:
@@ -170,7 +208,12 @@ def run_demo(args: argparse.Namespace) -> int:
            "EMA_ANALYSIS_WORKERS": "2"}  # fmt: skip
     key = _make_key(paths.db_url)
     print(f"EMA fleet health demo (data in {paths.root}, logs in {paths.root}/*.log)", file=sys.stderr)
-    with _process([_ema(), "serve", "--port", str(port)], env, paths.root / "backend.log") as backend:
+    procs: list[subprocess.Popen[bytes]] = []
+    # the components run in sessions of their own: a kill or a closed terminal must stop them too
+    previous = _handle({signal.SIGTERM: _interrupt, signal.SIGHUP: _interrupt})
+    try:
+        backend = _start([_ema(), "serve", "--port", str(port)], env, paths.root / "backend.log")
+        procs.append(backend)
         from backend.server_thread import wait_until_up
 
         wait_until_up(base, backend, hint=f"; see {paths.root / 'backend.log'}")
@@ -180,33 +223,112 @@ def run_demo(args: argparse.Namespace) -> int:
             _ema(), "gateway", "--simulate", str(len(STORIES)), "--story", ",".join(STORIES),
             "--start-age", str(args.days), "--age-rate", str(AGE_RATE_DAYS_PER_HOUR),
             "--test-every", str(args.test_every), "--backend", base, "--spool", str(paths.spool),
-            "--seed", str(args.seed),
+            "--seed", str(args.seed), "--closed-loop", ",".join(LOOP_ACTUATORS),
+            "--sensor-fault", SENSOR_FAULT,
         ]  # fmt: skip
         genv = {**env, "EMA_API_KEY": key}
-        with _process(gateway_args, genv, paths.root / "gateway.log") as gateway:
-            print(_banner(base, dashboard), file=sys.stderr)
-            return _wait(args.run_for, backend, gateway)
+        log = paths.root / "gateway.log"
+        gateway, viewer = _start_gateway(gateway_args, genv, log, procs)
+        print(_banner(base, dashboard, viewer, log, args.test_every), file=sys.stderr)
+        return _wait(args.run_for, backend, gateway)
+    except KeyboardInterrupt:
+        print("\nstopping ...", file=sys.stderr)
+        return 0
+    finally:
+        # a second Ctrl-C must not cut the stop short (it takes STOP_WAIT_S at most)
+        ignored = _handle({sig: signal.SIG_IGN for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)})
+        previous = ignored | previous  # the handlers from before the demo win
+        try:
+            _stop(procs)
+        finally:
+            _handle(previous)
 
 
-def _banner(base: str, dashboard: bool) -> str:
-    lines = ["", f"  dashboard:  {base}/" if dashboard else "  dashboard:  not built (npm missing)",
-             f"  REST API:   {base}/docs", "  12 simulated actuators; live tests every few seconds.",
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _handle(handlers: dict[signal.Signals, Any]) -> dict[signal.Signals, Any]:
+    """Install signal handlers; returns those they replace (none off the main thread)."""
+    previous: dict[signal.Signals, Any] = {}
+    for sig, handler in handlers.items():
+        try:
+            old = signal.signal(sig, handler)
+        except ValueError:  # not the main thread: the caller handles its signals
+            return previous
+        if old is not None:
+            previous.setdefault(sig, old)
+    return previous
+
+
+def _start_gateway(
+    args: list[str], env: dict[str, str], log: Path, procs: list[subprocess.Popen[bytes]]
+) -> tuple[subprocess.Popen[bytes], str | None]:
+    """The gateway with its live Rerun view (added to ``procs``), and the viewer's URL from its log
+    (None if it gives none within `VIEWER_WAIT_S`). A gateway that stops before (no Rerun view
+    could be made) is started again without one: the demo goes on without the live view."""
+    offset = log.stat().st_size if log.exists() else 0  # --keep appends to an earlier run's log
+    gateway = _start([*args, "--rerun", "serve"], env, log)
+    procs.append(gateway)
+    viewer = _viewer_url(log, offset, gateway, VIEWER_WAIT_S)
+    if viewer is None:
+        if gateway.poll() is not None:
+            why = "the gateway could not start it and runs on without"
+            _end_group(gateway.pid)
+            procs.remove(gateway)
+            gateway = _start(args, env, log)
+            procs.append(gateway)
+        else:
+            why = f"the gateway gave no viewer URL within {VIEWER_WAIT_S:g} s"
+        print(f"ema demo: the live Rerun view is unavailable ({why}); see {log}", file=sys.stderr)
+    return gateway, viewer
+
+
+def _viewer_url(log: Path, offset: int, gateway: subprocess.Popen[bytes], timeout: float) -> str | None:
+    """The ``Rerun viewer: URL`` the gateway logs after ``offset``; None if it stops or ``timeout``
+    passes first."""
+    deadline = time.monotonic() + timeout
+    text = ""
+    while True:
+        ended = gateway.poll() is not None  # before the last read: its last words are in the file
+        with log.open("rb") as f:
+            f.seek(offset)
+            chunk = f.read()
+        offset += len(chunk)
+        text = text[text.rfind("\n") + 1 :] + chunk.decode(errors="replace")
+        if m := _VIEWER_LINE.search(text):
+            return m.group(1)
+        if ended or time.monotonic() >= deadline:
+            return None
+        time.sleep(0.2)
+
+
+def dashboard_url(base: str, viewer: str | None) -> str:
+    """The dashboard's address, carrying the Rerun viewer's (``?rerun=``) for the "live view" link."""
+    return f"{base}/" if viewer is None else f"{base}/?rerun={quote(viewer, safe='')}"
+
+
+def _banner(base: str, dashboard: bool, viewer: str | None, log: Path, test_every: float) -> str:
+    loops = ", ".join(LOOP_ACTUATORS)
+    lines = ["", f"  dashboard:    {dashboard_url(base, viewer)}" if dashboard
+             else "  dashboard:    not built (npm missing)",
+             f"  Rerun viewer: {viewer}" if viewer else f"  Rerun viewer: unavailable (see {log})",
+             f"  REST API:     {base}/docs",
+             f"  12 simulated actuators, each tested every {test_every:g} s (four at a time).",
              "  EMA-0012's friction is rising fast: watch it reach an alarm in the next minutes.",
+             f"  Live 1 kHz position loops on {loops} (handed over for their tests);",
+             "  EMA-0001's speed sensor fails for 4 s every 30 s: watch FDIA flag it and the loop ride",
+             "  it out on the reconstructed speed.",
              "  Ctrl-C stops everything.", ""]  # fmt: skip
     return "\n".join(lines)
 
 
 def _wait(run_for: float | None, *procs: subprocess.Popen[Any]) -> int:
     deadline = None if run_for is None else time.monotonic() + run_for
-    try:
-        while deadline is None or time.monotonic() < deadline:
-            for p in procs:
-                if p.poll() is not None:
-                    print(
-                        f"ema demo: a component stopped (exit {p.returncode}); see the logs", file=sys.stderr
-                    )
-                    return 1
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        print("\nstopping ...", file=sys.stderr)
+    while deadline is None or time.monotonic() < deadline:
+        for p in procs:
+            if p.poll() is not None:
+                print(f"ema demo: a component stopped (exit {p.returncode}); see the logs", file=sys.stderr)
+                return 1
+        time.sleep(0.2)
     return 0
