@@ -37,6 +37,7 @@ def _child(
     """The child's main: make the view, then apply what the gateway sends until it says close."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("RERUN_ANALYTICS", "0")
+    os.nice(10)  # when the two compete for a core, the loop goes first (the server inherits this)
     try:
         grpc, web = ports if ports else (None, None)
         view = RerunView(mode, (), grpc_port=grpc, web_port=web)
@@ -79,7 +80,9 @@ class RerunProcess:
     mode : str or RerunMode
         ``serve`` or ``save:FILE.rrd`` (``off`` needs no process: pass no view at all).
     flush_rows : int
-        Steps buffered per actuator before a block goes to the child.
+        Steps buffered per actuator before a block goes to the child: 250 at 1 kHz, a quarter
+        of a second behind live, and a quarter of the cost of sending every 100 (each block
+        costs the child one call per series, whatever its length).
 
     Attributes
     ----------
@@ -92,7 +95,7 @@ class RerunProcess:
         If the child cannot make the view (the message says why).
     """
 
-    def __init__(self, mode: str | RerunMode, *, flush_rows: int = 100) -> None:
+    def __init__(self, mode: str | RerunMode, *, flush_rows: int = 250) -> None:
         self.mode = parse_mode(mode) if isinstance(mode, str) else mode
         if self.mode.kind == "off":
             raise ValueError("RerunProcess is for 'serve' and 'save:FILE.rrd'; for 'off' use no view")
