@@ -55,6 +55,7 @@ bench: setup
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/scale.py
 	$(BIN)/python bench/gateway.py
+	$(BIN)/python bench/live_loop.py
 	cd frontend && npm run bench
 
 figures: setup
