@@ -327,9 +327,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--test-every",
         type=_positive(float),
-        default=10.0,
+        default=30.0,
         metavar="S",
-        help="seconds between live tests of each actuator (default 10)",
+        help="seconds between live tests of each actuator (default 30: the closed-loop actuators "
+        "are handed over for each test, so faster leaves their loops little time)",
     )
     demo.add_argument(
         "--run-for", type=_positive(float), default=None, metavar="S", help="stop after S seconds"

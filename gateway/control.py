@@ -63,7 +63,7 @@ log = logging.getLogger("gateway")
 
 _ACTUATOR_ID = re.compile(r"^EMA-\d{4}$")
 LATENESS_BIN_S = 50e-6  # the lateness histogram's bin [s]
-LATENESS_BINS = 200  # up to 10 ms; later ones share the last bin
+LATENESS_BINS = 20000  # up to 1 s; later ones share the last bin
 
 
 def parse_selection(text: str) -> tuple[str, ...]:
