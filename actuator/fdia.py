@@ -634,14 +634,16 @@ class ObserverBank:
     def update(self, i_meas: float, w_meas: float, x_meas: float) -> FdiaStep:
         """Run the observers and the tests on one sample of readings [A, rad/s, m]."""
         d = self.design
-        if self._prev is None:  # first sample: the observers start on the readings
+        first = self._prev is None
+        if first:  # the observers start on the readings
             self.x_k = self.x_p = x_meas
             self.w_v = self.w_p = w_meas
             self.i_hat = i_meas
             self._prev = (i_meas, w_meas, w_meas)
+        assert self._prev is not None
         i_best_prev, w_best_prev, w_meas_prev = self._prev
         frozen = self._frozen_sensors(i_meas, w_meas, x_meas)
-        i_best, r_c, s_c = self._current(i_meas, w_best_prev, frozen[0])
+        i_best, r_c, s_c = self._current(i_meas, w_best_prev, frozen[0], test=not first)
         i_avg = d.i_now * i_best + d.i_prev * i_best_prev
         # The acceleration the model may have wrong: its relative errors times what it predicts.
         accel = self._eps * abs(d.gamma * i_avg) + self._eps_d * d.beta * abs(self.w_v)
@@ -652,6 +654,10 @@ class ObserverBank:
         else:  # the speed is reconstructed: integrate the reconstruction
             w_pair = (w_best_prev, self._w_v_prior if self.flags[2] else self._p_prior[1])
         z_k, x_dr = self._kinematic(w_pair, x_meas)
+        if first:
+            # a start-up reading predicts nothing: the priors above are one sample stale, and a
+            # loop that starts in motion (a restart) would see a jump of one sample's travel
+            z_k = z_v = z_p = 0.0
         unisolated = self._decide(z_k, z_v, z_p, frozen)
         w_best, w_hat, r_w, s_w, r_x, s_x = self._accommodate(w_meas, x_meas, x_dr)
         self._prev = (i_best, w_best, w_meas)
@@ -697,12 +703,14 @@ class ObserverBank:
 
     # --- the four observers ---------------------------------------------------------------------
 
-    def _current(self, i_m: float, w_prev: float, frozen: bool) -> tuple[float, float, float]:
+    def _current(
+        self, i_m: float, w_prev: float, frozen: bool, test: bool = True
+    ) -> tuple[float, float, float]:
         """Observer C on the demand: test, flag and reconstruction of the current."""
         d = self.design
         prior, s = self._current_prior(w_prev)
         r = i_m - prior
-        z = r / math.sqrt(s)
+        z = r / math.sqrt(s) if test else 0.0
         self._z_c = z
         g = self.tests[0].update(z)
         if not self.flags[0]:

@@ -210,8 +210,10 @@ class ControlStep:
         self.pip.retune(design.pip)
         self.bank.redesign(design.fdia)
 
-    def reset(self) -> None:
-        """Start again from rest, with no flags."""
-        self.pip.reset()
+    def reset(self, demand: float = 0.0) -> None:
+        """Start again with no flags, the law from ``demand`` [A]: 0 from rest; the demand acting
+        now for a restart while the drive follows the last one (no bump)."""
+        self.pip.reset(demand)
         self.bank.reset()
-        self._acting = 0.0
+        self.bank.set_demand(demand)  # what the drive applied up to the first sample
+        self._acting = demand

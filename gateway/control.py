@@ -449,12 +449,13 @@ class LiveLoops:
         if lp.state == "running" and lp.counter is not None and lp.last_rx is not None:
             gap = self._gap(lp, fb, rx)
             if gap:
-                # the observers need every sample: without them, begin again from the readings
-                log.warning("%s: %s: the loop starts again from the readings", lp.name, gap)
-                self._event(lp, f"{gap}: restarted", "WARN")
-                lp.step.reset()
+                # the observers need every sample: without them, they start again on the
+                # readings, and the law from the demand the drive follows (no bump); the
+                # position profile goes on where it is
+                log.warning("%s: %s: observers and law start again from the readings", lp.name, gap)
+                self._event(lp, f"{gap}: observers restarted", "WARN")
+                lp.step.reset(self._acting(lp, rx))
                 lp.flags = (False, False, False)
-                lp.state = "engaging"
         if lp.state == "engaging":
             lp.state = "running"
             lp.start_x = fb.position
@@ -465,7 +466,7 @@ class LiveLoops:
             log.info("%s: %s", lp.name, text)
             self._event(lp, text)
         else:
-            lp.k += 1
+            lp.k += (fb.counter - lp.counter) % 256 or 256 if lp.counter is not None else 1
         lp.counter = fb.counter
         lp.heard_at = now
         x_d = self._demand_at(lp)

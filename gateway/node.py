@@ -173,7 +173,6 @@ class SimulatedNode:
         self._settled = True
         self._test: _Test | None = None
         self._hb_counter = 0
-        self._fb_counter = 0
         self._next_hb = boot_at
         self._next_step = boot_at
         self._k = 0  # index of the next sample on the node's free-running control clock
@@ -352,6 +351,7 @@ class SimulatedNode:
         if self.mode == wire.NodeMode.OFF:
             self.fault_bits &= ~wire.FAULT_DEMAND_TIMEOUT
             self._fb_last = None  # the first sample answers no feedback
+            self.plant.enable_current_loop()
             if self._settled:
                 self._resync()
         self.mode = mode
@@ -362,15 +362,14 @@ class SimulatedNode:
         i, w, x = self.sensors.read(self.plant.state, self.t - self.boot_at)
         self._emit(
             wire.Feedback(
-                counter=self._fb_counter,
+                counter=self._k % 256,  # the control clock's sample index: skipped samples show
                 current=self._clip("Feedback", "current", i),
                 speed=self._clip("Feedback", "speed", w),
                 position=self._clip("Feedback", "position", x),
             ),
             check=False,  # every value clipped into its signal's range just above
         )
-        self._fb_last = self._fb_counter
-        self._fb_counter = (self._fb_counter + 1) % 256
+        self._fb_last = self._k % 256
 
     def _clip(self, kind: str, name: str, value: float) -> float:
         lo, hi = self._limits.get((kind, name)) or self._limits.setdefault(

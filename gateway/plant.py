@@ -86,6 +86,10 @@ class Plant(Protocol):
         """Jump to rest (zero current and speed, position kept): the drive has been off long enough."""
         ...
 
+    def enable_current_loop(self) -> None:
+        """The drive enables its current loop (from Off): its integrator starts bumpless."""
+        ...
+
 
 @dataclass(frozen=True)
 class _Discrete:
@@ -204,6 +208,14 @@ class ModelPlant:
         """Zero current and speed, the position kept (the end of a long rest)."""
         self._i = self._w = 0.0
         self._z = 0.0
+
+    def enable_current_loop(self) -> None:
+        """Start the PI integrator at the voltage that holds the present current at the present
+        speed (``R i + Ke w``, nameplate gains): no bump, so the loop answers its first demand as
+        the first-order lag it is designed to be, as a drive that enables with back-emf feedforward.
+        A stale integrator from before an Off would kick the current."""
+        p = self.params
+        self._z = p.R * self._i + p.Ke * self._w
 
     def step(self, demand: Demand, dt: float) -> None:
         """Hold a demand over ``dt`` [s]."""

@@ -187,7 +187,9 @@ def test_voltage_mode_feedback_at_the_control_rate_and_the_demand_watchdog(b2b: 
         frames += b.run(0.005, dt=0.005)
     fb = [f.payload for f in _of(frames, wire.Feedback)]
     assert 495 <= len(fb) <= 501  # 1 kHz
-    assert [f.counter for f in fb] == [k % 256 for k in range(len(fb))]  # type: ignore[union-attr]
+    first = fb[0].counter  # type: ignore[union-attr]
+    # the control clock's sample index: +1 per sample, from where the clock stood at the first
+    assert [f.counter for f in fb] == [(first + k) % 256 for k in range(len(fb))]  # type: ignore[union-attr]
     w_ss = REFERENCE.Kt * 3.0 / (REFERENCE.R * REFERENCE.D + REFERENCE.Kt * REFERENCE.Ke)
     assert fb[-1].speed == pytest.approx(w_ss * (1 - math.exp(-0.5 / 0.0357)), rel=0.05)  # type: ignore[union-attr]
     later = b.run(0.5)
