@@ -112,9 +112,7 @@ class LoopConfig:
         Period of the timing lines in the log [s].
     feedback_timeout_s : float
         A running loop without feedback this long is stopped [s].
-    restart_gap_s : float
-        A loop whose feedback resumes after a silence this long, or with frames missing, starts
-        again from the readings [s] (the observers need consecutive samples).
+
     engage_timeout_s : float
         An engaged node that sends no feedback this long is given up on (tried again later) [s].
     """
@@ -130,7 +128,6 @@ class LoopConfig:
     estimate_poll_s: float = 5.0
     report_every_s: float = 10.0
     feedback_timeout_s: float = 0.05
-    restart_gap_s: float = 0.05
     engage_timeout_s: float = 0.5
 
     def selects(self, ident: NodeIdentity) -> bool:
@@ -447,7 +444,7 @@ class LiveLoops:
             timing.late_again()  # this feedback was waiting before the last demand left
             window.late_again()
         if lp.state == "running" and lp.counter is not None and lp.last_rx is not None:
-            gap = self._gap(lp, fb, rx)
+            gap = self._gap(lp, fb)
             if gap:
                 # the observers need every sample: without them, they start again on the
                 # readings, and the law from the demand the drive follows (no bump); the
@@ -495,16 +492,15 @@ class LiveLoops:
         if flags != lp.flags:
             self._flags_changed(lp, flags, t)
 
-    def _gap(self, lp: _Loop, fb: wire.Feedback, rx: float) -> str:
-        """Why the samples are not consecutive ('' when they are): frames lost, or a long silence
-        (after which the node's demand watchdog may have turned its drive off)."""
-        assert lp.counter is not None and lp.last_rx is not None
+    @staticmethod
+    def _gap(lp: _Loop, fb: wire.Feedback) -> str:
+        """Why the samples are not consecutive ('' when they are). The counter is the index of the
+        sample on the drive's clock: it jumps over frames lost and over samples the drive took
+        with no feedback (its watchdog turned it off). Frames that come late but all together
+        after a stall are consecutive: the observers take them as they are."""
+        assert lp.counter is not None
         jump = (fb.counter - lp.counter) % 256
-        if jump != 1:
-            return f"{(jump - 1) % 256} feedback frame(s) missing"
-        if rx - lp.last_rx > self.config.restart_gap_s:
-            return f"no feedback for {1e3 * (rx - lp.last_rx):.0f} ms"
-        return ""
+        return f"{(jump - 1) % 256} feedback sample(s) missing" if jump != 1 else ""
 
     @staticmethod
     def _acting(lp: _Loop, rx: float) -> float:

@@ -404,7 +404,7 @@ def test_lost_feedback_frames_restart_the_loop_from_the_readings_without_a_flag(
         rig.run(4.0)
     assert lost >= 10
     messages = [r.getMessage() for r in caplog.records]
-    assert any(f"{lost} feedback frame(s) missing: observers and law start again" in m for m in messages)
+    assert any(f"{lost} feedback sample(s) missing: observers and law start again" in m for m in messages)
     assert sum("loop engaged" in m for m in messages) == 1  # the profile went on
     c = rig.view.columns()
     assert not (c["f_i"].any() or c["f_w"].any() or c["f_x"].any())
