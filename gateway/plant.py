@@ -246,10 +246,15 @@ class ModelPlant:
             self._substep(v, h)
 
     def _step_current(self, i_demand: float, dt: float) -> None:
-        imax, vmax = self.limits.current_limit_a, self.limits.supply_v
+        imax = self.limits.current_limit_a
         demand = min(max(i_demand, -imax), imax)
         if self.coulomb_nm == 0.0 and self._step_current_linear(demand, dt):
             return
+        self._step_current_substeps(demand, dt)
+
+    def _step_current_substeps(self, demand: float, dt: float) -> None:
+        """The drive's PI current loop, one sub-step at a time (saturation, Coulomb friction)."""
+        vmax = self.limits.supply_v
         h = dt / self.substeps
         for _ in range(self.substeps):
             err = demand - self._i

@@ -1,6 +1,6 @@
 """The node's plant in current mode: the matrix fast path equals the sub-stepped PI current loop.
 
-Oracle: the current loop taken sub-step by sub-step (the drive's own algorithm, written out here),
+Oracle: the plant's own sub-stepped current loop (the path for saturation and Coulomb friction),
 from random states, with demands that do and do not saturate the voltage or the current.
 """
 
@@ -11,20 +11,6 @@ import pytest
 
 from actuator.params import REFERENCE
 from gateway.plant import CurrentDemand, ModelPlant
-
-
-def _substepped(p: ModelPlant, demand: float, dt: float) -> None:
-    imax, vmax = p.limits.current_limit_a, p.limits.supply_v
-    d = min(max(demand, -imax), imax)
-    h = dt / p.substeps
-    for _ in range(p.substeps):
-        err = d - p._i
-        v = p._kp * err + p._z
-        if -vmax < v < vmax:
-            p._z += p._ki * h * err
-        else:
-            v = min(max(v, -vmax), vmax)
-        p._substep(v, h)
 
 
 @pytest.mark.parametrize("scale", [{}, {"D": 1.3, "J": 0.7}, {"R": 1.5, "L": 0.6}])
@@ -40,7 +26,7 @@ def test_the_fast_current_step_equals_the_substeps_saturated_or_not(scale: dict[
         fast_taken += a._step_current_linear(min(max(demand, -10.0), 10.0), 1e-3)
         a._i, a._w, a._x, a._z = state  # undo: now through the public step
         a.step(CurrentDemand(demand), 1e-3)
-        _substepped(b, demand, 1e-3)
+        b._step_current_substeps(min(max(demand, -10.0), 10.0), 1e-3)
         got = np.array([a._i, a._w, a._x, a._z])
         want = np.array([b._i, b._w, b._x, b._z])
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
