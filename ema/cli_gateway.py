@@ -191,9 +191,10 @@ class _Gateway:
     def _wire(self, args: argparse.Namespace) -> None:
         from gateway.bus import open_bus
         from gateway.fleet import simulated_fleet
+        from gateway.jobs import InlineJobs, ThreadJobs
         from gateway.node import NodeHost, SimulatedNode
         from gateway.protocol import Protocol
-        from gateway.service import GatewayService, InlineJobs, ThreadJobs
+        from gateway.service import GatewayService
         from gateway.spool import Spool
         from gateway.uploader import Backend
 
@@ -254,9 +255,9 @@ class _Gateway:
     def _loops(self, proto: Any, config: Any) -> Any:
         """The live loops, with their own job worker (a design must not wait behind an upload)."""
         from gateway.control import LiveLoops
+        from gateway.jobs import InlineJobs, ThreadJobs
         from gateway.rerun_process import RerunProcess
         from gateway.rerun_view import RerunView, parse_mode
-        from gateway.service import InlineJobs, ThreadJobs
 
         try:
             parsed = parse_mode(self.args.rerun or "off")

@@ -46,6 +46,7 @@ from actuator.scenario import Setpoint, setpoint_value
 from gateway import protocol as wire
 from gateway.capture import NodeIdentity
 from gateway.clock import Clock
+from gateway.jobs import Jobs
 from gateway.protocol import Protocol as Wire
 from gateway.uploader import Estimate
 
@@ -142,14 +143,6 @@ class EstimateSource(Protocol):
 
     def latest_estimate(self, actuator_id: str) -> Estimate | None:
         """The newest accepted estimate of an actuator, or None."""
-        ...
-
-
-class Jobs(Protocol):
-    """Where designs and backend calls run (`gateway.service.ThreadJobs` or `InlineJobs`)."""
-
-    def submit(self, fn: Callable[[], Any]) -> Future[Any]:
-        """Run ``fn``; its result arrives in the future."""
         ...
 
 

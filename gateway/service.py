@@ -26,11 +26,11 @@ from __future__ import annotations
 import logging
 import random
 from collections.abc import Callable, Iterable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import Any
 
 import can
 
@@ -39,6 +39,7 @@ from gateway.canlog import write_can_log
 from gateway.capture import Capture, Failure, NodeIdentity, TestPlan, Timeouts
 from gateway.clock import Clock
 from gateway.control import LiveLoops
+from gateway.jobs import InlineJobs, Jobs, ThreadJobs
 from gateway.protocol import Protocol as Wire
 from gateway.spool import Spool
 from gateway.uploader import Backend, BackendUnavailableError, DrainReport, Uploader, problem_detail
@@ -47,45 +48,8 @@ __all__ = ["GatewayService", "InlineJobs", "Jobs", "NodeState", "ServiceConfig",
 
 log = logging.getLogger("gateway")
 
-T = TypeVar("T")
 
 HOUSEKEEPING_S = 0.002  # [s] period of everything in a tick but the frames
-
-
-class Jobs(Protocol):
-    """Where the service runs what talks to the backend."""
-
-    def submit(self, fn: Callable[[], T]) -> Future[T]:
-        """Run ``fn``; its result (or exception) arrives in the future."""
-        ...
-
-
-class InlineJobs:
-    """Run jobs at once, in the caller's thread (simulated time, tests)."""
-
-    def submit(self, fn: Callable[[], T]) -> Future[T]:
-        """Run ``fn`` now; the returned future is already done."""
-        fut: Future[T] = Future()
-        try:
-            fut.set_result(fn())
-        except Exception as exc:
-            fut.set_exception(exc)
-        return fut
-
-
-class ThreadJobs:
-    """Run jobs one at a time on a worker thread (a live bus)."""
-
-    def __init__(self) -> None:
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gateway-backend")
-
-    def submit(self, fn: Callable[[], T]) -> Future[T]:
-        """Queue ``fn`` for the worker."""
-        return self._pool.submit(fn)
-
-    def shutdown(self) -> None:
-        """Finish the queued jobs and stop the worker."""
-        self._pool.shutdown(wait=True)
 
 
 @dataclass(frozen=True)
