@@ -95,6 +95,8 @@ def run_realtime(
                 waiting = [msg] if msg is not None else []
     finally:
         sys.setswitchinterval(saved)
+        if service.loops is not None:
+            gc.unfreeze()
 
 
 def run_simulated(
