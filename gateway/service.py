@@ -123,6 +123,7 @@ class NodeState:
     last_failure: str = ""
     tests_done: int = 0
     failures: int = 0
+    handed_over: bool = False  # its loop let go of it for a test that has not started yet
 
     @property
     def name(self) -> str:
@@ -399,20 +400,28 @@ class GatewayService:
         return st.identity is not None and wanted and now >= st.not_before
 
     def _start_tests(self, now: float) -> None:
-        running = sum(1 for s in self.nodes.values() if s.capture is not None)
+        for st in self.nodes.values():
+            if st.handed_over and not self._test_wanted(st, now):
+                st.handed_over = False
+        # a node a loop handed over holds its slot until its test starts
+        running = sum(1 for s in self.nodes.values() if s.capture is not None or s.handed_over)
         for st in sorted(self.nodes.values(), key=lambda s: s.node_id):
-            if running >= self.config.max_parallel:
-                return
             if not self._test_wanted(st, now):
                 continue
-            if self.loops is not None and self.loops.holds(st.node_id):
-                # a slot is free: the loop hands the node over; the test starts once it is at rest
-                self.loops.release(st.node_id, "a perturbation test is due")
-                continue
+            if not st.handed_over:
+                if running >= self.config.max_parallel:
+                    continue
+                if self.loops is not None and self.loops.holds(st.node_id):
+                    # the loop hands the node over; the test starts once it is at rest
+                    self.loops.release(st.node_id, "a perturbation test is due")
+                    st.handed_over = True
+                    running += 1
+                    continue
             if not self._idle(st):
                 continue
+            running += not st.handed_over
+            st.handed_over = False
             self._start(st, now)
-            running += 1
 
     def _supervise_loops(self, loops: LiveLoops, now: float) -> None:
         """Engage the closed loop of every free node it selects; let go of silent ones."""

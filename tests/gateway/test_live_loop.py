@@ -411,3 +411,29 @@ def test_lost_feedback_frames_restart_the_loop_from_the_readings_without_a_flag(
     assert rig.loops.loops[0].state == "running" and rig.nodes[0].fault_bits == 0
     tail = c["t"] > c["t"][-1] - 0.3
     assert np.max(np.abs(c["x"][tail] - c["x_d"][tail])) < 0.2e-3
+
+
+def test_loops_are_handed_over_no_faster_than_test_slots_free_up(rigs: Any) -> None:
+    plan = TestPlan(duration_s=0.5)
+    rig = rigs(
+        [node(k) for k in range(6)],
+        service=ServiceConfig(plan=plan, test_every_s=30.0, first_test_after_s=1.0, max_parallel=2),
+    )
+    tick = rig.service.tick
+    widest = 0
+
+    def counted(frames: Any = ()) -> None:
+        nonlocal widest
+        tick(frames)
+        # handed over for a test, or testing (not counting those coming to rest after one)
+        waiting = sum(1 for st in rig.service.nodes.values() if st.handed_over or st.capture is not None)
+        widest = max(widest, waiting)
+
+    rig.service.tick = counted  # type: ignore[method-assign]
+    rig.run(0.9)  # every loop engaged; no test due yet
+    assert all(rig.loops.holds(n) for n in rig.nodes)
+    widest = 0
+    rig.run(10.0)
+    assert len(rig.service.records) == 6  # each tested once
+    assert widest == 2  # never more actuators handed over than test slots
+    assert all(rig.loops.holds(n) for n in rig.nodes)  # and all back in closed loop
