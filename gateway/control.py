@@ -63,6 +63,7 @@ __all__ = [
 log = logging.getLogger("gateway")
 
 _ACTUATOR_ID = re.compile(r"^EMA-\d{4}$")
+SELECTION_GRACE_S = 5.0  # [s] after start, actuators named but not found are reported
 LATENESS_BIN_S = 50e-6  # the lateness histogram's bin [s]
 LATENESS_BINS = 20000  # up to 1 s; later ones share the last bin
 
@@ -361,12 +362,34 @@ class LiveLoops:
         self._nameplates: dict[tuple[Any, ...], LoopDesign] = {}
         self._t0 = self.wall()  # the view's time axis starts when the gateway does
         self._demand_range = proto.limits("ControlDemand", "current_demand")
+        self._started = clock.monotonic()
+        self._selection_checked = False
 
     # --- what the service asks ----------------------------------------------------------------
 
     def selects(self, ident: NodeIdentity) -> bool:
         """Whether the actuator runs in closed loop."""
         return self.config.selects(ident)
+
+    def check_selection(self, found: list[NodeIdentity], now: float) -> None:
+        """Once, a few seconds after start: say which actuators named in ``--closed-loop`` never
+        answered (a typo, or a node not on this bus)."""
+        if (
+            self._selection_checked
+            or now < self._started + SELECTION_GRACE_S
+            or self.config.select == ("all",)
+        ):
+            return
+        self._selection_checked = True
+        names = {i.actuator_id for i in found} | {str(i.node_id) for i in found}
+        missing = [s for s in self.config.select if s not in names]
+        if missing:
+            log.warning(
+                "--closed-loop names %s, not found on the bus after %.0f s (found: %s)",
+                ", ".join(missing),
+                SELECTION_GRACE_S,
+                ", ".join(sorted(i.actuator_id for i in found)) or "none",
+            )
 
     def holds(self, node_id: int) -> bool:
         """Whether a loop drives the node now (or has just asked it to)."""

@@ -425,6 +425,7 @@ class GatewayService:
 
     def _supervise_loops(self, loops: LiveLoops, now: float) -> None:
         """Engage the closed loop of every free node it selects; let go of silent ones."""
+        loops.check_selection([st.identity for st in self.nodes.values() if st.identity is not None], now)
         for st in self.nodes.values():
             if st.identity is None or not loops.selects(st.identity):
                 continue

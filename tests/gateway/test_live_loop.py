@@ -437,3 +437,16 @@ def test_loops_are_handed_over_no_faster_than_test_slots_free_up(rigs: Any) -> N
     assert len(rig.service.records) == 6  # each tested once
     assert widest == 2  # never more actuators handed over than test slots
     assert all(rig.loops.holds(n) for n in rig.nodes)  # and all back in closed loop
+
+
+def test_an_actuator_named_for_closed_loop_but_not_on_the_bus_is_reported_once(
+    rigs: Any, caplog: Any
+) -> None:
+    rig = rigs([node(0), node(1)], config=LoopConfig(select=("EMA-0002", "EMA-0009", "7")))
+    with caplog.at_level(logging.WARNING, logger="gateway"):
+        rig.run(8.0)
+    said = [r.getMessage() for r in caplog.records if "--closed-loop names" in r.getMessage()]
+    assert said == [
+        "--closed-loop names EMA-0009, 7, not found on the bus after 5 s (found: EMA-0001, EMA-0002)"
+    ]
+    assert rig.loops.holds(1) and not rig.loops.holds(0)
