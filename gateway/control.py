@@ -24,6 +24,10 @@ What `LiveLoops` does for each actuator it controls:
   Figures go to the log every ``report_every_s`` and, per step, to the Rerun view.
 * **Stop** a loop whose feedback stops for ``feedback_timeout_s`` (the node went silent or turned
   its drive off on a demand time-out), and engage it again when the node is free.
+* **Ride out stalls.** After a stall only the newest feedback of a node gets a demand (the others
+  still step the observers and the law); the observers are always told the demand that really
+  acted; a jump of the drive's sample counter (frames lost, or the watchdog had the drive off)
+  restarts the observers and the law bumplessly from the readings, the profile going on.
 """
 
 from __future__ import annotations
