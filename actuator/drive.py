@@ -45,6 +45,7 @@ __all__ = [
     "Sensor",
     "SensorChannel",
     "SensorFault",
+    "fault_magnitude",
 ]
 
 Sensor = Literal["current", "velocity", "position"]
@@ -53,6 +54,27 @@ SENSORS: tuple[Sensor, ...] = ("current", "velocity", "position")
 FAULT_KINDS: tuple[FaultKind, ...] = ("loss", "stuck", "bias", "drift", "noise", "gain")
 
 _NOISE_BLOCK = 4096  # noise samples drawn at a time: one generator call per block, not per read
+
+
+def fault_magnitude(kind: str, magnitude: float | None) -> float:
+    """The magnitude of a fault of ``kind``, checked; None gives the kind's neutral default.
+
+    The one place the kinds' rules live, for every way of describing a fault (the scenario file,
+    ``ema gateway --sensor-fault``): a gain defaults to 1 (a factor), the others to 0; a loss or a
+    stuck reading takes no magnitude; a noise standard deviation is not negative.
+
+    Raises
+    ------
+    ValueError
+        ``magnitude: ...`` saying what is wrong (the caller prefixes where it was given).
+    """
+    if magnitude is None:
+        return 1.0 if kind == "gain" else 0.0
+    if kind in ("loss", "stuck") and magnitude != 0.0:
+        raise ValueError(f"magnitude: kind {kind!r} takes no magnitude (or 0), got {magnitude!r}")
+    if kind == "noise" and magnitude < 0.0:
+        raise ValueError(f"magnitude: a noise standard deviation must be >= 0, got {magnitude!r}")
+    return magnitude
 
 
 @dataclass(frozen=True)

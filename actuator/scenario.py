@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actuator.analysis import AnalysisResult, analyze
-from actuator.drive import FAULT_KINDS, SENSORS, CurrentLoop, Drive, SensorFault
+from actuator.drive import FAULT_KINDS, SENSORS, CurrentLoop, Drive, SensorFault, fault_magnitude
 from actuator.fdia import FdiaConfig
 from actuator.loop import ControlStep, LoopDesign, design_from_estimate, design_loop
 from actuator.params import (
@@ -322,15 +322,11 @@ def _faults(value: Any) -> tuple[SensorFault, ...]:
         kind = _choice(item, "kind", where, FAULT_KINDS, "")
         start = _number(item, "start_s", where, 0.0, low=0.0)
         end = _number(item, "end_s", where, math.inf, low=start, strict=True)
-        magnitude = _number(item, "magnitude", where, 1.0 if kind == "gain" else 0.0)
-        if kind in ("loss", "stuck") and magnitude != 0.0:
-            raise ScenarioError(
-                f"{where} magnitude: kind {kind!r} takes no magnitude (or 0), got {magnitude!r}"
-            )
-        if kind == "noise" and magnitude < 0.0:
-            raise ScenarioError(
-                f"{where} magnitude: a noise standard deviation must be >= 0, got {magnitude!r}"
-            )
+        given = _number(item, "magnitude", where, 0.0) if "magnitude" in item else None
+        try:
+            magnitude = fault_magnitude(kind, given)
+        except ValueError as exc:
+            raise ScenarioError(f"{where} {exc}") from None
         faults.append(SensorFault(sensor, kind, start, end, magnitude))  # type: ignore[arg-type]
     return tuple(faults)
 

@@ -101,7 +101,7 @@ _FAULT_KEYS = {"node", "sensor", "kind", "start", "end", "magnitude", "every"}
 
 def _sensor_fault(text: str) -> tuple[str, Any]:
     """Parse ``node=1,sensor=velocity,kind=loss,start=20,end=24[,magnitude=M][,every=S]``."""
-    from actuator.drive import FAULT_KINDS, SENSORS, SensorFault
+    from actuator.drive import FAULT_KINDS, SENSORS, SensorFault, fault_magnitude
 
     example = "node=1,sensor=velocity,kind=loss,start=20,end=24,every=30"
     fields: dict[str, str] = {}
@@ -135,7 +135,11 @@ def _sensor_fault(text: str) -> tuple[str, Any]:
     every = numbers.get("every", float("inf"))
     if math.isfinite(every) and not every > end - start:
         raise ValueError(f"--sensor-fault every={every:g} must be longer than the fault ({end - start:g} s)")
-    fault = SensorFault(fields["sensor"], fields["kind"], start, end, numbers.get("magnitude", 0.0), every)
+    try:
+        magnitude = fault_magnitude(fields["kind"], numbers.get("magnitude"))
+    except ValueError as exc:
+        raise ValueError(f"--sensor-fault {exc}") from None
+    fault = SensorFault(fields["sensor"], fields["kind"], start, end, magnitude, every)
     return fields["node"], fault
 
 

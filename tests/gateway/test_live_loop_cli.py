@@ -86,6 +86,9 @@ def test_closed_loop_on_simulated_time_records_the_fixed_paths_to_rrd(
          "ema gateway: --sensor-fault needs 0 <= start < end"),
         (["--sim-time", "--simulate", "1", "--sensor-fault", "node=0,sensor=velocity,start=1,size=2"],
          "ema gateway: --sensor-fault 'node=0,sensor=velocity,start=1,size=2': 'size=2' is not one of"),
+        (["--sim-time", "--simulate", "1",
+          "--sensor-fault", "node=0,sensor=velocity,kind=loss,start=1,magnitude=2"],
+         "ema gateway: --sensor-fault magnitude: kind 'loss' takes no magnitude"),
         (["--sensor-fault", "node=0,sensor=velocity,kind=loss,start=1", "--discover", "0.1"],
          "ema gateway: --sensor-fault acts on simulated actuators"),
     ],
@@ -156,3 +159,15 @@ def test_the_real_time_runner_drives_two_loops_over_the_bus() -> None:
         assert n.fault_bits == 0  # never a demand time-out
     assert all(s.steps > 800 for s in summaries.values())
     assert threading.active_count() >= 1
+
+
+def test_a_sensor_fault_option_means_what_the_same_fault_means_in_a_scenario() -> None:
+    from actuator.scenario import parse_scenario
+    from ema.cli_gateway import _sensor_fault
+
+    for kind in ("gain", "bias", "loss"):
+        _, fault = _sensor_fault(f"node=0,sensor=current,kind={kind},start=1,end=2")
+        (same,) = parse_scenario(
+            {"fault": [{"sensor": "current", "kind": kind, "start_s": 1.0, "end_s": 2.0}]}
+        ).faults
+        assert fault == same  # a gain without a magnitude is a factor of 1 in both, not a loss
