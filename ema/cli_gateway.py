@@ -150,9 +150,9 @@ def _with_faults(fleet: list[Any], specs: list[str]) -> list[Any]:
     faults: dict[int, list[Any]] = {}
     for text in specs:
         node, fault = _sensor_fault(text)
-        match = [c for c in fleet if node in (str(c.node_id), f"EMA-{c.serial_number:04d}")]
+        match = [c for c in fleet if node in (str(c.node_id), c.actuator_id)]
         if not match:
-            names = ", ".join(f"{c.node_id} (EMA-{c.serial_number:04d})" for c in fleet)
+            names = ", ".join(f"{c.node_id} ({c.actuator_id})" for c in fleet)
             raise ValueError(f"--sensor-fault node={node}: no simulated node has that id; they are {names}")
         faults.setdefault(match[0].node_id, []).append(fault)
     return [replace(c, faults=(*c.faults, *faults.get(c.node_id, ()))) for c in fleet]

@@ -145,7 +145,7 @@ def _history_record(k: int, day: int, days: int, seed: int, now: datetime) -> by
     params = cfg.story.params_at(float(day))
     when = now - timedelta(days=days - day, hours=k * 0.5)
     traj = run_test(params, seed=seed * 100_000 + k * 1000 + day)
-    record = record_from_trajectory(traj, 1000.0, actuator_id=f"EMA-{cfg.serial_number:04d}", started_at=when)
+    record = record_from_trajectory(traj, 1000.0, actuator_id=cfg.actuator_id, started_at=when)
     return json.dumps(record).encode()
 
 

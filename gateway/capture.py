@@ -146,7 +146,7 @@ class NodeIdentity:
     @property
     def actuator_id(self) -> str:
         """``EMA-<serial, 4 digits at least>``."""
-        return f"EMA-{self.serial_number:04d}"
+        return wire.actuator_id(self.serial_number)
 
     @classmethod
     def from_frames(cls, node_id: int, ident: wire.Identity, const: wire.Constants) -> NodeIdentity:

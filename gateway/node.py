@@ -87,6 +87,11 @@ class NodeConfig:
     heartbeat_period_s: float = 0.1
     seed: int = 0
 
+    @property
+    def actuator_id(self) -> str:
+        """The name the gateway will give it."""
+        return wire.actuator_id(self.serial_number)
+
     def __post_init__(self) -> None:
         if not 0 <= self.node_id < wire.MAX_NODES:
             raise ValueError(f"node_id must be 0..{wire.MAX_NODES - 1}, got {self.node_id}")

@@ -72,6 +72,7 @@ __all__ = [
     "TestEnd",
     "TestResult",
     "TestSignal",
+    "actuator_id",
 ]
 
 DBC_PATH = Path(__file__).with_name("ema.dbc")
@@ -464,3 +465,8 @@ def _load(path: str) -> Protocol:
     if not isinstance(db, Database):
         raise ProtocolError(f"{path} is not a CAN database")
     return Protocol(db)
+
+
+def actuator_id(serial_number: int) -> str:
+    """The name the gateway gives the actuator with this serial number: ``EMA-<4 digits at least>``."""
+    return f"EMA-{serial_number:04d}"
