@@ -19,10 +19,8 @@ from multiprocessing.connection import Connection
 from types import TracebackType
 from typing import Any
 
-import numpy as np
-
 from actuator.loop import LoopOutput
-from gateway.rerun_view import RerunMode, RerunView, free_port, parse_mode, step_row, viewer_url
+from gateway.rerun_view import RerunMode, RerunView, RowBuffer, free_port, parse_mode, step_row, viewer_url
 
 __all__ = ["RerunProcess"]
 
@@ -125,8 +123,8 @@ class RerunProcess:
         self.url: str | None = detail
         if ports is not None:
             self.url = viewer_url(*ports)
-        self._rows: dict[str, list[tuple[float, ...]]] = {}
-        self._timing: dict[str, list[tuple[float, float, float, float]]] = {}
+        self._steps = RowBuffer(self.flush_rows)
+        self._timings = RowBuffer(self.flush_rows)
         self._closed = False
 
     def _put(self, msg: tuple[Any, ...]) -> None:
@@ -148,21 +146,17 @@ class RerunProcess:
         self, actuator: str, t: float, x_demand: float, reading: tuple[float, float, float], out: LoopOutput
     ) -> None:
         """Buffer one control step (time [s], demand [m], readings, the loop's output)."""
-        rows = self._rows.setdefault(actuator, [])
-        rows.append((t, *step_row(x_demand, reading, out)))
-        if len(rows) >= self.flush_rows:
-            self._put(("rows", actuator, np.asarray(rows, dtype=float)))
-            rows.clear()
+        block = self._steps.add(actuator, (t, *step_row(x_demand, reading, out)))
+        if block is not None:
+            self._put(("rows", actuator, block))
 
     def record_timing(
         self, actuator: str, t: float, period_s: float, lateness_s: float, compute_s: float
     ) -> None:
         """Buffer the timing of one step [s]."""
-        rows = self._timing.setdefault(actuator, [])
-        rows.append((t, period_s, lateness_s, compute_s))
-        if len(rows) >= self.flush_rows:
-            self._put(("timing", actuator, np.asarray(rows, dtype=float)))
-            rows.clear()
+        block = self._timings.add(actuator, (t, period_s, lateness_s, compute_s))
+        if block is not None:
+            self._put(("timing", actuator, block))
 
     def event(self, actuator: str, t: float, text: str, level: str = "INFO") -> None:
         """A text event on the actuator's log."""
@@ -170,14 +164,10 @@ class RerunProcess:
 
     def flush(self) -> None:
         """Hand over everything buffered."""
-        for a, rows in self._rows.items():
-            if rows:
-                self._put(("rows", a, np.asarray(rows, dtype=float)))
-                rows.clear()
-        for a, trows in self._timing.items():
-            if trows:
-                self._put(("timing", a, np.asarray(trows, dtype=float)))
-                trows.clear()
+        for a, block in self._steps.drain():
+            self._put(("rows", a, block))
+        for a, block in self._timings.drain():
+            self._put(("timing", a, block))
 
     def close(self) -> None:
         """Flush, let the child finish the file or stream and stop its server; wait for it."""

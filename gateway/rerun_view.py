@@ -32,7 +32,7 @@ import subprocess
 import sys
 import time
 import urllib.parse
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -49,6 +49,7 @@ __all__ = [
     "SERIES",
     "RerunMode",
     "RerunView",
+    "RowBuffer",
     "blueprint",
     "entity",
     "parse_mode",
@@ -200,6 +201,35 @@ def viewer_url(grpc_port: int, web_port: int) -> str:
     return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url(grpc_port), safe='')}"
 
 
+class RowBuffer:
+    """Rows of floats per actuator, handed back as one array every ``rows`` rows.
+
+    Appending a tuple per step is cheap; the array conversion and the sending happen once a block.
+    """
+
+    def __init__(self, rows: int) -> None:
+        self.rows = max(1, rows)
+        self._buf: dict[str, list[tuple[float, ...]]] = {}
+
+    def add(self, actuator: str, row: tuple[float, ...]) -> NDArray[np.float64] | None:
+        """Keep a row; the actuator's full block when this row completes one, else None."""
+        buf = self._buf.setdefault(actuator, [])
+        buf.append(row)
+        if len(buf) < self.rows:
+            return None
+        block = np.asarray(buf, dtype=float)
+        buf.clear()
+        return block
+
+    def drain(self) -> Iterator[tuple[str, NDArray[np.float64]]]:
+        """Every actuator's partial block, emptying the buffer."""
+        for actuator, buf in self._buf.items():
+            if buf:
+                block = np.asarray(buf, dtype=float)
+                buf.clear()
+                yield actuator, block
+
+
 class RerunView:
     """The adapter: one recording, with the fixed entity paths, for a set of actuators.
 
@@ -240,8 +270,8 @@ class RerunView:
         self.flush_rows = max(1, flush_rows)
         self.url: str | None = None
         self._server: subprocess.Popen[bytes] | None = None
-        self._rows: dict[str, dict[str, list[float]]] = {}
-        self._timing: dict[str, dict[str, list[float]]] = {}
+        self._steps = RowBuffer(self.flush_rows)  # rows: time, then the step series
+        self._timings = RowBuffer(self.flush_rows)  # rows: time, period, lateness, compute
         self.rec: rr.RecordingStream | None = None
         if self.mode.kind == "off":
             return
@@ -356,18 +386,9 @@ class RerunView:
         """Buffer one control step: time [s], demand [m], readings (i, w, x), the loop's output."""
         if self.rec is None:
             return
-        self.record_row(actuator, t, step_row(x_demand, reading, out))
-
-    def record_row(self, actuator: str, t: float, row: Sequence[float]) -> None:
-        """Buffer one step already made into a row by `step_row`."""
-        if self.rec is None:
-            return
-        buf = self._rows.setdefault(actuator, {"t": [], **{k: [] for k in _STEP_SERIES}})
-        buf["t"].append(t)
-        for key, v in zip(_STEP_SERIES, row, strict=True):
-            buf[key].append(v)
-        if len(buf["t"]) >= self.flush_rows:
-            self._flush_buffer(actuator, buf)
+        block = self._steps.add(actuator, (t, *step_row(x_demand, reading, out)))
+        if block is not None:
+            self.send_rows(actuator, block)
 
     def send_rows(self, actuator: str, rows: NDArray[np.float64]) -> None:
         """Send a block of steps at once: column 0 the time [s], then `step_row`'s values."""
@@ -392,13 +413,9 @@ class RerunView:
         """Buffer the loop timing of one step: period, lateness behind its deadline, compute time [s]."""
         if self.rec is None:
             return
-        keys = ("timing/period_ms", "timing/lateness_ms", "timing/compute_us")
-        buf = self._timing.setdefault(actuator, {"t": [], **{k: [] for k in keys}})
-        buf["t"].append(t)
-        for key, v in zip(keys, (period_s * 1e3, lateness_s * 1e3, compute_s * 1e6), strict=True):
-            buf[key].append(v)
-        if len(buf["t"]) >= self.flush_rows:
-            self._flush_buffer(actuator, buf)
+        block = self._timings.add(actuator, (t, period_s, lateness_s, compute_s))
+        if block is not None:
+            self.send_timing(actuator, block)
 
     def event(self, actuator: str, t: float, text: str, level: str = "INFO") -> None:
         """A text event on the actuator's log (a re-design, a flag raised or cleared)."""
@@ -407,20 +424,14 @@ class RerunView:
         self.rec.set_time("time", duration=t)
         self.rec.log(entity(actuator, "events"), rr.TextLog(text, level=level))
 
-    def _flush_buffer(self, actuator: str, buf: dict[str, list[float]]) -> None:
-        if not buf["t"]:
-            return
-        t = np.asarray(buf["t"], dtype=float)
-        self._send(actuator, t, {k: np.asarray(v, dtype=float) for k, v in buf.items() if k != "t"})
-        for v in buf.values():
-            v.clear()
-
     def flush(self) -> None:
         """Send everything buffered."""
         if self.rec is None:
             return
-        for a, buf in (*self._rows.items(), *self._timing.items()):
-            self._flush_buffer(a, buf)
+        for a, block in self._steps.drain():
+            self.send_rows(a, block)
+        for a, block in self._timings.drain():
+            self.send_timing(a, block)
         self.rec.flush()
 
     def close(self) -> None:
