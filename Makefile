@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo serve test lint typecheck pytest frontend frontend-test bench figures lock clean
+.PHONY: setup demo serve test lint typecheck pytest frontend frontend-test bench figures screenshots lock clean
 
 setup: $(STAMP)
 
@@ -57,6 +57,10 @@ bench: setup
 	$(BIN)/python bench/gateway.py
 	$(BIN)/python bench/live_loop.py
 	cd frontend && npm run bench
+
+# Refresh docs/screenshots/ from the e2e suite (a plain test run writes them to a scratch folder).
+screenshots: setup
+	EMA_SCREENSHOTS=docs/screenshots frontend/scripts/test.sh
 
 figures: setup
 	$(BIN)/python docs/make_figures.py

@@ -96,7 +96,11 @@ def test_demo_starts_serves_receives_live_tests_and_stops_on_sigint(tmp_path: Pa
             raise AssertionError("ema demo did not stop within 10 s of SIGINT") from None
     assert code == 0 and time.monotonic() - t0 < 10
     with socket.socket() as s:  # the backend is gone too: its port is free again
+        # SO_REUSEADDR as uvicorn binds: the port is free once no one listens, even while the
+        # server side's closed connections sit in TIME_WAIT.
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
+        s.listen()
     # and so is the Rerun server the gateway started: neither of its ports answers any more
     assert web.port is not None and grpc_port is not None
     assert not _accepts(web.port) and not _accepts(grpc_port), "a Rerun server of the demo is left"

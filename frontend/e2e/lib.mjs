@@ -14,7 +14,11 @@ export const ROOT = resolve(FRONTEND, "..");
 export const PYTHON = process.env.EMA_PYTHON ?? join(ROOT, ".venv/bin/python");
 export const EMA = process.env.EMA_BIN ?? join(ROOT, ".venv/bin/ema");
 export const CHROMIUM = process.env.CHROMIUM ?? "/usr/bin/chromium";
-export const SCREENSHOTS = join(ROOT, "docs/screenshots");
+// Screenshots go to a scratch folder so that a test run leaves the tree clean; `make screenshots`
+// sets EMA_SCREENSHOTS=docs/screenshots to refresh the ones the docs show.
+export const SCREENSHOTS = process.env.EMA_SCREENSHOTS
+  ? join(ROOT, process.env.EMA_SCREENSHOTS)
+  : join(tmpdir(), "ema-e2e-screenshots");
 
 export function tempDir(prefix = "ema-e2e-") {
   return mkdtempSync(join(tmpdir(), prefix));
