@@ -1,0 +1,778 @@
+"""Closed-loop identification of the control model (paper, section 4.1) from demand and position.
+
+The model is the mechanical part of the actuator at the load, the current (or force) loop
+assumed fast, as in the paper::
+
+    M x'' + Fv x' + Fc sign(x') + offset = force_per_unit * u
+
+with ``u`` the demand signal (current demand [A] for the EMA, the drive's voltage [V] for a rig
+with a force drive), ``force_per_unit`` known [N per unit of u], ``x`` the measured position [m].
+Only the demand and the position are needed: no current or speed channel.
+
+Discrete model
+--------------
+Divided by M, with ``alpha = Fv / M`` [1/s], ``beta = force_per_unit / M``, ``gamma = Fc / M``,
+``delta = offset / M`` [m/s^2 per unit]: the acceleration input ``f = beta u - gamma s - delta``
+(``s`` the sign of the velocity) drives the velocity through ``1 / (s + alpha)`` and the position
+through one more integrator. Held over each sample (the demand is piecewise constant), the exact
+discrete model from ``f`` to the position is, with ``a = exp(-alpha T)``, ``k1 = (1 - a) / alpha``
+and ``k2 = (T - k1) / alpha``::
+
+    x(k) = x0 + v0 phi(k) + [k2 q^-1 + (k1^2 - a k2) q^-2] / ((1 - q^-1)(1 - a q^-1)) f(k)
+
+with ``phi`` the response to the initial velocity ``v0``. The integrator is known (the paper's
+``a21, a22, b2`` row); the one pole ``a`` and the three input gains are estimated, with ``x0`` and
+``v0`` as nuisance parameters. Given ``alpha`` and the sign pattern the model is linear in
+``(beta, gamma, delta, x0, v0)``, so those are solved exactly at every step (variable projection)
+and only ``alpha`` is iterated.
+
+Why refined IV, and why it is consistent in closed loop
+-------------------------------------------------------
+Under position control the demand is computed from the measured position, so it carries the
+measurement noise of earlier samples. Least squares on an equation-error form (ARX, or the
+inverse model on differentiated positions) has the noisy output itself, or its derivatives, in the
+regressors: correlated with the equation error, hence biased, in open as in closed loop. The
+refined instrumental variable (RIV, Young 1985) estimate uses instead regressors built from the
+*noise-free* output of the auxiliary model driven by the demand (here the sensitivities of the
+simulated position with respect to the parameters, which for this model are the instruments of
+RIV) and prefilters everything with the inverse of the noise model. At convergence the IV
+equations ``sum_k zeta(k) eps(k) = 0`` are the gradient conditions of the maximum-likelihood fit
+of the model with its noise model.
+
+In open loop the instruments are independent of the noise altogether, which is why SRIV is
+consistent for noise of any colour. In closed loop they are not: the demand at sample ``k - 1``
+depends on the noise up to ``k - 1``. The model is strictly proper (the demand acts one sample
+later), so the instruments at sample ``k`` are built from the demand up to ``k - 1``; they are
+uncorrelated with the prefiltered error at ``k`` exactly when that error is white. Hence the
+*refined* step matters here: the noise model ``D(q) xi = e`` (autoregressive, fitted to the
+output-error residual at every iteration) whitens the residual, and with white innovations the
+estimate is consistent in closed loop as well. With white position noise (an encoder, the
+simulator) ``D`` comes out close to 1 and the estimate is the output-error maximum-likelihood
+estimate, whose covariance reaches the Cramer-Rao bound; on a real rig, where unmodelled friction
+makes the position residual drift, ``D`` differentiates it and the fit weights the frequencies
+where the model holds. Instruments from the reference (CLRIV, with the controller known) would
+not need the whitening, but the record has no controller model and the reference is optional.
+
+Coulomb friction needs the sign of the velocity, which is not measured. It is taken from the
+model's own simulated velocity (noise-free, in the IV spirit: numerically differentiated
+positions would put noise in a regressor), refreshed at every iteration, and smoothed over a small
+velocity band ``+/- v_band`` (a linear ramp through zero, which also stands for the stiction that
+holds a stopped axis): ``s = clip(v / v_band, -1, 1)``.
+
+The EMA mapping
+---------------
+For the EMA (motor, gearbox N, screw lead l), the position is ``x = l / (2 pi N) theta`` with
+``theta`` the motor angle, so ``omega = r v`` with ``r = 2 pi N / l`` [rad/m]. The motor equation
+``J omega' = Kt I - D omega - Tc sign(omega)`` times ``r`` is::
+
+    J r^2 x'' + D r^2 x' + Tc r sign(x') = Kt r I
+
+so ``mass = J r^2``, ``Fv = D r^2``, ``Fc = Tc r`` and ``force_per_unit = Kt r`` per ampere of
+current demand (`ema_load_parameters`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import signal
+from scipy.fft import next_fast_len
+
+__all__ = [
+    "LOAD_PARAMETER_NAMES",
+    "LOAD_PARAMETER_UNITS",
+    "LoopAcceptance",
+    "LoopIdResult",
+    "ema_load_parameters",
+    "identify_loop",
+    "simulate_position",
+]
+
+Array = NDArray[np.float64]
+
+LOAD_PARAMETER_NAMES: tuple[str, ...] = ("mass_kg", "viscous_Ns_per_m", "coulomb_N", "offset_N")
+LOAD_PARAMETER_UNITS: dict[str, str] = {
+    "mass_kg": "kg",
+    "viscous_Ns_per_m": "N s/m",
+    "coulomb_N": "N",
+    "offset_N": "N",
+}
+
+
+@dataclass(frozen=True)
+class LoopAcceptance:
+    """Thresholds of the acceptance rules of `identify_loop`.
+
+    Parameters
+    ----------
+    min_duration_s : float
+        Shortest record [s].
+    min_moves : float
+        The position must span at least this many times its noise-free resolution (the smallest
+        step between samples), else it "never moves".
+    min_fit_percent : float
+        Lowest R_T^2 (in %) of the simulated position.
+    max_relative_std : float
+        Largest relative standard deviation of the mass and of the viscous friction.
+    noise_order : int
+        Order of the autoregressive noise model (0: white noise, plain SRIV).
+    max_iter : int
+        Upper bound on the refined-IV iterations.
+    tol : float
+        Convergence: the largest change of ``log alpha, beta, gamma, delta`` in one iteration,
+        in units of their standard deviations.
+    """
+
+    min_duration_s: float = 1.0
+    min_moves: float = 20.0
+    min_fit_percent: float = 90.0
+    max_relative_std: float = 0.25
+    noise_order: int = 0
+    max_iter: int = 60
+    tol: float = 0.01
+
+
+@dataclass
+class LoopIdResult:
+    """Result of `identify_loop`: the ``ema identify-loop`` contract, plus diagnostics.
+
+    Attributes
+    ----------
+    parameters, std : dict
+        ``mass_kg`` [kg], ``viscous_Ns_per_m`` [N s/m], ``coulomb_N`` [N], ``offset_N`` [N] and
+        their standard deviations; empty when refused.
+    fit_percent : dict
+        ``{"position": R_T^2 x 100}`` of the simulated against the measured position.
+    accepted : bool
+    reasons : list of str
+        Why the record was refused, in plain words.
+    diagnostics : dict
+        Iterations, noise model, the continuous model (extra, not part of the contract).
+    simulated : ndarray or None
+        The model's simulated position [m] (for plots), when asked for.
+    covariance : ndarray or None
+        Covariance of the four parameters, in `LOAD_PARAMETER_NAMES` order.
+    """
+
+    parameters: dict[str, float] = field(default_factory=dict)
+    std: dict[str, float] = field(default_factory=dict)
+    fit_percent: dict[str, float] = field(default_factory=dict)
+    accepted: bool = False
+    reasons: list[str] = field(default_factory=list)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    simulated: Array | None = None
+    covariance: Array | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object of the contract (plus ``diagnostics``)."""
+        return {
+            "parameters": self.parameters,
+            "std": self.std,
+            "fit_percent": self.fit_percent,
+            "accepted": self.accepted,
+            "reasons": self.reasons,
+            "diagnostics": self.diagnostics,
+        }
+
+
+def ema_load_parameters(
+    J: float, D: float, Kt: float, gear_ratio: float, screw_lead_m: float, coulomb_nm: float = 0.0
+) -> dict[str, float]:
+    """The load-side parameters of an EMA from its motor-side ones (see the module docstring).
+
+    Parameters
+    ----------
+    J : float
+        Inertia at the motor shaft [kg m^2].
+    D : float
+        Viscous friction at the motor shaft [N m s/rad].
+    Kt : float
+        Torque constant [N m/A].
+    gear_ratio : float
+        N, motor revolutions per screw revolution.
+    screw_lead_m : float
+        Screw lead [m].
+    coulomb_nm : float
+        Coulomb friction torque at the motor shaft [N m].
+
+    Returns
+    -------
+    dict
+        ``mass_kg``, ``viscous_Ns_per_m``, ``coulomb_N``, ``offset_N`` (0) and ``force_per_unit``
+        [N/A].
+
+    Examples
+    --------
+    >>> p = ema_load_parameters(1e-4, 3e-4, 0.05, 10.0, 0.005)
+    >>> round(p["mass_kg"]), round(p["viscous_Ns_per_m"]), round(p["force_per_unit"], 1)
+    (15791, 47374, 628.3)
+    """
+    r = 2.0 * math.pi * gear_ratio / screw_lead_m
+    return {
+        "mass_kg": J * r * r,
+        "viscous_Ns_per_m": D * r * r,
+        "coulomb_N": coulomb_nm * r,
+        "offset_N": 0.0,
+        "force_per_unit": Kt * r,
+    }
+
+
+Samples = ArrayLike | Sequence[float | None]
+
+
+def _as_array(x: Samples) -> Array:
+    if isinstance(x, list):
+        x = [np.nan if v is None else v for v in x]
+    return np.asarray(x, dtype=float).ravel()
+
+
+# --- the model ------------------------------------------------------------------------------
+
+
+def _coefficients(alpha: float, dt: float) -> tuple[float, float, float]:
+    """``a, k1, k2`` of the exact ZOH (see the module docstring)."""
+    x = alpha * dt
+    if abs(x) < 1e-6:  # series near alpha = 0 (pure double integrator)
+        k1 = dt * (1 - x / 2 + x * x / 6)
+        k2 = dt * dt * (0.5 - x / 6 + x * x / 24)
+        return 1 - x + x * x / 2, k1, k2
+    a = math.exp(-x)
+    k1 = (1 - a) / alpha
+    return a, k1, (dt - k1) / alpha
+
+
+def _velocity_response(alpha: float, dt: float, f: Array, n: int) -> tuple[Array, Array]:
+    """Velocity from rest and the position increments ``x(k) - x(k-1)`` for the input ``f``.
+
+    ``f`` has shape (m, n) (one row per input); returns arrays of the same shape.
+    """
+    a, k1, k2 = _coefficients(alpha, dt)
+    # v(k) = a v(k-1) + k1 f(k-1); dx(k) = x(k) - x(k-1) = k1 v(k-1) + k2 f(k-1)
+    v = signal.lfilter([0.0, k1], [1.0, -a], f, axis=-1)
+    dx = np.empty_like(v)
+    dx[:, 0] = 0.0
+    np.multiply(v[:, :-1], k1, out=dx[:, 1:])
+    dx[:, 1:] += k2 * f[:, :-1]
+    return v, dx
+
+
+def _free_response(alpha: float, dt: float, n: int) -> tuple[Array, Array]:
+    """Velocity and position of the model from ``v(0) = 1`` [m/s] with no input (closed form)."""
+    a, k1, _ = _coefficients(alpha, dt)
+    decay: Array = np.exp(np.arange(n) * (-alpha * dt))
+    pos = np.asarray((1.0 - decay) * (k1 / (1.0 - a)) if a != 1.0 else np.arange(n) * dt, dtype=float)
+    return decay, pos
+
+
+def _basis(alpha: float, dt: float, u: Array, s: Array) -> tuple[Array, Array]:
+    """Position and velocity responses to the five linear parameters, shape (5, n) each.
+
+    Rows: ``beta`` (demand), ``gamma`` (minus the friction sign), ``delta`` (minus one),
+    ``x0`` (one), ``v0`` (initial velocity).
+    """
+    n = u.size
+    inputs = np.empty((3, n))
+    inputs[0] = u
+    np.negative(s, out=inputs[1])
+    inputs[2] = -1.0
+    v, dx = _velocity_response(alpha, dt, inputs, n)
+    pos = np.empty((5, n))
+    np.cumsum(dx, axis=-1, out=pos[:3])
+    pos[3] = 1.0
+    vel = np.empty((5, n))
+    vel[:3] = v
+    vel[3] = 0.0
+    vel[4], pos[4] = _free_response(alpha, dt, n)
+    return pos, vel
+
+
+def _friction_shape(v: Array, band: float) -> Array:
+    return np.clip(v / band, -1.0, 1.0)
+
+
+def simulate_position(
+    parameters: dict[str, float],
+    demand: Samples,
+    rate_hz: float,
+    force_per_unit: float,
+    *,
+    x0: float = 0.0,
+    v0: float = 0.0,
+    v_band: float | None = None,
+    sweeps: int = 5,
+) -> tuple[Array, Array]:
+    """Simulate the model's position and velocity from a demand (open loop).
+
+    Parameters
+    ----------
+    parameters : dict
+        ``mass_kg``, ``viscous_Ns_per_m``, ``coulomb_N``, ``offset_N`` [SI].
+    demand : array_like, shape (n,)
+        Demand [unit of the demand], held over each sample.
+    rate_hz : float
+        Sample rate [Hz].
+    force_per_unit : float
+        Force at the load per unit of demand [N/unit].
+    x0, v0 : float
+        Initial position [m] and velocity [m/s].
+    v_band : float, optional
+        Velocity band of the smoothed sign [m/s] (default: 1e-3 of the peak simulated speed).
+    sweeps : int
+        Fixed-point sweeps over the friction sign.
+
+    Returns
+    -------
+    x, v : ndarray, shape (n,)
+        Position [m] and velocity [m/s].
+    """
+    u = _as_array(demand)
+    dt = 1.0 / rate_hz
+    m = parameters["mass_kg"]
+    alpha = parameters["viscous_Ns_per_m"] / m
+    lin = np.array(
+        [force_per_unit / m, parameters["coulomb_N"] / m, parameters["offset_N"] / m, x0, v0], dtype=float
+    )
+    s = np.zeros(u.size)
+    x = v = np.zeros(u.size)
+    for _ in range(max(1, sweeps)):
+        pos, vel = _basis(alpha, dt, u, s)
+        x, v = lin @ pos, lin @ vel
+        band = v_band if v_band is not None else max(1e-3 * float(np.max(np.abs(v))), 1e-12)
+        s = _friction_shape(v, band)
+    return x, v
+
+
+# --- acceptance rules -----------------------------------------------------------------------
+
+
+def _check_raw(u: Array, x: Array, rate_hz: float | None, g: float, cfg: LoopAcceptance) -> list[str]:
+    reasons: list[str] = []
+    if rate_hz is None:
+        reasons.append("the sample rate is missing: set sample_rate_hz (Hz)")
+    elif not (np.isfinite(rate_hz) and rate_hz > 0):
+        reasons.append(f"the sample rate must be a positive number of Hz, got {rate_hz!r}")
+    if not (np.isfinite(g) and g != 0):
+        reasons.append(f"axis.force_per_unit must be a finite, non-zero number of N per unit, got {g!r}")
+    if u.size != x.size:
+        reasons.append(
+            f"the signals have unequal lengths (demand: {u.size}, x: {x.size}); "
+            "every signal needs one sample per tick"
+        )
+    for name, s in (("demand", u), ("position x", x)):
+        bad = int(np.count_nonzero(~np.isfinite(s)))
+        if bad:
+            reasons.append(f"{name} has {bad} non-finite sample(s) (NaN, null or infinite)")
+    if reasons:
+        return reasons
+    assert rate_hz is not None
+    if u.size / rate_hz < cfg.min_duration_s or u.size < 50:
+        return [
+            f"the record lasts {u.size / rate_hz:.3g} s; at least {cfg.min_duration_s:g} s is needed "
+            "(10 s or more is the usual experiment)"
+        ]
+    if np.ptp(u) == 0.0 or np.std(u) < 1e-9 * max(1.0, abs(float(np.mean(u)))):
+        reasons.append("the demand is constant: no excitation (the experiment needs steps and noise)")
+    span = float(np.ptp(x))
+    steps = np.abs(np.diff(x))
+    resolution = float(np.min(steps[steps > 0])) if np.any(steps > 0) else 0.0
+    if span == 0.0 or span < cfg.min_moves * resolution:
+        reasons.append(
+            f"the position never moves (it spans {span:.3g} m): the axis is blocked, or the "
+            "position sensor or its channel is dead"
+        )
+    return reasons
+
+
+# --- estimation -----------------------------------------------------------------------------
+
+
+@dataclass
+class _Fit:
+    alpha: float
+    lin: Array  # beta, gamma, delta, x0, v0
+    cost: float
+    pos: Array
+    vel: Array
+    filt: Array  # prefiltered basis, (5, n - skip)
+    yf: Array  # prefiltered measurement
+    resid: Array  # output-error residual (position), unfiltered
+    inv_diag: Array  # diagonal of the inverse Gram matrix of filt
+
+
+def _prefilter(d: Array, z: Array) -> Array:
+    """``D(q) z``: FIR along the last axis, from rest (the first samples are dropped later)."""
+    if d.size == 0:
+        return z
+    return np.asarray(signal.lfilter(np.concatenate([[1.0], d]), [1.0], z, axis=-1))
+
+
+def _lsq(A: Array, y: Array) -> tuple[Array, Array]:
+    """Least squares ``min |y - c @ A|`` over rows of A (shape (p, n)), by scaled normal equations.
+
+    Returns the coefficients and the diagonal of ``(A A')^-1``. Rows that the data do not
+    determine (all zero) get a zero coefficient.
+    """
+    G = A @ A.T
+    scale = np.sqrt(np.diag(G)).copy()
+    ok = scale > 0
+    scale[~ok] = 1.0
+    G = G / np.outer(scale, scale)
+    rhs = (A @ y) / scale
+    G[~ok, :] = 0.0
+    G[:, ~ok] = 0.0
+    G[~ok, ~ok] = 1.0
+    rhs[~ok] = 0.0
+    try:
+        inv = np.linalg.inv(G)
+    except np.linalg.LinAlgError:
+        inv = np.linalg.pinv(G)
+    c = inv @ rhs
+    return np.asarray(c / scale, dtype=float), np.asarray(np.diag(inv) / scale**2, dtype=float)
+
+
+def _solve_linear(alpha: float, dt: float, u: Array, x: Array, s: Array, d: Array, skip: int) -> _Fit:
+    pos, vel = _basis(alpha, dt, u, s)
+    filt = _prefilter(d, pos)[:, skip:]
+    y = _prefilter(d, x)[skip:]
+    lin, inv_diag = _lsq(filt, y)
+    r = y - lin @ filt
+    return _Fit(alpha, lin, float(r @ r), pos, vel, filt, y, x - lin @ pos, inv_diag)
+
+
+_H = 1e-6  # finite-difference step in log alpha
+
+
+def _alpha_sensitivity(fit: _Fit, dt: float, u: Array, s: Array, d: Array, skip: int) -> Array:
+    """``d xhat / d log alpha`` at fixed linear parameters, prefiltered (central differences).
+
+    Only the combined acceleration input ``beta u - gamma s - delta`` and the initial velocity
+    depend on ``alpha`` through the filter, so one row is filtered per side.
+    """
+    beta, gamma, delta, _, v0 = fit.lin
+    f = (beta * u - gamma * s - delta)[None, :]
+    rows = []
+    for sign in (1.0, -1.0):
+        alpha = fit.alpha * math.exp(sign * _H)
+        _, dx = _velocity_response(alpha, dt, f, u.size)
+        rows.append(np.cumsum(dx[0]) + v0 * _free_response(alpha, dt, u.size)[1])
+    return _prefilter(d, (rows[0] - rows[1]) / (2.0 * _H))[skip:]
+
+
+def _alpha_step(fit: _Fit, sens: Array) -> tuple[float, float]:
+    """Gauss-Newton step in ``log alpha``, the linear parameters projected out (variable projection).
+
+    Returns the step and the standard deviation of ``log alpha`` it implies (white residual).
+    """
+    coef, _ = _lsq(fit.filt, sens)
+    g_perp = sens - coef @ fit.filt
+    r = fit.yf - fit.lin @ fit.filt
+    denom = float(g_perp @ g_perp)
+    if not denom > 0:
+        return 0.0, math.inf
+    std = math.sqrt(fit.cost / max(r.size, 1) / denom)
+    return max(-0.7, min(0.7, float(g_perp @ r) / denom)), std
+
+
+def _linear_std(fit: _Fit) -> Array:
+    """Standard deviations of ``beta, gamma, delta`` for a white residual (for the stopping rule)."""
+    var = np.maximum(fit.inv_diag[:3], 0.0) * fit.cost / max(fit.yf.size, 1)
+    return np.asarray(np.sqrt(var), dtype=float)
+
+
+def _start(u: Array, x: Array, dt: float, g: float) -> tuple[float, Array]:
+    """A starting ``alpha`` [1/s] and friction sign from an inverse-model fit on smoothed positions.
+
+    Only a start: the smoothed, differentiated position is noisy, which is why it is not used
+    after the first iteration (the model's simulated velocity replaces it).
+    """
+    n = x.size
+    cut = min(0.1, 20.0 * dt * 2.0)  # 20 Hz or a tenth of Nyquist, whichever is lower
+    b, a = signal.butter(2, cut)
+    xf = signal.filtfilt(b, a, x)
+    v = np.gradient(xf, dt)
+    acc = np.gradient(v, dt)
+    s = _friction_shape(v, max(0.01 * float(np.sqrt(np.mean(v * v))), 1e-12))
+    X = np.vstack([acc, v, s, np.ones(n)])
+    theta, _ = _lsq(X, g * u)
+    m, fv = float(theta[0]), float(theta[1])
+    if m > 0 and fv > 0 and np.isfinite(fv / m):
+        return fv / m, s
+    return 1.0 / (n * dt), s  # a time constant as long as the record
+
+
+def _ar_noise(resid: Array, order: int) -> Array:
+    """AR coefficients ``d`` of ``D(q) xi = e``, ``D = 1 + d_1 q^-1 + ..`` by least squares."""
+    if order <= 0:
+        return np.zeros(0)
+    r = resid - resid.mean()
+    n = r.size
+    X = np.vstack([r[order - j - 1 : n - j - 1] for j in range(order)])
+    d = -_lsq(X, r[order:])[0]
+    roots = np.roots(np.concatenate([[1.0], d]))
+    outside = np.abs(roots) >= 0.999
+    if outside.any():  # keep D minimum-phase and away from an exact differentiator
+        roots[outside] = 0.999 * roots[outside] / np.abs(roots[outside])
+        d = np.real(np.poly(roots))[1:]
+    return np.asarray(d, dtype=float)
+
+
+def identify_loop(
+    demand: Samples,
+    x: Samples,
+    rate_hz: float | None,
+    force_per_unit: float,
+    *,
+    config: LoopAcceptance | None = None,
+    keep_simulated: bool = False,
+    v_band: float | None = None,
+) -> LoopIdResult:
+    """Estimate mass, viscous and Coulomb friction and offset at the load from a closed-loop record.
+
+    Parameters
+    ----------
+    demand : array_like, shape (n,)
+        The demand signal sent to the drive [A, V, ...], held over each sample.
+    x : array_like, shape (n,)
+        Measured position at the load [m].
+    rate_hz : float or None
+        Sample rate [Hz].
+    force_per_unit : float
+        Force at the load per unit of demand [N/unit] (``Kt 2 pi N / lead`` for an EMA).
+    config : LoopAcceptance, optional
+        Thresholds and the noise-model order.
+    keep_simulated : bool
+        Keep the simulated position in the result (for plots).
+    v_band : float, optional
+        Velocity band of the smoothed friction sign [m/s]; default 1 % of the RMS simulated speed.
+
+    Returns
+    -------
+    LoopIdResult
+        Accepted with parameters, std and the position fit; or refused with reasons.
+
+    Examples
+    --------
+    A noise-free record of a mass with friction driven by a slow sine plus random steps:
+
+    >>> import numpy as np
+    >>> t = np.arange(4000) / 1000.0
+    >>> u = np.sin(2 * np.pi * t) + 0.2 * np.repeat(np.random.default_rng(1).standard_normal(200), 20)
+    >>> truth = {"mass_kg": 2.0, "viscous_Ns_per_m": 6.0, "coulomb_N": 0.5, "offset_N": 0.1}
+    >>> x, _ = simulate_position(truth, u, 1000.0, 10.0, v_band=1e-3, sweeps=50)
+    >>> r = identify_loop(u, x, 1000.0, 10.0, v_band=1e-3)
+    >>> [round(r.parameters[k], 4) for k in LOAD_PARAMETER_NAMES]
+    [2.0, 6.0, 0.5, 0.1]
+    """
+    cfg = config or LoopAcceptance()
+    u = _as_array(demand)
+    y = _as_array(x)
+    g = float(force_per_unit)
+    reasons = _check_raw(u, y, rate_hz, g, cfg)
+    if reasons:
+        return LoopIdResult(reasons=reasons)
+    assert rate_hz is not None
+    dt = 1.0 / float(rate_hz)
+    with np.errstate(all="ignore"):
+        return _estimate(u, y, dt, g, cfg, keep_simulated, v_band)
+
+
+def _estimate(
+    u: Array, y: Array, dt: float, g: float, cfg: LoopAcceptance, keep: bool, v_band: float | None
+) -> LoopIdResult:
+    d = np.zeros(0)
+    skip = 0
+    alpha, s = _start(u, y, dt, g)
+    fit = _solve_linear(alpha, dt, u, y, s, d, skip)
+    alpha = fit.alpha * math.exp(_alpha_step(fit, _alpha_sensitivity(fit, dt, u, s, d, skip))[0])
+    band = 0.0
+    iterations = 0
+    converged = False
+    for iterations in range(1, cfg.max_iter + 1):
+        v = fit.lin @ fit.vel
+        band = v_band if v_band is not None else max(0.01 * float(np.sqrt(np.mean(v * v))), 1e-12)
+        target = _friction_shape(v, band)
+        # Relaxed update: the sign pattern and the parameters depend on each other, and the plain
+        # fixed-point iteration can settle into a two-cycle (reversal times moving back and forth).
+        s = s + 0.5 * (target - s)
+        if cfg.noise_order > 0 and iterations > 1:
+            d = _ar_noise(fit.resid, cfg.noise_order)
+            skip = d.size
+        old = np.append(math.log(fit.alpha), fit.lin[:3])
+        fit = _solve_linear(alpha, dt, u, y, s, d, skip)
+        # One Gauss-Newton step in log alpha per iteration, with the sign pattern refreshed.
+        step, std_alpha = _alpha_step(fit, _alpha_sensitivity(fit, dt, u, s, d, skip))
+        new = np.append(math.log(fit.alpha), fit.lin[:3])
+        std = np.append(std_alpha, _linear_std(fit))
+        # Noise-free data have no std to compare with: a relative floor of 1e-9 then.
+        floor = np.maximum(std, 1e-9 * np.abs(new))
+        change = float(np.max(np.abs(new - old) / np.maximum(floor, 1e-300)))
+        if iterations > 2 and change < cfg.tol and abs(step) < cfg.tol * max(std_alpha, 1e-9):
+            converged = True
+            break
+        alpha = fit.alpha * math.exp(step)
+    return _result(fit, u, y, dt, g, s, d, skip, cfg, keep, iterations, converged, band)
+
+
+def _long_run_scores(scores: Array, resid: Array) -> tuple[Array, int, float]:
+    """Long-run covariance of the score series (batch means), its block length and whiteness.
+
+    ``scores`` (p, n) are ``psi(k) eps(k)``. When the residual is white the batch-means estimate
+    and ``sigma^2 Psi' Psi`` agree; when it is coloured only the former is honest. The block
+    length is ten times the lag at which the residual's autocorrelation first falls below 0.1
+    (at least 20 samples, at most a tenth of the record).
+    """
+    n = resid.size
+    r = resid - resid.mean()
+    size = next_fast_len(2 * n)
+    spec = np.fft.rfft(r, size)
+    acf = np.fft.irfft(spec * np.conj(spec), size)[: min(n, 20000)]
+    acf = acf / acf[0] if acf[0] > 0 else acf
+    below = np.flatnonzero(np.abs(acf) < 0.1)
+    corr = int(below[0]) if below.size else n
+    lags = min(20, n - 1)
+    portmanteau = float(n * np.sum(acf[1 : lags + 1] ** 2)) / lags  # ~1 for white residuals
+    block = int(min(max(10 * corr, 20), max(n // 10, 1)))
+    nb = n // block
+    sums = scores[:, : nb * block].reshape(scores.shape[0], nb, block).sum(axis=2)
+    long_run = sums @ sums.T * (n / (nb * block))
+    return long_run, block, portmanteau
+
+
+def _result(
+    fit: _Fit,
+    u: Array,
+    y: Array,
+    dt: float,
+    g: float,
+    s: Array,
+    d: Array,
+    skip: int,
+    cfg: LoopAcceptance,
+    keep: bool,
+    iterations: int,
+    converged: bool,
+    band: float,
+) -> LoopIdResult:
+    alpha = fit.alpha
+    beta, gamma, delta = (float(v) for v in fit.lin[:3])
+    xhat = fit.lin @ fit.pos
+    fit_pct = _fit_percent(y, xhat)
+    diagnostics: dict[str, Any] = {
+        "samples": int(u.size),
+        "iterations": iterations,
+        "converged": converged,
+        "noise_model": [1.0, *d.tolist()],
+        "velocity_band_m_s": band,
+        "continuous_model": {"alpha_per_s": alpha, "beta": beta, "gamma": gamma, "delta": delta},
+        "initial": {"x0_m": float(fit.lin[3]), "v0_m_s": float(fit.lin[4])},
+    }
+    if not (np.isfinite(beta) and beta * g > 0 and np.isfinite(alpha) and alpha > 0):
+        return LoopIdResult(
+            fit_percent={"position": round(fit_pct, 3)},
+            reasons=[
+                "the fit gives a non-physical model (mass or viscous friction not positive): "
+                "the record is not explained by the model M x'' + Fv x' + Fc sign(x') + offset = force"
+            ],
+            diagnostics=diagnostics,
+        )
+    # Covariance of z = (log alpha, beta, gamma, delta, x0, v0). Psi: the prefiltered sensitivities
+    # of the simulated position (the instruments). White innovations: sigma^2 (Psi Psi')^-1, the
+    # Cramer-Rao bound at the estimate. Coloured ones: the sandwich (Psi Psi')^-1 S (Psi Psi')^-1
+    # with S the long-run covariance of the scores psi(k) eps(k).
+    psi = np.vstack([_alpha_sensitivity(fit, dt, u, s, d, skip), fit.filt])
+    eps = fit.yf - fit.lin @ fit.filt
+    dof = max(eps.size - psi.shape[0] - d.size, 1)
+    sigma2 = float(eps @ eps) / dof
+    info = psi @ psi.T
+    scale = np.sqrt(np.diag(info))
+    scale[scale == 0] = 1.0
+    try:
+        inv = np.linalg.inv(info / np.outer(scale, scale)) / np.outer(scale, scale)
+    except np.linalg.LinAlgError:
+        inv = np.full((6, 6), np.inf)
+    long_run, block, portmanteau = _long_run_scores(psi * eps, eps)
+    white = portmanteau < 3.0
+    cov_z = sigma2 * inv if white else inv @ long_run @ inv
+    m = g / beta
+    params = np.array([m, alpha * m, gamma * m, delta * m])
+    # Jacobian of (M, Fv, Fc, c0) w.r.t. (log alpha, beta, gamma, delta).
+    jac = np.zeros((4, 6))
+    jac[0, 1] = -m / beta
+    jac[1, 0] = alpha * m
+    jac[1, 1] = -alpha * m / beta
+    jac[2, 1] = -gamma * m / beta
+    jac[2, 2] = m
+    jac[3, 1] = -delta * m / beta
+    jac[3, 3] = m
+    cov = jac @ cov_z @ jac.T
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    white_std = np.sqrt(np.maximum(np.diag(jac @ (sigma2 * inv) @ jac.T), 0.0))
+    diagnostics["residual_std_m"] = float(np.std(fit.resid))
+    diagnostics["innovation_std_m"] = math.sqrt(sigma2)
+    diagnostics["residual_whiteness"] = portmanteau
+    diagnostics["std_method"] = "white-noise information" if white else f"batch means, {block}-sample blocks"
+    diagnostics["white_noise_std"] = dict(zip(LOAD_PARAMETER_NAMES, white_std.tolist(), strict=True))
+    parameters = dict(zip(LOAD_PARAMETER_NAMES, params.tolist(), strict=True))
+    stds = dict(zip(LOAD_PARAMETER_NAMES, std.tolist(), strict=True))
+    reasons = _check_estimate(parameters, stds, fit_pct, s, cfg)
+    if not converged:
+        reasons.append(
+            f"the estimate does not converge in {iterations} iterations: the friction sign and the "
+            "parameters keep changing each other (stick-slip while the axis holds still is outside "
+            "the model; keep the axis moving between the steps)"
+        )
+    result = LoopIdResult(
+        parameters=parameters if not reasons else {},
+        std=stds if not reasons else {},
+        fit_percent={"position": round(fit_pct, 3)},
+        accepted=not reasons,
+        reasons=reasons,
+        diagnostics=diagnostics,
+        covariance=cov if not reasons else None,
+    )
+    if keep:
+        result.simulated = xhat
+    return result
+
+
+def _check_estimate(
+    parameters: dict[str, float], std: dict[str, float], fit_pct: float, s: Array, cfg: LoopAcceptance
+) -> list[str]:
+    reasons = []
+    if not all(np.isfinite(v) for v in (*parameters.values(), *std.values())):
+        return ["the estimate is not finite: the record does not determine the model"]
+    if fit_pct < cfg.min_fit_percent:
+        reasons.append(
+            f"the simulated position fits the measured one with R_T^2 = {fit_pct:.1f} %, below the "
+            f"{cfg.min_fit_percent:g} % threshold: the record is not explained by the model"
+        )
+    moving = s[np.abs(s) >= 1.0]
+    if moving.size == 0 or np.all(moving > 0) or np.all(moving < 0):
+        reasons.append(
+            "the axis never reverses: Coulomb friction and the offset cannot be told apart "
+            "(the experiment needs steps both ways)"
+        )
+    vague = {
+        k: std[k] / parameters[k]
+        for k in ("mass_kg", "viscous_Ns_per_m")
+        if std[k] > cfg.max_relative_std * abs(parameters[k])
+    }
+    if vague:
+        listed = ", ".join(f"{k} +/-{100 * r:.0f} %" for k, r in vague.items())
+        reasons.append(
+            f"too little excitation: the estimate is too uncertain ({listed}); "
+            "raise the injected noise or the duration"
+        )
+    return reasons
+
+
+def _fit_percent(measured: Array, model: Array) -> float:
+    var_y = float(np.var(measured))
+    if var_y == 0.0:
+        return 0.0
+    return 100.0 * (1.0 - float(np.var(measured - model)) / var_y)
