@@ -13,7 +13,7 @@ Discrete model
 --------------
 Divided by M, with ``alpha = Fv / M`` [1/s], ``beta = force_per_unit / M``, ``gamma = Fc / M``,
 ``delta = offset / M`` [m/s^2 per unit]: the acceleration input ``f = beta u - gamma s - delta``
-(``s`` the sign of the velocity) drives the velocity through ``1 / (s + alpha)`` and the position
+(``s`` the sign of the velocity, see below) drives the velocity through ``1 / (s + alpha)`` and the position
 through one more integrator. Held over each sample (the demand is piecewise constant), the exact
 discrete model from ``f`` to the position is, with ``a = exp(-alpha T)``, ``k1 = (1 - a) / alpha``
 and ``k2 = (T - k1) / alpha``::
@@ -43,15 +43,21 @@ In open loop the instruments are independent of the noise altogether, which is w
 consistent for noise of any colour. In closed loop they are not: the demand at sample ``k - 1``
 depends on the noise up to ``k - 1``. The model is strictly proper (the demand acts one sample
 later), so the instruments at sample ``k`` are built from the demand up to ``k - 1``; they are
-uncorrelated with the prefiltered error at ``k`` exactly when that error is white. Hence the
-*refined* step matters here: the noise model ``D(q) xi = e`` (autoregressive, fitted to the
-output-error residual at every iteration) whitens the residual, and with white innovations the
-estimate is consistent in closed loop as well. With white position noise (an encoder, the
-simulator) ``D`` comes out close to 1 and the estimate is the output-error maximum-likelihood
-estimate, whose covariance reaches the Cramer-Rao bound; on a real rig, where unmodelled friction
-makes the position residual drift, ``D`` differentiates it and the fit weights the frequencies
-where the model holds. Instruments from the reference (CLRIV, with the controller known) would
-not need the whitening, but the record has no controller model and the reference is optional.
+uncorrelated with the (prefiltered) error at ``k`` exactly when that error is white. So:
+
+- with white position noise (an encoder, the simulator) the SRIV estimate (``noise_order = 0``,
+  the default) is consistent in closed loop too, and it is the output-error maximum-likelihood
+  estimate: its covariance ``sigma^2 (Psi Psi')^-1`` is the Cramer-Rao bound at the estimate;
+- with coloured residuals (on a real rig, unmodelled friction makes the simulated position drift
+  away slowly) the white-noise covariance is far too optimistic. The standard deviations are then
+  the sandwich ``(Psi Psi')^-1 S (Psi Psi')^-1`` with ``S`` the long-run covariance of the scores
+  ``psi(k) eps(k)`` (batch means over blocks ten times the residual's correlation time), chosen
+  automatically by a portmanteau test of the residual. A closed-loop bias of the order of the
+  model error remains possible; ``noise_order > 0`` whitens the residual with an autoregressive
+  noise model ``D(q)`` (full RIV, the prefilter ``D`` applied to everything), which removes it when
+  the noise really is autoregressive, at the price of weighting the fit towards high frequencies.
+  Instruments from the reference (CLRIV, with the controller known) would need neither, but the
+  record carries no controller model and its reference is optional.
 
 Coulomb friction needs the sign of the velocity, which is not measured. It is taken from the
 model's own simulated velocity (noise-free, in the IV spirit: numerically differentiated

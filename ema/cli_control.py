@@ -22,7 +22,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from actuator.params import PARAMETER_NAMES, PARAMETER_UNITS, REFERENCE, PhysicalParams
+from actuator.params import PARAMETER_NAMES, PARAMETER_UNITS, REFERENCE, REFERENCE_CONSTANTS, PhysicalParams
 from actuator.pip import PipDesign, design_pip
 from actuator.scenario import CSV_COLUMNS, ScenarioError, ScenarioResult, parse_scenario, run_scenario
 from ema.cli import UsageError, _positive
@@ -58,6 +58,12 @@ def register(sub: Any) -> None:
         metavar="JSON",
         help="parameters that differ from the reference, SI units: a JSON object such as "
         "'{\"D\": 3.6e-4}', or a file with one (an `ema analyze --json` result will do)",
+    )
+    pip.add_argument(
+        "--from-loop",
+        metavar="FILE",
+        help="design from the model identified in closed loop from an ema.loop/1 record "
+        "(mass and viscous friction at the load, with the axis constants)",
     )
     pip.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     pip.set_defaults(func=cmd_design_pip)
@@ -174,7 +180,15 @@ def _design_table(params: PhysicalParams, d: PipDesign) -> str:
 
 def cmd_design_pip(args: argparse.Namespace) -> int:
     """Print the PIP design for a specification."""
-    params = load_params(args.params)
+    constants = REFERENCE_CONSTANTS
+    if args.from_loop:
+        if args.params:
+            raise UsageError("give --params or --from-loop, not both")
+        from ema.cli_loop import load_loop_params
+
+        params, constants, _ = load_loop_params(args.from_loop)
+    else:
+        params = load_params(args.params)
     if not args.wn_hz < args.rate / 20:
         raise UsageError(
             f"--wn-hz {args.wn_hz:g} must be below a twentieth of --rate ({args.rate / 20:g} Hz)"
@@ -186,6 +200,7 @@ def cmd_design_pip(args: argparse.Namespace) -> int:
             wn_hz=args.wn_hz,
             zeta=args.zeta,
             third_pole_factor=args.third_pole_factor,
+            constants=constants,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
