@@ -65,6 +65,7 @@ screenshots: setup
 figures: setup
 	$(BIN)/python docs/make_figures.py
 	$(BIN)/python docs/make_control_figures.py
+	$(BIN)/python docs/make_loop_figures.py
 
 # Re-pin every dependency (needs network to the package index).
 lock:

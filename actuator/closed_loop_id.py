@@ -407,7 +407,7 @@ class _Fit:
     filt: Array  # prefiltered basis, (5, n - skip)
     yf: Array  # prefiltered measurement
     resid: Array  # output-error residual (position), unfiltered
-    inv_diag: Array  # diagonal of the inverse Gram matrix of filt
+    gram_inv: Array  # inverse Gram matrix of filt
 
 
 def _prefilter(d: Array, z: Array) -> Array:
@@ -420,53 +420,62 @@ def _prefilter(d: Array, z: Array) -> Array:
 def _lsq(A: Array, y: Array) -> tuple[Array, Array]:
     """Least squares ``min |y - c @ A|`` over rows of A (shape (p, n)), by scaled normal equations.
 
-    Returns the coefficients and the diagonal of ``(A A')^-1``. Rows that the data do not
-    determine (all zero) get a zero coefficient.
+    Returns the coefficients and ``(A A')^-1`` (a pseudo-inverse when singular). Rows that the
+    data do not determine (all zero) get a zero coefficient.
     """
     G = A @ A.T
     scale = np.sqrt(np.diag(G)).copy()
     ok = scale > 0
     scale[~ok] = 1.0
     G = G / np.outer(scale, scale)
-    rhs = (A @ y) / scale
     G[~ok, :] = 0.0
     G[:, ~ok] = 0.0
     G[~ok, ~ok] = 1.0
-    rhs[~ok] = 0.0
     try:
         inv = np.linalg.inv(G)
     except np.linalg.LinAlgError:
         inv = np.linalg.pinv(G)
-    c = inv @ rhs
-    return np.asarray(c / scale, dtype=float), np.asarray(np.diag(inv) / scale**2, dtype=float)
+    inv = inv / np.outer(scale, scale)
+    inv[~ok, :] = 0.0
+    inv[:, ~ok] = 0.0
+    return np.asarray(inv @ (A @ y), dtype=float), np.asarray(inv, dtype=float)
 
 
 def _solve_linear(alpha: float, dt: float, u: Array, x: Array, s: Array, d: Array, skip: int) -> _Fit:
     pos, vel = _basis(alpha, dt, u, s)
     filt = _prefilter(d, pos)[:, skip:]
     y = _prefilter(d, x)[skip:]
-    lin, inv_diag = _lsq(filt, y)
+    lin, gram_inv = _lsq(filt, y)
     r = y - lin @ filt
-    return _Fit(alpha, lin, float(r @ r), pos, vel, filt, y, x - lin @ pos, inv_diag)
+    return _Fit(alpha, lin, float(r @ r), pos, vel, filt, y, x - lin @ pos, gram_inv)
 
 
 _H = 1e-6  # finite-difference step in log alpha
 
 
-def _alpha_sensitivity(fit: _Fit, dt: float, u: Array, s: Array, d: Array, skip: int) -> Array:
-    """``d xhat / d log alpha`` at fixed linear parameters, prefiltered (central differences).
+def _alpha_sensitivity(
+    fit: _Fit, dt: float, u: Array, s: Array, d: Array, skip: int, *, central: bool = True
+) -> Array:
+    """``d xhat / d log alpha`` at fixed linear parameters, prefiltered.
 
     Only the combined acceleration input ``beta u - gamma s - delta`` and the initial velocity
-    depend on ``alpha`` through the filter, so one row is filtered per side.
+    depend on ``alpha`` through the filter, so one row is filtered per side. Central differences
+    for the covariance; a forward difference from the fit's own output (half the cost) for the
+    Gauss-Newton steps.
     """
-    beta, gamma, delta, _, v0 = fit.lin
+    beta, gamma, delta, x0, v0 = fit.lin
     f = (beta * u - gamma * s - delta)[None, :]
-    rows = []
-    for sign in (1.0, -1.0):
-        alpha = fit.alpha * math.exp(sign * _H)
+
+    def position(alpha: float) -> Array:
         _, dx = _velocity_response(alpha, dt, f, u.size)
-        rows.append(np.cumsum(dx[0]) + v0 * _free_response(alpha, dt, u.size)[1])
-    return _prefilter(d, (rows[0] - rows[1]) / (2.0 * _H))[skip:]
+        return np.asarray(np.cumsum(dx[0]) + v0 * _free_response(alpha, dt, u.size)[1], dtype=float)
+
+    if central:
+        up, down = position(fit.alpha * math.exp(_H)), position(fit.alpha * math.exp(-_H))
+        return _prefilter(d, (up - down) / (2.0 * _H))[skip:]
+    h = 1e-5
+    base = fit.lin @ fit.pos - x0
+    return _prefilter(d, (position(fit.alpha * math.exp(h)) - base) / h)[skip:]
 
 
 def _alpha_step(fit: _Fit, sens: Array) -> tuple[float, float]:
@@ -474,7 +483,7 @@ def _alpha_step(fit: _Fit, sens: Array) -> tuple[float, float]:
 
     Returns the step and the standard deviation of ``log alpha`` it implies (white residual).
     """
-    coef, _ = _lsq(fit.filt, sens)
+    coef = fit.gram_inv @ (fit.filt @ sens)
     g_perp = sens - coef @ fit.filt
     r = fit.yf - fit.lin @ fit.filt
     denom = float(g_perp @ g_perp)
@@ -486,7 +495,7 @@ def _alpha_step(fit: _Fit, sens: Array) -> tuple[float, float]:
 
 def _linear_std(fit: _Fit) -> Array:
     """Standard deviations of ``beta, gamma, delta`` for a white residual (for the stopping rule)."""
-    var = np.maximum(fit.inv_diag[:3], 0.0) * fit.cost / max(fit.yf.size, 1)
+    var = np.maximum(np.diag(fit.gram_inv)[:3], 0.0) * fit.cost / max(fit.yf.size, 1)
     return np.asarray(np.sqrt(var), dtype=float)
 
 
@@ -611,7 +620,7 @@ def _estimate(
         old = np.append(math.log(fit.alpha), fit.lin[:3])
         fit = _solve_linear(alpha, dt, u, y, s, d, skip)
         # One Gauss-Newton step in log alpha per iteration, with the sign pattern refreshed.
-        step, std_alpha = _alpha_step(fit, _alpha_sensitivity(fit, dt, u, s, d, skip))
+        step, std_alpha = _alpha_step(fit, _alpha_sensitivity(fit, dt, u, s, d, skip, central=False))
         new = np.append(math.log(fit.alpha), fit.lin[:3])
         std = np.append(std_alpha, _linear_std(fit))
         # Noise-free data have no std to compare with: a relative floor of 1e-9 then.

@@ -306,6 +306,180 @@ def monte_carlo(seeds: int, *, experiment: LoopExperiment | None = None, first_s
     return MonteCarlo(np.array(errors), np.array(stds), np.array(crbs), refused, np.array(secs))
 
 
-def main() -> int:  # placeholder until the report is written below
-    argparse.ArgumentParser().parse_args()
+def _pct(a: float, b: float) -> str:
+    return f"{100.0 * (a / b - 1.0):+.1f} %"
+
+
+def report_emps(data: Emps) -> dict[str, Any]:
+    """Print the EMPS comparison; return its figures."""
+    from actuator.closed_loop_id import LoopAcceptance, simulate_position
+
+    cmp = emps_comparison(data)
+    peer, ours = cmp["peer"], cmp["ours"]
+    print(f"\n== EMPS (DATA_EMPS.mat: {data.qm.size} samples, {data.qm.size / data.rate_hz:.1f} s) ==")
+    print("IDIM-LS: Butterworth order 4 at 100 Hz (filtfilt), central differences, decimation by 10,")
+    print("LS on [x'', x', sign(x'), 1]. Ours: SRIV output error on the position from the demand alone.")
+    targets = {"mass_kg": 3.0, "viscous_Ns_per_m": 10.0, "coulomb_N": 15.0, "offset_N": None}
+    print(f"{'parameter':<12}{'IDIM-LS':>20}{'closed-loop SRIV':>24}{'difference':>12}{'target':>9}")
+    for i, k in enumerate(NAMES):
+        tgt = targets[k]
+        print(
+            f"{SHORT[k]:<12}{peer.theta[i]:>11.3f} +/- {peer.std[i]:<6.3f}"
+            f"{ours.parameters[k]:>13.3f} +/- {ours.std[k]:<7.3f}"
+            f"{_pct(ours.parameters[k], peer.theta[i]):>12}{'' if tgt is None else f'{tgt:g} %':>9}"
+        )
+    print(
+        f"  (our std: {ours.diagnostics['std_method']}; white-noise std would be "
+        + ", ".join(f"{v:.3g}" for v in ours.diagnostics["white_noise_std"].values())
+        + ")"
+    )
+    fe, cv = cmp["force_error"], cmp["force_error_cv"]
+    print("relative force error of the inverse model, 100 |F - X theta| / |F| (decimated record):")
+    print(
+        f"  on the record:     IDIM-LS {fe['IDIM-LS']:.3f} %   ours {fe['closed-loop SRIV']:.3f} %"
+        "   (the peer's own LS criterion: it is the minimum by construction)"
+    )
+    print(f"  held out (halves): IDIM-LS {cv['IDIM-LS']:.3f} %   ours {cv['closed-loop SRIV']:.3f} %")
+    x_peer, _ = simulate_position(
+        dict(zip(NAMES, peer.theta.tolist(), strict=True)), data.vir, data.rate_hz, data.gtau, x0=data.qm[0]
+    )
+    fit_peer = 100.0 * (1.0 - np.var(data.qm - x_peer) / np.var(data.qm))
+    print(
+        f"simulated position from the demand, R_T^2: ours {ours.fit_percent['position']:.3f} %, "
+        f"IDIM-LS parameters simulated the same way {fit_peer:.3f} %"
+    )
+    a, b = cmp["halves"]["ours"]
+    pa, pb = cmp["halves"]["peer"]
+    print("the two halves of the record, each identified alone (ours | IDIM-LS):")
+    for name, r, p in (("first", a, pa), ("second", b, pb)):
+        print(
+            f"  {name:<7}"
+            + "".join(f"{SHORT[k]} {r.parameters[k]:.2f}+/-{r.std[k]:.2f}  " for k in NAMES)
+            + "| "
+            + " ".join(f"{v:.2f}" for v in p.theta)
+        )
+    print("honest std: spread of the estimates of consecutive pieces against their reported std")
+    print(f"  {'pieces':<8}" + "".join(f"{SHORT[k] + ' spread/std':>24}" for k in NAMES))
+    for parts in (2, 3, 4):
+        spread, reported = split_check(data, parts)
+        print(
+            f"  {parts:<8}"
+            + "".join(f"{sp:>12.3g}/{rp:<11.3g}" for sp, rp in zip(spread, reported, strict=True))
+        )
+    print("noise-model order (RIV with an AR noise model; 0 = SRIV, the default):")
+    for order in (1, 2):
+        r = identify_loop(
+            data.vir, data.qm, data.rate_hz, data.gtau, config=LoopAcceptance(noise_order=order)
+        )
+        if r.accepted:
+            th = _vector(r)
+            print(
+                f"  order {order}: "
+                + ", ".join(
+                    f"{SHORT[k]} {r.parameters[k]:.2f} ({_pct(r.parameters[k], peer.theta[i])})"
+                    for i, k in enumerate(NAMES)
+                )
+                + f"; force error {peer.relative_force_error(th):.3f} %"
+            )
+        else:
+            print(f"  order {order}: refused: {r.reasons}")
+    return cmp
+
+
+def report_speed(data: Emps, repeats: int = 7) -> None:
+    """Wall and CPU time of the identification of the whole EMPS record."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        identify_loop(data.vir, data.qm, data.rate_hz, data.gtau)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    print(
+        f"\n== speed: identification of the {data.qm.size / data.rate_hz:.1f} s EMPS record, "
+        "one BLAS thread =="
+    )
+    print(
+        f"  CPU time median {1e3 * np.median(cpu):.0f} ms (min {1e3 * min(cpu):.0f}); wall median "
+        f"{1e3 * np.median(wall):.0f} ms (min {1e3 * min(wall):.0f}); target 200 ms"
+    )
+    print(
+        f"  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: "
+        "wall time includes waiting for a core)"
+    )
+
+
+def report_simulator(seeds: int) -> None:
+    """Print the Monte-Carlo study and the current-loop robustness check."""
+    from actuator.closed_loop_id import identify_loop as ident
+    from actuator.loop_experiment import effective_load_parameters
+    from actuator.params import REFERENCE
+
+    e = LoopExperiment()
+    print(
+        f"\n== simulator: {seeds} seeds, PIP closed loop (wn {e.wn_hz:g} Hz, zeta {e.zeta:g}), "
+        f"{e.duration_s:g} s =="
+    )
+    print(
+        f"steps +/-{1e3 * e.step_m:g} mm every {e.step_period_s:g} s, band-limited noise "
+        f"{e.noise_rms_a:g} A rms ({e.noise_bandwidth_hz:g} Hz) on the current demand; "
+        "sensors 0.05 A, 1 rad/s, 1 um; ideal current loop"
+    )
+    mc = monte_carlo(seeds)
+    print(
+        f"refused: {mc.refused} of {seeds}; identification time median "
+        f"{1e3 * np.median(mc.seconds):.0f} ms wall"
+    )
+    print(f"{'':<28}" + "".join(f"{SHORT[k]:>14}" for k in NAMES))
+    print(
+        f"{'within 2 std of the truth':<28}"
+        + "".join(f"{100 * v:>13.0f}%" for v in mc.coverage)
+        + "   (target >= 95 %)"
+    )
+    print(
+        f"{'reported std / CRB':<28}" + "".join(f"{v:>14.3f}" for v in mc.std_over_crb) + "   (target <= 1.5)"
+    )
+    print(f"{'RMS error / CRB':<28}" + "".join(f"{v:>14.3f}" for v in mc.rms_error_over_crb))
+    print(
+        f"{'mean error / RMS std':<28}"
+        + "".join(f"{v:>14.3f}" for v in mc.errors.mean(0) / np.sqrt(np.mean(mc.std**2, 0)))
+    )
+    print(f"{'CRB (RMS over seeds)':<28}" + "".join(f"{v:>14.3g}" for v in np.sqrt(np.mean(mc.crb**2, 0))))
+    print(
+        "\nthe drive's 500 Hz PI current loop instead of an ideal one (10 seeds): the back-emf leaks through"
+    )
+    print("the PI (Kt Ke / Ki) and its lag turns viscous friction into inertia (D R / Ki):")
+    eff = effective_load_parameters(REFERENCE)
+    errs = []
+    for seed in range(10):
+        rec = run_loop_experiment(seed=seed)
+        r = ident(rec.demand, rec.x, rec.rate_hz, rec.force_per_unit)
+        if r.accepted:
+            errs.append([100 * (r.parameters[k] / eff[k] - 1) for k in NAMES[:2]])
+    err = np.array(errs)
+    lift = 100 * (eff["mass_kg"] / rec.truth["mass_kg"] - 1)
+    print(
+        f"  mass: J r^2 {rec.truth['mass_kg']:.1f} kg, effective {eff['mass_kg']:.1f} kg (+{lift:.2f} %); "
+        f"estimate - effective: {err[:, 0].mean():+.3f} % (+/- {err[:, 0].std():.3f} %)"
+    )
+    print(
+        f"  viscous: estimate - truth {err[:, 1].mean():+.3f} % (+/- {err[:, 1].std():.3f} %); "
+        f"accepted {len(errs)} of 10"
+    )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=100, help="Monte-Carlo seeds on the simulator (100)")
+    parser.add_argument("--data", type=Path, default=EMPS_PATH, help="DATA_EMPS.mat")
+    parser.add_argument("--skip-simulator", action="store_true")
+    args = parser.parse_args()
+    data = load_emps(args.data)
+    report_emps(data)
+    report_speed(data)
+    if not args.skip_simulator:
+        report_simulator(args.seeds)
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
