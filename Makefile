@@ -51,6 +51,7 @@ bench: setup
 	$(BIN)/python bench/estimation.py
 	$(BIN)/python bench/health.py
 	$(BIN)/python bench/control.py
+	$(BIN)/python bench/closed_loop_id.py
 	scripts/ensure-postgres.sh
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/scale.py
