@@ -16,7 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
-from backend.api.routes import actuators, alarms, fleet, test_requests, tests
+from backend.api.routes import actuators, alarms, fleet, loop_tests, test_requests, tests
 from backend.config import Settings, get_settings
 from backend.errors import PROBLEM, install_handlers, problem_response
 from backend.retention import purge_all
@@ -122,7 +122,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         422: {**PROBLEM, "description": "invalid parameters: which one and why"},
         500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
     }
-    for module in (actuators, tests, alarms, fleet, test_requests):
+    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests):
         app.include_router(module.router, prefix="/api/v1", responses=common)
 
     def openapi() -> dict[str, Any]:

@@ -28,6 +28,7 @@ from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 __all__ = [
+    "LOOP_PARAMS",
     "PARAMS",
     "Actuator",
     "Alarm",
@@ -37,6 +38,7 @@ __all__ = [
     "Base",
     "Baseline",
     "FleetSetting",
+    "LoopTestRun",
     "TestRequest",
     "TestRun",
 ]
@@ -259,3 +261,48 @@ class TestRequest(Base):
     completed_at: Mapped[datetime | None] = mapped_column(default=None)
     test_uid: Mapped[str | None] = mapped_column(String(36), default=None)
     detail: Mapped[str] = mapped_column(Text, default="")
+
+
+LOOP_PARAMS = ("mass_kg", "viscous_Ns_per_m", "coulomb_N", "offset_N")
+
+
+class LoopTestRun(Base):
+    """One closed-loop identification record (``ema.loop/1``) and its four load parameters."""
+
+    __tablename__ = "loop_tests"
+    __test__ = False
+    __table_args__ = (Index("ix_loop_tests_actuator_started", "actuator_pk", "started_at"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    test_uid: Mapped[str] = mapped_column(String(36), unique=True)
+    actuator_pk: Mapped[int] = mapped_column(ForeignKey("actuators.id", ondelete="CASCADE"))
+    started_at: Mapped[datetime] = mapped_column()
+    received_at: Mapped[datetime] = mapped_column(default=utcnow)
+    uploaded_by: Mapped[str] = mapped_column(String(100), default="")
+    digest: Mapped[str] = mapped_column(String(64))
+    sample_rate_hz: Mapped[float | None] = mapped_column(Float, default=None)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    force_per_unit: Mapped[float] = mapped_column(Float)
+    accepted: Mapped[bool] = mapped_column(Boolean)
+    reasons: Mapped[list[Any]] = mapped_column(default=list)
+    fit_position: Mapped[float | None] = mapped_column(Float, default=None)
+    p_mass_kg: Mapped[float | None] = mapped_column(Float, default=None)
+    p_viscous_Ns_per_m: Mapped[float | None] = mapped_column(Float, default=None)
+    p_coulomb_N: Mapped[float | None] = mapped_column(Float, default=None)
+    p_offset_N: Mapped[float | None] = mapped_column(Float, default=None)
+    s_mass_kg: Mapped[float | None] = mapped_column(Float, default=None)
+    s_viscous_Ns_per_m: Mapped[float | None] = mapped_column(Float, default=None)
+    s_coulomb_N: Mapped[float | None] = mapped_column(Float, default=None)
+    s_offset_N: Mapped[float | None] = mapped_column(Float, default=None)
+    diagnostics: Mapped[dict[str, Any]] = mapped_column(default=dict, deferred=True)
+
+    def parameters(self) -> dict[str, float]:
+        """The four estimates (empty when refused)."""
+        if not self.accepted:
+            return {}
+        return {k: float(getattr(self, f"p_{k}")) for k in LOOP_PARAMS}
+
+    def stds(self) -> dict[str, float]:
+        """Their standard deviations (empty when refused)."""
+        if not self.accepted:
+            return {}
+        return {k: float(getattr(self, f"s_{k}")) for k in LOOP_PARAMS}
