@@ -56,6 +56,10 @@ class LoopExperiment:
         Its bandwidth [Hz].
     wn_hz, zeta : float
         PIP specification of the loop that stays closed.
+    band_m : float or None
+        Keep the position within this distance of its demand [m]: the injected noise is muted
+        while the measured position is outside the band (None: never muted). The recorded demand
+        is what was applied, so the identification is unaffected by the muting.
     """
 
     duration_s: float = 10.0
@@ -66,6 +70,13 @@ class LoopExperiment:
     noise_bandwidth_hz: float = 50.0
     wn_hz: float = 2.0
     zeta: float = 0.5
+    band_m: float | None = None
+
+    def injection(self, noise: float, x_meas: float, x_demand: float) -> float:
+        """The current to inject now [A]: ``noise``, or 0 while the position is outside the band."""
+        if self.band_m is not None and abs(x_meas - x_demand) > self.band_m:
+            return 0.0
+        return noise
 
     def position_demand(self, t: Array) -> Array:
         """The repeating step sequence ``0, +step, 0, -step`` [m] at times ``t`` [s]."""
@@ -157,7 +168,7 @@ def run_loop_experiment(
     sensors = noise or SensorNoise()
     if current_loop_hz is None:
         demand, x = _ideal_loop(
-            plant, constants, limits, e.rate_hz, coulomb_nm, sensors, pip, x_ref, injected, seeds
+            e, plant, constants, limits, e.rate_hz, coulomb_nm, sensors, pip, x_ref, injected, seeds
         )
     else:
         drive = Drive(
@@ -176,7 +187,8 @@ def run_loop_experiment(
         limit = limits.current_limit_a
         for k in range(n):
             reading = drive.read()
-            u = pip.step(reading.w, reading.x, float(x_ref[k])) + float(injected[k])
+            x_d = float(x_ref[k])
+            u = pip.step(reading.w, reading.x, x_d) + e.injection(float(injected[k]), reading.x, x_d)
             u = min(max(u, -limit), limit)  # what the drive applies
             demand[k] = u
             x[k] = reading.x
@@ -189,6 +201,7 @@ def run_loop_experiment(
 
 
 def _ideal_loop(
+    experiment: LoopExperiment,
     plant: PhysicalParams,
     constants: Constants,
     limits: DriveLimits,
@@ -224,7 +237,10 @@ def _ideal_loop(
     tc = coulomb_nm
     for k in range(n):
         x_meas = pos + float(noise_x[k])
-        u = pip.step(w + float(noise_w[k]), x_meas, float(x_ref[k])) + float(injected[k])
+        x_d = float(x_ref[k])
+        u = pip.step(w + float(noise_w[k]), x_meas, x_d) + experiment.injection(
+            float(injected[k]), x_meas, x_d
+        )
         u = min(max(u, -limit), limit)
         demand[k] = u
         xs[k] = x_meas

@@ -22,7 +22,7 @@ from actuator.closed_loop_id import (
     identify_loop,
     simulate_position,
 )
-from actuator.loop_experiment import effective_load_parameters, run_loop_experiment
+from actuator.loop_experiment import LoopRecord, effective_load_parameters, run_loop_experiment
 from actuator.params import REFERENCE, REFERENCE_CONSTANTS
 from actuator.perturbation import run_test
 from bench.closed_loop_id import EMPS_RELATIVE, emps_comparison, idim_ls, load_emps, monte_carlo, split_check
@@ -206,3 +206,24 @@ def test_emps_std_is_honest_against_a_split_of_the_record(emps) -> None:  # type
     # Two halves give one degree of freedom: allow a factor 3 either way on mass and viscous.
     for j in (0, 1):
         assert spread[j] <= 3.0 * reported[j], (spread, reported)
+
+
+def test_the_band_keeps_the_position_near_its_demand_and_the_estimate_holds() -> None:
+    """Muting the injected noise outside a band bounds the excursion; the estimate is unaffected."""
+    from actuator.loop_experiment import LoopExperiment
+
+    free = run_loop_experiment(seed=3, current_loop_hz=None)
+    banded = run_loop_experiment(seed=3, current_loop_hz=None, experiment=LoopExperiment(band_m=1e-5))
+    t = np.arange(free.x.size) / free.rate_hz
+    settled = (t % 1.0) > 0.7  # away from the step transients, where only the noise moves it
+
+    def outside(rec: LoopRecord) -> float:
+        return float(np.mean(np.abs(rec.x - rec.x_ref)[settled] > 1e-5))
+
+    # The guard is soft (the loop brings the position back at its own pace): a quarter fewer
+    # samples outside the band (0.17 against 0.23 of the time for this seed).
+    assert outside(banded) < 0.8 * outside(free), (outside(banded), outside(free))
+    r = identify_loop(banded.demand, banded.x, banded.rate_hz, banded.force_per_unit)
+    assert r.accepted, r.reasons
+    for k in ("mass_kg", "viscous_Ns_per_m"):
+        assert abs(r.parameters[k] - banded.truth[k]) <= 4 * r.std[k], k
