@@ -22,28 +22,29 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"
+if __name__ == "__main__":  # one BLAS thread ("one core") when run as the benchmark; not on import
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_var] = "1"
 
-import argparse  # noqa: E402
-import itertools  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+import argparse
+import itertools
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
-import numpy as np  # noqa: E402
-from scipy import io, signal  # noqa: E402
+import numpy as np
+from scipy import io, signal
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.closed_loop_id import (  # noqa: E402
+from actuator.closed_loop_id import (
     LOAD_PARAMETER_NAMES,
     LoopIdResult,
     identify_loop,
 )
-from actuator.loop_experiment import LoopExperiment, LoopRecord, run_loop_experiment  # noqa: E402
+from actuator.loop_experiment import LoopExperiment, LoopRecord, run_loop_experiment
 
 EMPS_RELATIVE = Path("shared") / "data" / "emps" / "DATA_EMPS.mat"  # beside the repository clone
 EMPS_PATH = Path(
