@@ -51,6 +51,7 @@ bench: setup
 	$(BIN)/python bench/estimation.py
 	$(BIN)/python bench/health.py
 	$(BIN)/python bench/control.py
+	$(BIN)/python bench/closed_loop_id.py
 	scripts/ensure-postgres.sh
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/scale.py
@@ -65,6 +66,7 @@ screenshots: setup
 figures: setup
 	$(BIN)/python docs/make_figures.py
 	$(BIN)/python docs/make_control_figures.py
+	$(BIN)/python docs/make_loop_figures.py
 
 # Re-pin every dependency (needs network to the package index).
 lock:
