@@ -14,12 +14,17 @@ Crash safety, step by step:
   answers 200 without storing it twice;
 - a file that cannot be read back (corrupted, truncated by a disk fault) is moved to
   ``quarantine/`` with a ``.reason`` file beside it, and the rest goes on.
+
+Every file is strict JSON (RFC 8259): a non-finite number (NaN, +/-inf), which JSON cannot
+express, is written as ``null`` (`strict_json`), so the backend and any other reader can parse
+what the spool sends.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -28,7 +33,7 @@ from typing import Any, Literal
 
 from ema.record import RecordError, parse_record
 
-__all__ = ["Spool", "SpoolCorruptError", "SpoolItem", "atomic_write"]
+__all__ = ["Spool", "SpoolCorruptError", "SpoolItem", "atomic_write", "strict_json"]
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +65,27 @@ class SpoolItem:
     seq: int
     kind: Kind
     key: str
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def strict_json(body: Any) -> bytes:
+    """``body`` as strict, compact JSON: non-finite numbers become ``null`` (JSON has no NaN).
+
+    Raises
+    ------
+    TypeError
+        If ``body`` holds something JSON cannot represent (not a number, string, list, dict, ...).
+    """
+    return json.dumps(_finite(body), separators=(",", ":"), allow_nan=False).encode()
 
 
 def _fsync_dir(directory: Path) -> None:
@@ -110,7 +136,7 @@ class Spool:
     def _put(self, kind: Kind, key: str, body: dict[str, Any]) -> SpoolItem:
         self._seq += 1
         path = self.dir / f"{self._seq:010d}-{kind}-{key}.json"
-        atomic_write(path, json.dumps(body, separators=(",", ":")).encode())
+        atomic_write(path, strict_json(body))
         return SpoolItem(path, self._seq, kind, key)
 
     def put_test(self, record: dict[str, Any]) -> SpoolItem:
@@ -124,7 +150,9 @@ class Spool:
 
     def record_failure(self, entry: dict[str, Any]) -> None:
         """Append a failed test (actuator, reason, attempts, time) to ``failures.jsonl``."""
-        line = (json.dumps(entry, separators=(",", ":"), default=str) + "\n").encode()
+        line = (
+            json.dumps(_finite(entry), separators=(",", ":"), default=str, allow_nan=False) + "\n"
+        ).encode()
         with open(self.dir / "failures.jsonl", "ab") as f:
             f.write(line)
             f.flush()
@@ -155,17 +183,29 @@ class Spool:
     def load(self, item: SpoolItem) -> dict[str, Any]:
         """The item's content, checked.
 
+        A file with ``NaN`` or ``Infinity`` literals (not JSON; an older gateway wrote them) is
+        rewritten with ``null`` in their place before it is returned.
+
         Raises
         ------
         SpoolCorruptError
             If the file is not JSON, or not what its name says (a record with another uid).
         """
+        non_finite: list[str] = []
+
+        def constant(name: str) -> None:  # NaN, Infinity, -Infinity: not JSON
+            non_finite.append(name)
+
         try:
-            data = json.loads(item.path.read_bytes())
+            data = json.loads(item.path.read_bytes(), parse_constant=constant)
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise SpoolCorruptError(f"{item.path.name} cannot be read back: {exc}") from None
         if not isinstance(data, dict):
             raise SpoolCorruptError(f"{item.path.name} holds no JSON object")
+        if non_finite:
+            # written by an older gateway: the file goes up as it is, so make it strict JSON now
+            self.rewrite(item, data)
+            log.info("spool: %s had %d non-finite number(s), now null", item.path.name, len(non_finite))
         if item.kind == "test":
             try:
                 record = parse_record(data)
@@ -195,4 +235,4 @@ class Spool:
 
     def rewrite(self, item: SpoolItem, body: dict[str, Any]) -> None:
         """Replace an item's content in place (atomically), keeping its place in the order."""
-        atomic_write(item.path, json.dumps(body, separators=(",", ":")).encode())
+        atomic_write(item.path, strict_json(body))

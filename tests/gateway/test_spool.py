@@ -112,3 +112,41 @@ def test_an_unusable_spool_directory_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(OSError, match="cannot use the spool directory") as info:
         Spool(blocker / "spool")
     assert "\n" not in str(info.value)
+
+
+def _strict_loads(raw: bytes) -> Any:
+    def refuse(name: str) -> None:
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(raw, parse_constant=refuse)
+
+
+def test_the_spool_writes_strict_json_non_finite_numbers_as_null(tmp_path: Path) -> None:
+    record = make_records(1)[0]
+    record["signals"]["i"][5] = float("nan")
+    record["signals"]["w"][7] = float("inf")
+    record["known"] = {"Ke": float("-inf")}
+    spool = Spool(tmp_path)
+    item = spool.put_test(record)
+    raw = item.path.read_bytes()
+    assert b"NaN" not in raw and b"Infinity" not in raw
+    body = _strict_loads(raw)  # a strict parser (RFC 8259) reads it
+    assert body["signals"]["i"][5] is None and body["signals"]["w"][7] is None
+    assert body["known"] == {"Ke": None}
+    assert body["signals"]["i"][4] == record["signals"]["i"][4]  # the rest as it was
+    spool.record_failure({"actuator_id": "EMA-0001", "reason": "r", "value": float("nan")})
+    (line,) = (tmp_path / "failures.jsonl").read_bytes().splitlines()
+    assert _strict_loads(line)["value"] is None
+
+
+def test_a_spooled_file_with_nan_literals_is_made_strict_before_it_goes_up(tmp_path: Path) -> None:
+    record = make_records(1)[0]
+    spool = Spool(tmp_path)
+    item = spool.put_test(record)
+    # what an older gateway wrote: json.dumps with its default allow_nan=True
+    record["signals"]["x"][3] = float("nan")
+    item.path.write_bytes(json.dumps(record).encode())
+    assert b"NaN" in item.path.read_bytes()
+    loaded = spool.load(item)
+    assert loaded["signals"]["x"][3] is None
+    assert _strict_loads(item.path.read_bytes())["signals"]["x"][3] is None
