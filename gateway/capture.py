@@ -1,12 +1,28 @@
 """From a node's test-data stream to an ``ema.test/1`` record, with integrity checks.
 
-`TestAssembly` checks one test's frames as they come: the sequence counter must advance by one
-per sample (a gap is a lost frame, a repeat with other values a corrupt one), the node's TestEnd
-must report a complete test with as many samples as were received and as the plan asked for.
-An exact copy of the previous frame is dropped and counted: CAN itself can deliver a frame twice
-(a transmitter that sees an error in the last bit of the end-of-frame sends it again, while the
-receivers already took it), and the copy carries nothing new. Anything else that breaks the
-stream makes the whole test a `Failure` with its reason: a record never has holes.
+`TestAssembly` checks one test's frames as they come. The sequence counter must advance by one
+per sample; a forward jump is frames lost, anything else (a frame out of order, a repeat with
+other values) spoils the test. An exact copy of the previous frame is dropped and counted: CAN
+itself can deliver a frame twice (a transmitter that sees an error in the last bit of the
+end-of-frame sends it again, while the receivers already took it), and the copy carries nothing
+new. The node's TestEnd must echo the test's seed and report a complete test with as many
+samples as the plan asked for.
+
+**Lost frames.** The input is known without the frames: the node generates it from the
+TestCommand's seed and design (`TestPlan.excitation`, the same code the simulated nodes run),
+and every frame that does arrive is checked against it. So a test with a few lost TestData
+frames still gives a record: u is whole (from the plan where a frame was lost), and i, w and x
+are ``null`` at the lost samples, never interpolated. The record says how many in its
+``capture`` block. A test is refused when more than `MAX_LOST_FRACTION` of its samples are lost,
+when more than `MAX_LOST_RUN` are lost in a row (the 8-bit counter could not tell that from a
+reordering), or when frames are lost from a node whose input does not follow the plan's
+generator (a node with its own excitation: its lost inputs cannot be rebuilt).
+
+`NodeIdentity.from_parts` turns a node's Identity, Constants and KnownParameters frames into the
+actuator's identity and checks them: protocol version, every value within the DBC's range, the
+record's own rules for constants and limits, the analysis's rules for known parameters. A node
+that breaks them is *refused* (`NodeIdentity.refused` says why): it is not tested, and only its
+tests are lost.
 
 `Capture` adds what only a live bus has: time-outs (the node never starts, goes silent mid-test,
 never ends), bus errors, and the raw frames of the test for a CAN log.
@@ -14,21 +30,50 @@ never ends), bus errors, and the raw frames of the test for a CAN log.
 
 from __future__ import annotations
 
+import math
 import uuid
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any, Literal
 
 import can
 import numpy as np
+from numpy.typing import NDArray
+from pydantic import ValidationError
 
 from actuator.params import Constants as PhysicalConstants
-from actuator.perturbation import PerturbationDesign
-from ema.record import SCHEMA, RecordError, parse_record
+from actuator.perturbation import PerturbationDesign, split_seed
+from actuator.physics import Closure
+from ema.record import SCHEMA, RecordConstants, RecordError, RecordLimits, parse_record
 from gateway import protocol as wire
 from gateway.protocol import Decoded, Protocol
 
-__all__ = ["Capture", "Failure", "NodeIdentity", "TestAssembly", "TestPlan", "Timeouts", "build_record"]
+__all__ = [
+    "IDENTITY_KINDS",
+    "MAX_LOST_FRACTION",
+    "MAX_LOST_RUN",
+    "Capture",
+    "Failure",
+    "NodeIdentity",
+    "TestAssembly",
+    "TestPlan",
+    "Timeouts",
+    "build_record",
+    "check_timeouts",
+    "missing_parts",
+]
+
+MAX_LOST_FRACTION = 0.05
+"""A test with more of its TestData frames lost than this fraction is refused."""
+MAX_LOST_RUN = 127
+"""Frames lost in a row beyond which the 8-bit sequence counter is ambiguous: refused."""
+_STALL_PERIODS = 192
+"""Sample periods between two received frames, beyond those the counter accounts for, that mean
+a hidden run of 256 lost frames (timestamps from the receiver; a sender that batches its frames
+may delay some by up to this many periods)."""
+IDENTITY_KINDS = ("Identity", "Constants", "KnownParameters")
+"""The frames that say who a node is, sent together when the gateway asks."""
 
 _RESULT_REASON = {
     wire.TestResult.ABORTED: ("the node aborted the test", True),
@@ -36,6 +81,8 @@ _RESULT_REASON = {
     wire.TestResult.BUSY: ("the node was busy (not at rest) and refused the test", True),
     wire.TestResult.BAD_PARAMETERS: ("the node refused the test parameters", False),
 }
+
+Row = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -94,6 +141,25 @@ class TestPlan:
         design = PerturbationDesign(signal, _tidy(cmd.amplitude), _tidy(cmd.bandwidth), _tidy(cmd.offset))
         return cls(_tidy(cmd.duration), _tidy(cmd.sample_rate), design, cmd.seed)
 
+    def excitation(self, proto: Protocol) -> tuple[NDArray[np.float64], bool]:
+        """The input a node applies in this test [V], and whether it had to be clipped.
+
+        The design's sequence (`PerturbationDesign.input`) from the excitation seed
+        ``split_seed(seed)[0]``, clipped to TestData.Voltage's range and rounded to its 12.5 mV
+        step: what the simulated nodes apply, and what the capture rebuilds a lost sample's
+        input from.
+
+        Raises
+        ------
+        ValueError
+            If the design cannot be generated (e.g. a bandwidth above half the rate: a node
+            refuses such a test with BadParameters).
+        """
+        u = self.design.input(self.n_samples, self.rate_hz, split_seed(self.seed)[0])
+        lo, hi = proto.limits("TestData", "voltage")
+        clipped = bool(u.size and (u.min() < lo or u.max() > hi))
+        return proto.on_grid("TestData", "voltage", np.clip(u, lo, hi)), clipped
+
     def check(self, proto: Protocol) -> None:
         """Refuse a plan the protocol cannot carry exactly.
 
@@ -133,7 +199,10 @@ def _tidy(v: float) -> float:
 
 @dataclass(frozen=True)
 class NodeIdentity:
-    """Who a node is, from its Identity and Constants frames."""
+    """Who a node is, from its Identity, Constants and (protocol version 2) KnownParameters frames.
+
+    ``refused`` is None for a node the gateway tests, otherwise why it does not.
+    """
 
     node_id: int
     serial_number: int
@@ -142,16 +211,39 @@ class NodeIdentity:
     current_limit_a: float
     control_rate_hz: float
     known_ke: float | None = None
+    known_kt: float | None = None
+    known_j: float | None = None
+    protocol_version: int = 1
+    refused: str | None = None
 
     @property
     def actuator_id(self) -> str:
         """``EMA-<serial, 4 digits at least>``."""
         return wire.actuator_id(self.serial_number)
 
+    @property
+    def known(self) -> dict[str, float]:
+        """The record's ``known`` block: the parameters the node knows (``{}`` when none)."""
+        pairs = (("Ke", self.known_ke), ("Kt", self.known_kt), ("J", self.known_j))
+        return {k: v for k, v in pairs if v is not None}
+
     @classmethod
-    def from_frames(cls, node_id: int, ident: wire.Identity, const: wire.Constants) -> NodeIdentity:
-        """From the two decoded frames (values tidied to their protocol step)."""
-        return cls(
+    def from_frames(
+        cls,
+        node_id: int,
+        ident: wire.Identity,
+        const: wire.Constants,
+        known: wire.KnownParameters | None = None,
+        proto: Protocol | None = None,
+    ) -> NodeIdentity:
+        """From the decoded frames (values tidied to their protocol step), checked.
+
+        Never raises on bad values: a node whose frames break the rules gets ``refused`` with
+        the reason (see `NodeIdentity.refused`).
+        """
+        kt = known.known_kt if known is not None else 0.0
+        j = known.known_j if known is not None else 0.0
+        node = cls(
             node_id=node_id,
             serial_number=ident.serial_number,
             constants=PhysicalConstants(
@@ -163,7 +255,67 @@ class NodeIdentity:
             current_limit_a=round(ident.current_limit, 6),
             control_rate_hz=round(ident.control_rate, 6),
             known_ke=round(const.known_ke, 8) if const.known_ke > 0 else None,
+            known_kt=round(kt, 8) if kt > 0 else None,
+            known_j=round(j, 12) if j > 0 else None,
+            protocol_version=ident.protocol_version,
         )
+        reason = _refusal(proto or Protocol.load(), node, [p for p in (ident, const, known) if p is not None])
+        return node if reason is None else _with_refusal(node, reason)
+
+    @classmethod
+    def from_parts(
+        cls, node_id: int, parts: Mapping[str, wire.Payload], proto: Protocol | None = None
+    ) -> NodeIdentity | None:
+        """From the newest identity frames of a node by kind (`IDENTITY_KINDS`); None until the
+        node has sent all that its protocol version sends (`missing_parts`)."""
+        if missing_parts(parts):
+            return None
+        ident, const, known = (parts.get(k) for k in IDENTITY_KINDS)
+        assert isinstance(ident, wire.Identity) and isinstance(const, wire.Constants)
+        if not isinstance(known, wire.KnownParameters) or ident.protocol_version < 2:
+            known = None  # version 1 has no such frame: a stray one is not read
+        return cls.from_frames(node_id, ident, const, known, proto)
+
+
+def missing_parts(parts: Mapping[str, wire.Payload]) -> list[str]:
+    """The identity frames still missing: Identity and Constants, and KnownParameters from a
+    node whose Identity says protocol version 2 or later."""
+    missing = [k for k in ("Identity", "Constants") if k not in parts]
+    ident = parts.get("Identity")
+    if isinstance(ident, wire.Identity) and ident.protocol_version >= 2 and "KnownParameters" not in parts:
+        if ident.protocol_version in wire.SUPPORTED_PROTOCOL_VERSIONS:
+            missing.append("KnownParameters")
+    return missing
+
+
+def _with_refusal(node: NodeIdentity, reason: str) -> NodeIdentity:
+    return NodeIdentity(**{**node.__dict__, "refused": reason})
+
+
+def _refusal(proto: Protocol, node: NodeIdentity, frames: list[wire.Payload]) -> str | None:
+    """Why the gateway cannot test this node, or None."""
+    n = node.node_id
+    v = node.protocol_version
+    if v not in wire.SUPPORTED_PROTOCOL_VERSIONS:
+        versions = " and ".join(str(x) for x in wire.SUPPORTED_PROTOCOL_VERSIONS)
+        return f"node {n} speaks protocol version {v}; this gateway reads versions {versions}"
+    for frame in frames:
+        bad = proto.out_of_range(frame)
+        if bad:
+            return f"the {frame.KIND} frame of node {n} is out of range: {'; '.join(bad)}"
+    c = node.constants
+    try:
+        RecordConstants(amplifier_gain=c.amplifier_gain, gear_ratio=c.gear_ratio, screw_lead_m=c.screw_lead_m)
+        RecordLimits(supply_v=node.supply_v, current_limit_a=node.current_limit_a)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        return f"node {n} reports constants a test record cannot hold: {where} {err['msg'].lower()}"
+    try:
+        Closure.from_known(node.known)
+    except ValueError as exc:
+        return f"the known parameters of node {n} cannot be used: {exc}"
+    return None
 
 
 class TestAssembly:
@@ -172,9 +324,18 @@ class TestAssembly:
     Parameters
     ----------
     plan : TestPlan
-        What was asked for (the sample count to expect).
+        What was asked for (the sample count to expect, the input to rebuild lost samples from).
     proto : Protocol
         The protocol (for the signals' resolutions).
+
+    Attributes
+    ----------
+    rows : list
+        One entry per sample so far: ``(u, i, w, x - x0)`` as received, or None for a lost frame.
+    lost : int
+        TestData frames lost (samples with no frame).
+    duplicates : int
+        Exact copies dropped.
     """
 
     __test__ = False
@@ -182,23 +343,40 @@ class TestAssembly:
     def __init__(self, plan: TestPlan, proto: Protocol) -> None:
         self.plan = plan
         self.proto = proto
-        self.rows: list[tuple[float, float, float, float]] = []
+        self.rows: list[Row | None] = []
+        self.lost = 0
         self.duplicates = 0
         self.end: wire.TestEnd | None = None
         self.error: Failure | None = None
         self._last: wire.TestData | None = None
+        self._last_ts: float | None = None
+        self._u_lsb = proto.resolution("TestData", "voltage")
+        try:
+            self._u_plan: NDArray[np.float64] | None = plan.excitation(proto)[0]
+        except ValueError:
+            self._u_plan = None  # a plan the node refuses: no input to rebuild
+        self._off_plan: str | None = None  # where the received input left the plan, if it did
 
     @property
     def finished(self) -> bool:
         """A TestEnd arrived, or the stream is already broken."""
         return self.end is not None or self.error is not None
 
-    def add(self, payload: wire.Payload) -> None:
-        """Take a TestData or TestEnd payload of this node (others are ignored)."""
+    @property
+    def max_lost(self) -> int:
+        """The most TestData frames a test may lose and still give a record."""
+        return math.floor(MAX_LOST_FRACTION * self.plan.n_samples)
+
+    def add(self, payload: wire.Payload, timestamp: float | None = None) -> None:
+        """Take a TestData or TestEnd payload of this node (others are ignored).
+
+        ``timestamp`` [s] is the frame's reception time when known: it lets the assembly see a
+        run of lost frames as long as the sequence counter's period.
+        """
         if self.finished:
             return
         if isinstance(payload, wire.TestData):
-            self._data(payload)
+            self._data(payload, timestamp)
         elif isinstance(payload, wire.TestEnd):
             self._end(payload)
 
@@ -207,37 +385,111 @@ class TestAssembly:
         if self.error is None and self.end is None:
             self.error = Failure(reason, retry)
 
-    def _data(self, d: wire.TestData) -> None:
+    def _data(self, d: wire.TestData, ts: float | None) -> None:
         n = len(self.rows)
+        n_plan = self.plan.n_samples
         expected = n % 256
-        if d.sequence == expected and n < self.plan.n_samples:
-            self.rows.append((d.voltage, d.current, d.speed, d.position))
-            self._last = d
-        elif n and d.sequence == (expected - 1) % 256 and d == self._last:
+        if n and d.sequence == (expected - 1) % 256 and d == self._last:
             self.duplicates += 1
-        elif n and d.sequence == (expected - 1) % 256:
+            return
+        if n and d.sequence == (expected - 1) % 256:
             self.error = Failure(f"sample {n - 1} arrived twice with different values", True)
-        elif n >= self.plan.n_samples:
-            self.error = Failure(f"more than the {self.plan.n_samples} samples asked for arrived", True)
-        else:
-            missing = (d.sequence - expected) % 256
+            return
+        gap = (d.sequence - expected) % 256
+        if n + gap >= n_plan:
+            self.error = Failure(f"more than the {n_plan} samples asked for arrived", True)
+            return
+        if gap > MAX_LOST_RUN:
+            self.error = Failure(self._out_of_order(d.sequence, n, gap), True)
+            return
+        if ts is not None and self._last_ts is not None and ts > 0 and self._last_ts > 0:
+            periods = (ts - self._last_ts) * self.plan.rate_hz
+            if periods > gap + 1 + _STALL_PERIODS:
+                self.error = Failure(
+                    f"{periods:.0f} sample periods passed between samples {n - 1} and {n + gap} by "
+                    "the frames' timestamps: a run of lost frames longer than the 8-bit sequence "
+                    "counter can count",
+                    True,
+                )
+                return
+        if gap:
+            self.rows.extend([None] * gap)
+            self.lost += gap
+        k = len(self.rows)
+        self.rows.append((d.voltage, d.current, d.speed, d.position))
+        self._last = d
+        self._last_ts = ts
+        if self._off_plan is None:
+            planned = None if self._u_plan is None else float(self._u_plan[k])
+            if planned is None or abs(d.voltage - planned) > 1.01 * self._u_lsb:
+                self._off_plan = (
+                    "the test plan has no input to rebuild from"
+                    if planned is None
+                    else f"sample {k} has u = {d.voltage:g} V, the plan's generator {planned:g} V"
+                )
+        self._check_losses()
+
+    def _out_of_order(self, seq: int, n: int, gap: int) -> str:
+        back = (n - seq) % 256  # how far behind the next expected sample the frame is
+        j = n - back
+        if 0 <= j < n and self.rows[j] is None:
+            return f"sample {j} arrived out of order, after sample {n - 1}"
+        if 0 <= j < n:
+            return (
+                f"sample {j} arrived again after later samples (at sample {n}), or {gap} frames were "
+                f"lost in a row (more than the {MAX_LOST_RUN} the sequence counter can tell from that)"
+            )
+        return (
+            f"{gap} frame(s) missing at sample {n} (sequence {seq}, expected {n % 256}): more "
+            f"than the {MAX_LOST_RUN} in a row that the sequence counter can tell from frames out of order"
+        )
+
+    def _check_losses(self) -> None:
+        """Refuse a test that lost too much, or lost inputs that cannot be rebuilt."""
+        n_plan = self.plan.n_samples
+        if self.lost > self.max_lost:
             self.error = Failure(
-                f"{missing} frame(s) missing or out of order at sample {n} "
-                f"(sequence {d.sequence}, expected {expected})",
+                f"{self.lost} of {n_plan} TestData frames lost ({100 * self.lost / n_plan:.3g} %): more "
+                f"than the {100 * MAX_LOST_FRACTION:g} % a test may lose",
+                True,
+            )
+        elif self.lost and self._off_plan is not None:
+            first = next(k for k, r in enumerate(self.rows) if r is None)
+            self.error = Failure(
+                f"{self.lost} TestData frame(s) lost (first: sample {first}), and the lost inputs "
+                f"cannot be rebuilt: the node's input does not follow the plan's generator "
+                f"({self._off_plan})",
                 True,
             )
 
     def _end(self, e: wire.TestEnd) -> None:
+        if e.seed != self.plan.seed:
+            self.error = Failure(
+                f"the node's TestEnd echoes seed {e.seed}, but the test was started with seed "
+                f"{self.plan.seed}: it is not this test's end",
+                True,
+            )
+            return
         try:
             result = wire.TestResult(e.result)
         except ValueError:
             self.error = Failure(f"the node ended the test with unknown result code {e.result}", True)
             return
+        n = len(self.rows)
         if result != wire.TestResult.COMPLETE:
             reason, retry = _RESULT_REASON[result]
             self.error = Failure(f"{reason} after {e.samples} samples", retry)
-        elif e.samples != len(self.rows):
-            self.error = Failure(f"the node sent {e.samples} samples but {len(self.rows)} arrived", True)
+            return
+        tail = e.samples - n
+        if 0 < tail <= MAX_LOST_RUN and e.samples <= self.plan.n_samples:
+            # the last frames were lost: the end frame says how many were sent
+            self.rows.extend([None] * tail)
+            self.lost += tail
+            self._check_losses()
+            if self.error is not None:
+                return
+        if e.samples != len(self.rows):
+            self.error = Failure(f"the node sent {e.samples} samples but {n} arrived", True)
         elif e.samples != self.plan.n_samples:
             self.error = Failure(
                 f"the node sent {e.samples} samples, the plan asked for {self.plan.n_samples}", True
@@ -250,8 +502,10 @@ class TestAssembly:
         else:
             self.end = e
 
-    def signals(self) -> dict[str, list[float]]:
+    def signals(self) -> dict[str, list[float | None]]:
         """The complete test's signals ``u, i, w`` and (unless clipped) absolute ``x``.
+
+        u is whole (the plan's input where a frame was lost); i, w and x hold None there.
 
         Raises
         ------
@@ -260,39 +514,65 @@ class TestAssembly:
         """
         if self.end is None or self.error is not None:
             raise RuntimeError("the test is not complete")
-        a = np.asarray(self.rows, dtype=float).reshape(-1, 4)
+        nan = (math.nan,) * 4
+        a = np.asarray([nan if r is None else r for r in self.rows], dtype=float).reshape(-1, 4)
+        lost = np.isnan(a[:, 1])
+        if lost.any():
+            assert self._u_plan is not None
+            a[lost, 0] = self._u_plan[lost]
         grid = self.proto.on_grid
-        out = {
+        out: dict[str, list[float | None]] = {
             "u": grid("TestData", "voltage", a[:, 0]).tolist(),
-            "i": grid("TestData", "current", a[:, 1]).tolist(),
-            "w": grid("TestData", "speed", a[:, 2]).tolist(),
+            "i": _nulls(grid("TestData", "current", a[:, 1])),
+            "w": _nulls(grid("TestData", "speed", a[:, 2])),
         }
         if not self.end.clipped & wire.CLIPPED_X:
-            out["x"] = grid("TestData", "position", self.end.start_position + a[:, 3]).tolist()
+            out["x"] = _nulls(grid("TestData", "position", self.end.start_position + a[:, 3]))
         return out
+
+    def report(self) -> dict[str, int]:
+        """The record's ``capture`` block: samples, lost samples (= lost TestData frames), repeats."""
+        return {
+            "samples": len(self.rows),
+            "lost_samples": self.lost,
+            "frames_lost": self.lost,
+            "repeated_frames": self.duplicates,
+        }
+
+
+def _nulls(values: NDArray[np.float64]) -> list[float | None]:
+    return [None if math.isnan(v) else v for v in values.tolist()]
 
 
 def build_record(
     node: NodeIdentity,
     plan: TestPlan,
-    signals: dict[str, list[float]],
+    signals: Mapping[str, list[float | None]],
     started_at: datetime,
     test_uid: str | None = None,
+    capture: Mapping[str, int] | None = None,
 ) -> dict[str, Any]:
     """An ``ema.test/1`` record of a captured test (validated against the contract).
 
     Parameters
     ----------
     node : NodeIdentity
-        The actuator: id, constants, drive limits, known Ke.
+        The actuator: id, constants, drive limits, known parameters.
     plan : TestPlan
         The test (rate and excitation).
     signals : dict
-        ``u, i, w`` and optionally ``x``, equal lengths [V, A, rad/s, m].
+        ``u, i, w`` and optionally ``x``, equal lengths [V, A, rad/s, m]; None for a lost sample.
     started_at : datetime
         When the test started (UTC).
     test_uid : str, optional
         The idempotency key (default: a new random UUID).
+    capture : dict, optional
+        The capture's report (`TestAssembly.report`), kept in the record as ``capture``.
+
+    Raises
+    ------
+    RecordError
+        If the node's identity or the signals break the record's rules (the message says which).
     """
     c = node.constants
     record: dict[str, Any] = {
@@ -306,7 +586,7 @@ def build_record(
             "gear_ratio": c.gear_ratio,
             "screw_lead_m": c.screw_lead_m,
         },
-        "signals": signals,
+        "signals": dict(signals),
         "limits": {"supply_v": node.supply_v, "current_limit_a": node.current_limit_a},
         "excitation": {
             "signal": plan.design.signal,
@@ -317,12 +597,11 @@ def build_record(
             "node_id": node.node_id,
         },
     }
-    if node.known_ke is not None:
-        record["known"] = {"Ke": node.known_ke}
-    try:
-        parse_record(record)
-    except RecordError as exc:  # a bug here, not in the data: say so plainly
-        raise RuntimeError(f"the gateway built an invalid record: {exc}") from None
+    if node.known:
+        record["known"] = node.known
+    if capture is not None:
+        record["capture"] = dict(capture)
+    parse_record(record)
     return record
 
 
@@ -390,7 +669,12 @@ class Capture:
         """A frame of this node's test (TestData or TestEnd) arrived at ``now`` [s]."""
         self.frames.append(msg)
         self.t_last = now
-        self.assembly.add(frame.payload)
+        self.assembly.add(frame.payload, frame.timestamp)
+
+    def on_malformed(self, msg: can.Message, reason: str) -> None:
+        """A TestData or TestEnd frame of this node that cannot be decoded: the test is spoiled."""
+        self.frames.append(msg)
+        self.assembly.fail(reason, retry=True)
 
     def on_command_sent(self, msg: can.Message) -> None:
         """Keep the gateway's own command frame in the raw log."""
@@ -410,16 +694,35 @@ class Capture:
             return a.error
         if a.end is None:
             return None
-        return build_record(self.node, self.plan, a.signals(), self.started_at)
+        try:
+            return build_record(self.node, self.plan, a.signals(), self.started_at, capture=a.report())
+        except (RecordError, RuntimeError) as exc:  # the node's data, not the gateway: its test only
+            return Failure(f"the test cannot be written as a record: {exc}", False)
 
     def _check_time(self, now: float) -> None:
-        a, t = self.assembly, self.timeouts
-        n = len(a.rows)
-        if n == 0 and now - self.t_command > t.start_s:
-            a.fail(f"the node did not start the test within {t.start_s:g} s", retry=True)
-        elif 0 < n < self.plan.n_samples and now - self.t_last > max(t.gap_s, 20.0 / self.plan.rate_hz):
-            a.fail(
-                f"the node went silent mid-test (nothing for {now - self.t_last:.2f} s after sample {n - 1})"
-            )
-        elif n >= self.plan.n_samples and now - self.t_last > t.end_s:
-            a.fail(f"no TestEnd within {t.end_s:g} s of the last sample", retry=True)
+        check_timeouts(self.assembly, self.timeouts, self.t_command, self.t_last, now)
+
+
+def check_timeouts(a: TestAssembly, t: Timeouts, t_command: float, t_last: float, now: float) -> None:
+    """Fail a running test whose node is late: it never started, went silent, or never ended.
+
+    Parameters
+    ----------
+    a : TestAssembly
+        The test.
+    t : Timeouts
+        The time-outs.
+    t_command, t_last, now : float
+        When the command was sent, when the last frame of the test arrived, and now [s, one
+        clock: the gateway's monotonic clock live, the log's timestamps offline].
+    """
+    if a.finished:
+        return
+    n = len(a.rows)
+    n_plan = a.plan.n_samples
+    if n == 0 and now - t_command > t.start_s:
+        a.fail(f"the node did not start the test within {t.start_s:g} s", retry=True)
+    elif 0 < n < n_plan and now - t_last > max(t.gap_s, 20.0 / a.plan.rate_hz):
+        a.fail(f"the node went silent mid-test (nothing for {now - t_last:.2f} s after sample {n - 1})")
+    elif n >= n_plan and now - t_last > t.end_s:
+        a.fail(f"no TestEnd within {t.end_s:g} s of the last sample", retry=True)

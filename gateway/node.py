@@ -23,9 +23,9 @@ from numpy.typing import NDArray
 
 from actuator.drive import SensorFault
 from actuator.params import REFERENCE_CONSTANTS, REFERENCE_LIMITS, Constants, DriveLimits, PhysicalParams
-from actuator.perturbation import PerturbationDesign, split_seed
 from actuator.simulate import Quantisation, SensorNoise
 from gateway import protocol as wire
+from gateway.capture import TestPlan
 from gateway.plant import CurrentDemand, Demand, ModelPlant, Plant, Sensors, VoltageDemand
 from gateway.protocol import Decoded, Protocol
 from gateway.stories import HealthStory, Healthy
@@ -60,7 +60,11 @@ class NodeConfig:
     constants, limits
         Known constants and drive limits (sent in Constants and Identity).
     known_ke : float or None
-        A measured Ke [V s/rad] the node reports, or None.
+        A measured Ke [V s/rad] the node reports (Constants.KnownKe), or None.
+    known_kt, known_j : float or None
+        A measured Kt [N m/A] or J [kg m^2] the node reports (KnownParameters), or None.
+    protocol_version : int
+        The version its Identity says (1: it sends no KnownParameters frame).
     coulomb_nm : float
         Coulomb friction [N m].
     noise, quantisation, faults
@@ -79,6 +83,9 @@ class NodeConfig:
     constants: Constants = REFERENCE_CONSTANTS
     limits: DriveLimits = REFERENCE_LIMITS
     known_ke: float | None = None
+    known_kt: float | None = None
+    known_j: float | None = None
+    protocol_version: int = wire.PROTOCOL_VERSION
     coulomb_nm: float = 0.0
     noise: SensorNoise | None = field(default_factory=SensorNoise)
     quantisation: Quantisation | None = None
@@ -410,18 +417,12 @@ class SimulatedNode:
     def _start_test(self, cmd: wire.TestCommand) -> None:
         self.params = self.config.story.params_at(self.age_days)
         self.plant.set_params(self.params)
-        n = round(cmd.duration * cmd.sample_rate)
-        design = PerturbationDesign(
-            "prbs" if cmd.signal == wire.TestSignal.PRBS else "noise",
-            cmd.amplitude,
-            cmd.bandwidth,
-            cmd.offset,
-        )
-        u = design.input(n, cmd.sample_rate, split_seed(cmd.seed)[0])
-        lo, hi = self.proto.limits("TestData", "voltage")
-        clipped = wire.CLIPPED_U if (u.min() < lo or u.max() > hi) else 0
-        # The node applies exactly what it reports: its excitation on the protocol's voltage step.
-        u = self.proto.on_grid("TestData", "voltage", np.clip(u, lo, hi))
+        plan = TestPlan.from_command(cmd)
+        n = plan.n_samples
+        # The node applies exactly what it reports: its excitation on the protocol's voltage step
+        # (the generator documented in docs/gateway.md, which the gateway rebuilds lost samples from).
+        u, was_clipped = plan.excitation(self.proto)
+        clipped = wire.CLIPPED_U if was_clipped else 0
         _, _, x0 = self.sensors.read(self.plant.state, self.t - self.boot_at)
         self._test = _Test(cmd, n, u, self.t, self._position_lsb(x0), clipped)
         self.mode = wire.NodeMode.TESTING
@@ -470,7 +471,7 @@ class SimulatedNode:
         self._emit(
             wire.Identity(
                 serial_number=self.config.serial_number,
-                protocol_version=wire.PROTOCOL_VERSION,
+                protocol_version=self.config.protocol_version,
                 supply_voltage=lim.supply_v,
                 current_limit=lim.current_limit_a,
                 control_rate=self.config.control_rate_hz,
@@ -484,6 +485,10 @@ class SimulatedNode:
                 known_ke=self.config.known_ke or 0.0,
             )
         )
+        if self.config.protocol_version >= 2:
+            self._emit(
+                wire.KnownParameters(known_kt=self.config.known_kt or 0.0, known_j=self.config.known_j or 0.0)
+            )
 
 
 def _bad_parameters(cmd: wire.TestCommand) -> str | None:

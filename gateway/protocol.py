@@ -53,6 +53,7 @@ __all__ = [
     "MAX_NODES",
     "PAYLOADS",
     "PROTOCOL_VERSION",
+    "SUPPORTED_PROTOCOL_VERSIONS",
     "Command",
     "Constants",
     "ControlDemand",
@@ -63,6 +64,7 @@ __all__ = [
     "GatewayHeartbeat",
     "Heartbeat",
     "Identity",
+    "KnownParameters",
     "NodeMode",
     "Payload",
     "Protocol",
@@ -77,7 +79,10 @@ __all__ = [
 
 DBC_PATH = Path(__file__).with_name("ema.dbc")
 MAX_NODES = 16
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+"""The version this code's nodes speak. Version 2 adds the KnownParameters frame to version 1."""
+SUPPORTED_PROTOCOL_VERSIONS = (1, 2)
+"""Versions the gateway reads: a version-1 node sends no KnownParameters (Kt and J unknown)."""
 
 
 class ProtocolError(ValueError):
@@ -85,7 +90,20 @@ class ProtocolError(ValueError):
 
 
 class FrameError(ValueError):
-    """A frame that cannot be decoded (wrong length) or encoded (a value out of range)."""
+    """A frame that cannot be decoded (wrong length) or encoded (a value out of range).
+
+    Attributes
+    ----------
+    kind : str or None
+        The message kind (``"Identity"``), when the frame's id is one of the protocol's.
+    node : int or None
+        The node it concerns (None for a broadcast or an unknown id).
+    """
+
+    def __init__(self, message: str, kind: str | None = None, node: int | None = None) -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.node = node
 
 
 class NodeMode(enum.IntEnum):
@@ -193,6 +211,15 @@ class Constants:
 
 
 @dataclass(frozen=True)
+class KnownParameters:
+    """Protocol version 2: a known Kt [N m/A] and J [kg m^2] (0: not known), sent with Constants."""
+
+    KIND: ClassVar[str] = "KnownParameters"
+    known_kt: float = 0.0
+    known_j: float = 0.0
+
+
+@dataclass(frozen=True)
 class ControlDemand:
     """Gateway to node at the control rate: `DemandMode`, counter, voltage [V] or current [A]."""
 
@@ -262,6 +289,7 @@ Payload: TypeAlias = (
     | Heartbeat
     | Identity
     | Constants
+    | KnownParameters
     | ControlDemand
     | Feedback
     | TestCommand
@@ -273,6 +301,7 @@ PAYLOADS: tuple[type[Any], ...] = (
     Heartbeat,
     Identity,
     Constants,
+    KnownParameters,
     ControlDemand,
     Feedback,
     TestCommand,
@@ -393,6 +422,25 @@ class Protocol:
         assert sig.minimum is not None and sig.maximum is not None
         return float(sig.minimum), float(sig.maximum)
 
+    def out_of_range(self, payload: Payload) -> list[str]:
+        """The fields of a decoded payload outside their DBC range, one phrase each.
+
+        Decoding does not check ranges (every bit pattern decodes): a sender can put a raw 0 in
+        a signal whose range starts one step above it. A receiver that relies on a value asks
+        here, e.g. ``["GearRatio 0 (the DBC allows 0.01 to 655.35)"]``.
+        """
+        msg = self.message(payload.KIND, 0)
+        problems = []
+        for name, sig_name, _ in self._codecs[payload.KIND].fields:
+            sig = msg.get_signal_by_name(sig_name)
+            value = getattr(payload, name)
+            lo, hi = sig.minimum, sig.maximum
+            # half a step of slack: a decoded value is on the grid, the range's ends may not be
+            slack = abs(float(sig.scale)) / 2
+            if (lo is not None and value < lo - slack) or (hi is not None and value > hi + slack):
+                problems.append(f"{sig_name} {value:g} (the DBC allows {_g(lo)} to {_g(hi)})")
+        return problems
+
     # --- encode / decode ----------------------------------------------------------------------
 
     def encode(
@@ -424,7 +472,8 @@ class Protocol:
         Raises
         ------
         FrameError
-            If the frame has a protocol id but cannot be decoded (e.g. too short).
+            If the frame has a protocol id but cannot be decoded: its length (DLC) is not the
+            message's, e.g. ``"Identity frame of node 3 malformed: DLC 3, expected 8 (...)"``.
         """
         if frame.is_extended_id or frame.is_error_frame or frame.is_remote_frame:
             return None
@@ -432,13 +481,27 @@ class Protocol:
         if entry is None:
             return None
         msg, codec, node = entry
+        kind = codec.cls.KIND
+        data = bytes(frame.data)
+        if len(data) != msg.length:
+            who = "broadcast" if node is None else f"of node {node}"
+            raise FrameError(
+                f"{kind} frame {who} malformed: DLC {len(data)}, expected {msg.length} "
+                f"({msg.name}, 0x{msg.frame_id:03x})",
+                kind,
+                node,
+            )
         try:
-            values = msg.decode(bytes(frame.data), decode_choices=False, allow_truncated=False)
+            values = msg.decode(data, decode_choices=False, allow_truncated=False)
         except (cantools.database.DecodeError, ValueError) as exc:
-            raise FrameError(f"cannot decode {msg.name} (0x{msg.frame_id:03x}): {exc}") from None
+            raise FrameError(f"cannot decode {msg.name} (0x{msg.frame_id:03x}): {exc}", kind, node) from None
         assert isinstance(values, Mapping)
         kwargs = {name: _number(values[sig], is_int) for name, sig, is_int in codec.fields}
         return Decoded(node, codec.cls(**kwargs), float(frame.timestamp))
+
+
+def _g(x: float | None) -> str:
+    return "-inf" if x is None else f"{x:.10g}"
 
 
 def _number(value: object, is_int: bool) -> int | float:

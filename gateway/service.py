@@ -8,8 +8,13 @@ reading), inline in simulated time (tests are deterministic).
 What it does, in the order a node meets it:
 
 1. **Discovery.** Nodes announce themselves with heartbeats; a node heard without its identity
-   is asked for it (GatewayHeartbeat.IdentifyRequest). With Identity and Constants it is
-   *found*; a node with no heartbeat for ``silent_after_s`` is *silent* until it is heard again.
+   is asked for it (GatewayHeartbeat.IdentifyRequest). With Identity and Constants (and
+   KnownParameters from protocol version 2) it is *found*; a node with no heartbeat for
+   ``silent_after_s`` is *silent* until it is heard again. A node whose identity breaks the
+   protocol's rules (an unsupported version, a constant out of range: `NodeIdentity.refused`)
+   is found but *refused*: said once in the log and in ``failures.jsonl``, never tested,
+   registered or controlled; a test the backend asks of it fails with that reason. One node's
+   bad frames cost that node only: nothing a node sends can stop the tick.
 2. **Registry.** A found actuator is looked up at the backend; an unknown one is registered
    (``POST /actuators``, or by its first upload when the key may only register that way). An
    actuator already registered is never changed: constants that disagree are reported.
@@ -124,6 +129,7 @@ class NodeState:
     tests_done: int = 0
     failures: int = 0
     handed_over: bool = False  # its loop let go of it for a test that has not started yet
+    malformed: set[str] = field(default_factory=set)  # kinds of frames already reported malformed
 
     @property
     def name(self) -> str:
@@ -277,9 +283,7 @@ class GatewayService:
         try:
             d = self.proto.decode(msg)
         except wire.FrameError as exc:
-            st = self.nodes.get(msg.arbitration_id & 0xF)
-            if st is not None and st.capture is not None:
-                st.capture.on_bus_error(str(exc))
+            self._malformed(msg, exc)
             return
         if d is None or d.node is None:
             return
@@ -287,7 +291,7 @@ class GatewayService:
         p = d.payload
         if isinstance(p, wire.Heartbeat):
             self._heard(st, p, now)
-        elif isinstance(p, wire.Identity | wire.Constants):
+        elif isinstance(p, wire.Identity | wire.Constants | wire.KnownParameters):
             self._identity_frame(st, p, msg, now)
         elif isinstance(p, wire.Feedback):
             if self.loops is not None:
@@ -295,7 +299,27 @@ class GatewayService:
         elif isinstance(p, wire.TestData | wire.TestEnd) and st.capture is not None:
             st.capture.on_frame(msg, d, now)
 
+    def _malformed(self, msg: can.Message, exc: wire.FrameError) -> None:
+        """A frame with a protocol id that cannot be decoded: it spoils what needs it, only that.
+
+        A TestData or TestEnd frame of a node under test spoils its test (retried); any other
+        (a heartbeat, an identity frame, feedback) is dropped and said once per node and kind
+        until that kind decodes again: the node's next good frame of that kind takes its place.
+        """
+        if exc.node is None or exc.kind is None:
+            log.debug("dropped a malformed broadcast frame: %s", exc)
+            return
+        st = self.nodes.setdefault(exc.node, NodeState(exc.node))
+        if exc.kind in ("TestData", "TestEnd"):
+            if st.capture is not None:
+                st.capture.on_malformed(msg, str(exc))
+            return
+        if exc.kind not in st.malformed:
+            st.malformed.add(exc.kind)
+            log.warning("%s: %s; dropped", st.name, exc)
+
     def _heard(self, st: NodeState, hb: wire.Heartbeat, now: float) -> None:
+        st.malformed.discard("Heartbeat")
         st.heartbeat = hb
         st.heard_at = now
         if st.silent:
@@ -305,24 +329,28 @@ class GatewayService:
             self._identify(now)
 
     def _identity_frame(
-        self, st: NodeState, p: wire.Identity | wire.Constants, msg: can.Message, now: float
+        self,
+        st: NodeState,
+        p: wire.Identity | wire.Constants | wire.KnownParameters,
+        msg: can.Message,
+        now: float,
     ) -> None:
+        st.malformed.discard(p.KIND)
         st.ident_frames[p.KIND] = (p, msg)
-        if len(st.ident_frames) < 2:
+        parts = {kind: frame for kind, (frame, _) in st.ident_frames.items()}
+        ident = NodeIdentity.from_parts(st.node_id, parts, self.proto)
+        if ident is None or ident == st.identity:
             return
-        ident_p = st.ident_frames["Identity"][0]
-        const_p = st.ident_frames["Constants"][0]
-        assert isinstance(ident_p, wire.Identity) and isinstance(const_p, wire.Constants)
-        ident = NodeIdentity.from_frames(st.node_id, ident_p, const_p)
-        if ident == st.identity:
-            return
-        if st.identity is not None:
+        if st.identity is not None and ident.actuator_id != st.identity.actuator_id:
             log.warning(
                 "node %d now reports %s (was %s)", st.node_id, ident.actuator_id, st.identity.actuator_id
             )
         st.identity = ident
         st.registry = "unchecked"
         st.heard_at = max(st.heard_at, now)
+        if ident.refused is not None:
+            self._refuse(st, ident.refused)
+            return
         c = ident.constants
         log.info(
             "found %s: Ag %g, N %g, lead %g mm; supply %g V, current limit %g A%s",
@@ -332,10 +360,29 @@ class GatewayService:
             1e3 * c.screw_lead_m,
             ident.supply_v,
             ident.current_limit_a,
-            f", known Ke {ident.known_ke:g}" if ident.known_ke else "",
+            "".join(f", known {k} {v:g}" for k, v in ident.known.items()),
         )
         if self.config.test_every_s is not None and not self.once:
             st.due_at = now + self.config.first_test_after_s
+
+    def _refuse(self, st: NodeState, reason: str) -> None:
+        """A node the gateway will not test: say so once (log and ``failures.jsonl``)."""
+        st.due_at = st.due_at if self.once else None
+        log.error("%s is not tested: %s", st.name, reason)
+        assert st.identity is not None
+        entry = {
+            "actuator_id": st.identity.actuator_id,
+            "node_id": st.node_id,
+            "at": self.clock.utcnow().isoformat(),
+            "attempts": 0,
+            "reason": reason,
+            "requests": [],
+        }
+        try:
+            self.spool.record_failure(entry)
+        except OSError as exc:
+            log.error("cannot write to the spool %s: %s", self.spool.dir, exc)
+        st.failures += 1
 
     def _identify(self, now: float) -> None:
         self._try_emit(wire.GatewayHeartbeat(self._hb_counter, identify_request=1), None)
@@ -408,6 +455,11 @@ class GatewayService:
         for st in sorted(self.nodes.values(), key=lambda s: s.node_id):
             if not self._test_wanted(st, now):
                 continue
+            assert st.identity is not None
+            if st.identity.refused is not None:  # asked for (a request, --once): answer why not
+                self._give_up(st, Failure(st.identity.refused, False), now)
+                st.due_at = None
+                continue
             if not st.handed_over:
                 if running >= self.config.max_parallel:
                     continue
@@ -425,9 +477,10 @@ class GatewayService:
 
     def _supervise_loops(self, loops: LiveLoops, now: float) -> None:
         """Engage the closed loop of every free node it selects; let go of silent ones."""
-        loops.check_selection([st.identity for st in self.nodes.values() if st.identity is not None], now)
+        usable = [st.identity for st in self.nodes.values() if st.identity is not None]
+        loops.check_selection([ident for ident in usable if ident.refused is None], now)
         for st in self.nodes.values():
-            if st.identity is None or not loops.selects(st.identity):
+            if st.identity is None or st.identity.refused is not None or not loops.selects(st.identity):
                 continue
             if loops.holds(st.node_id):
                 if st.silent:
@@ -465,7 +518,11 @@ class GatewayService:
             cap = st.capture
             if cap is None:
                 continue
-            outcome = cap.poll(now)
+            try:
+                outcome = cap.poll(now)
+            except Exception as exc:  # a bug met on this node's data: it costs this test only
+                log.exception("capture of %s failed unexpectedly", st.name)
+                outcome = Failure(f"the capture failed: {type(exc).__name__}: {exc}", False)
             if outcome is None:
                 continue
             st.capture = None
@@ -491,12 +548,20 @@ class GatewayService:
             self._give_up(st, Failure(f"cannot write the record to the spool: {exc}", False), now)
             return
         self.records.append(record)
-        dup = f", {cap.assembly.duplicates} repeated frame(s) dropped" if cap.assembly.duplicates else ""
+        a = cap.assembly
+        dup = f", {a.duplicates} repeated frame(s) dropped" if a.duplicates else ""
+        lost = (
+            f", {a.lost} TestData frame(s) lost ({100 * a.lost / cap.plan.n_samples:.3g} %): "
+            f"{a.lost} sample(s) of i, w, x are null, u is from the plan"
+            if a.lost
+            else ", no frame lost"
+        )
         log.info(
-            "captured test %s of %s: %d samples%s; spooled",
+            "captured test %s of %s: %d samples%s%s; spooled",
             record["test_uid"],
             st.name,
             cap.plan.n_samples,
+            lost,
             dup,
         )
         self._test_over(st, now)
@@ -605,6 +670,7 @@ class GatewayService:
         for st in self.nodes.values():
             if (
                 st.identity is not None
+                and st.identity.refused is None
                 and st.registry == "unchecked"
                 and now >= st.registry_after
                 and st.node_id not in self._registry_jobs
@@ -697,8 +763,8 @@ class GatewayService:
                 "screw_lead_m": c.screw_lead_m,
             },
         }
-        if ident.known_ke is not None:
-            body["known"] = {"Ke": ident.known_ke}
+        if ident.known:
+            body["known"] = ident.known
         r = self.backend.register_actuator(body)
         if r.status_code == 201:
             return "registered"

@@ -2,8 +2,9 @@
 
 Oracle: the node's own trace of each test (`SimulatedNode.last_test`, before any CAN rounding):
 a record the gateway spools must equal it sample for sample within the protocol's half-step, with
-exactly the planned number of samples. Every fault must end as a retry or as a recorded failure
-with its reason, never as a record with a hole or a doubled sample.
+exactly the planned number of samples. A lost TestData frame is a null in i, w and x at exactly
+its sample, with u from the plan (equal to what the node applied); every other fault must end as
+a retry or as a recorded failure with its reason, never as a shifted or doubled sample.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import copy
 import json
 from collections.abc import Callable
+from dataclasses import astuple
 from pathlib import Path
 
 import can
@@ -106,8 +108,7 @@ def test_a_clean_capture_is_the_nodes_test_sample_for_sample(rig_factory: Callab
 @pytest.mark.parametrize(
     ("action", "reason"),
     [
-        ("drop", "1 frame(s) missing or out of order at sample 300 (sequence 45, expected 44)"),
-        ("swap", "1 frame(s) missing or out of order at sample 300 (sequence 45, expected 44)"),
+        ("swap", "sample 300 arrived out of order, after sample 301"),
         ("corrupt-repeat", "sample 300 arrived twice with different values"),
         ("error-frame", "bus error during the test (error frame)"),
     ],
@@ -138,14 +139,12 @@ def test_an_exact_repeat_of_a_frame_is_dropped_not_doubled(rig_factory: Callable
 
 def test_a_stream_spoiled_every_time_is_a_recorded_failure(rig_factory: Callable[..., Rig]) -> None:
     rig = _rig(rig_factory)
-    rig.bridge.up = StreamTamper("drop", at=500)
+    rig.bridge.up = StreamTamper("swap", at=500)
     rig.run(15.0, until=lambda: bool(rig.spool.failures()))
     assert _spooled(rig) == [] and rig.service.records == []
     (failure,) = rig.spool.failures()
     assert failure["actuator_id"] == "EMA-0001" and failure["attempts"] == 3
-    assert (
-        failure["reason"] == "1 frame(s) missing or out of order at sample 500 (sequence 245, expected 244)"
-    )
+    assert failure["reason"] == "sample 500 arrived out of order, after sample 501"
     assert [r for _, r in rig.service.attempt_failures] == [failure["reason"]] * 3
     st_ = rig.service.nodes[0]
     assert st_.failures == 1 and st_.due_at is not None  # the schedule goes on
@@ -305,3 +304,165 @@ def test_failures_are_kept_in_the_spool(tmp_path: Path) -> None:
     spool.record_failure({"actuator_id": "EMA-0002", "reason": "r2"})
     assert [f["reason"] for f in Spool(tmp_path).failures()] == ["r1", "r2"]
     assert all(json.loads(line) for line in (tmp_path / "failures.jsonl").read_text().splitlines())
+
+
+# --- lost frames: nulls where they were lost, the input from the plan -------------------------
+
+LOSS_PLAN = TestPlan(duration_s=4.0, rate_hz=1000.0)
+
+
+class RandomDrop:
+    """Drops TestData frames at random (seeded, probability ``p``) and at the given samples."""
+
+    def __init__(self, p: float, seed: int, at: frozenset[int] = frozenset()) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.p = p
+        self.at = at
+        self.k = 0
+        self.dropped: list[list[int]] = [[]]  # per test, the samples whose frame was dropped
+
+    def __call__(self, msg: can.Message, d: wire.Decoded | None) -> list[can.Message]:
+        if d is not None and isinstance(d.payload, wire.TestEnd):
+            self.dropped.append([])
+            self.k = 0
+        if d is None or not isinstance(d.payload, wire.TestData):
+            return [msg]
+        k, self.k = self.k, self.k + 1
+        if k in self.at or self.rng.random() < self.p:
+            self.dropped[-1].append(k)
+            return []
+        return [msg]
+
+
+def test_lost_frames_are_nulls_exactly_where_they_were_lost_and_u_is_the_plan(
+    rig_factory: Callable[..., Rig], caplog: pytest.LogCaptureFixture
+) -> None:
+    cfg = ServiceConfig(plan=LOSS_PLAN, test_every_s=3600.0)
+    rig = rig_factory([quiet_node(0)], config=cfg)
+    # 0.1 % at random, plus the first sample, a run of three and the last (lost before the TestEnd)
+    drop = RandomDrop(0.001, seed=3, at=frozenset({0, 1000, 1001, 1002, 3999}))
+    rig.bridge.up = drop
+    with caplog.at_level("INFO", logger="gateway"):
+        rig.run(8.0, until=lambda: bool(rig.service.records))
+    assert rig.service.attempt_failures == []
+    lost = drop.dropped[0]
+    assert len(lost) >= 7 and {0, 1000, 1001, 1002, 3999} <= set(lost)  # the seed drops 2 or more at random
+    (item,) = [i for i in rig.spool.pending() if i.kind == "test"]
+    raw = item.path.read_bytes()
+    assert b"NaN" not in raw  # strict JSON: null
+    record = json.loads(raw)
+    trace = rig.nodes[0].last_test
+    assert trace is not None
+    sig = record["signals"]
+    for name in "iwx":
+        assert len(sig[name]) == LOSS_PLAN.n_samples
+        assert [k for k, v in enumerate(sig[name]) if v is None] == lost, name
+    keep = np.ones(LOSS_PLAN.n_samples, dtype=bool)
+    keep[lost] = False
+    i = np.array([np.nan if v is None else v for v in sig["i"]])
+    x = np.array([np.nan if v is None else v for v in sig["x"]])
+    assert np.max(np.abs(i[keep] - trace.i[keep])) <= 0.0025 + 1e-9
+    assert np.max(np.abs(x[keep] - trace.x[keep])) <= 0.5e-6 + 1e-12
+    # u is whole and is what the node applied, lost samples included: rebuilt from the plan
+    np.testing.assert_array_equal(np.asarray(sig["u"]), trace.u)
+    plan = TestPlan(LOSS_PLAN.duration_s, LOSS_PLAN.rate_hz, LOSS_PLAN.design, record["excitation"]["seed"])
+    np.testing.assert_array_equal(np.asarray(sig["u"]), plan.excitation(PROTO)[0])
+    assert record["capture"] == {
+        "samples": 4000,
+        "lost_samples": len(lost),
+        "frames_lost": len(lost),
+        "repeated_frames": 0,
+    }
+    assert any(f"{len(lost)} TestData frame(s) lost" in r.getMessage() for r in caplog.records)
+
+
+def _plan_stream(plan: TestPlan, seed: int = 0) -> list[wire.TestData]:
+    """A node's frames for ``plan``: the plan's input, random measurements on the protocol's grid."""
+    u, _ = plan.excitation(PROTO)
+    rng = np.random.default_rng(seed)
+    return [
+        wire.TestData(
+            k % 256,
+            float(u[k]),
+            0.005 * int(rng.integers(-4000, 4000)),
+            0.25 * int(rng.integers(-4000, 4000)),
+            5e-7 * int(rng.integers(-100000, 100000)),
+        )
+        for k in range(plan.n_samples)
+    ]
+
+
+def _assemble(
+    plan: TestPlan, frames: list[tuple[int, wire.TestData]], end: wire.TestEnd | None = None
+) -> TestAssembly:
+    """Feed ``(sample index, frame)`` pairs, with timestamps from the index, then the end."""
+    asm = TestAssembly(plan, PROTO)
+    for k, f in frames:
+        asm.add(f, 100.0 + k / plan.rate_hz)
+    asm.add(end or wire.TestEnd(0, 0, plan.n_samples, plan.seed, 0.0))
+    return asm
+
+
+AS_PLAN = TestPlan(duration_s=4.0, rate_hz=1000.0, seed=77)
+
+
+@pytest.mark.parametrize(
+    ("lost", "reason"),
+    [
+        (range(0, 4000, 20), None),  # 200 = 5 %: the most a test may lose
+        (range(0, 4000, 19), "201 of 4000 TestData frames lost (5.03 %): more than the 5 % a test may lose"),
+        (range(500, 627), None),  # 127 in a row
+        (
+            range(500, 628),
+            "sample 372 arrived again after later samples (at sample 500), or 128 frames were lost in a "
+            "row (more than the 127 the sequence counter can tell from that)",
+        ),
+        (
+            range(1000, 1256),  # 256 in a row: the counter comes round, only the timestamps show it
+            "257 sample periods passed between samples 999 and 1000 by the frames' timestamps: a run of "
+            "lost frames longer than the 8-bit sequence counter can count",
+        ),
+    ],
+    ids=["5pct", "over-5pct", "run-127", "run-128", "run-256"],
+)
+def test_losses_up_to_the_limits_give_a_record_beyond_them_a_reason(lost: range, reason: str | None) -> None:
+    clean = _plan_stream(AS_PLAN)
+    gone = set(lost)
+    asm = _assemble(AS_PLAN, [(k, f) for k, f in enumerate(clean) if k not in gone])
+    if reason is None:
+        assert asm.error is None and asm.end is not None and asm.lost == len(gone)
+        sig = asm.signals()
+        assert [k for k, v in enumerate(sig["i"]) if v is None] == sorted(gone)
+        assert sig["u"] == [f.voltage for f in clean]
+    else:
+        assert asm.error is not None and asm.error.reason == reason and asm.error.retry
+
+
+def test_a_lost_frame_of_a_node_whose_input_is_not_the_plans_refuses_the_test() -> None:
+    own = [
+        wire.TestData(f.sequence, round(f.voltage + 0.0125 * (k % 3 == 0), 4), *astuple(f)[2:])
+        for k, f in enumerate(_plan_stream(AS_PLAN))
+    ]
+    whole = _assemble(AS_PLAN, list(enumerate(own)))
+    assert whole.error is None and whole.signals()["u"] == [f.voltage for f in own]  # its own input: kept
+    # one step off the plan at most is still the plan's generator (rounding at a step's edge)
+    asm = _assemble(AS_PLAN, [(k, f) for k, f in enumerate(own) if k != 10])
+    assert asm.error is None and asm.lost == 1
+    other = [wire.TestData(f.sequence, -f.voltage, *astuple(f)[2:]) for f in _plan_stream(AS_PLAN)]
+    asm = _assemble(AS_PLAN, [(k, f) for k, f in enumerate(other) if k != 10])
+    assert asm.error is not None
+    assert asm.error.reason.startswith(
+        "1 TestData frame(s) lost (first: sample 10), and the lost inputs cannot be rebuilt: the node's "
+        "input does not follow the plan's generator (sample 0 has u = "
+    )
+
+
+def test_the_end_frame_must_echo_the_seed_of_the_test() -> None:
+    asm = _assemble(AS_PLAN, list(enumerate(_plan_stream(AS_PLAN))), wire.TestEnd(0, 0, 4000, 78, 0.0))
+    assert asm.error is not None and asm.error.retry
+    assert asm.error.reason == (
+        "the node's TestEnd echoes seed 78, but the test was started with seed 77: it is not this test's end"
+    )
+    refused = TestAssembly(AS_PLAN, PROTO)
+    refused.add(wire.TestEnd(int(wire.TestResult.BUSY), 0, 0, 5, 0.0))
+    assert refused.error is not None and "echoes seed 5" in refused.error.reason

@@ -100,7 +100,7 @@ def test_analyze_can_log_refuses_a_broken_test_with_its_reason(
     (log_file,) = (tmp_path / "can").glob("*.blf")
     frames = list(can.LogReader(log_file))
     data = [n for n, m in enumerate(frames) if m.arbitration_id == 0x280]
-    del frames[data[400]]
+    frames[data[400]], frames[data[401]] = frames[data[401]], frames[data[400]]  # out of order
     holey = tmp_path / "holey.asc"
     with can.Logger(holey) as w:
         for m in frames:
@@ -110,7 +110,7 @@ def test_analyze_can_log_refuses_a_broken_test_with_its_reason(
     out, err = capsys.readouterr()
     (line,) = out.splitlines()
     got = json.loads(line)
-    reason = "1 frame(s) missing or out of order at sample 400 (sequence 145, expected 144)"
+    reason = "sample 400 arrived out of order, after sample 401"
     assert got["accepted"] is False and got["reasons"] == [reason] and got["error"] == reason
     assert _one_line(err) == f"ema analyze: {holey} test 1 (EMA-0001): {reason}"
 

@@ -107,6 +107,7 @@ def test_identity_constants_and_heartbeat_carry_the_configuration(b2b: list[Back
         constants=Constants(amplifier_gain=2.5, gear_ratio=12.0, screw_lead_m=0.004),
         limits=DriveLimits(supply_v=48.0, current_limit_a=20.0),
         known_ke=0.0512,
+        known_j=1.1e-4,
         control_rate_hz=500.0,
     )
     b = BackToBack([cfg])
@@ -114,8 +115,10 @@ def test_identity_constants_and_heartbeat_carry_the_configuration(b2b: list[Back
     frames = b.run(0.5)
     (ident,) = _of(frames, wire.Identity)
     (const,) = _of(frames, wire.Constants)
-    assert ident.node == const.node == 9
-    assert ident.payload == wire.Identity(4711, 1, 48.0, 20.0, 500.0)
+    (known,) = _of(frames, wire.KnownParameters)
+    assert ident.node == const.node == known.node == 9
+    assert ident.payload == wire.Identity(4711, 2, 48.0, 20.0, 500.0)
+    assert known.payload == wire.KnownParameters(known_kt=0.0, known_j=pytest.approx(1.1e-4, abs=5e-11))
     c = const.payload
     assert isinstance(c, wire.Constants)
     assert (c.amplifier_gain, c.gear_ratio) == (2.5, 12.0)

@@ -35,7 +35,7 @@ def _signal(kind: str, field: str) -> cantools.database.can.Signal:
 
 def test_the_dbc_defines_every_message_for_16_nodes_with_the_node_id_in_the_low_nibble() -> None:
     db = cantools.database.load_file(DBC_PATH)
-    assert len(db.messages) == 8 * 16 + 1
+    assert len(db.messages) == len(NODE_KINDS) * 16 + 1 == 9 * 16 + 1
     for cls in NODE_KINDS:
         base = PROTO.frame_id(cls.KIND, 0)
         assert base & 0xF == 0, cls.KIND
@@ -122,9 +122,15 @@ def test_every_bit_pattern_decodes_and_encodes_back_to_itself(cls: type, raw: by
     frame = can.Message(arbitration_id=msg.frame_id, data=raw, is_extended_id=False)
     decoded = PROTO.decode(frame)
     assert decoded is not None
-    again = PROTO.encode(decoded.payload, node)
+    # unchecked: a raw 0 decodes below a range that starts one step above it (out_of_range says so)
+    again = PROTO.encode(decoded.payload, node, check=False)
     value = int.from_bytes(raw, "little")
     assert int.from_bytes(again.data, "little") == value & mask  # unused bits are sent as 0
+    for f in dataclasses.fields(cls):
+        sig = _signal(cls.KIND, f.name)
+        v = getattr(decoded.payload, f.name)
+        inside = float(sig.minimum) - sig.scale / 2 <= v <= float(sig.maximum) + sig.scale / 2
+        assert inside == (not any(p.startswith(f"{sig.name} ") for p in PROTO.out_of_range(decoded.payload)))
 
 
 def test_the_signals_leave_no_bit_unused_where_the_samples_travel() -> None:
@@ -136,8 +142,11 @@ def test_values_out_of_range_and_short_frames_are_frame_errors() -> None:
     with pytest.raises(FrameError, match="TestData_N02"):
         PROTO.encode(wire.TestData(0, 0.0, 25.0, 0.0, 0.0), 2)  # 25 A > 20.475 A
     short = can.Message(arbitration_id=PROTO.frame_id("TestData", 2), data=b"\x00" * 4, is_extended_id=False)
-    with pytest.raises(FrameError, match=r"TestData_N02 \(0x282\)"):
+    with pytest.raises(
+        FrameError, match=r"^TestData frame of node 2 malformed: DLC 4, expected 8 \(TestData_N02, 0x282\)$"
+    ) as info:
         PROTO.decode(short)
+    assert (info.value.kind, info.value.node) == ("TestData", 2)
     foreign = can.Message(arbitration_id=0x7E8, data=b"\x00" * 8, is_extended_id=False)
     assert PROTO.decode(foreign) is None
     assert PROTO.decode(can.Message(arbitration_id=0x282, is_error_frame=True)) is None
@@ -197,3 +206,49 @@ def test_the_protocol_tables_of_the_docs_are_generated_from_the_dbc() -> None:
         assert f"**{cls.KIND}**" in doc
         for f in dataclasses.fields(cls):
             assert f"| {''.join(p.capitalize() for p in f.name.split('_'))} |" in tables
+
+
+def test_the_dbc_ranges_of_the_identity_agree_with_the_record_rules() -> None:
+    """A value the record refuses (not above 0) is outside the DBC's range, and vice versa: a raw 0
+    in AmplifierGain, GearRatio, ScrewLead, SupplyVoltage or CurrentLimit is out of range."""
+    from annotated_types import Gt
+
+    from ema.record import RecordConstants, RecordLimits
+
+    db = cantools.database.load_file(DBC_PATH, strict=True)
+    signals = {
+        (RecordConstants, "amplifier_gain"): ("Constants", "AmplifierGain"),
+        (RecordConstants, "gear_ratio"): ("Constants", "GearRatio"),
+        (RecordConstants, "screw_lead_m"): ("Constants", "ScrewLead"),
+        (RecordLimits, "supply_v"): ("Identity", "SupplyVoltage"),
+        (RecordLimits, "current_limit_a"): ("Identity", "CurrentLimit"),
+    }
+    for (model, name), (kind, sig_name) in signals.items():
+        (gt,) = [m.gt for m in model.model_fields[name].metadata if isinstance(m, Gt)]
+        for node in range(16):
+            sig = db.get_message_by_name(f"{kind}_N{node:02d}").get_signal_by_name(sig_name)
+            assert sig.minimum > gt, (sig_name, node)  # the record's rule holds over the whole range
+            assert sig.offset <= gt, "a raw 0 is at or below the record's bound"
+            assert math.isclose(sig.minimum, sig.offset + sig.scale), "the range starts one step above 0"
+        payload_cls = wire.Constants if kind == "Constants" else wire.Identity
+        raw0 = PROTO.decode(
+            can.Message(arbitration_id=PROTO.frame_id(kind, 5), data=bytes(8), is_extended_id=False)
+        )
+        assert raw0 is not None and isinstance(raw0.payload, payload_cls)
+        assert any(p.startswith(f"{sig_name} 0 ") for p in PROTO.out_of_range(raw0.payload)), sig_name
+    ctrl = db.get_message_by_name("Identity_N00").get_signal_by_name("ControlRate")
+    assert ctrl.minimum > 0  # the live loop divides by it
+    for name in ("KnownKe",):
+        assert db.get_message_by_name("Constants_N00").get_signal_by_name(name).minimum == 0  # 0: not known
+    known = db.get_message_by_name("KnownParameters_N00")
+    assert [(s.name, s.minimum) for s in known.signals] == [("KnownKt", 0), ("KnownJ", 0)]
+
+
+def test_known_kt_and_j_travel_with_their_resolution() -> None:
+    frame = PROTO.encode(wire.KnownParameters(known_kt=0.0513, known_j=1.02e-4), 9)
+    assert frame.arbitration_id == 0x649
+    back = PROTO.decode(frame)
+    assert back is not None and isinstance(back.payload, wire.KnownParameters)
+    assert back.payload.known_kt == pytest.approx(0.0513, abs=5e-6)
+    assert back.payload.known_j == pytest.approx(1.02e-4, abs=5e-11)
+    assert wire.PROTOCOL_VERSION in wire.SUPPORTED_PROTOCOL_VERSIONS == (1, 2)
