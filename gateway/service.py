@@ -456,8 +456,10 @@ class GatewayService:
             if not self._test_wanted(st, now):
                 continue
             assert st.identity is not None
-            if st.identity.refused is not None:  # asked for (a request, --once): answer why not
-                self._give_up(st, Failure(st.identity.refused, False), now)
+            if st.identity.refused is not None:
+                # said and recorded when it was found; a request still gets its answer
+                if st.requests:
+                    self._give_up(st, Failure(st.identity.refused, False), now)
                 st.due_at = None
                 continue
             if not st.handed_over:
