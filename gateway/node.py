@@ -494,6 +494,8 @@ class SimulatedNode:
 def _bad_parameters(cmd: wire.TestCommand) -> str | None:
     """Why a test command cannot be run, or None."""
     rate = cmd.sample_rate
+    if cmd.signal not in (wire.TestSignal.NOISE, wire.TestSignal.PRBS):
+        return f"signal {cmd.signal} is reserved (0 noise, 1 PRBS)"
     if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
         return f"sample rate {rate:g} Hz outside {MIN_RATE_HZ:g}-{MAX_RATE_HZ:g} Hz"
     n = round(cmd.duration * rate)

@@ -266,3 +266,27 @@ def test_a_fleet_can_start_old() -> None:
     assert node.params.D == pytest.approx(unit_params(0, 5).D * 1.2)
     with pytest.raises(ValueError, match="the start age cannot be negative"):
         simulated_fleet(1, age_days=-1.0)
+
+
+@pytest.mark.parametrize(
+    ("signal", "duration", "rate", "amplitude", "bandwidth", "problem"),
+    [
+        (0, 1.0, 1000.0, 2.0, 100.0, None),
+        (1, 1.0, 1000.0, 2.0, 100.0, None),
+        (2, 1.0, 1000.0, 2.0, 100.0, "signal 2 is reserved (0 noise, 1 PRBS)"),
+        (0, 1.0, 49.0, 2.0, 10.0, "sample rate 49 Hz outside 50-4095 Hz"),
+        (0, 0.01, 50.0, 2.0, 10.0, "0 samples (duration x rate) outside 10-65535"),
+        (0, 10.0, 4095.0, 2.0, 100.0, None),  # 40950 samples: within 65535
+        (0, 1.0, 1000.0, 2.0, 500.0, "bandwidth 500 Hz must lie between 0 and 500 Hz"),
+        (0, 1.0, 1000.0, 2.0, 0.0, "bandwidth 0 Hz must lie between 0 and 500 Hz"),
+        (0, 1.0, 1000.0, 0.0, 100.0, "amplitude must be positive"),
+    ],
+)
+def test_the_bad_parameters_rules_of_docs_gateway(
+    signal: int, duration: float, rate: float, amplitude: float, bandwidth: float, problem: str | None
+) -> None:
+    """The rules docs/gateway.md gives for TestEnd BadParameters, as the simulated node applies them."""
+    from gateway.node import _bad_parameters
+
+    cmd = wire.TestCommand(int(wire.Command.START), signal, 1, duration, rate, amplitude, bandwidth, 0.0)
+    assert _bad_parameters(cmd) == problem
