@@ -583,7 +583,10 @@ class GatewayService:
 
     def _give_up(self, st: NodeState, failure: Failure, now: float) -> None:
         attempts = st.attempts
-        log.error("test of %s failed after %d attempt(s): %s", st.name, attempts, failure.reason)
+        if attempts:
+            log.error("test of %s failed after %d attempt(s): %s", st.name, attempts, failure.reason)
+        else:
+            log.error("test of %s not run: %s", st.name, failure.reason)
         assert st.identity is not None
         entry = {
             "actuator_id": st.identity.actuator_id,
@@ -596,7 +599,11 @@ class GatewayService:
         try:
             self.spool.record_failure(entry)
             for rid in st.requests:
-                detail = f"the test failed after {attempts} attempt(s): {failure.reason}"
+                detail = (
+                    f"the test failed after {attempts} attempt(s): {failure.reason}"
+                    if attempts
+                    else f"{st.identity.actuator_id} is not tested: {failure.reason}"
+                )
                 self.spool.put_completion(rid, False, None, detail)
                 self._puts += 1
         except OSError as exc:  # the disk is full or gone: the log line above is all there is

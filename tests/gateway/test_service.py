@@ -132,7 +132,7 @@ def test_a_requested_test_that_keeps_failing_is_answered_with_the_reason(
     rig = rig_factory(
         [quiet_node(0)], config=ServiceConfig(plan=PLAN, test_every_s=None), backend=backend.gateway()
     )
-    rig.bridge.up = StreamTamper("drop", at=100)
+    rig.bridge.up = StreamTamper("swap", at=100)
 
     def failed() -> list[dict[str, object]]:
         with backend.client("maintainer") as m:
@@ -143,8 +143,7 @@ def test_a_requested_test_that_keeps_failing_is_answered_with_the_reason(
     (f,) = failed()
     assert f["request_id"] == rid and f["test_uid"] is None
     assert f["detail"] == (
-        "the test failed after 3 attempt(s): 1 frame(s) missing or out of order at sample 100 "
-        "(sequence 101, expected 100)"
+        "the test failed after 3 attempt(s): sample 100 arrived out of order, after sample 101"
     )
     assert rig.spool.failures()[0]["requests"] == [rid]
 
@@ -221,3 +220,29 @@ def test_a_bus_that_refuses_frames_does_not_stop_the_gateway(
             svc.tick()
     warnings = [r for r in caplog.records if "cannot send on the bus" in r.getMessage()]
     assert len(warnings) == 1  # said once a minute, not ten times a second
+
+
+def test_a_request_for_a_refused_node_is_answered_with_the_reason(
+    rig_factory: Callable[..., Rig], backend: LiveBackend
+) -> None:
+    from tests.gateway.test_bad_nodes import rewrite
+
+    with backend.client("maintainer") as m:
+        m.post("/actuators", json={"actuator_id": "EMA-0001", "constants": CONSTANTS})
+        rid = m.post("/actuators/EMA-0001/test-requests").json()["request_id"]
+    rig = rig_factory(
+        [quiet_node(0)], config=ServiceConfig(plan=PLAN, test_every_s=None), backend=backend.gateway()
+    )
+    rig.bridge.up = rewrite("Constants", 0, screw_lead=0.0)
+    reason = "the Constants frame of node 0 is out of range: ScrewLead 0 (the DBC allows 1e-06 to 0.065535)"
+
+    def failed() -> list[dict[str, object]]:
+        with backend.client("maintainer") as m:
+            data: list[dict[str, object]] = m.get("/test-requests", params={"state": "failed"}).json()["data"]
+            return data
+
+    rig.run(20.0, until=lambda: len(rig.spool.failures()) == 2 and len(rig.spool) == 0)
+    (f,) = failed()
+    assert f["request_id"] == rid and f["detail"] == f"EMA-0001 is not tested: {reason}"
+    assert [x["reason"] for x in rig.spool.failures()] == [reason, reason]  # found, then the request
+    assert not any(m.arbitration_id == rig.proto.frame_id("TestCommand", 0) for m in rig.sent)
