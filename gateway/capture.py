@@ -350,9 +350,12 @@ class TestAssembly:
         self.error: Failure | None = None
         self._last: wire.TestData | None = None
         self._last_ts: float | None = None
-        self._u_lsb = proto.resolution("TestData", "voltage")
+        self._n_plan = plan.n_samples
+        self._rate = float(plan.rate_hz)
+        # one step, and a little: a node rounding at a step's edge still follows the plan
+        self._u_tol = 1.01 * proto.resolution("TestData", "voltage")
         try:
-            self._u_plan: NDArray[np.float64] | None = plan.excitation(proto)[0]
+            self._u_plan: list[float] | None = plan.excitation(proto)[0].tolist()
         except ValueError:
             self._u_plan = None  # a plan the node refuses: no input to rebuild
         self._off_plan: str | None = None  # where the received input left the plan, if it did
@@ -386,14 +389,16 @@ class TestAssembly:
             self.error = Failure(reason, retry)
 
     def _data(self, d: wire.TestData, ts: float | None) -> None:
-        n = len(self.rows)
-        n_plan = self.plan.n_samples
+        # the per-frame path of every capture: plain Python, no numpy scalars
+        rows = self.rows
+        n = len(rows)
+        n_plan = self._n_plan
         expected = n % 256
-        if n and d.sequence == (expected - 1) % 256 and d == self._last:
-            self.duplicates += 1
-            return
         if n and d.sequence == (expected - 1) % 256:
-            self.error = Failure(f"sample {n - 1} arrived twice with different values", True)
+            if d == self._last:
+                self.duplicates += 1
+            else:
+                self.error = Failure(f"sample {n - 1} arrived twice with different values", True)
             return
         gap = (d.sequence - expected) % 256
         if n + gap >= n_plan:
@@ -402,32 +407,33 @@ class TestAssembly:
         if gap > MAX_LOST_RUN:
             self.error = Failure(self._out_of_order(d.sequence, n, gap), True)
             return
-        if ts is not None and self._last_ts is not None and ts > 0 and self._last_ts > 0:
-            periods = (ts - self._last_ts) * self.plan.rate_hz
-            if periods > gap + 1 + _STALL_PERIODS:
-                self.error = Failure(
-                    f"{periods:.0f} sample periods passed between samples {n - 1} and {n + gap} by "
-                    "the frames' timestamps: a run of lost frames longer than the 8-bit sequence "
-                    "counter can count",
-                    True,
-                )
-                return
+        last_ts = self._last_ts
+        if ts and last_ts and (ts - last_ts) * self._rate > gap + 1 + _STALL_PERIODS:
+            self.error = Failure(
+                f"{(ts - last_ts) * self._rate:.0f} sample periods passed between samples {n - 1} and "
+                f"{n + gap} by the frames' timestamps: a run of lost frames longer than the 8-bit "
+                "sequence counter can count",
+                True,
+            )
+            return
         if gap:
-            self.rows.extend([None] * gap)
+            rows.extend([None] * gap)
             self.lost += gap
-        k = len(self.rows)
-        self.rows.append((d.voltage, d.current, d.speed, d.position))
+        k = n + gap
+        rows.append((d.voltage, d.current, d.speed, d.position))
         self._last = d
         self._last_ts = ts
         if self._off_plan is None:
-            planned = None if self._u_plan is None else float(self._u_plan[k])
-            if planned is None or abs(d.voltage - planned) > 1.01 * self._u_lsb:
+            planned = self._u_plan[k] if self._u_plan is not None else None
+            if planned is None or abs(d.voltage - planned) > self._u_tol:
                 self._off_plan = (
                     "the test plan has no input to rebuild from"
                     if planned is None
                     else f"sample {k} has u = {d.voltage:g} V, the plan's generator {planned:g} V"
                 )
-        self._check_losses()
+                self._check_losses()
+        if gap:
+            self._check_losses()
 
     def _out_of_order(self, seq: int, n: int, gap: int) -> str:
         back = (n - seq) % 256  # how far behind the next expected sample the frame is
@@ -519,7 +525,7 @@ class TestAssembly:
         lost = np.isnan(a[:, 1])
         if lost.any():
             assert self._u_plan is not None
-            a[lost, 0] = self._u_plan[lost]
+            a[lost, 0] = np.asarray(self._u_plan)[lost]
         grid = self.proto.on_grid
         out: dict[str, list[float | None]] = {
             "u": grid("TestData", "voltage", a[:, 0]).tolist(),
