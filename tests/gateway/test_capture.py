@@ -466,3 +466,40 @@ def test_the_end_frame_must_echo_the_seed_of_the_test() -> None:
     refused = TestAssembly(AS_PLAN, PROTO)
     refused.add(wire.TestEnd(int(wire.TestResult.BUSY), 0, 0, 5, 0.0))
     assert refused.error is not None and "echoes seed 5" in refused.error.reason
+
+
+PROP_PLAN = TestPlan(duration_s=1.0, rate_hz=1000.0, seed=11)
+PROP_STREAM = _plan_stream(PROP_PLAN, seed=2)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    lost=st.sets(st.integers(0, PROP_PLAN.n_samples - 1), max_size=60),
+    dups=st.sets(st.integers(0, PROP_PLAN.n_samples - 1), max_size=3),
+)
+def test_any_loss_up_to_the_limits_gives_nulls_exactly_there_and_the_plans_input(
+    lost: set[int], dups: set[int]
+) -> None:
+    frames: list[tuple[int, wire.TestData]] = []
+    for k, f in enumerate(PROP_STREAM):
+        if k not in lost:
+            frames.append((k, f))
+            if k in dups:
+                frames.append((k, f))  # CAN's own double frame: dropped
+    asm = _assemble(PROP_PLAN, frames, wire.TestEnd(0, 0, PROP_PLAN.n_samples, PROP_PLAN.seed, 0.0))
+    longest = run = 0
+    for k in range(PROP_PLAN.n_samples):
+        run = run + 1 if k in lost else 0
+        longest = max(longest, run)
+    if len(lost) <= asm.max_lost and longest <= 127:
+        assert asm.error is None and asm.end is not None, asm.error
+        sig = asm.signals()
+        for name in "iwx":
+            assert {k for k, v in enumerate(sig[name]) if v is None} == lost
+        assert sig["u"] == [f.voltage for f in PROP_STREAM]
+        kept = [f for k, f in enumerate(PROP_STREAM) if k not in lost]
+        got = np.array([v for v in sig["i"] if v is not None])
+        np.testing.assert_allclose(got, [f.current for f in kept], rtol=0, atol=1e-12)
+        assert asm.report()["lost_samples"] == len(lost) and asm.duplicates == len(dups - lost)
+    else:
+        assert asm.error is not None and asm.end is None
