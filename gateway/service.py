@@ -369,6 +369,8 @@ class GatewayService:
         """A node the gateway will not test: say so once (log and ``failures.jsonl``)."""
         st.due_at = st.due_at if self.once else None
         log.error("%s is not tested: %s", st.name, reason)
+        if self.loops is not None and self.loops.holds(st.node_id):
+            self.loops.release(st.node_id, "its identity breaks the protocol's rules")
         assert st.identity is not None
         entry = {
             "actuator_id": st.identity.actuator_id,
