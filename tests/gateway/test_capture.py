@@ -474,7 +474,10 @@ PROP_STREAM = _plan_stream(PROP_PLAN, seed=2)
 
 @settings(max_examples=200, deadline=None)
 @given(
-    lost=st.sets(st.integers(0, PROP_PLAN.n_samples - 1), max_size=60),
+    # 0 to 60 lost of 1000: both sides of the 5 % limit (50)
+    lost=st.integers(0, 60).flatmap(
+        lambda n: st.sets(st.integers(0, PROP_PLAN.n_samples - 1), min_size=n, max_size=n)
+    ),
     dups=st.sets(st.integers(0, PROP_PLAN.n_samples - 1), max_size=3),
 )
 def test_any_loss_up_to_the_limits_gives_nulls_exactly_there_and_the_plans_input(
