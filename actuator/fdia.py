@@ -570,10 +570,18 @@ class ObserverBank:
     Call `update` once per sample with the readings, then `set_demand` with the current demand
     the controller applied; time enters only through the sample index. The hot path uses plain
     floats and precomputed gains: no array is allocated per sample.
+
+    ``suspended`` (set by the caller) stops every decision: while it is true the observers and
+    the reconstructions still run, but no test takes evidence (the CUSUMs stand still), no flag is
+    raised or cleared, and a frozen reading flags nothing. A loop that cannot keep its sample
+    period sets it: irregular samples, and demands that did not act when the loop assumes, make
+    residuals that no sensor caused. Resume with `reset` (the observers start again on the
+    readings), not by clearing it alone: the states have followed samples that do not fit.
     """
 
     def __init__(self, design: FdiaDesign, *, accommodate: bool = True) -> None:
         self.accommodate = accommodate
+        self.suspended = False
         self._design(design)
         self.reset()
 
@@ -643,7 +651,10 @@ class ObserverBank:
         assert self._prev is not None
         i_best_prev, w_best_prev, w_meas_prev = self._prev
         frozen = self._frozen_sensors(i_meas, w_meas, x_meas)
-        i_best, r_c, s_c = self._current(i_meas, w_best_prev, frozen[0], test=not first)
+        hold = self.suspended
+        if hold:
+            frozen = (False, False, False)
+        i_best, r_c, s_c = self._current(i_meas, w_best_prev, frozen[0], test=not first, decide=not hold)
         i_avg = d.i_now * i_best + d.i_prev * i_best_prev
         # The acceleration the model may have wrong: its relative errors times what it predicts.
         accel = self._eps * abs(d.gamma * i_avg) + self._eps_d * d.beta * abs(self.w_v)
@@ -658,8 +669,8 @@ class ObserverBank:
             # a start-up reading predicts nothing: the priors above are one sample stale, and a
             # loop that starts in motion (a restart) would see a jump of one sample's travel
             z_k = z_v = z_p = 0.0
-        unisolated = self._decide(z_k, z_v, z_p, frozen)
-        w_best, w_hat, r_w, s_w, r_x, s_x = self._accommodate(w_meas, x_meas, x_dr)
+        unisolated = False if hold else self._decide(z_k, z_v, z_p, frozen)
+        w_best, w_hat, r_w, s_w, r_x, s_x = self._accommodate(w_meas, x_meas, x_dr, decide=not hold)
         self._prev = (i_best, w_best, w_meas)
         acc = self.accommodate
         flags = self.flags
@@ -704,22 +715,24 @@ class ObserverBank:
     # --- the four observers ---------------------------------------------------------------------
 
     def _current(
-        self, i_m: float, w_prev: float, frozen: bool, test: bool = True
+        self, i_m: float, w_prev: float, frozen: bool, test: bool = True, decide: bool = True
     ) -> tuple[float, float, float]:
-        """Observer C on the demand: test, flag and reconstruction of the current."""
+        """Observer C on the demand: test, flag and reconstruction of the current (``decide``
+        False: the reconstruction only, no evidence taken, no flag changed)."""
         d = self.design
         prior, s = self._current_prior(w_prev)
         r = i_m - prior
         z = r / math.sqrt(s) if test else 0.0
         self._z_c = z
-        g = self.tests[0].update(z)
+        g = self.tests[0].update(z) if decide else self.tests[0].g
         if not self.flags[0]:
             self.i_hat = prior + d.k_c * r
-            if (g > self._h or frozen) and self._can_flag():
+            if decide and (g > self._h or frozen) and self._can_flag():
                 self._raise(0, frozen)
         else:
             self.i_hat = prior
-            self._recover(0, z, frozen, prior)
+            if decide:
+                self._recover(0, z, frozen, prior)
         return (self.i_hat if self.flags[0] else i_m), r, s
 
     def _current_prior(self, w_prev: float) -> tuple[float, float]:
@@ -909,9 +922,10 @@ class ObserverBank:
     # --- reconstruction -------------------------------------------------------------------------
 
     def _accommodate(
-        self, w_m: float, x_m: float, x_dr: float
+        self, w_m: float, x_m: float, x_dr: float, decide: bool = True
     ) -> tuple[float, float, float, float, float, float]:
-        """Measurement updates (skipping flagged sensors), reconstructions and recovery tests.
+        """Measurement updates (skipping flagged sensors), reconstructions and recovery tests
+        (``decide`` False: no recovery test).
 
         Returns the best speed (measured or reconstructed), the speed reconstruction, and the
         speed and position residuals against their reconstructions with their variances.
@@ -934,9 +948,9 @@ class ObserverBank:
         r_w = w_m - w_hat
         r_x = x_m - x_dr
         frozen_after = self._frozen
-        if w_flag:
+        if w_flag and decide:
             self._recover(1, r_w / math.sqrt(s_w), 0 < frozen_after <= self.live[1].same, w_hat)
-        if x_flag:
+        if x_flag and decide:
             self._recover(2, r_x / math.sqrt(s_x), 0 < frozen_after <= self.live[2].same, x_dr)
         self._follow(x_m, x_dr)
         w_best = w_hat if self.flags[1] else w_m

@@ -200,6 +200,18 @@ class ControlStep:
             self.bank.set_demand(u)
         return LoopOutput(u, f)
 
+    @property
+    def fdia_suspended(self) -> bool:
+        """Whether the observer bank's decisions are suspended (`suspend_fdia`)."""
+        return self.bank.suspended
+
+    def suspend_fdia(self, suspended: bool) -> None:
+        """Suspend (True) or resume the observer bank's decisions: while suspended no sensor flag
+        is raised or cleared and no test takes evidence; the observers, the reconstructions of
+        sensors already flagged and the law run on. For a loop that cannot keep its period;
+        `reset` before resuming, so that the observers start again on the readings."""
+        self.bank.suspended = suspended
+
     def redesign(self, design: LoopDesign) -> None:
         """Re-tune gains and observers from a new design; demand, states and flags carry over."""
         if design.pip.dt != self.design.pip.dt:

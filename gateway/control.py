@@ -55,7 +55,9 @@ from gateway.protocol import Protocol as Wire
 from gateway.uploader import Estimate
 
 __all__ = [
+    "DeadlineHealth",
     "EstimateSource",
+    "HealthLimits",
     "LiveLoops",
     "LoopConfig",
     "LoopTiming",
@@ -95,6 +97,53 @@ def parse_selection(text: str) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
+class HealthLimits:
+    """The deadline-health rule of a loop, in samples of the drive's control clock.
+
+    A loop is **degraded** as soon as, when a step starts, more than ``degrade_missed`` of the
+    last ``window`` samples missed their deadline, or the feedback of this step has waited more
+    than ``degrade_wait_s`` (half the drive's 100 ms demand watchdog: the drive has run that long
+    on a stale demand). It **recovers** once it has been degraded for ``recover_samples`` samples
+    and, over the last ``recover_samples`` samples, at most ``recover_missed`` of them missed their
+    deadline and no feedback waited more than ``recover_wait_s``.
+
+    A sample misses its deadline when its demand left more than one period after its feedback,
+    when a newer feedback was already waiting (no demand sent), when the next feedback arrived
+    before it left, or when its feedback never came (a gap in the drive's sample counter).
+
+    Parameters
+    ----------
+    window : int
+        Samples over which the missed fraction is taken to degrade [samples].
+    degrade_missed : float
+        Missed fraction over ``window`` above which the loop degrades.
+    degrade_wait_s : float
+        A feedback that waited longer than this for its step degrades the loop at once [s].
+    recover_samples : int
+        The recovery window [samples].
+    recover_missed : float
+        Largest missed fraction over the recovery window to recover.
+    recover_wait_s : float
+        Longest wait of a feedback over the recovery window to recover [s].
+    """
+
+    window: int = 200
+    degrade_missed: float = 0.2
+    degrade_wait_s: float = 0.05
+    recover_samples: int = 500
+    recover_missed: float = 0.05
+    recover_wait_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.window < 1 or self.recover_samples < 1:
+            raise ValueError("the health windows must hold at least one sample")
+        if not (0.0 <= self.recover_missed <= self.degrade_missed < 1.0):
+            raise ValueError("need 0 <= recover_missed <= degrade_missed < 1")
+        if not (0.0 < self.recover_wait_s <= self.degrade_wait_s):
+            raise ValueError("need 0 < recover_wait_s <= degrade_wait_s")
+
+
+@dataclass(frozen=True)
 class LoopConfig:
     """How the live loops run.
 
@@ -121,6 +170,8 @@ class LoopConfig:
 
     engage_timeout_s : float
         An engaged node that sends no feedback this long is given up on (tried again later) [s].
+    health : HealthLimits
+        When the loop declares itself degraded, and when it recovers (`DeadlineHealth`).
     """
 
     select: tuple[str, ...] = ("all",)
@@ -135,11 +186,117 @@ class LoopConfig:
     report_every_s: float = 10.0
     feedback_timeout_s: float = 0.05
     engage_timeout_s: float = 0.5
+    health: HealthLimits = field(default_factory=HealthLimits)
 
     def selects(self, ident: NodeIdentity) -> bool:
         """Whether this actuator runs in closed loop."""
         return (
             self.select == ("all",) or ident.actuator_id in self.select or str(ident.node_id) in self.select
+        )
+
+
+class DeadlineHealth:
+    """Whether a loop keeps its period: the rule of `HealthLimits` over sliding windows.
+
+    Constant memory and a few operations per step: a ring of per-sample miss counts.
+
+    Parameters
+    ----------
+    limits : HealthLimits
+        The rule.
+
+    Attributes
+    ----------
+    degraded : bool
+        The loop's state now.
+    episodes : int
+        Times it degraded.
+    degraded_samples : int
+        Samples it spent degraded [samples].
+    reason : str
+        Why it degraded last (for the log).
+    """
+
+    def __init__(self, limits: HealthLimits) -> None:
+        self.limits = limits
+        self._size = max(limits.window, limits.recover_samples)
+        self._ring = [0] * self._size
+        self._i = 0
+        self._seen = 0
+        self._in_window = 0  # misses over the last `window` samples
+        self._in_recovery = 0  # misses over the last `recover_samples` samples
+        self._clean = 0  # samples since a feedback waited more than recover_wait_s
+        self._held = 0  # samples since the loop degraded
+        self.degraded = False
+        self.episodes = 0
+        self.degraded_samples = 0
+        self.reason = ""
+
+    def _push(self, misses: int) -> None:
+        lim, ring, size, i = self.limits, self._ring, self._size, self._i
+        if self._seen >= lim.window:
+            self._in_window -= ring[(i - lim.window) % size]
+        if self._seen >= lim.recover_samples:
+            self._in_recovery -= ring[(i - lim.recover_samples) % size]
+        ring[i] = misses
+        self._in_window += misses
+        self._in_recovery += misses
+        self._i = (i + 1) % size
+        self._seen += 1
+
+    def step(self, skipped: int, misses: int, waited: float) -> bool:
+        """Take one step; True when the state changed (see `degraded`).
+
+        Parameters
+        ----------
+        skipped : int
+            Samples of the drive's clock with no feedback since the previous step (each missed).
+        misses : int
+            Deadlines this step counts missed: its own (late already, or stale), and the
+            previous step's if this feedback arrived before that demand left.
+        waited : float
+            How long this step's feedback waited before the step started [s].
+        """
+        lim = self.limits
+        for _ in range(min(skipped, self._size)):
+            self._push(1)
+        self._push(misses)
+        n = skipped + 1
+        self._clean = 0 if waited > lim.recover_wait_s else self._clean + n
+        if not self.degraded:
+            if self._in_window > lim.degrade_missed * lim.window:
+                self.reason = (
+                    f"{self._in_window} of the last {lim.window} samples missed their deadline "
+                    f"(limit {100 * lim.degrade_missed:.0f} %)"
+                )
+            elif waited > lim.degrade_wait_s:
+                self.reason = (
+                    f"a feedback waited {1e3 * waited:.0f} ms for its step "
+                    f"(limit {1e3 * lim.degrade_wait_s:.0f} ms)"
+                )
+            else:
+                return False
+            self.degraded = True
+            self.episodes += 1
+            self._held = 0
+            return True
+        self._held += n
+        self.degraded_samples += n
+        if (
+            self._held >= lim.recover_samples
+            and self._clean >= lim.recover_samples
+            and self._in_recovery <= lim.recover_missed * lim.recover_samples
+        ):
+            self.degraded = False
+            return True
+        return False
+
+    def describe_recovery(self) -> str:
+        """Why the loop recovered (for the log)."""
+        lim = self.limits
+        return (
+            f"{self._in_recovery} of the last {lim.recover_samples} samples missed their deadline "
+            f"(limit {100 * lim.recover_missed:.0f} %), none waited over {1e3 * lim.recover_wait_s:.0f} ms"
         )
 
 
@@ -304,6 +461,9 @@ class _Loop:
     sent: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=16))  # (send time, A)
     timing: LoopTiming | None = None
     window: LoopTiming | None = None
+    health: DeadlineHealth | None = None
+    hold_x: float = 0.0  # the position demand when the loop degraded [m]
+    degraded_at: float = 0.0  # reception time of the feedback it degraded at [s]
 
     @property
     def name(self) -> str:
@@ -439,10 +599,23 @@ class LiveLoops:
         for lp in self.loops.values():
             if lp.timing is not None and lp.timing.steps:
                 log.info("loop of %s over the run: %s", lp.name, lp.timing.summary().describe())
+            h = lp.health
+            if h is not None and h.episodes:
+                log.info(
+                    "loop of %s was degraded %d time(s), %.1f s in all (its last engagement)",
+                    lp.name,
+                    h.episodes,
+                    h.degraded_samples * lp.dt,
+                )
 
     def summaries(self) -> dict[str, TimingSummary]:
         """Each loop's timing over the run, by actuator id."""
         return {lp.name: lp.timing.summary() for lp in self.loops.values() if lp.timing is not None}
+
+    def degraded(self, node_id: int) -> bool:
+        """Whether the node's loop is degraded now (it cannot keep its period)."""
+        lp = self.loops.get(node_id)
+        return lp is not None and lp.health is not None and lp.health.degraded and self.holds(node_id)
 
     # --- the hot path -------------------------------------------------------------------------
 
@@ -453,26 +626,27 @@ class LiveLoops:
 
         ``answer=False``: a newer feedback of the node is already here (the gateway fell behind):
         the observers and the law take the sample, but no demand is sent; it would be too late.
+
+        Before the step, the loop's deadline health (`DeadlineHealth`) takes the sample: a loop
+        that cannot keep its period is degraded (FDIA decisions suspended, the drive braked at
+        0 V) until it keeps it again for the recovery window, then restarts from the readings.
         """
         lp = self.loops.get(node_id)
         if lp is None or lp.state not in ("engaging", "running") or lp.step is None:
             return
-        timing, window = lp.timing, lp.window
-        assert timing is not None and window is not None
+        timing, window, health = lp.timing, lp.window, lp.health
+        assert timing is not None and window is not None and health is not None
         rx = msg.timestamp
+        misses = 0
         if lp.last_rx is not None and rx < lp.last_tx and not lp.last_missed:
             timing.late_again()  # this feedback was waiting before the last demand left
             window.late_again()
+            misses += 1
+        skipped = 0
         if lp.state == "running" and lp.counter is not None and lp.last_rx is not None:
-            gap = self._gap(lp, fb)
-            if gap:
-                # the observers need every sample: without them, they start again on the
-                # readings, and the law from the demand the drive follows (no bump); the
-                # position profile goes on where it is
-                log.warning("%s: %s: observers and law start again from the readings", lp.name, gap)
-                self._event(lp, f"{gap}: observers restarted", "WARN")
-                lp.step.reset(self._acting(lp, rx))
-                lp.flags = (False, False, False)
+            skipped = self._skipped(lp, fb)
+        waited = self.wall() - rx
+        misses += (not answer) or waited > lp.dt
         if lp.state == "engaging":
             lp.state = "running"
             lp.start_x = fb.position
@@ -483,18 +657,39 @@ class LiveLoops:
             log.info("%s: %s", lp.name, text)
             self._event(lp, text)
         else:
-            lp.k += (fb.counter - lp.counter) % 256 or 256 if lp.counter is not None else 1
+            lp.k += skipped + 1 if lp.counter is not None else 1
         lp.counter = fb.counter
         lp.heard_at = now
-        x_d = self._demand_at(lp)
+        if health.step(skipped, misses, waited):
+            if health.degraded:
+                self._degrade(lp, rx)
+            else:
+                self._resume(lp, fb, rx)
+        elif skipped and not health.degraded:
+            # the observers need every sample: without them, they start again on the
+            # readings, and the law from the demand the drive follows (no bump); the
+            # position profile goes on where it is
+            gap = f"{skipped} feedback sample(s) missing"
+            log.warning("%s: %s: observers and law start again from the readings", lp.name, gap)
+            self._event(lp, f"{gap}: observers restarted", "WARN")
+            lp.step.reset(self._acting(lp, rx))
+            lp.flags = (False, False, False)
+        degraded = health.degraded
+        x_d = lp.hold_x if degraded else self._demand_at(lp)
         c0 = time.perf_counter()
-        out = lp.step.step(fb.current, fb.speed, fb.position, x_d, self._acting(lp, rx))
+        # degraded: the observers run on for the view, their decisions suspended; the law's
+        # output is not sent
+        out = lp.step.step(fb.current, fb.speed, fb.position, x_d, 0.0 if degraded else self._acting(lp, rx))
         compute = time.perf_counter() - c0
+        demand = 0.0 if degraded else out.i_demand
         if answer:
-            self._demand(lp, wire.DemandMode.CURRENT, out.i_demand, fb.counter)
+            if degraded:  # the winding shorted through the bridge: a brake that needs no timing
+                self._demand(lp, wire.DemandMode.VOLTAGE, 0.0, fb.counter)
+            else:
+                self._demand(lp, wire.DemandMode.CURRENT, demand, fb.counter)
         tx = self.wall()
         if answer:
-            lp.sent.append((tx, out.i_demand))
+            lp.sent.append((tx, demand))
         lateness = tx - rx
         period = rx - lp.last_rx if lp.last_rx is not None else None
         missed = lateness > lp.dt or not answer
@@ -512,15 +707,45 @@ class LiveLoops:
         if flags != lp.flags:
             self._flags_changed(lp, flags, t)
 
+    def _degrade(self, lp: _Loop, rx: float) -> None:
+        """The loop cannot keep its period: say so once, freeze FDIA, brake the drive."""
+        assert lp.step is not None and lp.health is not None
+        lp.hold_x = self._demand_at(lp)
+        lp.degraded_at = rx
+        lp.step.suspend_fdia(True)
+        text = (
+            f"loop degraded: {lp.health.reason}; FDIA decisions frozen, the drive brakes (0 V) "
+            "until the period is kept again"
+        )
+        log.warning("%s: %s", lp.name, text)
+        self._event(lp, text, "WARN")
+
+    def _resume(self, lp: _Loop, fb: wire.Feedback, rx: float) -> None:
+        """The period is kept again: observers and law start again from the readings (the law
+        from 0 A, what the brake leaves), and the demand returns home from where the actuator is."""
+        assert lp.step is not None and lp.health is not None
+        lp.step.reset(0.0)
+        lp.step.suspend_fdia(False)
+        lp.flags = (False, False, False)
+        lp.start_x = fb.position
+        lp.k = 0
+        dist = abs(self.config.home_m - fb.position)
+        lp.home_at_k = math.ceil(dist / self.config.return_speed_m_s / lp.dt)
+        text = (
+            f"loop recovered after {rx - lp.degraded_at:.2f} s degraded ({lp.health.describe_recovery()}): "
+            f"observers restarted, control resumes at {1e3 * fb.position:.2f} mm"
+        )
+        log.info("%s: %s", lp.name, text)
+        self._event(lp, text)
+
     @staticmethod
-    def _gap(lp: _Loop, fb: wire.Feedback) -> str:
-        """Why the samples are not consecutive ('' when they are). The counter is the index of the
-        sample on the drive's clock: it jumps over frames lost and over samples the drive took
-        with no feedback (its watchdog turned it off). Frames that come late but all together
-        after a stall are consecutive: the observers take them as they are."""
+    def _skipped(lp: _Loop, fb: wire.Feedback) -> int:
+        """Samples missing before this feedback (0 when they are consecutive). The counter is the
+        index of the sample on the drive's clock: it jumps over frames lost and over samples the
+        drive took with no feedback (its watchdog turned it off). Frames that come late but all
+        together after a stall are consecutive: the observers take them as they are."""
         assert lp.counter is not None
-        jump = (fb.counter - lp.counter) % 256
-        return f"{(jump - 1) % 256} feedback sample(s) missing" if jump != 1 else ""
+        return (fb.counter - lp.counter - 1) % 256
 
     @staticmethod
     def _acting(lp: _Loop, rx: float) -> float:
@@ -691,6 +916,8 @@ class LiveLoops:
         lp.counter = None
         lp.last_rx = None
         lp.flags = (False, False, False)
+        lp.health = DeadlineHealth(self.config.health)
+        lp.step.suspend_fdia(False)
         lp.engaged_at = lp.heard_at = now
         if self._demand(lp, wire.DemandMode.CURRENT, 0.0, 0):
             lp.sent.append((self.wall(), 0.0))

@@ -359,6 +359,8 @@ class SimulatedNode:
             self.plant.enable_current_loop()
             if self._settled:
                 self._resync()
+        elif mode == wire.NodeMode.CURRENT and self.mode != mode:
+            self.plant.enable_current_loop()  # from voltage mode (a loop's brake): bumpless too
         self.mode = mode
         self._demand = demand
         self._settled = False
