@@ -718,7 +718,7 @@ class LiveLoops:
             "until the period is kept again"
         )
         log.warning("%s: %s", lp.name, text)
-        self._event(lp, text, "WARN")
+        self._event(lp, text, "WARN", rx)
 
     def _resume(self, lp: _Loop, fb: wire.Feedback, rx: float) -> None:
         """The period is kept again: observers and law start again from the readings (the law
@@ -736,7 +736,7 @@ class LiveLoops:
             f"observers restarted, control resumes at {1e3 * fb.position:.2f} mm"
         )
         log.info("%s: %s", lp.name, text)
-        self._event(lp, text)
+        self._event(lp, text, at=rx)
 
     @staticmethod
     def _skipped(lp: _Loop, fb: wire.Feedback) -> int:
@@ -941,7 +941,8 @@ class LiveLoops:
             return False
         return True
 
-    def _event(self, lp: _Loop, text: str, level: str = "INFO") -> None:
+    def _event(self, lp: _Loop, text: str, level: str = "INFO", at: float | None = None) -> None:
+        """An event in the view, at ``at`` (a reception time [s]; default the last step's)."""
         if self.view is not None:
-            t = lp.last_rx if lp.last_rx is not None else self.wall()
+            t = at if at is not None else lp.last_rx if lp.last_rx is not None else self.wall()
             self.view.event(lp.name, t - self._t0, text, level)
