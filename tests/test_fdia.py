@@ -17,9 +17,9 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy import linalg
 
-from actuator.drive import Drive
+from actuator.drive import Drive, SensorFault
 from actuator.fdia import FdiaConfig, ObserverBank, design_fdia, kalman_gains, model_error_from_estimate
-from actuator.loop import design_from_estimate, design_loop
+from actuator.loop import ControlStep, design_from_estimate, design_loop
 from actuator.params import PARAMETER_NAMES, REFERENCE
 from actuator.scenario import parse_scenario, run_scenario
 from actuator.simulate import SensorNoise
@@ -303,3 +303,52 @@ def test_design_from_an_estimate_narrows_only_the_kt_over_j_allowance() -> None:
     assert cfg.friction_error == cfg.electrical_error == FdiaConfig().model_error == 0.25
     on_params = design_loop(REFERENCE.scaled(D=1.3, J=1.3), wn_hz=3.0)
     assert (d.pip.k_w, d.pip.k_x, d.pip.k_i) == (on_params.pip.k_w, on_params.pip.k_x, on_params.pip.k_i)
+
+
+# --- suspended decisions (a loop that cannot keep its period) ----------------------------------
+
+
+def _suspended_run(fault: SensorFault, suspend: tuple[float, float], seconds: float) -> dict[str, np.ndarray]:
+    """1 mm steps on the reference drive with ``fault``; over ``suspend`` [s] the decisions are
+    suspended and the drive holds (0 A: the loop's output is not applied), and at its end the
+    loop restarts from the readings, as `gateway.control` does with a degraded loop."""
+    loop = ControlStep(design_loop(REFERENCE))
+    drive = Drive(REFERENCE, noise=NOISE, faults=(fault,), seed=3)
+    rows = []
+    u = 0.0
+    for k in range(round(seconds / 1e-3)):
+        t = k * 1e-3
+        held = suspend[0] <= t < suspend[1]
+        if k == round(suspend[0] / 1e-3):
+            loop.suspend_fdia(True)
+        if k == round(suspend[1] / 1e-3):
+            loop.reset(u)
+            loop.suspend_fdia(False)
+        r = drive.read()
+        out = loop.step(r.i, r.w, r.x, 1e-3 if (t % 4.0) < 2.0 else 0.0)
+        f = out.fdia
+        rows.append((t, f.fault_current, f.fault_velocity, f.fault_position, f.w_used, f.w_hat, r.w))
+        u = 0.0 if held else out.i_demand
+        drive.step(u)
+    a = np.array(rows, dtype=float)
+    return {n: a[:, j] for j, n in enumerate(("t", "f_i", "f_w", "f_x", "w_used", "w_hat", "w_meas"))}
+
+
+def test_suspended_decisions_raise_no_flag_and_clear_none_and_the_restart_detects_again() -> None:
+    # a speed loss that starts while suspended (at rest at 1 mm) is not flagged then, and is within
+    # 30 ms of the restart (a reading frozen at 0 for 25 samples)
+    c = _suspended_run(SensorFault("velocity", "loss", 1.0, 2.5), (0.8, 1.6), 1.9)
+    t = c["t"]
+    assert not c["f_w"][t < 1.6].any() and not (c["f_i"].any() or c["f_x"].any())
+    raised = _first(c, "f_w", 1.6)
+    assert raised is not None and raised - 1.6 <= 0.030
+    # a speed loss flagged before the suspension stays flagged (and reconstructed) through it, even
+    # after the sensor is back (it would clear within 40 samples); none after the restart
+    c = _suspended_run(SensorFault("velocity", "loss", 0.3, 0.8), (0.6, 1.4), 2.0)
+    t = c["t"]
+    raised = _first(c, "f_w")
+    assert raised is not None and raised < 0.6
+    during = (t >= 0.6) & (t < 1.4)
+    assert c["f_w"][during].all()
+    assert np.array_equal(c["w_used"][during], c["w_hat"][during])  # the reconstruction is used
+    assert not c["f_w"][t >= 1.45].any() and not (c["f_i"].any() or c["f_x"].any())

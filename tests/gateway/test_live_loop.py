@@ -195,6 +195,7 @@ def test_the_step_response_over_can_is_the_designed_one(rigs: Any) -> None:
     assert s.missed == 0 and s.steps == len(c["t"])
     assert s.period_mean == pytest.approx(1e-3, rel=1e-6)
     assert not (c["f_i"].any() or c["f_w"].any() or c["f_x"].any())  # no false flags
+    assert lp.health is not None and lp.health.episodes == 0  # a loop that keeps its period
 
 
 def test_a_speed_sensor_loss_is_flagged_and_accommodated_over_can(rigs: Any) -> None:
@@ -219,6 +220,8 @@ def test_a_speed_sensor_loss_is_flagged_and_accommodated_over_can(rigs: Any) -> 
     rms = [float(np.sqrt(np.mean((c["x"] - c["x_d"]) ** 2))) for c in (h, f)]
     assert rms[1] <= 1.25 * rms[0]
     assert faulty.nodes[0].late_demands == 0
+    h = faulty.loops.loops[0].health
+    assert h is not None and h.episodes == 0  # a sensor fault is not a timing fault
 
 
 def test_the_loop_hands_the_actuator_over_for_a_test_and_takes_it_back(rigs: Any) -> None:
