@@ -28,6 +28,13 @@ What `LiveLoops` does for each actuator it controls:
   still step the observers and the law); the observers are always told the demand that really
   acted; a jump of the drive's sample counter (frames lost, or the watchdog had the drive off)
   restarts the observers and the law bumplessly from the readings, the profile going on.
+* **Degrade** when it cannot keep its period (`DeadlineHealth`, `HealthLimits`: too many missed
+  deadlines over the last 200 samples, or one feedback that waited over 50 ms): logged once, FDIA
+  decisions suspended (no flag raised or cleared: irregular samples are no evidence against a
+  sensor), and every feedback answered with 0 V in voltage mode, the drive's own short-circuit
+  brake, which needs no timing and keeps the feedback coming. Once the period has been kept for
+  the recovery window (500 samples), the observers and the law restart from the readings and the
+  demand returns home from where the actuator stopped.
 """
 
 from __future__ import annotations
@@ -125,6 +132,9 @@ class HealthLimits:
         Largest missed fraction over the recovery window to recover.
     recover_wait_s : float
         Longest wait of a feedback over the recovery window to recover [s].
+    degrade : bool
+        False: the loop measures its health but never degrades (the loop as it was before it had
+        a degraded mode, for comparison).
     """
 
     window: int = 200
@@ -133,6 +143,7 @@ class HealthLimits:
     recover_samples: int = 500
     recover_missed: float = 0.05
     recover_wait_s: float = 0.02
+    degrade: bool = True
 
     def __post_init__(self) -> None:
         if self.window < 1 or self.recover_samples < 1:
@@ -264,6 +275,8 @@ class DeadlineHealth:
         n = skipped + 1
         self._clean = 0 if waited > lim.recover_wait_s else self._clean + n
         if not self.degraded:
+            if not lim.degrade:
+                return False
             if self._in_window > lim.degrade_missed * lim.window:
                 self.reason = (
                     f"{self._in_window} of the last {lim.window} samples missed their deadline "

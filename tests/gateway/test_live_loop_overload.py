@@ -215,7 +215,7 @@ def test_a_cpu_hog_keeps_the_loop_degraded_while_it_lasts_and_an_unguarded_loop_
 
         return held
 
-    unguarded = LoopConfig(health=HealthLimits(degrade_missed=0.999, degrade_wait_s=1e9, recover_wait_s=1e9))
+    unguarded = LoopConfig(health=HealthLimits(degrade=False))  # measures, never degrades
     guarded_rig, twin = rigs(), rigs(unguarded)
     for r in (guarded_rig, twin):
         Starvation(r, hogged(7))
