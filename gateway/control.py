@@ -585,6 +585,7 @@ class LiveLoops:
             lp = self.loops[ident.node_id] = _Loop(ident)
             lp.timing = LoopTiming(lp.dt)
             lp.window = LoopTiming(lp.dt)
+            lp.health = DeadlineHealth(self.config.health)
             if self.view is not None:
                 self.view.add_actuator(lp.name)
         if lp.state != "off":
@@ -615,7 +616,7 @@ class LiveLoops:
             h = lp.health
             if h is not None and h.episodes:
                 log.info(
-                    "loop of %s was degraded %d time(s), %.1f s in all (its last engagement)",
+                    "loop of %s was degraded %d time(s), %.1f s in all",
                     lp.name,
                     h.episodes,
                     h.degraded_samples * lp.dt,
@@ -666,7 +667,10 @@ class LiveLoops:
             lp.k = 0
             dist = abs(self.config.home_m - fb.position)
             lp.home_at_k = math.ceil(dist / self.config.return_speed_m_s / lp.dt)
+            lp.hold_x = fb.position
             text = f"loop engaged at {1e3 * fb.position:.2f} mm ({lp.design_from} design)"
+            if health.degraded:
+                text += ", degraded: braked until the period is kept again"
             log.info("%s: %s", lp.name, text)
             self._event(lp, text)
         else:
@@ -929,8 +933,10 @@ class LiveLoops:
         lp.counter = None
         lp.last_rx = None
         lp.flags = (False, False, False)
-        lp.health = DeadlineHealth(self.config.health)
-        lp.step.suspend_fdia(False)
+        # the health is the gateway's, not the engagement's: a loop that engages while its
+        # gateway still cannot keep the period starts degraded, braked, until it recovers
+        assert lp.health is not None
+        lp.step.suspend_fdia(lp.health.degraded)
         lp.engaged_at = lp.heard_at = now
         if self._demand(lp, wire.DemandMode.CURRENT, 0.0, 0):
             lp.sent.append((self.wall(), 0.0))
