@@ -39,6 +39,14 @@ wait) add about 1 us per checkpoint. Last, the **software budget**: the same fou
 in simulated time (`gateway.runtime.run_simulated`: no waiting, no stalls), CPU per 1 ms period;
 with ``--profile``, where that CPU goes (cProfile). ``--gc-freeze`` and ``--view-nice N`` try
 changes the product does not make. Leftover ``rerun`` servers of ``serve`` runs are ended.
+
+``--starve sigstop|hog|both`` measures the degraded mode instead (`gateway.control.DeadlineHealth`):
+the four loops on the real clock while a child process stops this one with SIGSTOP for
+``--burst-ms`` (50-200 ms) every 0.5-1.5 s and lets it go with SIGCONT, or while one spinning
+process per CPU hogs the machine; each with the degraded mode and without it
+(``HealthLimits(degrade=False)``). It prints the missed deadlines, the loop-seconds degraded, the
+FDIA sensor flags (no fault is injected: every flag is false) and how far the actuators went
+beyond their profile's range.
 """
 
 from __future__ import annotations
