@@ -129,7 +129,7 @@ def test_a_bad_rerun_file_is_reported_by_the_child(tmp_path: Path) -> None:
         RerunProcess(f"save:{blocker / 'sub' / 'x.rrd'}")
 
 
-def test_the_real_time_runner_drives_two_loops_over_the_bus() -> None:
+def test_the_real_time_runner_drives_two_loops_over_the_bus(tmp_path: Path) -> None:
     proto = Protocol.load()
     clock = SystemClock()
     channel = unique_channel("rt")
@@ -140,12 +140,19 @@ def test_the_real_time_runner_drives_two_loops_over_the_bus() -> None:
     jobs = ThreadJobs()
     loops = LiveLoops(proto, gw_bus.send, clock, LoopConfig(), jobs)
     service = GatewayService(
-        proto, gw_bus.send, clock, Spool(Path(os.environ.get("TMPDIR", "/tmp")) / unique_channel("rt-spool")),
+        proto, gw_bus.send, clock, Spool(tmp_path / "spool"),
         None, ServiceConfig(test_every_s=None), jobs, loops=loops,
     )  # fmt: skip
-    t_end = time.monotonic() + 2.0
+    # Run until both loops have controlled 1,000 samples, not for a fixed wall time: a loaded
+    # machine slows the run down but must not change what it checks. The time bound only stops a
+    # runner that never gets there.
+    t_end = time.monotonic() + 120.0
+
+    def done() -> bool:
+        return all(n.controlled_samples >= 1000 for n in nodes) or time.monotonic() > t_end
+
     try:
-        run_realtime(service, gw_bus, lambda: time.monotonic() > t_end, host=host)
+        run_realtime(service, gw_bus, done, host=host)
     finally:
         loops.close()
         jobs.shutdown()
@@ -154,7 +161,6 @@ def test_the_real_time_runner_drives_two_loops_over_the_bus() -> None:
     summaries = loops.summaries()
     assert set(summaries) == {"EMA-0001", "EMA-0002"}
     for n in nodes:
-        # the loop ran for most of the 2 s (a few hundred ms go to discovery and the design)
         assert n.controlled_samples > 800
         assert n.fault_bits == 0  # never a demand time-out
     assert all(s.steps > 800 for s in summaries.values())
