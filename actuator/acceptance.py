@@ -1,8 +1,16 @@
 """Acceptance rules: can a record support an estimate? Each failed rule is a sentence for the user.
 
-The rules before estimation look at the raw data (rate, lengths, finiteness, duration, rest at
-the start, excitation, clipping, drive limits); the rules after it look at the result (model fit,
-physical parameters, precision). A refused record gives reasons, never numbers.
+The rules before estimation look at the raw data (rate, lengths, finiteness, missing output
+samples, duration, rest at the start, excitation, clipping, drive limits); the rules after it look
+at the result (model fit, physical parameters, precision). A refused record gives reasons, never
+numbers.
+
+Missing output samples: a lost CAN frame leaves ``null`` (NaN) in i and w, while u is known from
+the test plan. The estimator treats such samples as missing (they are left out of the fit; the
+standard deviations grow accordingly), so a record is refused only when more than
+`AcceptanceConfig.max_missing_fraction` of an output is missing, or a gap of more than
+`AcceptanceConfig.max_missing_run` consecutive samples shows a broken link rather than isolated
+losses. A NaN in u, or an infinite sample anywhere, still refuses the record.
 """
 
 from __future__ import annotations
@@ -12,11 +20,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["AcceptanceConfig", "check_estimate", "check_raw", "non_physical"]
+__all__ = ["AcceptanceConfig", "check_estimate", "check_raw", "missing_counts", "non_physical"]
 
 Array = NDArray[np.float64]
 
 SIGNAL_NAMES = {"u": "voltage u", "i": "current i", "w": "speed w"}
+
+#: The outputs whose samples may be missing, and their names in the analysis result.
+OUTPUT_NAMES = {"i": "current", "w": "speed"}
 
 
 @dataclass(frozen=True)
@@ -42,6 +53,13 @@ class AcceptanceConfig:
     max_reversals_with_coulomb : int
         With significant Coulomb friction, a test whose speed changes sign more often than this
         is refused: the stick-slip at reversals biases J by several % (see bench/estimation.py).
+    max_missing_fraction : float
+        Largest fraction of the samples of one output (i or w) that may be missing (NaN, JSON
+        null: lost frames). 2 % is twenty times the isolated loss of a healthy bus (0.1 %) and
+        costs at most ~1 % of precision; beyond it the link, not the actuator, needs attention.
+    max_missing_run : int
+        Longest run of consecutive missing samples of one output. Isolated losses are scattered;
+        a longer gap is a bus or node outage, and the test is refused so that it is repeated.
     """
 
     min_duration_s: float = 1.0
@@ -51,6 +69,56 @@ class AcceptanceConfig:
     clip_fraction: float = 0.01
     coulomb_score: float = 25.0
     max_reversals_with_coulomb: int = 10
+    max_missing_fraction: float = 0.02
+    max_missing_run: int = 20
+
+
+def missing_counts(signals: dict[str, Array]) -> dict[str, int]:
+    """Missing (NaN) samples of each output, ``{"current": n, "speed": m}``."""
+    return {name: int(np.count_nonzero(np.isnan(signals[k]))) for k, name in OUTPUT_NAMES.items()}
+
+
+def _longest_run(missing: Array) -> tuple[int, int]:
+    """Length and start index of the longest run of True in a boolean array (0, 0 if none)."""
+    if not missing.any():
+        return 0, 0
+    edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    k = int(np.argmax(ends - starts))
+    return int(ends[k] - starts[k]), int(starts[k])
+
+
+def _missing(signals: dict[str, Array], config: AcceptanceConfig) -> list[str]:
+    """Refuse u with NaN, infinite samples, and outputs missing too much to be analysed."""
+    reasons = []
+    for k, v in signals.items():
+        label = SIGNAL_NAMES.get(k, k)
+        nan = np.isnan(v)
+        infinite = int(np.count_nonzero(np.isinf(v)))
+        if k not in OUTPUT_NAMES:
+            bad = infinite + int(np.count_nonzero(nan))
+            if bad:
+                reasons.append(f"{label} has {bad} non-finite sample(s) (NaN, null or infinite)")
+            continue
+        if infinite:
+            reasons.append(f"{label} has {infinite} infinite sample(s)")
+        count = int(np.count_nonzero(nan))
+        limit = int(config.max_missing_fraction * v.size)
+        if count > limit:
+            reasons.append(
+                f"{label} has {count} missing sample(s) (null or NaN: lost frames), "
+                f"{100.0 * count / max(v.size, 1):.3g} % of {v.size}; at most "
+                f"{100.0 * config.max_missing_fraction:g} % ({limit}) can be left out of the fit"
+            )
+            continue
+        run, start = _longest_run(nan)
+        if run > config.max_missing_run:
+            reasons.append(
+                f"{label} misses {run} consecutive samples from sample {start}: at most "
+                f"{config.max_missing_run} in a row can be left out of the fit (a gap that long is "
+                "an outage of the link or the node; repeat the test)"
+            )
+    return reasons
 
 
 def check_raw(
@@ -67,7 +135,8 @@ def check_raw(
     Parameters
     ----------
     signals : dict
-        ``u`` [V], ``i`` [A], ``w`` [rad/s] as 1-D arrays (``x`` is ignored here).
+        ``u`` [V], ``i`` [A], ``w`` [rad/s] as 1-D arrays (``x`` is ignored here); NaN in i or w
+        marks a missing sample.
     rate_hz : float or None
         Sample rate [Hz].
     config : AcceptanceConfig
@@ -86,13 +155,12 @@ def check_raw(
     if len(set(lengths.values())) > 1:
         listed = ", ".join(f"{k}: {n}" for k, n in lengths.items())
         reasons.append(f"the signals have unequal lengths ({listed}); every signal needs one sample per tick")
-    for k, v in signals.items():
-        bad = int(np.count_nonzero(~np.isfinite(v)))
-        if bad:
-            reasons.append(f"{SIGNAL_NAMES.get(k, k)} has {bad} non-finite sample(s) (NaN, null or infinite)")
+    reasons += _missing(signals, config)
     if reasons:
         return reasons
-    n = next(iter(lengths.values()))
+    # From here on the missing output samples are left out: every rule sees the observed ones.
+    signals = {k: v[np.isfinite(v)] for k, v in signals.items()}
+    n = lengths["u"]
     assert rate_hz is not None
     if n / rate_hz < config.min_duration_s:
         reasons.append(

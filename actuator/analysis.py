@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from actuator.acceptance import AcceptanceConfig, check_estimate, check_raw, non_physical
+from actuator.acceptance import AcceptanceConfig, check_estimate, check_raw, missing_counts, non_physical
 from actuator.model import DiscreteTF
 from actuator.physics import (
     IDENTIFIABLE_NAMES,
@@ -51,6 +51,9 @@ class AnalysisResult:
         False when the record cannot support an estimate.
     reasons : list of str
         Why it was refused, in plain words.
+    missing_samples : dict
+        ``{current, speed}``: output samples missing from the record (NaN, JSON null: lost
+        frames), left out of the fit; empty when the record was refused before they were counted.
     diagnostics : dict
         Iterations, noise estimates and the discrete model (extra, not part of the contract).
     model_output : ndarray or None
@@ -62,17 +65,19 @@ class AnalysisResult:
     fit_percent: dict[str, float] = field(default_factory=dict)
     accepted: bool = False
     reasons: list[str] = field(default_factory=list)
+    missing_samples: dict[str, int] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
     model_output: Array | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON object of the contract (plus ``diagnostics``)."""
+        """The JSON object of the contract (plus ``missing_samples`` and ``diagnostics``)."""
         return {
             "parameters": self.parameters,
             "std": self.std,
             "fit_percent": self.fit_percent,
             "accepted": self.accepted,
             "reasons": self.reasons,
+            "missing_samples": self.missing_samples,
             "diagnostics": self.diagnostics,
         }
 
@@ -83,8 +88,11 @@ def fit_percent(measured: Array, model: Array) -> float:
     Parameters
     ----------
     measured, model : ndarray, shape (n,)
-        Measured output and model output, same unit.
+        Measured output and model output, same unit; missing (NaN) measurements are left out.
     """
+    seen = np.isfinite(measured)
+    if not seen.all():
+        measured, model = measured[seen], model[seen]
     var_y = float(np.var(measured))
     if var_y == 0.0:
         return 0.0
@@ -121,16 +129,18 @@ def analyze(
     u : array_like, shape (n,)
         Amplifier input [V] (the motor voltage is ``amplifier_gain * u``), from rest.
     i : array_like, shape (n,)
-        Measured motor current [A].
+        Measured motor current [A]; NaN or None marks a missing sample (a lost frame).
     w : array_like, shape (n,)
-        Measured motor speed [rad/s].
+        Measured motor speed [rad/s]; NaN or None marks a missing sample.
     rate_hz : float or None
         Sample rate [Hz].
     amplifier_gain : float
         Ag [V/V].
     known : mapping, optional
-        ``{"Ke": ...}``, ``{"Kt": ...}`` or ``{"J": ...}`` in SI units, to replace the Kt = Ke
-        relation (see `actuator.physics.Closure`).
+        Known ``Ke``, ``Kt`` and/or ``J`` in SI units (see `actuator.physics.Closure`). A known Kt
+        or J replaces the Kt = Ke relation that fixes the mechanical scale; a known Ke is held
+        instead of estimated, but does not fix that scale (Ke is identified by the data anyway),
+        so with Ke alone Kt = Ke still holds. ``diagnostics["closure"]`` says which was used.
     supply_v, current_limit_a : float, optional
         Drive limits, when known, for the saturation rules.
     config : AcceptanceConfig, optional
@@ -142,6 +152,13 @@ def analyze(
     -------
     AnalysisResult
         Accepted with parameters, std and fit; or refused with reasons and no numbers.
+
+    Notes
+    -----
+    Missing output samples are not interpolated: the model output depends on u only, so they are
+    left out of the likelihood and the standard deviations are those of the observed samples.
+    Up to `AcceptanceConfig.max_missing_fraction` of each output may be missing, in runs of at
+    most `AcceptanceConfig.max_missing_run` samples; the counts are in ``missing_samples``.
     """
     config = config or AcceptanceConfig()
     signals = {"u": _as_array(u), "i": _as_array(i), "w": _as_array(w)}
@@ -157,10 +174,13 @@ def analyze(
         supply_v=supply_v,
         current_limit_a=current_limit_a,
     )
+    missing = missing_counts(signals) if len({v.size for v in signals.values()}) == 1 else {}
     if reasons:
-        return AnalysisResult(reasons=reasons)
+        return AnalysisResult(reasons=reasons, missing_samples=missing)
     assert rate_hz is not None
-    return _estimate(signals, float(rate_hz), amplifier_gain, closure, config, keep_model_output)
+    result = _estimate(signals, float(rate_hz), amplifier_gain, closure, config, keep_model_output)
+    result.missing_samples = missing
+    return result
 
 
 def _estimate(
@@ -216,6 +236,7 @@ def _estimate(
         "sriv_iterations": discrete.iterations,
         "sriv_converged": discrete.converged,
         "refine_iterations": ml.iterations,
+        "closure": closure.describe(),
         "noise_std": {"current": float(np.sqrt(ml.noise_var[0])), "speed": float(np.sqrt(ml.noise_var[1]))},
         "discrete_model": {"a": discrete.a.tolist(), "b": discrete.b.tolist(), "dt": dt},
     }
@@ -267,7 +288,7 @@ def _physical(
     if friction_score(u, y, ml, dt, gain, torque_shape=shape) < config.coulomb_score:
         return plain, plain_std, None
     big = refine(u, y, ml.q, dt, gain, fixed=fixed, torque_shape=shape)
-    lr = u.size * float(np.sum(np.log(ml.noise_var / big.noise_var)))
+    lr = float(np.sum(ml.n_observed * np.log(ml.noise_var / big.noise_var)))
     if big.tau is None or big.tau <= 0 or lr < config.coulomb_score:
         return plain, plain_std, None
     mean_speed = float(np.mean(np.abs(big.yhat[1])))

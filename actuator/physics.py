@@ -8,8 +8,14 @@ The five coefficients of the monic continuous model (``s^2 + a1 s + a0``, ``I/u 
 
 so the input-output data determine R, L and Ke, and only the ratios D/J and Kt/J of the mechanical
 side: J, D and Kt scale together. A sixth relation fixes that scale (`Closure`): Kt = Ke (SI units,
-true for a permanent-magnet motor, the default), or a known Kt, or a known J. A known Ke from the
-record fixes Ke (it is not estimated) and is then also used for Kt.
+true for a permanent-magnet motor, the default), or a known Kt, or a known J.
+
+A known Ke is *not* a sixth relation: Ke is one of the five identified combinations already, so
+knowing it says nothing about the scale of J, D and Kt. It fixes Ke (it is not estimated, which
+makes the other estimates a little more precise), and the scale still comes from Kt = Ke unless
+Kt or J is known too. On a motor with Kt != Ke and only Ke known, J, D and Kt therefore come out
+scaled by Ke / Kt; no analysis of u, i and w can tell (`Closure.describe` says which relation
+was used).
 """
 
 from __future__ import annotations
@@ -95,18 +101,30 @@ class Closure:
         Raises
         ------
         ValueError
-            On an unknown key, a non-positive value, or both Kt and J (the scale is fixed once).
+            On an unknown key, a value that is not a finite positive number, or both Kt and J
+            (the scale is fixed once).
         """
         known = dict(known or {})
         bad = set(known) - {"Ke", "Kt", "J"}
         if bad:
             raise ValueError(f"known: unsupported key(s) {sorted(bad)}; use Ke, Kt or J")
         for k, v in known.items():
-            if not (np.isfinite(v) and v > 0):
+            number = isinstance(v, int | float) and not isinstance(v, bool)
+            if not (number and np.isfinite(v) and v > 0):
                 raise ValueError(f"known: {k} must be a positive number, got {v!r}")
         if "Kt" in known and "J" in known:
             raise ValueError("known: give Kt or J, not both (either one fixes the mechanical scale)")
         return cls(Ke=known.get("Ke"), Kt=known.get("Kt"), J=known.get("J"))
+
+    def describe(self) -> str:
+        """The sixth relation in words, e.g. ``"Kt = Ke (assumed); Ke known"``."""
+        if self.J is not None:
+            scale = "J known"
+        elif self.Kt is not None:
+            scale = "Kt known"
+        else:
+            scale = "Kt = Ke (assumed)"
+        return scale + ("; Ke known" if self.Ke is not None else "")
 
     @property
     def fixes_ke(self) -> bool:

@@ -9,6 +9,11 @@ steps, and its inverse information matrix is the Cramer-Rao bound evaluated at t
 Sensitivities come from the discrete transfer functions (``d yhat / d a_k = -q^-k yhat / A``,
 ``d yhat / d b_k = q^-k u / A``), chained with the Jacobian of the ZOH map from ``log q`` to the
 discrete coefficients, so one step costs five IIR filter passes over the record.
+
+Missing output samples (NaN: lost frames) are left out of the criterion: the model output is
+driven by u alone, so a missing measurement only drops its residual (and its row of the
+sensitivities). The information matrix then sums over the observed samples, so the reported
+covariance accounts for what was lost.
 """
 
 from __future__ import annotations
@@ -196,6 +201,14 @@ class Refinement:
     cost: float = 0.0
     sensitivity: Array | None = None
     converged: bool = True
+    observed: Array | None = None
+
+    @property
+    def n_observed(self) -> Array:
+        """Measured samples per output, shape (2,)."""
+        if self.observed is None:
+            return np.full(2, float(self.yhat.shape[1]))
+        return np.asarray(self.observed.sum(axis=1), dtype=float)
 
 
 def refine(
@@ -217,7 +230,7 @@ def refine(
     u : ndarray, shape (n,)
         Amplifier input [V].
     y : ndarray, shape (2, n)
-        Measured current [A] and speed [rad/s].
+        Measured current [A] and speed [rad/s]; NaN marks a missing sample, left out of the fit.
     q0 : ndarray, shape (5,)
         Starting point, all positive (the SRIV solution through the physical transform).
     dt : float
@@ -237,14 +250,23 @@ def refine(
     """
     free = np.ones(5, dtype=bool) if fixed is None else ~np.asarray(fixed, dtype=bool)
     inputs = np.atleast_2d(u) if torque_shape is None else np.vstack([u, torque_shape])
+    y = np.asarray(y, dtype=float)
+    observed: Array | None = np.isfinite(y)
+    assert observed is not None
+    if observed.all():
+        observed = None
+    else:
+        y = np.where(observed, y, 0.0)
+    mask = _Mask(observed)
     tau = None if torque_shape is None else 0.0
     q = np.asarray(q0, dtype=float).copy()
     n_free = int(np.count_nonzero(free))
     converged = False
     theta = _theta(q, dt, amplifier_gain, tau)
     yhat, S, _ = _sensitivities(theta, inputs)
-    resid = y - yhat
-    var = np.maximum(resid.var(axis=1), 1e-300)
+    S = mask.rows(S)
+    resid = mask.resid(y - yhat)
+    var = np.maximum(mask.var(resid), 1e-300)
     iterations = 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
@@ -259,14 +281,14 @@ def refine(
             q, tau = _apply(q, tau, free, step)
             theta = _theta(q, dt, amplifier_gain, tau)
             yhat = _outputs(theta, _filtered(theta, inputs)[0])
-            resid = y - yhat
+            resid = mask.resid(y - yhat)
             converged = True
             break
         cost = _cost(resid, var)
         for _ in range(20):  # halve the step until the criterion decreases
             q_new, tau_new = _apply(q, tau, free, step)
             theta_new = _theta(q_new, dt, amplifier_gain, tau_new)
-            resid_new = y - _outputs(theta_new, _filtered(theta_new, inputs)[0])
+            resid_new = mask.resid(y - _outputs(theta_new, _filtered(theta_new, inputs)[0]))
             if _cost(resid_new, var) <= cost:
                 break
             step *= 0.5
@@ -275,8 +297,9 @@ def refine(
             break
         q, tau = q_new, tau_new
         yhat, S, _ = _sensitivities(theta_new, inputs)
-        resid = y - yhat
-        var = np.maximum(resid.var(axis=1), 1e-300)
+        S = mask.rows(S)
+        resid = mask.resid(y - yhat)
+        var = np.maximum(mask.var(resid), 1e-300)
     # The information matrix of the last step; the final step moved q by far less than its std.
     cov_z = np.linalg.inv(normal)
     n_p = 5 if tau is None else 6
@@ -285,7 +308,35 @@ def refine(
     cov = np.zeros((n_p, n_p))
     cov[np.ix_(idx, idx)] = cov_z * np.outer(scale, scale)
     sens = np.stack([S[j].T @ T for j in range(2)])
-    return Refinement(q, cov, resid.var(axis=1), yhat, iterations, tau, _cost(resid, var), sens, converged)
+    return Refinement(
+        q, cov, mask.var(resid), yhat, iterations, tau, _cost(resid, var), sens, converged, observed
+    )
+
+
+class _Mask:
+    """Leaves the missing samples out of residuals, sensitivities and variances."""
+
+    def __init__(self, observed: Array | None) -> None:
+        self.observed = observed
+        self.count = None if observed is None else np.maximum(observed.sum(axis=1), 1)
+
+    def resid(self, r: Array) -> Array:
+        """Residuals with zeros at the missing samples."""
+        return r if self.observed is None else np.where(self.observed, r, 0.0)
+
+    def rows(self, S: Array) -> Array:
+        """Sensitivities ``S[j, m, k]`` with zeros at the missing samples of output j."""
+        if self.observed is not None:
+            S *= self.observed[:, None, :]
+        return S
+
+    def var(self, r: Array) -> Array:
+        """Variance per output over the observed samples (``r`` is zero at the missing ones)."""
+        if self.observed is None or self.count is None:
+            return np.asarray(r.var(axis=1), dtype=float)
+        mean = r.sum(axis=1) / self.count
+        dev = np.where(self.observed, r - mean[:, None], 0.0)
+        return np.asarray((dev**2).sum(axis=1) / self.count, dtype=float)
 
 
 def friction_score(
@@ -324,6 +375,9 @@ def friction_score(
     # Response of the outputs to the torque input at tau = 1: d yhat / d tau at tau = 0.
     ys = _outputs(np.concatenate([theta[:2], theta[6:10]]), v)
     resid = y - fit.yhat
+    if fit.observed is not None:  # missing samples carry no information
+        ys = np.where(fit.observed, ys, 0.0)
+        resid = np.where(fit.observed, resid, 0.0)
     info_qq = np.zeros((fit.sensitivity.shape[2],) * 2)
     info_qt = np.zeros(fit.sensitivity.shape[2])
     info_tt = grad = 0.0

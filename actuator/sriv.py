@@ -9,6 +9,14 @@ The estimate starts from least squares (ARX) and iterates: prefilter u and every
 current 1/A; take instruments from the auxiliary model x_j = B_j/A u (noise-free, so uncorrelated
 with e_j); solve the instrumental-variable normal equations with each output weighted by
 1/s_j^2; reflect unstable roots of A into the unit circle; stop when the parameters stop changing.
+
+Missing output samples (NaN: lost frames) are not interpolated. ARX leaves out every equation
+that involves one. SRIV must filter the outputs through 1/A, which needs every sample, so a
+missing y_j(k) enters the prefilter as the auxiliary-model output x_j(k) of the previous
+iteration, a function of u only (the E-step of EM, not an interpolation of the data); the
+equations whose target is missing are left out, and the noise variances come from the observed
+samples. SRIV is the start of the maximum-likelihood refinement (`actuator.refine`), which uses
+the observed samples only.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ from scipy import signal
 __all__ = ["SrivResult", "arx", "sriv"]
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -98,13 +107,16 @@ def _signs(na: int, nb: int, n_out: int) -> Array:
     return np.concatenate([np.ones(nb), np.tile(block, n_out)])
 
 
-def _solve(uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk: int) -> tuple[Array, Array]:
+def _solve(
+    uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk: int, rows: Mask | None = None
+) -> tuple[Array, Array]:
     """Weighted IV solution and the information matrix of the instruments.
 
     For output j the regressor is ``phi_j = [-yf_j(k-1..na), uf(k-nk..)]`` and the instrument
     ``psi_j`` the same with the auxiliary-model output ``xf_j``. The numerator columns of the other
     outputs are zero, so only the compact blocks are needed; all of them come from one Gram matrix
-    of the series ``[uf lags, (-xf_j lags, -yf_j lags, yf_j) for each j]``.
+    of the series ``[uf lags, (-xf_j lags, -yf_j lags, yf_j) for each j]``; ``rows`` (boolean,
+    shape (n,)) keeps only some equations (samples) in it.
     """
     n_out = yf.shape[0]
     p = na + n_out * nb
@@ -116,6 +128,8 @@ def _solve(uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk
         _lags(xf[j], 1, na, K[c : c + na])
         _lags(yf[j], 1, na, K[c + na : c + 2 * na])
         K[c + 2 * na] = yf[j]
+    if rows is not None:
+        K[:, ~rows] = 0.0
     G = K @ K.T
     sign = _signs(na, nb, n_out)  # the output lags enter the regressors negated
     G *= np.multiply.outer(sign, sign)
@@ -155,17 +169,38 @@ def arx(u: Array, y: Array, na: int = 2, nb: int = 2, nk: int = 1) -> SrivResult
         Outputs.
     na, nb, nk : int
         Denominator order, numerator length and input delay [samples].
+
+    Outputs may hold NaN (missing samples): the equations that involve one are left out.
     """
     u = np.asarray(u, dtype=float)
     ys = np.atleast_2d(np.asarray(y, dtype=float))
     n_out = ys.shape[0]
-    weights = 1.0 / np.maximum(ys.var(axis=1), 1e-300)
-    theta, info = _solve(u, ys, ys, weights, na, nb, nk)
+    observed = np.isfinite(ys)
+    rows = None
+    if not observed.all():
+        ys = np.where(observed, ys, 0.0)
+        # Equation k uses y_j(k) and y_j(k - 1 .. k - na) of every output.
+        usable = observed.all(axis=0)
+        rows = usable.copy()
+        for lag in range(1, na + 1):
+            rows[lag:] &= usable[:-lag]
+    weights = 1.0 / np.maximum(_observed_var(ys, observed), 1e-300)
+    theta, info = _solve(u, ys, ys, weights, na, nb, nk, rows)
     a, b = theta[:na], theta[na:].reshape(n_out, nb)
-    resid = ys - _simulate(a, b, u, nk)
-    noise_var = resid.var(axis=1)
+    noise_var = _observed_var(ys - _simulate(a, b, u, nk), observed)
     cov = np.linalg.inv(info).astype(float, copy=False) * float(np.mean(noise_var * weights))
     return SrivResult(a, b, cov, noise_var, 0, True)
+
+
+def _observed_var(x: Array, observed: Mask) -> Array:
+    """Variance of each row over its observed samples, shape (n_rows,)."""
+    if observed.all():
+        return np.asarray(x.var(axis=1), dtype=float)
+    count = np.maximum(observed.sum(axis=1), 1)
+    xm = np.where(observed, x, 0.0)
+    mean = xm.sum(axis=1) / count
+    dev = np.where(observed, x - mean[:, None], 0.0)
+    return np.asarray((dev**2).sum(axis=1) / count, dtype=float)
 
 
 def _simulate(a: Array, b: Array, u: Array, nk: int) -> Array:
@@ -195,7 +230,7 @@ def sriv(
     u : ndarray, shape (n,)
         Input (any unit) from rest.
     y : ndarray, shape (n_outputs, n)
-        Outputs, each with white measurement noise.
+        Outputs, each with white measurement noise; NaN marks a missing sample.
     na : int
         Denominator order.
     nb : int
@@ -230,7 +265,10 @@ def sriv(
     n_out = ys.shape[0]
     start = arx(u, ys, na, nb, nk)
     a, b = _stabilise(start.a), start.b
-    weights = 1.0 / np.maximum(ys.var(axis=1), 1e-300)
+    observed = np.isfinite(ys)
+    complete = bool(observed.all())
+    rows = None if complete else observed.all(axis=0)
+    measured = ys if complete else np.where(observed, ys, 0.0)
     theta = np.concatenate([a, b.ravel()])
     converged = False
     iterations = 0
@@ -242,9 +280,11 @@ def sriv(
         uff = signal.lfilter([1.0], den, uf)
         xs = _fir(b, uf, nk)
         xf = _fir(b, uff, nk)
+        if not complete:
+            ys = np.where(observed, measured, xs)  # missing samples from the auxiliary model
         yf = signal.lfilter([1.0], den, ys, axis=1)
-        weights = 1.0 / np.maximum((ys - xs).var(axis=1), 1e-300)
-        new, info = _solve(uf, yf, xf, weights, na, nb, nk)
+        weights = 1.0 / np.maximum(_observed_var(ys - xs, observed), 1e-300)
+        new, info = _solve(uf, yf, xf, weights, na, nb, nk, rows)
         new = np.concatenate([_stabilise(new[:na]), new[na:]])
         change = np.max(np.abs(new - theta)) / max(np.max(np.abs(new)), 1e-300)
         theta = new
@@ -253,5 +293,5 @@ def sriv(
             converged = True
             break
     xs = _simulate(a, b, u, nk)
-    noise_var = (ys - xs).var(axis=1)
+    noise_var = _observed_var(measured - xs, observed)
     return SrivResult(a, b, np.linalg.inv(info).astype(float, copy=False), noise_var, iterations, converged)

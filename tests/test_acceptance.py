@@ -64,18 +64,58 @@ def test_unequal_lengths() -> None:
     _refused(analyze(u, i, w[:-1], RATE), "unequal lengths", "u: 4000", "w: 3999")
 
 
-def test_nan_sample() -> None:
+def test_a_few_nan_output_samples_are_missing_data_not_a_refusal() -> None:
     u, i, w = _signals()
     i[100] = np.nan
     i[200] = np.nan
-    _refused(analyze(u, i, w, RATE), "current i has 2 non-finite sample(s)")
+    result = analyze(u, i, w, RATE)
+    assert result.accepted, result.reasons
+    assert result.missing_samples == {"current": 2, "speed": 0}
+    assert result.to_json()["missing_samples"] == {"current": 2, "speed": 0}
 
 
-def test_null_samples_from_json() -> None:
+def test_nan_in_the_input_still_refuses() -> None:
+    u, i, w = _signals()
+    u[100] = np.nan
+    _refused(analyze(u, i, w, RATE), "voltage u has 1 non-finite sample(s)")
+
+
+def test_null_samples_from_json_are_missing() -> None:
     u, i, w = _signals()
     i_list: list[float | None] = [float(v) for v in i]
     i_list[5] = None
-    _refused(analyze(u.tolist(), i_list, w.tolist(), RATE), "current i has 1 non-finite sample(s)")
+    w_list: list[float | None] = [float(v) for v in w]
+    w_list[5] = None
+    result = analyze(u.tolist(), i_list, w_list, RATE)
+    assert result.accepted, result.reasons
+    assert result.missing_samples == {"current": 1, "speed": 1}
+
+
+def test_more_missing_samples_than_the_fraction_refuses_with_the_count_and_the_limit() -> None:
+    u, i, w = _signals()
+    lost = np.random.default_rng(5).choice(np.arange(10, u.size), size=81, replace=False)
+    w[lost] = np.nan  # 81 of 4000 = 2.03 %, one more than the 2 % (80) allowed
+    result = analyze(u, i, w, RATE)
+    _refused(result, "speed w has 81 missing sample(s)", "2.02 % of 4000", "at most 2 % (80)")
+    assert result.missing_samples == {"current": 0, "speed": 81}
+    w[lost[0]] = w[lost[0] - 1]  # 80: at the limit, accepted
+    assert analyze(u, i, w, RATE).accepted
+
+
+def test_a_long_gap_refuses_with_its_length_and_the_limit() -> None:
+    u, i, w = _signals()
+    i[1000:1021] = np.nan  # 21 in a row, one more than allowed
+    _refused(analyze(u, i, w, RATE), "current i misses 21 consecutive samples from sample 1000", "at most 20")
+    i[1020] = 0.0
+    assert analyze(u, i, w, RATE).accepted
+
+
+def test_the_missing_limits_are_configurable() -> None:
+    u, i, w = _signals()
+    i[1000:1005] = np.nan
+    config = AcceptanceConfig(max_missing_run=4)
+    _refused(analyze(u, i, w, RATE, config=config), "misses 5 consecutive samples", "at most 4")
+    _refused(analyze(u, i, w, RATE, config=AcceptanceConfig(max_missing_fraction=0.001)), "at most 0.1 % (4)")
 
 
 def test_infinite_sample() -> None:
@@ -84,7 +124,7 @@ def test_infinite_sample() -> None:
     u[8] = -np.inf
     _refused(
         analyze(u, i, w, RATE),
-        "speed w has 1 non-finite sample(s)",
+        "speed w has 1 infinite sample(s)",
         "voltage u has 1 non-finite sample(s)",
     )
 
@@ -259,4 +299,4 @@ def test_check_raw_reports_every_structural_problem_at_once() -> None:
     assert len(reasons) == 3
     assert "sample rate is missing" in reasons[0]
     assert "unequal lengths" in reasons[1]
-    assert "current i has 9 non-finite" in reasons[2]
+    assert "current i has 9 missing sample(s)" in reasons[2] and "at most 2 % (0)" in reasons[2]

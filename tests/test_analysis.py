@@ -23,7 +23,7 @@ def _assert_within(result: AnalysisResult, truth: PhysicalParams, n_std: float =
     assert list(result.parameters) == list(PARAMETER_NAMES)
     for k, t in truth.as_dict().items():
         est, std = result.parameters[k], result.std[k]
-        assert abs(est - t) <= n_std * std, f"{k}: {est} vs {t} +/- {std}"
+        assert abs(est - t) <= n_std * std + 1e-12 * abs(t), f"{k}: {est} vs {t} +/- {std}"
 
 
 def _fits_sane(result: AnalysisResult) -> None:
@@ -102,6 +102,46 @@ def test_kt_equals_ke_on_a_motor_with_kt_unequal_to_ke_scales_the_mechanics() ->
     scaled = truth.scaled(J=5 / 6, D=5 / 6, Kt=5 / 6)
     _assert_within(result, scaled)
     assert abs(result.parameters["J"] - truth.J) > 10 * result.std["J"]
+
+
+KT_NE_KE = REFERENCE.with_values(Kt=0.05, Ke=0.045)
+
+
+@pytest.mark.parametrize(
+    "known", [{"Kt": 0.05}, {"J": 1e-4}, {"Kt": 0.05, "Ke": 0.045}, {"J": 1e-4, "Ke": 0.045}]
+)
+def test_kt_unequal_to_ke_is_recovered_within_3_std_when_kt_or_j_is_known(known: dict[str, float]) -> None:
+    traj = run_test(KT_NE_KE, seed=21)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, known=known)
+    _assert_within(result, KT_NE_KE, n_std=3.0)
+    for k, v in known.items():
+        assert result.parameters[k] == v and result.std[k] == 0.0
+    assert result.diagnostics["closure"] == ("Kt known" if "Kt" in known else "J known") + (
+        "; Ke known" if "Ke" in known else ""
+    )
+
+
+@pytest.mark.parametrize("known", [None, {"Ke": 0.045}])
+def test_with_ke_known_or_nothing_kt_unequal_to_ke_is_accepted_with_the_scale_of_kt_equal_ke(
+    known: dict[str, float] | None,
+) -> None:
+    # The identifiability limit (actuator.physics): R, L, Ke, D/J and Kt/J are identified, the
+    # scale of J, D and Kt is not. A known Ke does not fix it, so Kt = Ke still does: J, D and Kt
+    # come out scaled by Ke/Kt = 0.9 (10 % low, far outside their std), the rest is right.
+    traj = run_test(KT_NE_KE, seed=21)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, known=known)
+    _assert_within(result, KT_NE_KE.scaled(J=0.9, D=0.9, Kt=0.9), n_std=3.0)
+    assert result.parameters["Kt"] == result.parameters["Ke"]
+    assert (KT_NE_KE.J - result.parameters["J"]) > 20 * result.std["J"]
+    assert result.diagnostics["closure"].startswith("Kt = Ke (assumed)")
+
+
+@pytest.mark.parametrize("known", [{"Kt": float("nan")}, {"J": -1e-4}, {"Ke": 0.0}, {"R": 1.0}])
+def test_a_bad_known_block_is_refused_with_a_reason(known: dict[str, float]) -> None:
+    traj = run_test(REFERENCE, seed=21)
+    result = analyze(traj.u, traj.i, traj.w, 1000.0, known=known)
+    assert not result.accepted and result.parameters == {}
+    assert result.reasons[0].startswith("known: ")
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -183,3 +223,61 @@ def test_zero_mean_test_with_coulomb_friction_is_refused_with_a_reason() -> None
     assert result.accepted
     assert abs(result.parameters["J"] / REFERENCE.J - 1) < 3 * result.std["J"] / REFERENCE.J + 0.02
     assert result.diagnostics["coulomb"]["torque_Nm"] == pytest.approx(0.025, rel=0.1)
+
+
+def _lose_frames(
+    traj_i: np.ndarray, traj_w: np.ndarray, fraction: float, seed: int
+) -> tuple[np.ndarray, ...]:
+    """Current and speed with a random ``fraction`` of the samples lost (NaN in both: one CAN
+    frame carries both), as a gateway records lost TestData frames."""
+    lost = np.random.default_rng(seed).random(traj_i.size) < fraction
+    i, w = traj_i.copy(), traj_w.copy()
+    i[lost] = np.nan
+    w[lost] = np.nan
+    return i, w, lost
+
+
+@pytest.mark.parametrize("fraction", [0.001, 0.01])
+def test_lost_output_samples_are_left_out_and_the_std_grows_accordingly(fraction: float) -> None:
+    traj = run_test(REFERENCE, seed=11)
+    complete = analyze(traj.u, traj.i, traj.w, 1000.0)
+    i, w, lost = _lose_frames(traj.i, traj.w, fraction, seed=11)
+    result = analyze(traj.u, i, w, 1000.0)
+    assert result.accepted, result.reasons
+    n_lost = int(lost.sum())
+    assert n_lost > 0 and result.missing_samples == {"current": n_lost, "speed": n_lost}
+    _assert_within(result, REFERENCE, n_std=3.0)
+    # Random losses take information in proportion: std x sqrt(n / n_observed), within 10 %.
+    scale = np.sqrt(lost.size / (lost.size - n_lost))
+    for k in PARAMETER_NAMES:
+        assert result.std[k] == pytest.approx(scale * complete.std[k], rel=0.1), k
+    # The fit is computed on the observed samples.
+    assert 95.0 < result.fit_percent["current"] <= 100.0
+
+
+def test_independent_losses_of_each_output_are_counted_apart() -> None:
+    traj = run_test(REFERENCE, seed=12)
+    i, w = traj.i.copy(), traj.w.copy()
+    i[[50, 700, 3000]] = np.nan
+    w[[900, 2500]] = np.nan
+    result = analyze(traj.u, i, w, 1000.0)
+    assert result.missing_samples == {"current": 3, "speed": 2}
+    _assert_within(result, REFERENCE, n_std=3.0)
+
+
+@pytest.mark.slow
+def test_z_scores_with_one_percent_lost_samples_have_unit_spread() -> None:
+    # 40 seeded tests with 1 % of the frames lost: z = (estimate - truth) / std. With a correct
+    # std the spread of 40 z-scores has a relative standard error 1/sqrt(78) = 11 %; the band
+    # 0.7..1.3 is -2.7..+2.7 SE. The mean z is within 0.6 (3.8 SE of the mean).
+    zs = []
+    for seed in range(40):
+        traj = run_test(REFERENCE, seed=500 + seed)
+        i, w, _ = _lose_frames(traj.i, traj.w, 0.01, seed=500 + seed)
+        r = analyze(traj.u, i, w, 1000.0)
+        assert r.accepted, r.reasons
+        zs.append([(r.parameters[k] - getattr(REFERENCE, k)) / r.std[k] for k in PARAMETER_NAMES])
+    z = np.array(zs)
+    spread = z.std(axis=0, ddof=1)
+    assert np.all((spread > 0.7) & (spread < 1.3)), dict(zip(PARAMETER_NAMES, spread, strict=True))
+    assert np.all(np.abs(z.mean(axis=0)) < 0.6), z.mean(axis=0)

@@ -194,18 +194,23 @@ def test_analyze_of_a_refused_record_exits_0_and_prints_the_reasons(
     assert "estimate" not in out  # no parameter table for a refused record
 
 
-def test_analyze_of_a_record_with_null_samples_is_refused(
+def test_analyze_of_a_record_with_null_samples_counts_them_and_refuses_null_in_u(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     f = _simulate(tmp_path / "t.json", "--duration", "1")
     data = json.loads(f.read_text(encoding="utf-8"))
-    data["signals"]["i"][3] = None
+    data["signals"]["i"][3] = None  # a lost output sample is left out of the fit
     f.write_text(json.dumps(data), encoding="utf-8")
     capsys.readouterr()
     assert main(["analyze", str(f), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
+    assert result["accepted"] is True and result["missing_samples"] == {"current": 1, "speed": 0}
+    data["signals"]["u"][3] = None  # the input must be complete
+    f.write_text(json.dumps(data), encoding="utf-8")
+    assert main(["analyze", str(f), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
     assert result["accepted"] is False and result["parameters"] == {}
-    assert "current i has 1 non-finite sample(s)" in result["reasons"][0]
+    assert "voltage u has 1 non-finite sample(s)" in result["reasons"][0]
 
 
 def test_demo_exits_0_and_compares_with_the_truth(capsys: pytest.CaptureFixture[str]) -> None:

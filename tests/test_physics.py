@@ -89,6 +89,29 @@ def test_from_known_rejects_a_non_positive_or_non_finite_value(value: float) -> 
         Closure.from_known({"Ke": value})
 
 
+@pytest.mark.parametrize("value", ["0.05", True, None, [0.05]])
+def test_from_known_rejects_a_value_that_is_not_a_number(value: object) -> None:
+    with pytest.raises(ValueError, match="Kt must be a positive number"):
+        Closure.from_known({"Kt": value})  # type: ignore[dict-item]
+
+
+def test_describe_names_the_relation_that_fixes_the_mechanical_scale() -> None:
+    assert Closure().describe() == "Kt = Ke (assumed)"
+    assert Closure.from_known({"Ke": 0.05}).describe() == "Kt = Ke (assumed); Ke known"
+    assert Closure.from_known({"Kt": 0.05}).describe() == "Kt known"
+    assert Closure.from_known({"J": 1e-4, "Ke": 0.05}).describe() == "J known; Ke known"
+
+
+def test_a_known_ke_alone_cannot_fix_the_mechanical_scale() -> None:
+    # Two motors that differ only in the scale of J, D and Kt have the same identifiable set,
+    # so no relation that uses Ke alone can tell them apart: the transform from q is the same.
+    p = REFERENCE.with_values(Kt=0.05, Ke=0.045)
+    twin = p.scaled(J=0.9, D=0.9, Kt=0.9)  # Kt = Ke = 0.045
+    assert_allclose(identifiable_from_physical(p), identifiable_from_physical(twin), rtol=1e-14)
+    back = Closure.from_known({"Ke": 0.045}).physical(identifiable_from_physical(p))
+    assert_allclose(back.as_array(), twin.as_array(), rtol=1e-12)
+
+
 def test_from_known_rejects_kt_and_j_together() -> None:
     with pytest.raises(ValueError, match="give Kt or J, not both"):
         Closure.from_known({"Kt": 0.05, "J": 1e-4})

@@ -162,14 +162,14 @@ def test_to_json_round_trips() -> None:
     assert again == parsed
 
 
-def test_null_samples_survive_parsing_for_the_analysis_to_refuse() -> None:
+def test_null_samples_survive_parsing_for_the_analysis_to_count_as_missing() -> None:
     rec = _record()
     rec["signals"]["w"][10] = None
     parsed = parse_record(rec)
     assert parsed.signals.w[10] is None
     result = analyze_record(parsed)
-    assert not result.accepted
-    assert any("speed w has 1 non-finite" in r for r in result.reasons)
+    assert result.accepted, result.reasons
+    assert result.missing_samples == {"current": 0, "speed": 1}
 
 
 def test_test_uid_is_deterministic_for_the_same_content() -> None:

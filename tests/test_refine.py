@@ -114,3 +114,52 @@ def test_refine_covariance_matches_the_monte_carlo_spread() -> None:
     ratio = spread / s.mean(axis=0)
     assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
     assert np.all(np.abs(q.mean(axis=0) - Q_TRUE) < 3.5 * spread / np.sqrt(len(q)))
+
+
+def _lose(y: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """``y`` with a random ``fraction`` of the samples of each output set to NaN (lost frames)."""
+    y = y.copy()
+    rng = np.random.default_rng(seed)
+    for j in range(y.shape[0]):
+        y[j, rng.random(y.shape[1]) < fraction] = np.nan
+    return y
+
+
+def test_refine_with_missing_samples_is_the_least_squares_fit_of_the_observed_ones() -> None:
+    # Oracle: scipy's least_squares on the observed residuals only (weighted by the noise
+    # variances refine reports), with the outputs from DiscreteTF.simulate (the ZOH of
+    # actuator.model, not refine's closed form); its Jacobian gives the covariance.
+    from scipy.optimize import least_squares
+
+    u, y = _data(6)
+    y = _lose(y, 0.01, seed=6)
+    seen = np.isfinite(y)
+    r = refine(u, y, Q_TRUE * np.array([1.03, 0.97, 1.02, 1.04, 0.96]), 1e-3)
+    assert r.observed is not None and np.array_equal(r.observed, seen)
+    assert_allclose(r.n_observed, seen.sum(axis=1))
+    sd_noise = np.sqrt(r.noise_var)
+
+    def resid(z: np.ndarray) -> np.ndarray:
+        R, L, Ke, beta, gamma = np.exp(z)
+        p = PhysicalParams(R=R, L=L, D=beta * Ke / gamma, J=Ke / gamma, Kt=Ke, Ke=Ke)
+        yhat = discrete_tf(*electromechanical_ss(p), 1e-3).simulate(u)
+        return np.concatenate([(y[j] - yhat[j])[seen[j]] / sd_noise[j] for j in range(2)])
+
+    sol = least_squares(resid, np.log(Q_TRUE), x_scale="jac", xtol=1e-12, ftol=1e-12)
+    cov_log = np.linalg.inv(sol.jac.T @ sol.jac)
+    std = np.sqrt(np.diag(r.covariance))
+    assert np.all(np.abs(np.log(r.q) - sol.x) * r.q < 0.05 * std)
+    assert_allclose(std, r.q * np.sqrt(np.diag(cov_log)), rtol=0.02)
+    # The noise variances are those of the observed residuals.
+    res = y - r.yhat
+    assert_allclose(r.noise_var, [np.var(res[j][seen[j]]) for j in range(2)], rtol=1e-9)
+
+
+def test_refine_std_grows_as_the_square_root_of_the_lost_fraction() -> None:
+    u, y = _data(7)
+    full = refine(u, y, Q_TRUE, 1e-3)
+    lossy = refine(u, _lose(y, 0.05, seed=7), Q_TRUE, 1e-3)
+    # Random losses remove information in proportion: std x sqrt(n / n_observed), within 3 %.
+    n_obs = float(lossy.n_observed.mean())
+    expected = np.sqrt(np.diag(full.covariance) * u.size / n_obs)
+    assert_allclose(np.sqrt(np.diag(lossy.covariance)), expected, rtol=0.03)

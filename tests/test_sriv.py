@@ -189,3 +189,21 @@ def test_sriv_estimate_is_stable_from_an_unstable_arx_start() -> None:
     r = sriv(u, noisy[None, :])
     assert np.all(np.abs(np.roots(np.r_[1.0, r.a])) < 1.0)
     assert r.converged
+
+
+def test_sriv_with_missing_output_samples_stays_within_its_std() -> None:
+    # 2 % of each output lost at random: the estimate moves by a fraction of its std from the
+    # complete-data estimate, and arx leaves out the equations that touch a lost sample.
+    tr = run_test(REFERENCE, seed=2)
+    y = np.vstack([tr.i, tr.w])
+    lossy = y.copy()
+    rng = np.random.default_rng(2)
+    for j in range(2):
+        lossy[j, rng.random(y.shape[1]) < 0.02] = np.nan
+    full, part = sriv(tr.u, y), sriv(tr.u, lossy)
+    assert part.converged and np.all(np.isfinite(part.theta))
+    std = np.sqrt(np.diag(full.covariance))
+    assert np.all(np.abs(part.theta - full.theta) < 0.5 * std), (part.theta - full.theta) / std
+    assert_allclose(part.noise_var, full.noise_var, rtol=0.1)
+    start = arx(tr.u, lossy)
+    assert np.all(np.isfinite(start.theta)) and np.all(np.isfinite(start.covariance))
