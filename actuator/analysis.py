@@ -215,7 +215,7 @@ def _estimate(
         return AnalysisResult(
             reasons=["the model fit does not converge: the data are not explained by the actuator model"]
         )
-    params, std, coulomb = _physical(u, y, ml, dt, amplifier_gain, fixed, closure, config)
+    params, std, coulomb, std_white = _physical(u, y, ml, dt, amplifier_gain, fixed, closure, config)
     if coulomb is not None:
         ml = coulomb.pop("fit")
         reversals = _reversals(ml.yhat[1], float(np.sqrt(ml.noise_var[1])))
@@ -237,6 +237,8 @@ def _estimate(
         "sriv_converged": discrete.converged,
         "refine_iterations": ml.iterations,
         "closure": closure.describe(),
+        # What the std would be if the residuals were white (the inverse information alone).
+        "std_white_noise": std_white,
         "noise_std": {"current": float(np.sqrt(ml.noise_var[0])), "speed": float(np.sqrt(ml.noise_var[1]))},
         "discrete_model": {"a": discrete.a.tolist(), "b": discrete.b.tolist(), "dt": dt},
     }
@@ -271,8 +273,11 @@ def _physical(
     fixed: Array,
     closure: Closure,
     config: AcceptanceConfig,
-) -> tuple[dict[str, float], dict[str, float], dict[str, Any] | None]:
+) -> tuple[dict[str, float], dict[str, float], dict[str, Any] | None, dict[str, float]]:
     """Physical parameters and std from the ML fit, with Coulomb friction when the data show it.
+
+    Returns the parameters, their std, the Coulomb fit (or None) and the std that the inverse
+    information alone gives (white residuals assumed), for diagnostics.
 
     A score test first asks whether a friction torque opposing the motion explains the data
     better; only then is the larger model fitted, and kept if the likelihood ratio confirms it.
@@ -281,16 +286,20 @@ def _physical(
     """
     plain = closure.physical(ml.q).as_dict()
     jac = physical_jacobian(ml.q, closure)
-    cov = jac @ ml.covariance @ jac.T
-    plain_std = dict(zip(plain, np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist(), strict=True))
+
+    def stds(jac: Array, cov: Array | None) -> dict[str, float]:
+        var = np.diag(jac @ cov @ jac.T) if cov is not None else np.full(len(plain), np.nan)
+        return dict(zip(plain, np.sqrt(np.maximum(var, 0.0)).tolist(), strict=True))
+
+    plain_std = stds(jac, ml.covariance)
     speed = ml.yhat[1]
     shape = np.clip(speed / max(3.0 * float(np.sqrt(ml.noise_var[1])), 1e-9), -1.0, 1.0)
     if friction_score(u, y, ml, dt, gain, torque_shape=shape) < config.coulomb_score:
-        return plain, plain_std, None
+        return plain, plain_std, None, stds(jac, ml.covariance_white)
     big = refine(u, y, ml.q, dt, gain, fixed=fixed, torque_shape=shape)
     lr = float(np.sum(ml.n_observed * np.log(ml.noise_var / big.noise_var)))
     if big.tau is None or big.tau <= 0 or lr < config.coulomb_score:
-        return plain, plain_std, None
+        return plain, plain_std, None, stds(jac, ml.covariance_white)
     mean_speed = float(np.mean(np.abs(big.yhat[1])))
 
     def six(z: Array) -> Array:
@@ -300,9 +309,7 @@ def _physical(
     jac = numerical_jacobian(six, z)
     params_p, tc = with_coulomb(big.q, big.tau, closure, mean_speed)
     params = params_p.as_dict()
-    std = dict(
-        zip(params, np.sqrt(np.maximum(np.diag(jac @ big.covariance @ jac.T), 0.0)).tolist(), strict=True)
-    )
+    std = stds(jac, big.covariance)
     viscous = closure.physical(big.q)
     info = {
         "fit": big,
@@ -311,4 +318,4 @@ def _physical(
         "mean_speed_rad_s": mean_speed,
         "likelihood_ratio": lr,
     }
-    return params, std, info
+    return params, std, info, stds(jac, big.covariance_white)

@@ -75,6 +75,7 @@ def run_test(
     coulomb_nm: float = 0.0,
     constants: Constants = REFERENCE_CONSTANTS,
     limits: DriveLimits = REFERENCE_LIMITS,
+    jitter_s: float = 0.0,
 ) -> Trajectory:
     """Simulate one perturbation test from rest.
 
@@ -98,6 +99,8 @@ def run_test(
         Coulomb friction [N m].
     constants, limits
         Actuator constants and drive limits.
+    jitter_s : float
+        Timing jitter of the sensors' sampling [s] (see `actuator.simulate.simulate`).
     """
     design = design or PerturbationDesign()
     n = round(duration_s * rate_hz)
@@ -113,4 +116,5 @@ def run_test(
         noise=SensorNoise() if noise is None else noise,
         quantisation=quantisation,
         seed=noise_seed,
+        jitter_s=jitter_s,
     )

@@ -10,6 +10,14 @@ Sensitivities come from the discrete transfer functions (``d yhat / d a_k = -q^-
 ``d yhat / d b_k = q^-k u / A``), chained with the Jacobian of the ZOH map from ``log q`` to the
 discrete coefficients, so one step costs five IIR filter passes over the record.
 
+The covariance is the sandwich ``H^-1 M H^-1`` of the Gauss-Newton information ``H`` and the
+Newey-West estimate ``M`` of the score's covariance from its per-sample contributions
+(`_score_covariance`). For white residuals ``E M = H`` and this is the Cramer-Rao bound at the
+estimate. When effects outside the model leave the residuals correlated in time or with the
+signal, ``H^-1`` alone understates the variance: sampling jitter of a few tens of microseconds,
+for instance, adds a current error proportional to dI/dt, which is what L is fitted on, and made
+the std of L about 15-30 % too small with the default 100 Hz noise test.
+
 Missing output samples (NaN: lost frames) are left out of the criterion: the model output is
 driven by u alone, so a missing measurement only drops its residual (and its row of the
 sensitivities). The information matrix then sums over the observed samples, so the reported
@@ -174,8 +182,8 @@ class Refinement:
     q : ndarray, shape (5,)
         ``[R, L, Ke, D/J, Kt/J]`` at the optimum.
     covariance : ndarray, shape (5, 5) or (6, 6)
-        Covariance of ``q`` (and of ``tau`` last, with a friction-torque input); zero rows and
-        columns for fixed coordinates.
+        Covariance of ``q`` (and of ``tau`` last, with a friction-torque input), the sandwich of
+        `_score_covariance`; zero rows and columns for fixed coordinates.
     noise_var : ndarray, shape (2,)
         Residual variance of current [A^2] and speed [(rad/s)^2].
     yhat : ndarray, shape (2, n)
@@ -202,6 +210,7 @@ class Refinement:
     sensitivity: Array | None = None
     converged: bool = True
     observed: Array | None = None
+    covariance_white: Array | None = None
 
     @property
     def n_observed(self) -> Array:
@@ -301,16 +310,59 @@ def refine(
         resid = mask.resid(y - yhat)
         var = np.maximum(mask.var(resid), 1e-300)
     # The information matrix of the last step; the final step moved q by far less than its std.
-    cov_z = np.linalg.inv(normal)
+    bread = np.linalg.inv(normal)
+    cov_z = bread @ _score_covariance(S, resid, var, T) @ bread
     n_p = 5 if tau is None else 6
     idx = np.flatnonzero(np.append(free, [True] * (n_p - 5)))
     scale = np.append(q, [1.0] * (n_p - 5))[idx]  # log coordinates for q, linear for tau
     cov = np.zeros((n_p, n_p))
     cov[np.ix_(idx, idx)] = cov_z * np.outer(scale, scale)
+    cov_white = np.zeros((n_p, n_p))
+    cov_white[np.ix_(idx, idx)] = bread * np.outer(scale, scale)
     sens = np.stack([S[j].T @ T for j in range(2)])
     return Refinement(
-        q, cov, mask.var(resid), yhat, iterations, tau, _cost(resid, var), sens, converged, observed
+        q,
+        cov,
+        mask.var(resid),
+        yhat,
+        iterations,
+        tau,
+        _cost(resid, var),
+        sens,
+        converged,
+        observed,
+        cov_white,
     )
+
+
+def score_lags(n: int) -> int:
+    """Lag window of `_score_covariance` for ``n`` samples: ``round(n^(1/3))``, 16 for 4000."""
+    root: float = float(n) ** (1.0 / 3.0)
+    return max(1, round(root))
+
+
+def _score_covariance(S: Array, resid: Array, var: Array, T: Array) -> Array:
+    """Newey-West covariance of the score ``g = sum_k g(k)``, ``g(k) = sum_j T' S_j(k) r_j(k) / s_j^2``.
+
+    ``M = sum_|l|<=L w_l sum_k g(k) g(k - l)'`` with the Bartlett taper ``w_l = 1 - |l| / (L + 1)``
+    (positive semi-definite) over ``L = score_lags(n)`` lags. Built from the per-sample score
+    contributions, it holds for residuals that are correlated in time, between the outputs, or
+    whose variance follows the signal (sampling jitter, quantisation); for white residuals its
+    expectation is the information matrix. Missing samples contribute zeros.
+    """
+    n = S.shape[2]
+    g = T.T @ (S[0] * (resid[0] / var[0]))
+    for j in range(1, S.shape[0]):
+        g += T.T @ (S[j] * (resid[j] / var[j]))
+    # The Bartlett-weighted sum of the lag products is (1 / (L + 1)) h h' for the moving sums
+    # h(k) = g(k) + .. + g(k - L) over the full overlap: one product instead of L + 1.
+    lags = score_lags(n)
+    padded = np.zeros((g.shape[0], n + lags))
+    padded[:, :n] = g
+    cs = np.cumsum(padded, axis=1)
+    h = cs.copy()
+    h[:, lags + 1 :] -= cs[:, : -(lags + 1)]
+    return np.asarray(h @ h.T / (lags + 1.0), dtype=float)
 
 
 class _Mask:

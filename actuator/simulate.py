@@ -2,7 +2,8 @@
 
 The linear plant is stepped exactly (ZOH discretisation). With Coulomb friction or an active
 current limit the simulation runs on sub-steps, each exact for the linear part with the friction
-torque held over the sub-step, with stick-slip at zero speed.
+torque held over the sub-step, with stick-slip at zero speed. Optionally the sensors sample with
+a timing jitter (an effect outside the estimator's model).
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def simulate(
     quantisation: Quantisation | None = None,
     seed: int = 0,
     substeps: int = 10,
+    jitter_s: float = 0.0,
 ) -> Trajectory:
     """Simulate the actuator from rest for an amplifier input sequence.
 
@@ -126,6 +128,12 @@ def simulate(
         Seed of the sensor noise.
     substeps : int
         Sub-steps per sample for the non-linear path.
+    jitter_s : float
+        Timing jitter of the node's sample instants about ``k / rate`` [s] (white, Gaussian,
+        clipped to a quarter period; 0: exact). As in a node that reads its sensors and then
+        applies ``u[k]`` at each tick of a jittery loop, both the readings and the input updates
+        happen at ``k / rate + d_k``; the record keeps the nominal ``u``. To first order in
+        ``d_k``. The seed follows ``seed``.
 
     Returns
     -------
@@ -134,13 +142,14 @@ def simulate(
     u = np.asarray(u, dtype=float)
     dt = 1.0 / rate_hz
     u_motor = np.clip(constants.amplifier_gain * u, -limits.supply_v, limits.supply_v)
+    applied = u_motor if jitter_s <= 0.0 else _jitter_input(u_motor, dt, jitter_s, seed)
     states = None
     if coulomb_nm == 0.0:
-        states = _linear_response(p, constants, u_motor, dt)
+        states = _linear_response(p, constants, applied, dt)
         if np.max(np.abs(states[0])) > limits.current_limit_a:
             states = None
     if states is None:
-        states = _nonlinear_response(p, constants, u_motor, dt, limits, coulomb_nm, substeps)
+        states = _nonlinear_response(p, constants, applied, dt, limits, coulomb_nm, substeps)
     limited = bool(np.max(np.abs(states[0]), initial=0.0) >= limits.current_limit_a * (1.0 - 1e-9))
     traj = Trajectory(
         t=np.arange(u.size, dtype=float) * dt,
@@ -151,8 +160,45 @@ def simulate(
         x_true=states[2],
         current_limited=limited,
     )
-    traj.i, traj.w, traj.x = _measure(states, noise, quantisation, seed)
+    sampled = states
+    if jitter_s > 0.0:
+        sampled = _jittered(p, constants, states, u_motor, dt, jitter_s, seed)
+    traj.i, traj.w, traj.x = _measure(sampled, noise, quantisation, seed)
     return traj
+
+
+def _jitter(n: int, dt: float, jitter_s: float, seed: int) -> Array:
+    """The offsets ``d_k`` of the sample instants [s], white Gaussian clipped to dt/4."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    out: Array = np.clip(jitter_s * rng.standard_normal(n), -0.25 * dt, 0.25 * dt)
+    return out
+
+
+def _jittered(
+    p: PhysicalParams, c: Constants, states: Array, u_motor: Array, dt: float, jitter_s: float, seed: int
+) -> Array:
+    """The states at the jittered instants ``t_k + d_k``, to first order in ``d_k``.
+
+    ``states`` come from the input as actually applied (`_jitter_input`); until ``t_k + d_k`` the
+    previous period's input acts, so the state moves on with it from ``t_k``.
+    """
+    d = _jitter(states.shape[1], dt, jitter_s, seed)
+    A, B, _ = state_space(p, Constants(1.0, c.gear_ratio, c.screw_lead_m))
+    previous = np.concatenate([[0.0], u_motor[:-1]])
+    out: Array = states + d * (A @ states + B @ previous[None, :])
+    return out
+
+
+def _jitter_input(u_motor: Array, dt: float, jitter_s: float, seed: int) -> Array:
+    """The input as applied when each update happens at its jittered sample instant.
+
+    Period k then starts ``d_k`` late: over its nominal span the mean input is, to first order,
+    ``u_k + (u_(k-1) - u_k) d_k / dt`` (and the next period's delay is the next sample's).
+    """
+    d = _jitter(u_motor.size, dt, jitter_s, seed)
+    previous = np.concatenate([[0.0], u_motor[:-1]])
+    out: Array = u_motor + (previous - u_motor) * d / dt
+    return out
 
 
 def _linear_response(p: PhysicalParams, c: Constants, u_motor: Array, dt: float) -> Array:

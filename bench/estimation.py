@@ -1,7 +1,9 @@
 """Benchmark of the condition-monitoring estimator: accuracy against the Cramer-Rao bound, speed,
 a side-by-side with a grey-box fit and ARX, robustness to unmodelled effects, and the test design.
 
-Run: ``make bench`` or ``.venv/bin/python bench/estimation.py [--seeds 300]``. Prints tables; with
+Run: ``make bench`` or ``.venv/bin/python bench/estimation.py [--seeds 300]``. Prints tables (with
+the spread of z = error / reported std, 1 for a calibrated std, and a calibration table at the
+gateway's default design with and without a timing jitter of the node's loop); with
 ``--json F`` also writes the figures as JSON. Single-threaded BLAS ("one core").
 
 The Cramer-Rao lower bound is computed here independently of the estimator: Fisher information of
@@ -25,6 +27,7 @@ import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import TypeVar  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy import optimize, signal  # noqa: E402
@@ -34,11 +37,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from actuator.analysis import analyze  # noqa: E402
 from actuator.model import DiscreteTF, discrete_tf, electromechanical_ss  # noqa: E402
 from actuator.params import REFERENCE, PhysicalParams  # noqa: E402
-from actuator.perturbation import PerturbationDesign, run_test  # noqa: E402
+from actuator.perturbation import PerturbationDesign, run_test, split_seed  # noqa: E402
 from actuator.physics import Closure, identifiable_from_tf  # noqa: E402
-from actuator.simulate import Quantisation, SensorNoise  # noqa: E402
+from actuator.simulate import Quantisation, SensorNoise, Trajectory, simulate  # noqa: E402
 from actuator.sriv import arx, sriv  # noqa: E402
 
+T = TypeVar("T")
 NAMES = ("R", "L", "D", "J", "Kt", "Ke")
 FREE = ("R", "L", "D", "J", "K")  # Kt = Ke = K
 NOISE = SensorNoise()
@@ -154,7 +158,7 @@ class Series:
             self.estimates.append(est)
 
 
-def _timed(fn: Callable[..., np.ndarray | None], *args: object) -> tuple[np.ndarray | None, float]:
+def _timed(fn: Callable[..., T], *args: object) -> tuple[T, float]:
     t0 = time.perf_counter()
     out = fn(*args)
     return out, time.perf_counter() - t0
@@ -164,13 +168,18 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     truth = REFERENCE
     series = {k: Series() for k in ("ours", "arx", "greybox_dlsim", "greybox_lfilter")}
     crlb_vars = []
+    z_scores = []
     thetas: dict[str, list[np.ndarray]] = {"sriv": [], "arx": []}
     for seed in range(seeds):
         tr = run_test(truth, rate_hz=rate, seed=seed)
         crlb_vars.append(crlb_six(crlb_free(tr.u, 1.0 / rate, truth, NOISE)))
         # Time the median of three calls: the machine is shared, a single call is noisy.
-        runs = [_timed(est_ours, tr.u, tr.i, tr.w, rate) for _ in range(3 if seed < 50 else 1)]
-        series["ours"].add(runs[0][0], float(np.median([r[1] for r in runs])))
+        runs = [_timed(analyze, tr.u, tr.i, tr.w, rate) for _ in range(3 if seed < 50 else 1)]
+        reported = runs[0][0]
+        estimate = np.array([reported.parameters[k] for k in NAMES]) if reported.accepted else None
+        series["ours"].add(estimate, float(np.median([r[1] for r in runs])))
+        if reported.accepted:
+            z_scores.append([(reported.parameters[k] - getattr(truth, k)) / reported.std[k] for k in NAMES])
         series["arx"].add(*_timed(est_arx, tr.u, tr.i, tr.w, rate))
         if seed < 100:
             y = np.vstack([tr.i, tr.w])
@@ -191,8 +200,9 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     print(f"\n== accuracy at {rate:g} Hz, {seeds} seeds (4 s tests, reference actuator and noise) ==")
     print(
         f"{'param':<5}{'truth':>11}{'mean err':>11}{'std':>11}{'CRLB':>11}{'std/CRLB':>10}"
-        f"{'bias/std':>10}  target"
+        f"{'bias/std':>10}{'z spread':>10}  target"
     )
+    z_spread = np.std(z_scores, axis=0, ddof=1)
     e = np.array(series["ours"].estimates)
     std = e.std(axis=0, ddof=1)
     bias = e.mean(axis=0) - t
@@ -205,10 +215,12 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
             "crlb": crlb[k],
             "ratio": std[k] / crlb[k],
             "bias_over_std": bias[k] / std[k],
+            "z_spread": z_spread[k],
         }
         print(
             f"{name:<5}{t[k]:>11.4g}{bias[k]:>11.2e}{std[k]:>11.3e}{crlb[k]:>11.3e}{std[k] / crlb[k]:>10.3f}"
-            f"{bias[k] / std[k]:>10.3f}  <= {limit}x, |bias| <= 0.2 std: {'ok' if ok else 'MISSED'}"
+            f"{bias[k] / std[k]:>10.3f}{z_spread[k]:>10.3f}  <= {limit}x, |bias| <= 0.2 std: "
+            f"{'ok' if ok else 'MISSED'}"
         )
     out["ours"] = rows
     out["ours_refused"] = series["ours"].refused
@@ -332,6 +344,57 @@ def robustness(seeds: int) -> dict[str, object]:
     return out
 
 
+def _gateway_default_test(seed: int, jitter_s: float) -> Trajectory:
+    """The gateway's default test (4 s, 1 kHz, default design) as the protocol carries it: u on
+    its 12.5 mV step, current and speed rounded to 5 mA and 0.25 rad/s, the node's loop ticking
+    with a timing jitter of ``jitter_s``."""
+    excitation, noise = split_seed(seed)
+    u = 0.0125 * np.round(PerturbationDesign().input(4000, 1000.0, excitation) / 0.0125)
+    q = Quantisation(i=0.005, w=0.25, x=5e-7)
+    return simulate(REFERENCE, u, 1000.0, noise=NOISE, quantisation=q, seed=noise, jitter_s=jitter_s)
+
+
+def calibration(seeds: int) -> dict[str, object]:
+    """Spread of z = (estimate - truth) / std at the gateway's default design: 1 when calibrated.
+
+    Both the reported std (the sandwich covariance) and the inverse information alone (the std
+    if the residuals were white, ``diagnostics.std_white_noise``), on the same records.
+    """
+    cases = {
+        "gateway default": 0.0,
+        "+ 50 us loop jitter": 50e-6,
+        "+ 100 us loop jitter": 100e-6,
+    }
+    t = _vec(REFERENCE)
+    out: dict[str, object] = {}
+    print(
+        f"\n== std calibration at the gateway's default design, {seeds} seeds: "
+        "spread of z (target 0.85-1.15) =="
+    )
+    print(f"{'case':<24}{'std':<14}" + "".join(f"{n:>8}" for n in NAMES))
+    for name, jitter in cases.items():
+        z, z_white = [], []
+        for seed in range(seeds):
+            tr = _gateway_default_test(40_000 + seed, jitter)
+            r = analyze(tr.u, tr.i, tr.w, 1000.0)
+            if not r.accepted:
+                continue
+            est = np.array([r.parameters[k] for k in NAMES])
+            z.append((est - t) / np.array([r.std[k] for k in NAMES]))
+            z_white.append((est - t) / np.array([r.diagnostics["std_white_noise"][k] for k in NAMES]))
+        spread = np.std(z, axis=0, ddof=1)
+        spread_white = np.std(z_white, axis=0, ddof=1)
+        out[name] = {
+            "accepted": len(z),
+            "z_spread": dict(zip(NAMES, spread.tolist(), strict=True)),
+            "z_spread_white_noise_std": dict(zip(NAMES, spread_white.tolist(), strict=True)),
+        }
+        print(f"{name:<24}{'reported':<14}" + "".join(f"{v:>8.3f}" for v in spread))
+        print(f"{'':<24}{'white-only':<14}" + "".join(f"{v:>8.3f}" for v in spread_white))
+        _progress("  calibration", 1, 1)
+    return out
+
+
 def design_comparison(seeds: int) -> dict[str, object]:
     """Relative std of each parameter for zero-mean noise, the default offset, and a PRBS."""
     designs = {
@@ -367,12 +430,14 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=300, help="Monte-Carlo records per rate (default 300)")
     parser.add_argument("--greybox-seeds", type=int, default=30, help="records also fitted by the grey-box")
     parser.add_argument("--robust-seeds", type=int, default=30, help="records per robustness case")
+    parser.add_argument("--calib-seeds", type=int, default=200, help="records per std-calibration case")
     parser.add_argument("--rates", type=float, nargs="+", default=[1000.0, 2000.0])
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args()
     results: dict[str, object] = {
         "accuracy": [accuracy(r, args.seeds, args.greybox_seeds) for r in args.rates]
     }
+    results["calibration"] = calibration(args.calib_seeds)
     results["robustness"] = robustness(args.robust_seeds)
     results["design"] = design_comparison(args.robust_seeds)
     if args.json:

@@ -12,8 +12,8 @@ import pytest
 
 from actuator.analysis import AnalysisResult, analyze, fit_percent
 from actuator.params import PARAMETER_NAMES, REFERENCE, Constants, PhysicalParams
-from actuator.perturbation import PerturbationDesign, run_test
-from actuator.simulate import Quantisation
+from actuator.perturbation import PerturbationDesign, run_test, split_seed
+from actuator.simulate import Quantisation, SensorNoise, Trajectory, simulate
 
 OTHER = PhysicalParams(R=2.0, L=3e-3, D=1e-3, J=5e-4, Kt=0.1, Ke=0.1)
 
@@ -281,3 +281,40 @@ def test_z_scores_with_one_percent_lost_samples_have_unit_spread() -> None:
     spread = z.std(axis=0, ddof=1)
     assert np.all((spread > 0.7) & (spread < 1.3)), dict(zip(PARAMETER_NAMES, spread, strict=True))
     assert np.all(np.abs(z.mean(axis=0)) < 0.6), z.mean(axis=0)
+
+
+def _gateway_default_test(seed: int, jitter_s: float) -> Trajectory:
+    """The gateway's default test (`gateway.capture.TestPlan()`: 4 s at 1 kHz of the default
+    `PerturbationDesign`) as the protocol carries it: u on the 12.5 mV step the node applies,
+    current and speed rounded to 5 mA and 0.25 rad/s, the reference sensor noise; and the node's
+    loop ticking with a timing jitter of ``jitter_s``."""
+    excitation, noise = split_seed(seed)
+    u = PerturbationDesign().input(4000, 1000.0, excitation)
+    u = 0.0125 * np.round(u / 0.0125)
+    q = Quantisation(i=0.005, w=0.25, x=5e-7)
+    return simulate(REFERENCE, u, 1000.0, noise=SensorNoise(), quantisation=q, seed=noise, jitter_s=jitter_s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("jitter_s", [0.0, 100e-6])
+def test_std_is_calibrated_at_the_gateway_default_design(jitter_s: float) -> None:
+    # z = (estimate - truth) / std over 200 seeded tests: for a calibrated std its spread has a
+    # relative standard error 1/sqrt(398) = 5 %, so 0.85..1.15 is +/-3 SE. A 100 us jitter of the
+    # node's loop (10 % of the period) adds a current error ~ d dI/dt, which is what L is fitted
+    # on: the inverse information alone (white residuals assumed) then understates the std of L
+    # by ~15-25 % (z spread 1.1-1.3); the sandwich covariance of actuator.refine does not.
+    z, white_over_reported = [], []
+    for seed in range(200):
+        tr = _gateway_default_test(9000 + seed, jitter_s)
+        r = analyze(tr.u, tr.i, tr.w, 1000.0)
+        assert r.accepted, r.reasons
+        z.append([(r.parameters[k] - getattr(REFERENCE, k)) / r.std[k] for k in PARAMETER_NAMES])
+        white_over_reported.append(r.diagnostics["std_white_noise"]["L"] / r.std["L"])
+    spread = dict(zip(PARAMETER_NAMES, np.std(z, axis=0, ddof=1), strict=True))
+    assert all(0.85 <= s <= 1.15 for s in spread.values()), spread
+    assert np.all(np.abs(np.mean(z, axis=0)) < 0.25)  # 3.5 standard errors of the mean
+    ratio = float(np.mean(white_over_reported))
+    if jitter_s > 0:
+        assert ratio < 0.92, ratio  # the effect is real: the white-noise std of L is too small
+    else:
+        assert 0.97 < ratio < 1.03, ratio  # white residuals: the sandwich is the information

@@ -147,9 +147,12 @@ def test_refine_with_missing_samples_is_the_least_squares_fit_of_the_observed_on
 
     sol = least_squares(resid, np.log(Q_TRUE), x_scale="jac", xtol=1e-12, ftol=1e-12)
     cov_log = np.linalg.inv(sol.jac.T @ sol.jac)
-    std = np.sqrt(np.diag(r.covariance))
+    assert r.covariance_white is not None
+    std = np.sqrt(np.diag(r.covariance_white))
     assert np.all(np.abs(np.log(r.q) - sol.x) * r.q < 0.05 * std)
     assert_allclose(std, r.q * np.sqrt(np.diag(cov_log)), rtol=0.02)
+    # The sandwich agrees with it for these white residuals, to its own estimation noise (~5 %).
+    assert_allclose(np.sqrt(np.diag(r.covariance)), std, rtol=0.2)
     # The noise variances are those of the observed residuals.
     res = y - r.yhat
     assert_allclose(r.noise_var, [np.var(res[j][seen[j]]) for j in range(2)], rtol=1e-9)
@@ -159,7 +162,34 @@ def test_refine_std_grows_as_the_square_root_of_the_lost_fraction() -> None:
     u, y = _data(7)
     full = refine(u, y, Q_TRUE, 1e-3)
     lossy = refine(u, _lose(y, 0.05, seed=7), Q_TRUE, 1e-3)
-    # Random losses remove information in proportion: std x sqrt(n / n_observed), within 3 %.
+    # Random losses remove information in proportion: std x sqrt(n / n_observed), within 3 % for
+    # the information matrix. The sandwich estimates the score's covariance from the residuals,
+    # which adds ~5 % (up to ~3 x that) of noise per record to each std.
+    assert full.covariance_white is not None and lossy.covariance_white is not None
     n_obs = float(lossy.n_observed.mean())
-    expected = np.sqrt(np.diag(full.covariance) * u.size / n_obs)
-    assert_allclose(np.sqrt(np.diag(lossy.covariance)), expected, rtol=0.03)
+    expected = np.sqrt(np.diag(full.covariance_white) * u.size / n_obs)
+    assert_allclose(np.sqrt(np.diag(lossy.covariance_white)), expected, rtol=0.03)
+    assert_allclose(np.sqrt(np.diag(lossy.covariance)), expected, rtol=0.2)
+
+
+def test_score_covariance_is_the_bartlett_weighted_sum_of_lagged_score_products() -> None:
+    # Oracle: the Newey-West formula written out, M = sum_|l|<=L (1 - |l|/(L+1)) sum_k g(k) g(k-l)'
+    # with g(k) = sum_j T' S_j(k) r_j(k) / s_j^2, on random inputs with a correlated score.
+    from actuator.refine import _score_covariance, score_lags
+
+    rng = np.random.default_rng(3)
+    n, m, p = 900, 6, 4
+    S = np.cumsum(rng.standard_normal((2, m, n)), axis=2) * 0.1
+    resid = rng.standard_normal((2, n))
+    var = np.array([0.3, 2.0])
+    T = rng.standard_normal((m, p))
+    g = sum(T.T @ (S[j] * resid[j] / var[j]) for j in range(2))
+    lags = score_lags(n)
+    expected = g @ g.T
+    for lag in range(1, lags + 1):
+        c = g[:, lag:] @ g[:, :-lag].T
+        expected += (1 - lag / (lags + 1)) * (c + c.T)
+    assert lags == 10
+    assert_allclose(
+        _score_covariance(S, resid, var, T), expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max()
+    )
