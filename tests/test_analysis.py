@@ -318,3 +318,14 @@ def test_std_is_calibrated_at_the_gateway_default_design(jitter_s: float) -> Non
         assert ratio < 0.92, ratio  # the effect is real: the white-noise std of L is too small
     else:
         assert 0.97 < ratio < 1.03, ratio  # white residuals: the sandwich is the information
+
+
+def test_lost_samples_with_coulomb_friction_still_give_the_friction_torque() -> None:
+    # The score test, the larger fit and its likelihood ratio all use the observed samples only.
+    traj = run_test(REFERENCE, seed=3, coulomb_nm=0.025)
+    i, w, lost = _lose_frames(traj.i, traj.w, 0.01, seed=3)
+    result = analyze(traj.u, i, w, 1000.0)
+    assert result.accepted, result.reasons
+    assert result.missing_samples == {"current": int(lost.sum()), "speed": int(lost.sum())}
+    assert result.diagnostics["coulomb"]["torque_Nm"] == pytest.approx(0.025, rel=0.1)
+    assert abs(result.parameters["J"] / REFERENCE.J - 1) < 3 * result.std["J"] / REFERENCE.J + 0.02
