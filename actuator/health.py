@@ -17,7 +17,18 @@ dataclasses: the backend stores the tests and calls these; nothing here does I/O
   and their family names the fault (`FAULT_FAMILIES`).
 * **Prognostics** (`project_time_to_alarm`): a weighted straight line through the % change of the
   last tests, extrapolated to the alarm threshold, with a Fieller confidence interval for the
-  crossing time.
+  crossing time. Every parameter gets a `Forecast`: that time with its interval, or the reason
+  there is none (no baseline yet, too few tests, already at alarm, improving, or a trend not
+  significant after n tests), so that a worsening parameter always has an answer.
+
+Why the window is 30 tests
+--------------------------
+The slope of a line through n equally spaced tests has a t statistic that grows as n^1.5. With
+the earlier window of 10 tests, a drift of a third of the tests' scatter per test (friction
++0.3 %/day against a scatter of 0.4 %, tested twice a day) sat on the 99 % critical value: the
+projection appeared and vanished from one test to the next, and was absent for half of them.
+Over 30 tests the same drift is significant at every test (``tests/test_health.py``), and the
+line still follows a trend that changes within a month of daily tests.
 
 Detector design
 ---------------
@@ -88,10 +99,12 @@ __all__ = [
     "DEFAULT_WATCH_PCT",
     "FAULT_DESCRIPTIONS",
     "FAULT_FAMILIES",
+    "FORECAST_STATES",
     "LEVELS",
     "STATUSES",
     "Baseline",
     "DetectorState",
+    "Forecast",
     "ParameterHealth",
     "PointHealth",
     "Projection",
@@ -104,6 +117,7 @@ __all__ = [
     "cusum_arl",
     "cusum_update",
     "false_signal_rate",
+    "forecast_parameter",
     "form_baseline",
     "project_time_to_alarm",
     "summarise",
@@ -188,7 +202,7 @@ class Thresholds:
     n_baseline: int = 5
     cusum_k: float = 0.5
     cusum_h: float = 5.0
-    trend_window: int = 10
+    trend_window: int = 30
     trend_min_tests: int = 4
     trend_confidence: float = 0.99
 
@@ -600,6 +614,81 @@ class Projection:
     n_tests: int
 
 
+FORECAST_STATES: tuple[str, ...] = (
+    "estimate",
+    "alarm",
+    "not_significant",
+    "improving",
+    "too_few_tests",
+    "no_baseline",
+)
+"""`Forecast.state` values: an estimate, or why there is none."""
+
+
+@dataclass(frozen=True)
+class Forecast:
+    """When a parameter reaches its alarm threshold, or why that cannot be said yet.
+
+    Attributes
+    ----------
+    state : str
+        One of `FORECAST_STATES`: ``estimate`` (``projection`` is set), ``alarm`` (the parameter is
+        at alarm already), ``not_significant`` (the trend's slope is not significant at the
+        projection's confidence), ``improving`` (the change is significantly heading back to
+        zero), ``too_few_tests`` (fewer assessed tests than ``trend_min_tests``) or
+        ``no_baseline``.
+    parameter : str or None
+        The parameter (None for ``no_baseline`` at the actuator level).
+    reason : str
+        The state in plain words, e.g. ``"trend not significant after 12 tests"``.
+    n_tests : int
+        Assessed tests in the trend window.
+    projection : Projection or None
+        The time to alarm with its interval (state ``estimate`` only).
+    slope_pct_per_s, slope_std_pct_per_s : float or None
+        The fitted rate of change and its standard error [%/s], whenever a line was fitted.
+    change_pct : float or None
+        The parameter's change at the last test [%].
+    """
+
+    state: str
+    parameter: str | None
+    reason: str
+    n_tests: int = 0
+    projection: Projection | None = None
+    slope_pct_per_s: float | None = None
+    slope_std_pct_per_s: float | None = None
+    change_pct: float | None = None
+
+    @classmethod
+    def none(cls, state: str, reason: str, parameter: str | None = None, n_tests: int = 0) -> Forecast:
+        """A forecast without a line (no baseline, too few tests)."""
+        return cls(state, parameter, reason, n_tests)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-friendly: the state, the reason, the slope per day and, for an estimate, the
+        time to alarm with its interval [s]."""
+        pr = self.projection
+
+        def per_day(v: float | None) -> float | None:
+            return None if v is None else v * 86400.0
+
+        return {
+            "state": self.state,
+            "parameter": self.parameter,
+            "reason": self.reason,
+            "n_tests": self.n_tests,
+            "change_pct": self.change_pct,
+            "slope_pct_per_day": per_day(self.slope_pct_per_s),
+            "slope_std_pct_per_day": per_day(self.slope_std_pct_per_s),
+            "seconds": None if pr is None else pr.seconds,
+            "low_s": None if pr is None else pr.low_s,
+            "high_s": None if pr is None else pr.high_s,
+            "threshold_pct": None if pr is None else pr.threshold_pct,
+            "confidence": None if pr is None else pr.confidence,
+        }
+
+
 @dataclass(frozen=True)
 class SeriesHealth:
     """The health of an actuator over a series of tests, and its state after the last one.
@@ -620,6 +709,12 @@ class SeriesHealth:
         Every parameter with a significant trend towards its alarm threshold.
     state : DetectorState
         The detectors after the last test, to continue with `assess_test`.
+    forecast : Forecast
+        The actuator's answer to "when does it reach an alarm?": the earliest estimate (the same
+        as ``time_to_alarm``), else a parameter already at alarm, else the reason why the
+        parameter nearest its alarm threshold has no estimate.
+    forecasts : dict of str to Forecast
+        One per parameter (empty without a baseline).
     """
 
     baseline: Baseline | None
@@ -630,6 +725,8 @@ class SeriesHealth:
     time_to_alarm: Projection | None
     projections: dict[str, Projection]
     state: DetectorState
+    forecast: Forecast = field(default_factory=lambda: Forecast.none("no_baseline", "no baseline yet"))
+    forecasts: dict[str, Forecast] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The series as a JSON-friendly dict."""
@@ -642,6 +739,8 @@ class SeriesHealth:
             "time_to_alarm": None if self.time_to_alarm is None else asdict(self.time_to_alarm),
             "projections": {p: asdict(pr) for p, pr in self.projections.items()},
             "state": asdict(self.state),
+            "forecast": asdict(self.forecast),
+            "forecasts": {p: asdict(f) for p, f in self.forecasts.items()},
         }
 
 
@@ -932,34 +1031,107 @@ def _summarise(
     points: list[PointHealth], baseline: Baseline | None, state: DetectorState, thresholds: Thresholds
 ) -> SeriesHealth:
     if baseline is None or not points:
-        return SeriesHealth(baseline, points, "unknown", [], [], None, {}, state)
+        none = Forecast.none("no_baseline", "no baseline yet")
+        return SeriesHealth(baseline, points, "unknown", [], [], None, {}, state, none, {})
     last = points[-1]
     assessed = [pt for pt in points if not pt.in_baseline]
-    projections: dict[str, Projection] = {}
-    for p in PARAMETER_NAMES:
-        if assessed and assessed[-1].parameters[p].level == "alarm":
-            continue
-        projection = _project_parameter(p, assessed, baseline, thresholds)
-        if projection is not None:
-            projections[p] = projection
+    forecasts = {p: forecast_parameter(p, assessed, baseline, thresholds) for p in PARAMETER_NAMES}
+    projections = {p: f.projection for p, f in forecasts.items() if f.projection is not None}
     earliest = min(projections.values(), key=lambda pr: pr.seconds, default=None)
-    return SeriesHealth(baseline, points, last.status, last.blame, last.faults, earliest, projections, state)
+    return SeriesHealth(
+        baseline,
+        points,
+        last.status,
+        last.blame,
+        last.faults,
+        earliest,
+        projections,
+        state,
+        _actuator_forecast(forecasts, earliest, last.blame, thresholds),
+        forecasts,
+    )
 
 
-def _project_parameter(
+def _actuator_forecast(
+    forecasts: Mapping[str, Forecast],
+    earliest: Projection | None,
+    blame: Sequence[str],
+    thresholds: Thresholds,
+) -> Forecast:
+    """The earliest estimate, else a parameter at alarm, else the parameter nearest its alarm."""
+    if earliest is not None:
+        return forecasts[earliest.parameter]
+    at_alarm = [p for p, f in forecasts.items() if f.state == "alarm"]
+    if at_alarm:
+        return forecasts[next((p for p in blame if p in at_alarm), at_alarm[0])]
+
+    def nearness(p: str) -> float:
+        change = forecasts[p].change_pct
+        return 0.0 if change is None else abs(change) / thresholds.alarm_pct[p]
+
+    return forecasts[max(forecasts, key=nearness)]
+
+
+def forecast_parameter(
     p: str, assessed: Sequence[PointHealth], baseline: Baseline, thresholds: Thresholds
-) -> Projection | None:
+) -> Forecast:
+    """The forecast of one parameter from the assessed tests of its baseline period.
+
+    Parameters
+    ----------
+    p : str
+        The parameter symbol.
+    assessed : sequence of PointHealth
+        The assessed (not baseline-member) points in time order; the last
+        ``thresholds.trend_window`` are used.
+    baseline : Baseline
+    thresholds : Thresholds
+
+    Returns
+    -------
+    Forecast
+        ``alarm`` when the last test has the parameter at alarm; ``too_few_tests`` below
+        ``trend_min_tests``; otherwise from the weighted line of `project_time_to_alarm`:
+        ``estimate`` when its slope is significant and heads for a threshold, ``improving`` when
+        it is significant and takes a change that is significantly away from zero back towards
+        it, ``not_significant`` when it is not significant.
+    """
     recent = assessed[-thresholds.trend_window :]
-    if len(recent) < thresholds.trend_min_tests:
-        return None
+    n = len(recent)
+    change_now = recent[-1].parameters[p].change_pct if recent else None
+    if recent and recent[-1].parameters[p].level == "alarm":
+        return Forecast("alarm", p, f"{p} is at alarm", n, change_pct=change_now)
+    if n < thresholds.trend_min_tests:
+        need = thresholds.trend_min_tests
+        return Forecast(
+            "too_few_tests", p, f"{n} of {need} tests since the baseline", n, change_pct=change_now
+        )
     mean_pct = 100.0 * baseline.mean_std()[p] / baseline.parameters[p]
+    times = np.array([pt.time_s for pt in recent])
     change = np.array([pt.parameters[p].change_pct for pt in recent])
     std = np.array([pt.parameters[p].std_pct for pt in recent])
     # The regression weights are the tests' own scatter: the baseline's error is common to all of
     # them, so it moves the line up or down but not its slope.
     own = np.sqrt(np.maximum(std**2 - mean_pct**2, (1e-6 * std) ** 2))
-    return project_time_to_alarm(
-        np.array([pt.time_s for pt in recent]),
+    line = _fit_line(times, change, own, mean_pct, thresholds.trend_confidence)
+    if line is None:
+        return Forecast("not_significant", p, f"the {n} tests have one time", n, change_pct=change_now)
+    b, se_b = line.b, math.sqrt(line.var_b)
+
+    def with_line(state: str, reason: str, projection: Projection | None = None) -> Forecast:
+        return Forecast(state, p, reason, n, projection, b, se_b, change_now)
+
+    if b * b <= line.q * line.q * line.var_b:
+        return with_line("not_significant", f"trend not significant after {n} tests")
+    # The line's value at the last test and its standard error (intercept and slope are
+    # uncorrelated about the weighted mean time).
+    dt_last = float(times[-1]) - line.t_mean
+    level = line.a + b * dt_last
+    se_level = math.sqrt(line.var_a + dt_last**2 * line.var_b)
+    if level * b < 0 and abs(level) > line.q * se_level:
+        return with_line("improving", f"{p} is improving: its change is heading back to zero")
+    projection = project_time_to_alarm(
+        times,
         change,
         own,
         thresholds.alarm_pct[p],
@@ -967,6 +1139,40 @@ def _project_parameter(
         offset_std_pct=mean_pct,
         confidence=thresholds.trend_confidence,
     )
+    if projection is None:  # not reached: a significant slope always has a bounded interval
+        return with_line("not_significant", f"trend not significant after {n} tests")
+    return with_line("estimate", f"projected from the trend of {n} tests", projection)
+
+
+@dataclass(frozen=True)
+class _Line:
+    """A weighted straight line ``a + b (t - t_mean)`` with its variances and Student's q."""
+
+    a: float
+    b: float
+    var_a: float
+    var_b: float
+    t_mean: float
+    q: float
+
+
+def _fit_line(
+    t: np.ndarray, y: np.ndarray, std: np.ndarray, offset_std_pct: float, confidence: float
+) -> _Line | None:
+    """The fit of `project_time_to_alarm`; None when the times do not spread or n < 3."""
+    w = 1.0 / std**2
+    n = t.size
+    if n < 3 or np.ptp(t) <= 0:
+        return None
+    t_mean = float(np.sum(w * t) / np.sum(w))
+    dt = t - t_mean
+    sxx = float(np.sum(w * dt**2))
+    a = float(np.sum(w * y) / np.sum(w))
+    b = float(np.sum(w * dt * y) / sxx)
+    chi2 = float(np.sum(w * (y - a - b * dt) ** 2))
+    scale = max(1.0, chi2 / (n - 2))
+    q = float(stats.t.ppf(0.5 * (1.0 + confidence), n - 2))
+    return _Line(a, b, scale / float(np.sum(w)) + offset_std_pct**2, scale / sxx, t_mean, q)
 
 
 def project_time_to_alarm(
@@ -1010,21 +1216,13 @@ def project_time_to_alarm(
         None when the slope is not significant or the times do not spread.
     """
     t = np.asarray(times_s, dtype=float)
-    y = np.asarray(change_pct, dtype=float)
-    w = 1.0 / np.asarray(std_pct, dtype=float) ** 2
-    n = t.size
-    if n < 3 or np.ptp(t) <= 0:
+    line = _fit_line(
+        t, np.asarray(change_pct, dtype=float), np.asarray(std_pct, dtype=float), offset_std_pct, confidence
+    )
+    if line is None:
         return None
-    t_mean = float(np.sum(w * t) / np.sum(w))
-    dt = t - t_mean
-    sxx = float(np.sum(w * dt**2))
-    a = float(np.sum(w * y) / np.sum(w))
-    b = float(np.sum(w * dt * y) / sxx)
-    chi2 = float(np.sum(w * (y - a - b * dt) ** 2))
-    scale = max(1.0, chi2 / (n - 2))
-    var_a = scale / float(np.sum(w)) + offset_std_pct**2
-    var_b = scale / sxx
-    q = float(stats.t.ppf(0.5 * (1.0 + confidence), n - 2))
+    a, b, var_a, var_b, t_mean, q = line.a, line.b, line.var_a, line.var_b, line.t_mean, line.q
+    n = t.size
     interval = _fieller(math.copysign(alarm_pct, b) - a, b, var_a, var_b, q)
     if interval is None:
         return None

@@ -37,6 +37,12 @@ class Settings(BaseSettings):
     retention_last_n: int | None = Field(
         default=None, ge=1, description="keep raw signals of the last N tests"
     )
+    clock_rate: float = Field(
+        default=1.0,
+        gt=0,
+        description="service time per wall-clock time of the tests' timestamps; the demo's "
+        "simulated actuators age a day a minute (1440)",
+    )
 
     @model_validator(mode="after")
     def _default_url(self) -> Settings:

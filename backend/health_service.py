@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import orjson
 from numpy.typing import NDArray
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from actuator import health
@@ -25,9 +25,12 @@ from backend.plots import TrendData
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
 
 __all__ = [
+    "baseline_since",
+    "clock_json",
     "current_baseline",
     "effective_thresholds",
     "fleet_thresholds",
+    "forecast_public",
     "rebaseline",
     "refresh_health",
     "set_fleet_thresholds",
@@ -90,6 +93,20 @@ def current_baseline(session: Session, a: Actuator) -> Baseline | None:
         .order_by(Baseline.id.desc())
         .limit(1)
     )
+
+
+def baseline_since(session: Session, b: Baseline) -> datetime:
+    """The first test time a baseline covers. The first baseline of an actuator covers all its
+    tests (stored as the epoch, so that a late upload of an older test still belongs to it): its
+    first test's time, or when the baseline was made while there is none."""
+    if b.since > EPOCH:
+        return b.since
+    first = session.scalar(select(func.min(TestRun.started_at)).where(TestRun.actuator_pk == b.actuator_pk))
+    return _aware(first) if first is not None else _aware(b.created_at)
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 def _current_baseline(session: Session, a: Actuator) -> Baseline:
@@ -262,9 +279,72 @@ def _update_actuator(
         a.worst_parameter, a.worst_change_pct = worst, round(abs(last.parameters[worst].change_pct), 4)
     else:
         a.worst_parameter, a.worst_change_pct = None, None
-    tta = series.time_to_alarm if b.state == "active" else None
-    a.time_to_alarm = _projection_json(tta) if tta is not None else None
+    a.time_to_alarm = _forecast_json(series, b, thresholds_n=_n_baseline(session, a))
     sync_alarms(session, a, _conditions(last, series) if last is not None else [])
+
+
+def _n_baseline(session: Session, a: Actuator) -> int:
+    return thresholds_for(session, a).n_baseline
+
+
+def _forecast_json(series: health.SeriesHealth, b: Baseline, thresholds_n: int) -> dict[str, Any]:
+    """What the actuator's ``time_to_alarm`` column keeps: the projection's fields when there is
+    an estimate (as before), and always ``forecast`` (the actuator's) and ``forecasts`` (one per
+    parameter), so that the API can say why there is no estimate (`forecast_public`)."""
+    if b.state != "active":
+        none = health.Forecast.none(
+            "no_baseline", f"no baseline yet: it forms from the first {thresholds_n} accepted tests"
+        )
+        return {"forecast": none.to_json(), "forecasts": {}}
+    out: dict[str, Any] = {}
+    if series.time_to_alarm is not None:
+        out.update(_projection_json(series.time_to_alarm))
+    out["forecast"] = series.forecast.to_json()
+    out["forecasts"] = {p: f.to_json() for p, f in series.forecasts.items()}
+    return out
+
+
+def forecast_public(stored: dict[str, Any] | None, status: str) -> dict[str, Any]:
+    """The API's ``time_to_alarm``, ``forecast`` and ``forecasts`` from the stored column.
+
+    ``time_to_alarm`` is the projection as it always was (None without an estimate). A row
+    stored before forecasts existed has its forecast made from it (an estimate, or no baseline
+    while the status is unknown; otherwise None until its next test)."""
+    stored = dict(stored or {})
+    forecast = stored.pop("forecast", None)
+    forecasts = stored.pop("forecasts", None)
+    tta = stored if "seconds" in stored else None
+    if forecast is None:
+        if tta is not None:
+            forecast = {
+                "state": "estimate",
+                "parameter": tta.get("parameter"),
+                "reason": f"projected from the trend of {tta.get('n_tests')} tests",
+                "n_tests": tta.get("n_tests", 0),
+                "change_pct": None,
+                "slope_pct_per_day": tta.get("slope_pct_per_day"),
+                "slope_std_pct_per_day": None,
+                **{k: tta.get(k) for k in ("seconds", "low_s", "high_s", "threshold_pct", "confidence")},
+            }
+        elif status == "unknown":
+            forecast = health.Forecast.none("no_baseline", "no baseline yet").to_json()
+    return {"time_to_alarm": tta, "forecast": forecast, "forecasts": forecasts}
+
+
+def clock_json(settings: Settings) -> dict[str, Any]:
+    """The clock of the tests' times: ``rate`` (service time per wall-clock time) and in words."""
+    rate = settings.clock_rate
+    if rate == 1.0:
+        return {"rate": 1.0, "label": "plant clock", "demo": False}
+    per_minute = rate * 60.0  # service seconds per wall-clock minute
+    for unit, secs in (("week", 604800.0), ("day", 86400.0), ("hour", 3600.0), ("minute", 60.0)):
+        if per_minute >= secs:
+            n = per_minute / secs
+            words = f"{n:.3g} {unit}{'' if round(n, 3) == 1 else 's'} per minute"
+            break
+    else:
+        words = f"{rate:.3g} times real time"
+    return {"rate": rate, "label": f"demo clock: {words}", "demo": True}
 
 
 def _projection_json(p: health.Projection) -> dict[str, Any]:
@@ -320,11 +400,12 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
         "baseline_id": [r[3] for r in rows],
         "status_at_test": [r[4] for r in rows],
         "thresholds": {"watch_pct": th.watch_pct, "alarm_pct": th.alarm_pct},
+        **{k: v for k, v in forecast_public(a.time_to_alarm, a.status).items() if k != "time_to_alarm"},
         "baselines": [
             {
                 "baseline_id": b.id,
                 "state": b.state,
-                "since": b.since.isoformat(),
+                "since": baseline_since(session, b).isoformat(),
                 "reason": b.reason,
                 "activated_at": b.activated_at.isoformat() if b.activated_at else None,
                 "parameters": b.parameters,

@@ -19,8 +19,10 @@ __all__ = [
     "AnalysisPublic",
     "BaselinePublic",
     "BaselinesPublic",
+    "ClockPublic",
     "ConstantsModel",
     "FleetSummary",
+    "ForecastPublic",
     "RebaselineRequest",
     "TestPublic",
     "TestsPublic",
@@ -87,6 +89,41 @@ class BaselinePublic(BaseModel):
     activated_at: datetime | None
 
 
+ForecastState = Literal["estimate", "alarm", "not_significant", "improving", "too_few_tests", "no_baseline"]
+
+
+class ForecastPublic(BaseModel):
+    """When a parameter reaches its alarm threshold, or why that cannot be said yet.
+
+    Times are on the clock of the tests' timestamps (`ClockPublic`: the demo's runs fast)."""
+
+    state: ForecastState = Field(
+        description="estimate: seconds/low_s/high_s are set; alarm: at alarm already; not_significant: "
+        "the trend's slope is not significant after n_tests; improving: the change is heading back to "
+        "zero; too_few_tests: fewer than needed since the baseline; no_baseline: none yet"
+    )
+    parameter: str | None
+    reason: str = Field(examples=["trend not significant after 12 tests"])
+    n_tests: int
+    change_pct: float | None = Field(default=None, description="the change at the last test [%]")
+    slope_pct_per_day: float | None = Field(default=None, description="fitted rate of change [%/day]")
+    slope_std_pct_per_day: float | None = None
+    seconds: float | None = Field(default=None, description="from the last test to the alarm threshold [s]")
+    low_s: float | None = None
+    high_s: float | None = None
+    threshold_pct: float | None = None
+    confidence: float | None = None
+
+
+class ClockPublic(BaseModel):
+    """The clock of the tests' timestamps: ``rate`` service time per wall-clock time (1 on a
+    plant; the demo's simulated actuators age a day a minute, 1440)."""
+
+    rate: float
+    label: str = Field(examples=["demo clock: 1 day per minute"])
+    demo: bool
+
+
 class BaselinesPublic(BaseModel):
     data: list[BaselinePublic]
     count: int
@@ -107,6 +144,10 @@ class ActuatorPublic(BaseModel):
     worst_change_pct: float | None
     worst_parameter: str | None
     time_to_alarm: dict[str, Any] | None
+    forecast: ForecastPublic | None = Field(
+        default=None, description="always set once assessed: the time to alarm, or why there is none"
+    )
+    forecasts: dict[str, ForecastPublic] | None = Field(default=None, description="one per parameter")
     open_alarms: int
     tests_count: int
     last_test_at: datetime | None
@@ -198,3 +239,4 @@ class FleetSummary(BaseModel):
     by_status: dict[str, int]
     open_alarms: dict[str, int]
     worst: list[ActuatorPublic]
+    clock: ClockPublic | None = None

@@ -6,7 +6,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from backend.health_service import current_baseline
+from backend.health_service import baseline_since, current_baseline, forecast_public
 from backend.schemas import (
     ActuatorPublic,
     AlarmPublic,
@@ -34,13 +34,14 @@ def analysis_public(t: TestRun) -> AnalysisPublic:
     )
 
 
-def baseline_public(b: Baseline) -> BaselinePublic:
+def baseline_public(b: Baseline, session: Session | None = None) -> BaselinePublic:
+    """A baseline; with a session, the first baseline's ``since`` is its first test's time."""
     return BaselinePublic(
         baseline_id=b.id,
         state=b.state,
         parameters=b.parameters,
         std=b.std,
-        since=b.since,
+        since=baseline_since(session, b) if session is not None else b.since,
         created_at=b.created_at,
         created_by=b.created_by,
         reason=b.reason,
@@ -74,12 +75,12 @@ def actuator_public(
         fault=a.fault,
         worst_change_pct=a.worst_change_pct,
         worst_parameter=a.worst_parameter,
-        time_to_alarm=a.time_to_alarm,
+        **forecast_public(a.time_to_alarm, a.status),
         open_alarms=a.open_alarms,
         tests_count=a.tests_count,
         last_test_at=a.last_test_at,
         latest=analysis_public(latest) if latest is not None else None,
-        baseline=baseline_public(b) if b is not None else None,
+        baseline=baseline_public(b, session) if b is not None else None,
         created_at=a.created_at,
         updated_at=a.updated_at,
     )

@@ -41,6 +41,10 @@ STORIES = (
 )  # fmt: skip
 HISTORY_DAYS = 30
 AGE_RATE_DAYS_PER_HOUR = 60.0  # live: one day of ageing a minute
+# The demo's clock: service time per wall-clock time. The history is laid out on it too (a day of
+# age a minute before now), so that the seeded and the live tests make one trend on one time axis
+# and the time to alarm is on one clock; the backend says which (EMA_CLOCK_RATE, GET /fleet/clock).
+CLOCK_RATE = AGE_RATE_DAYS_PER_HOUR * 24.0
 # The live closed loops: two healthy actuators, one of them with a faulty sensor and the other
 # for comparison, and EMA-0012, whose loop re-designs itself from the estimates as its friction
 # rises. Each loop hands its actuator over for the perturbation tests and engages again after.
@@ -143,7 +147,7 @@ def _history_record(k: int, day: int, days: int, seed: int, now: datetime) -> by
 
     cfg = simulated_fleet(len(STORIES), seed=seed, stories=STORIES)[k]
     params = cfg.story.params_at(float(day))
-    when = now - timedelta(days=days - day, hours=k * 0.5)
+    when = now - timedelta(days=days - day, hours=k * 0.5) / CLOCK_RATE
     traj = run_test(params, seed=seed * 100_000 + k * 1000 + day)
     record = record_from_trajectory(traj, 1000.0, actuator_id=cfg.actuator_id, started_at=when)
     return json.dumps(record).encode()
@@ -205,7 +209,7 @@ def run_demo(args: argparse.Namespace) -> int:
     port = _free_port(args.port)
     base = f"http://127.0.0.1:{port}"
     env = {**os.environ, "EMA_DATABASE_URL": paths.db_url, "EMA_PUBLIC_READ": "1", "RERUN_ANALYTICS": "0",
-           "EMA_ANALYSIS_WORKERS": "2"}  # fmt: skip
+           "EMA_ANALYSIS_WORKERS": "2", "EMA_CLOCK_RATE": f"{CLOCK_RATE:g}"}  # fmt: skip
     key = _make_key(paths.db_url)
     print(f"EMA fleet health demo (data in {paths.root}, logs in {paths.root}/*.log)", file=sys.stderr)
     procs: list[subprocess.Popen[bytes]] = []

@@ -266,6 +266,61 @@ describe("actuator page", () => {
   });
 });
 
+describe("actuator page, changing actuator", () => {
+  const only = (id) => new RegExp(`/api/v1/actuators/${id}(/|\\?|$)`);
+
+  it("never shows one actuator's data under another's name, with a slow and a failing API", async () => {
+    const page = await open("/actuators/EMA-0002");
+    await page.waitForSelector("[data-testid=actuator-page][data-actuator=EMA-0002] [data-testid=request-test]");
+    // a slow API: EMA-0003's answers wait until released
+    let release;
+    const gate = new Promise((r) => {
+      release = r;
+    });
+    await page.route(only("EMA-0003"), async (route) => {
+      await gate;
+      await route.continue();
+    });
+    await page.evaluate(() => {
+      location.hash = "#/actuators/EMA-0003";
+    });
+    await page.waitForSelector("[data-testid=actuator-loading][data-actuator-loading=EMA-0003]");
+    assert.equal(await page.locator("[data-testid=actuator-page]").count(), 0, "EMA-0002's page is gone");
+    assert.equal(await page.locator("[data-testid=request-test], [data-testid=rebaseline], .act-head").count(), 0, "no buttons of another actuator");
+    assert.match(await page.textContent(".breadcrumb"), /EMA-0003/);
+    assert.doesNotMatch(await page.textContent("main"), /EMA-0002/);
+    release();
+    await page.waitForSelector("[data-testid=actuator-page][data-actuator=EMA-0003]");
+    assert.match(await page.textContent("#act-title"), /EMA-0003/);
+    const a3 = await apiGet(server.url, "api/v1/actuators/EMA-0003");
+    assert.equal(await page.getAttribute(".act-status .badge", "data-status"), a3.status, "EMA-0003's own status");
+
+    // a failing API: the page says so under the new name, and shows nothing of the old one
+    await page.route(only("EMA-0004"), (route) =>
+      route.fulfill({
+        status: 503,
+        contentType: "application/problem+json",
+        body: JSON.stringify({ type: "about:blank", title: "Service Unavailable", status: 503, detail: "the backend is restarting" }),
+      }),
+    );
+    await page.evaluate(() => {
+      location.hash = "#/actuators/EMA-0004";
+    });
+    await page.waitForSelector("main [data-testid=error]");
+    assert.match(await page.textContent("main [data-testid=error]"), /the backend is restarting/);
+    assert.match(await page.textContent(".breadcrumb"), /EMA-0004/);
+    assert.equal(await page.locator("[data-testid=actuator-page], [data-testid=request-test], [data-testid=rebaseline]").count(), 0);
+    assert.doesNotMatch(await page.textContent("main"), /EMA-0003/);
+    // and back to a working one
+    await page.unroute(only("EMA-0004"));
+    await page.evaluate(() => {
+      location.hash = "#/actuators/EMA-0005";
+    });
+    await page.waitForSelector("[data-testid=actuator-page][data-actuator=EMA-0005]");
+    await page.context().close();
+  });
+});
+
 describe("actions", () => {
   it("refuses an action without a key, in the page, with the server's reason", async () => {
     const alarm = seed.alarms.find((a) => a.actuator_id === "EMA-0003");

@@ -122,10 +122,11 @@ export function App({
         </div>
       </header>
       <main id="main" tabIndex={-1} class="page">
-        {/* keyed by the key in use: signing in or out reloads what the page shows */}
+        {/* keyed by the key in use (signing in or out reloads what the page shows) and, for an
+            actuator, by its id: nothing of one actuator is ever shown under another's name */}
         {route.name === "fleet" && <FleetPage key={`f:${key ?? ""}`} params={route.params} />}
         {route.name === "actuator" && (
-          <ActuatorPage key={`a:${key ?? ""}`} id={route.id} params={route.params} onRerunSettings={() => setRerunOpen(true)} />
+          <ActuatorPage key={`a:${key ?? ""}:${route.id}`} id={route.id} params={route.params} onRerunSettings={() => setRerunOpen(true)} />
         )}
         {route.name === "alarms" && <AlarmsPage key={`l:${key ?? ""}`} params={route.params} />}
         {route.name === "not-found" && (

@@ -15,6 +15,7 @@ from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import PROBLEM, Problem
 from backend.health_service import (
+    clock_json,
     effective_thresholds,
     rebaseline,
     refresh_health,
@@ -219,15 +220,19 @@ def list_tests(
 def trend(
     actuator_id: str,
     session: SessionDep,
+    settings: SettingsDep,
     _: CurrentReader,
     limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
 ) -> Response:
     """Per-test parameters, % change against the baseline each is compared with, and thresholds.
 
     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
-    ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds`` and ``baselines``."""
+    ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds``, ``baselines``,
+    ``forecast`` and ``forecasts`` (as on the actuator) and ``clock`` (as `GET /fleet/clock`)."""
     a = get_actuator(session, actuator_id)
-    return Response(trend_json(trend_data(session, a, limit)), media_type="application/json")
+    data = trend_data(session, a, limit)
+    data["clock"] = clock_json(settings)
+    return Response(trend_json(data), media_type="application/json")
 
 
 @router.get(
@@ -259,7 +264,7 @@ def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> B
     rows = list(
         session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id).order_by(Baseline.id.desc()))
     )
-    return BaselinesPublic(data=[baseline_public(b) for b in rows], count=len(rows))
+    return BaselinesPublic(data=[baseline_public(b, session) for b in rows], count=len(rows))
 
 
 @router.post(
@@ -284,7 +289,7 @@ def create_baseline(
     b = rebaseline(session, a, settings, since=since, reason=body.reason, actor=who.name)
     audit(session, who, "baseline.create", actuator_id, reason=body.reason, since=since.isoformat())
     session.commit()
-    return baseline_public(b)
+    return baseline_public(b, session)
 
 
 @router.get("/actuators/{actuator_id}/thresholds", responses={404: PROBLEM})

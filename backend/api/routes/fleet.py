@@ -11,8 +11,8 @@ from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import Problem
-from backend.health_service import fleet_thresholds, refresh_health, set_fleet_thresholds
-from backend.schemas import FleetSummary
+from backend.health_service import clock_json, fleet_thresholds, refresh_health, set_fleet_thresholds
+from backend.schemas import ClockPublic, FleetSummary
 from backend.views import actuator_public
 from db.models import Actuator, Alarm, AuditEntry
 
@@ -23,7 +23,10 @@ router = APIRouter(tags=["fleet"])
 
 @router.get("/fleet/summary", response_model=FleetSummary)
 def summary(
-    session: SessionDep, _: CurrentReader, worst: Annotated[int, Query(ge=0, le=100)] = 10
+    session: SessionDep,
+    settings: SettingsDep,
+    _: CurrentReader,
+    worst: Annotated[int, Query(ge=0, le=100)] = 10,
 ) -> FleetSummary:
     """Counts by status and by alarm state, and the actuators to look at first."""
     by_status = {"ok": 0, "watch": 0, "alarm": 0, "unknown": 0}
@@ -45,7 +48,15 @@ def summary(
         by_status=by_status,
         open_alarms={str(k): int(v) for k, v in open_alarms.items()},
         worst=[actuator_public(session, a) for a in rows],
+        clock=ClockPublic(**clock_json(settings)),
     )
+
+
+@router.get("/fleet/clock", response_model=ClockPublic)
+def clock(settings: SettingsDep, _: CurrentReader) -> ClockPublic:
+    """The clock of the tests' timestamps, and so of every time to alarm: ``rate`` 1 on a plant;
+    the demo (``EMA_CLOCK_RATE=1440``) ages its simulated actuators a day a minute."""
+    return ClockPublic(**clock_json(settings))
 
 
 @router.get("/fleet/thresholds")

@@ -57,8 +57,9 @@ export function useResource<T>(
         (e: unknown) => {
           if (c.signal.aborted) return;
           const error = asApiError(e);
-          // A failed silent refresh keeps the data on screen and says so.
-          setState((s) => ({ ...s, error, loading: false }));
+          // A failed silent refresh keeps the data on screen and says so; a failed load of
+          // another key drops the data of the old one (it would be shown under the new name).
+          setState((s) => (s.dataKey === key ? { ...s, error, loading: false } : { ...s, data: undefined, dataKey: undefined, updatedAt: undefined, error, loading: false }));
         },
       );
     },

@@ -65,7 +65,10 @@ export function ActuatorPage({
     tests.reload();
   };
 
-  if (actuator.error && !actuator.data) {
+  // Only this actuator's data: the page is keyed by id (app.tsx), and a load for another id that
+  // is still on screen (or failed) never lends its heading, status or buttons to this one.
+  const own = actuator.dataKey === `a:${id}` ? actuator.data : undefined;
+  if (actuator.error && !own) {
     return (
       <div>
         <Breadcrumb id={id} />
@@ -73,8 +76,14 @@ export function ActuatorPage({
       </div>
     );
   }
-  if (!actuator.data) return <Spinner label={`Loading ${id}…`} />;
-  const a = actuator.data;
+  if (!own)
+    return (
+      <div data-testid="actuator-loading" data-actuator-loading={id}>
+        <Breadcrumb id={id} />
+        <Spinner label={`Loading ${id}…`} />
+      </div>
+    );
+  const a = own;
 
   // The test whose signals are shown: the one picked in the list, else the latest accepted one.
   const latestAccepted = trend.data ? lastAccepted(trend.data) : null;
