@@ -7,10 +7,12 @@
 
 import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
+import { createRequire } from "node:module";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
 import { apiGet, launchBrowser, makeKey, readJson, removeDir, runPython, SCREENSHOTS, startServer, tempDir } from "./lib.mjs";
 
+const AXE = createRequire(import.meta.url).resolve("axe-core");
 const LABEL = { ok: "OK", watch: "Watch", alarm: "Alarm", unknown: "No baseline" };
 const POINT = [43, 89, 195]; // the trend points' colour (#2b59c3)
 
@@ -340,10 +342,9 @@ describe("actions", () => {
     const still = await apiGet(server.url, `api/v1/alarms/${alarm.alarm_id}`);
     assert.equal(still.state, "active_unacknowledged", "nothing changed in the API");
 
-    // the other actions say the same
-    await page.click("[data-testid=request-test]");
-    await page.waitForSelector(".act-head [data-testid=error]");
-    assert.match(await page.textContent(".act-head [data-testid=error]"), /request test needs an API key/);
+    // a test request is not offered without a key: the button is disabled and says why
+    assert.equal(await page.isDisabled("[data-testid=request-test]"), true);
+    assert.match(await page.textContent("[data-testid=request-why]"), /Requesting a test needs a maintainer key/);
 
     // a viewer key is refused with 403 and says which role it would need
     await signIn(page, seed.keys.viewer);
@@ -353,6 +354,9 @@ describe("actions", () => {
     await page.click("dialog[open] button[type=submit]");
     await page.locator("dialog[open] [data-testid=error]").waitFor();
     assert.match(await page.textContent("dialog[open] [data-testid=error]"), /a viewer key may not ack alarm/);
+    await page.keyboard.press("Escape");
+    assert.equal(await page.isDisabled("[data-testid=request-test]"), true);
+    assert.match(await page.textContent("[data-testid=request-why]"), /a viewer key may not do this/);
     page.assertNoErrors();
     await page.context().close();
   });
@@ -461,6 +465,22 @@ describe("maintenance", () => {
     assert.equal(requests.count, 1);
     assert.equal(requests.data[0].state, "pending");
     assert.match(requests.data[0].requested_by, /^e2e maintainer/);
+    // the callout follows the request: claimed by the gateway, then done with its test
+    const rid = requests.data[0].request_id;
+    const gw = { Authorization: `Bearer ${seed.keys.gateway}`, "Content-Type": "application/json" };
+    const claimed = await fetch(new URL(`api/v1/test-requests/${rid}/claim`, server.url), { method: "POST", headers: gw });
+    assert.equal(claimed.status, 200, await claimed.text());
+    await page.waitForSelector("[data-testid=request-callout][data-state=running]", { timeout: 10_000 });
+    assert.match(await page.textContent("[data-testid=request-callout]"), /running: claimed by e2e gateway/);
+    const uid = (await apiGet(server.url, "api/v1/actuators/EMA-0001/tests?limit=1")).data[0].test_uid;
+    const completed = await fetch(new URL(`api/v1/test-requests/${rid}/complete`, server.url), {
+      method: "POST",
+      headers: gw,
+      body: JSON.stringify({ ok: true, test_uid: uid }),
+    });
+    assert.equal(completed.status, 200, await completed.text());
+    await page.waitForSelector("[data-testid=request-callout][data-state=done]", { timeout: 10_000 });
+    assert.ok((await page.textContent("[data-testid=request-callout]")).includes(uid));
 
     await page.click("[data-testid=rebaseline]");
     const submit = page.locator("dialog[open] button[type=submit]");
@@ -498,6 +518,118 @@ describe("first run", () => {
     await page.mouse.move(0, 0);
     await page.waitForTimeout(5200);
     await page.screenshot({ path: join(SCREENSHOTS, "empty-fleet.png") });
+    await context.close();
+  });
+});
+
+/** axe-core's violations on the page as it stands (WCAG 2 A/AA and best practices). */
+async function axeViolations(page) {
+  await page.addScriptTag({ path: AXE });
+  return page.evaluate(async () => {
+    const r = await window.axe.run(document, { resultTypes: ["violations"] });
+    return r.violations.map((v) => ({
+      id: v.id,
+      impact: v.impact,
+      nodes: v.nodes.slice(0, 4).map((n) => `${n.target.join(" ")}: ${(n.failureSummary ?? "").replace(/\s+/g, " ").slice(0, 240)}`),
+    }));
+  });
+}
+
+/** Every page in the states a user meets, at a desktop's and a phone's width. */
+const PAGES = [
+  { name: "fleet", path: "/", ready: "[data-testid=fleet-table][data-ready=true]" },
+  { name: "actuator", path: "/actuators/EMA-0002", ready: "[data-testid=trend-grid][data-drawn=change]" },
+  { name: "actuator-rebaselined", path: "/actuators/EMA-0006", ready: "[data-testid=trend-grid][data-drawn=change]" },
+  { name: "alarms", path: "/alarms", ready: "[data-testid=alarm-row]" },
+  { name: "sign-in", path: "/", ready: "[data-testid=fleet-table][data-ready=true]", then: async (page) => {
+    await page.getByRole("button", { name: "Sign in" }).first().click();
+    await page.waitForSelector("dialog[open] input[name=api-key]");
+  } },
+  { name: "not-found", path: "/no/such/page", ready: "main .empty" },
+];
+
+describe("accessibility and phones", () => {
+  for (const width of [1440, 390]) {
+    for (const p of PAGES) {
+      it(`${p.name} at ${width} px: no axe-core violation${width === 390 ? ", no sideways overflow" : ""}`, async () => {
+        const page = await open(p.path, { width, height: width === 390 ? 844 : 900 });
+        await page.waitForSelector(p.ready);
+        if (p.then) await p.then(page);
+        await page.waitForTimeout(200);
+        const violations = await axeViolations(page);
+        assert.deepEqual(violations, [], `axe-core on ${p.name} at ${width} px:\n${JSON.stringify(violations, null, 1)}`);
+        if (width === 390) {
+          const w = await page.evaluate(() => document.scrollingElement.scrollWidth);
+          assert.ok(w <= 390, `${p.name}: the page is ${w} px wide at 390 px`);
+          await page.screenshot({ path: join(SCREENSHOTS, `phone-${p.name}.png`), fullPage: p.name !== "sign-in" });
+        }
+        page.assertNoErrors();
+        await page.context().close();
+      });
+    }
+  }
+
+  it("the first-run page (no public reads) at 1440 and 390 px", async () => {
+    for (const width of [1440, 390]) {
+      const context = await browser.newContext({ viewport: { width, height: 844 } });
+      const page = await context.newPage();
+      await page.goto(empty.url);
+      await page.waitForSelector("[data-testid=error]");
+      assert.deepEqual(await axeViolations(page), [], `axe-core on the first-run page at ${width} px`);
+      const w = await page.evaluate(() => document.scrollingElement.scrollWidth);
+      assert.ok(w <= width, `first run: ${w} px wide at ${width} px`);
+      await context.close();
+    }
+  });
+});
+
+describe("forecast", () => {
+  it("shows every actuator's time to alarm, or why there is none, as the API has it", async () => {
+    const fleet = await apiGet(server.url, "api/v1/actuators?limit=100");
+    const states = new Set();
+    for (const a of fleet.data) {
+      const page = await open(`/actuators/${a.actuator_id}`);
+      await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+      assert.ok(a.forecast, `${a.actuator_id} has a forecast in the API`);
+      states.add(a.forecast.state);
+      const tile = page.locator("[data-testid=forecast]");
+      assert.equal(await tile.getAttribute("data-state"), a.forecast.state, a.actuator_id);
+      const text = await tile.textContent();
+      assert.ok(text.includes(a.forecast.reason), `${a.actuator_id}: "${text}" gives the reason "${a.forecast.reason}"`);
+      if (a.forecast.state === "estimate") assert.match(text, /\d/);
+      // each parameter's plot says its own
+      for (const [p, f] of Object.entries(a.forecasts ?? {})) {
+        const el = page.locator(`[data-testid=forecast-${p}]`);
+        assert.equal(await el.getAttribute("data-state"), f.state, `${a.actuator_id} ${p}`);
+        if (f.state !== "estimate" && f.state !== "alarm") assert.match(await el.textContent(), new RegExp(f.reason));
+      }
+      await page.context().close();
+    }
+    assert.ok(states.size >= 2, `several forecast states among the seeded actuators: ${[...states]}`);
+  });
+});
+
+describe("REST API docs", () => {
+  it("/docs and /redoc work with every request off the loopback blocked", async () => {
+    const context = await browser.newContext({ viewport: { width: 1280, height: 900 } });
+    const outside = [];
+    await context.route(
+      (url) => !["127.0.0.1", "localhost", "[::1]"].includes(url.hostname),
+      (route) => {
+        outside.push(route.request().url());
+        return route.abort();
+      },
+    );
+    const page = await context.newPage();
+    await page.goto(`${server.url}docs`);
+    await page.waitForSelector(".opblock", { timeout: 20_000 });
+    const ops = await page.locator(".opblock").count();
+    assert.ok(ops >= 20, `Swagger UI lists the operations (${ops})`);
+    assert.match(await page.textContent(".opblock-summary-path >> nth=0"), /\/api\/v1\//);
+    await page.goto(`${server.url}redoc`);
+    await page.waitForSelector("[data-role='redoc-summary'], .api-content h1, h1", { timeout: 20_000 });
+    await page.waitForFunction(() => document.body.textContent.includes("/api/v1/actuators"), null, { timeout: 20_000 });
+    assert.deepEqual(outside, [], "no request tried to leave the machine");
     await context.close();
   });
 });

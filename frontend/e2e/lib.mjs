@@ -73,7 +73,8 @@ export async function startServer({ dbUrl, publicRead = true, dataDir }) {
     log += d.toString();
   });
   const url = `http://127.0.0.1:${port}/`;
-  const deadline = Date.now() + 60_000;
+  // Generous: on a loaded 2-core machine the imports and migrations alone can take 40 s.
+  const deadline = Date.now() + 180_000;
   for (;;) {
     if (child.exitCode !== null) throw new Error(`ema serve exited (${child.exitCode}):\n${log}`);
     try {
@@ -84,7 +85,7 @@ export async function startServer({ dbUrl, publicRead = true, dataDir }) {
     }
     if (Date.now() > deadline) {
       child.kill("SIGKILL");
-      throw new Error(`ema serve did not answer within 60 s:\n${log}`);
+      throw new Error(`ema serve did not answer within 180 s:\n${log}`);
     }
     await new Promise((r) => setTimeout(r, 150));
   }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
@@ -14,9 +15,11 @@ from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import PROBLEM, Problem
+from backend.export import fleet_csv, trend_csv
 from backend.health_service import (
     clock_json,
     effective_thresholds,
+    forecast_public,
     rebaseline,
     refresh_health,
     trend_data,
@@ -113,12 +116,7 @@ def list_actuators(
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> ActuatorsPublic:
     """The fleet, with each actuator's health; filter by status, search, sort, paginate."""
-    where: list[ColumnElement[bool]] = []
-    if status:
-        where.append(Actuator.status.in_(status))
-    if q:
-        like = f"%{q.lower()}%"
-        where.append(or_(func.lower(Actuator.actuator_id).like(like), func.lower(Actuator.name).like(like)))
+    where = _fleet_where(status, q)
     count = session.scalar(select(func.count()).select_from(Actuator).where(*where)) or 0
     stmt = select(Actuator).where(*where)
     stmt = stmt.order_by(*_order(sort), Actuator.actuator_id).limit(limit).offset(offset)
@@ -127,6 +125,85 @@ def list_actuators(
     baselines = _baselines(session, rows)
     data = [actuator_public(session, a, latest.get(a.id), baselines.get(a.id)) for a in rows]
     return ActuatorsPublic(data=data, count=count)
+
+
+def _fleet_where(status: Sequence[str] | None, q: str | None) -> list[ColumnElement[bool]]:
+    where: list[ColumnElement[bool]] = []
+    if status:
+        where.append(Actuator.status.in_(status))
+    if q:
+        like = f"%{q.lower()}%"
+        where.append(or_(func.lower(Actuator.actuator_id).like(like), func.lower(Actuator.name).like(like)))
+    return where
+
+
+@router.get(
+    "/fleet.csv",
+    tags=["fleet"],
+    responses={200: {"content": {"text/csv": {}}}, 422: PROBLEM},
+)
+def fleet_table_csv(
+    session: SessionDep,
+    settings: SettingsDep,
+    _: CurrentReader,
+    status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
+    q: Annotated[str | None, Query(max_length=100, description="search in id, name and tags")] = None,
+    sort: Annotated[str, Query(description="as GET /actuators")] = "health",
+) -> Response:
+    """The fleet table as CSV (every actuator that matches, in the order asked): status, fault,
+    blame, worst change [%], last test, counts, time to alarm with its interval [s] or why there
+    is none. Units are in the header (and the clock, on a demo's)."""
+    fields = (
+        Actuator.actuator_id,
+        Actuator.name,
+        Actuator.status,
+        Actuator.fault,
+        Actuator.blame,
+        Actuator.worst_parameter,
+        Actuator.worst_change_pct,
+        Actuator.last_test_at,
+        Actuator.tests_count,
+        Actuator.open_alarms,
+        Actuator.time_to_alarm,
+    )
+    stmt = select(*fields).where(*_fleet_where(status, q)).order_by(*_order(sort), Actuator.actuator_id)
+    rows = []
+    for r in session.execute(stmt):
+        f = forecast_public(r.time_to_alarm, r.status)
+        tta, fc = f["time_to_alarm"] or {}, f["forecast"] or {}
+        signed = None
+        if r.worst_change_pct is not None and r.worst_parameter and fc.get("parameter") == r.worst_parameter:
+            signed = fc.get("change_pct")
+        rows.append(
+            (
+                r.actuator_id,
+                r.name,
+                r.status,
+                r.fault,
+                " ".join(r.blame or []),
+                r.worst_parameter,
+                signed if signed is not None else r.worst_change_pct,
+                r.last_test_at,
+                r.tests_count,
+                r.open_alarms,
+                tta.get("seconds"),
+                tta.get("low_s"),
+                tta.get("high_s"),
+                tta.get("parameter"),
+                fc.get("state"),
+                fc.get("reason"),
+            )
+        )
+    body = fleet_csv(rows, clock_json(settings))
+    return _csv_response(body, "fleet.csv")
+
+
+def _csv_response(body: str, filename: str) -> Response:
+    return Response(
+        body,
+        media_type="text/csv; charset=utf-8",
+        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+    )
 
 
 def _order(sort: str) -> list[Any]:
@@ -233,6 +310,23 @@ def trend(
     data = trend_data(session, a, limit)
     data["clock"] = clock_json(settings)
     return Response(trend_json(data), media_type="application/json")
+
+
+@router.get(
+    "/actuators/{actuator_id}/trend.csv", responses={200: {"content": {"text/csv": {}}}, 404: PROBLEM}
+)
+def trend_table_csv(
+    actuator_id: str,
+    session: SessionDep,
+    _: CurrentReader,
+    limit: Annotated[int, Query(ge=1, le=100000)] = 100000,
+) -> Response:
+    """The trend as CSV, one row per test, oldest first: time, test uid, accepted, status,
+    baseline, temperature (empty until records carry one), and per parameter value and std [SI],
+    change against baseline and its std [%]. Units are in the header."""
+    a = get_actuator(session, actuator_id)
+    body = trend_csv(trend_data(session, a, limit))
+    return _csv_response(body, f"{a.actuator_id}-trend.csv")
 
 
 @router.get(

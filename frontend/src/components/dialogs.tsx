@@ -7,7 +7,7 @@ import { useApp } from "../context";
 import { roleOfKey } from "../lib/auth";
 import { formatDateTime, maskKey } from "../lib/format";
 import { ALARM_STATE_LABEL } from "../lib/status";
-import { Dialog, ErrorPanel, ParamList, SeverityBadge } from "./ui";
+import { Dialog, ErrorPanel, ParamList, RichText, SeverityBadge } from "./ui";
 
 /** Submit state of a form whose action may be refused by the server. */
 function useSubmit<T>(action: () => Promise<T>, done: (r: T) => void) {
@@ -51,7 +51,7 @@ export function SignInDialog({ open, reason, onClose }: { open: boolean; reason?
       <form onSubmit={submit} class="form">
         {reason && (
           <p class="callout callout-warn" data-testid="signin-reason">
-            {reason}
+            <RichText text={reason} />
           </p>
         )}
         <p class="muted">

@@ -2,7 +2,7 @@
 
 import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
-import { formatDate, formatNumber, formatPct } from "../lib/format";
+import { forecastText, formatDate, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
 import { PARAM_INFO } from "../lib/params";
 import type { ParamSeries } from "../lib/trend";
 
@@ -205,8 +205,13 @@ export function TrendPlot({
   xRange,
   onDrawn,
   flag,
+  forecast,
+  clock,
 }: {
   series: ParamSeries;
+  /** The parameter's forecast: its time to alarm, or why there is none. */
+  forecast?: Forecast;
+  clock?: Clock;
   /** The parameter is to blame for the actuator's watch or alarm. */
   flag?: "watch" | "alarm";
   height?: number;
@@ -347,7 +352,26 @@ export function TrendPlot({
         <span ref={readout} />
       </div>
       <div class="trend-canvas" ref={box} role="img" aria-label={caption} />
+      {forecast && <TrendForecast f={forecast} clock={clock} param={series.param} />}
     </figure>
+  );
+}
+
+function TrendForecast({ f, clock, param }: { f: Forecast; clock?: Clock; param: string }) {
+  const t = forecastText(f, clock, false);
+  return (
+    <p class="trend-forecast" data-testid={`forecast-${param}`} data-state={f.state}>
+      {f.state === "estimate" ? (
+        <>
+          Time to alarm <b>{t.main}</b>
+          {t.service && <span class="muted"> ({t.service})</span>}
+        </>
+      ) : f.state === "alarm" ? (
+        <>At alarm.</>
+      ) : (
+        <>No time to alarm: {t.reason}.</>
+      )}
+    </p>
   );
 }
 

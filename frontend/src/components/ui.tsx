@@ -88,7 +88,7 @@ export function ErrorPanel({
         {error.network ? "the backend did not answer" : `${error.title} (${error.status})`}
       </div>
       <p class="error-detail" data-testid="error-detail">
-        {error.detail}
+        <RichText text={error.detail} />
       </p>
       {advice && (
         <p class="error-advice">

@@ -134,3 +134,54 @@ export function signedChange(
 export function maskKey(key: string): string {
   return key.length <= 12 ? key : `${key.slice(0, 11)}…`;
 }
+
+/** The API's forecast of a parameter or an actuator (GET /actuators/{id}: `forecast`). */
+export interface Forecast {
+  state: "estimate" | "alarm" | "not_significant" | "improving" | "too_few_tests" | "no_baseline";
+  parameter?: string | null;
+  reason: string;
+  n_tests: number;
+  change_pct?: number | null;
+  slope_pct_per_day?: number | null;
+  seconds?: number | null;
+  low_s?: number | null;
+  high_s?: number | null;
+  confidence?: number | null;
+}
+
+/** The clock of the tests' times (GET /fleet/clock): the demo's runs a day a minute. */
+export interface Clock {
+  rate: number;
+  label: string;
+  demo: boolean;
+}
+
+const SHORT: Record<Forecast["state"], string> = {
+  estimate: "",
+  alarm: "at alarm",
+  not_significant: "no significant trend",
+  improving: "improving",
+  too_few_tests: "too few tests",
+  no_baseline: "no baseline yet",
+};
+
+/** A forecast in words: `main` for a tile or a table cell ("3.7 d (2.6–5.0 d) · D", "improving · D"),
+ * `reason` the why ("trend not significant after 20 tests"), `service` the estimate in service
+ * time when the clock is a demo's ("≈ 37 d of service"). */
+export function forecastText(
+  f: Forecast | null | undefined,
+  clock?: Clock | null,
+  withParameter = true,
+): { main: string; reason: string; service: string } {
+  if (!f) return { main: "—", reason: "", service: "" };
+  const param = withParameter && f.parameter ? ` · ${f.parameter}` : "";
+  if (f.state === "estimate" && f.seconds !== null && f.seconds !== undefined) {
+    const main = formatTimeToAlarm(
+      { seconds: f.seconds, low_s: f.low_s ?? undefined, high_s: f.high_s ?? undefined, parameter: f.parameter ?? undefined },
+      withParameter,
+    );
+    const service = clock && clock.demo && f.seconds > 0 ? `≈ ${formatDuration(f.seconds * clock.rate)} of service` : "";
+    return { main, reason: f.reason, service };
+  }
+  return { main: `${SHORT[f.state] || f.state}${param}`, reason: f.reason, service: "" };
+}

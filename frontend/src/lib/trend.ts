@@ -1,5 +1,6 @@
 /** The trend JSON (columnar, GET /actuators/{id}/trend) -> what the plots draw. */
 
+import type { Clock, Forecast } from "./format";
 import { PARAMS, PARAM_INFO, type Param } from "./params";
 
 export interface TrendParameter {
@@ -30,6 +31,11 @@ export interface Trend {
   thresholds: { watch_pct: Record<string, number>; alarm_pct: Record<string, number> };
   baselines: TrendBaseline[];
   parameters: Record<string, TrendParameter>;
+  /** The actuator's forecast and one per parameter (absent from an older backend). */
+  forecast?: Forecast | null;
+  forecasts?: Record<string, Forecast> | null;
+  /** The clock of the times (the demo's runs a day a minute). */
+  clock?: Clock;
 }
 
 export type TrendMode = "change" | "absolute";

@@ -1,8 +1,8 @@
 /** One actuator: health, trend small multiples (Figs. 10/11), the latest fit (Fig. 9), tests, alarms. */
 
 import type { JSX } from "preact";
-import { useCallback, useMemo, useRef, useState } from "preact/hooks";
-import { asApiError, type Actuator, type Alarm, type ApiError, type TestRun } from "../api/client";
+import { useCallback, useEffect, useMemo, useRef, useState } from "preact/hooks";
+import { asApiError, type Actuator, type Alarm, type ApiError, type TestRequest, type TestRun } from "../api/client";
 import { AckDialog, RebaselineDialog } from "../components/dialogs";
 import { SignalPlot, TrendPlot, type SignalLine } from "../components/plots";
 import { AlarmStateTag, EmptyState, ErrorPanel, ParamList, SeverityBadge, Spinner, StatusBadge, Time } from "../components/ui";
@@ -14,9 +14,10 @@ import {
   formatParam,
   formatPct,
   formatRelative,
-  formatTimeToAlarm,
+  forecastText,
   signedChange,
-  type TimeToAlarm,
+  type Clock,
+  type Forecast,
 } from "../lib/format";
 import { useNow, useResource } from "../lib/hooks";
 import { PARAMS, PARAM_INFO } from "../lib/params";
@@ -92,7 +93,7 @@ export function ActuatorPage({
   return (
     <div class="actuator" data-testid="actuator-page" data-actuator={a.actuator_id}>
       <Breadcrumb id={id} />
-      <Header a={a} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
+      <Header a={a} clock={trend.data?.clock} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
       <AlarmsPanel alarms={alarms.data?.data} error={alarms.error} onRetry={alarms.reload} onAcked={reloadAll} />
 
       <section class="card" aria-labelledby="trend-h">
@@ -201,17 +202,29 @@ function Breadcrumb({ id }: { id: string }) {
   );
 }
 
-function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSettings: () => void; onChanged: () => void }) {
-  const { api, keys, notify, rerunUrl } = useApp();
+function Header({
+  a,
+  clock,
+  onRerunSettings,
+  onChanged,
+}: {
+  a: Actuator;
+  clock: Clock | undefined;
+  onRerunSettings: () => void;
+  onChanged: () => void;
+}) {
+  const { api, keys, notify, rerunUrl, signIn } = useApp();
   const now = useNow(30_000);
   const [rebaselineOpen, setRebaselineOpen] = useState(false);
   const [requestError, setRequestError] = useState<ApiError | null>(null);
   const [requesting, setRequesting] = useState(false);
-  const [requested, setRequested] = useState<string | null>(null);
+  const [request, setRequest] = useState<TestRequest | null>(null);
+  useFollowRequest(request, setRequest, onChanged);
   const live = rerunLink(rerunUrl, a.actuator_id);
   const role = keys.role();
   const change = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
-  const tta = a.time_to_alarm as TimeToAlarm | null;
+  const forecast = a.forecast as Forecast | null | undefined;
+  const ft = forecastText(forecast, clock);
   const fit = a.latest?.fit_percent?.overall;
 
   const requestTest = async () => {
@@ -219,7 +232,7 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
     setRequestError(null);
     try {
       const r = await api.requestTest(a.actuator_id);
-      setRequested(`Test request #${r.request_id} is ${r.state}: the gateway runs it when the actuator is idle.`);
+      setRequest(r);
       notify(`Perturbation test requested for ${a.actuator_id}.`);
     } catch (e) {
       setRequestError(asApiError(e));
@@ -228,6 +241,9 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
     }
   };
   const hint = role && !roleMay(role, "request_test") ? `a ${role} key may not do this` : undefined;
+  // A test request needs a maintainer or admin key: without one the button says why, not a 401.
+  const mayRequest = role !== null && roleMay(role, "request_test");
+  const requestWhy = role === null ? "Requesting a test needs a maintainer key." : hint ? `Requesting a test: ${hint}.` : null;
 
   return (
     <section class="act-head" aria-labelledby="act-title">
@@ -248,7 +264,14 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
           </div>
         </div>
         <div class="act-actions">
-          <button type="button" class="btn" onClick={requestTest} disabled={requesting} title={hint} data-testid="request-test">
+          <button
+            type="button"
+            class="btn"
+            onClick={requestTest}
+            disabled={requesting || !mayRequest}
+            aria-describedby={requestWhy ? "request-why" : undefined}
+            data-testid="request-test"
+          >
             {requesting ? "Requesting…" : "Request a test"}
           </button>
           <button type="button" class="btn" onClick={() => setRebaselineOpen(true)} title={hint} data-testid="rebaseline">
@@ -265,12 +288,18 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
           )}
         </div>
       </div>
-      {requestError && <ErrorPanel error={requestError} compact what="Test not requested" />}
-      {requested && (
-        <p class="callout callout-ok" role="status">
-          {requested}
+      {requestWhy && (
+        <p class="act-why small muted" id="request-why" data-testid="request-why">
+          {requestWhy}{" "}
+          {role === null && (
+            <button type="button" class="linklike" onClick={() => signIn()}>
+              Sign in
+            </button>
+          )}
         </p>
       )}
+      {requestError && <ErrorPanel error={requestError} compact what="Test not requested" />}
+      {request && <RequestCallout r={request} />}
       <dl class="stats">
         <div>
           <dt>Worst change</dt>
@@ -284,9 +313,18 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
             )}
           </dd>
         </div>
-        <div>
+        <div data-testid="forecast" data-state={forecast?.state ?? "none"}>
           <dt>Time to alarm</dt>
-          <dd title="projected from the recent trend, with its confidence interval">{formatTimeToAlarm(tta)}</dd>
+          <dd title="projected from the recent trend, with its confidence interval">
+            {ft.main}
+            {ft.reason && <span class="stat-note">{ft.reason}</span>}
+            {clock?.demo && (
+              <span class="stat-note" data-testid="clock">
+                {clock.label}
+                {ft.service ? `: ${ft.service}` : ""}
+              </span>
+            )}
+          </dd>
         </div>
         <div>
           <dt>Last test</dt>
@@ -334,6 +372,50 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
         }}
       />
     </section>
+  );
+}
+
+/** Follow a test request until it is done or failed (every 3 s); `onDone` reloads the page's data
+ * so that the new test's result appears. */
+function useFollowRequest(r: TestRequest | null, set: (r: TestRequest) => void, onDone: () => void) {
+  const { api } = useApp();
+  const onDoneRef = useRef(onDone);
+  onDoneRef.current = onDone;
+  const open = r !== null && (r.state === "pending" || r.state === "running");
+  useEffect(() => {
+    if (!r || !open) return undefined;
+    const c = new AbortController();
+    const id = window.setInterval(() => {
+      api.testRequests(r.actuator_id, c.signal).then(
+        (list) => {
+          const now = list.data.find((x) => x.request_id === r.request_id);
+          if (!now || now.state === r.state) return;
+          set(now);
+          if (now.state === "done") onDoneRef.current();
+        },
+        () => undefined, // a missed poll is retried at the next tick
+      );
+    }, 3000);
+    return () => {
+      window.clearInterval(id);
+      c.abort();
+    };
+  }, [api, r?.request_id, r?.state, open]);
+}
+
+function RequestCallout({ r }: { r: TestRequest }) {
+  const text =
+    r.state === "pending"
+      ? `Test request #${r.request_id} is pending: the gateway runs it when the actuator is idle.`
+      : r.state === "running"
+        ? `Test request #${r.request_id} is running: claimed by ${r.claimed_by ?? "a gateway"}${r.claimed_at ? ` at ${formatDateTime(r.claimed_at)}` : ""}.`
+        : r.state === "done"
+          ? `Test request #${r.request_id} is done${r.completed_at ? ` (${formatDateTime(r.completed_at)})` : ""}: test ${r.test_uid ?? ""} is analysed and shown below.`
+          : `Test request #${r.request_id} failed: ${r.detail || "the gateway gave no reason"}.`;
+  return (
+    <p class={`callout ${r.state === "failed" ? "callout-warn" : "callout-ok"}`} role="status" data-testid="request-callout" data-state={r.state}>
+      {text}
+    </p>
   );
 }
 
@@ -515,6 +597,8 @@ function TrendGrid({
             xRange={xRange}
             onDrawn={onDrawn}
             flag={level && blame.includes(s.param) ? level : undefined}
+            forecast={trend.forecasts?.[s.param] ?? undefined}
+            clock={trend.clock}
           />
         ))}
       </div>
@@ -535,7 +619,7 @@ function TrendTable({ trend, mode }: { trend: Trend; mode: TrendMode }) {
           <tr>
             <th scope="col">Test time</th>
             {PARAMS.map((p) => (
-              <th scope="col" class="num" key={p}>
+              <th scope="col" class="num sym" key={p}>
                 {p}
               </th>
             ))}
@@ -646,7 +730,7 @@ function TestsTable({
   return (
     <>
       <div class="table-wrap">
-        <table class="table table-compact tests-table" data-testid="tests-table">
+        <table class="table table-compact tests-table table-cards" data-testid="tests-table">
           <thead>
             <tr>
               <th scope="col">Started</th>
@@ -664,8 +748,8 @@ function TestsTable({
           <tbody>
             {tests.map((t) => (
               <tr key={t.test_uid} data-testid="test-row" data-accepted={String(t.analysis.accepted)} aria-selected={selected === t.test_uid}>
-                <td>{formatDateTime(t.started_at)}</td>
-                <td>
+                <td data-label="Started">{formatDateTime(t.started_at)}</td>
+                <td data-label="Result">
                   {t.analysis.accepted ? (
                     <span class="tag tag-accepted">accepted</span>
                   ) : (
@@ -677,9 +761,9 @@ function TestsTable({
                     </>
                   )}
                 </td>
-                <td class="num">{t.analysis.fit_percent.overall !== undefined ? `${t.analysis.fit_percent.overall.toFixed(1)} %` : "—"}</td>
-                <td>{t.status ? <StatusBadge status={t.status} /> : <span class="muted">—</span>}</td>
-                <td class="num">
+                <td class="num" data-label="Fit">{t.analysis.fit_percent.overall !== undefined ? `${t.analysis.fit_percent.overall.toFixed(1)} %` : "—"}</td>
+                <td data-label="Status">{t.status ? <StatusBadge status={t.status} /> : <span class="muted">—</span>}</td>
+                <td class="num cell-actions">
                   {t.raw_available ? (
                     <button
                       type="button"

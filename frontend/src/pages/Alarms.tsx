@@ -135,7 +135,7 @@ export function AlarmsPage({ params }: { params: URLSearchParams }) {
       {data && data.count > 0 && (
         <>
           <div class="table-wrap">
-            <table class="table alarms-table" data-testid="alarms-table" aria-busy={alarms.loading}>
+            <table class="table alarms-table table-cards" data-testid="alarms-table" aria-busy={alarms.loading}>
               <thead>
                 <tr>
                   <th scope="col">Severity</th>
@@ -155,27 +155,27 @@ export function AlarmsPage({ params }: { params: URLSearchParams }) {
                   return (
                     <Fragment key={al.alarm_id}>
                       <tr data-testid="alarm-row" data-alarm={al.alarm_id} data-state={al.state} data-severity={al.severity}>
-                        <td>
+                        <td data-label="Severity">
                           <SeverityBadge severity={al.severity} />
                         </td>
-                        <td>
+                        <td data-label="Actuator">
                           <a href={actuatorHref(al.actuator_id)} class="actuator-link">
                             {al.actuator_id}
                           </a>
                         </td>
-                        <td class="cell-cause">
+                        <td class="cell-cause" data-label="Cause">
                           <div>
                             <b>{al.cause}</b> <ParamList params={al.parameters} />
                           </div>
                           <div class="muted small">{al.message}</div>
                         </td>
-                        <td>
+                        <td data-label="State">
                           <AlarmStateTag state={al.state} />
                         </td>
-                        <td>
+                        <td data-label="Raised">
                           <Time iso={al.raised_at} text={formatRelative(al.raised_at, now)} />
                         </td>
-                        <td class="cell-ack">
+                        <td class="cell-ack" data-label="Acknowledged">
                           {al.acknowledged_by ? (
                             <>
                               <div class="small">{al.acknowledged_by}</div>

@@ -19,6 +19,8 @@ import {
 } from "../lib/fleetQuery";
 import {
   formatCount,
+  forecastText,
+  type Forecast,
   formatDateTime,
   formatPct,
   formatRelative,
@@ -339,10 +341,20 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
             <span class="tta-param">{ttaParts.param}</span>
           </span>
         ) : (
-          <span class="muted">—</span>
+          <NoForecast f={a.forecast as Forecast | null | undefined} />
         )}
       </td>
     </tr>
+  );
+}
+
+/** Why there is no time to alarm, in two words (the reason in full on hover). */
+function NoForecast({ f }: { f: Forecast | null | undefined }) {
+  const t = forecastText(f);
+  return (
+    <span class="muted small" title={t.reason || undefined} data-forecast={f?.state}>
+      {t.main}
+    </span>
   );
 }
 
