@@ -13,7 +13,7 @@ import fastapi_offline
 from fastapi import FastAPI
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -34,6 +34,7 @@ FRONTEND = Path(__file__).resolve().parents[1] / "frontend" / "dist"
 # work on an isolated plant network, where a CDN cannot be reached.
 DOCS_ASSETS = Path(fastapi_offline.__file__).resolve().parent / "static"
 DOCS_ASSETS_URL = "/docs-assets"
+REDOC_LOGO = b"https://cdn.redoc.ly/redoc/logo-mini.svg"
 
 DESCRIPTION = """
 Condition monitoring of electro-mechanical actuators: upload perturbation tests (`ema.test/1`),
@@ -159,6 +160,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 def _docs_pages(app: FastAPI) -> None:
     """``/docs`` (Swagger UI) and ``/redoc`` with their scripts, styles and icon from the product:
     no request leaves the server's origin (no CDN, no web fonts, no online validator)."""
+    # ReDoc's sidebar shows its vendor's logo from a CDN, with no option to turn it off; this copy
+    # points it at an empty image, which ReDoc then leaves out (it drops the logo on an error).
+    redoc_js = (DOCS_ASSETS / "redoc.standalone.js").read_bytes().replace(REDOC_LOGO, b"data:,")
+
+    @app.get(f"{DOCS_ASSETS_URL}/redoc.standalone.js", include_in_schema=False)
+    def redoc_script() -> Response:
+        return Response(redoc_js, media_type="text/javascript", headers={"Cache-Control": "max-age=86400"})
+
     app.mount(DOCS_ASSETS_URL, StaticFiles(directory=DOCS_ASSETS), name="docs-assets")
     icon = f"{DOCS_ASSETS_URL}/favicon.png"
 

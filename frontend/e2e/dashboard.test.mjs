@@ -535,6 +535,28 @@ async function axeViolations(page) {
   });
 }
 
+/** The outermost elements that reach past the right edge and are not inside a scrolling box
+ * (what makes the page wider than the screen). */
+function overflowing(page, width) {
+  return page.evaluate((w) => {
+    const clipped = (el) => {
+      for (let a = el.parentElement; a && a !== document.body; a = a.parentElement) {
+        if (["auto", "scroll", "hidden", "clip"].includes(getComputedStyle(a).overflowX)) return true;
+      }
+      return false;
+    };
+    const out = [];
+    for (const el of document.querySelectorAll("body *")) {
+      const r = el.getBoundingClientRect();
+      if (r.right <= w + 0.5 || r.width === 0 || clipped(el)) continue;
+      const p = el.parentElement?.getBoundingClientRect();
+      if (p && p.right > w + 0.5) continue;
+      out.push(`${el.tagName.toLowerCase()}.${[...el.classList].join(".")} in ${el.parentElement?.className} (${Math.round(r.left)}-${Math.round(r.right)})`);
+    }
+    return out.slice(0, 8).join("; ");
+  }, width);
+}
+
 /** Every page in the states a user meets, at a desktop's and a phone's width. */
 const PAGES = [
   { name: "fleet", path: "/", ready: "[data-testid=fleet-table][data-ready=true]" },
@@ -560,7 +582,7 @@ describe("accessibility and phones", () => {
         assert.deepEqual(violations, [], `axe-core on ${p.name} at ${width} px:\n${JSON.stringify(violations, null, 1)}`);
         if (width === 390) {
           const w = await page.evaluate(() => document.scrollingElement.scrollWidth);
-          assert.ok(w <= 390, `${p.name}: the page is ${w} px wide at 390 px`);
+          assert.ok(w <= 390, `${p.name}: the page is ${w} px wide at 390 px; too wide: ${await overflowing(page, 390)}`);
           await page.screenshot({ path: join(SCREENSHOTS, `phone-${p.name}.png`), fullPage: p.name !== "sign-in" });
         }
         page.assertNoErrors();

@@ -131,7 +131,7 @@ export function App({
         {route.name === "alarms" && <AlarmsPage key={`l:${key ?? ""}`} params={route.params} />}
         {route.name === "not-found" && (
           <div class="empty">
-            <h2 class="empty-title">No page at {route.path}</h2>
+            <h1 class="empty-title">No page at {route.path}</h1>
             <p>
               <a href="#/">Go to the fleet overview</a>
             </p>

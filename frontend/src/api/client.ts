@@ -148,6 +148,26 @@ export function createApi(opts: ApiOptions = {}) {
 
   return {
     client,
+    /** A file the API serves (an export), as a Blob, with the session's key. */
+    download: async (path: string): Promise<Blob> => {
+      const key = getKey();
+      let r: Response;
+      try {
+        r = await (opts.fetch ?? fetch)(`${opts.baseUrl ?? ""}${path}`, { headers: key ? { Authorization: `Bearer ${key}` } : {} });
+      } catch (e) {
+        throw asApiError(e);
+      }
+      if (!r.ok) {
+        let body: unknown = null;
+        try {
+          body = await r.json();
+        } catch {
+          body = null;
+        }
+        throw toApiError(r.status, r.statusText, body);
+      }
+      return r.blob();
+    },
     listActuators: (query: ListActuatorsQuery, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/actuators", { params: { query }, ...sig(signal) })),
     getActuator: (id: string, signal?: AbortSignal) =>

@@ -2,7 +2,7 @@
 
 import type { ComponentChildren, JSX } from "preact";
 import { useEffect, useRef, useState } from "preact/hooks";
-import { errorAdvice, type ApiError } from "../api/client";
+import { asApiError, errorAdvice, type ApiError } from "../api/client";
 import { useApp } from "../context";
 import {
   ALARM_STATE_LABEL,
@@ -203,5 +203,40 @@ export function Time({ iso, text }: { iso: string | null | undefined; text: stri
     <time dateTime={iso} title={new Date(iso).toISOString().replace(".000Z", "Z")}>
       {text}
     </time>
+  );
+}
+
+/** Download buttons for an export of the API (PNG, SVG, CSV...): fetched with the session's key. */
+export function ExportButtons({ files, label }: { files: { path: string; name: string; text: string }[]; label: string }) {
+  const { api } = useApp();
+  const [error, setError] = useState<ApiError | null>(null);
+  const save = async (path: string, name: string) => {
+    setError(null);
+    try {
+      const blob = await api.download(path);
+      const url = URL.createObjectURL(blob);
+      const a = document.createElement("a");
+      a.href = url;
+      a.download = name;
+      document.body.appendChild(a);
+      a.click();
+      a.remove();
+      window.setTimeout(() => URL.revokeObjectURL(url), 10_000);
+    } catch (e) {
+      setError(asApiError(e));
+    }
+  };
+  return (
+    <div class="export" role="group" aria-label={label} data-testid="export">
+      <span class="export-label muted small" aria-hidden="true">
+        Export
+      </span>
+      {files.map((f) => (
+        <button type="button" class="btn btn-ghost btn-sm" key={f.path} data-export={f.name} onClick={() => save(f.path, f.name)}>
+          {f.text}
+        </button>
+      ))}
+      {error && <ErrorPanel error={error} compact what="Not exported" />}
+    </div>
   );
 }

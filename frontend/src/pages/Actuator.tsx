@@ -5,7 +5,7 @@ import { useCallback, useEffect, useMemo, useRef, useState } from "preact/hooks"
 import { asApiError, type Actuator, type Alarm, type ApiError, type TestRequest, type TestRun } from "../api/client";
 import { AckDialog, RebaselineDialog } from "../components/dialogs";
 import { SignalPlot, TrendPlot, type SignalLine } from "../components/plots";
-import { AlarmStateTag, EmptyState, ErrorPanel, ParamList, SeverityBadge, Spinner, StatusBadge, Time } from "../components/ui";
+import { AlarmStateTag, EmptyState, ErrorPanel, ExportButtons, ParamList, SeverityBadge, Spinner, StatusBadge, Time } from "../components/ui";
 import { useApp } from "../context";
 import { roleMay } from "../lib/auth";
 import {
@@ -93,6 +93,9 @@ export function ActuatorPage({
   return (
     <div class="actuator" data-testid="actuator-page" data-actuator={a.actuator_id}>
       <Breadcrumb id={id} />
+      <p class="print-only muted small">
+        EMA fleet health · report of {a.actuator_id} · printed {formatDateTime(new Date().toISOString())} (UTC)
+      </p>
       <Header a={a} clock={trend.data?.clock} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
       <AlarmsPanel alarms={alarms.data?.data} error={alarms.error} onRetry={alarms.reload} onAcked={reloadAll} />
 
@@ -106,6 +109,14 @@ export function ActuatorPage({
                 : "Each estimate in SI units; the bands follow the baseline in force."}
             </p>
           </div>
+          <ExportButtons
+            label="Export the trend"
+            files={[
+              { path: `/api/v1/actuators/${encodeURIComponent(id)}/trend.csv`, name: `${id}-trend.csv`, text: "CSV" },
+              { path: `/api/v1/actuators/${encodeURIComponent(id)}/trend.png`, name: `${id}-trend.png`, text: "PNG" },
+              { path: `/api/v1/actuators/${encodeURIComponent(id)}/trend.svg`, name: `${id}-trend.svg`, text: "SVG" },
+            ]}
+          />
           <div class="segmented" role="radiogroup" aria-label="Trend values">
             <button
               type="button"
@@ -276,6 +287,9 @@ function Header({
           </button>
           <button type="button" class="btn" onClick={() => setRebaselineOpen(true)} title={hint} data-testid="rebaseline">
             Re-baseline…
+          </button>
+          <button type="button" class="btn btn-ghost" onClick={() => window.print()} data-testid="print">
+            Print report
           </button>
           {live ? (
             <a class="btn btn-primary" href={live} target="_blank" rel="noreferrer" data-testid="live-view">

@@ -3,7 +3,7 @@
 import type { JSX } from "preact";
 import { useEffect, useLayoutEffect, useRef, useState } from "preact/hooks";
 import type { Actuator } from "../api/client";
-import { Command, EmptyState, ErrorPanel, ParamList, Spinner, StatusBadge, Time } from "../components/ui";
+import { Command, EmptyState, ErrorPanel, ExportButtons, ParamList, Spinner, StatusBadge, Time } from "../components/ui";
 import { useApp } from "../context";
 import {
   ariaSort,
@@ -165,6 +165,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
             Clear filters
           </button>
         )}
+        <ExportButtons label="Export the fleet table" files={[{ path: fleetCsvPath(apiQuery), name: "fleet.csv", text: "CSV" }]} />
       </div>
 
       {list.error && !data && <ErrorPanel error={list.error} onRetry={list.reload} what="The fleet could not be loaded" />}
@@ -346,6 +347,15 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
       </td>
     </tr>
   );
+}
+
+/** GET /api/v1/fleet.csv with the table's filters and order (every page). */
+function fleetCsvPath(q: { q?: string; status?: string[]; sort: string }): string {
+  const p = new URLSearchParams();
+  if (q.q) p.set("q", q.q);
+  for (const s of q.status ?? []) p.append("status", s);
+  p.set("sort", q.sort);
+  return `/api/v1/fleet.csv?${p.toString()}`;
 }
 
 /** Why there is no time to alarm, in two words (the reason in full on hover). */
