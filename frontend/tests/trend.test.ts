@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { allSeries, baselineRuns, paramSeries, pointCounts, type Trend } from "../src/lib/trend";
+import { allSeries, baselineRuns, nearestPoint, paramSeries, pointCounts, type Trend } from "../src/lib/trend";
 
 const PARAM = (change: (number | null)[], value: (number | null)[], std: (number | null)[]) => ({
   value,
@@ -118,5 +118,22 @@ describe("trend transforms", () => {
       { start: 6, end: 6, id: 3 },
     ]);
     expect(baselineRuns([])).toEqual([]);
+  });
+});
+
+describe("nearestPoint (hover readout)", () => {
+  const x = [0, 10, 20, 30, 31, 32];
+  const y = [1, null, 2, null, null, null];
+  it("is the index itself when it has a value", () => {
+    expect(nearestPoint(x, y, 2)).toBe(2);
+  });
+  it("is the closer plotted neighbour in time, else the only one", () => {
+    expect(nearestPoint(x, y, 1)).toBe(0); // tie: the earlier one
+    expect(nearestPoint(x, [1, null, null, 2], 2)).toBe(3);
+    expect(nearestPoint(x, y, 5)).toBe(2); // over the newest, unplotted tests
+  });
+  it("is null when nothing is plotted or the index is out of range", () => {
+    expect(nearestPoint([0, 1], [null, null], 0)).toBeNull();
+    expect(nearestPoint(x, y, 9)).toBeNull();
   });
 });

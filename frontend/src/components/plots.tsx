@@ -2,9 +2,9 @@
 
 import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
-import { forecastText, formatDate, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
+import { forecastText, formatDateTime, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
 import { PARAM_INFO } from "../lib/params";
-import type { ParamSeries } from "../lib/trend";
+import { nearestPoint, type ParamSeries } from "../lib/trend";
 
 const COLORS = {
   point: "#2b59c3",
@@ -297,16 +297,19 @@ export function TrendPlot({
         ],
         setCursor: [
           (u) => {
-            const i = u.cursor.idx;
             const r = readout.current;
             if (!r) return;
-            if (i === null || i === undefined || s.y[i] === null) {
+            const i = u.cursor.idx === null || u.cursor.idx === undefined ? null : nearestPoint(s.x, s.y, u.cursor.idx);
+            if (i === null) {
               r.textContent = "";
               return;
             }
+            // One decimal like the plot's header, the std, the baseline it is against, the status.
             const y = s.y[i] as number;
             const sd = (s.hi[i] as number) - y;
-            r.textContent = `${formatDate(s.x[i] * 1000)}: ${fmtY(y)} ± ${s.mode === "change" ? formatPct(sd, 2, false) : formatNumber(sd, 2)}`;
+            const value = s.mode === "change" ? `${formatPct(y, 1)} ± ${formatPct(sd, 1, false)} vs baseline` : `${formatNumber(y, 4)} ± ${formatNumber(sd, 2)} ${s.unit}`;
+            const status = s.status[i];
+            r.textContent = `${formatDateTime(new Date(s.x[i] * 1000).toISOString())}: ${value}${status ? ` · ${status === "unknown" ? "no baseline" : status}` : ""}`;
           },
         ],
       },

@@ -69,6 +69,8 @@ export interface ParamSeries {
   breaks: number[];
   /** Times of refused tests. */
   refused: number[];
+  /** Each test's status as assessed then (null: refused or no baseline), for the hover readout. */
+  status: (string | null)[];
   /** Latest plotted value and its std, for the plot's header. */
   last: { y: number; std: number; x: number } | null;
   /** A y range that holds the data with its whiskers and the alarm band. */
@@ -185,6 +187,7 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
     baselineChanges,
     breaks: runs.slice(1).map((r) => r.start),
     refused,
+    status: trend.status_at_test ?? new Array(n).fill(null),
     last,
     range: [ymin, ymax],
     unit: mode === "change" ? "%" : info.displayUnit,
@@ -202,4 +205,20 @@ export function pointCounts(trend: Trend, mode: TrendMode = "change"): Record<Pa
   const out = {} as Record<Param, number>;
   for (const s of allSeries(trend, mode)) out[s.param] = s.points;
   return out;
+}
+
+/** The plotted point nearest to index `i` in time (the cursor's index may fall on a refused test
+ * or one without a value, e.g. among the newest tests): its index, or null if none is plotted. */
+export function nearestPoint(x: number[], y: (number | null)[], i: number): number | null {
+  if (i < 0 || i >= x.length) return null;
+  if (y[i] !== null) return i;
+  let lo = i - 1;
+  let hi = i + 1;
+  while (lo >= 0 && y[lo] === null) lo--;
+  while (hi < x.length && y[hi] === null) hi++;
+  const left = lo >= 0 ? lo : null;
+  const right = hi < x.length ? hi : null;
+  if (left === null) return right;
+  if (right === null) return left;
+  return x[i] - x[left] <= x[right] - x[i] ? left : right;
 }
