@@ -399,7 +399,7 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
         "accepted": [bool(r[2]) for r in rows],
         "baseline_id": [r[3] for r in rows],
         "status_at_test": [r[4] for r in rows],
-        "thresholds": {"watch_pct": th.watch_pct, "alarm_pct": th.alarm_pct},
+        "thresholds": {"watch_pct": th.watch_pct, "alarm_pct": th.alarm_pct, "cusum_h": th.cusum_h},
         **{k: v for k, v in forecast_public(a.time_to_alarm, a.status).items() if k != "time_to_alarm"},
         "baselines": [
             {

@@ -9,6 +9,7 @@ import {
   faultLabel,
   isStatus,
   needsAck,
+  whyLevel,
   worse,
   type AlarmState,
   type Status,
@@ -64,5 +65,27 @@ describe("alarm states", () => {
     expect(faultLabel(null)).toBe("");
     expect(eventLabel("returned_to_normal")).toBe("Returned to normal");
     expect(eventLabel("some_new_kind")).toBe("Some new kind");
+  });
+});
+
+describe("whyLevel (why this status, in words)", () => {
+  const h = (change: number, level: "ok" | "watch" | "alarm", upWatch: number, upAlarm = 0) => ({
+    change_pct: change,
+    std_pct: 0.4,
+    z: change / 0.4,
+    cusum: { up_watch: upWatch, down_watch: 0, up_alarm: upAlarm, down_alarm: 0 },
+    level,
+  });
+  it("explains an OK past its watch threshold by the evidence gathered", () => {
+    expect(whyLevel("D", h(10.6, "ok", 2), 10, 20)).toBe(
+      "D +10.6 %: beyond its ±10 % watch threshold but within its uncertainty (±0.4 %): watch evidence at 40 % of what a watch needs.",
+    );
+  });
+  it("says a watch and an alarm are past their thresholds with confidence", () => {
+    expect(whyLevel("D", h(12.3, "watch", 6), 10, 20)).toBe("D +12.3 %: past its ±10 % watch threshold with confidence.");
+    expect(whyLevel("R", h(-11, "alarm", 10, 5), 5, 10)).toMatch(/^R −11\.0 %: past its ±10 % alarm threshold with confidence/);
+  });
+  it("says a small change is within its band", () => {
+    expect(whyLevel("J", h(1.2, "ok", 0), 10, 20)).toBe("J +1.2 %: within its ±10 % watch band (watch evidence 0 %).");
   });
 });

@@ -110,3 +110,29 @@ export const EVENT_LABEL: Record<string, string> = {
 export function eventLabel(kind: string): string {
   return EVENT_LABEL[kind] ?? kind.replace(/_/g, " ").replace(/^./, (c) => c.toUpperCase());
 }
+
+/** One parameter's health as of a test (a test's `health.parameters[p]`). */
+export interface ParamHealth {
+  change_pct: number;
+  std_pct: number;
+  z: number;
+  cusum: Record<string, number>;
+  level: "ok" | "watch" | "alarm";
+}
+
+/** Why a parameter has its level, in words: the change against its thresholds and how much of
+ * the evidence the watch/alarm detector needs it has gathered (CUSUM over its decision interval). */
+export function whyLevel(p: string, h: ParamHealth, watchPct: number, alarmPct: number, cusumH = 5): string {
+  const ch = `${h.change_pct >= 0 ? "+" : "−"}${Math.abs(h.change_pct).toFixed(1)} %`;
+  const up = h.change_pct >= 0;
+  const evidence = (name: "watch" | "alarm") =>
+    Math.round((100 * Math.max(h.cusum[`${up ? "up" : "down"}_${name}`] ?? 0, 0)) / cusumH);
+  if (h.level === "alarm") return `${p} ${ch}: past its ±${alarmPct} % alarm threshold with confidence (alarm evidence ${evidence("alarm")} % of what it needs).`;
+  if (h.level === "watch") {
+    const beyond = Math.abs(h.change_pct) > alarmPct ? `, beyond ±${alarmPct} % but not yet significantly (alarm evidence ${evidence("alarm")} %)` : "";
+    return `${p} ${ch}: past its ±${watchPct} % watch threshold with confidence${beyond}.`;
+  }
+  if (Math.abs(h.change_pct) > watchPct)
+    return `${p} ${ch}: beyond its ±${watchPct} % watch threshold but within its uncertainty (±${h.std_pct.toFixed(1)} %): watch evidence at ${evidence("watch")} % of what a watch needs.`;
+  return `${p} ${ch}: within its ±${watchPct} % watch band (watch evidence ${evidence("watch")} %).`;
+}

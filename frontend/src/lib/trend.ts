@@ -28,7 +28,7 @@ export interface Trend {
   accepted: boolean[];
   baseline_id: (number | null)[];
   status_at_test: (string | null)[];
-  thresholds: { watch_pct: Record<string, number>; alarm_pct: Record<string, number> };
+  thresholds: { watch_pct: Record<string, number>; alarm_pct: Record<string, number>; cusum_h?: number };
   baselines: TrendBaseline[];
   parameters: Record<string, TrendParameter>;
   /** The actuator's forecast and one per parameter (absent from an older backend). */

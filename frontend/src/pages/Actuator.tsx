@@ -23,7 +23,7 @@ import { useNow, useResource } from "../lib/hooks";
 import { PARAMS, PARAM_INFO } from "../lib/params";
 import { href, replaceHash } from "../lib/router";
 import { rerunLink } from "../lib/settings";
-import { ALARM_STATE_RANK, faultLabel, needsAck, STATUS_HINT } from "../lib/status";
+import { ALARM_STATE_RANK, faultLabel, needsAck, STATUS_HINT, whyLevel, type ParamHealth } from "../lib/status";
 import { allSeries, type Trend, type TrendMode } from "../lib/trend";
 
 const TESTS_PAGE = 15;
@@ -97,6 +97,7 @@ export function ActuatorPage({
         EMA fleet health · report of {a.actuator_id} · printed {formatDateTime(new Date().toISOString())} (UTC)
       </p>
       <Header a={a} clock={trend.data?.clock} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
+      {trend.data && latestAccepted && <WhyStatus uid={latestAccepted} trend={trend.data} status={a.status} />}
       <AlarmsPanel alarms={alarms.data?.data} error={alarms.error} onRetry={alarms.reload} onAcked={reloadAll} />
 
       <section class="card" aria-labelledby="trend-h">
@@ -430,6 +431,35 @@ function RequestCallout({ r }: { r: TestRequest }) {
     <p class={`callout ${r.state === "failed" ? "callout-warn" : "callout-ok"}`} role="status" data-testid="request-callout" data-state={r.state}>
       {text}
     </p>
+  );
+}
+
+/** "Why this status": each parameter's change against its thresholds and the detector's evidence,
+ * in words, from the latest accepted test's assessment. */
+function WhyStatus({ uid, trend, status }: { uid: string; trend: Trend; status: string }) {
+  const { api } = useApp();
+  const t = useResource(`why:${uid}`, (s) => api.getTest(uid, s));
+  const per = (t.data?.health as { parameters?: Record<string, ParamHealth> } | null | undefined)?.parameters;
+  if (!per || status === "unknown") return null;
+  const th = trend.thresholds;
+  // The parameters worth a word: not ok, or past half their watch threshold; else the largest.
+  const shown = PARAMS.filter((p) => per[p] && (per[p].level !== "ok" || Math.abs(per[p].change_pct) >= th.watch_pct[p] / 2));
+  const list = shown.length ? shown : [PARAMS.reduce((x, y) => (Math.abs(per[y]?.change_pct ?? 0) / th.watch_pct[y] > Math.abs(per[x]?.change_pct ?? 0) / th.watch_pct[x] ? y : x))];
+  return (
+    <details class="why-status" data-testid="why-status" open={status !== "ok"}>
+      <summary>Why this status</summary>
+      <p class="muted small">
+        A level rises only when the tests show, with the confidence of the detector's design, that a change is past its
+        threshold: a change past a threshold but within its uncertainty is not yet a watch.
+      </p>
+      <ul>
+        {list.map((p) => (
+          <li key={p} data-param={p}>
+            {whyLevel(p, per[p], th.watch_pct[p], th.alarm_pct[p], th.cusum_h ?? 5)}
+          </li>
+        ))}
+      </ul>
+    </details>
   );
 }
 
