@@ -83,7 +83,7 @@ describe("whyLevel (why this status, in words)", () => {
   });
   it("says a watch and an alarm are past their thresholds with confidence", () => {
     expect(whyLevel("D", h(12.3, "watch", 6), 10, 20)).toBe("D +12.3 %: past its ±10 % watch threshold with confidence.");
-    expect(whyLevel("R", h(-11, "alarm", 10, 5), 5, 10)).toMatch(/^R −11\.0 %: past its ±10 % alarm threshold with confidence/);
+    expect(whyLevel("R", h(-11, "alarm", 10, 5), 5, 10)).toBe("R −11.0 %: past its ±10 % alarm threshold with confidence.");
   });
   it("says a small change is within its band", () => {
     expect(whyLevel("J", h(1.2, "ok", 0), 10, 20)).toBe("J +1.2 %: within its ±10 % watch band (watch evidence 0 %).");

@@ -127,7 +127,7 @@ export function whyLevel(p: string, h: ParamHealth, watchPct: number, alarmPct: 
   const up = h.change_pct >= 0;
   const evidence = (name: "watch" | "alarm") =>
     Math.round((100 * Math.max(h.cusum[`${up ? "up" : "down"}_${name}`] ?? 0, 0)) / cusumH);
-  if (h.level === "alarm") return `${p} ${ch}: past its ±${alarmPct} % alarm threshold with confidence (alarm evidence ${evidence("alarm")} % of what it needs).`;
+  if (h.level === "alarm") return `${p} ${ch}: past its ±${alarmPct} % alarm threshold with confidence.`;
   if (h.level === "watch") {
     const beyond = Math.abs(h.change_pct) > alarmPct ? `, beyond ±${alarmPct} % but not yet significantly (alarm evidence ${evidence("alarm")} %)` : "";
     return `${p} ${ch}: past its ±${watchPct} % watch threshold with confidence${beyond}.`;
