@@ -122,15 +122,16 @@ export function App({
         </div>
       </header>
       <main id="main" tabIndex={-1} class="page">
-        {/* keyed by the key in use: signing in or out reloads what the page shows */}
+        {/* keyed by the key in use (signing in or out reloads what the page shows) and, for an
+            actuator, by its id: nothing of one actuator is ever shown under another's name */}
         {route.name === "fleet" && <FleetPage key={`f:${key ?? ""}`} params={route.params} />}
         {route.name === "actuator" && (
-          <ActuatorPage key={`a:${key ?? ""}`} id={route.id} params={route.params} onRerunSettings={() => setRerunOpen(true)} />
+          <ActuatorPage key={`a:${key ?? ""}:${route.id}`} id={route.id} params={route.params} onRerunSettings={() => setRerunOpen(true)} />
         )}
         {route.name === "alarms" && <AlarmsPage key={`l:${key ?? ""}`} params={route.params} />}
         {route.name === "not-found" && (
           <div class="empty">
-            <h2 class="empty-title">No page at {route.path}</h2>
+            <h1 class="empty-title">No page at {route.path}</h1>
             <p>
               <a href="#/">Go to the fleet overview</a>
             </p>

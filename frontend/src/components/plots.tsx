@@ -2,9 +2,9 @@
 
 import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
-import { formatDate, formatNumber, formatPct } from "../lib/format";
+import { forecastText, formatDateTime, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
 import { PARAM_INFO } from "../lib/params";
-import type { ParamSeries } from "../lib/trend";
+import { nearestPoint, type ParamSeries } from "../lib/trend";
 
 const COLORS = {
   point: "#2b59c3",
@@ -205,8 +205,13 @@ export function TrendPlot({
   xRange,
   onDrawn,
   flag,
+  forecast,
+  clock,
 }: {
   series: ParamSeries;
+  /** The parameter's forecast: its time to alarm, or why there is none. */
+  forecast?: Forecast;
+  clock?: Clock;
   /** The parameter is to blame for the actuator's watch or alarm. */
   flag?: "watch" | "alarm";
   height?: number;
@@ -292,16 +297,19 @@ export function TrendPlot({
         ],
         setCursor: [
           (u) => {
-            const i = u.cursor.idx;
             const r = readout.current;
             if (!r) return;
-            if (i === null || i === undefined || s.y[i] === null) {
+            const i = u.cursor.idx === null || u.cursor.idx === undefined ? null : nearestPoint(s.x, s.y, u.cursor.idx);
+            if (i === null) {
               r.textContent = "";
               return;
             }
+            // One decimal like the plot's header, the std, the baseline it is against, the status.
             const y = s.y[i] as number;
             const sd = (s.hi[i] as number) - y;
-            r.textContent = `${formatDate(s.x[i] * 1000)}: ${fmtY(y)} ± ${s.mode === "change" ? formatPct(sd, 2, false) : formatNumber(sd, 2)}`;
+            const value = s.mode === "change" ? `${formatPct(y, 1)} ± ${formatPct(sd, 1, false)} vs baseline` : `${formatNumber(y, 4)} ± ${formatNumber(sd, 2)} ${s.unit}`;
+            const status = s.status[i];
+            r.textContent = `${formatDateTime(new Date(s.x[i] * 1000).toISOString())}: ${value}${status ? ` · ${status === "unknown" ? "no baseline" : status}` : ""}`;
           },
         ],
       },
@@ -347,7 +355,26 @@ export function TrendPlot({
         <span ref={readout} />
       </div>
       <div class="trend-canvas" ref={box} role="img" aria-label={caption} />
+      {forecast && <TrendForecast f={forecast} clock={clock} param={series.param} />}
     </figure>
+  );
+}
+
+function TrendForecast({ f, clock, param }: { f: Forecast; clock?: Clock; param: string }) {
+  const t = forecastText(f, clock, false);
+  return (
+    <p class="trend-forecast" data-testid={`forecast-${param}`} data-state={f.state}>
+      {f.state === "estimate" ? (
+        <>
+          Time to alarm <b>{t.main}</b>
+          {t.service && <span class="muted"> ({t.service})</span>}
+        </>
+      ) : f.state === "alarm" ? (
+        <>At alarm.</>
+      ) : (
+        <>No time to alarm: {t.reason}.</>
+      )}
+    </p>
   );
 }
 

@@ -1,11 +1,11 @@
 /** One actuator: health, trend small multiples (Figs. 10/11), the latest fit (Fig. 9), tests, alarms. */
 
 import type { JSX } from "preact";
-import { useCallback, useMemo, useRef, useState } from "preact/hooks";
-import { asApiError, type Actuator, type Alarm, type ApiError, type TestRun } from "../api/client";
+import { useCallback, useEffect, useMemo, useRef, useState } from "preact/hooks";
+import { asApiError, type Actuator, type Alarm, type ApiError, type TestRequest, type TestRun } from "../api/client";
 import { AckDialog, RebaselineDialog } from "../components/dialogs";
 import { SignalPlot, TrendPlot, type SignalLine } from "../components/plots";
-import { AlarmStateTag, EmptyState, ErrorPanel, ParamList, SeverityBadge, Spinner, StatusBadge, Time } from "../components/ui";
+import { AlarmStateTag, EmptyState, ErrorPanel, ExportButtons, ParamList, SeverityBadge, Spinner, StatusBadge, Time } from "../components/ui";
 import { useApp } from "../context";
 import { roleMay } from "../lib/auth";
 import {
@@ -14,15 +14,16 @@ import {
   formatParam,
   formatPct,
   formatRelative,
-  formatTimeToAlarm,
+  forecastText,
   signedChange,
-  type TimeToAlarm,
+  type Clock,
+  type Forecast,
 } from "../lib/format";
 import { useNow, useResource } from "../lib/hooks";
 import { PARAMS, PARAM_INFO } from "../lib/params";
 import { href, replaceHash } from "../lib/router";
 import { rerunLink } from "../lib/settings";
-import { ALARM_STATE_RANK, faultLabel, needsAck, STATUS_HINT } from "../lib/status";
+import { ALARM_STATE_RANK, faultLabel, needsAck, STATUS_HINT, whyLevel, type ParamHealth } from "../lib/status";
 import { allSeries, type Trend, type TrendMode } from "../lib/trend";
 
 const TESTS_PAGE = 15;
@@ -65,7 +66,10 @@ export function ActuatorPage({
     tests.reload();
   };
 
-  if (actuator.error && !actuator.data) {
+  // Only this actuator's data: the page is keyed by id (app.tsx), and a load for another id that
+  // is still on screen (or failed) never lends its heading, status or buttons to this one.
+  const own = actuator.dataKey === `a:${id}` ? actuator.data : undefined;
+  if (actuator.error && !own) {
     return (
       <div>
         <Breadcrumb id={id} />
@@ -73,8 +77,14 @@ export function ActuatorPage({
       </div>
     );
   }
-  if (!actuator.data) return <Spinner label={`Loading ${id}…`} />;
-  const a = actuator.data;
+  if (!own)
+    return (
+      <div data-testid="actuator-loading" data-actuator-loading={id}>
+        <Breadcrumb id={id} />
+        <Spinner label={`Loading ${id}…`} />
+      </div>
+    );
+  const a = own;
 
   // The test whose signals are shown: the one picked in the list, else the latest accepted one.
   const latestAccepted = trend.data ? lastAccepted(trend.data) : null;
@@ -83,7 +93,11 @@ export function ActuatorPage({
   return (
     <div class="actuator" data-testid="actuator-page" data-actuator={a.actuator_id}>
       <Breadcrumb id={id} />
-      <Header a={a} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
+      <p class="print-only muted small">
+        EMA fleet health · report of {a.actuator_id} · printed {formatDateTime(new Date().toISOString())} (UTC)
+      </p>
+      <Header a={a} clock={trend.data?.clock} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
+      {trend.data && latestAccepted && <WhyStatus uid={latestAccepted} trend={trend.data} status={a.status} />}
       <AlarmsPanel alarms={alarms.data?.data} error={alarms.error} onRetry={alarms.reload} onAcked={reloadAll} />
 
       <section class="card" aria-labelledby="trend-h">
@@ -96,6 +110,14 @@ export function ActuatorPage({
                 : "Each estimate in SI units; the bands follow the baseline in force."}
             </p>
           </div>
+          <ExportButtons
+            label="Export the trend"
+            files={[
+              { path: `/api/v1/actuators/${encodeURIComponent(id)}/trend.csv`, name: `${id}-trend.csv`, text: "CSV" },
+              { path: `/api/v1/actuators/${encodeURIComponent(id)}/trend.png`, name: `${id}-trend.png`, text: "PNG" },
+              { path: `/api/v1/actuators/${encodeURIComponent(id)}/trend.svg`, name: `${id}-trend.svg`, text: "SVG" },
+            ]}
+          />
           <div class="segmented" role="radiogroup" aria-label="Trend values">
             <button
               type="button"
@@ -192,17 +214,29 @@ function Breadcrumb({ id }: { id: string }) {
   );
 }
 
-function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSettings: () => void; onChanged: () => void }) {
-  const { api, keys, notify, rerunUrl } = useApp();
+function Header({
+  a,
+  clock,
+  onRerunSettings,
+  onChanged,
+}: {
+  a: Actuator;
+  clock: Clock | undefined;
+  onRerunSettings: () => void;
+  onChanged: () => void;
+}) {
+  const { api, keys, notify, rerunUrl, signIn } = useApp();
   const now = useNow(30_000);
   const [rebaselineOpen, setRebaselineOpen] = useState(false);
   const [requestError, setRequestError] = useState<ApiError | null>(null);
   const [requesting, setRequesting] = useState(false);
-  const [requested, setRequested] = useState<string | null>(null);
+  const [request, setRequest] = useState<TestRequest | null>(null);
+  useFollowRequest(request, setRequest, onChanged);
   const live = rerunLink(rerunUrl, a.actuator_id);
   const role = keys.role();
   const change = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
-  const tta = a.time_to_alarm as TimeToAlarm | null;
+  const forecast = a.forecast as Forecast | null | undefined;
+  const ft = forecastText(forecast, clock);
   const fit = a.latest?.fit_percent?.overall;
 
   const requestTest = async () => {
@@ -210,7 +244,7 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
     setRequestError(null);
     try {
       const r = await api.requestTest(a.actuator_id);
-      setRequested(`Test request #${r.request_id} is ${r.state}: the gateway runs it when the actuator is idle.`);
+      setRequest(r);
       notify(`Perturbation test requested for ${a.actuator_id}.`);
     } catch (e) {
       setRequestError(asApiError(e));
@@ -219,6 +253,9 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
     }
   };
   const hint = role && !roleMay(role, "request_test") ? `a ${role} key may not do this` : undefined;
+  // A test request needs a maintainer or admin key: without one the button says why, not a 401.
+  const mayRequest = role !== null && roleMay(role, "request_test");
+  const requestWhy = role === null ? "Requesting a test needs a maintainer key." : hint ? `Requesting a test: ${hint}.` : null;
 
   return (
     <section class="act-head" aria-labelledby="act-title">
@@ -239,11 +276,21 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
           </div>
         </div>
         <div class="act-actions">
-          <button type="button" class="btn" onClick={requestTest} disabled={requesting} title={hint} data-testid="request-test">
+          <button
+            type="button"
+            class="btn"
+            onClick={requestTest}
+            disabled={requesting || !mayRequest}
+            aria-describedby={requestWhy ? "request-why" : undefined}
+            data-testid="request-test"
+          >
             {requesting ? "Requesting…" : "Request a test"}
           </button>
           <button type="button" class="btn" onClick={() => setRebaselineOpen(true)} title={hint} data-testid="rebaseline">
             Re-baseline…
+          </button>
+          <button type="button" class="btn btn-ghost" onClick={() => window.print()} data-testid="print">
+            Print report
           </button>
           {live ? (
             <a class="btn btn-primary" href={live} target="_blank" rel="noreferrer" data-testid="live-view">
@@ -256,12 +303,18 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
           )}
         </div>
       </div>
-      {requestError && <ErrorPanel error={requestError} compact what="Test not requested" />}
-      {requested && (
-        <p class="callout callout-ok" role="status">
-          {requested}
+      {requestWhy && (
+        <p class="act-why small muted" id="request-why" data-testid="request-why">
+          {requestWhy}{" "}
+          {role === null && (
+            <button type="button" class="linklike" onClick={() => signIn()}>
+              Sign in
+            </button>
+          )}
         </p>
       )}
+      {requestError && <ErrorPanel error={requestError} compact what="Test not requested" />}
+      {request && <RequestCallout r={request} />}
       <dl class="stats">
         <div>
           <dt>Worst change</dt>
@@ -275,9 +328,18 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
             )}
           </dd>
         </div>
-        <div>
+        <div data-testid="forecast" data-state={forecast?.state ?? "none"}>
           <dt>Time to alarm</dt>
-          <dd title="projected from the recent trend, with its confidence interval">{formatTimeToAlarm(tta)}</dd>
+          <dd title="projected from the recent trend, with its confidence interval">
+            {ft.main}
+            {ft.reason && <span class="stat-note">{ft.reason}</span>}
+            {clock?.demo && (
+              <span class="stat-note" data-testid="clock">
+                {clock.label}
+                {ft.service ? `: ${ft.service}` : ""}
+              </span>
+            )}
+          </dd>
         </div>
         <div>
           <dt>Last test</dt>
@@ -325,6 +387,79 @@ function Header({ a, onRerunSettings, onChanged }: { a: Actuator; onRerunSetting
         }}
       />
     </section>
+  );
+}
+
+/** Follow a test request until it is done or failed (every 3 s); `onDone` reloads the page's data
+ * so that the new test's result appears. */
+function useFollowRequest(r: TestRequest | null, set: (r: TestRequest) => void, onDone: () => void) {
+  const { api } = useApp();
+  const onDoneRef = useRef(onDone);
+  onDoneRef.current = onDone;
+  const open = r !== null && (r.state === "pending" || r.state === "running");
+  useEffect(() => {
+    if (!r || !open) return undefined;
+    const c = new AbortController();
+    const id = window.setInterval(() => {
+      api.testRequests(r.actuator_id, c.signal).then(
+        (list) => {
+          const now = list.data.find((x) => x.request_id === r.request_id);
+          if (!now || now.state === r.state) return;
+          set(now);
+          if (now.state === "done") onDoneRef.current();
+        },
+        () => undefined, // a missed poll is retried at the next tick
+      );
+    }, 3000);
+    return () => {
+      window.clearInterval(id);
+      c.abort();
+    };
+  }, [api, r?.request_id, r?.state, open]);
+}
+
+function RequestCallout({ r }: { r: TestRequest }) {
+  const text =
+    r.state === "pending"
+      ? `Test request #${r.request_id} is pending: the gateway runs it when the actuator is idle.`
+      : r.state === "running"
+        ? `Test request #${r.request_id} is running: claimed by ${r.claimed_by ?? "a gateway"}${r.claimed_at ? ` at ${formatDateTime(r.claimed_at)}` : ""}.`
+        : r.state === "done"
+          ? `Test request #${r.request_id} is done${r.completed_at ? ` (${formatDateTime(r.completed_at)})` : ""}: test ${r.test_uid ?? ""} is analysed and shown below.`
+          : `Test request #${r.request_id} failed: ${r.detail || "the gateway gave no reason"}.`;
+  return (
+    <p class={`callout ${r.state === "failed" ? "callout-warn" : "callout-ok"}`} role="status" data-testid="request-callout" data-state={r.state}>
+      {text}
+    </p>
+  );
+}
+
+/** "Why this status": each parameter's change against its thresholds and the detector's evidence,
+ * in words, from the latest accepted test's assessment. */
+function WhyStatus({ uid, trend, status }: { uid: string; trend: Trend; status: string }) {
+  const { api } = useApp();
+  const t = useResource(`why:${uid}`, (s) => api.getTest(uid, s));
+  const per = (t.data?.health as { parameters?: Record<string, ParamHealth> } | null | undefined)?.parameters;
+  if (!per || status === "unknown") return null;
+  const th = trend.thresholds;
+  // The parameters worth a word: not ok, or past half their watch threshold; else the largest.
+  const shown = PARAMS.filter((p) => per[p] && (per[p].level !== "ok" || Math.abs(per[p].change_pct) >= th.watch_pct[p] / 2));
+  const list = shown.length ? shown : [PARAMS.reduce((x, y) => (Math.abs(per[y]?.change_pct ?? 0) / th.watch_pct[y] > Math.abs(per[x]?.change_pct ?? 0) / th.watch_pct[x] ? y : x))];
+  return (
+    <details class="why-status" data-testid="why-status" open={status !== "ok"}>
+      <summary>Why this status</summary>
+      <p class="muted small">
+        A level rises only when the tests show, with the confidence of the detector's design, that a change is past its
+        threshold: a change past a threshold but within its uncertainty is not yet a watch.
+      </p>
+      <ul>
+        {list.map((p) => (
+          <li key={p} data-param={p}>
+            {whyLevel(p, per[p], th.watch_pct[p], th.alarm_pct[p], th.cusum_h ?? 5)}
+          </li>
+        ))}
+      </ul>
+    </details>
   );
 }
 
@@ -506,6 +641,8 @@ function TrendGrid({
             xRange={xRange}
             onDrawn={onDrawn}
             flag={level && blame.includes(s.param) ? level : undefined}
+            forecast={trend.forecasts?.[s.param] ?? undefined}
+            clock={trend.clock}
           />
         ))}
       </div>
@@ -526,7 +663,7 @@ function TrendTable({ trend, mode }: { trend: Trend; mode: TrendMode }) {
           <tr>
             <th scope="col">Test time</th>
             {PARAMS.map((p) => (
-              <th scope="col" class="num" key={p}>
+              <th scope="col" class="num sym" key={p}>
                 {p}
               </th>
             ))}
@@ -637,7 +774,7 @@ function TestsTable({
   return (
     <>
       <div class="table-wrap">
-        <table class="table table-compact tests-table" data-testid="tests-table">
+        <table class="table table-compact tests-table table-cards" data-testid="tests-table">
           <thead>
             <tr>
               <th scope="col">Started</th>
@@ -655,8 +792,8 @@ function TestsTable({
           <tbody>
             {tests.map((t) => (
               <tr key={t.test_uid} data-testid="test-row" data-accepted={String(t.analysis.accepted)} aria-selected={selected === t.test_uid}>
-                <td>{formatDateTime(t.started_at)}</td>
-                <td>
+                <td data-label="Started">{formatDateTime(t.started_at)}</td>
+                <td data-label="Result">
                   {t.analysis.accepted ? (
                     <span class="tag tag-accepted">accepted</span>
                   ) : (
@@ -668,9 +805,9 @@ function TestsTable({
                     </>
                   )}
                 </td>
-                <td class="num">{t.analysis.fit_percent.overall !== undefined ? `${t.analysis.fit_percent.overall.toFixed(1)} %` : "—"}</td>
-                <td>{t.status ? <StatusBadge status={t.status} /> : <span class="muted">—</span>}</td>
-                <td class="num">
+                <td class="num" data-label="Fit">{t.analysis.fit_percent.overall !== undefined ? `${t.analysis.fit_percent.overall.toFixed(1)} %` : "—"}</td>
+                <td data-label="Status">{t.status ? <StatusBadge status={t.status} /> : <span class="muted">—</span>}</td>
+                <td class="num cell-actions">
                   {t.raw_available ? (
                     <button
                       type="button"
