@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
@@ -40,7 +40,8 @@ def sync_alarms(
     open_alarms = {
         a.cause: a
         for a in session.scalars(
-            select(Alarm).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True))
+            # FOR UPDATE (PostgreSQL): an acknowledgement in flight finishes first, and is seen
+            select(Alarm).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True)).with_for_update()
         )
     }
     current = {c.cause: c for c in conditions}
@@ -94,20 +95,38 @@ def sync_alarms(
     actuator.open_alarms = len(still_open) + len(raised)
 
 
+_ACK = {"active_unacknowledged": "active_acknowledged", "cleared_unacknowledged": "cleared"}
+"""The state an acknowledgement leads to, from each state that can be acknowledged."""
+
+
 def acknowledge(session: Session, alarm: Alarm, actor: str, comment: str) -> bool:
-    """Acknowledge an alarm; False when there is nothing to acknowledge (already acknowledged)."""
-    if alarm.state == "active_unacknowledged":
-        alarm.state = "active_acknowledged"
-    elif alarm.state == "cleared_unacknowledged":
-        alarm.state = "cleared"
-        alarm.is_open = False
-    else:
+    """Acknowledge an alarm; False when there is nothing to acknowledge (already acknowledged).
+
+    The change is a compare-and-set on the state this session read (``UPDATE ... WHERE state =
+    <seen>``): of concurrent acknowledgements of one alarm exactly one changes the row and
+    writes the event; the others find the row changed and get False, on SQLite and PostgreSQL
+    alike. ``alarm`` is refreshed from the database either way.
+    """
+    seen = alarm.state
+    if seen not in _ACK:
         return False
     now = utcnow()
-    alarm.acknowledged_by = actor
-    alarm.acknowledged_at = now
-    alarm.comment = comment
-    alarm.updated_at = now
+    done = session.execute(
+        update(Alarm)
+        .where(Alarm.id == alarm.id, Alarm.state == seen)
+        .values(
+            state=_ACK[seen],
+            is_open=_ACK[seen] != "cleared",
+            acknowledged_by=actor,
+            acknowledged_at=now,
+            comment=comment,
+            updated_at=now,
+        )
+        .execution_options(synchronize_session=False)
+    )
+    session.refresh(alarm)
+    if done.rowcount != 1:  # type: ignore[attr-defined]
+        return False
     _event(session, alarm, "acknowledged", actor, comment=comment)
     return True
 

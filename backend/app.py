@@ -19,6 +19,7 @@ from backend.analysis_service import AnalysisPool
 from backend.api.routes import actuators, alarms, fleet, test_requests, tests
 from backend.config import Settings, get_settings
 from backend.errors import PROBLEM, install_handlers, problem_response
+from backend.locks import KeyedLocks
 from backend.retention import purge_all
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
@@ -92,7 +93,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.engine = engine
         app.state.sessions = make_sessionmaker(engine)
         app.state.pool = AnalysisPool(settings.analysis_workers)
-        app.state.locks = {}
+        app.state.locks = KeyedLocks()
         await app.state.pool.start()
         with app.state.sessions() as session:
             purged = purge_all(session, settings)

@@ -180,10 +180,22 @@ def complete(
         raise Problem(409, f"test request {request_id} is {r.state}; only a running request can be completed")
     if body.ok and not body.test_uid:
         raise Problem(422, "test_uid: required when ok is true")
-    r.state = "done" if body.ok else "failed"
-    r.completed_at = utcnow()
-    r.test_uid = body.test_uid
-    r.detail = body.detail
+    # Conditional on the state: of concurrent completions exactly one changes the row.
+    done = session.execute(
+        update(TestRequest)
+        .where(TestRequest.id == request_id, TestRequest.state == "running")
+        .values(
+            state="done" if body.ok else "failed",
+            completed_at=utcnow(),
+            test_uid=body.test_uid,
+            detail=body.detail,
+        )
+        .execution_options(synchronize_session=False)
+    )
+    session.refresh(r)
+    if done.rowcount != 1:  # type: ignore[attr-defined]
+        session.rollback()
+        raise Problem(409, f"test request {request_id} is {r.state}; only a running request can be completed")
     audit(session, who, "test_request.complete", aid, request_id=r.id, ok=body.ok, test_uid=body.test_uid)
     session.commit()
     return _public(r, aid)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 from typing import Annotated, Any
 
 import numpy as np
@@ -65,8 +64,8 @@ async def upload_test(
     done = await request.app.state.pool.process(body)
     if done.error is not None:
         raise Problem(422, done.error)
-    lock = request.app.state.locks.setdefault(done.meta["actuator_id"], asyncio.Lock())
-    async with lock:  # one actuator's health series is updated by one upload at a time
+    # one actuator's health series is updated by one upload at a time
+    async with request.app.state.locks.hold(done.meta["actuator_id"]):
         status, payload = await run_in_threadpool(_store, request, done, who)
     return JSONResponse(payload, status_code=status)
 
