@@ -18,7 +18,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from backend.analysis_service import AnalysisPool
 from backend.api.routes import actuators, alarms, fleet, test_requests, tests
 from backend.config import Settings, get_settings
-from backend.errors import PROBLEM, install_handlers, problem_response
+from backend.errors import PROBLEM, ServerErrors, install_handlers, problem_response
 from backend.locks import KeyedLocks
 from backend.retention import purge_all
 from db.migrate import upgrade
@@ -122,6 +122,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         403: {**PROBLEM, "description": "the key's role may not do this"},
         422: {**PROBLEM, "description": "invalid parameters: which one and why"},
         500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
+        503: {
+            **PROBLEM,
+            "description": "the database is unreachable; nothing was written: retry after Retry-After [s]",
+        },
     }
     for module in (actuators, tests, alarms, fleet, test_requests):
         app.include_router(module.router, prefix="/api/v1", responses=common)
@@ -144,4 +148,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if FRONTEND.is_dir():
         app.mount("/", StaticFiles(directory=FRONTEND, html=True), name="frontend")
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(ServerErrors)  # the outermost: one logged 500 for any error left over
     return app

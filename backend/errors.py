@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import logging
+import traceback
+from collections.abc import Mapping
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-__all__ = ["PROBLEM", "Problem", "install_handlers", "problem_response"]
+__all__ = ["DB_RETRY_AFTER_S", "PROBLEM", "Problem", "ServerErrors", "install_handlers", "problem_response"]
 
 PROBLEM: dict[str, Any] = {"content": {"application/problem+json": {}}}
 """OpenAPI response entry for an error answered with problem details."""
@@ -28,23 +33,44 @@ TITLES = {
     413: "Request body too large",
     415: "Unsupported media type",
     422: "Invalid request",
+    429: "Too many requests",
     500: "Internal error",
     503: "Service unavailable",
 }
 
 
-class Problem(Exception):  # noqa: N818 - it is the RFC 9457 name
-    """Raise to answer with a problem-details document."""
+DB_RETRY_AFTER_S = 5
+"""Retry-After [s] of a 503 while the database cannot be reached."""
 
-    def __init__(self, status: int, detail: str, *, title: str | None = None, **extra: Any) -> None:
+
+class Problem(Exception):  # noqa: N818 - it is the RFC 9457 name
+    """Raise to answer with a problem-details document (``headers``: e.g. Retry-After)."""
+
+    def __init__(
+        self,
+        status: int,
+        detail: str,
+        *,
+        title: str | None = None,
+        headers: Mapping[str, str] | None = None,
+        **extra: Any,
+    ) -> None:
         super().__init__(detail)
         self.status = status
         self.detail = detail
         self.title = title or TITLES.get(status, "Error")
+        self.headers = dict(headers or {})
         self.extra = extra
 
 
-def problem_response(status: int, detail: str, title: str | None = None, **extra: Any) -> JSONResponse:
+def problem_response(
+    status: int,
+    detail: str,
+    title: str | None = None,
+    *,
+    headers: Mapping[str, str] | None = None,
+    **extra: Any,
+) -> JSONResponse:
     """A ``application/problem+json`` response."""
     body = {
         "type": "about:blank",
@@ -53,8 +79,9 @@ def problem_response(status: int, detail: str, title: str | None = None, **extra
         "detail": detail,
     }
     body.update(extra)
-    headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-    return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=headers)
+    out = {"WWW-Authenticate": "Bearer"} if status == 401 else {}
+    out.update(headers or {})
+    return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=out)
 
 
 def _field(loc: tuple[Any, ...]) -> str:
@@ -67,7 +94,7 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Problem)
     async def _problem(_: Request, exc: Problem) -> JSONResponse:
-        return problem_response(exc.status, exc.detail, exc.title, **exc.extra)
+        return problem_response(exc.status, exc.detail, exc.title, headers=exc.headers, **exc.extra)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -84,7 +111,78 @@ def install_handlers(app: FastAPI) -> None:
             detail += f" (and {len(exc.errors()) - 1} more)"
         return problem_response(422, detail, errors=errors)
 
-    @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
-        log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return problem_response(500, "the server failed to handle the request; it has been logged")
+    async def _database_down(request: Request, exc: Exception) -> JSONResponse:
+        if not _unavailable(exc):
+            return _server_error(request.method, request.url.path, exc)
+        log.warning("database unavailable on %s %s: %s", request.method, request.url.path, _short(exc, 300))
+        return problem_response(
+            503,
+            "the database cannot be reached just now; nothing was written: retry later",
+            headers={"Retry-After": str(DB_RETRY_AFTER_S)},
+        )
+
+    # A database that is down or restarting (connection refused, connection lost, pool exhausted):
+    # 503 with Retry-After, so that a gateway keeps the upload in its spool and tries again.
+    for cls in (OperationalError, PoolTimeoutError, DBAPIError):
+        app.add_exception_handler(cls, _database_down)
+
+
+_SQLITE_TRANSIENT = ("database is locked", "unable to open database", "disk i/o error")
+
+
+def _unavailable(exc: Exception) -> bool:
+    """Whether a database error means "not reachable just now" rather than a fault of ours."""
+    if isinstance(exc, PoolTimeoutError):
+        return True  # every connection is busy
+    if not isinstance(exc, DBAPIError):
+        return False
+    if exc.connection_invalidated:
+        return True  # the connection broke mid-request (a restart)
+    if not isinstance(exc, OperationalError):
+        return False
+    if type(exc.orig).__module__.startswith("sqlite3"):  # SQLite also calls "no such table" operational
+        return any(m in str(exc.orig).lower() for m in _SQLITE_TRANSIENT)
+    return True  # psycopg: connection refused or lost, server shutting down, statement cancelled
+
+
+def _short(exc: BaseException, limit: int) -> str:
+    text = f"{type(exc).__name__}: {exc}"
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text) - limit} more characters)"
+
+
+def _server_error(method: str, path: str, exc: BaseException) -> JSONResponse:
+    # Logged here once, with the traceback of the frames but the message cut short (an error from
+    # the database driver can quote a whole statement); the engines hide SQL parameters.
+    frames = "".join(traceback.format_tb(exc.__traceback__))
+    log.error("unhandled error on %s %s: %s\nTraceback:\n%s", method, path, _short(exc, 2000), frames)
+    return problem_response(500, "the server failed to handle the request; it has been logged")
+
+
+class ServerErrors:
+    """The outermost middleware: any error no handler took becomes one logged 500 problem.
+
+    Starlette's own last-resort handler re-raises after answering, so that the server logs the
+    error a second time; this one answers and stops there.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracking(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking)
+        except Exception as exc:
+            response = _server_error(scope.get("method", ""), scope.get("path", ""), exc)
+            if not started:
+                await response(scope, receive, send)

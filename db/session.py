@@ -25,9 +25,13 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
 
     SQLite: WAL journal (readers do not block the writer), NORMAL sync, foreign keys on, a busy
     timeout instead of "database is locked" errors under concurrent uploads; the directory of the
-    file is created. PostgreSQL: ``postgresql://`` URLs use psycopg 3.
+    file is created. PostgreSQL: ``postgresql://`` URLs use psycopg 3; connections are checked
+    before use (``pool_pre_ping``), so that after a database restart the pool's dead connections
+    are replaced instead of failing a request. Errors never quote SQL parameters.
     """
     u = make_url(url)
+    # An error quotes its statement but not its parameters (a record's signals can be megabytes).
+    kwargs.setdefault("hide_parameters", True)
     if u.get_backend_name() == "postgresql" and u.drivername == "postgresql":
         u = u.set(drivername="postgresql+psycopg")
     if u.get_backend_name() == "sqlite":
