@@ -11,11 +11,14 @@ answer                               what happens to the item
 404 unknown actuator                 kept, and the next item is tried (another actuator)
 401, 403 (the key)                   kept; the pass stops, retried after a backoff
 connection error, time-out, 5xx      kept; the pass stops, retried after a backoff
+429, or 503 with Retry-After         kept; the pass stops, retried after Retry-After
 ===================================  =====================================================
 
 The pass stops at the first transient failure so that nothing overtakes an older item; the wait
 before the next pass doubles from ``base_s`` up to ``cap_s`` and is drawn uniformly from its upper
-half (jitter: gateways that lost the backend together do not come back together).
+half (jitter: gateways that lost the backend together do not come back together). When the
+backend says how long to wait (``Retry-After`` in seconds or as an HTTP date, e.g. a 503 while
+its database restarts), the wait is that, up to ``cap_s``, plus up to a quarter more as jitter.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ import random
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from email.utils import parsedate_to_datetime
 from typing import Any
 
 import httpx
@@ -32,13 +37,44 @@ import httpx
 from gateway.clock import Clock
 from gateway.spool import Spool, SpoolCorruptError, SpoolItem
 
-__all__ = ["Backend", "BackendUnavailableError", "Backoff", "DrainReport", "Estimate", "Uploader"]
+__all__ = [
+    "Backend",
+    "BackendUnavailableError",
+    "Backoff",
+    "DrainReport",
+    "Estimate",
+    "Uploader",
+    "retry_after",
+]
 
 log = logging.getLogger(__name__)
 
 
 class BackendUnavailableError(Exception):
-    """The backend could not be reached or answered with a server error; the message says which."""
+    """The backend could not be reached or answered with a server error; the message says which.
+
+    ``retry_after_s`` is the backend's Retry-After [s], when it gave one.
+    """
+
+    def __init__(self, message: str, retry_after_s: float | None = None) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+def retry_after(response: httpx.Response) -> float | None:
+    """The Retry-After of an answer [s] (delay seconds or an HTTP date), None without a valid one."""
+    value = response.headers.get("Retry-After", "").strip()
+    if not value:
+        return None
+    if value.isdigit():
+        return float(value)
+    try:
+        when = parsedate_to_datetime(value)
+    except (TypeError, ValueError):
+        return None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    return max(0.0, (when - datetime.now(UTC)).total_seconds())
 
 
 @dataclass(frozen=True)
@@ -124,7 +160,7 @@ class Backend:
             r = self.client.request(method, path, **kw)
         if r.status_code >= 500 or r.status_code == 429:
             raise BackendUnavailableError(
-                f"backend at {self.url} answered {r.status_code}: {problem_detail(r)}"
+                f"backend at {self.url} answered {r.status_code}: {problem_detail(r)}", retry_after(r)
             )
         return r
 
@@ -198,6 +234,7 @@ class DrainReport:
     quarantined: list[str] = field(default_factory=list)  # file names
     waiting: int = 0  # items left in the spool
     error: str | None = None  # why the pass stopped early
+    retry_after_s: float | None = None  # the backend's Retry-After with that error [s]
 
 
 class Uploader:
@@ -251,6 +288,7 @@ class Uploader:
                 self._one(item, report)
             except BackendUnavailableError as exc:
                 report.error = str(exc)
+                report.retry_after_s = exc.retry_after_s
                 break
         report.waiting = len(self.spool)
         self._after(report)
@@ -272,7 +310,10 @@ class Uploader:
             self.last_error = None
             return
         self.failures += 1
-        wait = self.backoff.delay(self.failures, self.rng)
+        if report.retry_after_s is not None:  # the backend said when: no sooner, a little later
+            wait = min(self.backoff.cap_s, report.retry_after_s) * (1.0 + 0.25 * self.rng.random())
+        else:
+            wait = self.backoff.delay(self.failures, self.rng)
         self.next_try = self.clock.monotonic() + wait
         if report.error != self.last_error or self.failures == 1:
             log.warning(

@@ -151,3 +151,36 @@ def test_server_errors_are_transient(tmp_path: Path, status: int) -> None:
     up.spool.put_test(make_records(1)[0])
     report = up.drain()
     assert report.error == f"backend at http://b.test answered {status}: busy" and report.waiting == 1
+
+
+@pytest.mark.parametrize("header", ["7", "HTTP-DATE"])
+def test_retry_after_sets_the_wait(tmp_path: Path, header: str) -> None:
+    from email.utils import format_datetime
+
+    answers = iter([503, 503, 201])
+
+    def restarting(request: httpx.Request) -> httpx.Response:
+        status = next(answers)
+        if status == 201:
+            return httpx.Response(201, json={"analysis": {"accepted": True}})
+        value = header
+        if header == "HTTP-DATE":  # 7 s from now, at the second: 6 < wait <= 7
+            from datetime import UTC, datetime, timedelta
+
+            value = format_datetime(
+                datetime.now(UTC).replace(microsecond=0) + timedelta(seconds=7), usegmt=True
+            )
+        return httpx.Response(503, headers={"Retry-After": value}, json={"detail": "database restarting"})
+
+    clock = SimClock()
+    backend = Backend("http://b.test", "k", transport=httpx.MockTransport(restarting))
+    up = Uploader(Spool(tmp_path), backend, clock, random.Random(2), Backoff(base_s=1000.0, cap_s=3600.0))
+    up.spool.put_test(make_records(1)[0])
+    for _ in range(2):
+        report = up.drain()
+        assert report.retry_after_s is not None and report.waiting == 1
+        wait = up.next_try - clock.monotonic()
+        assert report.retry_after_s <= wait <= 1.25 * report.retry_after_s, "never sooner than asked"
+        assert 5.5 < report.retry_after_s <= 7.0  # not the 1000 s exponential backoff
+        clock.advance(wait)
+    assert up.drain().waiting == 0
