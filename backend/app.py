@@ -16,7 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
-from backend.api.routes import actuators, alarms, fleet, test_requests, tests
+from backend.api.routes import actuators, alarms, fleet, keys, test_requests, tests
 from backend.config import Settings, get_settings
 from backend.errors import PROBLEM, ServerErrors, install_handlers, problem_response
 from backend.locks import KeyedLocks
@@ -127,7 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "description": "the database is unreachable; nothing was written: retry after Retry-After [s]",
         },
     }
-    for module in (actuators, tests, alarms, fleet, test_requests):
+    for module in (actuators, tests, alarms, fleet, test_requests, keys):
         app.include_router(module.router, prefix="/api/v1", responses=common)
 
     def openapi() -> dict[str, Any]:

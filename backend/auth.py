@@ -5,13 +5,17 @@ from __future__ import annotations
 import hashlib
 import secrets
 from dataclasses import dataclass
+from datetime import datetime, timedelta
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from db.models import ApiKey
+from db.models import ApiKey, utcnow
 
-__all__ = ["ROLES", "Principal", "create_key", "hash_key", "lookup_key", "may"]
+__all__ = ["ROLES", "Principal", "create_key", "hash_key", "list_keys", "lookup_key", "may", "revoke_key"]
+
+LAST_USED_STEP = timedelta(minutes=1)
+"""``last_used_at`` is written at most this often per key (not one write per request)."""
 
 ROLES = ("viewer", "maintainer", "gateway", "admin")
 
@@ -26,16 +30,21 @@ PERMISSIONS: dict[str, frozenset[str]] = {
     "gateway": _GATEWAY,
     "maintainer": _MAINTAINER,
     # An admin may do all a maintainer may, what a gateway does with test requests, and more.
-    "admin": _MAINTAINER | {"update_test_request", "fleet_settings"},
+    "admin": _MAINTAINER | {"update_test_request", "fleet_settings", "manage_keys"},
 }
 
 
 @dataclass(frozen=True)
 class Principal:
-    """Who is calling: a key's name and role, or the anonymous public reader."""
+    """Who is calling: a key's name, role and id, or the anonymous public reader.
+
+    The name is what others see (``uploaded_by``, ``acknowledged_by``, the audit log); it never
+    contains any part of the key.
+    """
 
     name: str
     role: str
+    key_id: int | None = None
 
     @property
     def anonymous(self) -> bool:
@@ -53,17 +62,46 @@ def hash_key(key: str) -> str:
 
 
 def create_key(session: Session, role: str, name: str = "") -> str:
-    """Create a key with a role; returns the key itself, which is shown once and never stored."""
+    """Create a key with a role; returns the key itself, which is shown once and never stored.
+
+    Without a name the key is called ``<role> key <id>``.
+    """
     if role not in ROLES:
         raise ValueError(f"unknown role {role!r}; use one of {', '.join(ROLES)}")
     key = f"ema_{role[:2]}_{secrets.token_urlsafe(32)}"
-    session.add(ApiKey(name=name or f"{role} key", prefix=key[:12], key_hash=hash_key(key), role=role))
+    row = ApiKey(name=name or f"{role} key", prefix=key[:12], key_hash=hash_key(key), role=role)
+    session.add(row)
+    if not name:
+        session.flush()
+        row.name = f"{role} key {row.id}"
     return key
 
 
-def lookup_key(session: Session, key: str) -> Principal | None:
-    """The principal of a key, or None for an unknown or revoked key."""
+def lookup_key(session: Session, key: str, now: datetime | None = None) -> Principal | None:
+    """The principal of a key, or None for an unknown or revoked key.
+
+    Marks the key as used (``last_used_at``, to the minute); the caller commits.
+    """
     row = session.scalar(select(ApiKey).where(ApiKey.key_hash == hash_key(key), ApiKey.revoked_at.is_(None)))
     if row is None:
         return None
-    return Principal(name=f"{row.name} ({row.prefix})", role=row.role)
+    now = now or utcnow()
+    if row.last_used_at is None or now - row.last_used_at >= LAST_USED_STEP:
+        row.last_used_at = now
+    return Principal(name=row.name, role=row.role, key_id=row.id)
+
+
+def list_keys(session: Session, *, revoked: bool = True) -> list[ApiKey]:
+    """The keys, oldest first (with the revoked ones unless ``revoked`` is False)."""
+    query = select(ApiKey).order_by(ApiKey.id)
+    if not revoked:
+        query = query.where(ApiKey.revoked_at.is_(None))
+    return list(session.scalars(query))
+
+
+def revoke_key(session: Session, key_id: int, now: datetime | None = None) -> ApiKey | None:
+    """Revoke a key (from its next request on); None if there is no such key. Idempotent."""
+    row = session.get(ApiKey, key_id)
+    if row is not None and row.revoked_at is None:
+        row.revoked_at = now or utcnow()
+    return row

@@ -54,26 +54,99 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_keys_create(args: argparse.Namespace) -> int:
-    """Create an API key and print it once (only its hash is stored)."""
-    from backend.auth import create_key
+def _where(url: str) -> str:
+    """A database URL to show: without a password."""
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)
+
+
+def _key_session(args: argparse.Namespace) -> Any:
+    """The settings and an engine on the database ``ema serve`` would use (migrated to head)."""
     from db.migrate import upgrade
-    from db.session import make_engine, make_sessionmaker
+    from db.session import make_engine
 
     settings = _settings(args)
     engine = make_engine(settings.url)
     try:
         upgrade(engine)
+    except Exception as exc:
+        engine.dispose()
+        raise SystemExit(f"ema keys: cannot reach the database {_where(settings.url)}: {exc}") from None
+    return settings, engine
+
+
+def cmd_keys_create(args: argparse.Namespace) -> int:
+    """Create an API key and print it once (only its hash is stored)."""
+    from backend.auth import create_key
+    from db.session import make_sessionmaker
+
+    settings, engine = _key_session(args)
+    try:
         with make_sessionmaker(engine)() as session:
             key = create_key(session, args.role, args.name or "")
             session.commit()
     except Exception as exc:
-        print(f"ema keys: cannot reach the database {settings.url}: {exc}", file=sys.stderr)
+        print(f"ema keys: cannot reach the database {_where(settings.url)}: {exc}", file=sys.stderr)
         return 1
     finally:
         engine.dispose()
     print(key)
     print(f"a {args.role} key; it is shown only now: store it (EMA_API_KEY for the gateway)", file=sys.stderr)
+    print(f"ema keys: in the database {_where(settings.url)}", file=sys.stderr)
+    return 0
+
+
+def _when(t: Any) -> str:
+    return "-" if t is None else f"{t:%Y-%m-%d %H:%M}Z"
+
+
+def cmd_keys_list(args: argparse.Namespace) -> int:
+    """List the keys: id, name, role, prefix, created, last used, revoked (never a secret)."""
+    from backend.auth import list_keys
+    from db.session import make_sessionmaker
+
+    settings, engine = _key_session(args)
+    try:
+        with make_sessionmaker(engine)() as session:
+            rows = list_keys(session, revoked=args.all)
+            table = [
+                (str(k.id), k.name, k.role, k.prefix + "...", _when(k.created_at), _when(k.last_used_at),
+                 _when(k.revoked_at))
+                for k in rows
+            ]  # fmt: skip
+    finally:
+        engine.dispose()
+    head = ("ID", "NAME", "ROLE", "PREFIX", "CREATED", "LAST USED", "REVOKED")
+    widths = [max(len(r[c]) for r in [head, *table]) for c in range(len(head))]
+    for r in [head, *table]:
+        print("  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip())
+    print(f"ema keys: {len(table)} key(s) in the database {_where(settings.url)}", file=sys.stderr)
+    return 0
+
+
+def cmd_keys_revoke(args: argparse.Namespace) -> int:
+    """Revoke a key by its id: the server refuses it from its next request on."""
+    from backend.audit import audit
+    from backend.auth import Principal, revoke_key
+    from db.session import make_sessionmaker
+
+    settings, engine = _key_session(args)
+    try:
+        with make_sessionmaker(engine)() as session:
+            row = revoke_key(session, args.key_id)
+            if row is None:
+                print(
+                    f"ema keys: no key {args.key_id} in {_where(settings.url)} (ema keys list)",
+                    file=sys.stderr,
+                )
+                return 1
+            audit(session, Principal("ema keys (command line)", "admin"), "key.revoke", str(row.id),
+                  name=row.name, role=row.role)  # fmt: skip
+            session.commit()
+            print(f"revoked key {row.id} ({row.name}, {row.role}) in {_where(settings.url)}")
+    finally:
+        engine.dispose()
     return 0
 
 
@@ -110,5 +183,14 @@ def register(sub: Any) -> None:
     create = keys_sub.add_parser("create", help="create a key and print it once")
     create.add_argument("--role", required=True, choices=("viewer", "maintainer", "gateway", "admin"))
     create.add_argument("--name", help="a name to tell the key apart (e.g. the gateway's host)")
-    create.add_argument("--db", metavar="URL", help="database URL (default: as ema serve)")
+    db_help = "database URL (default: as ema serve: EMA_DATABASE_URL, else SQLite under EMA_DATA_DIR)"
+    create.add_argument("--db", metavar="URL", help=db_help)
     create.set_defaults(func=cmd_keys_create)
+    listing = keys_sub.add_parser("list", help="list the keys (never their secrets)")
+    listing.add_argument("--all", action="store_true", help="include revoked keys")
+    listing.add_argument("--db", metavar="URL", help=db_help)
+    listing.set_defaults(func=cmd_keys_list)
+    revoke = keys_sub.add_parser("revoke", help="revoke a key by its id (see ema keys list)")
+    revoke.add_argument("key_id", type=int, metavar="KEY_ID")
+    revoke.add_argument("--db", metavar="URL", help=db_help)
+    revoke.set_defaults(func=cmd_keys_revoke)

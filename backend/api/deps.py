@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 from backend.auth import Principal, lookup_key, may
@@ -38,6 +39,11 @@ def _principal(request: Request, credentials: HTTPAuthorizationCredentials | Non
         return None
     with request.app.state.sessions() as session:
         who = lookup_key(session, credentials.credentials)
+        if session.dirty:  # last_used_at, once a minute at most: best effort
+            try:
+                session.commit()
+            except SQLAlchemyError:
+                session.rollback()
     if who is None:
         raise Problem(401, "the API key is unknown or revoked; create one with `ema keys create --role ROLE`")
     return who

@@ -1,0 +1,76 @@
+"""API keys for admins: list them (never the secret) and revoke one."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query
+from pydantic import BaseModel, Field
+
+from backend.api.deps import SessionDep, requires
+from backend.audit import audit
+from backend.auth import Principal, list_keys, revoke_key
+from backend.errors import PROBLEM, Problem
+from db.models import ApiKey
+
+__all__ = ["KeyPublic", "KeysPublic", "router"]
+
+router = APIRouter(tags=["keys"])
+
+
+class KeyPublic(BaseModel):
+    """An API key as an admin sees it: no secret, no hash; the prefix tells keys apart."""
+
+    key_id: int
+    name: str
+    role: str
+    prefix: str = Field(description="the first characters of the key, to recognise one you hold")
+    created_at: datetime
+    last_used_at: datetime | None = Field(description="to the minute; None: never used")
+    revoked_at: datetime | None
+
+
+class KeysPublic(BaseModel):
+    data: list[KeyPublic]
+    count: int
+
+
+def key_public(k: ApiKey) -> KeyPublic:
+    """The public form of a key row."""
+    return KeyPublic(
+        key_id=k.id,
+        name=k.name,
+        role=k.role,
+        prefix=k.prefix,
+        created_at=k.created_at,
+        last_used_at=k.last_used_at,
+        revoked_at=k.revoked_at,
+    )
+
+
+Admin = Annotated[Principal, Depends(requires("manage_keys"))]
+
+
+@router.get("/keys", response_model=KeysPublic)
+def read_keys(
+    session: SessionDep,
+    _: Admin,
+    revoked: Annotated[bool, Query(description="include revoked keys")] = True,
+) -> KeysPublic:
+    """Every API key (admin): id, name, role, prefix, created, last used, revoked."""
+    rows = list_keys(session, revoked=revoked)
+    return KeysPublic(data=[key_public(k) for k in rows], count=len(rows))
+
+
+@router.post("/keys/{key_id}/revoke", response_model=KeyPublic, responses={404: PROBLEM})
+def revoke(key_id: int, session: SessionDep, who: Admin) -> KeyPublic:
+    """Revoke a key (admin): it is refused from its next request on. Revoking again changes nothing."""
+    row = session.get(ApiKey, key_id)
+    if row is None:
+        raise Problem(404, f"no API key {key_id} (GET /api/v1/keys lists them)")
+    if row.revoked_at is None:
+        revoke_key(session, key_id)
+        audit(session, who, "key.revoke", str(key_id), name=row.name, role=row.role)
+        session.commit()
+    return key_public(row)
