@@ -21,6 +21,7 @@ from backend.config import Settings, get_settings
 from backend.errors import PROBLEM, ServerErrors, install_handlers, problem_response
 from backend.locks import KeyedLocks
 from backend.retention import purge_all
+from backend.security import AuthFailureLimiter, SecurityHeaders
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
 
@@ -116,10 +117,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         ),
     )
     app.state.settings = settings
+    app.state.auth_failures = AuthFailureLimiter(settings.auth_fail_limit)
     install_handlers(app)
     common: dict[int | str, dict[str, Any]] = {
         401: {**PROBLEM, "description": "no key, or an unknown one"},
         403: {**PROBLEM, "description": "the key's role may not do this"},
+        429: {
+            **PROBLEM,
+            "description": "too many failed authentications from this address: retry after Retry-After [s]",
+        },
         422: {**PROBLEM, "description": "invalid parameters: which one and why"},
         500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
         503: {
@@ -148,5 +154,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if FRONTEND.is_dir():
         app.mount("/", StaticFiles(directory=FRONTEND, html=True), name="frontend")
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(SecurityHeaders)
     app.add_middleware(ServerErrors)  # the outermost: one logged 500 for any error left over
     return app

@@ -33,6 +33,9 @@ class Settings(BaseSettings):
     gateway_may_register: bool = Field(
         default=True, description="gateway keys may register unknown actuators"
     )
+    auth_fail_limit: int = Field(
+        default=20, ge=1, description="failed authentications per minute and client address before 429"
+    )
     retention_days: float | None = Field(default=None, gt=0, description="drop raw signals older than this")
     retention_last_n: int | None = Field(
         default=None, ge=1, description="keep raw signals of the last N tests"

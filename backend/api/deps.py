@@ -37,6 +37,15 @@ Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 def _principal(request: Request, credentials: HTTPAuthorizationCredentials | None) -> Principal | None:
     if credentials is None:
         return None
+    failures = request.app.state.auth_failures
+    client = request.client.host if request.client else "unknown"
+    wait = failures.retry_after(client)
+    if wait is not None:
+        raise Problem(
+            429,
+            f"too many failed authentications from {client}; try again in {wait} s",
+            headers={"Retry-After": str(wait)},
+        )
     with request.app.state.sessions() as session:
         who = lookup_key(session, credentials.credentials)
         if session.dirty:  # last_used_at, once a minute at most: best effort
@@ -45,6 +54,7 @@ def _principal(request: Request, credentials: HTTPAuthorizationCredentials | Non
             except SQLAlchemyError:
                 session.rollback()
     if who is None:
+        failures.failed(client)
         raise Problem(401, "the API key is unknown or revoked; create one with `ema keys create --role ROLE`")
     return who
 
