@@ -22,6 +22,7 @@ from backend.errors import PROBLEM, ServerErrors, install_handlers, problem_resp
 from backend.locks import KeyedLocks
 from backend.retention import purge_all
 from backend.security import AuthFailureLimiter, SecurityHeaders
+from backend.trend_images import TrendImages
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
 
@@ -89,7 +90,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        engine = make_engine(settings.url)
+        engine = make_engine(
+            settings.url,
+            pool_size=settings.db_pool_size,
+            max_overflow=settings.db_max_overflow,
+            pool_timeout=settings.db_pool_timeout_s,
+        )
         await asyncio.to_thread(upgrade, engine)
         app.state.engine = engine
         app.state.sessions = make_sessionmaker(engine)
@@ -118,6 +124,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.auth_failures = AuthFailureLimiter(settings.auth_fail_limit)
+    app.state.trend_images = TrendImages(max_waiting=settings.trend_render_queue)
     install_handlers(app)
     common: dict[int | str, dict[str, Any]] = {
         401: {**PROBLEM, "description": "no key, or an unknown one"},

@@ -33,6 +33,14 @@ class Settings(BaseSettings):
     gateway_may_register: bool = Field(
         default=True, description="gateway keys may register unknown actuators"
     )
+    db_pool_size: int = Field(default=10, ge=1, description="database connections kept open per process")
+    db_max_overflow: int = Field(default=10, ge=0, description="extra connections under load")
+    db_pool_timeout_s: float = Field(
+        default=30.0, gt=0, description="wait for a free connection before 503 [s]"
+    )
+    trend_render_queue: int = Field(
+        default=8, ge=1, description="different trend images drawn or waiting at most before 503"
+    )
     auth_fail_limit: int = Field(
         default=20, ge=1, description="failed authentications per minute and client address before 429"
     )

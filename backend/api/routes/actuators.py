@@ -5,8 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Depends, Query, Response
-from fastapi.concurrency import run_in_threadpool
+from fastapi import APIRouter, Depends, Query, Request, Response
 from sqlalchemy import ColumnElement, func, or_, select
 from sqlalchemy.orm import Session
 
@@ -20,11 +19,9 @@ from backend.health_service import (
     refresh_health,
     trend_data,
     trend_json,
-    trend_plot_input,
     validate_thresholds,
 )
 from backend.ingest import register_actuator
-from backend.plots import render_trend
 from backend.schemas import (
     ActuatorCreate,
     ActuatorPublic,
@@ -35,6 +32,7 @@ from backend.schemas import (
     RebaselineRequest,
     TestsPublic,
 )
+from backend.trend_images import TrendImages, load_trend
 from backend.views import actuator_public, baseline_public, test_public
 from db.models import Actuator, Baseline, TestRun
 
@@ -230,26 +228,34 @@ def trend(
     return Response(trend_json(trend_data(session, a, limit)), media_type="application/json")
 
 
+_IMAGE_ERRORS: dict[int | str, dict[str, Any]] = {
+    404: PROBLEM,
+    503: {**PROBLEM, "description": "too many images are being drawn: retry after Retry-After [s]"},
+}
+
+
 @router.get(
-    "/actuators/{actuator_id}/trend.svg", responses={200: {"content": {"image/svg+xml": {}}}, 404: PROBLEM}
+    "/actuators/{actuator_id}/trend.svg",
+    responses={200: {"content": {"image/svg+xml": {}}}, **_IMAGE_ERRORS},
 )
-async def trend_svg(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
+async def trend_svg(actuator_id: str, request: Request, _: CurrentReader) -> Response:
     """The six parameters as % change against baseline, with watch/alarm bands (paper Figs. 10/11)."""
-    return Response(await _render(session, actuator_id, "svg"), media_type="image/svg+xml")
+    return Response(await _render(request, actuator_id, "svg"), media_type="image/svg+xml")
 
 
 @router.get(
-    "/actuators/{actuator_id}/trend.png", responses={200: {"content": {"image/png": {}}}, 404: PROBLEM}
+    "/actuators/{actuator_id}/trend.png",
+    responses={200: {"content": {"image/png": {}}}, **_IMAGE_ERRORS},
 )
-async def trend_png(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
+async def trend_png(actuator_id: str, request: Request, _: CurrentReader) -> Response:
     """The same trend plot as a PNG image."""
-    return Response(await _render(session, actuator_id, "png"), media_type="image/png")
+    return Response(await _render(request, actuator_id, "png"), media_type="image/png")
 
 
-async def _render(session: Session, actuator_id: str, fmt: str) -> bytes:
-    a = get_actuator(session, actuator_id)
-    data = trend_plot_input(session, a)
-    return await run_in_threadpool(render_trend, data, fmt)
+async def _render(request: Request, actuator_id: str, fmt: str) -> bytes:
+    # No session is held while the image is drawn (see backend.trend_images).
+    images: TrendImages = request.app.state.trend_images
+    return await images.image(request.app.state.sessions, actuator_id, fmt, load_trend)
 
 
 @router.get("/actuators/{actuator_id}/baselines", response_model=BaselinesPublic, responses={404: PROBLEM})
