@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-import numpy as np
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, StreamingResponse
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
@@ -15,9 +14,8 @@ from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.auth import Principal
 from backend.errors import PROBLEM, Problem
 from backend.ingest import store_upload
-from backend.model_output import model_output
+from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
 from backend.schemas import TestPublic
-from backend.storage import unpack_signals
 from backend.views import test_public
 from db.models import Actuator, TestRun
 from ema.record import TestRecord
@@ -105,32 +103,57 @@ def get_test(test_uid: str, session: SessionDep, _: CurrentReader) -> TestPublic
     return test_public(t, a.actuator_id, t.health)
 
 
-@router.get("/tests/{test_uid}/raw", responses={404: PROBLEM, 410: PROBLEM})
-def get_raw(test_uid: str, session: SessionDep, _: CurrentReader) -> JSONResponse:
+RAW_FORMATS = Literal["json", "npy"]
+
+
+@router.get(
+    "/tests/{test_uid}/raw",
+    responses={
+        200: {
+            "content": {"application/json": {}, "application/x-npy": {}},
+            "description": "the signals: JSON columns, an NPY table, or with max_points a min/max view",
+        },
+        404: PROBLEM,
+        410: PROBLEM,
+    },
+)
+def get_raw(
+    test_uid: str,
+    request: Request,
+    _: CurrentReader,
+    format: Annotated[RAW_FORMATS, Query(description="json (columns) or npy (a binary table)")] = "json",
+    max_points: Annotated[
+        int | None,
+        Query(ge=2, le=1_000_000, description="at most this many buckets, each with min and max (JSON)"),
+    ] = None,
+) -> Response:
     """The raw signals and the identified model's current and speed, for plotting (paper Fig. 9).
 
     Columns: ``t`` [s], ``u`` [V], ``i`` [A], ``w`` [rad/s], ``x`` [m] (when recorded) and, for an
-    accepted test, ``model_i`` [A] and ``model_w`` [rad/s]."""
-    t, a = _load(session, test_uid)
-    if t.raw_purged_at is not None:
-        raise Problem(
-            410,
-            f"the raw signals of test {test_uid} were dropped by the retention policy on "
-            f"{t.raw_purged_at:%Y-%m-%d}; its analysis is kept",
-        )
-    blob = session.scalar(select(TestRun.raw).where(TestRun.id == t.id))
+    accepted test, ``model_i`` [A] and ``model_w`` [rad/s]; a missing sample is ``null``.
+    ``format=npy``: one structured NumPy array (NPY 1.0), a row per sample, ``t`` float64 and the
+    others the stored float32, missing samples NaN. ``max_points=N``: at most N buckets, each
+    with ``t`` of its first sample and per signal ``<name>_min``/``<name>_max``, so that every
+    spike survives in a plot. The JSON is streamed, so a long test starts arriving at once."""
+    with request.app.state.sessions() as session:  # closed before the answer is written
+        t, a = _load(session, test_uid)
+        if t.raw_purged_at is not None:
+            raise Problem(
+                410,
+                f"the raw signals of test {test_uid} were dropped by the retention policy on "
+                f"{t.raw_purged_at:%Y-%m-%d}; its analysis is kept",
+            )
+        blob = session.scalar(select(TestRun.raw).where(TestRun.id == t.id))
+        model = (t.parameters(), a.amplifier_gain, t.diagnostics) if t.accepted else None
     if not blob:
         raise Problem(410, f"test {test_uid} has no stored signals (its record had unequal signal lengths)")
-    signals = unpack_signals(blob)
-    rate = t.sample_rate_hz or 1.0
-    out: dict[str, Any] = {
-        "test_uid": t.test_uid,
-        "actuator_id": a.actuator_id,
-        "sample_rate_hz": t.sample_rate_hz,
-    }
-    out["t"] = (np.arange(t.n_samples) / rate).round(9).tolist()
-    out.update({k: v.tolist() for k, v in signals.items()})
-    if t.accepted:
-        model = model_output(t.parameters(), signals["u"], rate, a.amplifier_gain, t.diagnostics)
-        out["model_i"], out["model_w"] = model[0].tolist(), model[1].tolist()
-    return JSONResponse(out)
+    raw = raw_signals(t.test_uid, a.actuator_id, t.sample_rate_hz, blob, model)
+    if max_points is not None:
+        return JSONResponse(decimated(raw, max_points))
+    if format == "npy":
+        return Response(
+            npy_bytes(raw),
+            media_type="application/x-npy",
+            headers={"Content-Disposition": f'attachment; filename="{t.test_uid}.npy"'},
+        )
+    return StreamingResponse(json_chunks(raw), media_type="application/json")
