@@ -1,6 +1,9 @@
-# Production-like stack: PostgreSQL, the backend, and a gateway with simulated actuators.
+# Production-like stack: PostgreSQL, the backend behind a TLS-terminating proxy (Caddy), and a
+# gateway with simulated actuators.
 #   EMA_GATEWAY_KEY=$(docker compose run --rm backend ema keys create --role gateway) docker compose up
 # (the key is created in the database the backend uses; keys are never baked into images).
+# Clients reach https://$EMA_SITE (443); the backend's plain HTTP stays on the compose network.
+# A real certificate: put cert.pem and key.pem in ./certs and set EMA_TLS="/certs/cert.pem /certs/key.pem".
 services:
   postgres:
     image: postgres:16
@@ -24,8 +27,9 @@ services:
       EMA_PUBLIC_READ: ${EMA_PUBLIC_READ:-0}
       EMA_ANALYSIS_WORKERS: ${EMA_ANALYSIS_WORKERS:-1}  # per server process
       EMA_RETENTION_DAYS: ${EMA_RETENTION_DAYS:-365}
-    ports:
-      - "8000:8000"
+      FORWARDED_ALLOW_IPS: "*"  # only the proxy reaches it: take the client address from it
+    expose:
+      - "8000"  # not published: clients come through the proxy, over TLS
     depends_on:
       postgres:
         condition: service_healthy
@@ -34,6 +38,22 @@ services:
       interval: 10s
       timeout: 5s
       retries: 12
+
+  proxy:
+    image: caddy:2
+    ports:
+      - "443:443"
+      - "80:80"  # redirects to https
+    environment:
+      SITE_ADDRESS: ${EMA_SITE:-localhost}
+      TLS_MODE: ${EMA_TLS:-internal}
+    volumes:
+      - ./deploy/Caddyfile:/etc/caddy/Caddyfile:ro
+      - ./certs:/certs:ro
+      - caddy:/data
+    depends_on:
+      backend:
+        condition: service_healthy
 
   gateway:
     build: .
@@ -50,3 +70,4 @@ services:
 volumes:
   pgdata:
   spool:
+  caddy:

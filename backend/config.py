@@ -44,10 +44,23 @@ class Settings(BaseSettings):
     auth_fail_limit: int = Field(
         default=20, ge=1, description="failed authentications per minute and client address before 429"
     )
+    ssl_certfile: Path | None = Field(
+        default=None, description="PEM certificate (chain): ema serve speaks HTTPS with it"
+    )
+    ssl_keyfile: Path | None = Field(default=None, description="the certificate's PEM private key")
     retention_days: float | None = Field(default=None, gt=0, description="drop raw signals older than this")
     retention_last_n: int | None = Field(
         default=None, ge=1, description="keep raw signals of the last N tests"
     )
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> Settings:
+        if (self.ssl_certfile is None) != (self.ssl_keyfile is None):
+            raise ValueError("EMA_SSL_CERTFILE and EMA_SSL_KEYFILE go together: give both or neither")
+        for path in (self.ssl_certfile, self.ssl_keyfile):
+            if path is not None and not path.is_file():
+                raise ValueError(f"TLS file {path} does not exist")
+        return self
 
     @model_validator(mode="after")
     def _default_url(self) -> Settings:

@@ -16,6 +16,9 @@ def _settings(args: argparse.Namespace) -> Any:
     overrides: dict[str, Any] = {}
     if getattr(args, "db", None):
         overrides["database_url"] = args.db
+    for name in ("ssl_certfile", "ssl_keyfile"):
+        if getattr(args, name, None):
+            overrides[name] = getattr(args, name)
     try:
         return Settings(**overrides)
     except Exception as exc:  # pydantic's ValidationError: say which variable is wrong
@@ -32,13 +35,23 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if args.public_read:
         settings.public_read = True
     where = settings.url.split("@")[-1] if "@" in settings.url else settings.url
-    print(f"ema serve: database {where}; API at http://{args.host}:{args.port}/docs", file=sys.stderr)
-    common = {
+    scheme = "https" if settings.ssl_certfile else "http"
+    print(f"ema serve: database {where}; API at {scheme}://{args.host}:{args.port}/docs", file=sys.stderr)
+    common: dict[str, Any] = {
         "host": args.host,
         "port": args.port,
         "log_level": args.log_level,
         "access_log": args.access_log,
     }
+    if settings.ssl_certfile:
+        common["ssl_certfile"] = str(settings.ssl_certfile)
+        common["ssl_keyfile"] = str(settings.ssl_keyfile)
+    elif args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(
+            "ema serve: plain HTTP on a network address: API keys travel in clear text; terminate TLS "
+            "in front (docker-compose.yml's proxy) or give --ssl-certfile/--ssl-keyfile",
+            file=sys.stderr,
+        )
     if args.workers > 1:
         if settings.url.startswith("sqlite"):
             print(
@@ -48,6 +61,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         # Each worker process builds the app from the environment: pass the command line's choices on.
         os.environ["EMA_DATABASE_URL"] = settings.url
         os.environ["EMA_PUBLIC_READ"] = "1" if settings.public_read else "0"
+        if settings.ssl_certfile:
+            os.environ["EMA_SSL_CERTFILE"] = str(settings.ssl_certfile)
+            os.environ["EMA_SSL_KEYFILE"] = str(settings.ssl_keyfile)
         uvicorn.run("backend.app:create_app", factory=True, workers=args.workers, **common)
         return 0
     uvicorn.run(create_app(settings), **common)
@@ -166,6 +182,10 @@ def register(sub: Any) -> None:
         "--port", type=int, default=int(os.environ.get("EMA_PORT", "8000")), help="default 8000"
     )
     serve.add_argument("--public-read", action="store_true", help="allow reads without a key")
+    serve.add_argument(
+        "--ssl-certfile", metavar="PEM", help="serve HTTPS with this certificate (EMA_SSL_CERTFILE)"
+    )
+    serve.add_argument("--ssl-keyfile", metavar="PEM", help="its private key (EMA_SSL_KEYFILE)")
     serve.add_argument(
         "--workers",
         type=int,

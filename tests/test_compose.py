@@ -33,7 +33,7 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 
 def test_compose_parses_with_the_three_services() -> None:
     services = _compose()["services"]
-    assert set(services) == {"postgres", "backend", "gateway"}
+    assert set(services) == {"postgres", "backend", "gateway", "proxy"}
     assert "pgdata" in _compose()["volumes"]
     assert any("pgdata:" in v for v in services["postgres"]["volumes"]), (
         "PostgreSQL keeps its data in a volume"
@@ -69,3 +69,20 @@ def test_dockerfile_copies_every_package() -> None:
     text = (ROOT / "Dockerfile").read_text()
     for package in ("actuator", "backend", "db", "ema", "gateway"):
         assert re.search(rf"^COPY {package}/ {package}/$", text, re.M), package
+
+
+def test_clients_reach_the_backend_only_through_tls() -> None:
+    services = _compose()["services"]
+    assert "ports" not in services["backend"], "the backend's plain HTTP is not published"
+    proxy = services["proxy"]
+    assert "443:443" in proxy["ports"]
+    mounts = {v.split(":")[1]: v.split(":")[0] for v in proxy["volumes"]}
+    caddyfile = ROOT / mounts["/etc/caddy/Caddyfile"]
+    assert caddyfile.is_file(), "the proxy's configuration is in the repository"
+    text = caddyfile.read_text()
+    assert re.search(r"^\s*reverse_proxy backend:8000$", text, re.M)
+    assert re.search(r"^\s*tls \{\$TLS_MODE:internal\}$", text, re.M), (
+        "TLS on, with a certificate or Caddy's CA"
+    )
+    port = services["backend"]["command"][services["backend"]["command"].index("--port") + 1]
+    assert services["backend"]["expose"] == [port]
