@@ -343,6 +343,46 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/keys": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Keys
+         * @description Every API key (admin): id, name, role, prefix, created, last used, revoked.
+         */
+        get: operations["keys-read_keys"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/keys/{key_id}/revoke": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Revoke
+         * @description Revoke a key (admin): it is refused from its next request on. Revoking again changes nothing.
+         */
+        post: operations["keys-revoke"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/test-requests": {
         parameters: {
             query?: never;
@@ -460,7 +500,11 @@ export interface paths {
          * @description The raw signals and the identified model's current and speed, for plotting (paper Fig. 9).
          *
          *     Columns: ``t`` [s], ``u`` [V], ``i`` [A], ``w`` [rad/s], ``x`` [m] (when recorded) and, for an
-         *     accepted test, ``model_i`` [A] and ``model_w`` [rad/s].
+         *     accepted test, ``model_i`` [A] and ``model_w`` [rad/s]; a missing sample is ``null``.
+         *     ``format=npy``: one structured NumPy array (NPY 1.0), a row per sample, ``t`` float64 and the
+         *     others the stored float32, missing samples NaN. ``max_points=N``: at most N buckets, each
+         *     with ``t`` of its first sample and per signal ``<name>_min``/``<name>_max``, so that every
+         *     spike survives in a plot. The JSON is streamed, so a long test starts arriving at once.
          */
         get: operations["tests-get_raw"];
         put?: never;
@@ -807,6 +851,42 @@ export interface components {
             worst: components["schemas"]["ActuatorPublic"][];
         };
         /**
+         * KeyPublic
+         * @description An API key as an admin sees it: no secret, no hash; the prefix tells keys apart.
+         */
+        KeyPublic: {
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /** Key Id */
+            key_id: number;
+            /**
+             * Last Used At
+             * @description to the minute; None: never used
+             */
+            last_used_at: string | null;
+            /** Name */
+            name: string;
+            /**
+             * Prefix
+             * @description the first characters of the key, to recognise one you hold
+             */
+            prefix: string;
+            /** Revoked At */
+            revoked_at: string | null;
+            /** Role */
+            role: string;
+        };
+        /** KeysPublic */
+        KeysPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["KeyPublic"][];
+        };
+        /**
          * RebaselineRequest
          * @description Start a new baseline (after maintenance): it forms from the next accepted tests.
          */
@@ -1066,8 +1146,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1135,8 +1233,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1202,8 +1318,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1273,8 +1407,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1340,8 +1492,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1411,8 +1581,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1478,8 +1666,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1549,8 +1755,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1618,8 +1842,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1687,8 +1929,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1755,8 +2015,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many images are being drawn: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1823,8 +2101,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many images are being drawn: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1887,8 +2183,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1954,8 +2268,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2034,8 +2366,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2101,8 +2451,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2162,8 +2530,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2220,8 +2606,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2278,8 +2682,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2342,8 +2764,188 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "keys-read_keys": {
+        parameters: {
+            query?: {
+                /** @description include revoked keys */
+                revoked?: boolean;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["KeysPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "keys-revoke": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                key_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["KeyPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2403,8 +3005,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2479,8 +3099,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2559,8 +3197,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2655,8 +3311,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2722,8 +3396,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2735,7 +3427,12 @@ export interface operations {
     };
     "tests-get_raw": {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description json (columns) or npy (a binary table) */
+                format?: "json" | "npy";
+                /** @description at most this many buckets, each with min and max (JSON) */
+                max_points?: number | null;
+            };
             header?: never;
             path: {
                 test_uid: string;
@@ -2744,13 +3441,14 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description Successful Response */
+            /** @description the signals: JSON columns, an NPY table, or with max_points a min/max view */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
                     "application/json": unknown;
+                    "application/x-npy": unknown;
                 };
             };
             /** @description no key, or an unknown one */
@@ -2798,8 +3496,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
