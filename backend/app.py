@@ -18,10 +18,13 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
-from backend.api.routes import actuators, alarms, fleet, loop_tests, test_requests, tests
+from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests
 from backend.config import Settings, get_settings
-from backend.errors import PROBLEM, install_handlers, problem_response
+from backend.errors import PROBLEM, ServerErrors, install_handlers, problem_response
+from backend.locks import KeyedLocks
 from backend.retention import purge_all
+from backend.security import AuthFailureLimiter, SecurityHeaders
+from backend.trend_images import TrendImages
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
 
@@ -94,12 +97,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        engine = make_engine(settings.url)
+        engine = make_engine(
+            settings.url,
+            pool_size=settings.db_pool_size,
+            max_overflow=settings.db_max_overflow,
+            pool_timeout=settings.db_pool_timeout_s,
+        )
         await asyncio.to_thread(upgrade, engine)
         app.state.engine = engine
         app.state.sessions = make_sessionmaker(engine)
         app.state.pool = AnalysisPool(settings.analysis_workers)
-        app.state.locks = {}
+        app.state.locks = KeyedLocks()
         await app.state.pool.start()
         with app.state.sessions() as session:
             purged = purge_all(session, settings)
@@ -124,14 +132,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         ),
     )
     app.state.settings = settings
+    app.state.auth_failures = AuthFailureLimiter(settings.auth_fail_limit)
+    app.state.trend_images = TrendImages(max_waiting=settings.trend_render_queue)
     install_handlers(app)
     common: dict[int | str, dict[str, Any]] = {
         401: {**PROBLEM, "description": "no key, or an unknown one"},
         403: {**PROBLEM, "description": "the key's role may not do this"},
+        429: {
+            **PROBLEM,
+            "description": "too many failed authentications from this address: retry after Retry-After [s]",
+        },
         422: {**PROBLEM, "description": "invalid parameters: which one and why"},
         500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
+        503: {
+            **PROBLEM,
+            "description": "the database is unreachable; nothing was written: retry after Retry-After [s]",
+        },
     }
-    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests):
+    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, keys):
         app.include_router(module.router, prefix="/api/v1", responses=common)
 
     def openapi() -> dict[str, Any]:
@@ -154,6 +172,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if FRONTEND.is_dir():
         app.mount("/", StaticFiles(directory=FRONTEND, html=True), name="frontend")
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(SecurityHeaders)
+    app.add_middleware(ServerErrors)  # the outermost: one logged 500 for any error left over
     return app
 
 

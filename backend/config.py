@@ -33,6 +33,21 @@ class Settings(BaseSettings):
     gateway_may_register: bool = Field(
         default=True, description="gateway keys may register unknown actuators"
     )
+    db_pool_size: int = Field(default=10, ge=1, description="database connections kept open per process")
+    db_max_overflow: int = Field(default=10, ge=0, description="extra connections under load")
+    db_pool_timeout_s: float = Field(
+        default=30.0, gt=0, description="wait for a free connection before 503 [s]"
+    )
+    trend_render_queue: int = Field(
+        default=8, ge=1, description="different trend images drawn or waiting at most before 503"
+    )
+    auth_fail_limit: int = Field(
+        default=20, ge=1, description="failed authentications per minute and client address before 429"
+    )
+    ssl_certfile: Path | None = Field(
+        default=None, description="PEM certificate (chain): ema serve speaks HTTPS with it"
+    )
+    ssl_keyfile: Path | None = Field(default=None, description="the certificate's PEM private key")
     retention_days: float | None = Field(default=None, gt=0, description="drop raw signals older than this")
     retention_last_n: int | None = Field(
         default=None, ge=1, description="keep raw signals of the last N tests"
@@ -43,6 +58,15 @@ class Settings(BaseSettings):
         description="service time per wall-clock time of the tests' timestamps; the demo's "
         "simulated actuators age a day a minute (1440)",
     )
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> Settings:
+        if (self.ssl_certfile is None) != (self.ssl_keyfile is None):
+            raise ValueError("EMA_SSL_CERTFILE and EMA_SSL_KEYFILE go together: give both or neither")
+        for path in (self.ssl_certfile, self.ssl_keyfile):
+            if path is not None and not path.is_file():
+                raise ValueError(f"TLS file {path} does not exist")
+        return self
 
     @model_validator(mode="after")
     def _default_url(self) -> Settings:

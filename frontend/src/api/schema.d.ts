@@ -148,32 +148,9 @@ export interface paths {
          * @description Per-test parameters, % change against the baseline each is compared with, and thresholds.
          *
          *     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
-         *     ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds``, ``baselines``,
-         *     ``forecast`` and ``forecasts`` (as on the actuator) and ``clock`` (as `GET /fleet/clock`).
+         *     ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds`` and ``baselines``.
          */
         get: operations["actuators-trend"];
-        put?: never;
-        post?: never;
-        delete?: never;
-        options?: never;
-        head?: never;
-        patch?: never;
-        trace?: never;
-    };
-    "/api/v1/actuators/{actuator_id}/trend.csv": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        /**
-         * Trend Table Csv
-         * @description The trend as CSV, one row per test, oldest first: time, test uid, accepted, status,
-         *     baseline, temperature (empty until records carry one), and per parameter value and std [SI],
-         *     change against baseline and its std [%]. Units are in the header.
-         */
-        get: operations["actuators-trend_table_csv"];
         put?: never;
         post?: never;
         delete?: never;
@@ -322,49 +299,6 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
-    "/api/v1/fleet.csv": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        /**
-         * Fleet Table Csv
-         * @description The fleet table as CSV (every actuator that matches, in the order asked): status, fault,
-         *     blame, worst change [%], last test, counts, time to alarm with its interval [s] or why there
-         *     is none. Units are in the header (and the clock, on a demo's).
-         */
-        get: operations["actuators-fleet_table_csv"];
-        put?: never;
-        post?: never;
-        delete?: never;
-        options?: never;
-        head?: never;
-        patch?: never;
-        trace?: never;
-    };
-    "/api/v1/fleet/clock": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        /**
-         * Clock
-         * @description The clock of the tests' timestamps, and so of every time to alarm: ``rate`` 1 on a plant;
-         *     the demo (``EMA_CLOCK_RATE=1440``) ages its simulated actuators a day a minute.
-         */
-        get: operations["fleet-clock"];
-        put?: never;
-        post?: never;
-        delete?: never;
-        options?: never;
-        head?: never;
-        patch?: never;
-        trace?: never;
-    };
     "/api/v1/fleet/summary": {
         parameters: {
             query?: never;
@@ -403,6 +337,46 @@ export interface paths {
          */
         put: operations["fleet-write_fleet_thresholds"];
         post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/keys": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Keys
+         * @description Every API key (admin): id, name, role, prefix, created, last used, revoked.
+         */
+        get: operations["keys-read_keys"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/keys/{key_id}/revoke": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Revoke
+         * @description Revoke a key (admin): it is refused from its next request on. Revoking again changes nothing.
+         */
+        post: operations["keys-revoke"];
         delete?: never;
         options?: never;
         head?: never;
@@ -526,7 +500,11 @@ export interface paths {
          * @description The raw signals and the identified model's current and speed, for plotting (paper Fig. 9).
          *
          *     Columns: ``t`` [s], ``u`` [V], ``i`` [A], ``w`` [rad/s], ``x`` [m] (when recorded) and, for an
-         *     accepted test, ``model_i`` [A] and ``model_w`` [rad/s].
+         *     accepted test, ``model_i`` [A] and ``model_w`` [rad/s]; a missing sample is ``null``.
+         *     ``format=npy``: one structured NumPy array (NPY 1.0), a row per sample, ``t`` float64 and the
+         *     others the stored float32, missing samples NaN. ``max_points=N``: at most N buckets, each
+         *     with ``t`` of its first sample and per signal ``<name>_min``/``<name>_max``, so that every
+         *     spike survives in a plot. The JSON is streamed, so a long test starts arriving at once.
          */
         get: operations["tests-get_raw"];
         put?: never;
@@ -612,15 +590,6 @@ export interface components {
             created_at: string;
             /** Fault */
             fault: string | null;
-            /** @description always set once assessed: the time to alarm, or why there is none */
-            forecast?: components["schemas"]["ForecastPublic"] | null;
-            /**
-             * Forecasts
-             * @description one per parameter
-             */
-            forecasts?: {
-                [key: string]: components["schemas"]["ForecastPublic"];
-            } | null;
             /** Known */
             known: {
                 [key: string]: number;
@@ -822,22 +791,6 @@ export interface components {
             data: components["schemas"]["BaselinePublic"][];
         };
         /**
-         * ClockPublic
-         * @description The clock of the tests' timestamps: ``rate`` service time per wall-clock time (1 on a
-         *     plant; the demo's simulated actuators age a day a minute, 1440).
-         */
-        ClockPublic: {
-            /** Demo */
-            demo: boolean;
-            /**
-             * Label
-             * @example demo clock: 1 day per minute
-             */
-            label: string;
-            /** Rate */
-            rate: number;
-        };
-        /**
          * CompleteRequest
          * @description The gateway's answer: the uploaded test, or why there is none.
          */
@@ -888,7 +841,6 @@ export interface components {
             by_status: {
                 [key: string]: number;
             };
-            clock?: components["schemas"]["ClockPublic"] | null;
             /** Count */
             count: number;
             /** Open Alarms */
@@ -899,52 +851,40 @@ export interface components {
             worst: components["schemas"]["ActuatorPublic"][];
         };
         /**
-         * ForecastPublic
-         * @description When a parameter reaches its alarm threshold, or why that cannot be said yet.
-         *
-         *     Times are on the clock of the tests' timestamps (`ClockPublic`: the demo's runs fast).
+         * KeyPublic
+         * @description An API key as an admin sees it: no secret, no hash; the prefix tells keys apart.
          */
-        ForecastPublic: {
+        KeyPublic: {
             /**
-             * Change Pct
-             * @description the change at the last test [%]
+             * Created At
+             * Format: date-time
              */
-            change_pct?: number | null;
-            /** Confidence */
-            confidence?: number | null;
-            /** High S */
-            high_s?: number | null;
-            /** Low S */
-            low_s?: number | null;
-            /** N Tests */
-            n_tests: number;
-            /** Parameter */
-            parameter: string | null;
+            created_at: string;
+            /** Key Id */
+            key_id: number;
             /**
-             * Reason
-             * @example trend not significant after 12 tests
+             * Last Used At
+             * @description to the minute; None: never used
              */
-            reason: string;
+            last_used_at: string | null;
+            /** Name */
+            name: string;
             /**
-             * Seconds
-             * @description from the last test to the alarm threshold [s]
+             * Prefix
+             * @description the first characters of the key, to recognise one you hold
              */
-            seconds?: number | null;
-            /**
-             * Slope Pct Per Day
-             * @description fitted rate of change [%/day]
-             */
-            slope_pct_per_day?: number | null;
-            /** Slope Std Pct Per Day */
-            slope_std_pct_per_day?: number | null;
-            /**
-             * State
-             * @description estimate: seconds/low_s/high_s are set; alarm: at alarm already; not_significant: the trend's slope is not significant after n_tests; improving: the change is heading back to zero; too_few_tests: fewer than needed since the baseline; no_baseline: none yet
-             * @enum {string}
-             */
-            state: "estimate" | "alarm" | "not_significant" | "improving" | "too_few_tests" | "no_baseline";
-            /** Threshold Pct */
-            threshold_pct?: number | null;
+            prefix: string;
+            /** Revoked At */
+            revoked_at: string | null;
+            /** Role */
+            role: string;
+        };
+        /** KeysPublic */
+        KeysPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["KeyPublic"][];
         };
         /**
          * RebaselineRequest
@@ -1206,8 +1146,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1275,8 +1233,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1342,8 +1318,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1413,8 +1407,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1480,8 +1492,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1551,8 +1581,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1618,8 +1666,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1689,8 +1755,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1758,8 +1842,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1827,69 +1929,8 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
-            /** @description a server fault (logged); nothing was half-written */
-            500: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-        };
-    };
-    "actuators-trend_table_csv": {
-        parameters: {
-            query?: {
-                limit?: number;
-            };
-            header?: never;
-            path: {
-                actuator_id: string;
-            };
-            cookie?: never;
-        };
-        requestBody?: never;
-        responses: {
-            /** @description Successful Response */
-            200: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": unknown;
-                    "text/csv": unknown;
-                };
-            };
-            /** @description no key, or an unknown one */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description the key's role may not do this */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description Not Found */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description invalid parameters: which one and why */
-            422: {
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1899,6 +1940,15 @@ export interface operations {
             };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1965,8 +2015,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many images are being drawn: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2033,8 +2101,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many images are being drawn: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2097,8 +2183,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2164,8 +2268,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2244,8 +2366,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2311,8 +2451,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2372,62 +2530,8 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
-            /** @description a server fault (logged); nothing was half-written */
-            500: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-        };
-    };
-    "actuators-fleet_table_csv": {
-        parameters: {
-            query?: {
-                /** @description search in id, name and tags */
-                q?: string | null;
-                /** @description as GET /actuators */
-                sort?: string;
-                status?: ("ok" | "watch" | "alarm" | "unknown")[] | null;
-            };
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        requestBody?: never;
-        responses: {
-            /** @description Successful Response */
-            200: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": unknown;
-                    "text/csv": unknown;
-                };
-            };
-            /** @description no key, or an unknown one */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description the key's role may not do this */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description Unprocessable Entity */
-            422: {
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2444,55 +2548,8 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
-        };
-    };
-    "fleet-clock": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        requestBody?: never;
-        responses: {
-            /** @description Successful Response */
-            200: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ClockPublic"];
-                };
-            };
-            /** @description no key, or an unknown one */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description the key's role may not do this */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description invalid parameters: which one and why */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/problem+json": unknown;
-                };
-            };
-            /** @description a server fault (logged); nothing was half-written */
-            500: {
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2549,8 +2606,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2607,8 +2682,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2671,8 +2764,188 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "keys-read_keys": {
+        parameters: {
+            query?: {
+                /** @description include revoked keys */
+                revoked?: boolean;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["KeysPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "keys-revoke": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                key_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["KeyPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2732,8 +3005,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2808,8 +3099,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2888,8 +3197,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2984,8 +3311,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3051,8 +3396,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3064,7 +3427,12 @@ export interface operations {
     };
     "tests-get_raw": {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description json (columns) or npy (a binary table) */
+                format?: "json" | "npy";
+                /** @description at most this many buckets, each with min and max (JSON) */
+                max_points?: number | null;
+            };
             header?: never;
             path: {
                 test_uid: string;
@@ -3073,13 +3441,14 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description Successful Response */
+            /** @description the signals: JSON columns, an NPY table, or with max_points a min/max view */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
                     "application/json": unknown;
+                    "application/x-npy": unknown;
                 };
             };
             /** @description no key, or an unknown one */
@@ -3127,8 +3496,26 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description a server fault (logged); nothing was half-written */
             500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
