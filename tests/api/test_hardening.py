@@ -29,7 +29,9 @@ def test_every_answer_has_the_security_headers(api: Api) -> None:
     assert api.get("/healthz", role=None).headers["content-security-policy"] == CSP
     assert "'unsafe-inline'" not in CSP.split("script-src")[1].split(";")[0], "no inline script"
     docs = api.get("/docs", role=None)
-    assert "cdn.jsdelivr.net" in docs.text and "cdn.jsdelivr.net" in docs.headers["content-security-policy"]
+    # the API pages' viewers are the product's own copies: neither page nor policy names a CDN
+    assert "/docs-assets/" in docs.text or "swagger-ui-bundle.js" in docs.text
+    assert "http" not in docs.headers["content-security-policy"], "no outside origin allowed"
 
 
 def test_failed_authentications_get_429_with_retry_after(api_with: ApiWith) -> None:

@@ -1,7 +1,7 @@
 """api keys: when each was last used
 
-Revision ID: apirob_0003
-Revises: 0002
+Revision ID: 0004
+Revises: 0003
 Create Date: 2026-12-16 16:00:00
 """
 
@@ -14,8 +14,8 @@ from alembic import op
 
 import db.models
 
-revision: str = "apirob_0003"
-down_revision: str | None = "0002"
+revision: str = "0004"
+down_revision: str | None = "0003"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

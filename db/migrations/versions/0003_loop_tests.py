@@ -1,6 +1,6 @@
 """loop tests: closed-loop identification records (ema.loop/1)
 
-Revision ID: loopid_0003
+Revision ID: 0003
 Revises: 0002
 Create Date: 2026-12-16 16:30:00
 """
@@ -14,7 +14,7 @@ from alembic import op
 
 import db.models
 
-revision: str = "loopid_0003"
+revision: str = "0003"
 down_revision: str | None = "0002"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
