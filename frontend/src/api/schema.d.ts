@@ -76,6 +76,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/actuators/{actuator_id}/loop-tests": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Loop Tests
+         * @description An actuator's closed-loop identifications, newest first: the trend of mass, viscous and
+         *     Coulomb friction and offset at the load.
+         */
+        get: operations["loop-tests-list_loop_tests"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/actuators/{actuator_id}/test-requests": {
         parameters: {
             query?: never;
@@ -148,9 +169,32 @@ export interface paths {
          * @description Per-test parameters, % change against the baseline each is compared with, and thresholds.
          *
          *     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
-         *     ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds`` and ``baselines``.
+         *     ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds``, ``baselines``,
+         *     ``forecast`` and ``forecasts`` (as on the actuator) and ``clock`` (as `GET /fleet/clock`).
          */
         get: operations["actuators-trend"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/actuators/{actuator_id}/trend.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Trend Table Csv
+         * @description The trend as CSV, one row per test, oldest first: time, test uid, accepted, status,
+         *     baseline, temperature (empty until records carry one), and per parameter value and std [SI],
+         *     change against baseline and its std [%]. Units are in the header.
+         */
+        get: operations["actuators-trend_table_csv"];
         put?: never;
         post?: never;
         delete?: never;
@@ -299,6 +343,49 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/fleet.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Fleet Table Csv
+         * @description The fleet table as CSV (every actuator that matches, in the order asked): status, fault,
+         *     blame, worst change [%], last test, counts, time to alarm with its interval [s] or why there
+         *     is none. Units are in the header (and the clock, on a demo's).
+         */
+        get: operations["actuators-fleet_table_csv"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/fleet/clock": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Clock
+         * @description The clock of the tests' timestamps, and so of every time to alarm: ``rate`` 1 on a plant;
+         *     the demo (``EMA_CLOCK_RATE=1440``) ages its simulated actuators a day a minute.
+         */
+        get: operations["fleet-clock"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/fleet/summary": {
         parameters: {
             query?: never;
@@ -377,6 +464,47 @@ export interface paths {
          * @description Revoke a key (admin): it is refused from its next request on. Revoking again changes nothing.
          */
         post: operations["keys-revoke"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/loop-tests": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Upload a closed-loop identification record (ema.loop/1) and get its four parameters
+         * @description Identify and store a closed-loop record. The same record again (same test_uid and content)
+         *     returns 200 with the stored result and changes nothing, so a gateway can retry safely.
+         */
+        post: operations["loop-tests-upload_loop_test"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/loop-tests/{test_uid}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Loop Test
+         * @description One closed-loop identification.
+         */
+        get: operations["loop-tests-get_loop_test"];
+        put?: never;
+        post?: never;
         delete?: never;
         options?: never;
         head?: never;
@@ -590,6 +718,15 @@ export interface components {
             created_at: string;
             /** Fault */
             fault: string | null;
+            /** @description always set once assessed: the time to alarm, or why there is none */
+            forecast?: components["schemas"]["ForecastPublic"] | null;
+            /**
+             * Forecasts
+             * @description one per parameter
+             */
+            forecasts?: {
+                [key: string]: components["schemas"]["ForecastPublic"];
+            } | null;
             /** Known */
             known: {
                 [key: string]: number;
@@ -791,6 +928,22 @@ export interface components {
             data: components["schemas"]["BaselinePublic"][];
         };
         /**
+         * ClockPublic
+         * @description The clock of the tests' timestamps: ``rate`` service time per wall-clock time (1 on a
+         *     plant; the demo's simulated actuators age a day a minute, 1440).
+         */
+        ClockPublic: {
+            /** Demo */
+            demo: boolean;
+            /**
+             * Label
+             * @example demo clock: 1 day per minute
+             */
+            label: string;
+            /** Rate */
+            rate: number;
+        };
+        /**
          * CompleteRequest
          * @description The gateway's answer: the uploaded test, or why there is none.
          */
@@ -841,6 +994,7 @@ export interface components {
             by_status: {
                 [key: string]: number;
             };
+            clock?: components["schemas"]["ClockPublic"] | null;
             /** Count */
             count: number;
             /** Open Alarms */
@@ -849,6 +1003,54 @@ export interface components {
             };
             /** Worst */
             worst: components["schemas"]["ActuatorPublic"][];
+        };
+        /**
+         * ForecastPublic
+         * @description When a parameter reaches its alarm threshold, or why that cannot be said yet.
+         *
+         *     Times are on the clock of the tests' timestamps (`ClockPublic`: the demo's runs fast).
+         */
+        ForecastPublic: {
+            /**
+             * Change Pct
+             * @description the change at the last test [%]
+             */
+            change_pct?: number | null;
+            /** Confidence */
+            confidence?: number | null;
+            /** High S */
+            high_s?: number | null;
+            /** Low S */
+            low_s?: number | null;
+            /** N Tests */
+            n_tests: number;
+            /** Parameter */
+            parameter: string | null;
+            /**
+             * Reason
+             * @example trend not significant after 12 tests
+             */
+            reason: string;
+            /**
+             * Seconds
+             * @description from the last test to the alarm threshold [s]
+             */
+            seconds?: number | null;
+            /**
+             * Slope Pct Per Day
+             * @description fitted rate of change [%/day]
+             */
+            slope_pct_per_day?: number | null;
+            /** Slope Std Pct Per Day */
+            slope_std_pct_per_day?: number | null;
+            /**
+             * State
+             * @description estimate: seconds/low_s/high_s are set; alarm: at alarm already; not_significant: the trend's slope is not significant after n_tests; improving: the change is heading back to zero; too_few_tests: fewer than needed since the baseline; no_baseline: none yet
+             * @enum {string}
+             */
+            state: "estimate" | "alarm" | "not_significant" | "improving" | "too_few_tests" | "no_baseline";
+            /** Threshold Pct */
+            threshold_pct?: number | null;
         };
         /**
          * KeyPublic
@@ -885,6 +1087,58 @@ export interface components {
             count: number;
             /** Data */
             data: components["schemas"]["KeyPublic"][];
+        };
+        /**
+         * LoopTestPublic
+         * @description A stored closed-loop identification: the ``ema identify-loop`` result and where it came from.
+         */
+        LoopTestPublic: {
+            /** Accepted */
+            accepted: boolean;
+            /** Actuator Id */
+            actuator_id: string;
+            /** Fit Percent */
+            fit_percent: {
+                [key: string]: number;
+            };
+            /** Force Per Unit */
+            force_per_unit: number;
+            /** N Samples */
+            n_samples: number;
+            /** Parameters */
+            parameters: {
+                [key: string]: number;
+            };
+            /** Reasons */
+            reasons: string[];
+            /**
+             * Received At
+             * Format: date-time
+             */
+            received_at: string;
+            /** Sample Rate Hz */
+            sample_rate_hz: number | null;
+            /**
+             * Started At
+             * Format: date-time
+             */
+            started_at: string;
+            /** Std */
+            std: {
+                [key: string]: number;
+            };
+            /** Test Uid */
+            test_uid: string;
+        };
+        /**
+         * LoopTestsPublic
+         * @description A page of an actuator's closed-loop identifications, newest first.
+         */
+        LoopTestsPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["LoopTestPublic"][];
         };
         /**
          * RebaselineRequest
@@ -1610,6 +1864,94 @@ export interface operations {
             };
         };
     };
+    "loop-tests-list_loop_tests": {
+        parameters: {
+            query?: {
+                limit?: number;
+                offset?: number;
+            };
+            header?: never;
+            path: {
+                actuator_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["LoopTestsPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
     "test-requests-request_test": {
         parameters: {
             query?: never;
@@ -1891,6 +2233,94 @@ export interface operations {
                 };
                 content: {
                     "application/json": unknown;
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "actuators-trend_table_csv": {
+        parameters: {
+            query?: {
+                limit?: number;
+            };
+            header?: never;
+            path: {
+                actuator_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": unknown;
+                    "text/csv": unknown;
                 };
             };
             /** @description no key, or an unknown one */
@@ -2559,6 +2989,161 @@ export interface operations {
             };
         };
     };
+    "actuators-fleet_table_csv": {
+        parameters: {
+            query?: {
+                /** @description search in id, name and tags */
+                q?: string | null;
+                /** @description as GET /actuators */
+                sort?: string;
+                status?: ("ok" | "watch" | "alarm" | "unknown")[] | null;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": unknown;
+                    "text/csv": unknown;
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "fleet-clock": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ClockPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
     "fleet-summary": {
         parameters: {
             query?: {
@@ -2888,6 +3473,192 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["KeyPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "loop-tests-upload_loop_test": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description the same record was uploaded before: the stored result */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["LoopTestPublic"];
+                };
+            };
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["LoopTestPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description unknown actuator (register it first) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description test_uid used for a different record */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description malformed record: which field and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "loop-tests-get_loop_test": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                test_uid: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["LoopTestPublic"];
                 };
             };
             /** @description no key, or an unknown one */
