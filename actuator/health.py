@@ -89,6 +89,8 @@ __all__ = [
     "FAULT_DESCRIPTIONS",
     "FAULT_FAMILIES",
     "LEVELS",
+    "PCT_MAX",
+    "SETTING_RANGES",
     "STATUSES",
     "Baseline",
     "DetectorState",
@@ -125,6 +127,24 @@ DEFAULT_WATCH_PCT: dict[str, float] = {"R": 5.0, "L": 5.0, "D": 10.0, "J": 10.0,
 
 DEFAULT_ALARM_PCT: dict[str, float] = {"R": 10.0, "L": 10.0, "D": 20.0, "J": 20.0, "Kt": 6.0, "Ke": 6.0}
 """Default alarm thresholds: |change| against baseline [%]."""
+
+PCT_MAX = 1000.0
+"""Largest watch or alarm threshold [%]: a tenfold change is a fault whatever the parameter."""
+
+SETTING_RANGES: dict[str, tuple[float, float, bool]] = {
+    "n_baseline": (1, 100, True),
+    "cusum_k": (0.0, 10.0, True),
+    "cusum_h": (0.0, 50.0, False),
+    "trend_window": (3, 1000, True),
+    "trend_min_tests": (3, 1000, True),
+    "trend_confidence": (0.5, 0.9999, True),
+}
+"""Setting -> (lowest, highest, whether the lowest is allowed) of the detector settings.
+
+Beyond them a setting silently stops the assessment from working: a decision interval of 1e308
+standard uncertainties never signals, a baseline of a million tests never forms, a confidence of
+1 - 1e-12 never projects. The CUSUM's average run length at h = 50 is already astronomically long.
+"""
 
 FAULT_FAMILIES: dict[str, tuple[str, ...]] = {
     "friction": ("D",),
@@ -199,8 +219,8 @@ class Thresholds:
             defaults = DEFAULT_WATCH_PCT if name == "watch_pct" else DEFAULT_ALARM_PCT
             full = {p: float(values.get(p, defaults[p])) for p in PARAMETER_NAMES}
             for p, v in full.items():
-                if not (math.isfinite(v) and v > 0):
-                    raise ValueError(f"{name}.{p} must be a positive number of percent, got {v}")
+                if not (math.isfinite(v) and 0 < v <= PCT_MAX):
+                    raise ValueError(f"{name}.{p} must be a number of percent in (0, {PCT_MAX:g}], got {v}")
             object.__setattr__(self, name, full)
         for p in PARAMETER_NAMES:
             if self.watch_pct[p] >= self.alarm_pct[p]:
@@ -211,25 +231,22 @@ class Thresholds:
         self._check_scalars()
 
     def _check_scalars(self) -> None:
-        rules: list[tuple[str, bool, str]] = [
-            ("n_baseline", _is_int(self.n_baseline) and self.n_baseline >= 1, "an integer >= 1"),
-            ("cusum_k", _finite(self.cusum_k) and self.cusum_k >= 0, "a number >= 0"),
-            ("cusum_h", _finite(self.cusum_h) and self.cusum_h > 0, "a number > 0"),
-            ("trend_window", _is_int(self.trend_window) and self.trend_window >= 3, "an integer >= 3"),
-            (
-                "trend_min_tests",
-                _is_int(self.trend_min_tests) and 3 <= self.trend_min_tests <= self.trend_window,
-                "an integer between 3 and trend_window",
-            ),
-            (
-                "trend_confidence",
-                _finite(self.trend_confidence) and 0.5 <= self.trend_confidence < 1,
-                "a number in [0.5, 1)",
-            ),
-        ]
-        for name, ok, what in rules:
+        for name, (low, high, low_allowed) in SETTING_RANGES.items():
+            v = getattr(self, name)
+            integer = isinstance(low, int)
+            ok = (
+                (_is_int(v) if integer else _finite(v))
+                and (low <= v if low_allowed else low < v)
+                and v <= high
+            )
+            if ok and name == "trend_min_tests":
+                ok = v <= self.trend_window
             if not ok:
-                raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
+                kind = "an integer" if integer else "a number"
+                what = f"{kind} in {'[' if low_allowed else '('}{low:g}, {high:g}]"
+                if name == "trend_min_tests":
+                    what += " and at most trend_window"
+                raise ValueError(f"{name} must be {what}, got {v!r}")
 
     def merged(self, *overrides: Mapping[str, Any] | None) -> Thresholds:
         """These thresholds with partial overrides applied in order (e.g. fleet, then actuator).

@@ -51,7 +51,7 @@ def process_upload(body: bytes) -> Processed:
     try:
         data = orjson.loads(body)  # several times faster than json for 16,000 numbers
     except orjson.JSONDecodeError as exc:
-        return Processed(error=f"the body is not JSON: {exc}")
+        return Processed(error=_not_json(body, exc))
     try:
         record = parse_record(data)
     except RecordError as exc:
@@ -84,6 +84,17 @@ def process_upload(body: bytes) -> Processed:
     lengths = {v.size for v in signals.values()}
     raw = pack_signals(signals) if len(lengths) == 1 else b""
     return Processed(meta=meta, digest=_digest(meta, signals), analysis=result.to_json(), raw=raw)
+
+
+def _not_json(body: bytes, exc: orjson.JSONDecodeError) -> str:
+    """Why a body is not JSON; NaN and infinities (what Python's json.dumps writes) say what to do."""
+    at = body[exc.pos : exc.pos + 9].lstrip(b"-")
+    if at.startswith((b"NaN", b"Infinity")) or "infinity" in exc.msg:
+        return (
+            f"the body is not JSON at character {exc.pos}: NaN/Infinity are not JSON; use null for a "
+            "missing sample (json.dumps(..., allow_nan=False) catches them before sending)"
+        )
+    return f"the body is not JSON: {exc}"
 
 
 def _samples(values: list[float | None]) -> np.ndarray:

@@ -18,7 +18,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from backend.analysis_service import AnalysisPool
 from backend.api.routes import actuators, alarms, fleet, test_requests, tests
 from backend.config import Settings, get_settings
-from backend.errors import PROBLEM, install_handlers, problem_response
+from backend.errors import COMMON_ERRORS, install_handlers, problem_response
 from backend.retention import purge_all
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
@@ -116,14 +116,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     install_handlers(app)
-    common: dict[int | str, dict[str, Any]] = {
-        401: {**PROBLEM, "description": "no key, or an unknown one"},
-        403: {**PROBLEM, "description": "the key's role may not do this"},
-        422: {**PROBLEM, "description": "invalid parameters: which one and why"},
-        500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
-    }
     for module in (actuators, tests, alarms, fleet, test_requests):
-        app.include_router(module.router, prefix="/api/v1", responses=common)
+        app.include_router(module.router, prefix="/api/v1", responses=COMMON_ERRORS)
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:

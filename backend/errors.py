@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -10,10 +11,33 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-__all__ = ["PROBLEM", "Problem", "install_handlers", "problem_response"]
+__all__ = [
+    "BODY_ERRORS",
+    "COMMON_ERRORS",
+    "PROBLEM",
+    "Problem",
+    "install_handlers",
+    "problem_response",
+    "require_json",
+]
 
 PROBLEM: dict[str, Any] = {"content": {"application/problem+json": {}}}
 """OpenAPI response entry for an error answered with problem details."""
+
+COMMON_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {**PROBLEM, "description": "no key, or an unknown one"},
+    403: {**PROBLEM, "description": "the key's role may not do this"},
+    422: {**PROBLEM, "description": "invalid parameters: which one and why"},
+    500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
+}
+"""What any operation may answer besides its own statuses."""
+
+BODY_ERRORS: dict[int | str, dict[str, Any]] = {
+    400: {**PROBLEM, "description": "the body could not be read (not UTF-8 text)"},
+    413: {**PROBLEM, "description": "the body is larger than EMA_MAX_BODY_BYTES"},
+    415: {**PROBLEM, "description": "the body is not Content-Type: application/json"},
+}
+"""What an operation with a JSON request body may answer besides `COMMON_ERRORS`."""
 
 log = logging.getLogger("ema.backend")
 
@@ -44,7 +68,14 @@ class Problem(Exception):  # noqa: N818 - it is the RFC 9457 name
         self.extra = extra
 
 
-def problem_response(status: int, detail: str, title: str | None = None, **extra: Any) -> JSONResponse:
+def problem_response(
+    status: int,
+    detail: str,
+    title: str | None = None,
+    *,
+    headers: Mapping[str, str] | None = None,
+    **extra: Any,
+) -> JSONResponse:
     """A ``application/problem+json`` response."""
     body = {
         "type": "about:blank",
@@ -53,8 +84,24 @@ def problem_response(status: int, detail: str, title: str | None = None, **extra
         "detail": detail,
     }
     body.update(extra)
-    headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-    return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=headers)
+    out = dict(headers or {})
+    if status == 401:
+        out["WWW-Authenticate"] = "Bearer"
+    return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=out)
+
+
+def require_json(request: Request) -> None:
+    """Refuse a request body that is not JSON with 415 (a dependency of the routes with a body)."""
+    ctype = request.headers.get("content-type")
+    if ctype is None:
+        if request.headers.get("content-length", "0") not in ("", "0") or "chunked" in request.headers.get(
+            "transfer-encoding", ""
+        ):
+            raise Problem(415, "the body needs Content-Type: application/json")
+        return
+    media = ctype.split(";", 1)[0].strip().lower()
+    if media != "application/json" and not (media.startswith("application/") and media.endswith("+json")):
+        raise Problem(415, f"the body is {media or 'of no type'}; send it as Content-Type: application/json")
 
 
 def _field(loc: tuple[Any, ...]) -> str:
@@ -71,7 +118,8 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
-        return problem_response(exc.status_code, str(exc.detail))
+        # The headers matter: a 405 lists the allowed methods in Allow (RFC 9110).
+        return problem_response(exc.status_code, str(exc.detail), headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import uuid
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from fastapi import Path, Query
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic.json_schema import SkipJsonSchema
+
+from actuator import health
+from actuator.params import PARAMETER_NAMES
+from ema.record import ACTUATOR_ID_MAX, ACTUATOR_ID_PATTERN, ActuatorId, Known, PositiveFinite, UtcTime
 
 __all__ = [
+    "INT32_MAX",
+    "NO_NUL",
     "AckRequest",
     "ActuatorCreate",
+    "ActuatorIdPath",
+    "ActuatorIdQuery",
     "ActuatorPublic",
     "ActuatorUpdate",
     "ActuatorsPublic",
@@ -20,11 +31,78 @@ __all__ = [
     "BaselinePublic",
     "BaselinesPublic",
     "ConstantsModel",
+    "Detail",
     "FleetSummary",
+    "Offset",
     "RebaselineRequest",
+    "RowId",
+    "SearchText",
     "TestPublic",
+    "TestUid",
     "TestsPublic",
+    "ThresholdsOverride",
 ]
+
+NO_NUL = r"^[^\x00]*$"
+"""Text without NUL characters (PostgreSQL cannot store them in text)."""
+
+
+Name = Annotated[str, Field(max_length=200, pattern=NO_NUL)]
+Note = Annotated[str, Field(min_length=1, max_length=2000, pattern=NO_NUL)]
+"""A comment or a reason: 1 to 2000 characters."""
+Detail = Annotated[str, Field(max_length=2000, pattern=NO_NUL)]
+SearchText = Annotated[str, Field(max_length=100, pattern=NO_NUL)]
+TagKey = Annotated[str, Field(min_length=1, max_length=64, pattern=NO_NUL)]
+TagValue = Annotated[str, Field(max_length=200, pattern=NO_NUL)]
+Tags = Annotated[
+    dict[TagKey, TagValue],
+    Field(max_length=50, description="up to 50 tags: key (1-64 characters) -> value (up to 200)"),
+]
+Parameter = Literal["R", "L", "D", "J", "Kt", "Ke"]
+assert set(Parameter.__args__) == set(PARAMETER_NAMES)  # type: ignore[attr-defined]
+Percent = Annotated[float, Field(strict=True, gt=0, le=health.PCT_MAX, allow_inf_nan=False)]
+
+
+_R = health.SETTING_RANGES
+NBaseline = Annotated[int, Field(strict=True, ge=_R["n_baseline"][0], le=_R["n_baseline"][1])]
+CusumK = Annotated[float, Field(strict=True, ge=_R["cusum_k"][0], le=_R["cusum_k"][1], allow_inf_nan=False)]
+CusumH = Annotated[float, Field(strict=True, gt=_R["cusum_h"][0], le=_R["cusum_h"][1], allow_inf_nan=False)]
+TrendWindow = Annotated[int, Field(strict=True, ge=_R["trend_window"][0], le=_R["trend_window"][1])]
+TrendMinTests = Annotated[int, Field(strict=True, ge=_R["trend_min_tests"][0], le=_R["trend_min_tests"][1])]
+TrendConfidence = Annotated[
+    float,
+    Field(strict=True, ge=_R["trend_confidence"][0], le=_R["trend_confidence"][1], allow_inf_nan=False),
+]
+assert not any(_R[k][2] is False for k in _R if k != "cusum_h")  # the bounds above are inclusive
+
+
+class ThresholdsOverride(BaseModel):
+    """Partial thresholds: per parameter % change for watch and alarm, and detector settings.
+
+    Missing keys keep the values in force (defaults, then the fleet's). After merging, each
+    parameter's watch threshold must be below its alarm threshold and ``trend_min_tests`` at most
+    ``trend_window``; otherwise the answer is 422 naming the field."""
+
+    model_config = ConfigDict(extra="forbid")
+    watch_pct: dict[Parameter, Percent] | None = Field(default=None, examples=[{"D": 15.0}])
+    alarm_pct: dict[Parameter, Percent] | None = Field(default=None, examples=[{"D": 30.0}])
+    n_baseline: NBaseline | None = None
+    cusum_k: CusumK | None = None
+    cusum_h: CusumH | None = None
+    trend_window: TrendWindow | None = None
+    trend_min_tests: TrendMinTests | None = None
+    trend_confidence: TrendConfidence | None = None
+
+    def to_override(self) -> dict[str, Any]:
+        """The settings given (as stored and merged by the health service)."""
+        return self.model_dump(exclude_none=True)
+
+
+def _not_null(value: object) -> object:
+    if value is None:
+        raise ValueError('may not be null; omit it to keep the current value (a name may be "")')
+    return value
+
 
 Status = Literal["ok", "watch", "alarm", "unknown"]
 AlarmState = Literal["active_unacknowledged", "active_acknowledged", "cleared_unacknowledged", "cleared"]
@@ -33,32 +111,34 @@ AlarmState = Literal["active_unacknowledged", "active_acknowledged", "cleared_un
 class ConstantsModel(BaseModel):
     """Known, non-ageing constants of an actuator."""
 
-    amplifier_gain: float = Field(gt=0, description="Ag [V/V]", examples=[1.0])
-    gear_ratio: float = Field(gt=0, description="motor revolutions per screw revolution", examples=[10.0])
-    screw_lead_m: float = Field(gt=0, description="ballscrew lead [m]", examples=[0.005])
+    model_config = ConfigDict(extra="forbid")
+    amplifier_gain: PositiveFinite = Field(description="Ag [V/V]", examples=[1.0])
+    gear_ratio: PositiveFinite = Field(description="motor revolutions per screw revolution", examples=[10.0])
+    screw_lead_m: PositiveFinite = Field(description="ballscrew lead [m]", examples=[0.005])
 
 
 class ActuatorCreate(BaseModel):
     """Register an actuator."""
 
     model_config = ConfigDict(extra="forbid")
-    actuator_id: str = Field(
-        min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._:-]+$", examples=["EMA-0001"]
-    )
-    name: str = Field(default="", max_length=200, examples=["left aileron, tail 42"])
+    actuator_id: ActuatorId
+    name: Name = Field(default="", examples=["left aileron, tail 42"])
     constants: ConstantsModel
-    known: dict[str, float] | None = Field(default=None, description="known Ke, Kt or J (SI)")
-    tags: dict[str, str] = Field(default_factory=dict, examples=[{"aircraft": "G-ABCD", "site": "EGLL"}])
-    thresholds: dict[str, Any] | None = Field(default=None, description="per-actuator health thresholds")
+    known: Known = None
+    tags: Tags = Field(default_factory=dict, examples=[{"aircraft": "G-ABCD", "site": "EGLL"}])
+    thresholds: ThresholdsOverride | None = Field(default=None, description="per-actuator health thresholds")
 
 
 class ActuatorUpdate(BaseModel):
-    """Change an actuator's name, tags or thresholds (constants are part of its identity)."""
+    """Change an actuator's name, tags or thresholds (constants are part of its identity).
+
+    Omitted fields keep their values; ``thresholds: null`` drops the actuator's own thresholds
+    (the fleet's apply again). ``name`` and ``tags`` may not be null."""
 
     model_config = ConfigDict(extra="forbid")
-    name: str | None = Field(default=None, max_length=200)
-    tags: dict[str, str] | None = None
-    thresholds: dict[str, Any] | None = None
+    name: Annotated[Name | SkipJsonSchema[None], AfterValidator(_not_null)] = None
+    tags: Annotated[Tags | SkipJsonSchema[None], AfterValidator(_not_null)] = None
+    thresholds: ThresholdsOverride | None = None
 
 
 class AnalysisPublic(BaseModel):
@@ -180,15 +260,15 @@ class AckRequest(BaseModel):
     """Acknowledge an alarm; the comment says what is being done about it."""
 
     model_config = ConfigDict(extra="forbid")
-    comment: str = Field(min_length=1, max_length=2000, examples=["brake inspection booked for Monday"])
+    comment: Note = Field(examples=["brake inspection booked for Monday"])
 
 
 class RebaselineRequest(BaseModel):
     """Start a new baseline (after maintenance): it forms from the next accepted tests."""
 
     model_config = ConfigDict(extra="forbid")
-    reason: str = Field(min_length=1, max_length=2000, examples=["ballscrew replaced"])
-    since: datetime | None = Field(default=None, description="first test time to include (default: now)")
+    reason: Note = Field(examples=["ballscrew replaced"])
+    since: UtcTime | None = Field(default=None, description="first test time to include (default: now)")
 
 
 class FleetSummary(BaseModel):
@@ -198,3 +278,21 @@ class FleetSummary(BaseModel):
     by_status: dict[str, int]
     open_alarms: dict[str, int]
     worst: list[ActuatorPublic]
+
+
+# --- parameters of paths and queries --------------------------------------------------------------
+
+INT32_MAX = 2**31 - 1
+"""Largest row id and offset: ids are 32-bit integers on PostgreSQL."""
+
+ActuatorIdPath = Annotated[
+    str,
+    Path(min_length=1, max_length=ACTUATOR_ID_MAX, pattern=ACTUATOR_ID_PATTERN, examples=["EMA-0001"]),
+]
+ActuatorIdQuery = Annotated[
+    str | None,
+    Query(min_length=1, max_length=ACTUATOR_ID_MAX, pattern=ACTUATOR_ID_PATTERN, description="one actuator"),
+]
+RowId = Annotated[int, Path(ge=1, le=INT32_MAX)]
+TestUid = Annotated[uuid.UUID, Path(description="the test's UUID")]
+Offset = Annotated[int, Query(ge=0, le=INT32_MAX, description="rows to skip")]

@@ -12,20 +12,103 @@ import json
 import uuid
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import (
+    AfterValidator,
+    AwareDatetime,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+)
 
 from actuator.analysis import AnalysisResult, analyze
 from actuator.params import Constants as PhysicalConstants
 from actuator.params import DriveLimits
 from actuator.simulate import Trajectory
 
-__all__ = ["SCHEMA", "RecordError", "TestRecord", "analyze_record", "load_record", "record_from_trajectory"]
+__all__ = [
+    "ACTUATOR_ID_MAX",
+    "ACTUATOR_ID_PATTERN",
+    "SCHEMA",
+    "ActuatorId",
+    "Known",
+    "PositiveFinite",
+    "RecordError",
+    "TestRecord",
+    "UtcTime",
+    "analyze_record",
+    "load_record",
+    "record_from_trajectory",
+]
 
 SCHEMA = "ema.test/1"
 
-Samples = list[float | None]
+ACTUATOR_ID_PATTERN = r"^[A-Za-z0-9._:-]+$"
+"""What an actuator id may be made of: letters, digits and ``. _ : -`` (no ``/``, markup, NUL)."""
+ACTUATOR_ID_MAX = 64
+"""Longest actuator id [characters] (the registry's column)."""
+
+ActuatorId = Annotated[
+    str,
+    Field(min_length=1, max_length=ACTUATOR_ID_MAX, pattern=ACTUATOR_ID_PATTERN, examples=["EMA-0001"]),
+]
+"""An actuator id, the same rule for a registration and for an uploaded record."""
+
+YEARS = (1970, 2099)
+"""The years a time may have (in its own timezone), so that it is a real test's time in any zone."""
+_YEAR_PATTERN = r"^(19[7-9][0-9]|20[0-9][0-9])-"
+
+
+def _text_time(value: object) -> object:
+    if not isinstance(value, str | datetime):
+        raise ValueError("must be an ISO 8601 time as a string, e.g. 2026-12-12T13:35:00Z")
+    return value
+
+
+def _in_range_utc(value: datetime) -> datetime:
+    if not YEARS[0] <= value.year <= YEARS[1]:
+        raise ValueError(f"the year must be {YEARS[0]} to {YEARS[1]}, got {value.year}")
+    return value.astimezone(UTC)
+
+
+UtcTime = Annotated[
+    AwareDatetime,
+    BeforeValidator(_text_time),
+    AfterValidator(_in_range_utc),
+    Field(
+        description="ISO 8601 with a timezone, e.g. 2026-12-12T13:35:00Z; years 1970 to 2099",
+        json_schema_extra={"pattern": _YEAR_PATTERN},
+    ),
+]
+"""A time with its timezone (years 1970 to 2099), converted to UTC."""
+
+StrictFloat = Annotated[float, Field(strict=True)]
+"""A JSON number (an integer is one too), never a boolean or a string."""
+PositiveFinite = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+"""A JSON number > 0 (not infinite, not NaN, not a boolean)."""
+
+
+def _kt_or_j(known: dict[str, float] | None) -> dict[str, float] | None:
+    if known and "Kt" in known and "J" in known:
+        raise ValueError("give Kt or J, not both (either one fixes the mechanical scale)")
+    return known
+
+
+Known = Annotated[
+    dict[Annotated[str, Field(pattern="^(Ke|Kt|J)$")], PositiveFinite] | None,
+    AfterValidator(_kt_or_j),
+    Field(
+        description="known Ke [V s/rad], Kt [N m/A] or J [kg m^2] (Kt and J not both)",
+        examples=[{"Ke": 0.05}],
+        json_schema_extra={"not": {"required": ["Kt", "J"]}},
+    ),
+]
+"""Known motor constants that replace the Kt = Ke assumption."""
+
+Samples = list[StrictFloat | None]
 
 
 class RecordError(ValueError):
@@ -35,9 +118,9 @@ class RecordError(ValueError):
 class RecordConstants(BaseModel):
     """Known constants of the actuator."""
 
-    amplifier_gain: float = Field(gt=0, description="Ag [V/V]")
-    gear_ratio: float = Field(gt=0, description="motor revolutions per screw revolution")
-    screw_lead_m: float = Field(gt=0, description="ballscrew lead [m]")
+    amplifier_gain: PositiveFinite = Field(description="Ag [V/V]")
+    gear_ratio: PositiveFinite = Field(description="motor revolutions per screw revolution")
+    screw_lead_m: PositiveFinite = Field(description="ballscrew lead [m]")
 
 
 class RecordSignals(BaseModel):
@@ -53,8 +136,8 @@ class RecordSignals(BaseModel):
 class RecordLimits(BaseModel):
     """Drive limits (an extension of ``ema.test/1``): used by the saturation rules."""
 
-    supply_v: float | None = Field(default=None, gt=0)
-    current_limit_a: float | None = Field(default=None, gt=0)
+    supply_v: PositiveFinite | None = None
+    current_limit_a: PositiveFinite | None = None
 
 
 class TestRecord(BaseModel):
@@ -64,12 +147,12 @@ class TestRecord(BaseModel):
     model_config = ConfigDict(extra="allow")
     schema_: Literal["ema.test/1"] = Field(alias="schema")
     test_uid: uuid.UUID
-    actuator_id: str = Field(min_length=1)
-    started_at: datetime
-    sample_rate_hz: float | None = None
+    actuator_id: ActuatorId
+    started_at: UtcTime
+    sample_rate_hz: Annotated[float, Field(strict=True, allow_inf_nan=False)] | None = None
     constants: RecordConstants
     signals: RecordSignals
-    known: dict[str, float] | None = None
+    known: Known = None
     limits: RecordLimits | None = None
 
     def to_json(self) -> dict[str, Any]:

@@ -424,7 +424,7 @@ def test_overrides_merge_fleet_then_actuator() -> None:
     [
         ({"watch": {"D": 15}}, r"unknown threshold setting\(s\) \['watch'\]"),
         ({"watch_pct": {"X": 1.0}}, r"watch_pct: unknown parameter\(s\) \['X'\]"),
-        ({"watch_pct": {"D": -1.0}}, "watch_pct.D must be a positive number"),
+        ({"watch_pct": {"D": -1.0}}, r"watch_pct.D must be a number of percent in \(0, 1000\]"),
         ({"watch_pct": {"D": "ten"}}, "watch_pct.D must be a number"),
         (
             {"watch_pct": {"D": 25.0}},
@@ -432,12 +432,18 @@ def test_overrides_merge_fleet_then_actuator() -> None:
         ),
         ({"alarm_pct": 20.0}, "alarm_pct must be a mapping"),
         ([("cusum_h", 6.0)], "a thresholds override must be a mapping, got list"),
-        ({"n_baseline": 0}, "n_baseline must be an integer >= 1"),
+        ({"n_baseline": 0}, r"n_baseline must be an integer in \[1, 100\]"),
         ({"n_baseline": 2.5}, "n_baseline must be an integer"),
-        ({"cusum_h": 0.0}, "cusum_h must be a number > 0"),
-        ({"cusum_k": True}, "cusum_k must be a number >= 0"),
-        ({"trend_window": 12, "trend_min_tests": 20}, "trend_min_tests must be an integer between 3"),
-        ({"trend_confidence": 1.0}, r"trend_confidence must be a number in \[0.5, 1\)"),
+        ({"cusum_h": 0.0}, r"cusum_h must be a number in \(0, 50\]"),
+        ({"cusum_k": True}, r"cusum_k must be a number in \[0, 10\]"),
+        ({"trend_window": 12, "trend_min_tests": 20}, "trend_min_tests must be .* at most trend_window"),
+        # Settings so large that the assessment would silently stop working are refused.
+        ({"cusum_h": 1e308}, r"cusum_h must be a number in \(0, 50\], got 1e\+308"),
+        ({"watch_pct": {"D": 1e308}}, r"watch_pct.D must be a number of percent in \(0, 1000\]"),
+        ({"alarm_pct": {"D": float("inf")}}, "alarm_pct.D must be a number of percent"),
+        ({"n_baseline": 10**9}, r"n_baseline must be an integer in \[1, 100\]"),
+        ({"trend_window": 10**6}, r"trend_window must be an integer in \[3, 1000\]"),
+        ({"trend_confidence": 1.0}, r"trend_confidence must be a number in \[0.5, 0.9999\]"),
     ],
 )
 def test_override_validation_names_the_field(override: dict, match: str) -> None:

@@ -53,12 +53,17 @@ def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
     if request.param == "sqlite":
         return f"sqlite:///{tmp_path / 'ema.db'}"
     url: str = request.getfixturevalue("pg_url")
+    truncate_all(url)
+    return url
+
+
+def truncate_all(url: str) -> None:
+    """Empty every table of the PostgreSQL database at ``url`` (ids restart at 1)."""
     engine = make_engine(url)
     with engine.begin() as conn:
         tables = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
         conn.execute(text(f"TRUNCATE {tables} RESTART IDENTITY CASCADE"))
     engine.dispose()
-    return url
 
 
 @pytest.fixture
@@ -83,7 +88,8 @@ class Api:
         return self.client.post(path, json=body, headers=self.h(role), **kw)
 
     def upload(self, record: dict[str, Any], role: str | None = "gateway") -> Any:
-        return self.client.post("/api/v1/tests", content=json.dumps(record), headers=self.h(role))
+        headers = {**self.h(role), "Content-Type": "application/json"}
+        return self.client.post("/api/v1/tests", content=json.dumps(record), headers=headers)
 
 
 @contextmanager

@@ -79,7 +79,8 @@ def test_malformed_record_is_422_naming_the_field(api: Api, mutate: object, fiel
 
 
 def test_body_that_is_not_json_is_422(api: Api) -> None:
-    r = api.client.post("/api/v1/tests", content=b"{not json", headers=api.h("gateway"))
+    headers = {**api.h("gateway"), "Content-Type": "application/json"}
+    r = api.client.post("/api/v1/tests", content=b"{not json", headers=headers)
     assert r.status_code == 422 and "not JSON" in r.json()["detail"]
 
 

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.health_service import (
     effective_thresholds,
     rebaseline,
@@ -27,12 +27,15 @@ from backend.ingest import register_actuator
 from backend.plots import render_trend
 from backend.schemas import (
     ActuatorCreate,
+    ActuatorIdPath,
     ActuatorPublic,
     ActuatorsPublic,
     ActuatorUpdate,
     BaselinePublic,
     BaselinesPublic,
+    Offset,
     RebaselineRequest,
+    SearchText,
     TestsPublic,
 )
 from backend.views import actuator_public, baseline_public, test_public
@@ -50,6 +53,13 @@ SORTS = {
     "open_alarms": Actuator.open_alarms,
 }
 STATUS_ORDER = {"alarm": 0, "watch": 1, "unknown": 2, "ok": 3}
+Sort = Literal[
+    "health",
+    "actuator_id", "-actuator_id", "name", "-name", "status", "-status", "worst_change_pct",
+    "-worst_change_pct", "last_test_at", "-last_test_at", "open_alarms", "-open_alarms",
+]  # fmt: skip
+assert set(Sort.__args__) == {"health", *SORTS, *(f"-{k}" for k in SORTS)}  # type: ignore[attr-defined]
+JSON_BODY = [Depends(require_json)]
 
 
 def get_actuator(session: Session, actuator_id: str) -> Actuator:
@@ -63,7 +73,11 @@ def get_actuator(session: Session, actuator_id: str) -> Actuator:
 
 
 @router.post(
-    "/actuators", status_code=201, response_model=ActuatorPublic, responses={409: PROBLEM, 422: PROBLEM}
+    "/actuators",
+    status_code=201,
+    response_model=ActuatorPublic,
+    responses={409: PROBLEM, **BODY_ERRORS},
+    dependencies=JSON_BODY,
 )
 def create_actuator(
     body: ActuatorCreate,
@@ -83,8 +97,9 @@ def create_actuator(
             f"actuator {body.actuator_id!r} is already registered; PATCH it to change name, "
             "tags or thresholds",
         )
-    if body.thresholds is not None:
-        validate_thresholds(body.thresholds)
+    thresholds = body.thresholds.to_override() if body.thresholds is not None else None
+    if thresholds is not None:
+        validate_thresholds(thresholds)
     a = register_actuator(
         session,
         who,
@@ -93,7 +108,7 @@ def create_actuator(
         name=body.name,
         known=body.known,
         tags=body.tags,
-        thresholds=body.thresholds,
+        thresholds=thresholds,
     )
     session.commit()
     return actuator_public(session, a)
@@ -104,12 +119,12 @@ def list_actuators(
     session: SessionDep,
     _: CurrentReader,
     status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
-    q: Annotated[str | None, Query(max_length=100, description="search in id, name and tags")] = None,
+    q: Annotated[SearchText | None, Query(description="search in id and name")] = None,
     sort: Annotated[
-        str, Query(description="field, '-' for descending; 'health' puts alarms first")
+        Sort, Query(description="field, '-' for descending; 'health' puts alarms first")
     ] = "health",
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> ActuatorsPublic:
     """The fleet, with each actuator's health; filter by status, search, sort, paginate."""
     where: list[ColumnElement[bool]] = []
@@ -136,9 +151,7 @@ def _order(sort: str) -> list[Any]:
 
         rank = case(STATUS_ORDER, value=Actuator.status, else_=9)
         return [rank, Actuator.worst_change_pct.desc().nulls_last()]
-    column = SORTS.get(key)
-    if column is None:
-        raise Problem(422, f"sort: unknown field {key!r}; use one of health, {', '.join(SORTS)}")
+    column = SORTS[key]
     return [column.desc().nulls_last() if desc else column.asc().nulls_last()]
 
 
@@ -161,16 +174,19 @@ def _baselines(session: Session, rows: list[Actuator]) -> dict[int, Baseline | N
 
 
 @router.get("/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM})
-def read_actuator(actuator_id: str, session: SessionDep, _: CurrentReader) -> ActuatorPublic:
+def read_actuator(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> ActuatorPublic:
     """Latest parameters, baseline, status, blame and time-to-alarm of one actuator."""
     return actuator_public(session, get_actuator(session, actuator_id))
 
 
 @router.patch(
-    "/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM, 422: PROBLEM}
+    "/actuators/{actuator_id}",
+    response_model=ActuatorPublic,
+    responses={404: PROBLEM, **BODY_ERRORS},
+    dependencies=JSON_BODY,
 )
 def update_actuator(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     body: ActuatorUpdate,
     session: SessionDep,
     settings: SettingsDep,
@@ -179,7 +195,8 @@ def update_actuator(
     """Change name, tags or per-actuator thresholds (the health is re-assessed with them)."""
     a = get_actuator(session, actuator_id)
     changes = body.model_dump(exclude_unset=True)
-    if "thresholds" in changes and changes["thresholds"] is not None:
+    if body.thresholds is not None:
+        changes["thresholds"] = body.thresholds.to_override()
         validate_thresholds(changes["thresholds"])
     for key, value in changes.items():
         setattr(a, key, value)
@@ -192,12 +209,12 @@ def update_actuator(
 
 @router.get("/actuators/{actuator_id}/tests", response_model=TestsPublic, responses={404: PROBLEM})
 def list_tests(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     session: SessionDep,
     _: CurrentReader,
     accepted: bool | None = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> TestsPublic:
     """The actuator's tests with their analyses, newest first (refused ones with their reasons)."""
     a = get_actuator(session, actuator_id)
@@ -217,7 +234,7 @@ def list_tests(
 
 @router.get("/actuators/{actuator_id}/trend", responses={404: PROBLEM})
 def trend(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     session: SessionDep,
     _: CurrentReader,
     limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
@@ -233,7 +250,7 @@ def trend(
 @router.get(
     "/actuators/{actuator_id}/trend.svg", responses={200: {"content": {"image/svg+xml": {}}}, 404: PROBLEM}
 )
-async def trend_svg(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
+async def trend_svg(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> Response:
     """The six parameters as % change against baseline, with watch/alarm bands (paper Figs. 10/11)."""
     return Response(await _render(session, actuator_id, "svg"), media_type="image/svg+xml")
 
@@ -241,7 +258,7 @@ async def trend_svg(actuator_id: str, session: SessionDep, _: CurrentReader) -> 
 @router.get(
     "/actuators/{actuator_id}/trend.png", responses={200: {"content": {"image/png": {}}}, 404: PROBLEM}
 )
-async def trend_png(actuator_id: str, session: SessionDep, _: CurrentReader) -> Response:
+async def trend_png(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> Response:
     """The same trend plot as a PNG image."""
     return Response(await _render(session, actuator_id, "png"), media_type="image/png")
 
@@ -253,7 +270,7 @@ async def _render(session: Session, actuator_id: str, fmt: str) -> bytes:
 
 
 @router.get("/actuators/{actuator_id}/baselines", response_model=BaselinesPublic, responses={404: PROBLEM})
-def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> BaselinesPublic:
+def list_baselines(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> BaselinesPublic:
     """The actuator's baselines, newest first: the active one, any forming, and the history."""
     a = get_actuator(session, actuator_id)
     rows = list(
@@ -266,10 +283,11 @@ def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> B
     "/actuators/{actuator_id}/baselines",
     status_code=201,
     response_model=BaselinePublic,
-    responses={404: PROBLEM, 422: PROBLEM},
+    responses={404: PROBLEM, **BODY_ERRORS},
+    dependencies=JSON_BODY,
 )
 def create_baseline(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     body: RebaselineRequest,
     session: SessionDep,
     settings: SettingsDep,
@@ -279,8 +297,6 @@ def create_baseline(
     ``since``, default now). Until it has formed the status is ``unknown`` and open alarms clear."""
     a = get_actuator(session, actuator_id)
     since = body.since or datetime.now(UTC)
-    if since.tzinfo is None:
-        raise Problem(422, "since: give a timezone, e.g. 2026-12-12T13:35:00Z")
     b = rebaseline(session, a, settings, since=since, reason=body.reason, actor=who.name)
     audit(session, who, "baseline.create", actuator_id, reason=body.reason, since=since.isoformat())
     session.commit()
@@ -288,6 +304,6 @@ def create_baseline(
 
 
 @router.get("/actuators/{actuator_id}/thresholds", responses={404: PROBLEM})
-def read_thresholds(actuator_id: str, session: SessionDep, _: CurrentReader) -> dict[str, Any]:
+def read_thresholds(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> dict[str, Any]:
     """The thresholds in force for this actuator (defaults, fleet and actuator overrides merged)."""
     return effective_thresholds(session, get_actuator(session, actuator_id))

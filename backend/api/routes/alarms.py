@@ -11,8 +11,16 @@ from backend.alarms import acknowledge
 from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
-from backend.schemas import AckRequest, AlarmEventPublic, AlarmPublic, AlarmsPublic
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.schemas import (
+    AckRequest,
+    ActuatorIdQuery,
+    AlarmEventPublic,
+    AlarmPublic,
+    AlarmsPublic,
+    Offset,
+    RowId,
+)
 from backend.views import alarm_public
 from db.models import Actuator, Alarm, AlarmEvent
 
@@ -28,10 +36,10 @@ def list_alarms(
     _: CurrentReader,
     state: Annotated[list[State] | None, Query()] = None,
     severity: Annotated[list[Literal["watch", "alarm"]] | None, Query()] = None,
-    actuator_id: str | None = None,
+    actuator_id: ActuatorIdQuery = None,
     open: Annotated[bool | None, Query(description="only open (true) or only closed (false) alarms")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> AlarmsPublic:
     """Alarms, newest first, filterable by state, severity, actuator and open/closed."""
     where: list[ColumnElement[bool]] = []
@@ -61,23 +69,28 @@ def _alarm(session: SessionDep, alarm_id: int) -> tuple[Alarm, str]:
 
 
 @router.get("/alarms/{alarm_id}", response_model=AlarmPublic, responses={404: PROBLEM})
-def read_alarm(alarm_id: int, session: SessionDep, _: CurrentReader) -> AlarmPublic:
+def read_alarm(alarm_id: RowId, session: SessionDep, _: CurrentReader) -> AlarmPublic:
     """One alarm."""
     alarm, aid = _alarm(session, alarm_id)
     return alarm_public(alarm, aid)
 
 
 @router.get("/alarms/{alarm_id}/history", response_model=list[AlarmEventPublic], responses={404: PROBLEM})
-def alarm_history(alarm_id: int, session: SessionDep, _: CurrentReader) -> list[AlarmEventPublic]:
+def alarm_history(alarm_id: RowId, session: SessionDep, _: CurrentReader) -> list[AlarmEventPublic]:
     """Who did what to this alarm, and when (oldest first)."""
     alarm, _aid = _alarm(session, alarm_id)
     rows = session.scalars(select(AlarmEvent).where(AlarmEvent.alarm_pk == alarm.id).order_by(AlarmEvent.id))
     return [AlarmEventPublic(at=e.at, kind=e.kind, actor=e.actor, detail=e.detail) for e in rows]
 
 
-@router.post("/alarms/{alarm_id}/ack", response_model=AlarmPublic, responses={404: PROBLEM, 409: PROBLEM})
+@router.post(
+    "/alarms/{alarm_id}/ack",
+    response_model=AlarmPublic,
+    responses={404: PROBLEM, 409: PROBLEM, **BODY_ERRORS},
+    dependencies=[Depends(require_json)],
+)
 def ack_alarm(
-    alarm_id: int,
+    alarm_id: RowId,
     body: AckRequest,
     session: SessionDep,
     who: Annotated[Principal, Depends(requires("ack_alarm"))],

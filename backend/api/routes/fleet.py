@@ -4,15 +4,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, Query
+from fastapi import APIRouter, Depends, Query
 from sqlalchemy import func, select
 
 from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import Problem
+from backend.errors import BODY_ERRORS, Problem, require_json
 from backend.health_service import fleet_thresholds, refresh_health, set_fleet_thresholds
-from backend.schemas import FleetSummary
+from backend.schemas import FleetSummary, Offset, ThresholdsOverride
 from backend.views import actuator_public
 from db.models import Actuator, Alarm, AuditEntry
 
@@ -54,18 +54,19 @@ def read_fleet_thresholds(session: SessionDep, _: CurrentReader) -> dict[str, An
     return fleet_thresholds(session)
 
 
-@router.put("/fleet/thresholds")
+@router.put("/fleet/thresholds", responses=BODY_ERRORS, dependencies=[Depends(require_json)])
 def write_fleet_thresholds(
     session: SessionDep,
     settings: SettingsDep,
     who: Annotated[Principal, Depends(requires("fleet_settings"))],
-    body: Annotated[dict[str, Any], Body(examples=[{"watch_pct": {"D": 15.0}, "alarm_pct": {"D": 30.0}}])],
+    body: ThresholdsOverride,
 ) -> dict[str, Any]:
     """Set fleet-wide threshold overrides (admin); every actuator is re-assessed with them."""
-    result = set_fleet_thresholds(session, body)
+    override = body.to_override()
+    result = set_fleet_thresholds(session, override)
     for a in session.scalars(select(Actuator)):
         refresh_health(session, a, settings)
-    audit(session, who, "fleet.thresholds", "fleet", **body)
+    audit(session, who, "fleet.thresholds", "fleet", **override)
     session.commit()
     return result
 
@@ -75,7 +76,7 @@ def read_audit(
     session: SessionDep,
     who: CurrentReader,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> dict[str, Any]:
     """The audit log, newest first (admin and maintainer keys)."""
     if who.role not in ("admin", "maintainer"):

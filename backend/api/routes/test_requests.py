@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import uuid
 from datetime import datetime, timedelta
 from typing import Annotated, Literal
 
@@ -14,7 +15,8 @@ from backend.api.deps import SessionDep, requires
 from backend.api.routes.actuators import get_actuator
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.schemas import ActuatorIdPath, ActuatorIdQuery, Detail, Offset, RowId
 from db.models import Actuator, TestRequest, utcnow
 
 __all__ = ["router"]
@@ -46,12 +48,18 @@ class TestRequestsPublic(BaseModel):
 
 
 class CompleteRequest(BaseModel):
-    """The gateway's answer: the uploaded test, or why there is none."""
+    """The gateway's answer: the uploaded test (``ok`` true, ``test_uid`` required), or why there is none."""
 
-    model_config = ConfigDict(extra="forbid")
-    ok: bool
-    test_uid: str | None = Field(default=None, description="the uploaded test (when ok)")
-    detail: str = Field(default="", max_length=2000)
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "if": {"properties": {"ok": {"const": True}}, "required": ["ok"]},
+            "then": {"required": ["test_uid"], "properties": {"test_uid": {"type": "string"}}},
+        },
+    )
+    ok: bool = Field(strict=True)
+    test_uid: uuid.UUID | None = Field(default=None, description="the uploaded test (required when ok)")
+    detail: Detail = ""
 
 
 STALE_CLAIM = timedelta(minutes=10)
@@ -100,7 +108,9 @@ def _load(session: Session, request_id: int) -> tuple[TestRequest, str]:
     responses={404: PROBLEM},
 )
 def request_test(
-    actuator_id: str, session: SessionDep, who: Annotated[Principal, Depends(requires("request_test"))]
+    actuator_id: ActuatorIdPath,
+    session: SessionDep,
+    who: Annotated[Principal, Depends(requires("request_test"))],
 ) -> TestRequestPublic:
     """Ask the actuator's gateway for a new perturbation test (it runs when the actuator is idle)."""
     a = get_actuator(session, actuator_id)
@@ -117,9 +127,9 @@ def list_requests(
     session: SessionDep,
     _: Annotated[Principal, Depends(requires("read_test_requests"))],
     state: Annotated[list[State] | None, Query()] = None,
-    actuator_id: str | None = None,
+    actuator_id: ActuatorIdQuery = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> TestRequestsPublic:
     """Test requests, oldest first (a gateway polls ``state=pending``).
 
@@ -144,7 +154,9 @@ def list_requests(
     responses={404: PROBLEM, 409: PROBLEM},
 )
 def claim(
-    request_id: int, session: SessionDep, who: Annotated[Principal, Depends(requires("update_test_request"))]
+    request_id: RowId,
+    session: SessionDep,
+    who: Annotated[Principal, Depends(requires("update_test_request"))],
 ) -> TestRequestPublic:
     """Take a pending request (exactly one gateway gets it: the update is conditional)."""
     _load(session, request_id)
@@ -166,10 +178,11 @@ def claim(
 @router.post(
     "/test-requests/{request_id}/complete",
     response_model=TestRequestPublic,
-    responses={404: PROBLEM, 409: PROBLEM},
+    responses={404: PROBLEM, 409: PROBLEM, **BODY_ERRORS},
+    dependencies=[Depends(require_json)],
 )
 def complete(
-    request_id: int,
+    request_id: RowId,
     body: CompleteRequest,
     session: SessionDep,
     who: Annotated[Principal, Depends(requires("update_test_request"))],
@@ -182,8 +195,9 @@ def complete(
         raise Problem(422, "test_uid: required when ok is true")
     r.state = "done" if body.ok else "failed"
     r.completed_at = utcnow()
-    r.test_uid = body.test_uid
+    test_uid = str(body.test_uid) if body.test_uid is not None else None
+    r.test_uid = test_uid
     r.detail = body.detail
-    audit(session, who, "test_request.complete", aid, request_id=r.id, ok=body.ok, test_uid=body.test_uid)
+    audit(session, who, "test_request.complete", aid, request_id=r.id, ok=body.ok, test_uid=test_uid)
     session.commit()
     return _public(r, aid)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import uuid
 from typing import Annotated, Any
 
 import numpy as np
@@ -14,10 +15,10 @@ from sqlalchemy.exc import IntegrityError
 
 from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.ingest import store_upload
 from backend.model_output import model_output
-from backend.schemas import TestPublic
+from backend.schemas import TestPublic, TestUid
 from backend.storage import unpack_signals
 from backend.views import test_public
 from db.models import Actuator, TestRun
@@ -45,9 +46,10 @@ RECORD_DEFS = {
         200: {"model": TestPublic, "description": "the same record was uploaded before: the stored result"},
         404: {**PROBLEM, "description": "unknown actuator (register it first)"},
         409: {**PROBLEM, "description": "test_uid used for a different record, or constants contradict"},
-        413: {**PROBLEM, "description": "body too large"},
+        **BODY_ERRORS,
         422: {**PROBLEM, "description": "malformed record: which field and why"},
     },
+    dependencies=[Depends(require_json)],
     openapi_extra={
         "requestBody": {
             "required": True,
@@ -88,11 +90,11 @@ def _store(request: Request, done: Any, who: Principal) -> tuple[int, dict[str, 
     raise AssertionError("unreachable")
 
 
-def _load(session: SessionDep, test_uid: str) -> tuple[TestRun, Actuator]:
+def _load(session: SessionDep, test_uid: uuid.UUID) -> tuple[TestRun, Actuator]:
     row = session.execute(
         select(TestRun, Actuator)
         .join(Actuator, Actuator.id == TestRun.actuator_pk)
-        .where(TestRun.test_uid == test_uid)
+        .where(TestRun.test_uid == str(test_uid))
     ).first()
     if row is None:
         raise Problem(404, f"no test with test_uid {test_uid!r}")
@@ -100,14 +102,14 @@ def _load(session: SessionDep, test_uid: str) -> tuple[TestRun, Actuator]:
 
 
 @router.get("/tests/{test_uid}", response_model=TestPublic, responses={404: PROBLEM})
-def get_test(test_uid: str, session: SessionDep, _: CurrentReader) -> TestPublic:
+def get_test(test_uid: TestUid, session: SessionDep, _: CurrentReader) -> TestPublic:
     """One test with its analysis and its health against the baseline."""
     t, a = _load(session, test_uid)
     return test_public(t, a.actuator_id, t.health)
 
 
 @router.get("/tests/{test_uid}/raw", responses={404: PROBLEM, 410: PROBLEM})
-def get_raw(test_uid: str, session: SessionDep, _: CurrentReader) -> JSONResponse:
+def get_raw(test_uid: TestUid, session: SessionDep, _: CurrentReader) -> JSONResponse:
     """The raw signals and the identified model's current and speed, for plotting (paper Fig. 9).
 
     Columns: ``t`` [s], ``u`` [V], ``i`` [A], ``w`` [rad/s], ``x`` [m] (when recorded) and, for an
@@ -129,9 +131,20 @@ def get_raw(test_uid: str, session: SessionDep, _: CurrentReader) -> JSONRespons
         "actuator_id": a.actuator_id,
         "sample_rate_hz": t.sample_rate_hz,
     }
-    out["t"] = (np.arange(t.n_samples) / rate).round(9).tolist()
-    out.update({k: v.tolist() for k, v in signals.items()})
+    with np.errstate(over="ignore"):  # a tiny rate makes times beyond float range: null
+        out["t"] = _column((np.arange(t.n_samples) / rate).round(9))
+    out.update({k: _column(v) for k, v in signals.items()})
     if t.accepted:
         model = model_output(t.parameters(), signals["u"], rate, a.amplifier_gain, t.diagnostics)
-        out["model_i"], out["model_w"] = model[0].tolist(), model[1].tolist()
+        out["model_i"], out["model_w"] = _column(model[0]), _column(model[1])
     return JSONResponse(out)
+
+
+def _column(values: np.ndarray) -> list[float | None]:
+    """Samples as JSON numbers; a missing one (NaN), or one beyond the stored float32, is null."""
+    finite = np.isfinite(values)
+    if finite.all():
+        return values.tolist()  # type: ignore[no-any-return]
+    column = values.astype(object)
+    column[~finite] = None
+    return column.tolist()  # type: ignore[no-any-return]

@@ -1,0 +1,125 @@
+"""Generated requests over the OpenAPI document (schemathesis, every check), on SQLite and PostgreSQL.
+
+Schemathesis reads the application's own ``/openapi.json`` and sends each operation requests made
+from its schema: valid ones, boundary values, and requests that break the schema on purpose
+(wrong types, missing fields, bad Content-Type, no key). Every built-in check runs on every answer:
+no 5xx, only documented statuses, answers that match their schema and Content-Type, invalid input
+refused with a 4xx, valid input not refused, keys enforced. The calls carry a key of the least role
+that may make them, so the authenticated paths run (and the database holds an actuator with tests,
+so that reads find something). Generation is seeded and deterministic, with no example database.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+import schemathesis
+from fastapi.routing import APIRoute
+from schemathesis.python import asgi as schemathesis_asgi
+
+from actuator.params import REFERENCE
+from backend.api.routes import actuators, alarms, fleet, test_requests, tests
+from backend.app import create_app
+from backend.auth import ROLES, Principal, hash_key, may
+from backend.config import Settings
+from db.models import ApiKey
+from tests.api.conftest import make_record, truncate_all
+
+MAX_EXAMPLES = 12
+"""Generated cases per operation in the fuzzing phase (the coverage phase adds its own)."""
+
+SEED = 20261216
+
+LEAST_FIRST = ("viewer", "gateway", "maintainer", "admin")
+"""Roles from the fewest permissions to the most (a gateway registers actuators on upload)."""
+AUDIT_ROLE = "maintainer"  # /audit checks its role in the handler, not with a `requires` dependency
+
+
+def _least_roles() -> dict[tuple[str, str], str]:
+    """(METHOD, path) -> the least role whose key may call it (reads: viewer)."""
+    out: dict[tuple[str, str], str] = {}
+    for module in (actuators, alarms, fleet, test_requests, tests):
+        for route in module.router.routes:
+            assert isinstance(route, APIRoute)
+            actions = [
+                d.call.__name__.removeprefix("requires_")
+                for d in route.dependant.dependencies
+                if getattr(d.call, "__name__", "").startswith("requires_")
+            ]
+            role = next(r for r in LEAST_FIRST if all(may(Principal("x", r), a) for a in actions))
+            if route.path == "/audit":
+                role = AUDIT_ROLE
+            for method in route.methods:
+                out[(method, f"/api/v1{route.path}")] = role
+    return out
+
+
+def _seed(client: Any, keys: dict[str, str]) -> None:
+    """An actuator with a formed baseline, a refused test with a missing sample, a test request."""
+    gateway = {"Authorization": f"Bearer {keys['gateway']}"}
+    for seed in range(6):
+        r = client.post("/api/v1/tests", json=make_record(seed, params=REFERENCE), headers=gateway)
+        assert r.status_code == 201, r.text
+    holed = make_record(99)
+    holed["signals"]["u"][10] = None
+    assert client.post("/api/v1/tests", json=holed, headers=gateway).status_code == 201
+    maintainer = {"Authorization": f"Bearer {keys['maintainer']}"}
+    r = client.post("/api/v1/actuators/EMA-0001/test-requests", headers=maintainer)
+    assert r.status_code == 201, r.text
+
+
+SPEC_APP = create_app(Settings(database_url="sqlite://", analysis_workers=0))
+"""An application only for its OpenAPI document (it never starts: no database is opened)."""
+
+CONFIG = schemathesis.Config.from_dict(
+    {
+        "seed": SEED,
+        "generation": {"max-examples": MAX_EXAMPLES, "deterministic": True, "database": "none"},
+    }
+)
+schema = schemathesis.openapi.from_dict(SPEC_APP.openapi(), config=CONFIG)
+ROLE_OF = _least_roles()
+KEYS = {role: f"ema_{role[:2]}_schemathesis-{role}-key" for role in ROLES}
+"""Role -> key; fixed, because cases (and their headers) are made when the tests are collected."""
+
+
+@schema.auth(refresh_interval=None)
+class RoleKeys:
+    """Each call carries a key of the least role that may make it."""
+
+    def get(self, case: Any, context: Any) -> str:
+        return KEYS[ROLE_OF[(case.operation.method.upper(), case.operation.path)]]
+
+    def set(self, case: Any, data: str, context: Any) -> None:
+        case.headers = {**(case.headers or {}), "Authorization": f"Bearer {data}"}
+
+
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """The application on a fresh database, started by schemathesis's ASGI client, seeded."""
+    tmp = tmp_path_factory.mktemp("schemathesis")
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp / 'ema.db'}"
+    else:
+        url = request.getfixturevalue("pg_url")
+        truncate_all(url)
+    app = create_app(Settings(data_dir=tmp, database_url=url, analysis_workers=0))
+    try:
+        with schemathesis_asgi.get_client(app) as client:  # runs the lifespan: migrations, pool
+            with app.state.sessions() as session:
+                for role, key in KEYS.items():
+                    session.add(
+                        ApiKey(name=f"{role} key", prefix=key[:12], key_hash=hash_key(key), role=role)
+                    )
+                session.commit()
+            _seed(client, KEYS)
+            yield client
+    finally:
+        schemathesis_asgi.shutdown_lifespans()
+
+
+@schema.parametrize()
+def test_api_answers_every_generated_request_as_documented(case: Any, target: Any) -> None:
+    case.call_and_validate(session=target)
