@@ -22,6 +22,7 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    WithJsonSchema,
 )
 
 from actuator.analysis import AnalysisResult, analyze
@@ -97,13 +98,24 @@ def _kt_or_j(known: dict[str, float] | None) -> dict[str, float] | None:
     return known
 
 
+_POSITIVE = {"type": "number", "exclusiveMinimum": 0}
 Known = Annotated[
     dict[Annotated[str, Field(pattern="^(Ke|Kt|J)$")], PositiveFinite] | None,
     AfterValidator(_kt_or_j),
-    Field(
-        description="known Ke [V s/rad], Kt [N m/A] or J [kg m^2] (Kt and J not both)",
-        examples=[{"Ke": 0.05}],
-        json_schema_extra={"not": {"required": ["Kt", "J"]}},
+    WithJsonSchema(
+        {
+            "anyOf": [
+                {
+                    "type": "object",
+                    "properties": {"Ke": _POSITIVE, "Kt": _POSITIVE, "J": _POSITIVE},
+                    "additionalProperties": False,
+                    "not": {"required": ["Kt", "J"]},
+                },
+                {"type": "null"},
+            ],
+            "description": "known Ke [V s/rad], Kt [N m/A] or J [kg m^2] (Kt and J not both)",
+            "examples": [{"Ke": 0.05}],
+        }
     ),
 ]
 """Known motor constants that replace the Kt = Ke assumption."""

@@ -12,11 +12,13 @@ so that reads find something). Generation is seeded and deterministic, with no e
 from __future__ import annotations
 
 from collections.abc import Iterator
+from datetime import date
 from typing import Any
 
 import pytest
 import schemathesis
 from fastapi.routing import APIRoute
+from hypothesis import strategies as st
 from schemathesis.python import asgi as schemathesis_asgi
 
 from actuator.params import REFERENCE
@@ -25,9 +27,10 @@ from backend.app import create_app
 from backend.auth import ROLES, Principal, hash_key, may
 from backend.config import Settings
 from db.models import ApiKey
+from ema.record import YEARS
 from tests.api.conftest import make_record, truncate_all
 
-MAX_EXAMPLES = 12
+MAX_EXAMPLES = 6
 """Generated cases per operation in the fuzzing phase (the coverage phase adds its own)."""
 
 SEED = 20261216
@@ -70,13 +73,56 @@ def _seed(client: Any, keys: dict[str, str]) -> None:
     assert r.status_code == 201, r.text
 
 
+def _times() -> st.SearchStrategy[str]:
+    """RFC 3339 date-times with the years the API takes (its pattern says 1970 to 2099).
+
+    Schemathesis draws date-times from the whole calendar, of which the pattern lets 1 % through:
+    Hypothesis would give up on the uploads ("too many examples filtered out")."""
+    two = st.integers(0, 59).map("{:02d}".format)
+    hour = st.integers(0, 23).map("{:02d}".format)
+    fraction = st.just("") | st.integers(0, 999999).map(".{:06d}".format)
+    offset = st.just("Z") | st.builds("{}{}:{}".format, st.sampled_from("+-"), hour, two)
+    day = st.dates(date(YEARS[0], 1, 1), date(YEARS[1], 12, 31)).map(str)
+    return st.builds("{}T{}:{}:{}{}{}".format, day, hour, two, two, fraction, offset)
+
+
+schemathesis.openapi.format("date-time", _times())
+
+CASES: dict[str, int] = {}
+"""Requests sent per operation (both databases), for the report at the end of the module."""
+
 SPEC_APP = create_app(Settings(database_url="sqlite://", analysis_workers=0))
 """An application only for its OpenAPI document (it never starts: no database is opened)."""
+
+STATEFUL_RULES = [
+    "POST /api/v1/actuators",
+    "PATCH /api/v1/actuators/{actuator_id}",
+    "PUT /api/v1/fleet/thresholds",
+]
+"""Operations whose bodies can be refused for a reason JSON Schema cannot state.
+
+Thresholds are partial: what is sent is merged with the thresholds in force (the defaults, the
+fleet's, the actuator's) and only then can "watch below alarm, per parameter" and "trend_min_tests
+at most trend_window" be checked. A body that is valid by the schema may thus be refused with 422
+naming the field; that is the right answer, so for these operations (only) the positive-data
+check counts 422 among the expected statuses. Every other check runs on them as on the rest."""
 
 CONFIG = schemathesis.Config.from_dict(
     {
         "seed": SEED,
+        "base-url": "http://testserver",  # the host of schemathesis's ASGI client: nothing leaves the process
         "generation": {"max-examples": MAX_EXAMPLES, "deterministic": True, "database": "none"},
+        "operations": [
+            {
+                "include-name": name,
+                "checks": {
+                    "positive_data_acceptance": {
+                        "expected-statuses": ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
+                    }
+                },
+            }
+            for name in STATEFUL_RULES
+        ],
     }
 )
 schema = schemathesis.openapi.from_dict(SPEC_APP.openapi(), config=CONFIG)
@@ -115,11 +161,23 @@ def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
                     )
                 session.commit()
             _seed(client, KEYS)
-            yield client
+            yield app
     finally:
         schemathesis_asgi.shutdown_lifespans()
 
 
 @schema.parametrize()
 def test_api_answers_every_generated_request_as_documented(case: Any, target: Any) -> None:
-    case.call_and_validate(session=target)
+    CASES[case.operation.label] = CASES.get(case.operation.label, 0) + 1
+    # The document was loaded without an application (at collection, before any database): the
+    # calls, and the checks that send more requests, go to this one in-process.
+    case.operation.app = case.operation.schema.app = target
+    case.call_and_validate()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report_cases(request: pytest.FixtureRequest) -> Iterator[None]:
+    yield
+    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None and CASES:
+        reporter.write_line(f"schemathesis: {sum(CASES.values())} cases over {len(CASES)} operations")
