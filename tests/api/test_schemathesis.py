@@ -89,7 +89,7 @@ def _times() -> st.SearchStrategy[str]:
 schemathesis.openapi.format("date-time", _times())
 
 CASES: dict[str, int] = {}
-"""Requests sent per operation (both databases), for the report at the end of the module."""
+"""Cases run per operation on the current database, reported when its application stops."""
 
 SPEC_APP = create_app(Settings(database_url="sqlite://", analysis_workers=0))
 """An application only for its OpenAPI document (it never starts: no database is opened)."""
@@ -164,6 +164,14 @@ def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
             yield app
     finally:
         schemathesis_asgi.shutdown_lifespans()
+        reporter = request.config.pluginmanager.get_plugin("terminalreporter")
+        if reporter is not None and CASES:
+            per_operation = ", ".join(f"{k} {v}" for k, v in sorted(CASES.items(), key=lambda kv: -kv[1]))
+            reporter.write_line(
+                f"\nschemathesis on {request.param}: {sum(CASES.values())} cases over "
+                f"{len(CASES)} operations ({per_operation})"
+            )
+        CASES.clear()
 
 
 @schema.parametrize()
@@ -173,11 +181,3 @@ def test_api_answers_every_generated_request_as_documented(case: Any, target: An
     # calls, and the checks that send more requests, go to this one in-process.
     case.operation.app = case.operation.schema.app = target
     case.call_and_validate()
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _report_cases(request: pytest.FixtureRequest) -> Iterator[None]:
-    yield
-    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
-    if reporter is not None and CASES:
-        reporter.write_line(f"schemathesis: {sum(CASES.values())} cases over {len(CASES)} operations")
