@@ -499,10 +499,15 @@ export interface components {
             constants: components["schemas"]["ConstantsModel"];
             /**
              * Known
-             * @description known Ke, Kt or J (SI)
+             * @description known Ke [V s/rad], Kt [N m/A] or J [kg m^2] (Kt and J not both)
+             * @example {
+             *       "Ke": 0.05
+             *     }
              */
             known?: {
-                [key: string]: number;
+                J?: number;
+                Ke?: number;
+                Kt?: number;
             } | null;
             /**
              * Name
@@ -512,6 +517,7 @@ export interface components {
             name: string;
             /**
              * Tags
+             * @description up to 50 tags: key (1-64 characters) -> value (up to 200)
              * @example {
              *       "aircraft": "G-ABCD",
              *       "site": "EGLL"
@@ -520,13 +526,8 @@ export interface components {
             tags?: {
                 [key: string]: string;
             };
-            /**
-             * Thresholds
-             * @description per-actuator health thresholds
-             */
-            thresholds?: {
-                [key: string]: unknown;
-            } | null;
+            /** @description per-actuator health thresholds */
+            thresholds?: components["schemas"]["ThresholdsOverride"] | null;
         };
         /**
          * ActuatorPublic
@@ -596,18 +597,21 @@ export interface components {
         /**
          * ActuatorUpdate
          * @description Change an actuator's name, tags or thresholds (constants are part of its identity).
+         *
+         *     Omitted fields keep their values; ``thresholds: null`` drops the actuator's own thresholds
+         *     (the fleet's apply again). ``name`` and ``tags`` may not be null.
          */
         ActuatorUpdate: {
             /** Name */
-            name?: string | null;
-            /** Tags */
+            name?: string;
+            /**
+             * Tags
+             * @description up to 50 tags: key (1-64 characters) -> value (up to 200)
+             */
             tags?: {
                 [key: string]: string;
-            } | null;
-            /** Thresholds */
-            thresholds?: {
-                [key: string]: unknown;
-            } | null;
+            };
+            thresholds?: components["schemas"]["ThresholdsOverride"] | null;
         };
         /** AlarmEventPublic */
         AlarmEventPublic: {
@@ -748,7 +752,7 @@ export interface components {
         };
         /**
          * CompleteRequest
-         * @description The gateway's answer: the uploaded test, or why there is none.
+         * @description The gateway's answer: the uploaded test (``ok`` true, ``test_uid`` required), or why there is none.
          */
         CompleteRequest: {
             /**
@@ -760,7 +764,7 @@ export interface components {
             ok: boolean;
             /**
              * Test Uid
-             * @description the uploaded test (when ok)
+             * @description the uploaded test (required when ok)
              */
             test_uid?: string | null;
         };
@@ -922,15 +926,24 @@ export interface components {
          * @description One perturbation test, as uploaded by a gateway (DESIGN.md, ``ema.test/1``).
          */
         TestRecord: {
-            /** Actuator Id */
+            /**
+             * Actuator Id
+             * @example EMA-0001
+             */
             actuator_id: string;
             constants: components["schemas"]["RecordConstants"];
             /**
              * Known
+             * @description known Ke [V s/rad], Kt [N m/A] or J [kg m^2] (Kt and J not both)
              * @default null
+             * @example {
+             *       "Ke": 0.05
+             *     }
              */
             known: {
-                [key: string]: number;
+                J?: number;
+                Ke?: number;
+                Kt?: number;
             } | null;
             /** @default null */
             limits: components["schemas"]["RecordLimits"] | null;
@@ -948,6 +961,7 @@ export interface components {
             /**
              * Started At
              * Format: date-time
+             * @description ISO 8601 with a timezone, e.g. 2026-12-12T13:35:00Z; years 1970 to 2099
              */
             started_at: string;
             /**
@@ -1004,6 +1018,46 @@ export interface components {
             /** Data */
             data: components["schemas"]["TestPublic"][];
         };
+        /**
+         * ThresholdsOverride
+         * @description Partial thresholds: per parameter % change for watch and alarm, and detector settings.
+         *
+         *     Missing keys keep the values in force (defaults, then the fleet's). After merging, each
+         *     parameter's watch threshold must be below its alarm threshold and ``trend_min_tests`` at most
+         *     ``trend_window``; otherwise the answer is 422 naming the field.
+         */
+        ThresholdsOverride: {
+            /**
+             * Alarm Pct
+             * @example {
+             *       "D": 30
+             *     }
+             */
+            alarm_pct?: {
+                [key: string]: number;
+            } | null;
+            /** Cusum H */
+            cusum_h?: number | null;
+            /** Cusum K */
+            cusum_k?: number | null;
+            /** N Baseline */
+            n_baseline?: number | null;
+            /** Trend Confidence */
+            trend_confidence?: number | null;
+            /** Trend Min Tests */
+            trend_min_tests?: number | null;
+            /** Trend Window */
+            trend_window?: number | null;
+            /**
+             * Watch Pct
+             * @example {
+             *       "D": 15
+             *     }
+             */
+            watch_pct?: {
+                [key: string]: number;
+            } | null;
+        };
     };
     responses: never;
     parameters: never;
@@ -1017,11 +1071,12 @@ export interface operations {
         parameters: {
             query?: {
                 limit?: number;
+                /** @description rows to skip */
                 offset?: number;
-                /** @description search in id, name and tags */
+                /** @description search in id and name */
                 q?: string | null;
                 /** @description field, '-' for descending; 'health' puts alarms first */
-                sort?: string;
+                sort?: "health" | "actuator_id" | "-actuator_id" | "name" | "-name" | "status" | "-status" | "worst_change_pct" | "-worst_change_pct" | "last_test_at" | "-last_test_at" | "open_alarms" | "-open_alarms";
                 status?: ("ok" | "watch" | "alarm" | "unknown")[] | null;
             };
             header?: never;
@@ -1099,6 +1154,15 @@ export interface operations {
                     "application/json": components["schemas"]["ActuatorPublic"];
                 };
             };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description no key, or an unknown one */
             401: {
                 headers: {
@@ -1126,7 +1190,25 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
-            /** @description Unprocessable Entity */
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
             422: {
                 headers: {
                     [name: string]: unknown;
@@ -1237,6 +1319,15 @@ export interface operations {
                     "application/json": components["schemas"]["ActuatorPublic"];
                 };
             };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description no key, or an unknown one */
             401: {
                 headers: {
@@ -1264,7 +1355,25 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
-            /** @description Unprocessable Entity */
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
             422: {
                 headers: {
                     [name: string]: unknown;
@@ -1375,6 +1484,15 @@ export interface operations {
                     "application/json": components["schemas"]["BaselinePublic"];
                 };
             };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description no key, or an unknown one */
             401: {
                 headers: {
@@ -1402,7 +1520,25 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
-            /** @description Unprocessable Entity */
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
             422: {
                 headers: {
                     [name: string]: unknown;
@@ -1494,6 +1630,7 @@ export interface operations {
             query?: {
                 accepted?: boolean | null;
                 limit?: number;
+                /** @description rows to skip */
                 offset?: number;
             };
             header?: never;
@@ -1837,8 +1974,10 @@ export interface operations {
     "alarms-list_alarms": {
         parameters: {
             query?: {
+                /** @description one actuator */
                 actuator_id?: string | null;
                 limit?: number;
+                /** @description rows to skip */
                 offset?: number;
                 /** @description only open (true) or only closed (false) alarms */
                 open?: boolean | null;
@@ -1989,6 +2128,15 @@ export interface operations {
                     "application/json": components["schemas"]["AlarmPublic"];
                 };
             };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description no key, or an unknown one */
             401: {
                 headers: {
@@ -2018,6 +2166,24 @@ export interface operations {
             };
             /** @description Conflict */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2116,6 +2282,7 @@ export interface operations {
         parameters: {
             query?: {
                 limit?: number;
+                /** @description rows to skip */
                 offset?: number;
             };
             header?: never;
@@ -2298,9 +2465,7 @@ export interface operations {
         };
         requestBody: {
             content: {
-                "application/json": {
-                    [key: string]: unknown;
-                };
+                "application/json": components["schemas"]["ThresholdsOverride"];
             };
         };
         responses: {
@@ -2315,6 +2480,15 @@ export interface operations {
                     };
                 };
             };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description no key, or an unknown one */
             401: {
                 headers: {
@@ -2326,6 +2500,24 @@ export interface operations {
             };
             /** @description the key's role may not do this */
             403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2356,8 +2548,10 @@ export interface operations {
     "test-requests-list_requests": {
         parameters: {
             query?: {
+                /** @description one actuator */
                 actuator_id?: string | null;
                 limit?: number;
+                /** @description rows to skip */
                 offset?: number;
                 state?: ("pending" | "running" | "done" | "failed")[] | null;
             };
@@ -2514,6 +2708,15 @@ export interface operations {
                     "application/json": components["schemas"]["TestRequestPublic"];
                 };
             };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description no key, or an unknown one */
             401: {
                 headers: {
@@ -2543,6 +2746,24 @@ export interface operations {
             };
             /** @description Conflict */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2601,6 +2822,15 @@ export interface operations {
                     "application/json": components["schemas"]["TestPublic"];
                 };
             };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
             /** @description no key, or an unknown one */
             401: {
                 headers: {
@@ -2637,8 +2867,17 @@ export interface operations {
                     "application/problem+json": unknown;
                 };
             };
-            /** @description body too large */
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
             413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2671,6 +2910,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description the test's UUID */
                 test_uid: string;
             };
             cookie?: never;
@@ -2738,6 +2978,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description the test's UUID */
                 test_uid: string;
             };
             cookie?: never;

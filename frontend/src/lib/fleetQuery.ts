@@ -12,6 +12,8 @@ export const SORT_FIELDS = [
   "open_alarms",
 ] as const;
 export type SortField = (typeof SORT_FIELDS)[number];
+/** What GET /api/v1/actuators takes as `sort` (an enum in the API). */
+export type ApiSort = "health" | `${"" | "-"}${Exclude<SortField, "health">}`;
 
 /** Fields whose first click sorts descending (the biggest or newest first is what one wants). */
 const DESC_FIRST: ReadonlySet<string> = new Set(["worst_change_pct", "last_test_at", "open_alarms"]);
@@ -67,14 +69,14 @@ export function fleetQueryToParams(q: FleetQuery): URLSearchParams {
 export function fleetApiQuery(q: FleetQuery): {
   q?: string;
   status?: Status[];
-  sort: string;
+  sort: ApiSort;
   limit: number;
   offset: number;
 } {
   return {
     ...(q.q.trim() ? { q: q.q.trim() } : {}),
     ...(q.status.length ? { status: q.status } : {}),
-    sort: q.sort,
+    sort: q.sort as ApiSort, // parseFleetQuery admits only these
     limit: q.pageSize,
     offset: (q.page - 1) * q.pageSize,
   };
