@@ -20,7 +20,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from backend.analysis_service import AnalysisPool
 from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests
 from backend.config import Settings, get_settings
-from backend.errors import PROBLEM, ServerErrors, install_handlers, problem_response
+from backend.errors import COMMON_ERRORS, ServerErrors, install_handlers, problem_response
 from backend.locks import KeyedLocks
 from backend.retention import purge_all
 from backend.security import AuthFailureLimiter, SecurityHeaders
@@ -135,22 +135,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.auth_failures = AuthFailureLimiter(settings.auth_fail_limit)
     app.state.trend_images = TrendImages(max_waiting=settings.trend_render_queue)
     install_handlers(app)
-    common: dict[int | str, dict[str, Any]] = {
-        401: {**PROBLEM, "description": "no key, or an unknown one"},
-        403: {**PROBLEM, "description": "the key's role may not do this"},
-        429: {
-            **PROBLEM,
-            "description": "too many failed authentications from this address: retry after Retry-After [s]",
-        },
-        422: {**PROBLEM, "description": "invalid parameters: which one and why"},
-        500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
-        503: {
-            **PROBLEM,
-            "description": "the database is unreachable; nothing was written: retry after Retry-After [s]",
-        },
-    }
     for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, keys):
-        app.include_router(module.router, prefix="/api/v1", responses=common)
+        app.include_router(module.router, prefix="/api/v1", responses=COMMON_ERRORS)
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 import traceback
 from collections.abc import Mapping
 from typing import Any
@@ -15,10 +16,43 @@ from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-__all__ = ["DB_RETRY_AFTER_S", "PROBLEM", "Problem", "ServerErrors", "install_handlers", "problem_response"]
+__all__ = [
+    "BODY_ERRORS",
+    "COMMON_ERRORS",
+    "DB_RETRY_AFTER_S",
+    "PROBLEM",
+    "Problem",
+    "ServerErrors",
+    "install_handlers",
+    "problem_response",
+    "require_json",
+]
 
 PROBLEM: dict[str, Any] = {"content": {"application/problem+json": {}}}
 """OpenAPI response entry for an error answered with problem details."""
+
+COMMON_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {**PROBLEM, "description": "no key, or an unknown one"},
+    403: {**PROBLEM, "description": "the key's role may not do this"},
+    422: {**PROBLEM, "description": "invalid parameters: which one and why"},
+    429: {
+        **PROBLEM,
+        "description": "too many failed authentications from this address: retry after Retry-After [s]",
+    },
+    500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
+    503: {
+        **PROBLEM,
+        "description": "the database is unreachable; nothing was written: retry after Retry-After [s]",
+    },
+}
+"""What any operation may answer besides its own statuses."""
+
+BODY_ERRORS: dict[int | str, dict[str, Any]] = {
+    400: {**PROBLEM, "description": "the body could not be read (not UTF-8 text)"},
+    413: {**PROBLEM, "description": "the body is larger than EMA_MAX_BODY_BYTES"},
+    415: {**PROBLEM, "description": "the body is not Content-Type: application/json"},
+}
+"""What an operation with a JSON request body may answer besides `COMMON_ERRORS`."""
 
 log = logging.getLogger("ema.backend")
 
@@ -79,14 +113,41 @@ def problem_response(
         "detail": detail,
     }
     body.update(extra)
-    out = {"WWW-Authenticate": "Bearer"} if status == 401 else {}
-    out.update(headers or {})
+    out = dict(headers or {})
+    if status == 401:
+        out["WWW-Authenticate"] = "Bearer"
     return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=out)
+
+
+def require_json(request: Request) -> None:
+    """Refuse a request body that is not JSON with 415 (a dependency of the routes with a body)."""
+    ctype = request.headers.get("content-type")
+    if ctype is None:
+        if request.headers.get("content-length", "0") not in ("", "0") or "chunked" in request.headers.get(
+            "transfer-encoding", ""
+        ):
+            raise Problem(415, "the body needs Content-Type: application/json")
+        return
+    media = ctype.split(";", 1)[0].strip().lower()
+    if media != "application/json" and not (media.startswith("application/") and media.endswith("+json")):
+        raise Problem(415, f"the body is {media or 'of no type'}; send it as Content-Type: application/json")
 
 
 def _field(loc: tuple[Any, ...]) -> str:
     parts = [str(p) for p in loc if p not in ("body", "query", "path")]
     return ".".join(parts) or "body"
+
+
+def _allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """The methods the OpenAPI document gives for ``path``."""
+    table: list[tuple[re.Pattern[str], list[str]]] | None = getattr(app.state, "allowed_methods", None)
+    if table is None:
+        table = []
+        for template, item in app.openapi().get("paths", {}).items():
+            regex = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+            table.append((re.compile(f"^{regex}$"), sorted(m.upper() for m in item if m != "parameters")))
+        app.state.allowed_methods = table
+    return next((methods for regex, methods in table if regex.match(path)), [])
 
 
 def install_handlers(app: FastAPI) -> None:
@@ -97,8 +158,12 @@ def install_handlers(app: FastAPI) -> None:
         return problem_response(exc.status, exc.detail, exc.title, headers=exc.headers, **exc.extra)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
-        return problem_response(exc.status_code, str(exc.detail))
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            # Allow lists every method of the path (RFC 9110); the router names only one route's.
+            headers["Allow"] = ", ".join(_allowed_methods(app, request.url.path)) or headers.get("Allow", "")
+        return problem_response(exc.status_code, str(exc.detail), headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.export import fleet_csv, trend_csv
 from backend.health_service import (
     clock_json,
@@ -28,12 +28,15 @@ from backend.health_service import (
 from backend.ingest import register_actuator
 from backend.schemas import (
     ActuatorCreate,
+    ActuatorIdPath,
     ActuatorPublic,
     ActuatorsPublic,
     ActuatorUpdate,
     BaselinePublic,
     BaselinesPublic,
+    Offset,
     RebaselineRequest,
+    SearchText,
     TestsPublic,
 )
 from backend.trend_images import TrendImages, load_trend
@@ -52,6 +55,13 @@ SORTS = {
     "open_alarms": Actuator.open_alarms,
 }
 STATUS_ORDER = {"alarm": 0, "watch": 1, "unknown": 2, "ok": 3}
+Sort = Literal[
+    "health",
+    "actuator_id", "-actuator_id", "name", "-name", "status", "-status", "worst_change_pct",
+    "-worst_change_pct", "last_test_at", "-last_test_at", "open_alarms", "-open_alarms",
+]  # fmt: skip
+assert set(Sort.__args__) == {"health", *SORTS, *(f"-{k}" for k in SORTS)}  # type: ignore[attr-defined]
+JSON_BODY = [Depends(require_json)]
 
 
 def get_actuator(session: Session, actuator_id: str) -> Actuator:
@@ -65,7 +75,11 @@ def get_actuator(session: Session, actuator_id: str) -> Actuator:
 
 
 @router.post(
-    "/actuators", status_code=201, response_model=ActuatorPublic, responses={409: PROBLEM, 422: PROBLEM}
+    "/actuators",
+    status_code=201,
+    response_model=ActuatorPublic,
+    responses={409: PROBLEM, **BODY_ERRORS},
+    dependencies=JSON_BODY,
 )
 def create_actuator(
     body: ActuatorCreate,
@@ -85,8 +99,9 @@ def create_actuator(
             f"actuator {body.actuator_id!r} is already registered; PATCH it to change name, "
             "tags or thresholds",
         )
-    if body.thresholds is not None:
-        validate_thresholds(body.thresholds)
+    thresholds = body.thresholds.to_override() if body.thresholds is not None else None
+    if thresholds is not None:
+        validate_thresholds(thresholds)
     a = register_actuator(
         session,
         who,
@@ -95,7 +110,7 @@ def create_actuator(
         name=body.name,
         known=body.known,
         tags=body.tags,
-        thresholds=body.thresholds,
+        thresholds=thresholds,
     )
     session.commit()
     return actuator_public(session, a)
@@ -106,12 +121,12 @@ def list_actuators(
     session: SessionDep,
     _: CurrentReader,
     status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
-    q: Annotated[str | None, Query(max_length=100, description="search in id, name and tags")] = None,
+    q: Annotated[SearchText | None, Query(description="search in id and name")] = None,
     sort: Annotated[
-        str, Query(description="field, '-' for descending; 'health' puts alarms first")
+        Sort, Query(description="field, '-' for descending; 'health' puts alarms first")
     ] = "health",
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> ActuatorsPublic:
     """The fleet, with each actuator's health; filter by status, search, sort, paginate."""
     where = _fleet_where(status, q)
@@ -212,9 +227,7 @@ def _order(sort: str) -> list[Any]:
 
         rank = case(STATUS_ORDER, value=Actuator.status, else_=9)
         return [rank, Actuator.worst_change_pct.desc().nulls_last()]
-    column = SORTS.get(key)
-    if column is None:
-        raise Problem(422, f"sort: unknown field {key!r}; use one of health, {', '.join(SORTS)}")
+    column = SORTS[key]
     return [column.desc().nulls_last() if desc else column.asc().nulls_last()]
 
 
@@ -237,16 +250,19 @@ def _baselines(session: Session, rows: list[Actuator]) -> dict[int, Baseline | N
 
 
 @router.get("/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM})
-def read_actuator(actuator_id: str, session: SessionDep, _: CurrentReader) -> ActuatorPublic:
+def read_actuator(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> ActuatorPublic:
     """Latest parameters, baseline, status, blame and time-to-alarm of one actuator."""
     return actuator_public(session, get_actuator(session, actuator_id))
 
 
 @router.patch(
-    "/actuators/{actuator_id}", response_model=ActuatorPublic, responses={404: PROBLEM, 422: PROBLEM}
+    "/actuators/{actuator_id}",
+    response_model=ActuatorPublic,
+    responses={404: PROBLEM, **BODY_ERRORS},
+    dependencies=JSON_BODY,
 )
 def update_actuator(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     body: ActuatorUpdate,
     session: SessionDep,
     settings: SettingsDep,
@@ -255,7 +271,8 @@ def update_actuator(
     """Change name, tags or per-actuator thresholds (the health is re-assessed with them)."""
     a = get_actuator(session, actuator_id)
     changes = body.model_dump(exclude_unset=True)
-    if "thresholds" in changes and changes["thresholds"] is not None:
+    if body.thresholds is not None:
+        changes["thresholds"] = body.thresholds.to_override()
         validate_thresholds(changes["thresholds"])
     for key, value in changes.items():
         setattr(a, key, value)
@@ -268,12 +285,12 @@ def update_actuator(
 
 @router.get("/actuators/{actuator_id}/tests", response_model=TestsPublic, responses={404: PROBLEM})
 def list_tests(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     session: SessionDep,
     _: CurrentReader,
     accepted: bool | None = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> TestsPublic:
     """The actuator's tests with their analyses, newest first (refused ones with their reasons)."""
     a = get_actuator(session, actuator_id)
@@ -293,7 +310,7 @@ def list_tests(
 
 @router.get("/actuators/{actuator_id}/trend", responses={404: PROBLEM})
 def trend(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     session: SessionDep,
     settings: SettingsDep,
     _: CurrentReader,
@@ -314,7 +331,7 @@ def trend(
     "/actuators/{actuator_id}/trend.csv", responses={200: {"content": {"text/csv": {}}}, 404: PROBLEM}
 )
 def trend_table_csv(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     session: SessionDep,
     _: CurrentReader,
     limit: Annotated[int, Query(ge=1, le=100000)] = 100000,
@@ -337,7 +354,7 @@ _IMAGE_ERRORS: dict[int | str, dict[str, Any]] = {
     "/actuators/{actuator_id}/trend.svg",
     responses={200: {"content": {"image/svg+xml": {}}}, **_IMAGE_ERRORS},
 )
-async def trend_svg(actuator_id: str, request: Request, _: CurrentReader) -> Response:
+async def trend_svg(actuator_id: ActuatorIdPath, request: Request, _: CurrentReader) -> Response:
     """The six parameters as % change against baseline, with watch/alarm bands (paper Figs. 10/11)."""
     return Response(await _render(request, actuator_id, "svg"), media_type="image/svg+xml")
 
@@ -346,7 +363,7 @@ async def trend_svg(actuator_id: str, request: Request, _: CurrentReader) -> Res
     "/actuators/{actuator_id}/trend.png",
     responses={200: {"content": {"image/png": {}}}, **_IMAGE_ERRORS},
 )
-async def trend_png(actuator_id: str, request: Request, _: CurrentReader) -> Response:
+async def trend_png(actuator_id: ActuatorIdPath, request: Request, _: CurrentReader) -> Response:
     """The same trend plot as a PNG image."""
     return Response(await _render(request, actuator_id, "png"), media_type="image/png")
 
@@ -358,7 +375,7 @@ async def _render(request: Request, actuator_id: str, fmt: str) -> bytes:
 
 
 @router.get("/actuators/{actuator_id}/baselines", response_model=BaselinesPublic, responses={404: PROBLEM})
-def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> BaselinesPublic:
+def list_baselines(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> BaselinesPublic:
     """The actuator's baselines, newest first: the active one, any forming, and the history."""
     a = get_actuator(session, actuator_id)
     rows = list(
@@ -371,10 +388,11 @@ def list_baselines(actuator_id: str, session: SessionDep, _: CurrentReader) -> B
     "/actuators/{actuator_id}/baselines",
     status_code=201,
     response_model=BaselinePublic,
-    responses={404: PROBLEM, 422: PROBLEM},
+    responses={404: PROBLEM, **BODY_ERRORS},
+    dependencies=JSON_BODY,
 )
 def create_baseline(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     body: RebaselineRequest,
     session: SessionDep,
     settings: SettingsDep,
@@ -384,8 +402,6 @@ def create_baseline(
     ``since``, default now). Until it has formed the status is ``unknown`` and open alarms clear."""
     a = get_actuator(session, actuator_id)
     since = body.since or datetime.now(UTC)
-    if since.tzinfo is None:
-        raise Problem(422, "since: give a timezone, e.g. 2026-12-12T13:35:00Z")
     b = rebaseline(session, a, settings, since=since, reason=body.reason, actor=who.name)
     audit(session, who, "baseline.create", actuator_id, reason=body.reason, since=since.isoformat())
     session.commit()
@@ -393,6 +409,6 @@ def create_baseline(
 
 
 @router.get("/actuators/{actuator_id}/thresholds", responses={404: PROBLEM})
-def read_thresholds(actuator_id: str, session: SessionDep, _: CurrentReader) -> dict[str, Any]:
+def read_thresholds(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> dict[str, Any]:
     """The thresholds in force for this actuator (defaults, fleet and actuator overrides merged)."""
     return effective_thresholds(session, get_actuator(session, actuator_id))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import uuid
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
@@ -12,10 +13,10 @@ from sqlalchemy.exc import IntegrityError
 
 from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.ingest import store_upload
 from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
-from backend.schemas import TestPublic
+from backend.schemas import TestPublic, TestUid
 from backend.views import test_public
 from db.models import Actuator, TestRun
 from ema.record import TestRecord
@@ -42,9 +43,10 @@ RECORD_DEFS = {
         200: {"model": TestPublic, "description": "the same record was uploaded before: the stored result"},
         404: {**PROBLEM, "description": "unknown actuator (register it first)"},
         409: {**PROBLEM, "description": "test_uid used for a different record, or constants contradict"},
-        413: {**PROBLEM, "description": "body too large"},
+        **BODY_ERRORS,
         422: {**PROBLEM, "description": "malformed record: which field and why"},
     },
+    dependencies=[Depends(require_json)],
     openapi_extra={
         "requestBody": {
             "required": True,
@@ -85,11 +87,11 @@ def _store(request: Request, done: Any, who: Principal) -> tuple[int, dict[str, 
     raise AssertionError("unreachable")
 
 
-def _load(session: SessionDep, test_uid: str) -> tuple[TestRun, Actuator]:
+def _load(session: SessionDep, test_uid: uuid.UUID) -> tuple[TestRun, Actuator]:
     row = session.execute(
         select(TestRun, Actuator)
         .join(Actuator, Actuator.id == TestRun.actuator_pk)
-        .where(TestRun.test_uid == test_uid)
+        .where(TestRun.test_uid == str(test_uid))
     ).first()
     if row is None:
         raise Problem(404, f"no test with test_uid {test_uid!r}")
@@ -97,7 +99,7 @@ def _load(session: SessionDep, test_uid: str) -> tuple[TestRun, Actuator]:
 
 
 @router.get("/tests/{test_uid}", response_model=TestPublic, responses={404: PROBLEM})
-def get_test(test_uid: str, session: SessionDep, _: CurrentReader) -> TestPublic:
+def get_test(test_uid: TestUid, session: SessionDep, _: CurrentReader) -> TestPublic:
     """One test with its analysis and its health against the baseline."""
     t, a = _load(session, test_uid)
     return test_public(t, a.actuator_id, t.health)
@@ -118,7 +120,7 @@ RAW_FORMATS = Literal["json", "npy"]
     },
 )
 def get_raw(
-    test_uid: str,
+    test_uid: TestUid,
     request: Request,
     _: CurrentReader,
     format: Annotated[RAW_FORMATS, Query(description="json (columns) or npy (a binary table)")] = "json",
