@@ -143,7 +143,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             spec = get_openapi(
                 title=app.title, version=app.version, description=app.description, routes=app.routes
             )
-            spec.setdefault("components", {}).setdefault("schemas", {}).update(tests.RECORD_DEFS)
+            schemas = spec.setdefault("components", {}).setdefault("schemas", {})
+            schemas.update(tests.RECORD_DEFS)
+            schemas.update(loop_tests.RECORD_DEFS)
             app.openapi_schema = spec
         return app.openapi_schema
 

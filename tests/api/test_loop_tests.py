@@ -28,7 +28,9 @@ def _body(seed: int) -> tuple[dict[str, Any], dict[str, float]]:
 
 def _upload(api: Api, body: Any, role: str = "gateway") -> Any:
     content = body if isinstance(body, str) else json.dumps(body)
-    return api.client.post("/api/v1/loop-tests", content=content, headers=api.h(role))
+    return api.client.post(
+        "/api/v1/loop-tests", content=content, headers={**api.h(role), "Content-Type": "application/json"}
+    )
 
 
 def _register(api: Api) -> None:

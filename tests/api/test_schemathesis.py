@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from schemathesis.python import asgi as schemathesis_asgi
 
 from actuator.params import REFERENCE
-from backend.api.routes import actuators, alarms, fleet, test_requests, tests
+from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests
 from backend.app import create_app
 from backend.auth import ROLES, Principal, hash_key, may
 from backend.config import Settings
@@ -43,7 +43,7 @@ AUDIT_ROLE = "maintainer"  # /audit checks its role in the handler, not with a `
 def _least_roles() -> dict[tuple[str, str], str]:
     """(METHOD, path) -> the least role whose key may call it (reads: viewer)."""
     out: dict[tuple[str, str], str] = {}
-    for module in (actuators, alarms, fleet, test_requests, tests):
+    for module in (actuators, alarms, fleet, test_requests, tests, loop_tests, keys):
         for route in module.router.routes:
             assert isinstance(route, APIRoute)
             actions = [
@@ -151,7 +151,9 @@ def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
     else:
         url = request.getfixturevalue("pg_url")
         truncate_all(url)
-    app = create_app(Settings(data_dir=tmp, database_url=url, analysis_workers=0))
+    # Generated keys fail authentication on purpose, hundreds of times from one address: the
+    # limit on failures is raised so that those answers stay 401 and the rest are not 429.
+    app = create_app(Settings(data_dir=tmp, database_url=url, analysis_workers=0, auth_fail_limit=10**6))
     try:
         with schemathesis_asgi.get_client(app) as client:  # runs the lifespan: migrations, pool
             with app.state.sessions() as session:

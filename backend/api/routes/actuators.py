@@ -160,8 +160,8 @@ def fleet_table_csv(
     settings: SettingsDep,
     _: CurrentReader,
     status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
-    q: Annotated[str | None, Query(max_length=100, description="search in id, name and tags")] = None,
-    sort: Annotated[str, Query(description="as GET /actuators")] = "health",
+    q: Annotated[SearchText | None, Query(description="search in id and name")] = None,
+    sort: Annotated[Sort, Query(description="as GET /actuators")] = "health",
 ) -> Response:
     """The fleet table as CSV (every actuator that matches, in the order asked): status, fault,
     blame, worst change [%], last test, counts, time to alarm with its interval [s] or why there

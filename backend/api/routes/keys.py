@@ -12,6 +12,7 @@ from backend.api.deps import SessionDep, requires
 from backend.audit import audit
 from backend.auth import Principal, list_keys, revoke_key
 from backend.errors import PROBLEM, Problem
+from backend.schemas import Offset, RowId
 from db.models import ApiKey
 
 __all__ = ["KeyPublic", "KeysPublic", "router"]
@@ -57,14 +58,17 @@ def read_keys(
     session: SessionDep,
     _: Admin,
     revoked: Annotated[bool, Query(description="include revoked keys")] = True,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Offset = 0,
 ) -> KeysPublic:
-    """Every API key (admin): id, name, role, prefix, created, last used, revoked."""
+    """Every API key (admin): id, name, role, prefix, created, last used, revoked; paginated
+    (``count`` is the number of keys in all)."""
     rows = list_keys(session, revoked=revoked)
-    return KeysPublic(data=[key_public(k) for k in rows], count=len(rows))
+    return KeysPublic(data=[key_public(k) for k in rows[offset : offset + limit]], count=len(rows))
 
 
 @router.post("/keys/{key_id}/revoke", response_model=KeyPublic, responses={404: PROBLEM})
-def revoke(key_id: int, session: SessionDep, who: Admin) -> KeyPublic:
+def revoke(key_id: RowId, session: SessionDep, who: Admin) -> KeyPublic:
     """Revoke a key (admin): it is refused from its next request on. Revoking again changes nothing."""
     row = session.get(ApiKey, key_id)
     if row is None:

@@ -23,13 +23,21 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.schemas import ActuatorIdPath, Offset, TestUid
 from db.models import LOOP_PARAMS, Actuator, LoopTestRun
 from ema.loop_record import LoopRecord, LoopRecordError, identify_record, parse_loop_record
 
 __all__ = ["LoopTestPublic", "LoopTestsPublic", "router"]
 
 router = APIRouter(tags=["loop-tests"])
+
+# As for ema.test/1 (backend.api.routes.tests): the record's schema goes to components.schemas.
+_LOOP_SCHEMA = LoopRecord.model_json_schema(by_alias=True, ref_template="#/components/schemas/{model}")
+RECORD_DEFS = {
+    "LoopRecord": {k: v for k, v in _LOOP_SCHEMA.items() if k != "$defs"},
+    **_LOOP_SCHEMA["$defs"],
+}
 
 
 class LoopTestPublic(BaseModel):
@@ -102,7 +110,15 @@ def _no_constant(name: str) -> None:
         },
         404: {**PROBLEM, "description": "unknown actuator (register it first)"},
         409: {**PROBLEM, "description": "test_uid used for a different record"},
+        **BODY_ERRORS,
         422: {**PROBLEM, "description": "malformed record: which field and why"},
+    },
+    dependencies=[Depends(require_json)],
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {"application/json": {"schema": {"$ref": "#/components/schemas/LoopRecord"}}},
+        }
     },
 )
 async def upload_loop_test(
@@ -177,12 +193,12 @@ def _existing(session: Session, uid: str, digest: str) -> dict[str, Any] | None:
 
 
 @router.get("/loop-tests/{test_uid}", response_model=LoopTestPublic, responses={404: PROBLEM})
-def get_loop_test(test_uid: str, session: SessionDep, _: CurrentReader) -> LoopTestPublic:
+def get_loop_test(test_uid: TestUid, session: SessionDep, _: CurrentReader) -> LoopTestPublic:
     """One closed-loop identification."""
     row = session.execute(
         select(LoopTestRun, Actuator.actuator_id)
         .join(Actuator, Actuator.id == LoopTestRun.actuator_pk)
-        .where(LoopTestRun.test_uid == test_uid)
+        .where(LoopTestRun.test_uid == str(test_uid))
     ).first()
     if row is None:
         raise Problem(404, f"no closed-loop test with test_uid {test_uid!r}")
@@ -191,11 +207,11 @@ def get_loop_test(test_uid: str, session: SessionDep, _: CurrentReader) -> LoopT
 
 @router.get("/actuators/{actuator_id}/loop-tests", response_model=LoopTestsPublic, responses={404: PROBLEM})
 def list_loop_tests(
-    actuator_id: str,
+    actuator_id: ActuatorIdPath,
     session: SessionDep,
     _: CurrentReader,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> LoopTestsPublic:
     """An actuator's closed-loop identifications, newest first: the trend of mass, viscous and
     Coulomb friction and offset at the load."""
