@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from actuator.model import state_space, zoh
 from actuator.params import (
@@ -156,13 +155,26 @@ def simulate(
 
 
 def _linear_response(p: PhysicalParams, c: Constants, u_motor: Array, dt: float) -> Array:
-    """Exact ZOH response from rest of ``[I, w, x]``, shape (3, n); ``u_motor`` is in volts."""
+    """Exact ZOH response from rest of ``[I, w, x]``, shape (3, n); ``u_motor`` is in volts.
+
+    The recursion ``x[k+1] = Ad x[k] + Bd u[k]`` (what `scipy.signal.dlsim` computes, with
+    ``y[k] = x[k]``: the sample before ``u[k]`` acts) on Python floats: about 15 times faster than
+    dlsim, which calls into numpy twice per sample.
+    """
     A, B, _ = state_space(p, Constants(1.0, c.gear_ratio, c.screw_lead_m))
     Ad, Bd = zoh(A, B, dt)
-    sys = signal.StateSpace(Ad, Bd, np.eye(3), np.zeros((3, 1)), dt=dt)
-    _, y, _ = signal.dlsim(sys, u_motor)
-    # dlsim returns y[k] = x[k] for k = 0..n-1 with x[0] = 0: the sample before u[k] acts.
-    return np.asarray(y.T, dtype=float)
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = Ad.tolist()
+    b0, b1, b2 = Bd[:, 0].tolist()
+    rows: list[tuple[float, float, float]] = []
+    x0 = x1 = x2 = 0.0
+    for v in u_motor.tolist():
+        rows.append((x0, x1, x2))
+        x0, x1, x2 = (
+            a00 * x0 + a01 * x1 + a02 * x2 + b0 * v,
+            a10 * x0 + a11 * x1 + a12 * x2 + b1 * v,
+            a20 * x0 + a21 * x1 + a22 * x2 + b2 * v,
+        )
+    return np.array(rows, dtype=float).reshape(-1, 3).T.copy()
 
 
 def _nonlinear_response(

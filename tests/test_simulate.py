@@ -212,3 +212,18 @@ def test_vanishing_coulomb_friction_converges_to_the_linear_model() -> None:
     nonlin = simulate(REFERENCE, u, 1000.0, coulomb_nm=1e-12)
     for a, b in ((lin.i_true, nonlin.i_true), (lin.w_true, nonlin.w_true), (lin.x_true, nonlin.x_true)):
         assert_allclose(b, a, rtol=0, atol=1e-3 * np.abs(a).max())
+
+
+def test_linear_simulation_is_the_zoh_recursion_of_scipy_dlsim() -> None:
+    from scipy import signal
+
+    from actuator.model import state_space, zoh
+
+    rate, c = 1000.0, Constants()
+    u = band_limited_noise(4000, rate, 100.0, 2.0, seed=5, offset=2.0)
+    traj = simulate(OTHER, u, rate, constants=c, limits=NO_LIMIT)
+    A, B, _ = state_space(OTHER, Constants(1.0, c.gear_ratio, c.screw_lead_m))
+    Ad, Bd = zoh(A, B, 1.0 / rate)
+    _, y, _ = signal.dlsim((Ad, Bd, np.eye(3), np.zeros((3, 1)), 1.0 / rate), c.amplifier_gain * u)
+    for got, want in zip((traj.i_true, traj.w_true, traj.x_true), y.T, strict=True):
+        assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
