@@ -37,6 +37,12 @@ class Settings(BaseSettings):
     retention_last_n: int | None = Field(
         default=None, ge=1, description="keep raw signals of the last N tests"
     )
+    seeding_total: int | None = Field(
+        default=None,
+        ge=1,
+        description="tests a history load will store (the demo sets it): until that many are stored, "
+        "the fleet summary reports the progress",
+    )
 
     @model_validator(mode="after")
     def _default_url(self) -> Settings:

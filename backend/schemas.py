@@ -191,6 +191,13 @@ class RebaselineRequest(BaseModel):
     since: datetime | None = Field(default=None, description="first test time to include (default: now)")
 
 
+class SeedingProgress(BaseModel):
+    """A history load under way (``EMA_SEEDING_TOTAL``): tests stored so far of those expected."""
+
+    done: int
+    total: int
+
+
 class FleetSummary(BaseModel):
     """Counts by status and the actuators that need attention first."""
 
@@ -198,3 +205,6 @@ class FleetSummary(BaseModel):
     by_status: dict[str, int]
     open_alarms: dict[str, int]
     worst: list[ActuatorPublic]
+    seeding: SeedingProgress | None = Field(
+        default=None, description="while a history load is under way: its progress; null otherwise"
+    )

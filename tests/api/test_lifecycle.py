@@ -7,7 +7,7 @@ alarm blaming D, acknowledgement, re-baseline after maintenance that clears it, 
 from __future__ import annotations
 
 from actuator.params import REFERENCE
-from tests.api.conftest import CONSTANTS, Api, make_record
+from tests.api.conftest import CONSTANTS, Api, ApiWith, make_record
 
 
 def test_actuator_lifecycle(api: Api) -> None:
@@ -199,3 +199,18 @@ def test_alarm_returns_to_normal_before_acknowledgement(api: Api) -> None:
     api.upload(make_record(509, actuator_id="EMA-0005", params=worn))
     alarms = api.get("/api/v1/alarms", params={"actuator_id": "EMA-0005"}).json()
     assert alarms["count"] == 2 and alarms["data"][0]["state"] == "active_unacknowledged"
+
+
+def test_the_summary_reports_a_history_load_until_its_tests_are_stored(api_with: ApiWith) -> None:
+    with api_with() as api:  # no load announced: never any progress
+        api.upload(make_record(400, actuator_id="EMA-0004"))
+        assert api.get("/api/v1/fleet/summary").json()["seeding"] is None
+    with api_with(seeding_total=4) as api:  # the same database, 4 tests expected in all
+        assert api.get("/api/v1/fleet/summary").json()["seeding"] == {"done": 1, "total": 4}
+        api.upload(make_record(401, actuator_id="EMA-0004"))
+        again = make_record(401, actuator_id="EMA-0004")
+        assert api.upload(again).status_code == 200  # a repeated upload stores nothing
+        api.upload(make_record(402, actuator_id="EMA-0005"))
+        assert api.get("/api/v1/fleet/summary").json()["seeding"] == {"done": 3, "total": 4}
+        api.upload(make_record(403, actuator_id="EMA-0005"))
+        assert api.get("/api/v1/fleet/summary").json()["seeding"] is None  # all stored: done

@@ -12,7 +12,7 @@ from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import Problem
 from backend.health_service import fleet_thresholds, refresh_health, set_fleet_thresholds
-from backend.schemas import FleetSummary
+from backend.schemas import FleetSummary, SeedingProgress
 from backend.views import actuator_public
 from db.models import Actuator, Alarm, AuditEntry
 
@@ -23,9 +23,13 @@ router = APIRouter(tags=["fleet"])
 
 @router.get("/fleet/summary", response_model=FleetSummary)
 def summary(
-    session: SessionDep, _: CurrentReader, worst: Annotated[int, Query(ge=0, le=100)] = 10
+    session: SessionDep,
+    settings: SettingsDep,
+    _: CurrentReader,
+    worst: Annotated[int, Query(ge=0, le=100)] = 10,
 ) -> FleetSummary:
-    """Counts by status and by alarm state, and the actuators to look at first."""
+    """Counts by status and by alarm state, and the actuators to look at first; while a history
+    load is under way (``EMA_SEEDING_TOTAL``, as in the demo), how far it got."""
     by_status = {"ok": 0, "watch": 0, "alarm": 0, "unknown": 0}
     for status, n in session.execute(select(Actuator.status, func.count()).group_by(Actuator.status)):
         by_status[status] = n
@@ -45,7 +49,16 @@ def summary(
         by_status=by_status,
         open_alarms={str(k): int(v) for k, v in open_alarms.items()},
         worst=[actuator_public(session, a) for a in rows],
+        seeding=_seeding(session, settings.seeding_total),
     )
+
+
+def _seeding(session: SessionDep, total: int | None) -> SeedingProgress | None:
+    """The history load's progress, None once its ``total`` tests are stored (or without one)."""
+    if total is None:
+        return None
+    done = session.scalar(select(func.coalesce(func.sum(Actuator.tests_count), 0))) or 0
+    return SeedingProgress(done=int(done), total=total) if done < total else None
 
 
 @router.get("/fleet/thresholds")
