@@ -1,34 +1,44 @@
 """``ema demo``: the whole product on this machine, on simulated hardware.
 
-It starts the backend (SQLite under ``data/demo``, reads open), makes a gateway key, seeds months
-of daily perturbation tests of twelve simulated actuators with different health stories through
-the real upload pipeline (so the trends have a shape from the first minute), then starts the
-gateway with the same twelve actuators on a virtual CAN bus, aged as far as the history, testing
-every few seconds and ageing quickly so that one of them trips an alarm during the demo. The
-gateway also closes the 1 kHz position loop (PIP with the FDIA observer bank) on three of them,
-one with a recurring speed-sensor loss, and serves the live Rerun view of those loops. The demo
-prints the dashboard's URL (carrying the viewer's, for the actuator pages' "live view" link) and
-the Rerun viewer's URL, and stops everything on Ctrl-C.
+It starts the backend (SQLite under ``data/demo``, reads open) and, as soon as it answers, prints
+the dashboard's URL; then it seeds a month of daily perturbation tests of twelve simulated
+actuators with different health stories through the real upload pipeline (so the trends have a
+shape from the first minute; the fleet page shows the progress), simulating on both cores and
+uploading one stream per actuator, in order. Then it starts the gateway with the same twelve
+actuators on a virtual CAN bus, aged as far as the history, testing every few seconds and ageing
+quickly so that one of them trips an alarm during the demo. The gateway also closes the 1 kHz
+position loop (PIP with the FDIA observer bank) on three of them, one with a recurring
+speed-sensor loss, and serves the live Rerun view of those loops. The demo prints the dashboard's
+URL again, carrying the viewer's (for the actuator pages' "live view" link), and the Rerun
+viewer's URL, and stops everything on Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import importlib
+import multiprocessing
 import os
 import re
+import shlex
 import shutil
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+import uuid
+from collections import deque
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import quote
+
+if TYPE_CHECKING:
+    from actuator.params import PhysicalParams
 
 __all__ = ["STORIES", "run_demo"]
 
@@ -50,6 +60,7 @@ LOOP_ACTUATORS = ("EMA-0001", "EMA-0002", "EMA-0012")
 SENSOR_FAULT = "node=EMA-0001,sensor=velocity,kind=loss,start=20,end=24,every=30"
 VIEWER_WAIT_S = 60.0  # the Rerun server takes a few seconds to start
 STOP_WAIT_S = 8.0  # Ctrl-C: what the components get to stop before they are killed
+SEED_AHEAD = 2  # tests simulated ahead of its uploads, per actuator's stream
 _VIEWER_LINE = re.compile(r"Rerun viewer: (http\S+)")
 
 
@@ -135,48 +146,155 @@ def _make_key(db_url: str) -> str:
     return key
 
 
-def _history_record(k: int, day: int, days: int, seed: int, now: datetime) -> bytes:
-    """Actuator k's test on ``day`` of the history (its story at that age), as uploaded bytes."""
-    from actuator.perturbation import run_test
-    from ema.record import record_from_trajectory
+@dataclass(frozen=True)
+class HistoryTest:
+    """One test of the seeded history: which actuator, its true parameters, when, its seeds."""
+
+    actuator_id: str
+    params: PhysicalParams
+    started_at: datetime
+    seed: int
+    test_uid: str
+
+
+def history_tests(days: int, seed: int, now: datetime) -> list[list[HistoryTest]]:
+    """Each actuator's daily tests of the last ``days`` days, oldest first (one list per actuator)."""
     from gateway.fleet import simulated_fleet
 
-    cfg = simulated_fleet(len(STORIES), seed=seed, stories=STORIES)[k]
-    params = cfg.story.params_at(float(day))
-    when = now - timedelta(days=days - day, hours=k * 0.5)
-    traj = run_test(params, seed=seed * 100_000 + k * 1000 + day)
-    record = record_from_trajectory(traj, 1000.0, actuator_id=cfg.actuator_id, started_at=when)
-    return json.dumps(record).encode()
+    run = uuid.uuid4().hex  # a second run of the demo (--keep) makes tests of its own
+    return [
+        [
+            HistoryTest(
+                actuator_id=cfg.actuator_id,
+                params=cfg.story.params_at(float(day)),
+                started_at=now - timedelta(days=days - day, hours=k * 0.5),
+                seed=seed * 100_000 + k * 1000 + day,
+                test_uid=str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-demo:{run}:{cfg.actuator_id}:{day}")),
+            )
+            for day in range(days)
+        ]
+        for k, cfg in enumerate(simulated_fleet(len(STORIES), seed=seed, stories=STORIES))
+    ]
 
 
-def seed_history(base_url: str, key: str, *, days: int, seed: int, progress: bool = True) -> int:
-    """Upload ``days`` daily tests of every demo actuator through ``POST /api/v1/tests``."""
+def history_body(test: HistoryTest) -> bytes:
+    """The test simulated, as the bytes of its ``ema.test/1`` upload (runs in a worker process)."""
+    import orjson
+
+    from actuator.perturbation import run_test
+    from ema.record import record_from_trajectory
+
+    traj = run_test(test.params, seed=test.seed)
+    record = record_from_trajectory(
+        traj, 1000.0, actuator_id=test.actuator_id, started_at=test.started_at, test_uid=test.test_uid
+    )
+    return orjson.dumps(record)
+
+
+def _quiet_worker() -> None:
+    """A simulation worker leaves Ctrl-C to the demo (a terminal sends it to the whole group)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def simulation_pool(workers: int = 2) -> ProcessPoolExecutor:
+    """Processes that simulate history tests, started now: forked (they start at once, with the
+    demo's imports) while the demo has no threads yet, else spawned."""
+    import actuator.perturbation  # noqa: F401  (imported once, before the fork)
+    import ema.record  # noqa: F401
+
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(workers, multiprocessing.get_context(method), initializer=_quiet_worker)
+    pool.submit(int).result()  # start the processes (all of them, with fork) before any thread
+    return pool
+
+
+class SeedingError(RuntimeError):
+    """The backend refused a history upload."""
+
+
+def seed_history(
+    base_url: str,
+    key: str,
+    *,
+    days: int,
+    seed: int,
+    pool: ProcessPoolExecutor | None = None,
+    progress: bool = True,
+) -> int:
+    """Upload ``days`` daily tests of every demo actuator through ``POST /api/v1/tests``.
+
+    The tests are simulated in ``pool`` (a new `simulation_pool` without one), a few ahead of
+    their uploads; each actuator's tests go up in order on a connection of their own (its health
+    series and detectors are order dependent), the actuators in parallel, so the backend's
+    analysis workers always have work. Returns the number of tests stored.
+    """
     import httpx
 
     now = datetime.now(UTC).replace(microsecond=0)
-    jobs = [(k, d) for d in range(days) for k in range(len(STORIES))]
+    streams = history_tests(days, seed, now)
+    total = sum(len(s) for s in streams)
+    own = pool is None
+    pool = simulation_pool() if pool is None else pool
     headers = {"Authorization": f"Bearer {key}", "Content-Type": "application/json"}
+    stop = threading.Event()
+    failures: list[BaseException] = []
+    lock = threading.Lock()
     done = 0
-    with (
-        httpx.Client(base_url=base_url, headers=headers, timeout=60) as client,
-        ThreadPoolExecutor(3) as pool,
-    ):
 
-        def one(job: tuple[int, int]) -> int:
-            body = _history_record(job[0], job[1], days, seed, now)
-            return client.post("/api/v1/tests", content=body).status_code
+    def upload(tests: list[HistoryTest]) -> None:
+        nonlocal done
+        ahead: deque[Future[bytes]] = deque(pool.submit(history_body, t) for t in tests[:SEED_AHEAD])
+        try:
+            with httpx.Client(base_url=base_url, headers=headers, timeout=120) as client:
+                for n in range(len(tests)):
+                    body = ahead.popleft().result()
+                    if n + SEED_AHEAD < len(tests):
+                        ahead.append(pool.submit(history_body, tests[n + SEED_AHEAD]))
+                    if stop.is_set():
+                        return
+                    r = client.post("/api/v1/tests", content=body)
+                    if r.status_code not in (200, 201):
+                        raise SeedingError(
+                            f"the backend refused a history upload of {tests[n].actuator_id} "
+                            f"(HTTP {r.status_code}: {r.text[:300]})"
+                        )
+                    with lock:
+                        done += 1
+                        if progress and (done % 12 == 0 or done == total):
+                            _progress(done, total, days)
+        except BaseException as exc:  # handed to the main thread
+            if not stop.is_set():
+                failures.append(exc)
+            stop.set()
+        finally:
+            for f in ahead:
+                f.cancel()
 
-        for code in pool.map(one, jobs):
-            if code not in (200, 201):
-                raise RuntimeError(f"the backend refused a history upload (HTTP {code})")
-            done += 1
-            if progress and (done % 12 == 0 or done == len(jobs)):
-                bar = "#" * (30 * done // len(jobs))
-                print(f"\r  seeding {days} days of history: [{bar:<30}] {done}/{len(jobs)} tests",
-                      end="", file=sys.stderr, flush=True)  # fmt: skip
+    threads = [threading.Thread(target=upload, args=(s,), daemon=True) for s in streams]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            while t.is_alive():  # joined with a timeout: Ctrl-C is handled meanwhile
+                t.join(0.2)
+    finally:
+        stop.set()
+        if own:
+            pool.shutdown(wait=False, cancel_futures=True)
+    if failures:
+        exc = failures[0]
+        if isinstance(exc, httpx.TransportError):
+            raise SeedingError(f"the backend stopped answering during the seeding ({exc})") from exc
+        raise exc
     if progress:
         print(file=sys.stderr)
     return done
+
+
+def _progress(done: int, total: int, days: int) -> None:
+    bar = "#" * (30 * done // total)
+    print(f"\r  seeding {days} days of history: [{bar:<30}] {done}/{total} tests",
+          end="", file=sys.stderr, flush=True)  # fmt: skip
 
 
 def _build_frontend(root: Path) -> bool:
@@ -195,30 +313,49 @@ def _build_frontend(root: Path) -> bool:
 
 def run_demo(args: argparse.Namespace) -> int:
     """Run the demo until Ctrl-C (or ``--run-for`` seconds)."""
+    t0 = time.monotonic()
     root = Path(__file__).resolve().parents[1]
     paths = DemoPaths(Path(args.data_dir))
     if paths.root.exists() and not args.keep:
         shutil.rmtree(paths.root)
+    # --keep continues a history already there; a new data folder gets one
+    seeding = not (paths.root / "ema.db").exists()
     paths.root.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("RERUN_ANALYTICS", "0")
     dashboard = _build_frontend(root)
     port = _free_port(args.port)
     base = f"http://127.0.0.1:{port}"
+    total = args.days * len(STORIES)
     env = {**os.environ, "EMA_DATABASE_URL": paths.db_url, "EMA_PUBLIC_READ": "1", "RERUN_ANALYTICS": "0",
            "EMA_ANALYSIS_WORKERS": "2"}  # fmt: skip
-    key = _make_key(paths.db_url)
+    backend_env = {**env, "EMA_SEEDING_TOTAL": str(total)} if seeding else env
     print(f"EMA fleet health demo (data in {paths.root}, logs in {paths.root}/*.log)", file=sys.stderr)
     procs: list[subprocess.Popen[bytes]] = []
+    pool: ProcessPoolExecutor | None = None
     # the components run in sessions of their own: a kill or a closed terminal must stop them too
     previous = _handle({signal.SIGTERM: _interrupt, signal.SIGHUP: _interrupt})
     try:
-        backend = _start([_ema(), "serve", "--port", str(port)], env, paths.root / "backend.log")
+        # The backend first (it creates and migrates the database); while it starts, the
+        # simulation workers start (forked before any thread) and the demo's imports load.
+        backend = _start([_ema(), "serve", "--port", str(port)], backend_env, paths.root / "backend.log")
         procs.append(backend)
+        if seeding:
+            pool = simulation_pool()
+        for module in ("backend.auth", "db.migrate"):  # for the key, loaded while the backend starts
+            importlib.import_module(module)
         from backend.server_thread import wait_until_up
 
-        wait_until_up(base, backend, hint=f"; see {paths.root / 'backend.log'}")
-        if not args.keep or not any(paths.spool.glob("*")):
-            seed_history(base, key, days=args.days, seed=args.seed)
+        wait_until_up(base, backend, timeout_s=180.0, hint=f"; see {paths.root / 'backend.log'}")
+        print(_first_banner(base, dashboard, paths, args.days if seeding else 0, time.monotonic() - t0),
+              file=sys.stderr)  # fmt: skip
+        key = _make_key(paths.db_url)
+        if seeding:
+            assert pool is not None
+            t_seed = time.monotonic()
+            n = seed_history(base, key, days=args.days, seed=args.seed, pool=pool)
+            pool.shutdown()
+            pool = None
+            print(f"  history seeded: {n} tests in {time.monotonic() - t_seed:.0f} s", file=sys.stderr)
         gateway_args = [
             _ema(), "gateway", "--simulate", str(len(STORIES)), "--story", ",".join(STORIES),
             "--start-age", str(args.days), "--age-rate", str(AGE_RATE_DAYS_PER_HOUR),
@@ -234,14 +371,43 @@ def run_demo(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("\nstopping ...", file=sys.stderr)
         return 0
+    except SeedingError as exc:
+        print(f"\nema demo: {exc}; see {paths.root / 'backend.log'}", file=sys.stderr)
+        return 1
     finally:
         # a second Ctrl-C must not cut the stop short (it takes STOP_WAIT_S at most)
         ignored = _handle({sig: signal.SIG_IGN for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)})
         previous = ignored | previous  # the handlers from before the demo win
         try:
+            if pool is not None:
+                pool.shutdown(wait=False, cancel_futures=True)
             _stop(procs)
         finally:
             _handle(previous)
+
+
+def maintainer_key_command(db_url: str) -> str:
+    """The command that makes a maintainer key on the demo's database (acknowledging needs one)."""
+    ema = _ema()
+    try:
+        shown = os.path.relpath(ema)
+    except ValueError:  # another drive
+        shown = ema
+    shown = shown if not shown.startswith("..") else ema
+    return shlex.join([shown, "keys", "create", "--role", "maintainer", "--db", db_url])
+
+
+def _first_banner(base: str, dashboard: bool, paths: DemoPaths, days: int, elapsed: float) -> str:
+    n = days * len(STORIES)
+    lines = ["", f"  dashboard:    {base}/" if dashboard else "  dashboard:    not built (npm missing)",
+             f"  REST API:     {base}/docs",
+             "  acknowledging alarms and re-baselining need a maintainer key; make one with",
+             f"    {maintainer_key_command(paths.db_url)}",
+             f"  (the backend answered in {elapsed:.0f} s)"]  # fmt: skip
+    if n:
+        lines += [f"  Seeding {days} days of history ({n} tests; the fleet page shows the progress);",
+                  "  then the gateway starts the live tests and the Rerun view.", ""]  # fmt: skip
+    return "\n".join(lines)
 
 
 def _interrupt(signum: int, frame: Any) -> None:

@@ -147,11 +147,13 @@ def record_from_trajectory(
     limits: DriveLimits | None = None,
     known: dict[str, float] | None = None,
     started_at: datetime | None = None,
+    test_uid: str | None = None,
 ) -> dict[str, Any]:
     """An ``ema.test/1`` record (as a dict) of a simulated test.
 
     The ``test_uid`` is a UUID derived from the content, so the same simulation gives the same
-    record and a different one a different uid.
+    record and a different one a different uid; a caller that names its tests otherwise passes
+    its own (and skips hashing the signals).
     """
     c = constants or PhysicalConstants()
     signals = {
@@ -175,10 +177,12 @@ def record_from_trajectory(
         body["known"] = dict(known)
     if limits is not None:
         body["limits"] = {"supply_v": limits.supply_v, "current_limit_a": limits.current_limit_a}
-    digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+    if test_uid is None:
+        digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+        test_uid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-sim:{digest}"))
     record = {
         "schema": SCHEMA,
-        "test_uid": str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-sim:{digest}")),
+        "test_uid": test_uid,
         "actuator_id": actuator_id,
         "started_at": (started_at or datetime.now(UTC)).astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
