@@ -209,7 +209,7 @@ def simulation_pool(workers: int = 2) -> ProcessPoolExecutor:
 
 
 class SeedingError(RuntimeError):
-    """The backend refused a history upload."""
+    """The backend did not start, or refused a history upload."""
 
 
 def seed_history(
@@ -343,9 +343,7 @@ def run_demo(args: argparse.Namespace) -> int:
             pool = simulation_pool()
         for module in ("backend.auth", "db.migrate"):  # for the key, loaded while the backend starts
             importlib.import_module(module)
-        from backend.server_thread import wait_until_up
-
-        wait_until_up(base, backend, timeout_s=180.0, hint=f"; see {paths.root / 'backend.log'}")
+        _wait_until_up(base, backend)
         print(_first_banner(base, dashboard, paths, args.days if seeding else 0, time.monotonic() - t0),
               file=sys.stderr)  # fmt: skip
         key = _make_key(paths.db_url)
@@ -384,6 +382,25 @@ def run_demo(args: argparse.Namespace) -> int:
             _stop(procs)
         finally:
             _handle(previous)
+
+
+def _wait_until_up(base: str, backend: subprocess.Popen[bytes], timeout: float = 180.0) -> None:
+    """Wait until the backend answers ``GET /healthz`` (not `backend.server_thread.wait_until_up`:
+    importing it would load the whole web application here too, while the backend starts)."""
+    import httpx
+
+    deadline = time.monotonic() + timeout
+    while True:
+        if backend.poll() is not None:
+            raise SeedingError(f"the backend stopped at start (exit {backend.returncode})")
+        try:
+            if httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        if time.monotonic() > deadline:
+            raise SeedingError(f"the backend did not answer within {timeout:.0f} s")
+        time.sleep(0.1)
 
 
 def maintainer_key_command(db_url: str) -> str:

@@ -1,11 +1,14 @@
-"""`ema demo` as a newcomer runs it: it starts, the dashboard answers, live tests arrive from the
-gateway, the closed loops engage and their Rerun viewer answers at the URL the banner prints, and
-Ctrl-C (SIGINT) stops everything, the Rerun server too, within 10 s."""
+"""`ema demo` as a newcomer runs it: it starts and prints the dashboard's URL before the history is
+seeded, the whole history is stored, the maintainer key command it prints makes a key for its
+database, live tests arrive from the gateway, the closed loops engage and their Rerun viewer
+answers at the URL the banner prints, and Ctrl-C (SIGINT) or a kill (SIGTERM) stops everything,
+the Rerun server too, within 10 s."""
 
 from __future__ import annotations
 
 import os
 import re
+import shlex
 import signal
 import socket
 import subprocess
@@ -17,6 +20,7 @@ from pathlib import Path
 from urllib.parse import quote, unquote, urlsplit
 
 import httpx
+import pytest
 
 EMA = str(Path(sys.executable).with_name("ema"))
 
@@ -35,7 +39,10 @@ def _accepts(port: int) -> bool:
         return False
 
 
-def test_demo_starts_serves_receives_live_tests_and_stops_on_sigint(tmp_path: Path) -> None:
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_demo_starts_serves_receives_live_tests_and_stops_on_a_signal(
+    tmp_path: Path, stop: signal.Signals
+) -> None:
     port = _port()
     started = datetime.now(UTC)
     env = {**os.environ, "RERUN_ANALYTICS": "0"}
@@ -81,6 +88,18 @@ def test_demo_starts_serves_receives_live_tests_and_stops_on_sigint(tmp_path: Pa
         assert live["analysis"]["accepted"] is True
         fleet = httpx.get(f"{base}/api/v1/actuators", timeout=5).json()
         assert fleet["count"] == 12
+        text = "".join(out)
+        first = text.index(f"dashboard:    {base}/\n")
+        assert first < text.index("history seeded: 72 tests"), "the URL comes before the seeding ends"
+        assert sum(a["tests_count"] for a in fleet["data"]) > 72, "the history and live tests are stored"
+        assert httpx.get(f"{base}/api/v1/fleet/summary", timeout=5).json()["seeding"] is None
+        command = re.search(r"\n +(\S*ema keys create --role maintainer --db \S+)\n", text)
+        assert command is not None, text
+        made = subprocess.run(shlex.split(command.group(1)), capture_output=True, text=True, timeout=120)
+        assert made.returncode == 0, made.stderr
+        key = made.stdout.split()[0]
+        audit = httpx.get(f"{base}/api/v1/audit", headers={"Authorization": f"Bearer {key}"}, timeout=5)
+        assert audit.status_code == 200, "a maintainer key of the demo's own database"
         page = httpx.get(f"{base}/", timeout=5)
         assert page.status_code == 200 and "<html" in page.text.lower(), "the dashboard is served at /"
         web = urlsplit(viewer)
@@ -88,12 +107,12 @@ def test_demo_starts_serves_receives_live_tests_and_stops_on_sigint(tmp_path: Pa
         grpc_port = urlsplit(unquote(web.query.removeprefix("url=")).removeprefix("rerun+")).port
     finally:
         t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(stop)
         try:
             code = proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
-            raise AssertionError("ema demo did not stop within 10 s of SIGINT") from None
+            raise AssertionError(f"ema demo did not stop within 10 s of {stop.name}") from None
     assert code == 0 and time.monotonic() - t0 < 10
     with socket.socket() as s:  # the backend is gone too: its port is free again
         # SO_REUSEADDR as uvicorn binds: the port is free once no one listens, even while the

@@ -446,3 +446,25 @@ describe("first run", () => {
     await context.close();
   });
 });
+
+describe("seeding", () => {
+  it("shows the history load's progress on the fleet page until it is done", async () => {
+    const context = await browser.newContext({ viewport: { width: 1440, height: 900 } });
+    const page = await context.newPage();
+    let seeding = { done: 40, total: 360 }; // what the backend reports while `ema demo` seeds
+    await page.route("**/api/v1/fleet/summary**", async (route) => {
+      const response = await route.fetch();
+      await route.fulfill({ response, json: { ...(await response.json()), seeding } });
+    });
+    await page.goto(server.url);
+    await page.waitForSelector("[data-testid=seeding]");
+    assert.match(await page.textContent("[data-testid=seeding]"), /Seeding history: 40 of 360 tests/);
+    assert.equal(await page.getAttribute("[data-testid=seeding] progress", "value"), "40");
+    seeding = { done: 200, total: 360 };
+    await page.waitForFunction(() => /200 of 360/.test(document.querySelector("[data-testid=seeding]")?.textContent ?? ""));
+    seeding = null; // all stored: the banner goes (the page refreshes every 2 s while seeding)
+    await page.waitForSelector("[data-testid=seeding]", { state: "detached", timeout: 10_000 });
+    await rows(page);
+    await context.close();
+  });
+});

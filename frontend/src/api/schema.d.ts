@@ -308,7 +308,8 @@ export interface paths {
         };
         /**
          * Summary
-         * @description Counts by status and by alarm state, and the actuators to look at first.
+         * @description Counts by status and by alarm state, and the actuators to look at first; while a history
+         *     load is under way (``EMA_SEEDING_TOTAL``, as in the demo), how far it got.
          */
         get: operations["fleet-summary"];
         put?: never;
@@ -803,6 +804,8 @@ export interface components {
             open_alarms: {
                 [key: string]: number;
             };
+            /** @description while a history load is under way: its progress; null otherwise */
+            seeding?: components["schemas"]["SeedingProgress"] | null;
             /** Worst */
             worst: components["schemas"]["ActuatorPublic"][];
         };
@@ -877,6 +880,16 @@ export interface components {
             x: (number | null)[] | null;
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * SeedingProgress
+         * @description A history load under way (``EMA_SEEDING_TOTAL``): tests stored so far of those expected.
+         */
+        SeedingProgress: {
+            /** Done */
+            done: number;
+            /** Total */
+            total: number;
         };
         /**
          * TestPublic

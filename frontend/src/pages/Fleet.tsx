@@ -3,6 +3,7 @@
 import type { JSX } from "preact";
 import { useEffect, useLayoutEffect, useRef, useState } from "preact/hooks";
 import type { Actuator } from "../api/client";
+import { fleetRefreshMs, SeedingBanner } from "../components/seeding";
 import { Command, EmptyState, ErrorPanel, ParamList, Spinner, StatusBadge, Time } from "../components/ui";
 import { useApp } from "../context";
 import {
@@ -53,9 +54,12 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
 
   const apiQuery = fleetApiQuery(query);
   const listKey = JSON.stringify(apiQuery);
-  const refreshMs = paused || !period ? undefined : period;
+  // While the history is being seeded (the demo) the page refreshes faster, to show it arrive.
+  const [seeding, setSeeding] = useState(false);
+  const refreshMs = fleetRefreshMs(period, paused, seeding);
   const list = useResource(`fleet:${listKey}`, (s) => api.listActuators(apiQuery, s), { refreshMs });
   const summary = useResource("summary", (s) => api.fleetSummary(s), { refreshMs });
+  useEffect(() => setSeeding(Boolean(summary.data?.seeding)), [summary.data]);
 
   const filtered = query.q.trim() !== "" || query.status.length > 0;
   const data = list.data;
@@ -101,6 +105,8 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
           stale={list.error !== undefined && data !== undefined}
         />
       </div>
+
+      <SeedingBanner seeding={summary.data?.seeding} />
 
       <section class="summary" aria-label="Actuators by status (select to filter)">
         <div class="summary-total">
@@ -173,7 +179,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
       )}
       {!data && !list.error && <Spinner label="Loading the fleet…" />}
 
-      {data && data.count === 0 && !filtered && <NoActuators />}
+      {data && data.count === 0 && !filtered && !seeding && <NoActuators />}
       {data && data.count === 0 && filtered && (
         <EmptyState title="No actuator matches" icon="⌕">
           <p>
