@@ -56,6 +56,7 @@ bench: setup
 	$(BIN)/python bench/scale.py
 	$(BIN)/python bench/gateway.py
 	$(BIN)/python bench/live_loop.py
+	$(BIN)/python bench/demo_startup.py
 	cd frontend && npm run bench
 
 # Refresh docs/screenshots/ from the e2e suite (a plain test run writes them to a scratch folder).
