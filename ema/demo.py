@@ -192,8 +192,11 @@ def history_body(test: HistoryTest) -> bytes:
 
 
 def _quiet_worker() -> None:
-    """A simulation worker leaves Ctrl-C to the demo (a terminal sends it to the whole group)."""
+    """A simulation worker leaves Ctrl-C to the demo (a terminal sends it to the whole group), and
+    a kill or a closed terminal just ends it (not the demo's handlers, inherited by the fork)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def simulation_pool(workers: int = 2) -> ProcessPoolExecutor:

@@ -58,7 +58,7 @@ def test_demo_starts_serves_receives_live_tests_and_stops_on_a_signal(
     try:
         live = None
         engaged = False
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # the backend alone took 60 s to start on a loaded machine
         while time.monotonic() < deadline and not (live and viewer and engaged):
             assert proc.poll() is None, "".join(out)
             if viewer is None and (
