@@ -59,7 +59,7 @@ LOOP_ACTUATORS = ("EMA-0001", "EMA-0002", "EMA-0012")
 # observer bank flags it and the loop runs on the reconstructed speed (the paper's Fig. 8), live.
 SENSOR_FAULT = "node=EMA-0001,sensor=velocity,kind=loss,start=20,end=24,every=30"
 VIEWER_WAIT_S = 60.0  # the Rerun server takes a few seconds to start
-STOP_WAIT_S = 8.0  # Ctrl-C: what the components get to stop before they are killed
+STOP_WAIT_S = 6.0  # Ctrl-C: what the components get to stop before they are killed
 SEED_AHEAD = 2  # tests simulated ahead of its uploads, per actuator's stream
 _VIEWER_LINE = re.compile(r"Rerun viewer: (http\S+)")
 
@@ -97,18 +97,25 @@ def _start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[
         return subprocess.Popen(args, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 
 
-def _stop(procs: list[subprocess.Popen[bytes]], timeout: float = STOP_WAIT_S) -> None:
-    """Stop the components, the last started first (the gateway lets go of the backend before
-    the backend goes): SIGTERM (both stop cleanly on it, and they ignore SIGINT when the demo was
-    started in the background), a kill for one still running at its share of ``timeout``; then
-    end whatever they left behind in their process groups (a Rerun server)."""
+def _stop(
+    procs: list[subprocess.Popen[bytes]], timeout: float = STOP_WAIT_S, head_start: float = 1.0
+) -> None:
+    """Stop the components, the last started first: SIGTERM (both stop cleanly on it, and they
+    ignore SIGINT when the demo was started in the background) to the gateway, then, once it has
+    ended or after ``head_start`` seconds (it lets go of the backend first), to the backend, so
+    that they wind down in parallel; a kill for one still running after ``timeout``; then end
+    whatever they left behind in their process groups (a Rerun server)."""
     deadline = time.monotonic() + timeout
-    for n, p in enumerate(reversed(procs)):
+    for p in reversed(procs):
         if p.poll() is None:
             p.terminate()
-        left = deadline - time.monotonic()
         try:
-            p.wait(timeout=max(0.0, left * (1.0 if n == len(procs) - 1 else 0.75)))
+            p.wait(timeout=max(0.0, min(head_start, deadline - time.monotonic())))
+        except subprocess.TimeoutExpired:
+            pass
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
