@@ -115,12 +115,15 @@ def main() -> int:
         meter = CpuMeter(proc.pid)
         seen_progress = False
         cpu: dict[str, float] = {}
+        at_urls: dict[str, float] = {}
         try:
             while time.monotonic() - t0 < args.timeout and "viewer" not in marks:
                 if proc.poll() is not None:
                     print("ema demo stopped:\n" + "".join(out), file=sys.stderr)
                     return 1
                 meter.sample()
+                if "urls" in marks and not at_urls:
+                    at_urls = meter.by_role()
                 if "seeded" not in marks and "urls" in marks:
                     try:
                         summary = httpx.get(f"{base}/api/v1/fleet/summary", timeout=5).json()
@@ -152,9 +155,10 @@ def main() -> int:
     print(f"  Rerun viewer URL       {viewer:6.1f} s   (the gateway starts after the seeding)")
     print(f"  the fleet summary reported the seeding's progress: {'yes' if seen_progress else 'NO'}")
     print(f"  stopped on SIGINT in {stop_s:.1f} s (exit {code})")
-    print("  CPU seconds until seeded, by component:")
+    print("  CPU seconds by component, until the URLs / until seeded:")
     for role, sec in sorted(cpu.items(), key=lambda kv: -kv[1]):
-        print(f"    {role:<32} {sec:6.1f} s")
+        print(f"    {role:<32} {at_urls.get(role, 0.0):6.1f} s {sec:6.1f} s")
+    print(f"    {'all, until the URLs':<32} {sum(at_urls.values()):6.1f} s")
     all_cpu = sum(cpu.values())
     print(f"    {'all':<32} {all_cpu:6.1f} s  (on 2 cores: {all_cpu / 2:.1f} s at the least)")
     return 0 if code == 0 and seen_progress else 1
