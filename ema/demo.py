@@ -400,17 +400,20 @@ def _wait_until_up(base: str, backend: subprocess.Popen[bytes], timeout: float =
     import httpx
 
     deadline = time.monotonic() + timeout
-    while True:
-        if backend.poll() is not None:
-            raise SeedingError(f"the backend stopped at start (exit {backend.returncode})")
-        try:
-            if httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        if time.monotonic() > deadline:
-            raise SeedingError(f"the backend did not answer within {timeout:.0f} s")
-        time.sleep(0.1)
+    # one client for all the tries: a new one each time (httpx.get) costs ~40 ms of CPU (its TLS
+    # context), which at 10 tries a second takes the core the starting backend needs
+    with httpx.Client(base_url=base, timeout=1.0) as client:
+        while True:
+            if backend.poll() is not None:
+                raise SeedingError(f"the backend stopped at start (exit {backend.returncode})")
+            try:
+                if client.get("/healthz").status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise SeedingError(f"the backend did not answer within {timeout:.0f} s")
+            time.sleep(0.1)
 
 
 def maintainer_key_command(db_url: str) -> str:
