@@ -59,6 +59,13 @@ class Settings(BaseSettings):
         "simulated actuators age a day a minute (1440)",
     )
 
+    seeding_total: int | None = Field(
+        default=None,
+        ge=1,
+        description="tests a history load will store (the demo sets it): until that many are stored, "
+        "the fleet summary reports the progress",
+    )
+
     @model_validator(mode="after")
     def _tls_pair(self) -> Settings:
         if (self.ssl_certfile is None) != (self.ssl_keyfile is None):

@@ -312,6 +312,13 @@ class RebaselineRequest(BaseModel):
     since: UtcTime | None = Field(default=None, description="first test time to include (default: now)")
 
 
+class SeedingProgress(BaseModel):
+    """A history load under way (``EMA_SEEDING_TOTAL``): tests stored so far of those expected."""
+
+    done: int
+    total: int
+
+
 class FleetSummary(BaseModel):
     """Counts by status and the actuators that need attention first."""
 
@@ -320,6 +327,10 @@ class FleetSummary(BaseModel):
     open_alarms: dict[str, int]
     worst: list[ActuatorPublic]
     clock: ClockPublic | None = None
+
+    seeding: SeedingProgress | None = Field(
+        default=None, description="while a history load is under way: its progress; null otherwise"
+    )
 
 
 # --- parameters of paths and queries --------------------------------------------------------------

@@ -12,7 +12,7 @@ from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, Problem, require_json
 from backend.health_service import clock_json, fleet_thresholds, refresh_health, set_fleet_thresholds
-from backend.schemas import ClockPublic, FleetSummary, Offset, ThresholdsOverride
+from backend.schemas import ClockPublic, FleetSummary, Offset, SeedingProgress, ThresholdsOverride
 from backend.views import actuator_public
 from db.models import Actuator, Alarm, AuditEntry
 
@@ -28,7 +28,8 @@ def summary(
     _: CurrentReader,
     worst: Annotated[int, Query(ge=0, le=100)] = 10,
 ) -> FleetSummary:
-    """Counts by status and by alarm state, and the actuators to look at first."""
+    """Counts by status and by alarm state, and the actuators to look at first; while a history
+    load is under way (``EMA_SEEDING_TOTAL``, as in the demo), how far it got."""
     by_status = {"ok": 0, "watch": 0, "alarm": 0, "unknown": 0}
     for status, n in session.execute(select(Actuator.status, func.count()).group_by(Actuator.status)):
         by_status[status] = n
@@ -49,6 +50,7 @@ def summary(
         open_alarms={str(k): int(v) for k, v in open_alarms.items()},
         worst=[actuator_public(session, a) for a in rows],
         clock=ClockPublic(**clock_json(settings)),
+        seeding=_seeding(session, settings.seeding_total),
     )
 
 
@@ -57,6 +59,14 @@ def clock(settings: SettingsDep, _: CurrentReader) -> ClockPublic:
     """The clock of the tests' timestamps, and so of every time to alarm: ``rate`` 1 on a plant;
     the demo (``EMA_CLOCK_RATE=1440``) ages its simulated actuators a day a minute."""
     return ClockPublic(**clock_json(settings))
+
+
+def _seeding(session: SessionDep, total: int | None) -> SeedingProgress | None:
+    """The history load's progress, None once its ``total`` tests are stored (or without one)."""
+    if total is None:
+        return None
+    done = session.scalar(select(func.coalesce(func.sum(Actuator.tests_count), 0))) or 0
+    return SeedingProgress(done=int(done), total=total) if done < total else None
 
 
 @router.get("/fleet/thresholds")

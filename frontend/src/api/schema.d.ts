@@ -395,7 +395,8 @@ export interface paths {
         };
         /**
          * Summary
-         * @description Counts by status and by alarm state, and the actuators to look at first.
+         * @description Counts by status and by alarm state, and the actuators to look at first; while a history
+         *     load is under way (``EMA_SEEDING_TOTAL``, as in the demo), how far it got.
          */
         get: operations["fleet-summary"];
         put?: never;
@@ -439,7 +440,8 @@ export interface paths {
         };
         /**
          * Read Keys
-         * @description Every API key (admin): id, name, role, prefix, created, last used, revoked.
+         * @description Every API key (admin): id, name, role, prefix, created, last used, revoked; paginated
+         *     (``count`` is the number of keys in all).
          */
         get: operations["keys-read_keys"];
         put?: never;
@@ -1005,6 +1007,8 @@ export interface components {
             open_alarms: {
                 [key: string]: number;
             };
+            /** @description while a history load is under way: its progress; null otherwise */
+            seeding?: components["schemas"]["SeedingProgress"] | null;
             /** Worst */
             worst: components["schemas"]["ActuatorPublic"][];
         };
@@ -1091,6 +1095,80 @@ export interface components {
             count: number;
             /** Data */
             data: components["schemas"]["KeyPublic"][];
+        };
+        /**
+         * LoopAxis
+         * @description Known constants of the axis.
+         */
+        LoopAxis: {
+            /**
+             * Force Per Unit
+             * @description force at the load per unit of the demand [N/unit]
+             */
+            force_per_unit: number;
+            /**
+             * Gear Ratio
+             * @description motor revolutions per screw revolution
+             * @default null
+             */
+            gear_ratio: number | null;
+            /**
+             * Screw Lead M
+             * @description ballscrew lead [m]
+             * @default null
+             */
+            screw_lead_m: number | null;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
+         * LoopRecord
+         * @description One closed-loop identification experiment (``ema.loop/1``).
+         */
+        LoopRecord: {
+            /** Actuator Id */
+            actuator_id: string;
+            axis: components["schemas"]["LoopAxis"];
+            /**
+             * Sample Rate Hz
+             * @default null
+             */
+            sample_rate_hz: number | null;
+            /**
+             * Schema
+             * @constant
+             */
+            schema: "ema.loop/1";
+            signals: components["schemas"]["LoopSignals"];
+            /**
+             * Started At
+             * Format: date-time
+             */
+            started_at: string;
+            /**
+             * Test Uid
+             * Format: uuid
+             */
+            test_uid: string;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
+         * LoopSignals
+         * @description Sampled signals: demand [unit of the demand], x [m], optional x_ref [m].
+         */
+        LoopSignals: {
+            /** Demand */
+            demand: (number | null)[];
+            /** X */
+            x: (number | null)[];
+            /**
+             * X Ref
+             * @default null
+             */
+            x_ref: (number | null)[] | null;
+        } & {
+            [key: string]: unknown;
         };
         /**
          * LoopTestPublic
@@ -1215,6 +1293,16 @@ export interface components {
             x: (number | null)[] | null;
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * SeedingProgress
+         * @description A history load under way (``EMA_SEEDING_TOTAL``): tests stored so far of those expected.
+         */
+        SeedingProgress: {
+            /** Done */
+            done: number;
+            /** Total */
+            total: number;
         };
         /**
          * TestPublic
@@ -2004,6 +2092,7 @@ export interface operations {
         parameters: {
             query?: {
                 limit?: number;
+                /** @description rows to skip */
                 offset?: number;
             };
             header?: never;
@@ -3159,10 +3248,10 @@ export interface operations {
     "actuators-fleet_table_csv": {
         parameters: {
             query?: {
-                /** @description search in id, name and tags */
+                /** @description search in id and name */
                 q?: string | null;
                 /** @description as GET /actuators */
-                sort?: string;
+                sort?: "health" | "actuator_id" | "-actuator_id" | "name" | "-name" | "status" | "-status" | "worst_change_pct" | "-worst_change_pct" | "last_test_at" | "-last_test_at" | "open_alarms" | "-open_alarms";
                 status?: ("ok" | "watch" | "alarm" | "unknown")[] | null;
             };
             header?: never;
@@ -3573,6 +3662,9 @@ export interface operations {
     "keys-read_keys": {
         parameters: {
             query?: {
+                limit?: number;
+                /** @description rows to skip */
+                offset?: number;
                 /** @description include revoked keys */
                 revoked?: boolean;
             };
@@ -3739,7 +3831,11 @@ export interface operations {
             path?: never;
             cookie?: never;
         };
-        requestBody?: never;
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["LoopRecord"];
+            };
+        };
         responses: {
             /** @description the same record was uploaded before: the stored result */
             200: {
@@ -3757,6 +3853,15 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["LoopTestPublic"];
+                };
+            };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
                 };
             };
             /** @description no key, or an unknown one */
@@ -3788,6 +3893,24 @@ export interface operations {
             };
             /** @description test_uid used for a different record */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3838,6 +3961,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description the test's UUID */
                 test_uid: string;
             };
             cookie?: never;
