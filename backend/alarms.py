@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from backend.webhooks.events import alarm_changed
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
 
 __all__ = ["Condition", "acknowledge", "sync_alarms"]
@@ -60,7 +61,9 @@ def sync_alarms(
             session.add(alarm)
             session.flush()
             _event(session, alarm, "raised", actor, severity=cond.severity, parameters=list(cond.parameters))
+            alarm_changed(session, alarm, "raised")
             continue
+        before = (alarm.state, alarm.severity)
         if alarm.state == "cleared_unacknowledged":  # back before anyone acknowledged it: same alarm
             alarm.state = "active_unacknowledged"
             alarm.cleared_at = None
@@ -81,6 +84,8 @@ def sync_alarms(
         alarm.parameters = list(cond.parameters)
         alarm.message = cond.message
         alarm.updated_at = now
+        if (alarm.state, alarm.severity) != before:
+            alarm_changed(session, alarm, "updated")
     for cause, alarm in open_alarms.items():
         if cause in current or alarm.state.startswith("cleared"):
             continue
@@ -89,6 +94,7 @@ def sync_alarms(
         alarm.cleared_at = now
         alarm.updated_at = now
         _event(session, alarm, "returned_to_normal", actor)
+        alarm_changed(session, alarm, "cleared")
     still_open = [a for a in open_alarms.values() if a.is_open]
     raised = [c for c in current if c not in open_alarms]
     actuator.open_alarms = len(still_open) + len(raised)
@@ -109,6 +115,7 @@ def acknowledge(session: Session, alarm: Alarm, actor: str, comment: str) -> boo
     alarm.comment = comment
     alarm.updated_at = now
     _event(session, alarm, "acknowledged", actor, comment=comment)
+    alarm_changed(session, alarm, "acknowledged")
     return True
 
 

@@ -16,10 +16,11 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
-from backend.api.routes import actuators, alarms, fleet, loop_tests, test_requests, tests
+from backend.api.routes import actuators, alarms, fleet, loop_tests, test_requests, tests, webhooks
 from backend.config import Settings, get_settings
 from backend.errors import PROBLEM, install_handlers, problem_response
 from backend.retention import purge_all
+from backend.webhooks.worker import start_worker
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
 
@@ -99,9 +100,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             session.commit()
         if purged:
             log.info("retention: dropped the raw signals of %d tests", purged)
+        stop_webhooks = start_worker(app.state.sessions, settings)
         try:
             yield
         finally:
+            await stop_webhooks()
             app.state.pool.close()
             engine.dispose()
 
@@ -122,7 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         422: {**PROBLEM, "description": "invalid parameters: which one and why"},
         500: {**PROBLEM, "description": "a server fault (logged); nothing was half-written"},
     }
-    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests):
+    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, webhooks):
         app.include_router(module.router, prefix="/api/v1", responses=common)
 
     def openapi() -> dict[str, Any]:

@@ -26,7 +26,7 @@ PERMISSIONS: dict[str, frozenset[str]] = {
     "gateway": _GATEWAY,
     "maintainer": _MAINTAINER,
     # An admin may do all a maintainer may, what a gateway does with test requests, and more.
-    "admin": _MAINTAINER | {"update_test_request", "fleet_settings"},
+    "admin": _MAINTAINER | {"update_test_request", "fleet_settings", "manage_webhooks"},
 }
 
 

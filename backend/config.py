@@ -37,6 +37,14 @@ class Settings(BaseSettings):
     retention_last_n: int | None = Field(
         default=None, ge=1, description="keep raw signals of the last N tests"
     )
+    webhook_allow_private: bool = Field(
+        default=False, description="webhooks may target loopback, link-local and private addresses"
+    )
+    webhook_worker: bool = Field(default=True, description="run the webhook delivery worker in this process")
+    webhook_timeout_s: float = Field(default=10.0, gt=0, description="time a webhook receiver has to answer")
+    webhook_retry_s: list[float] | None = Field(
+        default=None, description="delays between webhook tries [s]; default 3 s ... 1 day"
+    )
 
     @model_validator(mode="after")
     def _default_url(self) -> Settings:

@@ -22,6 +22,7 @@ from backend.alarms import Condition, sync_alarms
 from backend.config import Settings
 from backend.errors import Problem
 from backend.plots import TrendData
+from backend.webhooks.events import status_changed
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
 
 __all__ = [
@@ -253,6 +254,7 @@ def _update_actuator(
             .order_by(TestRun.started_at.desc())
             .limit(1)
         )
+    previous = a.status
     a.status = series.status if b.state == "active" else "unknown"
     a.blame = list(series.blame) if b.state == "active" else []
     a.fault = ",".join(series.faults) if b.state == "active" and series.faults else None
@@ -265,6 +267,8 @@ def _update_actuator(
     tta = series.time_to_alarm if b.state == "active" else None
     a.time_to_alarm = _projection_json(tta) if tta is not None else None
     sync_alarms(session, a, _conditions(last, series) if last is not None else [])
+    if a.status != previous:
+        status_changed(session, a, previous)
 
 
 def _projection_json(p: health.Projection) -> dict[str, Any]:

@@ -14,6 +14,7 @@ from backend.config import Settings
 from backend.errors import Problem
 from backend.health_service import refresh_health
 from backend.retention import purge_actuator
+from backend.webhooks.events import upload_refused
 from db.models import PARAMS, Actuator, TestRun
 
 __all__ = ["register_actuator", "store_upload"]
@@ -96,6 +97,7 @@ def store_upload(
     session.flush()
     a.tests_count += 1
     refresh_health(session, a, settings, new=t)
+    upload_refused(session, t, a)
     purge_actuator(session, a, settings)
     audit(session, who, "test.upload", t.test_uid, actuator_id=a.actuator_id, accepted=t.accepted)
     return 201, t, a
