@@ -11,14 +11,16 @@ from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
+from backend.api.deps import CurrentReader
 from backend.api.routes import actuators, alarms, fleet, loop_tests, test_requests, tests, webhooks
 from backend.config import Settings, get_settings
 from backend.errors import PROBLEM, install_handlers, problem_response
+from backend.metrics import CONTENT_TYPE_LATEST, Metrics
 from backend.retention import purge_all
 from backend.webhooks.worker import start_worker
 from db.migrate import upgrade
@@ -92,6 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await asyncio.to_thread(upgrade, engine)
         app.state.engine = engine
         app.state.sessions = make_sessionmaker(engine)
+        app.state.metrics = Metrics(app.state.sessions)
         app.state.pool = AnalysisPool(settings.analysis_workers)
         app.state.locks = {}
         await app.state.pool.start()
@@ -138,6 +141,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+
+    @app.get("/metrics", include_in_schema=False)
+    def metrics(_: CurrentReader) -> Response:
+        """Prometheus text format (see backend.metrics); a reader's key, as every read."""
+        return Response(app.state.metrics.render(), media_type=CONTENT_TYPE_LATEST)
 
     @app.get("/healthz", include_in_schema=False)
     def healthz() -> JSONResponse:

@@ -62,12 +62,15 @@ async def upload_test(
     content) returns 200 with the stored result and changes nothing, so a gateway can retry
     safely."""
     body = await request.body()
-    done = await request.app.state.pool.process(body)
+    with request.app.state.metrics.analysis_seconds.time():
+        done = await request.app.state.pool.process(body)
     if done.error is not None:
+        request.app.state.metrics.upload(422, None)
         raise Problem(422, done.error)
     lock = request.app.state.locks.setdefault(done.meta["actuator_id"], asyncio.Lock())
     async with lock:  # one actuator's health series is updated by one upload at a time
         status, payload = await run_in_threadpool(_store, request, done, who)
+    request.app.state.metrics.upload(status, payload)
     return JSONResponse(payload, status_code=status)
 
 
