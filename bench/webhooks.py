@@ -142,14 +142,16 @@ def delivery_run(n_events: int, down_s: float, tmp: Path) -> None:
     engine = make_engine(db_url)
     upgrade(engine)
     sessions = make_sessionmaker(engine)
-    t0 = time.monotonic()
-    receivers = [Receiver(f"r{k}", up_at=t0 + down_s if k == 3 else 0.0) for k in range(4)]
+    receivers = [Receiver(f"r{k}") for k in range(4)]
     with sessions() as session:
         for r in receivers:
             session.add(Webhook(url=r.url, events=["alarm.raised"], secret=SECRET, created_by="bench"))
         session.commit()
-    backend = Backend(db_url, tmp, EMA_WEBHOOK_TIMEOUT_S="2")
+    # Analysis in threads: a SIGKILLed server would leave worker processes behind.
+    backend = Backend(db_url, tmp, EMA_WEBHOOK_TIMEOUT_S="2", EMA_ANALYSIS_WORKERS="0")
     backend.start()
+    t0 = time.monotonic()
+    receivers[3].up_at = t0 + down_s  # down from the first event on
     order: dict[str, list[str]] = defaultdict(list)
     for start in range(0, n_events, 50):
         with sessions() as session:
