@@ -54,6 +54,7 @@ bench: setup
 	$(BIN)/python bench/closed_loop_id.py
 	scripts/ensure-postgres.sh
 	$(BIN)/python bench/throughput.py
+	$(BIN)/python bench/webhooks.py
 	$(BIN)/python bench/scale.py
 	$(BIN)/python bench/gateway.py
 	$(BIN)/python bench/live_loop.py
