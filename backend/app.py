@@ -18,13 +18,16 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
-from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests
+from backend.api.deps import CurrentReader
+from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests, webhooks
 from backend.config import Settings, get_settings
 from backend.errors import COMMON_ERRORS, ServerErrors, install_handlers, problem_response
 from backend.locks import KeyedLocks
+from backend.metrics import CONTENT_TYPE_LATEST, Metrics
 from backend.retention import purge_all
 from backend.security import AuthFailureLimiter, SecurityHeaders
 from backend.trend_images import TrendImages
+from backend.webhooks.worker import start_worker
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
 
@@ -106,6 +109,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await asyncio.to_thread(upgrade, engine)
         app.state.engine = engine
         app.state.sessions = make_sessionmaker(engine)
+        app.state.metrics = Metrics(app.state.sessions)
         app.state.pool = AnalysisPool(settings.analysis_workers)
         app.state.locks = KeyedLocks()
         await app.state.pool.start()
@@ -114,9 +118,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             session.commit()
         if purged:
             log.info("retention: dropped the raw signals of %d tests", purged)
+        stop_webhooks = start_worker(app.state.sessions, settings)
         try:
             yield
         finally:
+            await stop_webhooks()
             app.state.pool.close()
             engine.dispose()
 
@@ -135,7 +141,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.auth_failures = AuthFailureLimiter(settings.auth_fail_limit)
     app.state.trend_images = TrendImages(max_waiting=settings.trend_render_queue)
     install_handlers(app)
-    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, keys):
+    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, keys, webhooks):
         app.include_router(module.router, prefix="/api/v1", responses=COMMON_ERRORS)
 
     def openapi() -> dict[str, Any]:
@@ -152,6 +158,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.openapi = openapi  # type: ignore[method-assign]
 
     _docs_pages(app)
+
+    @app.get("/metrics", include_in_schema=False)
+    def metrics(_: CurrentReader) -> Response:
+        """Prometheus text format (see backend.metrics); a reader's key, as every read."""
+        return Response(app.state.metrics.render(), media_type=CONTENT_TYPE_LATEST)
 
     @app.get("/healthz", include_in_schema=False)
     def healthz() -> JSONResponse:

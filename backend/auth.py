@@ -30,7 +30,7 @@ PERMISSIONS: dict[str, frozenset[str]] = {
     "gateway": _GATEWAY,
     "maintainer": _MAINTAINER,
     # An admin may do all a maintainer may, what a gateway does with test requests, and more.
-    "admin": _MAINTAINER | {"update_test_request", "fleet_settings", "manage_keys"},
+    "admin": _MAINTAINER | {"update_test_request", "fleet_settings", "manage_keys", "manage_webhooks"},
 }
 
 

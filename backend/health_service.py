@@ -22,6 +22,7 @@ from backend.alarms import Condition, sync_alarms
 from backend.config import Settings
 from backend.errors import Problem
 from backend.plots import TrendData
+from backend.webhooks.events import status_changed
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
 
 __all__ = [
@@ -270,6 +271,7 @@ def _update_actuator(
             .order_by(TestRun.started_at.desc())
             .limit(1)
         )
+    previous = a.status
     a.status = series.status if b.state == "active" else "unknown"
     a.blame = list(series.blame) if b.state == "active" else []
     a.fault = ",".join(series.faults) if b.state == "active" and series.faults else None
@@ -281,6 +283,8 @@ def _update_actuator(
         a.worst_parameter, a.worst_change_pct = None, None
     a.time_to_alarm = _forecast_json(series, b, thresholds_n=_n_baseline(session, a))
     sync_alarms(session, a, _conditions(last, series) if last is not None else [])
+    if a.status != previous:
+        status_changed(session, a, previous)
 
 
 def _n_baseline(session: Session, a: Actuator) -> int:

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from schemathesis.python import asgi as schemathesis_asgi
 
 from actuator.params import REFERENCE
-from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests
+from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests, webhooks
 from backend.app import create_app
 from backend.auth import ROLES, Principal, hash_key, may
 from backend.config import Settings
@@ -43,7 +43,7 @@ AUDIT_ROLE = "maintainer"  # /audit checks its role in the handler, not with a `
 def _least_roles() -> dict[tuple[str, str], str]:
     """(METHOD, path) -> the least role whose key may call it (reads: viewer)."""
     out: dict[tuple[str, str], str] = {}
-    for module in (actuators, alarms, fleet, test_requests, tests, loop_tests, keys):
+    for module in (actuators, alarms, fleet, test_requests, tests, loop_tests, keys, webhooks):
         for route in module.router.routes:
             assert isinstance(route, APIRoute)
             actions = [
