@@ -64,7 +64,7 @@ def main(db: Path, keys_out: Path) -> int:
             }
             session.commit()
         hm = {"Authorization": f"Bearer {keys['maintainer']}"}
-        hg = {"Authorization": f"Bearer {keys['gateway']}"}
+        hg = {"Authorization": f"Bearer {keys['gateway']}", "Content-Type": "application/json"}
 
         def upload(rec: dict[str, Any]) -> dict[str, Any]:
             r = client.post("/api/v1/tests", content=json.dumps(rec), headers=hg)
