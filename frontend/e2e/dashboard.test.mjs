@@ -6,13 +6,13 @@
 // covers the first-run and sign-in states. Screenshots of every page go to docs/screenshots/.
 
 import assert from "node:assert/strict";
-import { mkdirSync } from "node:fs";
+import { mkdirSync, readFileSync } from "node:fs";
 import { createRequire } from "node:module";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
 import { apiGet, launchBrowser, makeKey, readJson, removeDir, runPython, SCREENSHOTS, startServer, tempDir } from "./lib.mjs";
 
-const AXE = createRequire(import.meta.url).resolve("axe-core");
+const AXE_SOURCE = readFileSync(createRequire(import.meta.url).resolve("axe-core"), "utf8");
 const LABEL = { ok: "OK", watch: "Watch", alarm: "Alarm", unknown: "No baseline" };
 const POINT = [43, 89, 195]; // the trend points' colour (#2b59c3)
 
@@ -524,7 +524,9 @@ describe("first run", () => {
 
 /** axe-core's violations on the page as it stands (WCAG 2 A/AA and best practices). */
 async function axeViolations(page) {
-  await page.addScriptTag({ path: AXE });
+  // Evaluated through the browser's debugging protocol, which the page's Content-Security-Policy
+  // does not govern (an injected <script> would be refused as inline: the policy is tested too).
+  await page.evaluate(AXE_SOURCE);
   return page.evaluate(async () => {
     const r = await window.axe.run(document, { resultTypes: ["violations"] });
     return r.violations.map((v) => ({
