@@ -15,6 +15,8 @@ from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.analysis_service import AnalysisPool
@@ -94,6 +96,22 @@ class _TooLargeError(Exception):
     pass
 
 
+class Dashboard(StaticFiles):
+    """The built dashboard at ``/``, which must not answer for the API: a mount at ``/`` matches
+    every path, so an API path called with a method it does not have would get the dashboard's
+    404 instead of the router's 405 (with ``Allow``)."""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        path: str = scope.get("path", "")
+        if scope["type"] == "http" and path.startswith("/api/"):
+            app = scope["app"]
+            known = any(
+                not isinstance(r, Mount) and r.matches(scope)[0] != Match.NONE for r in app.router.routes
+            )
+            raise StarletteHTTPException(405 if known else 404)
+        await super().__call__(scope, receive, send)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application; the database is migrated and the workers start in the lifespan."""
     settings = settings or get_settings()
@@ -169,7 +187,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"status": "ok"})
 
     if FRONTEND.is_dir():
-        app.mount("/", StaticFiles(directory=FRONTEND, html=True), name="frontend")
+        app.mount("/", Dashboard(directory=FRONTEND, html=True), name="frontend")
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(SecurityHeaders)
     app.add_middleware(ServerErrors)  # the outermost: one logged 500 for any error left over

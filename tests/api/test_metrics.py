@@ -31,7 +31,14 @@ def test_metrics_count_uploads_refusals_alarms_and_the_outbox(api_with: ApiWith)
         dead["signals"]["w"] = [0.0] * len(dead["signals"]["w"])
         assert api.upload(dead).json()["analysis"]["accepted"] is False
         assert api.upload(make_record(1)).status_code == 200
-        assert api.client.post("/api/v1/tests", content=b"{", headers=api.h("gateway")).status_code == 422
+        assert (
+            api.client.post(
+                "/api/v1/tests",
+                content=b"{",
+                headers={**api.h("gateway"), "Content-Type": "application/json"},
+            ).status_code
+            == 422
+        )
         m = scrape(api)
         assert m[("ema_uploads_total", (("outcome", "accepted"),))] == 6
         assert m[("ema_uploads_total", (("outcome", "refused"),))] == 1

@@ -98,6 +98,8 @@ STATEFUL_RULES = [
     "POST /api/v1/actuators",
     "PATCH /api/v1/actuators/{actuator_id}",
     "PUT /api/v1/fleet/thresholds",
+    "POST /api/v1/webhooks",
+    "PATCH /api/v1/webhooks/{webhook_id}",
 ]
 """Operations whose bodies can be refused for a reason JSON Schema cannot state.
 
@@ -105,7 +107,10 @@ Thresholds are partial: what is sent is merged with the thresholds in force (the
 fleet's, the actuator's) and only then can "watch below alarm, per parameter" and "trend_min_tests
 at most trend_window" be checked. A body that is valid by the schema may thus be refused with 422
 naming the field; that is the right answer, so for these operations (only) the positive-data
-check counts 422 among the expected statuses. Every other check runs on them as on the rest."""
+check counts 422 among the expected statuses. Every other check runs on them as on the rest.
+
+Webhook URLs likewise: the host is resolved and a loopback, link-local or private address is
+refused (422 naming the rule), and a name that does not resolve (this machine has no DNS) too."""
 
 CONFIG = schemathesis.Config.from_dict(
     {

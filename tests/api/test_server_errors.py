@@ -57,5 +57,9 @@ def test_an_unreachable_database_is_503_with_retry_after(settings: Settings) -> 
         assert r.status_code == 503
         assert r.headers["retry-after"] == str(DB_RETRY_AFTER_S)
         assert "retry" in r.json()["detail"]
-        r = client.post("/api/v1/tests", content=b"{}", headers={"Authorization": "Bearer x"})
+        r = client.post(
+            "/api/v1/tests",
+            content=b"{}",
+            headers={"Authorization": "Bearer x", "Content-Type": "application/json"},
+        )
         assert r.status_code == 503

@@ -15,7 +15,8 @@ from sqlalchemy import func, select
 from backend.api.deps import SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import PROBLEM, Problem
+from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.schemas import RowId
 from backend.webhooks.events import EVENT_TYPES, TEST_EVENT, emit
 from backend.webhooks.urls import UrlRefused, check_address, check_syntax
 from db.models import Webhook, WebhookAttempt, WebhookDelivery, utcnow
@@ -159,7 +160,13 @@ def _new_secret() -> str:
     return "whsec_" + base64.b64encode(secrets.token_bytes(32)).decode()
 
 
-@router.post("/webhooks", status_code=201, response_model=WebhookCreated, responses={422: PROBLEM})
+@router.post(
+    "/webhooks",
+    status_code=201,
+    response_model=WebhookCreated,
+    responses={**BODY_ERRORS, 422: PROBLEM},
+    dependencies=[Depends(require_json)],
+)
 async def create_webhook(
     body: WebhookCreate, session: SessionDep, settings: SettingsDep, who: Admin
 ) -> WebhookCreated:
@@ -187,14 +194,19 @@ def list_webhooks(session: SessionDep, _: Admin) -> list[WebhookPublic]:
 
 
 @router.get("/webhooks/{webhook_id}", response_model=WebhookPublic, responses={404: PROBLEM})
-def read_webhook(webhook_id: int, session: SessionDep, _: Admin) -> WebhookPublic:
+def read_webhook(webhook_id: RowId, session: SessionDep, _: Admin) -> WebhookPublic:
     """One endpoint (admin)."""
     return _public(_load(session, webhook_id))
 
 
-@router.patch("/webhooks/{webhook_id}", response_model=WebhookPublic, responses={404: PROBLEM, 422: PROBLEM})
+@router.patch(
+    "/webhooks/{webhook_id}",
+    response_model=WebhookPublic,
+    responses={**BODY_ERRORS, 404: PROBLEM, 422: PROBLEM},
+    dependencies=[Depends(require_json)],
+)
 async def update_webhook(
-    webhook_id: int, body: WebhookUpdate, session: SessionDep, settings: SettingsDep, who: Admin
+    webhook_id: RowId, body: WebhookUpdate, session: SessionDep, settings: SettingsDep, who: Admin
 ) -> WebhookPublic:
     """Change an endpoint (admin); a new URL is checked as on creation."""
     h = _load(session, webhook_id)
@@ -213,7 +225,7 @@ async def update_webhook(
 
 
 @router.delete("/webhooks/{webhook_id}", status_code=204, responses={404: PROBLEM})
-def delete_webhook(webhook_id: int, session: SessionDep, who: Admin) -> None:
+def delete_webhook(webhook_id: RowId, session: SessionDep, who: Admin) -> None:
     """Remove an endpoint and its pending deliveries (admin)."""
     h = _load(session, webhook_id)
     audit(session, who, "webhook.delete", str(h.id), url=h.url)
@@ -224,7 +236,7 @@ def delete_webhook(webhook_id: int, session: SessionDep, who: Admin) -> None:
 @router.post(
     "/webhooks/{webhook_id}/test", status_code=202, response_model=DeliveryPublic, responses={404: PROBLEM}
 )
-def test_webhook(webhook_id: int, session: SessionDep, who: Admin) -> DeliveryPublic:
+def test_webhook(webhook_id: RowId, session: SessionDep, who: Admin) -> DeliveryPublic:
     """Queue a ``webhook.test`` event for this endpoint only; follow it in its deliveries."""
     h = _load(session, webhook_id)
     data = {"webhook_id": h.id, "message": "a test event from EMA fleet health", "requested_by": who.name}
@@ -236,7 +248,7 @@ def test_webhook(webhook_id: int, session: SessionDep, who: Admin) -> DeliveryPu
 
 @router.get("/webhooks/{webhook_id}/deliveries", response_model=DeliveriesPublic, responses={404: PROBLEM})
 def list_deliveries(
-    webhook_id: int,
+    webhook_id: RowId,
     session: SessionDep,
     _: Admin,
     state: Annotated[list[Literal["pending", "delivered", "failed"]] | None, Query()] = None,
@@ -275,7 +287,7 @@ def list_deliveries(
     response_model=DeliveryPublic,
     responses={404: PROBLEM, 409: PROBLEM},
 )
-def replay_delivery(webhook_id: int, delivery_id: int, session: SessionDep, who: Admin) -> DeliveryPublic:
+def replay_delivery(webhook_id: RowId, delivery_id: RowId, session: SessionDep, who: Admin) -> DeliveryPublic:
     """Send a delivery again, with the same ``webhook-id`` and body (admin); its tries start over."""
     d = session.get(WebhookDelivery, delivery_id)
     if d is None or d.webhook_id != webhook_id:
