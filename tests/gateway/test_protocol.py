@@ -211,8 +211,6 @@ def test_the_protocol_tables_of_the_docs_are_generated_from_the_dbc() -> None:
 def test_the_dbc_ranges_of_the_identity_agree_with_the_record_rules() -> None:
     """A value the record refuses (not above 0) is outside the DBC's range, and vice versa: a raw 0
     in AmplifierGain, GearRatio, ScrewLead, SupplyVoltage or CurrentLimit is out of range."""
-    from annotated_types import Gt
-
     from ema.record import RecordConstants, RecordLimits
 
     db = cantools.database.load_file(DBC_PATH, strict=True)
@@ -224,7 +222,9 @@ def test_the_dbc_ranges_of_the_identity_agree_with_the_record_rules() -> None:
         (RecordLimits, "current_limit_a"): ("Identity", "CurrentLimit"),
     }
     for (model, name), (kind, sig_name) in signals.items():
-        (gt,) = [m.gt for m in model.model_fields[name].metadata if isinstance(m, Gt)]
+        # the record's bound as its published JSON schema states it (exclusiveMinimum)
+        prop = model.model_json_schema()["properties"][name]
+        (gt,) = [b["exclusiveMinimum"] for b in [prop, *prop.get("anyOf", [])] if "exclusiveMinimum" in b]
         for node in range(16):
             sig = db.get_message_by_name(f"{kind}_N{node:02d}").get_signal_by_name(sig_name)
             assert sig.minimum > gt, (sig_name, node)  # the record's rule holds over the whole range
