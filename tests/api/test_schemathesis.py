@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 import schemathesis
 from fastapi.routing import APIRoute
+from hypothesis import settings
 from hypothesis import strategies as st
 from schemathesis.python import asgi as schemathesis_asgi
 
@@ -182,6 +183,7 @@ def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
 
 
 @schema.parametrize()
+@settings(deadline=None)  # a valid record is analysed (tens of ms; more on a loaded machine): no deadline
 def test_api_answers_every_generated_request_as_documented(case: Any, target: Any) -> None:
     CASES[case.operation.label] = CASES.get(case.operation.label, 0) + 1
     # The document was loaded without an application (at collection, before any database): the
