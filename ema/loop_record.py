@@ -31,6 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from actuator.closed_loop_id import LoopIdResult, identify_loop
+from ema.record import one_line
 
 __all__ = [
     "LOOP_SCHEMA",
@@ -87,15 +88,6 @@ class LoopRecord(BaseModel):
         return self.model_dump(mode="json", by_alias=True, exclude_none=True)
 
 
-def _one_line(exc: ValidationError) -> str:
-    parts = []
-    for err in exc.errors()[:3]:
-        loc = ".".join(str(p) for p in err["loc"]) or "record"
-        parts.append(f"{loc.replace('schema_', 'schema')}: {err['msg'].lower()}")
-    more = len(exc.errors()) - 3
-    return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
-
-
 def parse_loop_record(data: Any) -> LoopRecord:
     """Validate a decoded JSON value as an ``ema.loop/1`` record.
 
@@ -112,7 +104,7 @@ def parse_loop_record(data: Any) -> LoopRecord:
     try:
         return LoopRecord.model_validate(data)
     except ValidationError as exc:
-        raise LoopRecordError(_one_line(exc)) from None
+        raise LoopRecordError(one_line(exc)) from None
 
 
 def _reject_constant(name: str) -> None:

@@ -172,7 +172,8 @@ class TestRecord(BaseModel):
         return self.model_dump(mode="json", by_alias=True, exclude_none=True)
 
 
-def _one_line(exc: ValidationError) -> str:
+def one_line(exc: ValidationError) -> str:
+    """A validation error as one line: the first three problems, each with its field."""
     parts = []
     for err in exc.errors()[:3]:
         loc = ".".join(str(p) for p in err["loc"]) or "record"
@@ -198,7 +199,7 @@ def parse_record(data: Any) -> TestRecord:
     try:
         return TestRecord.model_validate(data)
     except ValidationError as exc:
-        raise RecordError(_one_line(exc)) from None
+        raise RecordError(one_line(exc)) from None
 
 
 def load_record(path: Path) -> TestRecord:
