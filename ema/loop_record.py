@@ -25,13 +25,13 @@ import json
 import uuid
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from actuator.closed_loop_id import LoopIdResult, identify_loop
-from ema.record import one_line
+from ema.record import ActuatorId, PositiveFinite, Samples, StrictFloat, UtcTime, one_line
 
 __all__ = [
     "LOOP_SCHEMA",
@@ -46,8 +46,6 @@ __all__ = [
 
 LOOP_SCHEMA = "ema.loop/1"
 
-Samples = list[float | None]
-
 
 class LoopRecordError(ValueError):
     """A file that is not a readable ``ema.loop/1`` record; the message is one line."""
@@ -57,9 +55,13 @@ class LoopAxis(BaseModel):
     """Known constants of the axis."""
 
     model_config = ConfigDict(extra="allow")
-    force_per_unit: float = Field(description="force at the load per unit of the demand [N/unit]")
-    gear_ratio: float | None = Field(default=None, gt=0, description="motor revolutions per screw revolution")
-    screw_lead_m: float | None = Field(default=None, gt=0, description="ballscrew lead [m]")
+    force_per_unit: Annotated[StrictFloat, Field(allow_inf_nan=False)] = Field(
+        description="force at the load per unit of the demand [N/unit]"
+    )
+    gear_ratio: PositiveFinite | None = Field(
+        default=None, description="motor revolutions per screw revolution"
+    )
+    screw_lead_m: PositiveFinite | None = Field(default=None, description="ballscrew lead [m]")
 
 
 class LoopSignals(BaseModel):
@@ -77,9 +79,9 @@ class LoopRecord(BaseModel):
     model_config = ConfigDict(extra="allow")
     schema_: Literal["ema.loop/1"] = Field(alias="schema")
     test_uid: uuid.UUID
-    actuator_id: str = Field(min_length=1)
-    started_at: datetime
-    sample_rate_hz: float | None = None
+    actuator_id: ActuatorId
+    started_at: UtcTime
+    sample_rate_hz: Annotated[float, Field(strict=True, allow_inf_nan=False)] | None = None
     axis: LoopAxis
     signals: LoopSignals
 
