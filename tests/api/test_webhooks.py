@@ -105,7 +105,8 @@ def test_only_admin_keys_manage_webhooks(hooks_api: Api) -> None:
     hook = r.json()
     assert hook["secret"].startswith("whsec_") and hook["events"] == ["alarm.raised"]
     listed = api.get("/api/v1/webhooks", role="admin").json()
-    assert [h["id"] for h in listed] == [hook["id"]] and "secret" not in listed[0], "shown once"
+    assert listed["count"] == 1 and [h["id"] for h in listed["data"]] == [hook["id"]]
+    assert "secret" not in listed["data"][0], "shown once"
     assert "secret" not in api.get(f"/api/v1/webhooks/{hook['id']}", role="admin").json()
     path = f"/api/v1/webhooks/{hook['id']}"
     assert api.client.patch(path, json={"enabled": False}, headers=api.h("maintainer")).status_code == 403
@@ -153,7 +154,7 @@ def test_private_addresses_are_refused(api: Api, url: str, rule: str) -> None:
     assert r.status_code == 422, r.text
     assert r.json()["errors"][0]["field"] == "url"
     assert f"a {rule} address" in r.json()["detail"] and "EMA_WEBHOOK_ALLOW_PRIVATE" in r.json()["detail"]
-    assert api.get("/api/v1/webhooks", role="admin").json() == []
+    assert api.get("/api/v1/webhooks", role="admin").json() == {"data": [], "count": 0}
 
 
 def test_the_retry_schedule() -> None:

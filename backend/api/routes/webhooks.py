@@ -16,7 +16,7 @@ from backend.api.deps import SessionDep, SettingsDep, requires
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.schemas import RowId
+from backend.schemas import Offset, RowId
 from backend.webhooks.events import EVENT_TYPES, TEST_EVENT, emit
 from backend.webhooks.urls import UrlRefused, check_address, check_syntax
 from db.models import Webhook, WebhookAttempt, WebhookDelivery, utcnow
@@ -78,6 +78,11 @@ class WebhookPublic(BaseModel):
     created_by: str
     created_at: datetime
     updated_at: datetime
+
+
+class WebhooksPublic(BaseModel):
+    data: list[WebhookPublic]
+    count: int
 
 
 class WebhookCreated(WebhookPublic):
@@ -187,10 +192,17 @@ async def create_webhook(
     return WebhookCreated(**_public(h).model_dump(), secret=h.secret)
 
 
-@router.get("/webhooks", response_model=list[WebhookPublic])
-def list_webhooks(session: SessionDep, _: Admin) -> list[WebhookPublic]:
-    """Every registered endpoint (admin); secrets are never shown again."""
-    return [_public(h) for h in session.scalars(select(Webhook).order_by(Webhook.id))]
+@router.get("/webhooks", response_model=WebhooksPublic)
+def list_webhooks(
+    session: SessionDep,
+    _: Admin,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Offset = 0,
+) -> WebhooksPublic:
+    """The registered endpoints, oldest first (admin); secrets are never shown again."""
+    count = session.scalar(select(func.count()).select_from(Webhook)) or 0
+    rows = session.scalars(select(Webhook).order_by(Webhook.id).limit(limit).offset(offset))
+    return WebhooksPublic(data=[_public(h) for h in rows], count=count)
 
 
 @router.get("/webhooks/{webhook_id}", response_model=WebhookPublic, responses={404: PROBLEM})

@@ -654,7 +654,7 @@ export interface paths {
         };
         /**
          * List Webhooks
-         * @description Every registered endpoint (admin); secrets are never shown again.
+         * @description The registered endpoints, oldest first (admin); secrets are never shown again.
          */
         get: operations["webhooks-list_webhooks"];
         put?: never;
@@ -1293,7 +1293,10 @@ export interface components {
          * @description One closed-loop identification experiment (``ema.loop/1``).
          */
         LoopRecord: {
-            /** Actuator Id */
+            /**
+             * Actuator Id
+             * @example EMA-0001
+             */
             actuator_id: string;
             axis: components["schemas"]["LoopAxis"];
             /**
@@ -1310,6 +1313,7 @@ export interface components {
             /**
              * Started At
              * Format: date-time
+             * @description ISO 8601 with a timezone, e.g. 2026-12-12T13:35:00Z; years 1970 to 2099
              */
             started_at: string;
             /**
@@ -1725,6 +1729,13 @@ export interface components {
             updated_at: string;
             /** Url */
             url: string;
+        };
+        /** WebhooksPublic */
+        WebhooksPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["WebhookPublic"][];
         };
         /**
          * WebhookUpdate
@@ -4923,7 +4934,11 @@ export interface operations {
     };
     "webhooks-list_webhooks": {
         parameters: {
-            query?: never;
+            query?: {
+                limit?: number;
+                /** @description rows to skip */
+                offset?: number;
+            };
             header?: never;
             path?: never;
             cookie?: never;
@@ -4936,7 +4951,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["WebhookPublic"][];
+                    "application/json": components["schemas"]["WebhooksPublic"];
                 };
             };
             /** @description no key, or an unknown one */
