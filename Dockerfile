@@ -18,6 +18,7 @@ COPY backend/ backend/
 COPY db/ db/
 COPY ema/ ema/
 COPY gateway/ gateway/
+COPY live_view/ live_view/
 COPY --from=frontend /src/frontend/dist frontend/dist
 RUN pip install --no-cache-dir --no-deps -e .
 RUN useradd --create-home ema && mkdir -p /data /spool && chown ema /data /spool

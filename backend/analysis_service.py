@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import orjson
 
-from actuator.analysis import analyze
+from actuator.identification.analysis import analyze
 from backend.storage import pack_signals
 from ema.record import RecordError, parse_record
 

@@ -13,7 +13,7 @@ from collections.abc import Iterable, Sequence
 from datetime import datetime
 from typing import Any
 
-from actuator.params import PARAMETER_UNITS
+from actuator.model.params import PARAMETER_UNITS
 from db.models import PARAMS
 
 __all__ = ["FLEET_COLUMNS", "fleet_csv", "trend_csv"]

@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.model import discrete_tf, electromechanical_ss, zoh
-from actuator.params import PhysicalParams
+from actuator.model.params import PhysicalParams
+from actuator.model.statespace import discrete_tf, electromechanical_ss, zoh
 
 __all__ = ["model_output"]
 

@@ -10,8 +10,8 @@ from fastapi import Path, Query
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 from pydantic.json_schema import SkipJsonSchema
 
-from actuator import health
-from actuator.params import PARAMETER_NAMES
+from actuator.health import assessment as health
+from actuator.model.params import PARAMETER_NAMES
 from ema.record import ACTUATOR_ID_MAX, ACTUATOR_ID_PATTERN, ActuatorId, Known, PositiveFinite, UtcTime
 
 __all__ = [

@@ -3,10 +3,10 @@
 1. **EMPS** (``../shared/data/emps/DATA_EMPS.mat``, Janot, Gautier and Brunot 2019): the benchmark's
    own inverse-model least squares (IDIM-LS: Butterworth-filtered position with ``filtfilt``,
    central differences for velocity and acceleration, decimation, least squares on
-   ``[x'', x', sign(x'), 1]``) as the peer, side by side with `actuator.closed_loop_id`; the
+   ``[x'', x', sign(x'), 1]``) as the peer, side by side with `actuator.identification.closed_loop`; the
    relative force error of the inverse model of each, on the whole record and cross-validated
    between the two halves; the simulated-position fit; the std checked by splitting the record.
-2. **Simulator**: the experiment of `actuator.loop_experiment` (PIP closed loop, 10 s, steps plus
+2. **Simulator**: the experiment of `actuator.control.loop_experiment` (PIP closed loop, 10 s, steps plus
    band-limited noise on the current demand, the sensor noise of the reference), many seeds:
    coverage of the 2-std intervals and the std against the Cramer-Rao bound. The bound is computed
    here independently of the estimator: Fisher information of the position output with white
@@ -39,12 +39,12 @@ from scipy import io, signal
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.closed_loop_id import (
+from actuator.control.loop_experiment import LoopExperiment, LoopRecord, run_loop_experiment
+from actuator.identification.closed_loop import (
     LOAD_PARAMETER_NAMES,
     LoopIdResult,
     identify_loop,
 )
-from actuator.loop_experiment import LoopExperiment, LoopRecord, run_loop_experiment
 
 EMPS_RELATIVE = Path("shared") / "data" / "emps" / "DATA_EMPS.mat"  # beside the repository clone
 EMPS_PATH = Path(
@@ -313,7 +313,7 @@ def _pct(a: float, b: float) -> str:
 
 def report_emps(data: Emps) -> dict[str, Any]:
     """Print the EMPS comparison; return its figures."""
-    from actuator.closed_loop_id import LoopAcceptance, simulate_position
+    from actuator.identification.closed_loop import LoopAcceptance, simulate_position
 
     cmp = emps_comparison(data)
     peer, ours = cmp["peer"], cmp["ours"]
@@ -411,9 +411,9 @@ def report_speed(data: Emps, repeats: int = 7) -> None:
 
 def report_simulator(seeds: int) -> None:
     """Print the Monte-Carlo study and the current-loop robustness check."""
-    from actuator.closed_loop_id import identify_loop as ident
-    from actuator.loop_experiment import effective_load_parameters
-    from actuator.params import REFERENCE
+    from actuator.control.loop_experiment import effective_load_parameters
+    from actuator.identification.closed_loop import identify_loop as ident
+    from actuator.model.params import REFERENCE
 
     e = LoopExperiment()
     print(

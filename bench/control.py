@@ -5,7 +5,7 @@ Run: ``.venv/bin/python bench/control.py [--seeds 10] [--seconds 600] [--workers
 tables; with ``--json F`` also writes the figures. Everything but the timings is seeded and in
 simulated time; the timings are wall-clock on this machine, single-threaded BLAS.
 
-1. Per-step compute time of `actuator.loop.ControlStep.step` (observer bank + PIP), measured
+1. Per-step compute time of `actuator.control.loop.ControlStep.step` (observer bank + PIP), measured
    inside closed-loop runs: median, 99th percentile, max [us]; target <= 50 us.
 2. A 1 kHz wall-clock schedule of four such loops in one thread (no CAN): lateness of each period
    behind its deadline and the share of missed deadlines, an indication for the gateway.
@@ -40,12 +40,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.drive import Drive, SensorFault  # noqa: E402
-from actuator.loop import ControlStep, design_loop  # noqa: E402
-from actuator.params import PARAMETER_NAMES, REFERENCE  # noqa: E402
-from actuator.pip import step_metrics  # noqa: E402
-from actuator.scenario import parse_scenario, run_scenario  # noqa: E402
-from actuator.simulate import SensorNoise  # noqa: E402
+from actuator.control.loop import ControlStep, design_loop  # noqa: E402
+from actuator.control.pip import step_metrics  # noqa: E402
+from actuator.control.scenario import parse_scenario, run_scenario  # noqa: E402
+from actuator.model.drive import Drive, SensorFault  # noqa: E402
+from actuator.model.params import PARAMETER_NAMES, REFERENCE  # noqa: E402
+from actuator.model.simulate import SensorNoise  # noqa: E402
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "docs" / "scenarios"
 NOISE = SensorNoise()

@@ -34,13 +34,13 @@ from scipy import optimize, signal  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.analysis import analyze  # noqa: E402
-from actuator.model import DiscreteTF, discrete_tf, electromechanical_ss  # noqa: E402
-from actuator.params import REFERENCE, PhysicalParams  # noqa: E402
-from actuator.perturbation import PerturbationDesign, run_test, split_seed  # noqa: E402
-from actuator.physics import Closure, identifiable_from_tf  # noqa: E402
-from actuator.simulate import Quantisation, SensorNoise, Trajectory, simulate  # noqa: E402
-from actuator.sriv import arx, sriv  # noqa: E402
+from actuator.identification.analysis import analyze  # noqa: E402
+from actuator.identification.perturbation import PerturbationDesign, run_test, split_seed  # noqa: E402
+from actuator.identification.physics import Closure, identifiable_from_tf  # noqa: E402
+from actuator.identification.sriv import arx, sriv  # noqa: E402
+from actuator.model.params import REFERENCE, PhysicalParams  # noqa: E402
+from actuator.model.simulate import Quantisation, SensorNoise, Trajectory, simulate  # noqa: E402
+from actuator.model.statespace import DiscreteTF, discrete_tf, electromechanical_ss  # noqa: E402
 
 T = TypeVar("T")
 NAMES = ("R", "L", "D", "J", "Kt", "Ke")

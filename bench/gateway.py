@@ -31,17 +31,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.params import PARAMETER_NAMES
+from actuator.model.params import PARAMETER_NAMES
 from ema.record import analyze_record, parse_record
-from gateway import protocol as wire
-from gateway.capture import NodeIdentity, TestAssembly, TestPlan, build_record
+from gateway.can import protocol as wire
+from gateway.can.capture import NodeIdentity, TestAssembly, TestPlan, build_record
+from gateway.can.protocol import Protocol
 from gateway.clock import SimClock, SystemClock
-from gateway.fleet import simulated_fleet
-from gateway.node import NodeConfig, NodeHost, SimulatedNode
-from gateway.protocol import Protocol
 from gateway.runtime import run_realtime
-from gateway.service import GatewayService, InlineJobs, ServiceConfig
-from gateway.spool import Spool
+from gateway.service.service import GatewayService, InlineJobs, ServiceConfig
+from gateway.service.spool import Spool
+from gateway.sim.fleet import simulated_fleet
+from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
 
 PROTO = Protocol.load()
 

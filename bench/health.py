@@ -1,8 +1,8 @@
 """Detection quality of the health assessment on simulated fleets (issue 3, "Detection quality").
 
-Every test is simulated by the core (`actuator.perturbation.run_test`, default design, reference
-sensor noise) and analysed by `actuator.analysis.analyze`, exactly as the backend would; the
-series of estimates then goes through `actuator.health.assess_series` with the default
+Every test is simulated by the core (`actuator.identification.perturbation.run_test`, default design,
+reference sensor noise) and analysed by `actuator.identification.analysis.analyze`, exactly as the backend
+would; the series of estimates then goes through `actuator.health.assessment.assess_series` with the default
 thresholds. Actuators differ: each parameter of each actuator is the reference value times
 ``1 + 0.03 N(0, 1)`` (Kt = Ke share one factor, as the closure assumes), so nothing is tuned to
 one actuator. One test a day.
@@ -39,10 +39,10 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.analysis import analyze  # noqa: E402
-from actuator.health import PointHealth, SeriesHealth, TestEstimate, assess_series  # noqa: E402
-from actuator.params import REFERENCE, PhysicalParams  # noqa: E402
-from actuator.perturbation import run_test  # noqa: E402
+from actuator.health.assessment import PointHealth, SeriesHealth, TestEstimate, assess_series  # noqa: E402
+from actuator.identification.analysis import analyze  # noqa: E402
+from actuator.identification.perturbation import run_test  # noqa: E402
+from actuator.model.params import REFERENCE, PhysicalParams  # noqa: E402
 
 DAY_S = 86400.0
 SPREAD = 0.03  # between-actuator spread of every parameter, relative std
@@ -256,7 +256,7 @@ def scenario_fault_free(pool: ProcessPoolExecutor, seed: int, n_act: int = 20, n
 
 def _watch_margin(health: SeriesHealth) -> float:
     """Smallest (watch threshold - |change|) / std over the assessed tests, in combined std."""
-    from actuator.health import Thresholds
+    from actuator.health.assessment import Thresholds
 
     watch = Thresholds().watch_pct
     return min(

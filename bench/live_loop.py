@@ -4,9 +4,9 @@ Run: ``.venv/bin/python bench/live_loop.py [--seconds 30] [--quick] [--configs s
 [--no-serve] [--profile] [--json F]``; about 3 minutes, ``--quick`` (5 s each) about 1.
 
 The issue's target: at 1 kHz live on this machine the loop misses fewer than 1 % of its
-deadlines with 4 actuators. Four simulated actuators (`gateway.node.SimulatedNode`, healthy
-reference, node ids 0-3) and the gateway (`gateway.service.GatewayService` with
-`gateway.control.LiveLoops`, default `LoopConfig`: 1 mm steps every 4 s) meet on a python-can
+deadlines with 4 actuators. Four simulated actuators (`gateway.sim.node.SimulatedNode`, healthy
+reference, node ids 0-3) and the gateway (`gateway.service.service.GatewayService` with
+`gateway.control.loops.LiveLoops`, default `LoopConfig`: 1 mm steps every 4 s) meet on a python-can
 ``virtual`` bus and run in one thread with `gateway.runtime.run_realtime`, as ``ema gateway
 --simulate 4 --closed-loop all`` does; no perturbation tests, no backend. Each configuration
 (wait = sleep or spin; Rerun view off, ``save:FILE.rrd`` or ``serve`` in its child process)
@@ -40,7 +40,7 @@ in simulated time (`gateway.runtime.run_simulated`: no waiting, no stalls), CPU 
 with ``--profile``, where that CPU goes (cProfile). ``--gc-freeze`` and ``--view-nice N`` try
 changes the product does not make. Leftover ``rerun`` servers of ``serve`` runs are ended.
 
-``--starve sigstop|hog|both`` measures the degraded mode instead (`gateway.control.DeadlineHealth`):
+``--starve sigstop|hog|both`` measures the degraded mode instead (`gateway.control.loops.DeadlineHealth`):
 the four loops on the real clock while a child process stops this one with SIGSTOP for
 ``--burst-ms`` (50-200 ms) every 0.5-1.5 s and lets it go with SIGCONT, or while one spinning
 process per CPU hogs the machine; each with the degraded mode and without it
@@ -79,14 +79,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import gateway.runtime as runtime
-from gateway import protocol as wire
+from gateway.can import protocol as wire
+from gateway.can.protocol import Protocol
 from gateway.clock import SimClock, SystemClock
-from gateway.control import HealthLimits, LiveLoops, LoopConfig, LoopTiming
-from gateway.node import NodeConfig, NodeHost, SimulatedNode
-from gateway.protocol import Protocol
-from gateway.rerun_process import RerunProcess
-from gateway.service import GatewayService, InlineJobs, ServiceConfig, ThreadJobs
-from gateway.spool import Spool
+from gateway.control.loops import HealthLimits, LiveLoops, LoopConfig, LoopTiming
+from gateway.service.service import GatewayService, InlineJobs, ServiceConfig, ThreadJobs
+from gateway.service.spool import Spool
+from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from live_view.process import RerunProcess
 
 PROTO = Protocol.load()
 N_ACTUATORS = 4
@@ -740,15 +740,15 @@ class Budget:
 
 # what a period's time goes to: (label, file suffix, function) cumulative times in the profile
 _PARTS = (
-    ("nodes: NodeHost.poll (samples, plant, Feedback encode, demand decode)", "gateway/node.py", "poll"),
-    ("  node sample SimulatedNode._step", "gateway/node.py", "_step"),
-    ("  plant ModelPlant.step", "gateway/plant.py", "step"),
-    ("gateway: GatewayService.tick", "gateway/service.py", "tick"),
-    ("  control step LiveLoops.on_feedback", "gateway/control.py", "on_feedback"),
-    ("    observers + PIP ControlStep.step", "actuator/loop.py", "step"),
-    ("  housekeeping LiveLoops.tick", "gateway/control.py", "tick"),
-    ("frames: Protocol.encode (cantools)", "gateway/protocol.py", "encode"),
-    ("frames: Protocol.decode (cantools)", "gateway/protocol.py", "decode"),
+    ("nodes: NodeHost.poll (samples, plant, Feedback encode, demand decode)", "gateway/sim/node.py", "poll"),
+    ("  node sample SimulatedNode._step", "gateway/sim/node.py", "_step"),
+    ("  plant ModelPlant.step", "gateway/sim/plant.py", "step"),
+    ("gateway: GatewayService.tick", "gateway/service/service.py", "tick"),
+    ("  control step LiveLoops.on_feedback", "gateway/control/loops.py", "on_feedback"),
+    ("    observers + PIP ControlStep.step", "actuator/control/loop.py", "step"),
+    ("  housekeeping LiveLoops.tick", "gateway/control/loops.py", "tick"),
+    ("frames: Protocol.encode (cantools)", "gateway/can/protocol.py", "encode"),
+    ("frames: Protocol.decode (cantools)", "gateway/can/protocol.py", "decode"),
     ("bus: VirtualBus.send (deepcopy per frame)", "can/interfaces/virtual.py", "send"),
     ("bus: VirtualBus recv", "can/bus.py", "recv"),
 )

@@ -25,7 +25,7 @@ from sqlalchemy import insert
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from backend.auth import create_key
 from bench.serve import serve
 from db.migrate import upgrade

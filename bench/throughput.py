@@ -22,8 +22,8 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.params import REFERENCE
-from actuator.perturbation import run_test
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE
 from backend.auth import create_key
 from bench.serve import serve
 from db.migrate import upgrade

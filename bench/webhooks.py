@@ -41,8 +41,8 @@ import itertools
 from sqlalchemy import func, select
 from standardwebhooks import Webhook as Verifier
 
-from actuator.params import REFERENCE
-from actuator.perturbation import run_test
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE
 from backend.auth import create_key
 from backend.server_thread import wait_until_up
 from backend.webhooks import EVENT_TYPES, emit

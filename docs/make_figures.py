@@ -1,6 +1,6 @@
 """Draw the condition-monitoring figures of docs/condition-monitoring.md (the paper's Figs. 9-11).
 
-Runs the experiments of `actuator.experiments` on the simulator and writes three PNG files::
+Runs the experiments of `actuator.identification.experiments` on the simulator and writes three PNG files::
 
     fig10_friction.png   % change of R, L, D, J, Kt, Ke over seven tests of rising friction
     fig11_winding.png    the same for the inductance and resistance experiment
@@ -23,14 +23,14 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from actuator.experiments import (
+from actuator.identification.experiments import (
     ChangeExperiment,
     FitExample,
     fit_example,
     friction_experiment,
     winding_experiment,
 )
-from actuator.params import PARAMETER_NAMES
+from actuator.model.params import PARAMETER_NAMES
 
 LABELS = {
     "R": "resistance R",

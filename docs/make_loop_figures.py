@@ -1,7 +1,7 @@
 """Draw the closed-loop identification figure of docs/closed-loop-identification.md (EMPS rig).
 
 Identifies the EMPS benchmark's estimation record (``DATA_EMPS.mat``, demand and position only)
-with `actuator.closed_loop_id` and writes::
+with `actuator.identification.closed_loop` and writes::
 
     loop_emps_fit.png   measured against simulated position over the whole record, the
                         simulation error, and the same for the IDIM-LS parameters
@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.closed_loop_id import LOAD_PARAMETER_NAMES, identify_loop, simulate_position
+from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES, identify_loop, simulate_position
 from bench.closed_loop_id import EMPS_PATH, idim_ls, load_emps
 
 MEASURED = "#9a9a9a"

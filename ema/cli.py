@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from actuator.analysis import AnalysisResult
-from actuator.params import (
+from actuator.identification.analysis import AnalysisResult
+from actuator.identification.perturbation import PerturbationDesign, run_test
+from actuator.model.params import (
     PARAMETER_NAMES,
     PARAMETER_UNITS,
     REFERENCE,
@@ -24,8 +25,7 @@ from actuator.params import (
     REFERENCE_LIMITS,
     PhysicalParams,
 )
-from actuator.perturbation import PerturbationDesign, run_test
-from actuator.simulate import Quantisation, SensorNoise
+from actuator.model.simulate import Quantisation, SensorNoise
 from ema.record import RecordError, analyze_record, load_record, record_from_trajectory, write_json
 
 __all__ = ["main"]
@@ -190,8 +190,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def _analyze_can_log(name: str, dbc: str | None, as_json: bool) -> int:
     """Analyse every perturbation test in a raw CAN log (decoded with the DBC); 1 if any fails."""
     from ema.record import parse_record
-    from gateway.canlog import tests_from_log
-    from gateway.protocol import DBC_PATH, Protocol, ProtocolError
+    from gateway.can.canlog import tests_from_log
+    from gateway.can.protocol import DBC_PATH, Protocol, ProtocolError
 
     try:
         found = tests_from_log(Path(name), Protocol.load(dbc or DBC_PATH))
@@ -228,7 +228,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         from ema.demo import run_demo
 
         return run_demo(args)
-    from actuator.analysis import analyze
+    from actuator.identification.analysis import analyze
 
     print("EMA fleet health demo: one perturbation test on the simulated reference actuator")
     print("  (4 s of band-limited noise on a 2 V offset, 1 kHz, sensor noise of DESIGN.md)\n")

@@ -22,9 +22,15 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from actuator.params import PARAMETER_NAMES, PARAMETER_UNITS, REFERENCE, REFERENCE_CONSTANTS, PhysicalParams
-from actuator.pip import PipDesign, design_pip
-from actuator.scenario import CSV_COLUMNS, ScenarioError, ScenarioResult, parse_scenario, run_scenario
+from actuator.control.pip import PipDesign, design_pip
+from actuator.control.scenario import CSV_COLUMNS, ScenarioError, ScenarioResult, parse_scenario, run_scenario
+from actuator.model.params import (
+    PARAMETER_NAMES,
+    PARAMETER_UNITS,
+    REFERENCE,
+    REFERENCE_CONSTANTS,
+    PhysicalParams,
+)
 from ema.cli import UsageError, _positive
 
 __all__ = ["load_params", "register", "write_csv"]
@@ -293,7 +299,7 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 
 
 def _write_rrd(name: str, scenario: str, result: ScenarioResult) -> None:
-    from gateway.rerun_view import RerunView  # Rerun is imported only when a recording is asked for
+    from live_view.view import RerunView  # Rerun is imported only when a recording is asked for
 
     try:
         with RerunView(f"save:{name}", ["scenario"], application_id="ema_scenario") as view:

@@ -84,8 +84,8 @@ def _loop_config(args: argparse.Namespace) -> Any:
     """The closed-loop settings (``--closed-loop`` and the ``--loop-*`` options), or None."""
     if not args.closed_loop:
         return None
-    from actuator.scenario import Setpoint
-    from gateway.control import LoopConfig, parse_selection
+    from actuator.control.scenario import Setpoint
+    from gateway.control.loops import LoopConfig, parse_selection
 
     return LoopConfig(
         select=parse_selection(args.closed_loop),
@@ -101,7 +101,7 @@ _FAULT_KEYS = {"node", "sensor", "kind", "start", "end", "magnitude", "every"}
 
 def _sensor_fault(text: str) -> tuple[str, Any]:
     """Parse ``node=1,sensor=velocity,kind=loss,start=20,end=24[,magnitude=M][,every=S]``."""
-    from actuator.drive import FAULT_KINDS, SENSORS, SensorFault, fault_magnitude
+    from actuator.model.drive import FAULT_KINDS, SENSORS, SensorFault, fault_magnitude
 
     example = "node=1,sensor=velocity,kind=loss,start=20,end=24,every=30"
     fields: dict[str, str] = {}
@@ -159,9 +159,9 @@ def _with_faults(fleet: list[Any], specs: list[str]) -> list[Any]:
 
 
 def _config(args: argparse.Namespace) -> Any:
-    from actuator.perturbation import PerturbationDesign
-    from gateway.capture import TestPlan
-    from gateway.service import ServiceConfig
+    from actuator.identification.perturbation import PerturbationDesign
+    from gateway.can.capture import TestPlan
+    from gateway.service.service import ServiceConfig
 
     design = PerturbationDesign(args.signal, args.amplitude, args.bandwidth, args.offset)
     return ServiceConfig(
@@ -193,14 +193,14 @@ class _Gateway:
             raise
 
     def _wire(self, args: argparse.Namespace) -> None:
-        from gateway.bus import open_bus
-        from gateway.fleet import simulated_fleet
+        from gateway.can.bus import open_bus
+        from gateway.can.protocol import Protocol
         from gateway.jobs import InlineJobs, ThreadJobs
-        from gateway.node import NodeHost, SimulatedNode
-        from gateway.protocol import Protocol
-        from gateway.service import GatewayService
-        from gateway.spool import Spool
-        from gateway.uploader import Backend
+        from gateway.service.service import GatewayService
+        from gateway.service.spool import Spool
+        from gateway.service.uploader import Backend
+        from gateway.sim.fleet import simulated_fleet
+        from gateway.sim.node import NodeHost, SimulatedNode
 
         s = self.settings
         proto = Protocol.load()
@@ -258,10 +258,10 @@ class _Gateway:
 
     def _loops(self, proto: Any, config: Any) -> Any:
         """The live loops, with their own job worker (a design must not wait behind an upload)."""
-        from gateway.control import LiveLoops
+        from gateway.control.loops import LiveLoops
         from gateway.jobs import InlineJobs, ThreadJobs
-        from gateway.rerun_process import RerunProcess
-        from gateway.rerun_view import RerunView, parse_mode
+        from live_view.process import RerunProcess
+        from live_view.view import RerunView, parse_mode
 
         try:
             parsed = parse_mode(self.args.rerun or "off")
@@ -401,7 +401,7 @@ def _once(gw: _Gateway, discover_s: float) -> int:
 
 def cmd_gateway(args: argparse.Namespace) -> int:
     """Run the gateway (``--once``: test every actuator found once, upload, exit)."""
-    from gateway.bus import BusOpenError
+    from gateway.can.bus import BusOpenError
 
     if args.sim_time and not args.simulate:
         raise _usage(args, "--sim-time runs simulated actuators: give --simulate N")

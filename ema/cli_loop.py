@@ -16,8 +16,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from actuator.closed_loop_id import LOAD_PARAMETER_NAMES, LOAD_PARAMETER_UNITS, LoopIdResult
-from actuator.params import REFERENCE, REFERENCE_CONSTANTS, Constants, PhysicalParams
+from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES, LOAD_PARAMETER_UNITS, LoopIdResult
+from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS, Constants, PhysicalParams
 from ema.cli import UsageError
 from ema.loop_record import (
     LoopRecord,

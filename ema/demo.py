@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 from urllib.parse import quote
 
 if TYPE_CHECKING:
-    from actuator.params import PhysicalParams
+    from actuator.model.params import PhysicalParams
 
 __all__ = ["STORIES", "run_demo"]
 
@@ -170,7 +170,7 @@ class HistoryTest:
 
 def history_tests(days: int, seed: int, now: datetime) -> list[list[HistoryTest]]:
     """Each actuator's daily tests of the last ``days`` days, oldest first (one list per actuator)."""
-    from gateway.fleet import simulated_fleet
+    from gateway.sim.fleet import simulated_fleet
 
     run = uuid.uuid4().hex  # a second run of the demo (--keep) makes tests of its own
     return [
@@ -192,7 +192,7 @@ def history_body(test: HistoryTest) -> bytes:
     """The test simulated, as the bytes of its ``ema.test/1`` upload (runs in a worker process)."""
     import orjson
 
-    from actuator.perturbation import run_test
+    from actuator.identification.perturbation import run_test
     from ema.record import record_from_trajectory
 
     traj = run_test(test.params, seed=test.seed)
@@ -213,7 +213,7 @@ def _quiet_worker() -> None:
 def simulation_pool(workers: int = 2) -> ProcessPoolExecutor:
     """Processes that simulate history tests, started now: forked (they start at once, with the
     demo's imports) while the demo has no threads yet, else spawned."""
-    import actuator.perturbation  # noqa: F401  (imported once, before the fork)
+    import actuator.identification.perturbation  # noqa: F401  (imported once, before the fork)
     import ema.record  # noqa: F401
 
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"

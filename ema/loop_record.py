@@ -30,7 +30,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from actuator.closed_loop_id import LoopIdResult, identify_loop
+from actuator.identification.closed_loop import LoopIdResult, identify_loop
 from ema.record import ActuatorId, PositiveFinite, Samples, StrictFloat, UtcTime, one_line
 
 __all__ = [
@@ -131,7 +131,7 @@ def load_loop_record(path: Path) -> LoopRecord:
 
 
 def identify_record(record: LoopRecord, *, keep_simulated: bool = False) -> LoopIdResult:
-    """Run `actuator.closed_loop_id.identify_loop` on a record."""
+    """Run `actuator.identification.closed_loop.identify_loop` on a record."""
     s = record.signals
     return identify_loop(
         s.demand,

@@ -25,10 +25,10 @@ from pydantic import (
     WithJsonSchema,
 )
 
-from actuator.analysis import AnalysisResult, analyze
-from actuator.params import Constants as PhysicalConstants
-from actuator.params import DriveLimits
-from actuator.simulate import Trajectory
+from actuator.identification.analysis import AnalysisResult, analyze
+from actuator.model.params import Constants as PhysicalConstants
+from actuator.model.params import DriveLimits
+from actuator.model.simulate import Trajectory
 
 __all__ = [
     "ACTUATOR_ID_MAX",
@@ -218,7 +218,7 @@ def load_record(path: Path) -> TestRecord:
 
 
 def analyze_record(record: TestRecord, *, keep_model_output: bool = False) -> AnalysisResult:
-    """Run the analysis of `actuator.analysis.analyze` on a record."""
+    """Run the analysis of `actuator.identification.analysis.analyze` on a record."""
     s = record.signals
     limits = record.limits or RecordLimits()
     return analyze(

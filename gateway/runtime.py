@@ -18,8 +18,8 @@ from collections.abc import Callable
 import can
 
 from gateway.clock import SimClock, SystemClock
-from gateway.node import NodeHost
-from gateway.service import GatewayService
+from gateway.service.service import GatewayService
+from gateway.sim.node import NodeHost
 
 __all__ = ["run_realtime", "run_simulated"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from actuator.params import REFERENCE, PhysicalParams
+from actuator.model.params import REFERENCE, PhysicalParams
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from actuator.params import PARAMETER_NAMES, REFERENCE
+from actuator.model.params import PARAMETER_NAMES, REFERENCE
 from ema.cli import main
 from ema.record import analyze_record, load_record
 

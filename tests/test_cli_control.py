@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from actuator.params import REFERENCE
-from actuator.pip import design_pip
-from actuator.scenario import CSV_COLUMNS, parse_scenario, run_scenario
+from actuator.control.pip import design_pip
+from actuator.control.scenario import CSV_COLUMNS, parse_scenario, run_scenario
+from actuator.model.params import REFERENCE
 from ema.cli import main
 
 os.environ["RERUN_ANALYTICS"] = "0"

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from actuator.loop_experiment import run_loop_experiment
-from actuator.params import REFERENCE
-from actuator.pip import design_pip
+from actuator.control.loop_experiment import run_loop_experiment
+from actuator.control.pip import design_pip
+from actuator.model.params import REFERENCE
 from bench.closed_loop_id import EMPS_RELATIVE
 from ema.cli import main
 from ema.loop_record import (

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +68,10 @@ def test_every_variable_is_a_real_setting() -> None:
 
 def test_dockerfile_copies_every_package() -> None:
     text = (ROOT / "Dockerfile").read_text()
-    for package in ("actuator", "backend", "db", "ema", "gateway"):
+    found = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    packages = [pattern.rstrip("*") for pattern in found["include"]]
+    assert "actuator" in packages and "gateway" in packages
+    for package in packages:
         assert re.search(rf"^COPY {package}/ {package}/$", text, re.M), package
 
 

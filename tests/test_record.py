@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from actuator.params import REFERENCE, REFERENCE_LIMITS, Constants
-from actuator.perturbation import run_test
-from actuator.simulate import Trajectory
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE, REFERENCE_LIMITS, Constants
+from actuator.model.simulate import Trajectory
 from ema.record import (
     SCHEMA,
     RecordError,

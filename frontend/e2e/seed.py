@@ -25,8 +25,8 @@ sys.path.insert(0, str(ROOT))
 
 from fastapi.testclient import TestClient  # noqa: E402
 
-from actuator.params import REFERENCE  # noqa: E402
-from actuator.perturbation import run_test  # noqa: E402
+from actuator.model.params import REFERENCE  # noqa: E402
+from actuator.identification.perturbation import run_test  # noqa: E402
 from backend.app import create_app  # noqa: E402
 from backend.auth import create_key  # noqa: E402
 from backend.config import Settings  # noqa: E402

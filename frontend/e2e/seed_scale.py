@@ -20,7 +20,7 @@ from sqlalchemy import insert
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from db.migrate import upgrade
 from db.models import PARAMS, Actuator, Baseline, TestRun
 from db.session import make_engine

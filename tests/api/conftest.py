@@ -20,8 +20,8 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
-from actuator.params import REFERENCE, PhysicalParams
-from actuator.perturbation import run_test
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE, PhysicalParams
 from backend.app import create_app
 from backend.auth import create_key
 from backend.config import Settings

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import httpx
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from backend.auth import create_key
 from backend.config import Settings
 from backend.server_thread import ServerThread

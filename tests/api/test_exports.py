@@ -6,7 +6,7 @@ import csv
 import io
 import math
 
-from actuator.params import PARAMETER_NAMES, REFERENCE
+from actuator.model.params import PARAMETER_NAMES, REFERENCE
 from tests.api.conftest import CONSTANTS, Api, ApiWith, make_record
 
 

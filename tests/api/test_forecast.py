@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from datetime import UTC, datetime
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from tests.api.conftest import Api, ApiWith, make_record
 
 

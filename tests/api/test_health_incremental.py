@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from sqlalchemy import select
 
-from actuator import health
-from actuator.params import REFERENCE
+from actuator.health import assessment as health
+from actuator.model.params import REFERENCE
 from backend.health_service import thresholds_for
 from db.models import Actuator, Baseline, TestRun
 from tests.api.conftest import Api, make_record

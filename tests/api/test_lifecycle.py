@@ -6,7 +6,7 @@ alarm blaming D, acknowledgement, re-baseline after maintenance that clears it, 
 
 from __future__ import annotations
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from tests.api.conftest import CONSTANTS, Api, ApiWith, make_record
 
 

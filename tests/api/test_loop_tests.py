@@ -8,7 +8,7 @@ import json
 from functools import cache
 from typing import Any
 
-from actuator.loop_experiment import run_loop_experiment
+from actuator.control.loop_experiment import run_loop_experiment
 from ema.loop_record import loop_record
 from tests.api.conftest import CONSTANTS, Api
 

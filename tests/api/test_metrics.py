@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from prometheus_client.parser import text_string_to_metric_families
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from backend.metrics import refusal_reason
 from tests.api.conftest import Api, ApiWith, make_record
 

@@ -34,8 +34,8 @@ from db.migrate import upgrade
 from db.models import TestRun
 from db.session import make_engine, make_sessionmaker
 from gateway.clock import SimClock
-from gateway.spool import Spool
-from gateway.uploader import Backend, Backoff, Uploader
+from gateway.service.spool import Spool
+from gateway.service.uploader import Backend, Backoff, Uploader
 from tests.gateway.test_spool import make_records
 
 BINDIR = sorted(glob.glob("/usr/lib/postgresql/*/bin"))

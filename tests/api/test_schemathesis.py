@@ -22,7 +22,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from schemathesis.python import asgi as schemathesis_asgi
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests, webhooks
 from backend.app import create_app
 from backend.auth import ROLES, Principal, hash_key, may

@@ -19,7 +19,7 @@ import pytest
 from standardwebhooks import Webhook as Verifier
 from standardwebhooks.webhooks import WebhookVerificationError
 
-from actuator.params import REFERENCE
+from actuator.model.params import REFERENCE
 from backend.webhooks.worker import RETRY_SCHEDULE_S, DeliveryWorker, next_delay
 from tests.api.conftest import Api, ApiWith, make_record
 from tests.api.receiver import receiver

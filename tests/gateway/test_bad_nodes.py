@@ -20,12 +20,12 @@ import can
 import pytest
 
 from ema.cli import main
-from gateway import canlog
-from gateway import protocol as wire
-from gateway.canlog import write_can_log
-from gateway.capture import TestPlan
-from gateway.protocol import Protocol
-from gateway.service import ServiceConfig
+from gateway.can import canlog
+from gateway.can import protocol as wire
+from gateway.can.canlog import write_can_log
+from gateway.can.capture import TestPlan
+from gateway.can.protocol import Protocol
+from gateway.service.service import ServiceConfig
 from tests.gateway.conftest import Rig, Tamper, quiet_node
 
 PROTO = Protocol.load()

@@ -21,10 +21,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway import protocol as wire
-from gateway.capture import TestAssembly, TestPlan
-from gateway.protocol import Protocol
-from gateway.service import ServiceConfig
+from gateway.can import protocol as wire
+from gateway.can.capture import TestAssembly, TestPlan
+from gateway.can.protocol import Protocol
+from gateway.service.service import ServiceConfig
 from tests.gateway.conftest import Rig, quiet_node
 
 PROTO = Protocol.load()
@@ -297,7 +297,7 @@ def test_the_end_frame_is_checked_against_what_arrived() -> None:
 
 
 def test_failures_are_kept_in_the_spool(tmp_path: Path) -> None:
-    from gateway.spool import Spool
+    from gateway.service.spool import Spool
 
     spool = Spool(tmp_path)
     spool.record_failure({"actuator_id": "EMA-0001", "reason": "r1"})

@@ -1,6 +1,6 @@
 """``ema gateway`` and ``ema analyze --can-log`` end to end, in-process.
 
-Oracles: the simulated fleet's truth (`gateway.fleet.unit_params`: the backend's estimates must
+Oracles: the simulated fleet's truth (`gateway.sim.fleet.unit_params`: the backend's estimates must
 lie within 4 std of it), the backend's own records of what arrived and in which order, the
 spooled records themselves (a CAN log of a test must give exactly the same analysis), and the
 one-line messages and exit statuses the CLI promises.
@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from actuator.params import PARAMETER_NAMES
+from actuator.model.params import PARAMETER_NAMES
 from ema.cli import main
 from ema.record import analyze_record, load_record
-from gateway.fleet import unit_params
-from gateway.spool import Spool
+from gateway.service.spool import Spool
+from gateway.sim.fleet import unit_params
 from tests.gateway.conftest import LiveBackend, unique_channel
 
 

@@ -1,8 +1,8 @@
-"""The live position loop over CAN (gateway.control with the service, the runner and simulated nodes).
+"""The live position loop over CAN (gateway.control.loops with the service, the runner and simulated nodes).
 
 Everything runs on simulated time through `gateway.runtime.run_simulated`, the runner ``ema gateway
 --sim-time`` uses: the nodes' feedback and the gateway's demands cross a virtual CAN bus as frames.
-Oracles: the design's predicted step response (`actuator.pip`), a fault-free twin run with the same
+Oracles: the design's predicted step response (`actuator.control.pip`), a fault-free twin run with the same
 seeds, the node's own count of late demands, and the estimates the backend stored.
 """
 
@@ -22,21 +22,21 @@ import can
 import numpy as np
 import pytest
 
-from actuator.drive import SensorFault
-from actuator.loop import LoopOutput, design_from_estimate
-from actuator.params import PARAMETER_NAMES, REFERENCE, REFERENCE_CONSTANTS, REFERENCE_LIMITS
-from actuator.pip import step_metrics
-from actuator.scenario import Setpoint
-from gateway.capture import TestPlan
+from actuator.control.loop import LoopOutput, design_from_estimate
+from actuator.control.pip import step_metrics
+from actuator.control.scenario import Setpoint
+from actuator.model.drive import SensorFault
+from actuator.model.params import PARAMETER_NAMES, REFERENCE, REFERENCE_CONSTANTS, REFERENCE_LIMITS
+from gateway.can.capture import TestPlan
+from gateway.can.protocol import Protocol
 from gateway.clock import SimClock
-from gateway.control import LATENESS_BIN_S, LiveLoops, LoopConfig, LoopTiming, parse_selection
-from gateway.node import NodeConfig, NodeHost, SimulatedNode
-from gateway.protocol import Protocol
+from gateway.control.loops import LATENESS_BIN_S, LiveLoops, LoopConfig, LoopTiming, parse_selection
 from gateway.runtime import run_simulated
-from gateway.service import GatewayService, InlineJobs, ServiceConfig
-from gateway.spool import Spool
-from gateway.stories import Healthy
-from gateway.uploader import Backend, Estimate
+from gateway.service.service import GatewayService, InlineJobs, ServiceConfig
+from gateway.service.spool import Spool
+from gateway.service.uploader import Backend, Estimate
+from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.sim.stories import Healthy
 from tests.gateway.conftest import LiveBackend, unique_channel
 
 STEP_M = 1e-3
@@ -44,7 +44,7 @@ DESIGN_OVERSHOOT_PCT = 16.3
 
 
 class Steps:
-    """A view that keeps every control step (a `gateway.control.LoopView`)."""
+    """A view that keeps every control step (a `gateway.control.loops.LoopView`)."""
 
     def __init__(self) -> None:
         self.rows: dict[str, list[tuple[float, ...]]] = {}
@@ -354,7 +354,7 @@ def test_bad_closed_loop_selections_are_refused_by_name(text: str) -> None:
 def test_a_node_counts_the_samples_whose_demand_came_late() -> None:
     proto = Protocol.load()
     n = SimulatedNode(node(), proto)
-    from gateway import protocol as wire
+    from gateway.can import protocol as wire
 
     def demand(counter: int) -> None:
         msg = proto.encode(wire.ControlDemand(mode=2, counter=counter, current_demand=0.1), 0, timestamp=n.t)

@@ -1,6 +1,6 @@
 """``ema gateway --closed-loop`` from the command line, the Rerun child process, and the real-time runner.
 
-The .rrd files are read back with rerun's reader (as in tests/test_rerun_view.py); the real-time
+The .rrd files are read back with rerun's reader (as in tests/live_view/test_view.py); the real-time
 run asserts what happened (steps, no late demands counted as lost frames), never how fast.
 """
 
@@ -18,20 +18,20 @@ import can
 import numpy as np
 import pytest
 
-from actuator.loop import ControlStep, design_loop
-from actuator.params import REFERENCE
+from actuator.control.loop import ControlStep, design_loop
+from actuator.model.params import REFERENCE
 from ema.cli import main
+from gateway.can.protocol import Protocol
 from gateway.clock import SystemClock
-from gateway.control import LiveLoops, LoopConfig
-from gateway.node import NodeConfig, NodeHost, SimulatedNode
-from gateway.protocol import Protocol
-from gateway.rerun_process import RerunProcess
-from gateway.rerun_view import entity
+from gateway.control.loops import LiveLoops, LoopConfig
 from gateway.runtime import run_realtime
-from gateway.service import GatewayService, ServiceConfig, ThreadJobs
-from gateway.spool import Spool
+from gateway.service.service import GatewayService, ServiceConfig, ThreadJobs
+from gateway.service.spool import Spool
+from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from live_view.process import RerunProcess
+from live_view.view import entity
 from tests.gateway.conftest import unique_channel
-from tests.test_rerun_view import _series
+from tests.live_view.test_view import _series
 
 
 def _gateway(*extra: str) -> int:
@@ -174,7 +174,7 @@ def test_the_real_time_runner_drives_two_loops_over_the_bus(tmp_path: Path) -> N
 
 
 def test_a_sensor_fault_option_means_what_the_same_fault_means_in_a_scenario() -> None:
-    from actuator.scenario import parse_scenario
+    from actuator.control.scenario import parse_scenario
     from ema.cli_gateway import _sensor_fault
 
     for kind in ("gain", "bias", "loss"):

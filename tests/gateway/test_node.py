@@ -1,6 +1,6 @@
 """Simulated nodes back to back with a plain bus: every field of every frame checked.
 
-Oracles: `actuator.simulate.simulate` (the same common model, stepped at once by scipy), the
+Oracles: `actuator.model.simulate.simulate` (the same common model, stepped at once by scipy), the
 closed-form steady state of the current loop, the node's configuration (identity, constants),
 `PerturbationDesign.input` (the excitation), and the health stories' formulas.
 """
@@ -14,15 +14,15 @@ import can
 import numpy as np
 import pytest
 
-from actuator.drive import SensorFault
-from actuator.params import REFERENCE, Constants, DriveLimits
-from actuator.perturbation import PerturbationDesign, split_seed
-from actuator.simulate import simulate
-from gateway import protocol as wire
-from gateway.node import NodeConfig, NodeHost, SimulatedNode
-from gateway.plant import CurrentDemand, ModelPlant, VoltageDemand
-from gateway.protocol import Protocol
-from gateway.stories import FrictionGrowth, Healthy, WindingDegradation, parse_story
+from actuator.identification.perturbation import PerturbationDesign, split_seed
+from actuator.model.drive import SensorFault
+from actuator.model.params import REFERENCE, Constants, DriveLimits
+from actuator.model.simulate import simulate
+from gateway.can import protocol as wire
+from gateway.can.protocol import Protocol
+from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.sim.plant import CurrentDemand, ModelPlant, VoltageDemand
+from gateway.sim.stories import FrictionGrowth, Healthy, WindingDegradation, parse_story
 from tests.gateway.conftest import quiet_node, unique_channel
 
 PROTO = Protocol.load()
@@ -258,7 +258,7 @@ def test_go_silent_stops_every_frame_and_the_node_comes_back_with_its_identity(
 
 
 def test_a_fleet_can_start_old() -> None:
-    from gateway.fleet import simulated_fleet, unit_params
+    from gateway.sim.fleet import simulated_fleet, unit_params
 
     (cfg,) = simulated_fleet(1, seed=5, stories=["friction:2"], age_days=10.0)
     node = SimulatedNode(cfg, PROTO)
@@ -286,7 +286,7 @@ def test_the_bad_parameters_rules_of_docs_gateway(
     signal: int, duration: float, rate: float, amplitude: float, bandwidth: float, problem: str | None
 ) -> None:
     """The rules docs/gateway.md gives for TestEnd BadParameters, as the simulated node applies them."""
-    from gateway.node import _bad_parameters
+    from gateway.sim.node import _bad_parameters
 
     cmd = wire.TestCommand(int(wire.Command.START), signal, 1, duration, rate, amplitude, bandwidth, 0.0)
     assert _bad_parameters(cmd) == problem

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from actuator.params import REFERENCE
-from gateway.plant import CurrentDemand, ModelPlant
+from actuator.model.params import REFERENCE
+from gateway.sim.plant import CurrentDemand, ModelPlant
 
 
 @pytest.mark.parametrize("scale", [{}, {"D": 1.3, "J": 0.7}, {"R": 1.5, "L": 0.6}])

@@ -1,4 +1,4 @@
-"""The CAN protocol (gateway/ema.dbc, gateway.protocol): layout, round trips, resolution.
+"""The CAN protocol (gateway/ema.dbc, gateway.can.protocol): layout, round trips, resolution.
 
 Oracles: the DBC's own declared ranges and steps (every encodable value comes back within half a
 step, every bit pattern decodes and re-encodes to itself), the reference actuator of DESIGN.md
@@ -19,11 +19,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from actuator.params import REFERENCE, REFERENCE_LIMITS
-from actuator.perturbation import run_test
-from actuator.simulate import SensorNoise
-from gateway import protocol as wire
-from gateway.protocol import DBC_PATH, PAYLOADS, FrameError, Protocol, ProtocolError
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE, REFERENCE_LIMITS
+from actuator.model.simulate import SensorNoise
+from gateway.can import protocol as wire
+from gateway.can.protocol import DBC_PATH, PAYLOADS, FrameError, Protocol, ProtocolError
 
 PROTO = Protocol.load()
 NODE_KINDS = [c for c in PAYLOADS if c.KIND not in wire.BROADCAST_KINDS]
@@ -197,11 +197,11 @@ def test_the_ranges_hold_the_reference_actuator() -> None:
 
 
 def test_the_protocol_tables_of_the_docs_are_generated_from_the_dbc() -> None:
-    from gateway.dbc_doc import protocol_tables, replace_tables
+    from gateway.can.dbc_doc import protocol_tables, replace_tables
 
     doc = (DBC_PATH.parents[1] / "docs" / "gateway.md").read_text(encoding="utf-8")
     tables = protocol_tables(PROTO)
-    assert replace_tables(doc, tables) == doc, "run: python -m gateway.dbc_doc --write docs/gateway.md"
+    assert replace_tables(doc, tables) == doc, "run: python -m gateway.can.dbc_doc --write docs/gateway.md"
     for cls in PAYLOADS:
         assert f"**{cls.KIND}**" in doc
         for f in dataclasses.fields(cls):

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from actuator.params import Constants
-from gateway import protocol as wire
-from gateway.capture import TestPlan
-from gateway.service import ServiceConfig
+from actuator.model.params import Constants
+from gateway.can import protocol as wire
+from gateway.can.capture import TestPlan
+from gateway.service.service import ServiceConfig
 from tests.gateway.conftest import LiveBackend, Rig, quiet_node
 from tests.gateway.test_capture import StreamTamper
 
@@ -204,10 +204,10 @@ def test_a_bus_that_refuses_frames_does_not_stop_the_gateway(
 ) -> None:
     import can
 
+    from gateway.can.protocol import Protocol
     from gateway.clock import SimClock
-    from gateway.protocol import Protocol
-    from gateway.service import GatewayService
-    from gateway.spool import Spool
+    from gateway.service.service import GatewayService
+    from gateway.service.spool import Spool
 
     def refuse(msg: can.Message) -> None:
         raise can.CanOperationError("Transmit buffer full")  # nothing acknowledges on an empty bus

@@ -13,10 +13,10 @@ from typing import Any
 
 import pytest
 
-from actuator.params import REFERENCE
-from actuator.perturbation import run_test
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE
 from ema.record import record_from_trajectory
-from gateway.spool import Spool, SpoolCorruptError
+from gateway.service.spool import Spool, SpoolCorruptError
 
 
 def make_records(n: int, actuator_id: str = "EMA-0001", duration_s: float = 1.0) -> list[dict[str, Any]]:

@@ -18,10 +18,10 @@ from typing import Any
 import pytest
 
 from backend.server_thread import ServerThread
-from gateway import spool as spool_module
 from gateway.clock import SimClock
-from gateway.spool import Spool
-from gateway.uploader import Backend, Uploader
+from gateway.service import spool as spool_module
+from gateway.service.spool import Spool
+from gateway.service.uploader import Backend, Uploader
 from tests.gateway.conftest import LiveBackend, make_backend_db
 from tests.gateway.test_spool import Crash, make_records
 
@@ -133,8 +133,8 @@ def test_a_corrupted_spool_file_is_quarantined_and_the_rest_uploaded(
 CHILD = r"""
 import sys
 from gateway.clock import SystemClock
-from gateway.spool import Spool
-from gateway.uploader import Backend, Uploader
+from gateway.service.spool import Spool
+from gateway.service.uploader import Backend, Uploader
 from tests.gateway.test_spool import make_records
 spool_dir, url, key, first, n = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
 spool = Spool(spool_dir)

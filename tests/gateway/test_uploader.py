@@ -15,8 +15,8 @@ import httpx
 import pytest
 
 from gateway.clock import SimClock
-from gateway.spool import Spool
-from gateway.uploader import Backend, Backoff, Uploader
+from gateway.service.spool import Spool
+from gateway.service.uploader import Backend, Backoff, Uploader
 from tests.gateway.test_spool import make_records
 
 

@@ -1,7 +1,7 @@
 """Closed-loop identification records: ``POST /loop-tests`` (``ema.loop/1``, idempotent on test_uid),
 one record's result, and an actuator's trend of the four load parameters.
 
-A record is identified (`actuator.closed_loop_id`) before anything is written, and stored in one
+A record is identified (`actuator.identification.closed_loop`) before anything is written, and stored in one
 transaction: a malformed body is a 422 and leaves nothing behind; a record the identification
 refuses is stored with its reasons (an answer, like a refused perturbation test).
 """

@@ -1,0 +1,5 @@
+"""The gateway service: discovery, scheduling, capture, the spool and the upload to the backend.
+
+- ``service``: the service's tick (discovery, tests, the backend's test requests);
+- ``spool``: store and forward on disk; ``uploader``: the ordered, retried upload of the spool.
+"""
