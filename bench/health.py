@@ -14,7 +14,9 @@ Scenarios and targets:
 (b) friction ramp from 0 to +50 % over 50 tests after the baseline: flagged before +20 %;
 (c) L +20 % with R +13 %: blamed on the winding, not on friction;
 (d) 2,000 fault-free tests across 20 actuators (100 each, the first 5 the baseline): at most 0.5 %
-    of tests with status watch or alarm.
+    of tests with status watch or alarm;
+(e)-(i) the same at random temperatures in -10..60 C with the parameters referred to 20 C, and a
+    unit worn from its first test among its like units (`bench/health_thermal.py`).
 
 Run: ``.venv/bin/python bench/health.py [--workers 2] [--seed 1]``. Two worker processes,
 single-threaded BLAS each; about a minute on two cores.
@@ -278,13 +280,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--only", choices=("all", "constant", "thermal"), default="all", help="which scenarios")
     args = ap.parse_args(argv)
+    from bench.health_thermal import run_all as run_thermal
+
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        scenario_step(pool, args.seed)
-        scenario_ramp(pool, args.seed)
-        scenario_winding(pool, args.seed)
-        scenario_fault_free(pool, args.seed)
+        if args.only in ("all", "constant"):
+            scenario_step(pool, args.seed)
+            scenario_ramp(pool, args.seed)
+            scenario_winding(pool, args.seed)
+            scenario_fault_free(pool, args.seed)
+        if args.only in ("all", "thermal"):
+            run_thermal(pool, args.seed)
     print(f"runtime {time.perf_counter() - start:.0f} s ({args.workers} workers)")
 
 

@@ -26,6 +26,7 @@ from actuator.model.params import (
     PhysicalParams,
 )
 from actuator.model.simulate import Quantisation, SensorNoise
+from actuator.model.thermal import TEMPERATURE_RANGE_C, Thermal, at_temperature
 from ema.record import RecordError, analyze_record, load_record, record_from_trajectory, write_json
 
 __all__ = ["main"]
@@ -62,6 +63,18 @@ def parse_set(text: str | None) -> PhysicalParams:
     if bad:
         raise UsageError(f"--set: {', '.join(bad)} must be positive")
     return REFERENCE.with_values(**values)
+
+
+def at_test_temperature(params: PhysicalParams, temperature_c: float, thermal: str | None) -> PhysicalParams:
+    """The 20 C parameters ``params`` at ``temperature_c`` [C] by the law of `actuator.model.thermal`."""
+    lo, hi = TEMPERATURE_RANGE_C
+    if not lo <= temperature_c <= hi:  # also refuses nan
+        raise UsageError(f"--temperature-c must be from {lo:g} to {hi:g} C, got {temperature_c:g}")
+    try:
+        coeffs = Thermal.from_json(_key_values(thermal, "--thermal") if thermal else None)
+    except (ValueError, TypeError) as exc:
+        raise UsageError(f"--thermal: {exc}") from None
+    return PhysicalParams(**at_temperature(params.as_dict(), temperature_c, coeffs))
 
 
 def parse_noise(text: str | None) -> SensorNoise:
@@ -105,6 +118,8 @@ def _positive(kind: type[float] | type[int]) -> Any:
 def cmd_simulate_test(args: argparse.Namespace) -> int:
     """Simulate one perturbation test and write its ``ema.test/1`` record."""
     params = parse_set(args.set)
+    if args.temperature_c is not None:
+        params = at_test_temperature(params, args.temperature_c, args.thermal)
     noise = parse_noise(args.noise)
     known = _key_values(args.known, "--known") if args.known else None
     design = PerturbationDesign(args.signal, args.amplitude, args.bandwidth, args.offset)
@@ -129,6 +144,7 @@ def cmd_simulate_test(args: argparse.Namespace) -> int:
         constants=REFERENCE_CONSTANTS,
         limits=REFERENCE_LIMITS,
         known=known,
+        temperature_c=args.temperature_c,
     )
     if args.out is None:
         sys.stdout.write(json.dumps(record, separators=(",", ":")) + "\n")
@@ -156,6 +172,13 @@ def _table(name: str, result: AnalysisResult) -> str:
         lines.append(f"  {'param':<6}{'estimate':>14}{'std':>13}{'rel. std':>10}  unit")
         for k in PARAMETER_NAMES:
             v, s = result.parameters[k], result.std[k]
+            lines.append(f"  {k:<6}{v:>14.6g}{s:>13.3g}{100 * s / v:>9.2f}%  {PARAMETER_UNITS[k]}")
+    if result.referred is not None:
+        ref = result.referred
+        t, st = ref["temperature_c"], ref["temperature_std_k"]
+        lines.append(f"  referred to 20 C from {t:g} C (+-{st:g} K):")
+        for k in ("R", "Kt", "Ke"):
+            v, s = ref["parameters"][k], ref["std"][k]
             lines.append(f"  {k:<6}{v:>14.6g}{s:>13.3g}{100 * s / v:>9.2f}%  {PARAMETER_UNITS[k]}")
     return "\n".join(lines)
 
@@ -287,6 +310,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--actuator-id", default="EMA-0001", help="actuator id in the record")
     sim.add_argument("--known", metavar="K=V", help="known constants for the record, e.g. Ke=0.05")
+    sim.add_argument(
+        "--temperature-c",
+        type=float,
+        metavar="T",
+        help="winding temperature [C], -60 to 200: the --set values are at 20 C and R, Kt, Ke follow "
+        "the temperature law; the record carries temperature_c (default: no temperature)",
+    )
+    sim.add_argument(
+        "--thermal",
+        metavar="K=V",
+        help="temperature coefficients [1/K] for --temperature-c, default alpha_R=0.00393,beta_K=-0.0012",
+    )
     sim.set_defaults(func=cmd_simulate_test)
 
     ana = sub.add_parser(

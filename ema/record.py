@@ -29,6 +29,7 @@ from actuator.identification.analysis import AnalysisResult, analyze
 from actuator.model.params import Constants as PhysicalConstants
 from actuator.model.params import DriveLimits
 from actuator.model.simulate import Trajectory
+from actuator.model.thermal import TEMPERATURE_RANGE_C, Thermal, refer
 
 __all__ = [
     "ACTUATOR_ID_MAX",
@@ -90,6 +91,18 @@ StrictFloat = Annotated[float, Field(strict=True)]
 """A JSON number (an integer is one too), never a boolean or a string."""
 PositiveFinite = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
 """A JSON number > 0 (not infinite, not NaN, not a boolean)."""
+TemperatureC = Annotated[
+    float,
+    Field(
+        strict=True,
+        ge=TEMPERATURE_RANGE_C[0],
+        le=TEMPERATURE_RANGE_C[1],
+        allow_inf_nan=False,
+        description="winding temperature at the start of the test [C], -60 to 200",
+        examples=[20.0],
+    ),
+]
+"""A winding temperature [C]: a finite JSON number from -60 to 200."""
 
 
 def _kt_or_j(known: dict[str, float] | None) -> dict[str, float] | None:
@@ -166,6 +179,7 @@ class TestRecord(BaseModel):
     signals: RecordSignals
     known: Known = None
     limits: RecordLimits | None = None
+    temperature_c: TemperatureC | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The record as a JSON-ready dict (the contract's field names)."""
@@ -217,11 +231,17 @@ def load_record(path: Path) -> TestRecord:
     return parse_record(data)
 
 
-def analyze_record(record: TestRecord, *, keep_model_output: bool = False) -> AnalysisResult:
-    """Run the analysis of `actuator.identification.analysis.analyze` on a record."""
+def analyze_record(
+    record: TestRecord, *, keep_model_output: bool = False, thermal: Thermal | None = None
+) -> AnalysisResult:
+    """Run the analysis of `actuator.identification.analysis.analyze` on a record.
+
+    A record with a ``temperature_c`` gets ``referred``: its parameters at 20 C with the
+    actuator's coefficients ``thermal`` (default copper and NdFeB), `actuator.model.thermal.refer`.
+    """
     s = record.signals
     limits = record.limits or RecordLimits()
-    return analyze(
+    result = analyze(
         s.u,
         s.i,
         s.w,
@@ -232,6 +252,9 @@ def analyze_record(record: TestRecord, *, keep_model_output: bool = False) -> An
         current_limit_a=limits.current_limit_a,
         keep_model_output=keep_model_output,
     )
+    if record.temperature_c is not None and result.accepted:
+        result.referred = refer(result.parameters, result.std, record.temperature_c, thermal)
+    return result
 
 
 def record_from_trajectory(
@@ -244,6 +267,7 @@ def record_from_trajectory(
     known: dict[str, float] | None = None,
     started_at: datetime | None = None,
     test_uid: str | None = None,
+    temperature_c: float | None = None,
 ) -> dict[str, Any]:
     """An ``ema.test/1`` record (as a dict) of a simulated test.
 
@@ -273,6 +297,8 @@ def record_from_trajectory(
         body["known"] = dict(known)
     if limits is not None:
         body["limits"] = {"supply_v": limits.supply_v, "current_limit_a": limits.current_limit_a}
+    if temperature_c is not None:
+        body["temperature_c"] = round(float(temperature_c), 2)
     if test_uid is None:
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
         test_uid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-sim:{digest}"))

@@ -64,6 +64,10 @@ class AnalysisResult:
         Iterations, noise estimates and the discrete model (extra, not part of the contract).
     model_output : ndarray or None
         Model current [A] and speed [rad/s], shape (2, n), for plotting against the data.
+    referred : dict or None
+        For a record with a temperature: ``{temperature_c, temperature_std_k, parameters, std}``,
+        the parameters referred to 20 C (`actuator.model.thermal.refer`); None otherwise, and then
+        absent from the JSON.
     """
 
     parameters: dict[str, float] = field(default_factory=dict)
@@ -74,10 +78,12 @@ class AnalysisResult:
     missing_samples: dict[str, int] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
     model_output: Array | None = None
+    referred: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON object of the contract (plus ``missing_samples`` and ``diagnostics``)."""
-        return {
+        """The JSON object of the contract (plus ``missing_samples`` and ``diagnostics``, and
+        ``referred`` when the record had a temperature)."""
+        out = {
             "parameters": self.parameters,
             "std": self.std,
             "fit_percent": self.fit_percent,
@@ -86,6 +92,9 @@ class AnalysisResult:
             "missing_samples": self.missing_samples,
             "diagnostics": self.diagnostics,
         }
+        if self.referred is not None:
+            out["referred"] = self.referred
+        return out
 
 
 def fit_percent(measured: Array, model: Array) -> float:
