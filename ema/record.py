@@ -14,6 +14,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import (
     AfterValidator,
     AwareDatetime,
@@ -44,6 +45,7 @@ __all__ = [
     "analyze_record",
     "load_record",
     "record_from_trajectory",
+    "validate_record",
 ]
 
 SCHEMA = "ema.test/1"
@@ -157,6 +159,23 @@ class RecordSignals(BaseModel):
     w: Samples
     x: Samples | None = None
 
+    def __eq__(self, other: object) -> bool:
+        """Equal samples (a parsed record holds arrays: NaN, a null, equals NaN)."""
+        if not isinstance(other, RecordSignals):
+            return NotImplemented
+        mine = {**self.__dict__, **(self.model_extra or {})}
+        theirs = {**other.__dict__, **(other.model_extra or {})}
+        return mine.keys() == theirs.keys() and all(_same(mine[k], theirs[k]) for k in mine)
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        return x.shape == y.shape and bool(np.array_equal(x, y, equal_nan=True))
+    return a == b
+
 
 class RecordLimits(BaseModel):
     """Drive limits (an extension of ``ema.test/1``): used by the saturation rules."""
@@ -182,8 +201,16 @@ class TestRecord(BaseModel):
     temperature_c: TemperatureC | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """The record as a JSON-ready dict (the contract's field names)."""
-        return self.model_dump(mode="json", by_alias=True, exclude_none=True)
+        """The record as a JSON-ready dict (the contract's field names); NaN samples as null."""
+        out = self.model_dump(mode="json", by_alias=True, exclude_none=True, exclude={"signals"})
+        signals = {}
+        for key, vals in {**self.signals.__dict__, **(self.signals.model_extra or {})}.items():
+            if isinstance(vals, np.ndarray):
+                signals[key] = [None if v != v else v for v in vals.tolist()]
+            elif vals is not None:
+                signals[key] = vals
+        out["signals"] = signals
+        return out
 
 
 def one_line(exc: ValidationError) -> str:
@@ -197,8 +224,11 @@ def one_line(exc: ValidationError) -> str:
     return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
 
 
-def parse_record(data: Any) -> TestRecord:
-    """Validate a decoded JSON value as a test record.
+def validate_record(data: Any) -> TestRecord:
+    """Validate a decoded JSON value with the full model (every sample a ``StrictFloat``).
+
+    `parse_record` uses this only when its fast road is not sure of a record, so that the
+    message of a bad record is always this one.
 
     Raises
     ------
@@ -216,19 +246,28 @@ def parse_record(data: Any) -> TestRecord:
         raise RecordError(one_line(exc)) from None
 
 
+def parse_record(data: Any) -> TestRecord:
+    """Validate a decoded JSON value as a test record; its signals come back as float64 arrays.
+
+    The samples go to numpy in one call per signal (`ema.record_parser`); the message of a
+    bad record is that of `validate_record`.
+
+    Raises
+    ------
+    RecordError
+        With a one-line description of what is wrong.
+    """
+    from ema.record_parser import parse_record_fast  # it builds on this module
+
+    return parse_record_fast(data)
+
+
 def load_record(path: Path) -> TestRecord:
-    """Read and validate a record file; `RecordError` says what is wrong in one line."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RecordError(f"cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise RecordError("not a text file (expected JSON)") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise RecordError(f"not JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
-    return parse_record(data)
+    """Read and validate a record file (orjson, then `parse_record`); `RecordError` says what is
+    wrong in one line."""
+    from ema.record_parser import load_record_fast
+
+    return load_record_fast(path)
 
 
 def analyze_record(

@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from actuator.model.params import PARAMETER_NAMES, REFERENCE
@@ -58,7 +59,7 @@ def test_simulate_test_is_deterministic_for_a_seed(tmp_path: Path) -> None:
     b = load_record(_simulate(tmp_path / "b.json", "--duration", "1", "--seed", "3"))
     c = load_record(_simulate(tmp_path / "c.json", "--duration", "1", "--seed", "4"))
     assert a.signals == b.signals and a.test_uid == b.test_uid
-    assert a.signals.w != c.signals.w and a.test_uid != c.test_uid
+    assert not np.array_equal(a.signals.w, c.signals.w) and a.test_uid != c.test_uid
 
 
 def test_set_changes_the_truth_and_analyze_recovers_it(

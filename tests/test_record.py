@@ -166,7 +166,7 @@ def test_null_samples_survive_parsing_for_the_analysis_to_count_as_missing() -> 
     rec = _record()
     rec["signals"]["w"][10] = None
     parsed = parse_record(rec)
-    assert parsed.signals.w[10] is None
+    assert np.isnan(parsed.signals.w[10])  # a null is NaN in the parsed arrays
     result = analyze_record(parsed)
     assert result.accepted, result.reasons
     assert result.missing_samples == {"current": 0, "speed": 1}
