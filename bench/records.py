@@ -20,8 +20,8 @@ import orjson
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.params import REFERENCE
-from actuator.perturbation import run_test
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE
 from ema.record import record_from_trajectory, validate_record
 from ema.record_parser import parse_record_bytes, signal_arrays
 

@@ -15,8 +15,8 @@ import numpy as np
 import orjson
 import pytest
 
-from actuator.params import REFERENCE
-from actuator.perturbation import run_test
+from actuator.identification.perturbation import run_test
+from actuator.model.params import REFERENCE
 from ema.record import RecordError, record_from_trajectory, validate_record
 from ema.record_parser import load_record_fast, parse_record_bytes, parse_record_fast, signal_arrays
 
