@@ -1,1 +1,4 @@
-"""The live position loop over CAN: one ``actuator.control.loop.ControlStep`` per closed-loop actuator."""
+"""The live position loop over CAN: one ``actuator.control.loop.ControlStep`` per closed-loop actuator.
+
+``loops``: the loops; ``loop_test``: the closed-loop identification test that runs on a loop.
+"""

@@ -58,6 +58,7 @@ from gateway.can import protocol as wire
 from gateway.can.capture import NodeIdentity
 from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
+from gateway.control.loop_test import LoopTestRun
 from gateway.jobs import Jobs
 from gateway.service.uploader import Estimate
 
@@ -476,6 +477,7 @@ class _Loop:
     window: LoopTiming | None = None
     health: DeadlineHealth | None = None
     hold_x: float = 0.0  # the position demand when the loop degraded [m]
+    loop_test: LoopTestRun | None = None  # a closed-loop identification test in progress
     degraded_at: float = 0.0  # reception time of the feedback it degraded at [s]
 
     @property
@@ -631,6 +633,33 @@ class LiveLoops:
         lp = self.loops.get(node_id)
         return lp is not None and lp.health is not None and lp.health.degraded and self.holds(node_id)
 
+    def loop_test_ready(self, node_id: int) -> bool:
+        """Whether a closed-loop test can start: the loop runs, keeps its period, is home."""
+        lp = self.loops.get(node_id)
+        return (
+            lp is not None
+            and lp.state == "running"
+            and lp.loop_test is None
+            and lp.k >= lp.home_at_k
+            and not self.degraded(node_id)
+        )
+
+    def start_loop_test(self, node_id: int, run: LoopTestRun) -> None:
+        """Run the closed-loop identification test `run` on the node's loop (see `loop_test_ready`)."""
+        lp = self.loops[node_id]
+        lp.loop_test = run
+        self._event(lp, f"closed-loop test started ({run.plan.duration_s:g} s, the loop stays closed)")
+
+    def finished_loop_tests(self) -> list[LoopTestRun]:
+        """The loop tests that ended (recorded whole or aborted) since the last call."""
+        out = []
+        for lp in self.loops.values():
+            run = lp.loop_test
+            if run is not None and (run.done or run.failure is not None):
+                lp.loop_test = None
+                out.append(run)
+        return out
+
     # --- the hot path -------------------------------------------------------------------------
 
     def on_feedback(
@@ -693,12 +722,24 @@ class LiveLoops:
             lp.flags = (False, False, False)
         degraded = health.degraded
         x_d = lp.hold_x if degraded else self._demand_at(lp)
+        test = lp.loop_test if lp.loop_test is not None and lp.loop_test.failure is None else None
+        if test is not None:
+            if degraded or skipped:
+                test.abort("the loop degraded" if degraded else f"{skipped} feedback sample(s) lost")
+                test = None
+            else:
+                x_d = test.position_demand()
         c0 = time.perf_counter()
         # degraded: the observers run on for the view, their decisions suspended; the law's
         # output is not sent
         out = lp.step.step(fb.current, fb.speed, fb.position, x_d, 0.0 if degraded else self._acting(lp, rx))
         compute = time.perf_counter() - c0
         demand = 0.0 if degraded else out.i_demand
+        if test is not None and not test.done:
+            # the sample's demand is the one the drive latched; the injection acts from the next
+            test.add(self._acting(lp, rx), fb.position, x_d)
+            limit = lp.ident.current_limit_a
+            demand = min(max(demand + test.injection(fb.position), -limit), limit)
         if answer:
             if degraded:  # the winding shorted through the bridge: a brake that needs no timing
                 self._demand(lp, wire.DemandMode.VOLTAGE, 0.0, fb.counter)
@@ -944,6 +985,8 @@ class LiveLoops:
 
     def _stop(self, lp: _Loop, text: str) -> None:
         lp.state = "off"
+        if lp.loop_test is not None:
+            lp.loop_test.abort(f"the loop stopped ({text})")
         log.info("%s", text)
         self._event(lp, text)
 

@@ -46,6 +46,7 @@ from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
 from gateway.control.loops import LiveLoops
 from gateway.jobs import InlineJobs, Jobs, ThreadJobs
+from gateway.service.loop_schedule import LoopSchedule, LoopScheduler
 from gateway.service.spool import Spool
 from gateway.service.uploader import Backend, BackendUnavailableError, DrainReport, Uploader, problem_detail
 
@@ -90,6 +91,9 @@ class ServiceConfig:
         Format of those logs.
     rerun : str or None
         The ``--rerun`` mode, kept for the live control loop's Rerun view (not used by the tests).
+    loop_tests : LoopSchedule
+        The closed-loop identification tests of the actuators under live control
+        (`gateway.loop_schedule`; none by default).
     """
 
     plan: TestPlan = field(default_factory=TestPlan)
@@ -105,6 +109,7 @@ class ServiceConfig:
     can_log_dir: Path | None = None
     can_log_format: str = "blf"
     rerun: str | None = None
+    loop_tests: LoopSchedule = field(default_factory=LoopSchedule)
 
 
 @dataclass
@@ -188,6 +193,11 @@ class GatewayService:
         self.rng = rng or random.Random()
         self.uploader = Uploader(spool, backend, clock, self.rng) if backend else None
         self.loops = loops
+        self.loop_tests = (
+            LoopScheduler(self.config.loop_tests, loops, spool, clock, self.rng, self._loop_spooled)
+            if loops is not None
+            else None
+        )
         self._feedback_ids = {proto.message("Feedback", n).frame_id: n for n in range(wire.MAX_NODES)}
         self.nodes: dict[int, NodeState] = {}
         self.once = False
@@ -491,6 +501,17 @@ class GatewayService:
                     loops.release(st.node_id, "the node went silent")
             elif self._idle(st) and not self._test_wanted(st, now):
                 loops.engage(st.identity, now)
+        if self.loop_tests is not None:
+            free = [
+                st.identity
+                for st in self.nodes.values()
+                if st.identity is not None and not st.silent and not self._test_wanted(st, now)
+            ]
+            self.loop_tests.tick(free, now)
+
+    def _loop_spooled(self) -> None:
+        self._puts += 1
+        self._kick_drain()
 
     def _start(self, st: NodeState, now: float) -> None:
         assert st.identity is not None

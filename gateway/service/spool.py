@@ -31,14 +31,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from ema.loop_record import LoopRecordError, parse_loop_record
 from ema.record import RecordError, parse_record
 
 __all__ = ["Spool", "SpoolCorruptError", "SpoolItem", "atomic_write", "strict_json"]
 
 log = logging.getLogger(__name__)
 
-_NAME = re.compile(r"^(\d{10})-(test|complete)-([A-Za-z0-9-]+)\.json$")
-Kind = Literal["test", "complete"]
+_NAME = re.compile(r"^(\d{10})-(test|loop|complete)-([A-Za-z0-9-]+)\.json$")
+Kind = Literal["test", "loop", "complete"]
+_KINDS: dict[str, Kind] = {"test": "test", "loop": "loop", "complete": "complete"}
 
 
 class SpoolCorruptError(ValueError):
@@ -55,8 +57,9 @@ class SpoolItem:
         Its file.
     seq : int
         Its place in the upload order.
-    kind : {"test", "complete"}
-        A test record, or the answer to a test request.
+    kind : {"test", "loop", "complete"}
+        A test record (``ema.test/1``), a closed-loop test record (``ema.loop/1``), or the answer
+        to a test request.
     key : str
         The test's ``test_uid``, or the request id.
     """
@@ -143,6 +146,10 @@ class Spool:
         """Spool a test record (``ema.test/1``); returns its item."""
         return self._put("test", str(record["test_uid"]), record)
 
+    def put_loop(self, record: dict[str, Any]) -> SpoolItem:
+        """Spool a closed-loop test record (``ema.loop/1``); returns its item."""
+        return self._put("loop", str(record["test_uid"]), record)
+
     def put_completion(self, request_id: int, ok: bool, test_uid: str | None, detail: str) -> SpoolItem:
         """Spool the answer to test request ``request_id`` (it goes up after the tests before it)."""
         body = {"request_id": request_id, "ok": ok, "test_uid": test_uid, "detail": detail}
@@ -173,7 +180,7 @@ class Spool:
         for path in self.dir.iterdir():
             m = _NAME.match(path.name)
             if m and path.is_file():
-                kind: Kind = "test" if m.group(2) == "test" else "complete"
+                kind: Kind = _KINDS[m.group(2)]
                 items.append(SpoolItem(path, int(m.group(1)), kind, m.group(3)))
         return sorted(items, key=lambda it: it.seq)
 
@@ -213,6 +220,13 @@ class Spool:
                 raise SpoolCorruptError(f"{item.path.name} is not a valid test record: {exc}") from None
             if str(record.test_uid) != item.key:
                 raise SpoolCorruptError(f"{item.path.name} holds test {record.test_uid}, not {item.key}")
+        elif item.kind == "loop":
+            try:
+                loop = parse_loop_record(data)
+            except LoopRecordError as exc:
+                raise SpoolCorruptError(f"{item.path.name} is not a valid loop record: {exc}") from None
+            if str(loop.test_uid) != item.key:
+                raise SpoolCorruptError(f"{item.path.name} holds test {loop.test_uid}, not {item.key}")
         elif not isinstance(data.get("request_id"), int) or not isinstance(data.get("ok"), bool):
             raise SpoolCorruptError(f"{item.path.name} is not a test-request completion")
         return data

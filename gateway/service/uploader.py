@@ -170,6 +170,12 @@ class Backend:
             "POST", "/tests", content=record_json, headers={"Content-Type": "application/json"}
         )
 
+    def upload_loop(self, record_json: bytes) -> httpx.Response:
+        """``POST /loop-tests`` with a closed-loop record's JSON (``ema.loop/1``)."""
+        return self._request(
+            "POST", "/loop-tests", content=record_json, headers={"Content-Type": "application/json"}
+        )
+
     def complete(self, request_id: int, body: dict[str, Any]) -> httpx.Response:
         """``POST /test-requests/{id}/complete``."""
         return self._request("POST", f"/test-requests/{request_id}/complete", json=body)
@@ -334,13 +340,14 @@ class Uploader:
             return
         if not self.backend.has_key:
             raise BackendUnavailableError("no API key (give --api-key or set EMA_API_KEY to a gateway key)")
-        if item.kind == "test":
+        if item.kind in ("test", "loop"):
             self._upload(item, body, report)
         else:
             self._complete(item, body, report)
 
     def _upload(self, item: SpoolItem, record: dict[str, Any], report: DrainReport) -> None:
-        r = self.backend.upload(item.path.read_bytes())
+        data = item.path.read_bytes()
+        r = self.backend.upload_loop(data) if item.kind == "loop" else self.backend.upload(data)
         if r.status_code in (200, 201):
             self.spool.remove(item)
             report.uploaded.append(item.key)
@@ -394,7 +401,9 @@ class Uploader:
 def _verdict(r: httpx.Response) -> str:
     """``accepted`` / ``refused: reasons``, and ``a repeat`` for a 200."""
     try:
-        analysis = r.json().get("analysis", {})
+        body = r.json()
+        # a test's answer nests the analysis; a closed-loop test's answer is the identification
+        analysis = body.get("analysis", body) if isinstance(body, dict) else {}
     except ValueError:
         analysis = {}
     verdict = "accepted" if analysis.get("accepted") else "refused by the analysis"

@@ -1,0 +1,141 @@
+"""When the gateway runs closed-loop identification tests, and what happens to their records.
+
+Per actuator under live control, on a schedule (``loop_test_every_s``, the first one
+``first_loop_test_after_s`` after its loop first runs): a test starts when the loop is running,
+keeps its period, is home and no perturbation test is wanted (`gateway.control.LiveLoops.loop_test_ready`).
+It runs for the plan's duration with the loop closed (`gateway.loop_test`). A finished test's
+``ema.loop/1`` record goes to the spool (kind ``loop``) and up to ``POST /loop-tests`` like a
+perturbation test's record (store and forward, `gateway.uploader`); an aborted one is logged and
+written to the spool's ``failures.jsonl`` with ``"kind": "loop"``, and the next is tried at the
+next scheduled time.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from gateway.can.capture import NodeIdentity
+from gateway.clock import Clock
+from gateway.control.loop_test import LoopTestPlan, LoopTestRun
+from gateway.control.loops import LiveLoops
+from gateway.service.spool import Spool
+
+__all__ = ["LoopSchedule", "LoopScheduler"]
+
+log = logging.getLogger("gateway")
+
+
+@dataclass(frozen=True)
+class LoopSchedule:
+    """The closed-loop tests' plan and schedule.
+
+    Parameters
+    ----------
+    plan : LoopTestPlan
+        The experiment (its seed is drawn anew for every test).
+    every_s : float or None
+        Interval between an actuator's closed-loop tests [s]; None: none.
+    first_after_s : float
+        Delay from an actuator's loop first running to its first closed-loop test [s].
+    """
+
+    plan: LoopTestPlan = field(default_factory=LoopTestPlan)
+    every_s: float | None = None
+    first_after_s: float = 5.0
+
+
+class LoopScheduler:
+    """Starts the scheduled closed-loop tests and spools what they produce.
+
+    Parameters
+    ----------
+    schedule : LoopSchedule
+    loops : LiveLoops
+        The gateway's live loops.
+    spool : Spool
+        Where records (kind ``loop``) and failures go.
+    clock : Clock
+        UTC time for the records' ``started_at``.
+    rng : random.Random
+        Draws each test's noise seed.
+    on_spooled : callable
+        Called after a record was spooled (the service starts an upload pass).
+    """
+
+    def __init__(
+        self,
+        schedule: LoopSchedule,
+        loops: LiveLoops,
+        spool: Spool,
+        clock: Clock,
+        rng: random.Random,
+        on_spooled: Callable[[], None],
+    ) -> None:
+        self.schedule = schedule
+        self.loops = loops
+        self.spool = spool
+        self.clock = clock
+        self.rng = rng
+        self.on_spooled = on_spooled
+        self.due_at: dict[int, float] = {}
+        self.records: list[dict[str, Any]] = []  # spooled this run (for callers and tests)
+        self.failures: list[tuple[str, str]] = []  # (actuator_id, reason) of aborted tests
+
+    def tick(self, free: Iterable[NodeIdentity], now: float) -> None:
+        """Collect ended tests; start the due ones on ``free`` nodes (no perturbation test wanted)."""
+        for run in self.loops.finished_loop_tests():
+            self._ended(run, now)
+        every = self.schedule.every_s
+        if every is None:
+            return
+        for ident in free:
+            if not self.loops.loop_test_ready(ident.node_id):
+                continue
+            due = self.due_at.setdefault(ident.node_id, now + self.schedule.first_after_s)
+            if now < due:
+                continue
+            self.due_at[ident.node_id] = max(now, due + every)
+            plan = replace(self.schedule.plan, seed=self.rng.randrange(4096))
+            home = self.loops.config.home_m
+            run = LoopTestRun(plan, ident, home, self.clock.utcnow())
+            self.loops.start_loop_test(ident.node_id, run)
+            log.info(
+                "closed-loop test of %s: %g s, steps of %g mm, %g A rms of noise on the current demand",
+                ident.actuator_id,
+                plan.duration_s,
+                1e3 * plan.step_m,
+                plan.noise_rms_a,
+            )
+
+    def _ended(self, run: LoopTestRun, now: float) -> None:
+        aid = run.ident.actuator_id
+        if run.failure is not None:
+            log.warning("closed-loop test of %s aborted: %s", aid, run.failure)
+            self.failures.append((aid, run.failure))
+            entry = {
+                "kind": "loop",
+                "actuator_id": aid,
+                "node_id": run.ident.node_id,
+                "at": self.clock.utcnow().isoformat(),
+                "attempts": 1,
+                "reason": run.failure,
+                "requests": [],
+            }
+            try:
+                self.spool.record_failure(entry)
+            except OSError as exc:
+                log.error("cannot write to the spool %s: %s", self.spool.dir, exc)
+            return
+        record = run.record()
+        try:
+            self.spool.put_loop(record)
+        except OSError as exc:
+            log.error("cannot write the closed-loop record of %s to the spool: %s", aid, exc)
+            return
+        self.records.append(record)
+        log.info("closed-loop test %s of %s: %d samples; spooled", record["test_uid"], aid, run.n_samples)
+        self.on_spooled()

@@ -1,0 +1,115 @@
+"""The closed-loop identification test on the live loop (gateway.loop_test, gateway.loop_schedule).
+
+Simulated nodes, the service with live loops, one virtual bus, simulated time (the rig of
+`tests.gateway.test_live_loop`). Oracles: the plant's own load parameters as the loop sees them
+through the node's 500 Hz current loop (`actuator.loop_experiment.effective_load_parameters`),
+the plan's band, and what the backend stored.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("RERUN_ANALYTICS", "0")
+
+import numpy as np
+import pytest
+
+from actuator.control.loop_experiment import effective_load_parameters
+from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES
+from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS
+from ema.loop_record import identify_record, parse_loop_record
+from gateway.control.loop_test import LoopTestPlan, force_per_unit
+from gateway.service.loop_schedule import LoopSchedule
+from gateway.service.service import ServiceConfig
+from gateway.sim.stories import Healthy
+from tests.gateway.conftest import LiveBackend
+from tests.gateway.test_live_loop import node, rigs  # noqa: F401  (the rig fixture)
+
+PLAN = LoopTestPlan(duration_s=2.0, step_period_s=0.5)  # small: the bench has the long runs
+SCHEDULE = LoopSchedule(plan=PLAN, every_s=60.0, first_after_s=0.5)
+
+
+def test_a_closed_loop_test_keeps_control_and_identifies_the_load(rigs: Any) -> None:  # noqa: F811
+    plant = REFERENCE.scaled(J=1.2, D=1.3)
+    rig = rigs([node(story=Healthy(plant))], service=ServiceConfig(test_every_s=None, loop_tests=SCHEDULE))
+    sched = rig.service.loop_tests
+    assert sched is not None
+    rig.run(4.0, until=lambda: bool(sched.records or sched.failures))
+    assert sched is not None and sched.failures == []
+    assert len(sched.records) == 1
+    rec = parse_loop_record(sched.records[0])
+    texts = [t for _, t in rig.view.events]
+    # the loop never let go: engaged once, no release, the node under control throughout
+    assert sum(t.startswith("loop engaged") for t in texts) == 1
+    assert not any("released" in t for t in texts)
+    assert rig.loops.loops[0].state == "running"
+    s = rec.signals
+    assert len(s.x) == len(s.demand) == 2000 and rec.sample_rate_hz == 1000.0
+    x, x_ref, u = (np.asarray(v, dtype=float) for v in (s.x, s.x_ref, s.demand))
+    assert set(np.round(x_ref * 1e3, 9)) == {0.0, 2.0, -2.0}  # the steps about home, both ways
+    assert np.max(np.abs(x)) < PLAN.band_m  # the band about home holds (muting + the loop)
+    assert np.max(np.abs(u)) <= rig.loops.loops[0].ident.current_limit_a
+    c = REFERENCE_CONSTANTS
+    assert rec.axis.force_per_unit == pytest.approx(force_per_unit(rig.loops.loops[0].ident))
+    assert rec.axis.gear_ratio == c.gear_ratio and rec.axis.screw_lead_m == c.screw_lead_m
+    # the record identifies the plant as the loop sees it (through the drive's current loop)
+    r = identify_record(rec)
+    assert r.accepted, r.reasons
+    truth = effective_load_parameters(plant)
+    for k in ("mass_kg", "viscous_Ns_per_m"):
+        assert abs(r.parameters[k] - truth[k]) < max(4.0 * r.std[k], 0.02 * truth[k]), k
+    # spooled as ema.loop/1 (no backend here: it waits)
+    items = rig.service.spool.pending()
+    assert [i.kind for i in items] == ["loop"] and items[0].key == str(rec.test_uid)
+
+
+def test_a_loop_test_is_aborted_when_a_perturbation_test_takes_the_actuator(rigs: Any) -> None:  # noqa: F811
+    from gateway.can.capture import TestPlan
+
+    service = ServiceConfig(
+        plan=TestPlan(duration_s=1.0), test_every_s=60.0, first_test_after_s=1.5, loop_tests=SCHEDULE
+    )
+    rig = rigs([node()], service=service)
+    sched = rig.service.loop_tests
+    assert sched is not None
+    rig.run(5.0, until=lambda: bool(rig.service.records))
+    assert sched is not None and sched.records == []
+    assert len(sched.failures) == 1 and "the loop stopped" in sched.failures[0][1]
+    assert len(rig.service.records) == 1  # the perturbation test ran
+    failures = rig.service.spool.failures()
+    assert failures[0]["kind"] == "loop" and failures[0]["actuator_id"] == "EMA-0001"
+
+
+def test_the_loop_record_is_uploaded_and_stored(rigs: Any, backend: LiveBackend, tmp_path: Path) -> None:  # noqa: F811
+    rig = rigs(
+        [node()],
+        service=ServiceConfig(test_every_s=None, loop_tests=SCHEDULE),
+        backend=backend.gateway(),
+    )
+    sched = rig.service.loop_tests
+    assert sched is not None
+    rig.run(4.0, until=lambda: bool(sched.records or sched.failures))
+    assert sched is not None and len(sched.records) == 1
+    uid = sched.records[0]["test_uid"]
+    rig.service.drain_now()
+    assert rig.service.spool.pending() == []
+    with backend.client("viewer") as c:
+        stored = c.get(f"/loop-tests/{uid}").json()
+    assert stored["accepted"], stored["reasons"]
+    truth = effective_load_parameters(REFERENCE)
+    assert set(stored["parameters"]) == set(LOAD_PARAMETER_NAMES)
+    assert stored["parameters"]["mass_kg"] == pytest.approx(truth["mass_kg"], rel=0.03)
+    assert json.dumps(stored)  # plain JSON
+
+
+def test_a_plan_that_cannot_work_is_refused_with_its_reason() -> None:
+    with pytest.raises(ValueError, match="shorter than one step cycle"):
+        LoopTestPlan(duration_s=2.0).check(1000.0)
+    with pytest.raises(ValueError, match="Nyquist"):
+        LoopTestPlan(noise_bandwidth_hz=600.0).check(1000.0)
+    with pytest.raises(ValueError, match="must be wider than its steps"):
+        LoopTestPlan(band_m=0.002).check(1000.0)
