@@ -161,9 +161,22 @@ def _with_faults(fleet: list[Any], specs: list[str]) -> list[Any]:
 def _config(args: argparse.Namespace) -> Any:
     from actuator.identification.perturbation import PerturbationDesign
     from gateway.can.capture import TestPlan
+    from gateway.control.loop_test import LoopTestPlan
+    from gateway.service.loop_schedule import LoopSchedule
     from gateway.service.service import ServiceConfig
 
     design = PerturbationDesign(args.signal, args.amplitude, args.bandwidth, args.offset)
+    loop_plan = LoopTestPlan(
+        duration_s=args.loop_test_duration,
+        step_m=args.loop_test_step * 1e-3,
+        noise_rms_a=args.loop_test_noise,
+        band_m=args.loop_test_band * 1e-3,
+    )
+    try:
+        loop_plan.check(args.rate)
+    except ValueError as exc:
+        raise ValueError(f"the closed-loop test (--loop-test-*): {exc}") from None
+    every = args.loop_test_every
     return ServiceConfig(
         plan=TestPlan(args.duration, args.rate, design),
         test_every_s=None if args.test_every <= 0 else args.test_every,
@@ -172,6 +185,7 @@ def _config(args: argparse.Namespace) -> Any:
         can_log_dir=Path(args.save_can) if args.save_can else None,
         can_log_format=args.can_log_format,
         rerun=args.rerun,
+        loop_tests=LoopSchedule(loop_plan, None if every <= 0 else every),
     )
 
 
@@ -407,6 +421,8 @@ def cmd_gateway(args: argparse.Namespace) -> int:
         raise _usage(args, "--sim-time runs simulated actuators: give --simulate N")
     if args.once and args.closed_loop:
         raise _usage(args, "--once tests and exits; drop --closed-loop (or --once)")
+    if args.loop_test_every > 0 and not args.closed_loop:
+        raise _usage(args, "--loop-test-every runs on the live loops: give --closed-loop too")
     if args.simulate and (args.can_interface or "virtual") != "virtual":
         raise _usage(
             args, "--simulate puts the actuators on a virtual bus: drop --can-interface or use virtual"
@@ -604,6 +620,35 @@ def register(sub: Any) -> None:
         choices=("sleep", "spin"),
         default="sleep",
         help="between samples: sleep, or spin (wakes within microseconds; takes a core)",
+    )
+    loop.add_argument(
+        "--loop-test-every",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="seconds between closed-loop identification tests of an actuator under --closed-loop: "
+        "steps plus noise on the current demand, the loop stays closed, the record goes up as "
+        "ema.loop/1 (0: none, the default)",
+    )
+    loop.add_argument(
+        "--loop-test-duration", type=_positive_float, default=10.0, metavar="S", help="its length (10 s)"
+    )
+    loop.add_argument(
+        "--loop-test-step", type=_positive_float, default=2.0, metavar="MM", help="steps about home (2 mm)"
+    )
+    loop.add_argument(
+        "--loop-test-noise",
+        type=float,
+        default=0.5,
+        metavar="A",
+        help="RMS of the noise added to the current demand (0.5 A, 50 Hz band)",
+    )
+    loop.add_argument(
+        "--loop-test-band",
+        type=_positive_float,
+        default=4.0,
+        metavar="MM",
+        help="the position stays within home +/- this; the noise is muted near the edge (4 mm)",
     )
     loop.add_argument(
         "--rerun",
