@@ -8,6 +8,7 @@ thresholds apply to the whole period; only rows whose assessment can have change
 
 from __future__ import annotations
 
+from collections import Counter
 from datetime import UTC, datetime
 from typing import Any
 
@@ -378,21 +379,28 @@ def _conditions(last: health.PointHealth, series: health.SeriesHealth) -> list[C
     return out
 
 
-def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, Any]:
+def trend_data(
+    session: Session, a: Actuator, limit: int = 1000, *, analysis_version: str | None = None
+) -> dict[str, Any]:
     """The actuator's last ``limit`` tests as columns, each compared with its own baseline.
 
     The per-parameter columns are numpy arrays (NaN for none): serialise with `trend_json`.
+    ``analysis_version`` keeps only the tests analysed by that version of the method; every
+    point carries its version and ``analysis_versions`` counts them (a trend that mixes two
+    methods says so).
     """
     cols = [TestRun.test_uid, TestRun.started_at, TestRun.accepted, TestRun.baseline_id, TestRun.status]
     cols += [getattr(TestRun, f"p_{k}") for k in PARAMS] + [getattr(TestRun, f"s_{k}") for k in PARAMS]
+    cols.append(TestRun.analysis_version)
+    where = [TestRun.actuator_pk == a.id]
+    if analysis_version is not None:
+        where.append(TestRun.analysis_version == analysis_version)
     rows: list[Any] = list(
         session.execute(
-            select(*cols)
-            .where(TestRun.actuator_pk == a.id)
-            .order_by(TestRun.started_at.desc(), TestRun.id.desc())
-            .limit(limit)
+            select(*cols).where(*where).order_by(TestRun.started_at.desc(), TestRun.id.desc()).limit(limit)
         ).all()
     )[::-1]
+    versions = [r[17] or "1" for r in rows]
     baselines = {b.id: b for b in session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id))}
     th = thresholds_for(session, a)
     out: dict[str, Any] = {
@@ -403,6 +411,8 @@ def trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[str, An
         "accepted": [bool(r[2]) for r in rows],
         "baseline_id": [r[3] for r in rows],
         "status_at_test": [r[4] for r in rows],
+        "analysis_version": versions,
+        "analysis_versions": dict(sorted(Counter(versions).items())),
         "thresholds": {"watch_pct": th.watch_pct, "alarm_pct": th.alarm_pct, "cusum_h": th.cusum_h},
         **{k: v for k, v in forecast_public(a.time_to_alarm, a.status).items() if k != "time_to_alarm"},
         "baselines": [

@@ -7,6 +7,7 @@ from datetime import datetime
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from actuator.identification.version import ANALYSIS_VERSION, analysis_settings
 from backend.analysis_service import Processed
 from backend.audit import audit
 from backend.auth import Principal
@@ -135,6 +136,12 @@ def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:
         fit_speed=fits.get("speed"),
         fit_overall=fits.get("overall"),
         diagnostics=res.get("diagnostics", {}),
+        analysis_version=ANALYSIS_VERSION,
+        # The record's own inputs too, so that a re-analysis runs on exactly what this one did.
+        analysis_settings={
+            **analysis_settings(),
+            "record": {k: meta.get(k) for k in ("known", "limits", "temperature_c")},
+        },
     )
     if t.accepted:
         for k in PARAMS:

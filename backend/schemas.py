@@ -28,6 +28,7 @@ __all__ = [
     "AlarmPublic",
     "AlarmsPublic",
     "AnalysisPublic",
+    "AnalysisVersionQuery",
     "BaselinePublic",
     "BaselinesPublic",
     "ClockPublic",
@@ -151,6 +152,12 @@ class AnalysisPublic(BaseModel):
     fit_percent: dict[str, float]
     accepted: bool
     reasons: list[str]
+    analysis_version: str = Field(
+        "1",
+        description='the analysis method\'s version that made this result ("1": stored before '
+        "results were versioned); `ema reanalyze` brings old tests to the current one",
+        examples=["2"],
+    )
 
 
 class BaselinePublic(BaseModel):
@@ -259,6 +266,11 @@ class TestPublic(BaseModel):
     status: Status | None
     baseline_id: int | None
     health: dict[str, Any] | None
+    analysis_settings: dict[str, Any] | None = Field(
+        None,
+        description="the settings the analysis ran with (acceptance thresholds, tolerances); given "
+        "by GET /tests/{test_uid}, null in lists and for results stored before versioning",
+    )
 
 
 class TestsPublic(BaseModel):
@@ -349,3 +361,12 @@ ActuatorIdQuery = Annotated[
 RowId = Annotated[int, Path(ge=1, le=INT32_MAX)]
 TestUid = Annotated[uuid.UUID, Path(description="the test's UUID")]
 Offset = Annotated[int, Query(ge=0, le=INT32_MAX, description="rows to skip")]
+AnalysisVersionQuery = Annotated[
+    str | None,
+    Query(
+        min_length=1,
+        max_length=16,
+        pattern=r"^[0-9A-Za-z.]+$",
+        description="only the tests analysed by this version of the method, e.g. 2",
+    ),
+]

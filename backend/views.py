@@ -31,6 +31,7 @@ def analysis_public(t: TestRun) -> AnalysisPublic:
         fit_percent=fits,
         accepted=t.accepted,
         reasons=list(t.reasons),
+        analysis_version=t.analysis_version or "1",
     )
 
 
@@ -86,7 +87,10 @@ def actuator_public(
     )
 
 
-def test_public(t: TestRun, actuator_id: str, health: dict[str, Any] | None = None) -> TestPublic:
+def test_public(
+    t: TestRun, actuator_id: str, health: dict[str, Any] | None = None, *, settings: bool = False
+) -> TestPublic:
+    """A stored test; ``settings`` adds its analysis settings (a deferred column: one query)."""
     return TestPublic(
         test_uid=t.test_uid,
         actuator_id=actuator_id,
@@ -101,6 +105,7 @@ def test_public(t: TestRun, actuator_id: str, health: dict[str, Any] | None = No
         status=t.status,
         baseline_id=t.baseline_id,
         health=health,
+        analysis_settings=t.analysis_settings if settings else None,
     )
 
 

@@ -23,6 +23,7 @@ from sqlalchemy import (
     String,
     Text,
     TypeDecorator,
+    UniqueConstraint,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -39,6 +40,7 @@ __all__ = [
     "Baseline",
     "FleetSetting",
     "LoopTestRun",
+    "Reanalysis",
     "TestRequest",
     "TestRun",
     "Webhook",
@@ -163,6 +165,10 @@ class TestRun(Base):
     baseline_id: Mapped[int | None] = mapped_column(ForeignKey("baselines.id"), default=None)
     status: Mapped[str | None] = mapped_column(String(16), default=None)
     health: Mapped[dict[str, Any] | None] = mapped_column(default=None, deferred=True)
+    # The method's version and settings of the analysis above (`actuator.identification.version`);
+    # "1" for the rows stored before versioning, whose settings were not kept.
+    analysis_version: Mapped[str] = mapped_column(String(16), default="1", server_default="1", index=True)
+    analysis_settings: Mapped[dict[str, Any] | None] = mapped_column(default=None, deferred=True)
 
     def parameters(self) -> dict[str, float]:
         """The six estimates (empty when refused)."""
@@ -175,6 +181,47 @@ class TestRun(Base):
         if not self.accepted:
             return {}
         return {k: float(getattr(self, f"s_{k}")) for k in PARAMS}
+
+
+class Reanalysis(Base):
+    """The result of re-analysing a stored test with another method's version (``ema reanalyze``).
+
+    ``staged``: computed, not yet in force (the test row keeps its old result); ``confirmed``: it
+    became the test's result (``ema reanalyze --confirm``); ``previous``: the result the test
+    had before a confirmation, kept. One row per test and version, so a re-run after a kill
+    does nothing twice.
+    """
+
+    __tablename__ = "reanalyses"
+    __table_args__ = (
+        UniqueConstraint("test_pk", "analysis_version", name="uq_reanalyses_test_version"),
+        Index("ix_reanalyses_version_state", "analysis_version", "state"),
+    )
+    id: Mapped[int] = mapped_column(primary_key=True)
+    test_pk: Mapped[int] = mapped_column(ForeignKey("tests.id", ondelete="CASCADE"))
+    analysis_version: Mapped[str] = mapped_column(String(16))
+    settings: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    state: Mapped[str] = mapped_column(String(16), default="staged")  # staged | confirmed | previous
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    confirmed_at: Mapped[datetime | None] = mapped_column(default=None)
+    accepted: Mapped[bool] = mapped_column(Boolean)
+    reasons: Mapped[list[Any]] = mapped_column(default=list)
+    fit_current: Mapped[float | None] = mapped_column(Float, default=None)
+    fit_speed: Mapped[float | None] = mapped_column(Float, default=None)
+    fit_overall: Mapped[float | None] = mapped_column(Float, default=None)
+    p_R: Mapped[float | None] = mapped_column(Float, default=None)
+    p_L: Mapped[float | None] = mapped_column(Float, default=None)
+    p_D: Mapped[float | None] = mapped_column(Float, default=None)
+    p_J: Mapped[float | None] = mapped_column(Float, default=None)
+    p_Kt: Mapped[float | None] = mapped_column(Float, default=None)
+    p_Ke: Mapped[float | None] = mapped_column(Float, default=None)
+    s_R: Mapped[float | None] = mapped_column(Float, default=None)
+    s_L: Mapped[float | None] = mapped_column(Float, default=None)
+    s_D: Mapped[float | None] = mapped_column(Float, default=None)
+    s_J: Mapped[float | None] = mapped_column(Float, default=None)
+    s_Kt: Mapped[float | None] = mapped_column(Float, default=None)
+    s_Ke: Mapped[float | None] = mapped_column(Float, default=None)
+    diagnostics: Mapped[dict[str, Any]] = mapped_column(default=dict, deferred=True)
 
 
 class Baseline(Base):

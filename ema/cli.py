@@ -373,12 +373,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
     # Commands of the other parts of the product register themselves (imported here, not at the
     # top, so that `ema analyze` does not pay for importing a web framework).
-    from ema import cli_control, cli_gateway, cli_loop, cli_service
+    from ema import cli_control, cli_gateway, cli_loop, cli_reanalyze, cli_service
 
     cli_loop.register(sub)
     cli_control.register(sub)
     cli_service.register(sub)
     cli_gateway.register(sub)
+    cli_reanalyze.register(sub)
     return parser
 
 

@@ -9,6 +9,9 @@ so what is signed and sent later is exactly what was true when the change commit
 from __future__ import annotations
 
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from datetime import datetime
 from typing import Any
 
@@ -18,7 +21,15 @@ from sqlalchemy.orm import Session
 
 from db.models import Actuator, Alarm, TestRun, Webhook, WebhookDelivery, utcnow
 
-__all__ = ["EVENT_TYPES", "alarm_changed", "emit", "payload", "status_changed", "upload_refused"]
+__all__ = [
+    "EVENT_TYPES",
+    "alarm_changed",
+    "emit",
+    "history_rewrite",
+    "payload",
+    "status_changed",
+    "upload_refused",
+]
 
 EVENT_TYPES = (
     "alarm.raised",
@@ -29,6 +40,22 @@ EVENT_TYPES = (
     "test.refused",
 )
 TEST_EVENT = "webhook.test"  # sent by POST /webhooks/{id}/test only
+
+_QUIET: ContextVar[bool] = ContextVar("ema_webhooks_quiet", default=False)
+
+
+@contextmanager
+def history_rewrite() -> Iterator[None]:
+    """Queue no events inside: the history is being recomputed (``ema reanalyze --confirm``).
+
+    Alarms and statuses that a re-analysis changes are facts about the past, already told (or
+    not) when they happened; the alarm events in the database still record the change.
+    """
+    token = _QUIET.set(True)
+    try:
+        yield
+    finally:
+        _QUIET.reset(token)
 
 
 def new_msg_id() -> str:
@@ -54,8 +81,11 @@ def emit(
     """Queue an event for every enabled webhook that subscribed to it (or for ``only``).
 
     ``lane`` orders the deliveries to one webhook (the actuator id): they are sent one after the
-    other. Nothing is sent here: the rows commit, or roll back, with the caller's change.
+    other. Nothing is sent here: the rows commit, or roll back, with the caller's change. Inside
+    `history_rewrite` nothing is queued.
     """
+    if _QUIET.get():
+        return []
     hooks = (
         [only]
         if only is not None
@@ -105,7 +135,7 @@ def status_changed(session: Session, a: Actuator, previous: str) -> None:
     """``actuator.status_changed`` with the actuator as the API gives it and its previous status."""
     from backend.views import actuator_public
 
-    if not session.scalar(select(Webhook.id).where(Webhook.enabled.is_(True)).limit(1)):
+    if _QUIET.get() or not session.scalar(select(Webhook.id).where(Webhook.enabled.is_(True)).limit(1)):
         return  # building the actuator's view costs two queries: skip it when nobody listens
     session.flush()
     data = actuator_public(session, a).model_dump(mode="json")

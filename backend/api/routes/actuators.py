@@ -32,6 +32,7 @@ from backend.schemas import (
     ActuatorPublic,
     ActuatorsPublic,
     ActuatorUpdate,
+    AnalysisVersionQuery,
     BaselinePublic,
     BaselinesPublic,
     Offset,
@@ -291,12 +292,16 @@ def list_tests(
     accepted: bool | None = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Offset = 0,
+    analysis_version: AnalysisVersionQuery = None,
 ) -> TestsPublic:
-    """The actuator's tests with their analyses, newest first (refused ones with their reasons)."""
+    """The actuator's tests with their analyses, newest first (refused ones with their reasons);
+    ``analysis_version`` keeps only the tests analysed by that version of the method."""
     a = get_actuator(session, actuator_id)
     where: list[ColumnElement[bool]] = [TestRun.actuator_pk == a.id]
     if accepted is not None:
         where.append(TestRun.accepted.is_(accepted))
+    if analysis_version is not None:
+        where.append(TestRun.analysis_version == analysis_version)
     count = session.scalar(select(func.count()).select_from(TestRun).where(*where)) or 0
     rows = session.scalars(
         select(TestRun)
@@ -315,14 +320,19 @@ def trend(
     settings: SettingsDep,
     _: CurrentReader,
     limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
+    analysis_version: AnalysisVersionQuery = None,
 ) -> Response:
     """Per-test parameters, % change against the baseline each is compared with, and thresholds.
+
+    Every point says which version of the analysis method made it (``analysis_version``), and
+    ``analysis_versions`` counts the points per version: more than one key means the trend mixes
+    two methods (run ``ema reanalyze``). ``?analysis_version=`` keeps one version's points only.
 
     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
     ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds``, ``baselines``,
     ``forecast`` and ``forecasts`` (as on the actuator) and ``clock`` (as `GET /fleet/clock`)."""
     a = get_actuator(session, actuator_id)
-    data = trend_data(session, a, limit)
+    data = trend_data(session, a, limit, analysis_version=analysis_version)
     data["clock"] = clock_json(settings)
     return Response(trend_json(data), media_type="application/json")
 

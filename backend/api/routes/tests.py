@@ -105,7 +105,7 @@ def _load(session: SessionDep, test_uid: uuid.UUID) -> tuple[TestRun, Actuator]:
 def get_test(test_uid: TestUid, session: SessionDep, _: CurrentReader) -> TestPublic:
     """One test with its analysis and its health against the baseline."""
     t, a = _load(session, test_uid)
-    return test_public(t, a.actuator_id, t.health)
+    return test_public(t, a.actuator_id, t.health, settings=True)
 
 
 RAW_FORMATS = Literal["json", "npy"]

@@ -1,0 +1,49 @@
+"""The analysis method's version and the settings it runs with, stored beside every result.
+
+`ANALYSIS_VERSION` is bumped whenever a change of the method can change a stored result
+(parameters, std, acceptance), so that a trend never silently mixes two methods and
+``ema reanalyze`` knows which stored tests are behind.
+
+Versions:
+
+- ``"1"``: every analysis stored before results were versioned (the settings were not kept).
+- ``"2"``: SRIV, exact inverse ZOH, algebraic transform and ML refinement with the sandwich
+  covariance, Coulomb friction by score test, temperature referral to 20 C; the acceptance
+  thresholds are those of `analysis_settings`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+from actuator.identification.acceptance import AcceptanceConfig
+
+__all__ = ["ANALYSIS_VERSION", "LEGACY_VERSION", "analysis_settings"]
+
+ANALYSIS_VERSION = "2"
+"""The version of the method `actuator.identification.analysis.analyze` implements."""
+
+LEGACY_VERSION = "1"
+"""The version of results stored before versioning."""
+
+
+def analysis_settings(config: AcceptanceConfig | None = None) -> dict[str, Any]:
+    """The settings a result was computed with: the acceptance thresholds and estimator options.
+
+    Parameters
+    ----------
+    config : AcceptanceConfig, optional
+        The acceptance thresholds used (the defaults when None).
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``{"acceptance": {...}, "sriv_tol": .., "refine_tol": ..}``; the
+        tolerances are dimensionless (relative parameter change, chi-square decrease).
+    """
+    return {
+        "acceptance": asdict(config or AcceptanceConfig()),
+        "sriv_tol": 1e-5,
+        "refine_tol": 1e-4,
+    }
