@@ -126,7 +126,8 @@ export interface paths {
         };
         /**
          * List Tests
-         * @description The actuator's tests with their analyses, newest first (refused ones with their reasons).
+         * @description The actuator's tests with their analyses, newest first (refused ones with their reasons);
+         *     ``analysis_version`` keeps only the tests analysed by that version of the method.
          */
         get: operations["actuators-list_tests"];
         put?: never;
@@ -167,6 +168,10 @@ export interface paths {
         /**
          * Trend
          * @description Per-test parameters, % change against the baseline each is compared with, and thresholds.
+         *
+         *     Every point says which version of the analysis method made it (``analysis_version``), and
+         *     ``analysis_versions`` counts the points per version: more than one key means the trend mixes
+         *     two methods (run ``ema reanalyze``). ``?analysis_version=`` keeps one version's points only.
          *
          *     Columnar: ``t`` (ISO times), ``test_uid``, ``baseline_id``, ``status``, and per parameter
          *     ``value``, ``std``, ``change_pct``, ``std_pct``; plus ``thresholds``, ``baselines``,
@@ -982,6 +987,13 @@ export interface components {
         AnalysisPublic: {
             /** Accepted */
             accepted: boolean;
+            /**
+             * Analysis Version
+             * @description the analysis method's version that made this result ("1": stored before results were versioned); `ema reanalyze` brings old tests to the current one
+             * @default 1
+             * @example 2
+             */
+            analysis_version: string;
             /** Fit Percent */
             fit_percent: {
                 [key: string]: number;
@@ -1483,6 +1495,13 @@ export interface components {
             /** Actuator Id */
             actuator_id: string;
             analysis: components["schemas"]["AnalysisPublic"];
+            /**
+             * Analysis Settings
+             * @description the settings the analysis ran with (acceptance thresholds, tolerances); given by GET /tests/{test_uid}, null in lists and for results stored before versioning
+             */
+            analysis_settings?: {
+                [key: string]: unknown;
+            } | null;
             /** Baseline Id */
             baseline_id: number | null;
             /** Health */
@@ -1557,6 +1576,11 @@ export interface components {
              * @description ISO 8601 with a timezone, e.g. 2026-12-12T13:35:00Z; years 1970 to 2099
              */
             started_at: string;
+            /**
+             * Temperature C
+             * @default null
+             */
+            temperature_c: number | null;
             /**
              * Test Uid
              * Format: uuid
@@ -2537,6 +2561,8 @@ export interface operations {
         parameters: {
             query?: {
                 accepted?: boolean | null;
+                /** @description only the tests analysed by this version of the method, e.g. 2 */
+                analysis_version?: string | null;
                 limit?: number;
                 /** @description rows to skip */
                 offset?: number;
@@ -2713,6 +2739,8 @@ export interface operations {
     "actuators-trend": {
         parameters: {
             query?: {
+                /** @description only the tests analysed by this version of the method, e.g. 2 */
+                analysis_version?: string | null;
                 limit?: number;
             };
             header?: never;

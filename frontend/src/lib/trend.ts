@@ -28,6 +28,9 @@ export interface Trend {
   accepted: boolean[];
   baseline_id: (number | null)[];
   status_at_test: (string | null)[];
+  /** The analysis method's version of each point, and the points per version (absent from an older backend). */
+  analysis_version?: string[];
+  analysis_versions?: Record<string, number>;
   thresholds: { watch_pct: Record<string, number>; alarm_pct: Record<string, number>; cusum_h?: number };
   baselines: TrendBaseline[];
   parameters: Record<string, TrendParameter>;

@@ -24,6 +24,7 @@ import { PARAMS, PARAM_INFO } from "../lib/params";
 import { href, replaceHash } from "../lib/router";
 import { rerunLink } from "../lib/settings";
 import { ALARM_STATE_RANK, faultLabel, needsAck, STATUS_HINT, whyLevel, type ParamHealth } from "../lib/status";
+import { VersionNotice } from "../components/versions";
 import { allSeries, type Trend, type TrendMode } from "../lib/trend";
 
 const TESTS_PAGE = 15;
@@ -149,6 +150,7 @@ export function ActuatorPage({
             </p>
           </EmptyState>
         )}
+        {trend.data && <VersionNotice trend={trend.data} />}
         {trend.data && trend.data.t.length > 0 && (
           <TrendGrid
             trend={trend.data}
