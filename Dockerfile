@@ -13,6 +13,7 @@ WORKDIR /app
 COPY requirements.lock ./
 RUN pip install --no-cache-dir --require-hashes -r requirements.lock
 COPY pyproject.toml README.md ./
+COPY contract/ contract/
 COPY actuator/ actuator/
 COPY backend/ backend/
 COPY db/ db/

@@ -20,8 +20,9 @@ import numpy as np
 import orjson
 
 from actuator.identification.analysis import analyze
+from actuator.identification.record_parser import parse_record
 from backend.storage import pack_signals
-from ema.record import RecordError, parse_record
+from contract.record import RecordError
 
 __all__ = ["AnalysisPool", "Processed", "process_upload"]
 

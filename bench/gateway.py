@@ -31,8 +31,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from actuator.identification.record_parser import parse_record
+from actuator.identification.records import analyze_record
 from actuator.model.params import PARAMETER_NAMES
-from ema.record import analyze_record, parse_record
 from gateway.can import protocol as wire
 from gateway.can.capture import NodeIdentity, TestAssembly, TestPlan, build_record
 from gateway.can.protocol import Protocol

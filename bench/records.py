@@ -3,8 +3,8 @@
 Run: ``.venv/bin/python bench/records.py``. A 4 s, 1 kHz record (16,000 samples, ~310 kB of
 JSON), median of repeated reads on one core: ``json.loads`` + the pydantic model checking every
 sample (how ``ema analyze`` read records before), orjson + the same model, and the fast reader
-(`ema.record_parser`: orjson, one numpy conversion per signal, the model for the structure) that
-the CLI, the gateway and the backend use. Target: <= 2 ms per record.
+(`actuator.identification.record_parser`: orjson, one numpy conversion per signal, the model for
+the structure) that the CLI, the gateway and the backend use. Target: <= 2 ms per record.
 """
 
 from __future__ import annotations
@@ -21,9 +21,10 @@ import orjson
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.record_parser import parse_record_bytes, signal_arrays
+from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE
-from ema.record import record_from_trajectory, validate_record
-from ema.record_parser import parse_record_bytes, signal_arrays
+from contract.record import validate_record
 
 
 def _median_ms(fn: Callable[[], object], repeat: int = 200) -> float:

@@ -23,12 +23,12 @@ import psycopg
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE
 from backend.auth import create_key
 from bench.serve import serve
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
-from ema.record import record_from_trajectory
 
 PG_ADMIN = "postgresql://postgres@127.0.0.1:5432/test"
 

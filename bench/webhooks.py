@@ -42,6 +42,7 @@ from sqlalchemy import func, select
 from standardwebhooks import Webhook as Verifier
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE
 from backend.auth import create_key
 from backend.server_thread import wait_until_up
@@ -49,7 +50,6 @@ from backend.webhooks import EVENT_TYPES, emit
 from db.migrate import upgrade
 from db.models import Webhook, WebhookDelivery
 from db.session import make_engine, make_sessionmaker
-from ema.record import record_from_trajectory
 
 SECRET = "whsec_" + "MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw"
 

@@ -11,12 +11,13 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from actuator.identification.analysis import AnalysisResult
 from actuator.identification.perturbation import PerturbationDesign, run_test
+from actuator.identification.record_parser import load_record
+from actuator.identification.records import analyze_record, record_from_trajectory
 from actuator.model.params import (
     PARAMETER_NAMES,
     PARAMETER_UNITS,
@@ -27,13 +28,11 @@ from actuator.model.params import (
 )
 from actuator.model.simulate import Quantisation, SensorNoise
 from actuator.model.thermal import TEMPERATURE_RANGE_C, Thermal, at_temperature
-from ema.record import RecordError, analyze_record, load_record, record_from_trajectory, write_json
+from contract.atomic import write_json
+from contract.record import RecordError
+from ema.cli_args import UsageError, positive
 
 __all__ = ["main"]
-
-
-class UsageError(Exception):
-    """A bad option value; the message says what to write instead."""
 
 
 def _key_values(text: str, option: str) -> dict[str, float]:
@@ -100,19 +99,6 @@ def parse_noise(text: str | None) -> SensorNoise:
         raise UsageError("--noise: standard deviations cannot be negative")
     ref = SensorNoise()
     return SensorNoise(values.get("i", ref.i), values.get("w", ref.w), values.get("x", ref.x))
-
-
-def _positive(kind: type[float] | type[int]) -> Any:
-    def check(text: str) -> float | int:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
-        return value
-
-    return check
 
 
 def cmd_simulate_test(args: argparse.Namespace) -> int:
@@ -212,7 +198,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def _analyze_can_log(name: str, dbc: str | None, as_json: bool) -> int:
     """Analyse every perturbation test in a raw CAN log (decoded with the DBC); 1 if any fails."""
-    from ema.record import parse_record
+    from actuator.identification.record_parser import parse_record
     from gateway.can.canlog import tests_from_log
     from gateway.can.protocol import DBC_PATH, Protocol, ProtocolError
 
@@ -284,11 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--out", metavar="F", help="output file (default: standard output)")
     sim.add_argument("--seed", type=int, default=0, help="seed of excitation and noise (default 0)")
+    sim.add_argument("--duration", type=positive(float), default=4.0, metavar="S", help="seconds (default 4)")
     sim.add_argument(
-        "--duration", type=_positive(float), default=4.0, metavar="S", help="seconds (default 4)"
-    )
-    sim.add_argument(
-        "--rate", type=_positive(float), default=1000.0, metavar="HZ", help="sample rate (default 1000)"
+        "--rate", type=positive(float), default=1000.0, metavar="HZ", help="sample rate (default 1000)"
     )
     sim.add_argument(
         "--set",
@@ -302,9 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--quantise", action="store_true", help="round the sensors to 12-bit ADC steps")
     sim.add_argument("--signal", choices=("noise", "prbs"), default="noise", help="perturbation signal")
     sim.add_argument(
-        "--amplitude", type=_positive(float), default=2.0, metavar="V", help="RMS [V] (default 2)"
+        "--amplitude", type=positive(float), default=2.0, metavar="V", help="RMS [V] (default 2)"
     )
-    sim.add_argument("--bandwidth", type=_positive(float), default=100.0, metavar="HZ", help="default 100")
+    sim.add_argument("--bandwidth", type=positive(float), default=100.0, metavar="HZ", help="default 100")
     sim.add_argument(
         "--offset", type=float, default=2.0, metavar="V", help="DC offset [V] (default 2; 0 = zero mean)"
     )
@@ -353,22 +337,22 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--quick", action="store_true", help="one test, analysed and compared with the truth")
     demo.add_argument("--seed", type=int, default=1)
     demo.add_argument(
-        "--friction", type=_positive(float), default=1.0, help="--quick: true D as a multiple of nominal"
+        "--friction", type=positive(float), default=1.0, help="--quick: true D as a multiple of nominal"
     )
     demo.add_argument("--data-dir", default="data/demo", help="where the demo keeps its database and logs")
     demo.add_argument("--keep", action="store_true", help="keep the data of a previous run")
     demo.add_argument("--port", type=int, default=8000, help="backend port (a free one if taken)")
-    demo.add_argument("--days", type=_positive(int), default=30, help="days of history to seed (default 30)")
+    demo.add_argument("--days", type=positive(int), default=30, help="days of history to seed (default 30)")
     demo.add_argument(
         "--test-every",
-        type=_positive(float),
+        type=positive(float),
         default=30.0,
         metavar="S",
         help="seconds between live tests of each actuator (default 30: the closed-loop actuators "
         "are handed over for each test, so faster leaves their loops little time)",
     )
     demo.add_argument(
-        "--run-for", type=_positive(float), default=None, metavar="S", help="stop after S seconds"
+        "--run-for", type=positive(float), default=None, metavar="S", help="stop after S seconds"
     )
     demo.set_defaults(func=cmd_demo)
     # Commands of the other parts of the product register themselves (imported here, not at the

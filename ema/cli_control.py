@@ -31,7 +31,7 @@ from actuator.model.params import (
     REFERENCE_CONSTANTS,
     PhysicalParams,
 )
-from ema.cli import UsageError, _positive
+from ema.cli_args import UsageError, positive
 
 __all__ = ["load_params", "register", "write_csv"]
 
@@ -47,18 +47,16 @@ def register(sub: Any) -> None:
         description="Design the PIP gains from the common model (the reference actuator, or the "
         "parameters given) and print them with the closed-loop poles and the predicted step response.",
     )
-    pip.add_argument(
-        "--wn-hz", type=_positive(float), default=2.0, metavar="HZ", help="natural frequency (2)"
-    )
-    pip.add_argument("--zeta", type=_positive(float), default=0.5, help="damping ratio (0.5)")
+    pip.add_argument("--wn-hz", type=positive(float), default=2.0, metavar="HZ", help="natural frequency (2)")
+    pip.add_argument("--zeta", type=positive(float), default=0.5, help="damping ratio (0.5)")
     pip.add_argument(
         "--third-pole-factor",
-        type=_positive(float),
+        type=positive(float),
         default=10.0,
         metavar="F",
         help="third pole at -F wn (10)",
     )
-    pip.add_argument("--rate", type=_positive(float), default=1000.0, metavar="HZ", help="sample rate (1000)")
+    pip.add_argument("--rate", type=positive(float), default=1000.0, metavar="HZ", help="sample rate (1000)")
     pip.add_argument(
         "--params",
         metavar="JSON",

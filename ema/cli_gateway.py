@@ -473,7 +473,7 @@ def _on_sigterm(gw: _Gateway) -> Any:
 
 
 def _usage(args: argparse.Namespace, text: str) -> Exception:
-    from ema.cli import UsageError
+    from ema.cli_args import UsageError
 
     return UsageError(text)
 

@@ -17,17 +17,12 @@ from pathlib import Path
 from typing import Any
 
 from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES, LOAD_PARAMETER_UNITS, LoopIdResult
+from actuator.identification.records import identify_record
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS, Constants, PhysicalParams
-from ema.cli import UsageError
-from ema.loop_record import (
-    LoopRecord,
-    LoopRecordError,
-    identify_record,
-    load_loop_record,
-    parse_loop_record,
-    record_from_emps,
-    write_json,
-)
+from contract.atomic import write_json
+from contract.loop_record import LoopRecord, LoopRecordError, load_loop_record, parse_loop_record
+from ema.cli_args import UsageError
+from ema.emps import record_from_emps
 
 __all__ = ["load_loop_params", "register"]
 

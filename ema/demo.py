@@ -193,7 +193,7 @@ def history_body(test: HistoryTest) -> bytes:
     import orjson
 
     from actuator.identification.perturbation import run_test
-    from ema.record import record_from_trajectory
+    from actuator.identification.records import record_from_trajectory
 
     traj = run_test(test.params, seed=test.seed)
     record = record_from_trajectory(
@@ -213,8 +213,8 @@ def _quiet_worker() -> None:
 def simulation_pool(workers: int = 2) -> ProcessPoolExecutor:
     """Processes that simulate history tests, started now: forked (they start at once, with the
     demo's imports) while the demo has no threads yet, else spawned."""
-    import actuator.identification.perturbation  # noqa: F401  (imported once, before the fork)
-    import ema.record  # noqa: F401
+    import actuator.identification.perturbation
+    import actuator.identification.records  # noqa: F401
 
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     pool = ProcessPoolExecutor(workers, multiprocessing.get_context(method), initializer=_quiet_worker)

@@ -1,4 +1,4 @@
-"""The ``ema.loop/1`` contract (ema.loop_record), ``ema identify-loop``, ``design-pip --from-loop``.
+"""The ``ema.loop/1`` contract (contract.loop_record), ``ema identify-loop``, ``design-pip --from-loop``.
 
 Oracles: the simulation's truth (ideal current loop), the EMPS file's own variables, the exit
 statuses and one-line messages of the ``ema analyze`` conventions, and the PIP design of the
@@ -16,17 +16,13 @@ import pytest
 
 from actuator.control.loop_experiment import run_loop_experiment
 from actuator.control.pip import design_pip
+from actuator.identification.records import loop_record
 from actuator.model.params import REFERENCE
 from bench.closed_loop_id import EMPS_RELATIVE
+from contract.atomic import write_json
+from contract.loop_record import LoopRecordError, load_loop_record, parse_loop_record
 from ema.cli import main
-from ema.loop_record import (
-    LoopRecordError,
-    load_loop_record,
-    loop_record,
-    parse_loop_record,
-    record_from_emps,
-    write_json,
-)
+from ema.emps import record_from_emps
 
 EMPS = Path(os.environ.get("EMA_EMPS_DATA") or Path(__file__).resolve().parents[1] / ".." / EMPS_RELATIVE)
 

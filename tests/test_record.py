@@ -1,4 +1,4 @@
-"""The ``ema.test/1`` record contract (ema.record): validation errors, round trips, atomic writes.
+"""The ``ema.test/1`` record contract (contract.record): validation errors, round trips, atomic writes.
 
 Oracles: the record we built (what we broke is what the message must name), JSON round trips,
 and the simulated trajectory the record was made from.
@@ -20,17 +20,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.record_parser import load_record, parse_record
+from actuator.identification.records import analyze_record, record_from_trajectory
 from actuator.model.params import REFERENCE, REFERENCE_LIMITS, Constants
 from actuator.model.simulate import Trajectory
-from ema.record import (
-    SCHEMA,
-    RecordError,
-    analyze_record,
-    load_record,
-    parse_record,
-    record_from_trajectory,
-    write_json,
-)
+from contract.atomic import write_json
+from contract.record import SCHEMA, RecordError
 
 
 @cache

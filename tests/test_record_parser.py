@@ -1,6 +1,6 @@
-"""The fast record reader (ema.record_parser): same records, same refusals as the full model.
+"""The fast record reader (actuator.identification.record_parser): the full model's records and refusals.
 
-Oracle: `ema.record.validate_record`, the pydantic model that checks every sample; the fast road
+Oracle: `contract.record.validate_record`, the pydantic model that checks every sample; the fast road
 must accept exactly what it accepts (with the same values) and refuse with its message.
 """
 
@@ -16,9 +16,15 @@ import orjson
 import pytest
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.record_parser import (
+    load_record_fast,
+    parse_record_bytes,
+    parse_record_fast,
+    signal_arrays,
+)
+from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE
-from ema.record import RecordError, record_from_trajectory, validate_record
-from ema.record_parser import load_record_fast, parse_record_bytes, parse_record_fast, signal_arrays
+from contract.record import RecordError, validate_record
 
 
 @cache

@@ -92,7 +92,8 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from actuator.model.params import PARAMETER_NAMES
+from contract.limits import PCT_MAX, SETTING_RANGES
+from contract.vocabulary import FAULT_DESCRIPTIONS, FAULT_FAMILIES, LEVELS, PARAMETER_NAMES, STATUSES
 
 __all__ = [
     "DEFAULT_ALARM_PCT",
@@ -125,12 +126,6 @@ __all__ = [
     "summarise",
 ]
 
-LEVELS: tuple[str, ...] = ("ok", "watch", "alarm")
-"""Per-parameter levels, least severe first."""
-
-STATUSES: tuple[str, ...] = ("unknown", *LEVELS)
-"""Actuator statuses; ``unknown`` until a baseline exists."""
-
 _RANK = {name: rank for rank, name in enumerate(STATUSES)}
 
 # Winding parameters and the magnet constants are held to tighter limits than the mechanical
@@ -141,40 +136,6 @@ DEFAULT_WATCH_PCT: dict[str, float] = {"R": 5.0, "L": 5.0, "D": 10.0, "J": 10.0,
 
 DEFAULT_ALARM_PCT: dict[str, float] = {"R": 10.0, "L": 10.0, "D": 20.0, "J": 20.0, "Kt": 6.0, "Ke": 6.0}
 """Default alarm thresholds: |change| against baseline [%]."""
-
-PCT_MAX = 1000.0
-"""Largest watch or alarm threshold [%]: a tenfold change is a fault whatever the parameter."""
-
-SETTING_RANGES: dict[str, tuple[float, float, bool]] = {
-    "n_baseline": (1, 100, True),
-    "cusum_k": (0.0, 10.0, True),
-    "cusum_h": (0.0, 50.0, False),
-    "trend_window": (3, 1000, True),
-    "trend_min_tests": (3, 1000, True),
-    "trend_confidence": (0.5, 0.9999, True),
-}
-"""Setting -> (lowest, highest, whether the lowest is allowed) of the detector settings.
-
-Beyond them a setting silently stops the assessment from working: a decision interval of 1e308
-standard uncertainties never signals, a baseline of a million tests never forms, a confidence of
-1 - 1e-12 never projects. The CUSUM's average run length at h = 50 is already astronomically long.
-"""
-
-FAULT_FAMILIES: dict[str, tuple[str, ...]] = {
-    "friction": ("D",),
-    "winding": ("R", "L"),
-    "magnet": ("Kt", "Ke"),
-    "inertia": ("J",),
-}
-"""Fault code -> the parameters whose change suggests it."""
-
-FAULT_DESCRIPTIONS: dict[str, str] = {
-    "friction": "friction rising: bearing, gearbox or ballscrew wear, lubrication, a dragging brake",
-    "winding": "winding or connection: resistance and/or inductance of the motor circuit changed",
-    "magnet": "magnet or torque loss: torque and back-emf constants changed (demagnetisation)",
-    "inertia": "inertia or load change: the moving mass referred to the motor changed",
-}
-"""Fault code -> what it means, for people."""
 
 _SCALARS = ("n_baseline", "cusum_k", "cusum_h", "trend_window", "trend_min_tests", "trend_confidence")
 _DIRECTIONS = (("up", 1.0), ("down", -1.0))

@@ -1,6 +1,6 @@
 """Physical parameters and known constants of an electro-mechanical actuator.
 
-The symbols follow DESIGN.md and the paper: R [ohm], L [H], D [N m s/rad], J [kg m^2],
+The symbols follow the paper (and `contract.vocabulary`): R [ohm], L [H], D [N m s/rad], J [kg m^2],
 Kt [N m/A], Ke [V s/rad]; the known constants are the amplifier gain Ag [V/V], the gear ratio
 N [motor revolutions per screw revolution] and the screw lead [m].
 """
@@ -8,6 +8,8 @@ N [motor revolutions per screw revolution] and the screw lead [m].
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+
+from contract.vocabulary import PARAMETER_NAMES, PARAMETER_UNITS
 
 __all__ = [
     "PARAMETER_NAMES",
@@ -19,17 +21,6 @@ __all__ = [
     "DriveLimits",
     "PhysicalParams",
 ]
-
-PARAMETER_NAMES: tuple[str, ...] = ("R", "L", "D", "J", "Kt", "Ke")
-
-PARAMETER_UNITS: dict[str, str] = {
-    "R": "ohm",
-    "L": "H",
-    "D": "N m s/rad",
-    "J": "kg m^2",
-    "Kt": "N m/A",
-    "Ke": "V s/rad",
-}
 
 
 @dataclass(frozen=True)

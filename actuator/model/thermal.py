@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from contract.limits import TEMPERATURE_RANGE_C
+
 __all__ = [
     "ALPHA_COPPER",
     "BETA_NDFEB",
@@ -56,9 +58,6 @@ ALPHA_COPPER = 0.00393
 BETA_NDFEB = -0.0012
 """Reversible temperature coefficient of a sintered NdFeB magnet's flux [1/K]."""
 
-TEMPERATURE_RANGE_C = (-60.0, 200.0)
-"""Temperatures a record may carry [C]: below -60 C no drive runs, above 200 C no winding insulation
-(class H is 180 C) survives."""
 
 DEFAULT_TEMPERATURE_STD_K = 1.0
 """Standard uncertainty of a record's temperature [K]: the sensor and its distance from the winding."""

@@ -30,7 +30,7 @@ from actuator.identification.perturbation import run_test  # noqa: E402
 from backend.app import create_app  # noqa: E402
 from backend.auth import create_key  # noqa: E402
 from backend.config import Settings  # noqa: E402
-from ema.record import record_from_trajectory  # noqa: E402
+from actuator.identification.records import record_from_trajectory  # noqa: E402
 
 CONSTANTS = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}
 T0 = datetime(2026, 9, 1, 6, 0, tzinfo=UTC)

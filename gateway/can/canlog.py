@@ -23,7 +23,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import os
 import uuid
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -32,7 +31,8 @@ from typing import Any
 
 import can
 
-from ema.record import RecordError
+from contract.atomic import write_with
+from contract.record import RecordError
 from gateway.can import protocol as wire
 from gateway.can.capture import (
     IDENTITY_KINDS,
@@ -53,16 +53,17 @@ LOG_FORMATS = ("blf", "asc")
 
 def write_can_log(path: Path, frames: list[can.Message]) -> Path:
     """Write frames to a python-can log chosen by the suffix (atomically: all frames or no file)."""
-    tmp = path.with_name(f".tmp-{path.name}")
-    with can.Logger(tmp) as writer:
-        for msg in frames:
-            # One bus per log: the channel is left out (a virtual bus's channel is a free-form
-            # name, which BLF would try to read as a channel number).
-            out = copy.copy(msg)
-            out.channel = None
-            writer.on_message_received(out)
-    os.replace(tmp, path)
-    return path
+
+    def write(tmp: Path) -> None:
+        with can.Logger(tmp) as writer:
+            for msg in frames:
+                # One bus per log: the channel is left out (a virtual bus's channel is a free-form
+                # name, which BLF would try to read as a channel number).
+                out = copy.copy(msg)
+                out.channel = None
+                writer.on_message_received(out)
+
+    return write_with(path, write)
 
 
 @dataclass

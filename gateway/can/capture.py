@@ -44,8 +44,9 @@ from pydantic import ValidationError
 
 from actuator.identification.perturbation import PerturbationDesign, split_seed
 from actuator.identification.physics import Closure
+from actuator.identification.record_parser import parse_record
 from actuator.model.params import Constants as PhysicalConstants
-from ema.record import SCHEMA, RecordConstants, RecordError, RecordLimits, parse_record
+from contract.record import SCHEMA, RecordConstants, RecordError, RecordLimits
 from gateway.can import protocol as wire
 from gateway.can.protocol import Decoded, Protocol
 

@@ -40,9 +40,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actuator.control.loop_experiment import LoopExperiment
+from actuator.identification.records import loop_record
 from actuator.identification.signals import band_limited_noise
 from actuator.model.params import REFERENCE
-from ema.loop_record import loop_record
 from gateway.can.capture import NodeIdentity
 
 __all__ = ["LoopTestPlan", "LoopTestRun", "force_per_unit"]

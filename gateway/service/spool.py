@@ -31,10 +31,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from ema.loop_record import LoopRecordError, parse_loop_record
-from ema.record import RecordError, parse_record
+from actuator.identification.record_parser import parse_record
+from contract.atomic import fsync_dir, write_atomic
+from contract.loop_record import LoopRecordError, parse_loop_record
+from contract.record import RecordError
 
-__all__ = ["Spool", "SpoolCorruptError", "SpoolItem", "atomic_write", "strict_json"]
+__all__ = ["Spool", "SpoolCorruptError", "SpoolItem", "strict_json"]
 
 log = logging.getLogger(__name__)
 
@@ -91,28 +93,6 @@ def strict_json(body: Any) -> bytes:
     return json.dumps(_finite(body), separators=(",", ":"), allow_nan=False).encode()
 
 
-def _fsync_dir(directory: Path) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:  # some platforms cannot open a directory: the rename is still atomic
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a crash leaves the old state or the new, never a part."""
-    tmp = path.with_name(f".tmp-{path.name}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
 class Spool:
     """The spool directory.
 
@@ -139,7 +119,7 @@ class Spool:
     def _put(self, kind: Kind, key: str, body: dict[str, Any]) -> SpoolItem:
         self._seq += 1
         path = self.dir / f"{self._seq:010d}-{kind}-{key}.json"
-        atomic_write(path, strict_json(body))
+        write_atomic(path, strict_json(body))
         return SpoolItem(path, self._seq, kind, key)
 
     def put_test(self, record: dict[str, Any]) -> SpoolItem:
@@ -236,17 +216,17 @@ class Spool:
     def remove(self, item: SpoolItem) -> None:
         """Delete an item the backend has confirmed."""
         item.path.unlink(missing_ok=True)
-        _fsync_dir(self.dir)
+        fsync_dir(self.dir)
 
     def quarantine(self, item: SpoolItem, reason: str) -> Path:
         """Move an item aside with its reason; returns its new path."""
         target = self.quarantine_dir / item.path.name
-        atomic_write(target.with_name(target.name + ".reason"), (reason + "\n").encode())
+        write_atomic(target.with_name(target.name + ".reason"), (reason + "\n").encode())
         os.replace(item.path, target)
-        _fsync_dir(self.dir)
+        fsync_dir(self.dir)
         log.warning("spool: %s moved to %s: %s", item.path.name, self.quarantine_dir, reason)
         return target
 
     def rewrite(self, item: SpoolItem, body: dict[str, Any]) -> None:
         """Replace an item's content in place (atomically), keeping its place in the order."""
-        atomic_write(item.path, strict_json(body))
+        write_atomic(item.path, strict_json(body))

@@ -21,6 +21,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import text
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE, PhysicalParams
 from backend.app import create_app
 from backend.auth import create_key
@@ -28,7 +29,6 @@ from backend.config import Settings
 from db.migrate import upgrade
 from db.models import Base
 from db.session import make_engine
-from ema.record import record_from_trajectory
 
 PG_ADMIN = "postgresql://postgres@127.0.0.1:5432/test"
 

@@ -9,7 +9,7 @@ from functools import cache
 from typing import Any
 
 from actuator.control.loop_experiment import run_loop_experiment
-from ema.loop_record import loop_record
+from actuator.identification.records import loop_record
 from tests.api.conftest import CONSTANTS, Api
 
 

@@ -27,8 +27,8 @@ from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_
 from backend.app import create_app
 from backend.auth import ROLES, Principal, hash_key, may
 from backend.config import Settings
+from contract.limits import YEARS
 from db.models import ApiKey
-from ema.record import YEARS
 from tests.api.conftest import make_record, truncate_all
 
 MAX_EXAMPLES = 6

@@ -20,8 +20,9 @@ import pytest
 
 from actuator.control.loop_experiment import effective_load_parameters
 from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES
+from actuator.identification.records import identify_record
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS
-from ema.loop_record import identify_record, parse_loop_record
+from contract.loop_record import parse_loop_record
 from gateway.control.loop_test import LoopTestPlan, force_per_unit
 from gateway.service.loop_schedule import LoopSchedule
 from gateway.service.service import ServiceConfig

@@ -211,7 +211,7 @@ def test_the_protocol_tables_of_the_docs_are_generated_from_the_dbc() -> None:
 def test_the_dbc_ranges_of_the_identity_agree_with_the_record_rules() -> None:
     """A value the record refuses (not above 0) is outside the DBC's range, and vice versa: a raw 0
     in AmplifierGain, GearRatio, ScrewLead, SupplyVoltage or CurrentLimit is out of range."""
-    from ema.record import RecordConstants, RecordLimits
+    from contract.record import RecordConstants, RecordLimits
 
     db = cantools.database.load_file(DBC_PATH, strict=True)
     signals = {

@@ -14,8 +14,8 @@ from typing import Any
 import pytest
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE
-from ema.record import record_from_trajectory
 from gateway.service.spool import Spool, SpoolCorruptError
 
 

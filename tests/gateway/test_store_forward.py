@@ -60,7 +60,7 @@ def _crash_on(obj: Any, name: str, *, after: bool, on_call: int = 2) -> Callable
         ("after the spool write, before the upload", Backend, "upload", False),
         ("after the backend stored it, before the answer was read", Backend, "upload", True),
         ("after the answer, before the removal", Spool, "remove", False),
-        ("in the removal, before the directory was flushed", spool_module, "_fsync_dir", False),
+        ("in the removal, before the directory was flushed", spool_module, "fsync_dir", False),
     ],
 )
 def test_a_crash_at_any_step_loses_nothing_and_doubles_nothing(
@@ -71,7 +71,7 @@ def test_a_crash_at_any_step_loses_nothing_and_doubles_nothing(
     for r in recs:
         spool.put_test(r)
     up = Uploader(spool, backend.gateway(), SimClock())
-    # _fsync_dir runs once per write too; count only the calls made while uploading
+    # the spool's own fsync_dir: the second call made while uploading (the second removal)
     undo = _crash_on(target, name, after=after, on_call=2)
     try:
         with pytest.raises(Crash):

@@ -11,6 +11,7 @@ from sqlalchemy import ColumnElement, func, or_, select
 from sqlalchemy.orm import Session
 
 from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
+from backend.api.params import ActuatorIdPath, AnalysisVersionQuery, Offset
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
@@ -26,22 +27,19 @@ from backend.health_service import (
     validate_thresholds,
 )
 from backend.ingest import register_actuator
-from backend.schemas import (
+from backend.trend_images import TrendImages, load_trend
+from backend.views import actuator_public, baseline_public, test_public
+from contract.api.schemas import (
     ActuatorCreate,
-    ActuatorIdPath,
     ActuatorPublic,
     ActuatorsPublic,
     ActuatorUpdate,
-    AnalysisVersionQuery,
     BaselinePublic,
     BaselinesPublic,
-    Offset,
     RebaselineRequest,
     SearchText,
     TestsPublic,
 )
-from backend.trend_images import TrendImages, load_trend
-from backend.views import actuator_public, baseline_public, test_public
 from db.models import Actuator, Baseline, TestRun
 
 __all__ = ["router"]

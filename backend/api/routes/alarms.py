@@ -9,19 +9,12 @@ from sqlalchemy import ColumnElement, func, select
 
 from backend.alarms import acknowledge
 from backend.api.deps import CurrentReader, SessionDep, requires
+from backend.api.params import ActuatorIdQuery, Offset, RowId
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.schemas import (
-    AckRequest,
-    ActuatorIdQuery,
-    AlarmEventPublic,
-    AlarmPublic,
-    AlarmsPublic,
-    Offset,
-    RowId,
-)
 from backend.views import alarm_public
+from contract.api.schemas import AckRequest, AlarmEventPublic, AlarmPublic, AlarmsPublic
 from db.models import Actuator, Alarm, AlarmEvent
 
 __all__ = ["router"]

@@ -9,10 +9,10 @@ from fastapi import APIRouter, Depends, Query
 from pydantic import BaseModel, Field
 
 from backend.api.deps import SessionDep, requires
+from backend.api.params import Offset, RowId
 from backend.audit import audit
 from backend.auth import Principal, list_keys, revoke_key
 from backend.errors import PROBLEM, Problem
-from backend.schemas import Offset, RowId
 from db.models import ApiKey
 
 __all__ = ["KeyPublic", "KeysPublic", "router"]

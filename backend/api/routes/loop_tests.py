@@ -21,12 +21,13 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from actuator.identification.records import identify_record
 from backend.api.deps import CurrentReader, SessionDep, requires
+from backend.api.params import ActuatorIdPath, Offset, TestUid
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.schemas import ActuatorIdPath, Offset, TestUid
+from contract.loop_record import LoopRecord, LoopRecordError, parse_loop_record
 from db.models import LOOP_PARAMS, Actuator, LoopTestRun
-from ema.loop_record import LoopRecord, LoopRecordError, identify_record, parse_loop_record
 
 __all__ = ["LoopTestPublic", "LoopTestsPublic", "router"]
 

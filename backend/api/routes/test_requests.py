@@ -12,11 +12,12 @@ from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session
 
 from backend.api.deps import SessionDep, requires
+from backend.api.params import ActuatorIdPath, ActuatorIdQuery, Offset, RowId
 from backend.api.routes.actuators import get_actuator
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.schemas import ActuatorIdPath, ActuatorIdQuery, Detail, Offset, RowId
+from contract.api.schemas import Detail
 from db.models import Actuator, TestRequest, utcnow
 
 __all__ = ["router"]

@@ -12,14 +12,15 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from backend.api.deps import CurrentReader, SessionDep, requires
+from backend.api.params import TestUid
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.ingest import store_upload
 from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
-from backend.schemas import TestPublic, TestUid
 from backend.views import test_public
+from contract.api.schemas import TestPublic
+from contract.record import TestRecord
 from db.models import Actuator, TestRun
-from ema.record import TestRecord
 
 __all__ = ["router"]
 

@@ -13,10 +13,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy import func, select
 
 from backend.api.deps import SessionDep, SettingsDep, requires
+from backend.api.params import Offset, RowId
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.schemas import Offset, RowId
 from backend.webhooks.events import EVENT_TYPES, TEST_EVENT, emit
 from backend.webhooks.urls import UrlRefused, check_address, check_syntax
 from db.models import Webhook, WebhookAttempt, WebhookDelivery, utcnow

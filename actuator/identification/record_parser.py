@@ -6,7 +6,7 @@ samples take a shorter road: the record's types are read once per signal (``set(
 a C loop) and, when every sample is a JSON number or null, the list goes to numpy in one call;
 the pydantic model validates the rest of the record (ids, time, constants, limits, known).
 
-The strictness is exactly that of `ema.record.TestRecord`: anything the fast road is not sure of
+The strictness is exactly that of `contract.record.TestRecord`: anything the fast road is not sure of
 (a boolean or a string among the samples, a signal that is not a list, a missing field, ...) is
 validated by the full model instead, so the same one-line message names the problem.
 """
@@ -20,9 +20,16 @@ import numpy as np
 import orjson
 from numpy.typing import NDArray
 
-from ema.record import SCHEMA, RecordError, RecordSignals, TestRecord, validate_record
+from contract.record import SCHEMA, RecordError, RecordSignals, TestRecord, validate_record
 
-__all__ = ["load_record_fast", "parse_record_bytes", "parse_record_fast", "signal_arrays"]
+__all__ = [
+    "load_record",
+    "load_record_fast",
+    "parse_record",
+    "parse_record_bytes",
+    "parse_record_fast",
+    "signal_arrays",
+]
 
 Array = NDArray[np.float64]
 _NUMBERS = frozenset({float, int})
@@ -78,7 +85,7 @@ def parse_record_fast(data: Any) -> TestRecord:
     Raises
     ------
     RecordError
-        With the same one-line description as `ema.record.parse_record`.
+        With the same one-line description as `contract.record.validate_record`.
     """
     fast = _try_fast(data, booleans=True)
     if fast is not None:
@@ -169,3 +176,9 @@ def signal_arrays(record: TestRecord) -> dict[str, Array]:
         else:
             out[key] = np.asarray([np.nan if v is None else v for v in vals], dtype=np.float64)
     return out
+
+
+parse_record = parse_record_fast
+"""Validate a decoded JSON record, signals as float64 arrays (the reader the product uses)."""
+load_record = load_record_fast
+"""Read and validate a record file, signals as float64 arrays; `RecordError` in one line."""

@@ -1,20 +1,24 @@
-"""The test-record contract ``ema.test/1``: reading, validating and writing records.
+"""The test-record contract ``ema.test/1``: the model and its validation.
 
 Structural problems (not JSON, wrong schema, missing fields) raise `RecordError` with a one-line
 message. Problems of the data itself (NaN samples, unequal lengths, a missing sample rate) are
-not errors here: the analysis refuses such a record with reasons, as the contract asks.
+not errors here: the analysis refuses such a record with reasons, as the contract asks. Reading
+a record with its signals as arrays is `actuator.identification.record_parser`'s work, analysing
+it `actuator.identification.records`'s (this package needs pydantic only).
+
+>>> validate_record({"schema": "ema.test/0"})
+Traceback (most recent call last):
+    ...
+contract.record.RecordError: schema is 'ema.test/0', expected 'ema.test/1'
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
+import math
 import uuid
 from datetime import UTC, datetime
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from pydantic import (
     AfterValidator,
     AwareDatetime,
@@ -26,11 +30,8 @@ from pydantic import (
     WithJsonSchema,
 )
 
-from actuator.identification.analysis import AnalysisResult, analyze
-from actuator.model.params import Constants as PhysicalConstants
-from actuator.model.params import DriveLimits
-from actuator.model.simulate import Trajectory
-from actuator.model.thermal import TEMPERATURE_RANGE_C, Thermal, refer
+from contract.limits import TEMPERATURE_RANGE_C, YEARS
+from contract.vocabulary import ACTUATOR_ID_MAX, ACTUATOR_ID_PATTERN, ActuatorId
 
 __all__ = [
     "ACTUATOR_ID_MAX",
@@ -39,31 +40,33 @@ __all__ = [
     "ActuatorId",
     "Known",
     "PositiveFinite",
+    "RecordConstants",
     "RecordError",
+    "RecordLimits",
+    "RecordSignals",
+    "Samples",
+    "StrictFloat",
+    "TemperatureC",
     "TestRecord",
     "UtcTime",
-    "analyze_record",
-    "load_record",
-    "record_from_trajectory",
+    "format_time",
+    "one_line",
     "validate_record",
 ]
 
 SCHEMA = "ema.test/1"
 
-ACTUATOR_ID_PATTERN = r"^[A-Za-z0-9._:-]+$"
-"""What an actuator id may be made of: letters, digits and ``. _ : -`` (no ``/``, markup, NUL)."""
-ACTUATOR_ID_MAX = 64
-"""Longest actuator id [characters] (the registry's column)."""
-
-ActuatorId = Annotated[
-    str,
-    Field(min_length=1, max_length=ACTUATOR_ID_MAX, pattern=ACTUATOR_ID_PATTERN, examples=["EMA-0001"]),
-]
-"""An actuator id, the same rule for a registration and for an uploaded record."""
-
-YEARS = (1970, 2099)
-"""The years a time may have (in its own timezone), so that it is a real test's time in any zone."""
 _YEAR_PATTERN = r"^(19[7-9][0-9]|20[0-9][0-9])-"
+
+
+def format_time(value: datetime) -> str:
+    """A time as the contracts write it: UTC, whole seconds, ``Z`` (``2026-12-12T13:35:00Z``).
+
+    >>> from datetime import timedelta, timezone
+    >>> format_time(datetime(2026, 12, 12, 14, 35, 0, 700, tzinfo=timezone(timedelta(hours=1))))
+    '2026-12-12T13:35:00Z'
+    """
+    return value.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def _text_time(value: object) -> object:
@@ -170,10 +173,23 @@ class RecordSignals(BaseModel):
     __hash__ = None  # type: ignore[assignment]
 
 
+def _as_floats(values: object) -> list[float] | None:
+    """Samples (a list, or an array of a reader that makes them arrays) as floats, NaN for null."""
+    listed = values.tolist() if hasattr(values, "tolist") else values
+    if not isinstance(listed, list):
+        return None
+    try:
+        return [math.nan if v is None else float(v) for v in listed]
+    except (TypeError, ValueError):
+        return None
+
+
 def _same(a: object, b: object) -> bool:
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        return x.shape == y.shape and bool(np.array_equal(x, y, equal_nan=True))
+    if hasattr(a, "tolist") or hasattr(b, "tolist"):  # an array: NaN equals NaN (and a null)
+        x, y = _as_floats(a), _as_floats(b)
+        if x is None or y is None or len(x) != len(y):
+            return False
+        return all(p == q or (p != p and q != q) for p, q in zip(x, y, strict=True))
     return a == b
 
 
@@ -185,7 +201,7 @@ class RecordLimits(BaseModel):
 
 
 class TestRecord(BaseModel):
-    """One perturbation test, as uploaded by a gateway (DESIGN.md, ``ema.test/1``)."""
+    """One perturbation test, as uploaded by a gateway (``ema.test/1``, docs/api.md)."""
 
     __test__ = False  # not a pytest test class
     model_config = ConfigDict(extra="allow")
@@ -205,7 +221,7 @@ class TestRecord(BaseModel):
         out = self.model_dump(mode="json", by_alias=True, exclude_none=True, exclude={"signals"})
         signals = {}
         for key, vals in {**self.signals.__dict__, **(self.signals.model_extra or {})}.items():
-            if isinstance(vals, np.ndarray):
+            if hasattr(vals, "tolist"):  # an array of the fast reader
                 signals[key] = [None if v != v else v for v in vals.tolist()]
             elif vals is not None:
                 signals[key] = vals
@@ -227,8 +243,8 @@ def one_line(exc: ValidationError) -> str:
 def validate_record(data: Any) -> TestRecord:
     """Validate a decoded JSON value with the full model (every sample a ``StrictFloat``).
 
-    `parse_record` uses this only when its fast road is not sure of a record, so that the
-    message of a bad record is always this one.
+    `actuator.identification.record_parser.parse_record` (signals as arrays) uses this whenever
+    its fast road is not sure of a record, so that the message of a bad record is always this one.
 
     Raises
     ------
@@ -244,115 +260,3 @@ def validate_record(data: Any) -> TestRecord:
         return TestRecord.model_validate(data)
     except ValidationError as exc:
         raise RecordError(one_line(exc)) from None
-
-
-def parse_record(data: Any) -> TestRecord:
-    """Validate a decoded JSON value as a test record; its signals come back as float64 arrays.
-
-    The samples go to numpy in one call per signal (`ema.record_parser`); the message of a
-    bad record is that of `validate_record`.
-
-    Raises
-    ------
-    RecordError
-        With a one-line description of what is wrong.
-    """
-    from ema.record_parser import parse_record_fast  # it builds on this module
-
-    return parse_record_fast(data)
-
-
-def load_record(path: Path) -> TestRecord:
-    """Read and validate a record file (orjson, then `parse_record`); `RecordError` says what is
-    wrong in one line."""
-    from ema.record_parser import load_record_fast
-
-    return load_record_fast(path)
-
-
-def analyze_record(
-    record: TestRecord, *, keep_model_output: bool = False, thermal: Thermal | None = None
-) -> AnalysisResult:
-    """Run the analysis of `actuator.identification.analysis.analyze` on a record.
-
-    A record with a ``temperature_c`` gets ``referred``: its parameters at 20 C with the
-    actuator's coefficients ``thermal`` (default copper and NdFeB), `actuator.model.thermal.refer`.
-    """
-    s = record.signals
-    limits = record.limits or RecordLimits()
-    result = analyze(
-        s.u,
-        s.i,
-        s.w,
-        record.sample_rate_hz,
-        amplifier_gain=record.constants.amplifier_gain,
-        known=record.known,
-        supply_v=limits.supply_v,
-        current_limit_a=limits.current_limit_a,
-        keep_model_output=keep_model_output,
-    )
-    if record.temperature_c is not None and result.accepted:
-        result.referred = refer(result.parameters, result.std, record.temperature_c, thermal)
-    return result
-
-
-def record_from_trajectory(
-    traj: Trajectory,
-    rate_hz: float,
-    *,
-    actuator_id: str = "EMA-0001",
-    constants: PhysicalConstants | None = None,
-    limits: DriveLimits | None = None,
-    known: dict[str, float] | None = None,
-    started_at: datetime | None = None,
-    test_uid: str | None = None,
-    temperature_c: float | None = None,
-) -> dict[str, Any]:
-    """An ``ema.test/1`` record (as a dict) of a simulated test.
-
-    The ``test_uid`` is a UUID derived from the content, so the same simulation gives the same
-    record and a different one a different uid; a caller that names its tests otherwise passes
-    its own (and skips hashing the signals).
-    """
-    c = constants or PhysicalConstants()
-    signals = {
-        "u": [float(v) for v in traj.u],
-        "i": [float(v) for v in traj.i],
-        "w": [float(v) for v in traj.w],
-        "x": [float(v) for v in traj.x],
-    }
-    body: dict[str, Any] = {
-        "schema": SCHEMA,
-        "actuator_id": actuator_id,
-        "sample_rate_hz": float(rate_hz),
-        "constants": {
-            "amplifier_gain": c.amplifier_gain,
-            "gear_ratio": c.gear_ratio,
-            "screw_lead_m": c.screw_lead_m,
-        },
-        "signals": signals,
-    }
-    if known:
-        body["known"] = dict(known)
-    if limits is not None:
-        body["limits"] = {"supply_v": limits.supply_v, "current_limit_a": limits.current_limit_a}
-    if temperature_c is not None:
-        body["temperature_c"] = round(float(temperature_c), 2)
-    if test_uid is None:
-        digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
-        test_uid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-sim:{digest}"))
-    record = {
-        "schema": SCHEMA,
-        "test_uid": test_uid,
-        "actuator_id": actuator_id,
-        "started_at": (started_at or datetime.now(UTC)).astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-    }
-    record.update(body)
-    return record
-
-
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON atomically (temporary file, then rename) so no half-written file is left."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, separators=(",", ":")) + "\n", encoding="utf-8")
-    tmp.replace(path)

@@ -1,26 +1,26 @@
-"""Pydantic schemas of the REST API v1: one family per resource, separate from the tables."""
+"""Pydantic schemas of the REST API v1: one family per resource, separate from the tables.
+
+The parameters of paths and queries (FastAPI's ``Path`` and ``Query``) are in `backend.api.params`;
+these are the bodies, which the dashboard's typed client is generated from.
+"""
 
 from __future__ import annotations
 
-import uuid
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from fastapi import Path, Query
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 from pydantic.json_schema import SkipJsonSchema
 
-from actuator.health import assessment as health
-from actuator.model.params import PARAMETER_NAMES
-from ema.record import ACTUATOR_ID_MAX, ACTUATOR_ID_PATTERN, ActuatorId, Known, PositiveFinite, UtcTime
+from contract.limits import INT32_MAX, PCT_MAX, SETTING_RANGES
+from contract.record import Known, PositiveFinite, UtcTime
+from contract.vocabulary import ActuatorId, AlarmState, Parameter, Status
 
 __all__ = [
     "INT32_MAX",
     "NO_NUL",
     "AckRequest",
     "ActuatorCreate",
-    "ActuatorIdPath",
-    "ActuatorIdQuery",
     "ActuatorPublic",
     "ActuatorUpdate",
     "ActuatorsPublic",
@@ -28,7 +28,6 @@ __all__ = [
     "AlarmPublic",
     "AlarmsPublic",
     "AnalysisPublic",
-    "AnalysisVersionQuery",
     "BaselinePublic",
     "BaselinesPublic",
     "ClockPublic",
@@ -36,12 +35,9 @@ __all__ = [
     "Detail",
     "FleetSummary",
     "ForecastPublic",
-    "Offset",
     "RebaselineRequest",
-    "RowId",
     "SearchText",
     "TestPublic",
-    "TestUid",
     "TestsPublic",
     "ThresholdsOverride",
 ]
@@ -61,12 +57,10 @@ Tags = Annotated[
     dict[TagKey, TagValue],
     Field(max_length=50, description="up to 50 tags: key (1-64 characters) -> value (up to 200)"),
 ]
-Parameter = Literal["R", "L", "D", "J", "Kt", "Ke"]
-assert set(Parameter.__args__) == set(PARAMETER_NAMES)  # type: ignore[attr-defined]
-Percent = Annotated[float, Field(strict=True, gt=0, le=health.PCT_MAX, allow_inf_nan=False)]
+Percent = Annotated[float, Field(strict=True, gt=0, le=PCT_MAX, allow_inf_nan=False)]
 
 
-_R = health.SETTING_RANGES
+_R = SETTING_RANGES
 NBaseline = Annotated[int, Field(strict=True, ge=_R["n_baseline"][0], le=_R["n_baseline"][1])]
 CusumK = Annotated[float, Field(strict=True, ge=_R["cusum_k"][0], le=_R["cusum_k"][1], allow_inf_nan=False)]
 CusumH = Annotated[float, Field(strict=True, gt=_R["cusum_h"][0], le=_R["cusum_h"][1], allow_inf_nan=False)]
@@ -107,10 +101,6 @@ def _not_null(value: object) -> object:
     return value
 
 
-Status = Literal["ok", "watch", "alarm", "unknown"]
-AlarmState = Literal["active_unacknowledged", "active_acknowledged", "cleared_unacknowledged", "cleared"]
-
-
 class ConstantsModel(BaseModel):
     """Known, non-ageing constants of an actuator."""
 
@@ -145,7 +135,7 @@ class ActuatorUpdate(BaseModel):
 
 
 class AnalysisPublic(BaseModel):
-    """The analysis-result contract of DESIGN.md."""
+    """The analysis result of one test (docs/api.md): estimates, spreads, fits, verdict."""
 
     parameters: dict[str, float]
     std: dict[str, float]
@@ -280,7 +270,7 @@ class TestsPublic(BaseModel):
 
 
 class AlarmPublic(BaseModel):
-    """An alarm (DESIGN.md fields plus cause, message and times)."""
+    """An alarm: what raised it, its state, severity, parameters, message and times."""
 
     alarm_id: int
     actuator_id: str
@@ -343,30 +333,3 @@ class FleetSummary(BaseModel):
     seeding: SeedingProgress | None = Field(
         default=None, description="while a history load is under way: its progress; null otherwise"
     )
-
-
-# --- parameters of paths and queries --------------------------------------------------------------
-
-INT32_MAX = 2**31 - 1
-"""Largest row id and offset: ids are 32-bit integers on PostgreSQL."""
-
-ActuatorIdPath = Annotated[
-    str,
-    Path(min_length=1, max_length=ACTUATOR_ID_MAX, pattern=ACTUATOR_ID_PATTERN, examples=["EMA-0001"]),
-]
-ActuatorIdQuery = Annotated[
-    str | None,
-    Query(min_length=1, max_length=ACTUATOR_ID_MAX, pattern=ACTUATOR_ID_PATTERN, description="one actuator"),
-]
-RowId = Annotated[int, Path(ge=1, le=INT32_MAX)]
-TestUid = Annotated[uuid.UUID, Path(description="the test's UUID")]
-Offset = Annotated[int, Query(ge=0, le=INT32_MAX, description="rows to skip")]
-AnalysisVersionQuery = Annotated[
-    str | None,
-    Query(
-        min_length=1,
-        max_length=16,
-        pattern=r"^[0-9A-Za-z.]+$",
-        description="only the tests analysed by this version of the method, e.g. 2",
-    ),
-]

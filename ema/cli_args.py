@@ -1,0 +1,35 @@
+"""What every ``ema`` subcommand shares: the usage error and the argument types."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+
+__all__ = ["UsageError", "positive"]
+
+
+class UsageError(Exception):
+    """A bad option value; the message says what to write instead."""
+
+
+def positive(kind: type[float] | type[int]) -> Callable[[str], float | int]:
+    """An argparse type: a number of ``kind`` above 0, or a one-line error.
+
+    >>> positive(float)("2.5")
+    2.5
+    >>> positive(int)("0")
+    Traceback (most recent call last):
+        ...
+    argparse.ArgumentTypeError: must be positive, got 0
+    """
+
+    def check(text: str) -> float | int:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        return value
+
+    return check
