@@ -931,7 +931,7 @@ export interface components {
         };
         /**
          * AlarmPublic
-         * @description An alarm (DESIGN.md fields plus cause, message and times).
+         * @description An alarm: what raised it, its state, severity, parameters, message and times.
          */
         AlarmPublic: {
             /** Acknowledged At */
@@ -982,7 +982,7 @@ export interface components {
         };
         /**
          * AnalysisPublic
-         * @description The analysis-result contract of DESIGN.md.
+         * @description The analysis result of one test (docs/api.md): estimates, spreads, fits, verdict.
          */
         AnalysisPublic: {
             /** Accepted */
@@ -1535,7 +1535,7 @@ export interface components {
         };
         /**
          * TestRecord
-         * @description One perturbation test, as uploaded by a gateway (DESIGN.md, ``ema.test/1``).
+         * @description One perturbation test, as uploaded by a gateway (``ema.test/1``, docs/api.md).
          */
         TestRecord: {
             /**
