@@ -49,6 +49,7 @@ test: lint typecheck frontend-test pytest
 
 bench: setup
 	$(BIN)/python bench/estimation.py
+	$(BIN)/python bench/records.py
 	$(BIN)/python bench/health.py
 	$(BIN)/python bench/control.py
 	$(BIN)/python bench/closed_loop_id.py
@@ -56,6 +57,7 @@ bench: setup
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/webhooks.py
 	$(BIN)/python bench/scale.py
+	$(BIN)/python bench/reanalysis.py
 	$(BIN)/python bench/gateway.py
 	$(BIN)/python bench/live_loop.py
 	$(BIN)/python bench/demo_startup.py

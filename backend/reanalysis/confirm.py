@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session, sessionmaker, undefer
 
 from actuator.health import assessment as health
 from actuator.identification.version import ANALYSIS_VERSION
@@ -104,6 +104,13 @@ def _promote(session: Session, a: Actuator, selection: Selection, version: str) 
         .where(TestRun.actuator_pk == a.id, *selection.where())
         .where(Reanalysis.analysis_version == version, Reanalysis.state == "staged")
         .order_by(TestRun.id)
+        # Loaded with the rows: one query for the actuator, not one per test and column.
+        .options(
+            undefer(TestRun.diagnostics),
+            undefer(TestRun.analysis_settings),
+            undefer(TestRun.health),
+            undefer(Reanalysis.diagnostics),
+        )
     ).all()
     kept = {
         (r.test_pk, r.analysis_version)
