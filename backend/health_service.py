@@ -1,6 +1,6 @@
 """Health of stored actuators: baselines, per-test assessment, status, alarms, trends.
 
-The statistics are `actuator.health.assessment` (pure); this module feeds it the stored series and writes
+The statistics are `actuator.health` (pure); this module feeds it the stored series and writes
 back what it concludes. The assessment of a baseline period is recomputed from the stored tests
 on every change, so a late upload (store-and-forward) lands in time order and re-baselines or new
 thresholds apply to the whole period; only rows whose assessment can have changed are written.
@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from actuator.health import assessment as health
+from actuator import health
 from backend.alarms import Condition, sync_alarms
 from backend.config import Settings
 from backend.errors import Problem

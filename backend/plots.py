@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from actuator.health.assessment import FAULT_DESCRIPTIONS, SeriesHealth, Thresholds
+from actuator.health import FAULT_DESCRIPTIONS, SeriesHealth, Thresholds
 from actuator.model.params import PARAMETER_NAMES
 
 __all__ = ["FORMATS", "PANEL_TITLES", "TrendData", "render_trend", "trend_from_series"]
@@ -88,7 +88,7 @@ class TrendData:
     blame : sequence of str
         Parameters to blame; named in the subtitle and their panel titles marked.
     fault : str or None
-        The suggested fault for the subtitle: fault codes of `actuator.health.assessment.FAULT_FAMILIES`
+        The suggested fault for the subtitle: fault codes of `actuator.health.FAULT_FAMILIES`
         (comma-separated; shown in words) or free text.
     """
 
@@ -126,7 +126,7 @@ class TrendData:
 
 
 def trend_from_series(series: SeriesHealth, actuator_id: str, thresholds: Thresholds) -> TrendData:
-    """The trend of one baseline period straight from `actuator.health.assessment.assess_series`.
+    """The trend of one baseline period straight from `actuator.health.assess_series`.
 
     Parameters
     ----------

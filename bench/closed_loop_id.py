@@ -40,11 +40,7 @@ from scipy import io, signal
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from actuator.control.loop_experiment import LoopExperiment, LoopRecord, run_loop_experiment
-from actuator.identification.closed_loop import (
-    LOAD_PARAMETER_NAMES,
-    LoopIdResult,
-    identify_loop,
-)
+from actuator.identification import LOAD_PARAMETER_NAMES, LoopIdResult, identify_loop
 
 EMPS_RELATIVE = Path("shared") / "data" / "emps" / "DATA_EMPS.mat"  # beside the repository clone
 EMPS_PATH = Path(
@@ -313,7 +309,7 @@ def _pct(a: float, b: float) -> str:
 
 def report_emps(data: Emps) -> dict[str, Any]:
     """Print the EMPS comparison; return its figures."""
-    from actuator.identification.closed_loop import LoopAcceptance, simulate_position
+    from actuator.identification import LoopAcceptance, simulate_position
 
     cmp = emps_comparison(data)
     peer, ours = cmp["peer"], cmp["ours"]
@@ -412,7 +408,7 @@ def report_speed(data: Emps, repeats: int = 7) -> None:
 def report_simulator(seeds: int) -> None:
     """Print the Monte-Carlo study and the current-loop robustness check."""
     from actuator.control.loop_experiment import effective_load_parameters
-    from actuator.identification.closed_loop import identify_loop as ident
+    from actuator.identification import identify_loop as ident
     from actuator.model.params import REFERENCE
 
     e = LoopExperiment()

@@ -40,9 +40,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from actuator.control import parse_scenario, run_scenario  # noqa: E402
 from actuator.control.loop import ControlStep, design_loop  # noqa: E402
 from actuator.control.pip import step_metrics  # noqa: E402
-from actuator.control.scenario import parse_scenario, run_scenario  # noqa: E402
 from actuator.model.drive import Drive, SensorFault  # noqa: E402
 from actuator.model.params import PARAMETER_NAMES, REFERENCE  # noqa: E402
 from actuator.model.simulate import SensorNoise  # noqa: E402

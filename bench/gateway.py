@@ -34,15 +34,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from actuator.identification.record_parser import parse_record
 from actuator.identification.records import analyze_record
 from actuator.model.params import PARAMETER_NAMES
+from gateway.can import NodeIdentity, TestAssembly, TestPlan, build_record
 from gateway.can import protocol as wire
-from gateway.can.capture import NodeIdentity, TestAssembly, TestPlan, build_record
 from gateway.can.protocol import Protocol
 from gateway.clock import SimClock, SystemClock
+from gateway.jobs import InlineJobs
 from gateway.runtime import run_realtime
-from gateway.service.service import GatewayService, InlineJobs, ServiceConfig
+from gateway.service.service import GatewayService, ServiceConfig
 from gateway.service.spool import Spool
+from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from gateway.sim.fleet import simulated_fleet
-from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
 
 PROTO = Protocol.load()
 

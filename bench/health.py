@@ -2,7 +2,7 @@
 
 Every test is simulated by the core (`actuator.identification.perturbation.run_test`, default design,
 reference sensor noise) and analysed by `actuator.identification.analysis.analyze`, exactly as the backend
-would; the series of estimates then goes through `actuator.health.assessment.assess_series` with the default
+would; the series of estimates then goes through `actuator.health.assess_series` with the default
 thresholds. Actuators differ: each parameter of each actuator is the reference value times
 ``1 + 0.03 N(0, 1)`` (Kt = Ke share one factor, as the closure assumes), so nothing is tuned to
 one actuator. One test a day.
@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.health.assessment import PointHealth, SeriesHealth, TestEstimate, assess_series  # noqa: E402
+from actuator.health import PointHealth, SeriesHealth, TestEstimate, assess_series  # noqa: E402
 from actuator.identification.analysis import analyze  # noqa: E402
 from actuator.identification.perturbation import run_test  # noqa: E402
 from actuator.model.params import REFERENCE, PhysicalParams  # noqa: E402
@@ -258,7 +258,7 @@ def scenario_fault_free(pool: ProcessPoolExecutor, seed: int, n_act: int = 20, n
 
 def _watch_margin(health: SeriesHealth) -> float:
     """Smallest (watch threshold - |change|) / std over the assessed tests, in combined std."""
-    from actuator.health.assessment import Thresholds
+    from actuator.health import Thresholds
 
     watch = Thresholds().watch_pct
     return min(

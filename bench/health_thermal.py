@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from actuator.health.assessment import SeriesHealth, TestEstimate, assess_series
+from actuator.health import SeriesHealth, TestEstimate, assess_series
 from actuator.health.like_units import distribution, fleet_baseline, outliers, unit_value
 from actuator.identification.analysis import analyze
 from actuator.identification.perturbation import run_test

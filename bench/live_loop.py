@@ -4,9 +4,9 @@ Run: ``.venv/bin/python bench/live_loop.py [--seconds 30] [--quick] [--configs s
 [--no-serve] [--profile] [--json F]``; about 3 minutes, ``--quick`` (5 s each) about 1.
 
 The issue's target: at 1 kHz live on this machine the loop misses fewer than 1 % of its
-deadlines with 4 actuators. Four simulated actuators (`gateway.sim.node.SimulatedNode`, healthy
+deadlines with 4 actuators. Four simulated actuators (`gateway.sim.SimulatedNode`, healthy
 reference, node ids 0-3) and the gateway (`gateway.service.service.GatewayService` with
-`gateway.control.loops.LiveLoops`, default `LoopConfig`: 1 mm steps every 4 s) meet on a python-can
+`gateway.control.LiveLoops`, default `LoopConfig`: 1 mm steps every 4 s) meet on a python-can
 ``virtual`` bus and run in one thread with `gateway.runtime.run_realtime`, as ``ema gateway
 --simulate 4 --closed-loop all`` does; no perturbation tests, no backend. Each configuration
 (wait = sleep or spin; Rerun view off, ``save:FILE.rrd`` or ``serve`` in its child process)
@@ -40,7 +40,7 @@ in simulated time (`gateway.runtime.run_simulated`: no waiting, no stalls), CPU 
 with ``--profile``, where that CPU goes (cProfile). ``--gc-freeze`` and ``--view-nice N`` try
 changes the product does not make. Leftover ``rerun`` servers of ``serve`` runs are ended.
 
-``--starve sigstop|hog|both`` measures the degraded mode instead (`gateway.control.loops.DeadlineHealth`):
+``--starve sigstop|hog|both`` measures the degraded mode instead (`gateway.control.DeadlineHealth`):
 the four loops on the real clock while a child process stops this one with SIGSTOP for
 ``--burst-ms`` (50-200 ms) every 0.5-1.5 s and lets it go with SIGCONT, or while one spinning
 process per CPU hogs the machine; each with the degraded mode and without it
@@ -82,10 +82,10 @@ import gateway.runtime as runtime
 from gateway.can import protocol as wire
 from gateway.can.protocol import Protocol
 from gateway.clock import SimClock, SystemClock
-from gateway.control.loops import HealthLimits, LiveLoops, LoopConfig, LoopTiming
+from gateway.control import HealthLimits, LiveLoops, LoopConfig, LoopTiming
 from gateway.service.service import GatewayService, InlineJobs, ServiceConfig, ThreadJobs
 from gateway.service.spool import Spool
-from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from live_view.process import RerunProcess
 
 PROTO = Protocol.load()

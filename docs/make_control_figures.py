@@ -25,8 +25,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 
+from actuator.control import ScenarioResult, parse_scenario, run_scenario
 from actuator.control.pip import step_metrics
-from actuator.control.scenario import ScenarioResult, parse_scenario, run_scenario
 
 SCENARIOS = Path(__file__).resolve().parent / "scenarios"
 DEMAND = "#7a7a7a"

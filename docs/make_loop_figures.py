@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES, identify_loop, simulate_position
+from actuator.identification import LOAD_PARAMETER_NAMES, identify_loop, simulate_position
 from bench.closed_loop_id import EMPS_PATH, idim_ls, load_emps
 
 MEASURED = "#9a9a9a"

@@ -22,8 +22,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from actuator.control import CSV_COLUMNS, ScenarioError, ScenarioResult, parse_scenario, run_scenario
 from actuator.control.pip import PipDesign, design_pip
-from actuator.control.scenario import CSV_COLUMNS, ScenarioError, ScenarioResult, parse_scenario, run_scenario
 from actuator.model.params import (
     PARAMETER_NAMES,
     PARAMETER_UNITS,

@@ -84,8 +84,8 @@ def _loop_config(args: argparse.Namespace) -> Any:
     """The closed-loop settings (``--closed-loop`` and the ``--loop-*`` options), or None."""
     if not args.closed_loop:
         return None
-    from actuator.control.scenario import Setpoint
-    from gateway.control.loops import LoopConfig, parse_selection
+    from actuator.control import Setpoint
+    from gateway.control import LoopConfig, parse_selection
 
     return LoopConfig(
         select=parse_selection(args.closed_loop),
@@ -160,7 +160,7 @@ def _with_faults(fleet: list[Any], specs: list[str]) -> list[Any]:
 
 def _config(args: argparse.Namespace) -> Any:
     from actuator.identification.perturbation import PerturbationDesign
-    from gateway.can.capture import TestPlan
+    from gateway.can import TestPlan
     from gateway.control.loop_test import LoopTestPlan
     from gateway.service.loop_schedule import LoopSchedule
     from gateway.service.service import ServiceConfig
@@ -213,8 +213,8 @@ class _Gateway:
         from gateway.service.service import GatewayService
         from gateway.service.spool import Spool
         from gateway.service.uploader import Backend
+        from gateway.sim import NodeHost, SimulatedNode
         from gateway.sim.fleet import simulated_fleet
-        from gateway.sim.node import NodeHost, SimulatedNode
 
         s = self.settings
         proto = Protocol.load()
@@ -272,7 +272,7 @@ class _Gateway:
 
     def _loops(self, proto: Any, config: Any) -> Any:
         """The live loops, with their own job worker (a design must not wait behind an upload)."""
-        from gateway.control.loops import LiveLoops
+        from gateway.control import LiveLoops
         from gateway.jobs import InlineJobs, ThreadJobs
         from live_view.process import RerunProcess
         from live_view.view import RerunView, parse_mode

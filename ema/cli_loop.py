@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES, LOAD_PARAMETER_UNITS, LoopIdResult
+from actuator.identification import LOAD_PARAMETER_NAMES, LOAD_PARAMETER_UNITS, LoopIdResult
 from actuator.identification.records import identify_record
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS, Constants, PhysicalParams
 from contract.atomic import write_json

@@ -19,7 +19,7 @@ import can
 
 from gateway.clock import SimClock, SystemClock
 from gateway.service.service import GatewayService
-from gateway.sim.node import NodeHost
+from gateway.sim import NodeHost
 
 __all__ = ["run_realtime", "run_simulated"]
 

@@ -338,7 +338,7 @@ class RerunView:
         columns: Mapping[str, NDArray[np.float64]],
         step_seconds: NDArray[np.float64] | None = None,
     ) -> None:
-        """Send a scenario's columns (`actuator.control.scenario.ScenarioResult.columns`) in one batch."""
+        """Send a scenario's columns (`actuator.control.ScenarioResult.columns`) in one batch."""
         if self.rec is None:
             return
         c = columns

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from actuator.control import CSV_COLUMNS, parse_scenario, run_scenario
 from actuator.control.pip import design_pip
-from actuator.control.scenario import CSV_COLUMNS, parse_scenario, run_scenario
 from actuator.model.params import REFERENCE
 from ema.cli import main
 

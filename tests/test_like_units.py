@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from actuator.health.assessment import TestEstimate, assess_series
+from actuator.health import TestEstimate, assess_series
 from actuator.health.like_units import (
     MIN_UNITS,
     OUTLIER_Z,

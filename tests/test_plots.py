@@ -16,7 +16,7 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import pytest
 
-from actuator.health.assessment import TestEstimate, Thresholds, assess_series
+from actuator.health import TestEstimate, Thresholds, assess_series
 from actuator.model.params import PARAMETER_NAMES, REFERENCE
 from backend.plots import PANEL_TITLES, TrendData, render_trend, trend_from_series
 

@@ -15,14 +15,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
-from actuator.control.fdia import (
-    FdiaConfig,
-    FdiaDesign,
-    FdiaStep,
-    ObserverBank,
-    design_fdia,
-    model_error_from_estimate,
-)
+from actuator.control.fdia_bank import FdiaStep, ObserverBank
+from actuator.control.fdia_design import FdiaConfig, FdiaDesign, design_fdia, model_error_from_estimate
 from actuator.control.pip import PipController, PipDesign, design_pip
 from actuator.model.params import (
     REFERENCE_CONSTANTS,
@@ -101,9 +95,10 @@ def design_from_estimate(
     """Design from a condition-monitoring estimate (the analysis result's ``parameters`` and ``std``).
 
     The PIP gains and the observers come from the estimated parameters; the observers' allowance on
-    Kt/J narrows to the estimate's uncertainty (`actuator.control.fdia.model_error_from_estimate`), while
-    D/J and the electrical parameters keep the base allowance (an estimated D is the equivalent
-    viscous friction when there is Coulomb friction).
+    Kt/J narrows to the estimate's uncertainty
+    (`actuator.control.fdia_design.model_error_from_estimate`), while D/J and the electrical
+    parameters keep the base allowance (an estimated D is the equivalent viscous friction when
+    there is Coulomb friction).
 
     Parameters
     ----------

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actuator.control.pip import PipController, design_pip
-from actuator.identification.closed_loop import ema_load_parameters
+from actuator.identification import ema_load_parameters
 from actuator.identification.signals import band_limited_noise
 from actuator.model.drive import CurrentLoop, Drive
 from actuator.model.params import (
@@ -101,7 +101,7 @@ class LoopRecord:
     force_per_unit : float
         ``Kt 2 pi N / lead`` [N/A] of the plant.
     truth : dict
-        The true load parameters (`actuator.identification.closed_loop.ema_load_parameters`).
+        The true load parameters (`actuator.identification.ema_load_parameters`).
     """
 
     demand: Array

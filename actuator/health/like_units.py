@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from actuator.health.assessment import Baseline
+from actuator.health.detection import Baseline
 from actuator.model.params import PARAMETER_NAMES
 
 __all__ = [

@@ -1,30 +1,7 @@
 """Closed-loop identification of the control model (paper, section 4.1) from demand and position.
 
-The model is the mechanical part of the actuator at the load, the current (or force) loop
-assumed fast, as in the paper::
-
-    M x'' + Fv x' + Fc sign(x') + offset = force_per_unit * u
-
-with ``u`` the demand signal (current demand [A] for the EMA, the drive's voltage [V] for a rig
-with a force drive), ``force_per_unit`` known [N per unit of u], ``x`` the measured position [m].
-Only the demand and the position are needed: no current or speed channel.
-
-Discrete model
---------------
-Divided by M, with ``alpha = Fv / M`` [1/s], ``beta = force_per_unit / M``, ``gamma = Fc / M``,
-``delta = offset / M`` [m/s^2 per unit]: the acceleration input ``f = beta u - gamma s - delta``
-(``s`` the sign of the velocity, see below) drives the velocity through ``1 / (s + alpha)`` and the position
-through one more integrator. Held over each sample (the demand is piecewise constant), the exact
-discrete model from ``f`` to the position is, with ``a = exp(-alpha T)``, ``k1 = (1 - a) / alpha``
-and ``k2 = (T - k1) / alpha``::
-
-    x(k) = x0 + v0 phi(k) + [k2 q^-1 + (k1^2 - a k2) q^-2] / ((1 - q^-1)(1 - a q^-1)) f(k)
-
-with ``phi`` the response to the initial velocity ``v0``. The integrator is known (the paper's
-``a21, a22, b2`` row); the one pole ``a`` and the three input gains are estimated, with ``x0`` and
-``v0`` as nuisance parameters. Given ``alpha`` and the sign pattern the model is linear in
-``(beta, gamma, delta, x0, v0)``, so those are solved exactly at every step (variable projection)
-and only ``alpha`` is iterated.
+The model and its discrete form are `actuator.identification.closed_loop_model`; this module
+estimates it (`identify_loop`).
 
 Why refined IV, and why it is consistent in closed loop
 -------------------------------------------------------
@@ -64,83 +41,36 @@ model's own simulated velocity (noise-free, in the IV spirit: numerically differ
 positions would put noise in a regressor), refreshed at every iteration, and smoothed over a small
 velocity band ``+/- v_band`` (a linear ramp through zero, which also stands for the stiction that
 holds a stopped axis): ``s = clip(v / v_band, -1, 1)``.
-
-The EMA mapping
----------------
-For the EMA (motor, gearbox N, screw lead l), the position is ``x = l / (2 pi N) theta`` with
-``theta`` the motor angle, so ``omega = r v`` with ``r = 2 pi N / l`` [rad/m]. The motor equation
-``J omega' = Kt I - D omega - Tc sign(omega)`` times ``r`` is::
-
-    J r^2 x'' + D r^2 x' + Tc r sign(x') = Kt r I
-
-so ``mass = J r^2``, ``Fv = D r^2``, ``Fc = Tc r`` and ``force_per_unit = Kt r`` per ampere of
-current demand (`ema_load_parameters`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 from scipy.fft import next_fast_len
 
-__all__ = [
-    "LOAD_PARAMETER_NAMES",
-    "LOAD_PARAMETER_UNITS",
-    "LoopAcceptance",
-    "LoopIdResult",
-    "ema_load_parameters",
-    "identify_loop",
-    "simulate_position",
-]
+from actuator.identification.closed_loop_acceptance import (
+    LoopAcceptance,
+    _check_estimate,
+    _check_raw,
+    _fit_percent,
+)
+from actuator.identification.closed_loop_model import (
+    LOAD_PARAMETER_NAMES,
+    Array,
+    Samples,
+    _as_array,
+    _basis,
+    _free_response,
+    _friction_shape,
+    _velocity_response,
+)
 
-Array = NDArray[np.float64]
-
-LOAD_PARAMETER_NAMES: tuple[str, ...] = ("mass_kg", "viscous_Ns_per_m", "coulomb_N", "offset_N")
-LOAD_PARAMETER_UNITS: dict[str, str] = {
-    "mass_kg": "kg",
-    "viscous_Ns_per_m": "N s/m",
-    "coulomb_N": "N",
-    "offset_N": "N",
-}
-
-
-@dataclass(frozen=True)
-class LoopAcceptance:
-    """Thresholds of the acceptance rules of `identify_loop`.
-
-    Parameters
-    ----------
-    min_duration_s : float
-        Shortest record [s].
-    min_moves : float
-        The position must span at least this many times its noise-free resolution (the smallest
-        step between samples), else it "never moves".
-    min_fit_percent : float
-        Lowest R_T^2 (in %) of the simulated position.
-    max_relative_std : float
-        Largest relative standard deviation of the mass and of the viscous friction.
-    noise_order : int
-        Order of the autoregressive noise model (0: white noise, plain SRIV).
-    max_iter : int
-        Upper bound on the refined-IV iterations.
-    tol : float
-        Convergence: the largest change of ``log alpha, beta, gamma, delta`` in one iteration,
-        in units of their standard deviations.
-    """
-
-    min_duration_s: float = 1.0
-    min_moves: float = 20.0
-    min_fit_percent: float = 90.0
-    max_relative_std: float = 0.25
-    noise_order: int = 0
-    max_iter: int = 60
-    tol: float = 0.01
+__all__ = ["LoopIdResult", "identify_loop"]
 
 
 @dataclass
@@ -184,214 +114,6 @@ class LoopIdResult:
             "reasons": self.reasons,
             "diagnostics": self.diagnostics,
         }
-
-
-def ema_load_parameters(
-    J: float, D: float, Kt: float, gear_ratio: float, screw_lead_m: float, coulomb_nm: float = 0.0
-) -> dict[str, float]:
-    """The load-side parameters of an EMA from its motor-side ones (see the module docstring).
-
-    Parameters
-    ----------
-    J : float
-        Inertia at the motor shaft [kg m^2].
-    D : float
-        Viscous friction at the motor shaft [N m s/rad].
-    Kt : float
-        Torque constant [N m/A].
-    gear_ratio : float
-        N, motor revolutions per screw revolution.
-    screw_lead_m : float
-        Screw lead [m].
-    coulomb_nm : float
-        Coulomb friction torque at the motor shaft [N m].
-
-    Returns
-    -------
-    dict
-        ``mass_kg``, ``viscous_Ns_per_m``, ``coulomb_N``, ``offset_N`` (0) and ``force_per_unit``
-        [N/A].
-
-    Examples
-    --------
-    >>> p = ema_load_parameters(1e-4, 3e-4, 0.05, 10.0, 0.005)
-    >>> round(p["mass_kg"]), round(p["viscous_Ns_per_m"]), round(p["force_per_unit"], 1)
-    (15791, 47374, 628.3)
-    """
-    r = 2.0 * math.pi * gear_ratio / screw_lead_m
-    return {
-        "mass_kg": J * r * r,
-        "viscous_Ns_per_m": D * r * r,
-        "coulomb_N": coulomb_nm * r,
-        "offset_N": 0.0,
-        "force_per_unit": Kt * r,
-    }
-
-
-Samples = ArrayLike | Sequence[float | None]
-
-
-def _as_array(x: Samples) -> Array:
-    if isinstance(x, list):
-        x = [np.nan if v is None else v for v in x]
-    return np.asarray(x, dtype=float).ravel()
-
-
-# --- the model ------------------------------------------------------------------------------
-
-
-def _coefficients(alpha: float, dt: float) -> tuple[float, float, float]:
-    """``a, k1, k2`` of the exact ZOH (see the module docstring)."""
-    x = alpha * dt
-    if abs(x) < 1e-6:  # series near alpha = 0 (pure double integrator)
-        k1 = dt * (1 - x / 2 + x * x / 6)
-        k2 = dt * dt * (0.5 - x / 6 + x * x / 24)
-        return 1 - x + x * x / 2, k1, k2
-    a = math.exp(-x)
-    k1 = (1 - a) / alpha
-    return a, k1, (dt - k1) / alpha
-
-
-def _velocity_response(alpha: float, dt: float, f: Array, n: int) -> tuple[Array, Array]:
-    """Velocity from rest and the position increments ``x(k) - x(k-1)`` for the input ``f``.
-
-    ``f`` has shape (m, n) (one row per input); returns arrays of the same shape.
-    """
-    a, k1, k2 = _coefficients(alpha, dt)
-    # v(k) = a v(k-1) + k1 f(k-1); dx(k) = x(k) - x(k-1) = k1 v(k-1) + k2 f(k-1)
-    v = signal.lfilter([0.0, k1], [1.0, -a], f, axis=-1)
-    dx = np.empty_like(v)
-    dx[:, 0] = 0.0
-    np.multiply(v[:, :-1], k1, out=dx[:, 1:])
-    dx[:, 1:] += k2 * f[:, :-1]
-    return v, dx
-
-
-def _free_response(alpha: float, dt: float, n: int) -> tuple[Array, Array]:
-    """Velocity and position of the model from ``v(0) = 1`` [m/s] with no input (closed form)."""
-    a, k1, _ = _coefficients(alpha, dt)
-    decay: Array = np.exp(np.arange(n) * (-alpha * dt))
-    pos = np.asarray((1.0 - decay) * (k1 / (1.0 - a)) if a != 1.0 else np.arange(n) * dt, dtype=float)
-    return decay, pos
-
-
-def _basis(alpha: float, dt: float, u: Array, s: Array) -> tuple[Array, Array]:
-    """Position and velocity responses to the five linear parameters, shape (5, n) each.
-
-    Rows: ``beta`` (demand), ``gamma`` (minus the friction sign), ``delta`` (minus one),
-    ``x0`` (one), ``v0`` (initial velocity).
-    """
-    n = u.size
-    inputs = np.empty((3, n))
-    inputs[0] = u
-    np.negative(s, out=inputs[1])
-    inputs[2] = -1.0
-    v, dx = _velocity_response(alpha, dt, inputs, n)
-    pos = np.empty((5, n))
-    np.cumsum(dx, axis=-1, out=pos[:3])
-    pos[3] = 1.0
-    vel = np.empty((5, n))
-    vel[:3] = v
-    vel[3] = 0.0
-    vel[4], pos[4] = _free_response(alpha, dt, n)
-    return pos, vel
-
-
-def _friction_shape(v: Array, band: float) -> Array:
-    return np.clip(v / band, -1.0, 1.0)
-
-
-def simulate_position(
-    parameters: dict[str, float],
-    demand: Samples,
-    rate_hz: float,
-    force_per_unit: float,
-    *,
-    x0: float = 0.0,
-    v0: float = 0.0,
-    v_band: float | None = None,
-    sweeps: int = 5,
-) -> tuple[Array, Array]:
-    """Simulate the model's position and velocity from a demand (open loop).
-
-    Parameters
-    ----------
-    parameters : dict
-        ``mass_kg``, ``viscous_Ns_per_m``, ``coulomb_N``, ``offset_N`` [SI].
-    demand : array_like, shape (n,)
-        Demand [unit of the demand], held over each sample.
-    rate_hz : float
-        Sample rate [Hz].
-    force_per_unit : float
-        Force at the load per unit of demand [N/unit].
-    x0, v0 : float
-        Initial position [m] and velocity [m/s].
-    v_band : float, optional
-        Velocity band of the smoothed sign [m/s] (default: 1e-3 of the peak simulated speed).
-    sweeps : int
-        Fixed-point sweeps over the friction sign.
-
-    Returns
-    -------
-    x, v : ndarray, shape (n,)
-        Position [m] and velocity [m/s].
-    """
-    u = _as_array(demand)
-    dt = 1.0 / rate_hz
-    m = parameters["mass_kg"]
-    alpha = parameters["viscous_Ns_per_m"] / m
-    lin = np.array(
-        [force_per_unit / m, parameters["coulomb_N"] / m, parameters["offset_N"] / m, x0, v0], dtype=float
-    )
-    s = np.zeros(u.size)
-    x = v = np.zeros(u.size)
-    for _ in range(max(1, sweeps)):
-        pos, vel = _basis(alpha, dt, u, s)
-        x, v = lin @ pos, lin @ vel
-        band = v_band if v_band is not None else max(1e-3 * float(np.max(np.abs(v))), 1e-12)
-        s = _friction_shape(v, band)
-    return x, v
-
-
-# --- acceptance rules -----------------------------------------------------------------------
-
-
-def _check_raw(u: Array, x: Array, rate_hz: float | None, g: float, cfg: LoopAcceptance) -> list[str]:
-    reasons: list[str] = []
-    if rate_hz is None:
-        reasons.append("the sample rate is missing: set sample_rate_hz (Hz)")
-    elif not (np.isfinite(rate_hz) and rate_hz > 0):
-        reasons.append(f"the sample rate must be a positive number of Hz, got {rate_hz!r}")
-    if not (np.isfinite(g) and g != 0):
-        reasons.append(f"axis.force_per_unit must be a finite, non-zero number of N per unit, got {g!r}")
-    if u.size != x.size:
-        reasons.append(
-            f"the signals have unequal lengths (demand: {u.size}, x: {x.size}); "
-            "every signal needs one sample per tick"
-        )
-    for name, s in (("demand", u), ("position x", x)):
-        bad = int(np.count_nonzero(~np.isfinite(s)))
-        if bad:
-            reasons.append(f"{name} has {bad} non-finite sample(s) (NaN, null or infinite)")
-    if reasons:
-        return reasons
-    assert rate_hz is not None
-    if u.size / rate_hz < cfg.min_duration_s or u.size < 50:
-        return [
-            f"the record lasts {u.size / rate_hz:.3g} s; at least {cfg.min_duration_s:g} s is needed "
-            "(10 s or more is the usual experiment)"
-        ]
-    if np.ptp(u) == 0.0 or np.std(u) < 1e-9 * max(1.0, abs(float(np.mean(u)))):
-        reasons.append("the demand is constant: no excitation (the experiment needs steps and noise)")
-    span = float(np.ptp(x))
-    steps = np.abs(np.diff(x))
-    resolution = float(np.min(steps[steps > 0])) if np.any(steps > 0) else 0.0
-    if span == 0.0 or span < cfg.min_moves * resolution:
-        reasons.append(
-            f"the position never moves (it spans {span:.3g} m): the axis is blocked, or the "
-            "position sensor or its channel is dead"
-        )
-    return reasons
 
 
 # --- estimation -----------------------------------------------------------------------------
@@ -753,41 +475,3 @@ def _result(
     if keep:
         result.simulated = xhat
     return result
-
-
-def _check_estimate(
-    parameters: dict[str, float], std: dict[str, float], fit_pct: float, s: Array, cfg: LoopAcceptance
-) -> list[str]:
-    reasons = []
-    if not all(np.isfinite(v) for v in (*parameters.values(), *std.values())):
-        return ["the estimate is not finite: the record does not determine the model"]
-    if fit_pct < cfg.min_fit_percent:
-        reasons.append(
-            f"the simulated position fits the measured one with R_T^2 = {fit_pct:.1f} %, below the "
-            f"{cfg.min_fit_percent:g} % threshold: the record is not explained by the model"
-        )
-    moving = s[np.abs(s) >= 1.0]
-    if moving.size == 0 or np.all(moving > 0) or np.all(moving < 0):
-        reasons.append(
-            "the axis never reverses: Coulomb friction and the offset cannot be told apart "
-            "(the experiment needs steps both ways)"
-        )
-    vague = {
-        k: std[k] / parameters[k]
-        for k in ("mass_kg", "viscous_Ns_per_m")
-        if std[k] > cfg.max_relative_std * abs(parameters[k])
-    }
-    if vague:
-        listed = ", ".join(f"{k} +/-{100 * r:.0f} %" for k, r in vague.items())
-        reasons.append(
-            f"too little excitation: the estimate is too uncertain ({listed}); "
-            "raise the injected noise or the duration"
-        )
-    return reasons
-
-
-def _fit_percent(measured: Array, model: Array) -> float:
-    var_y = float(np.var(measured))
-    if var_y == 0.0:
-        return 0.0
-    return 100.0 * (1.0 - float(np.var(measured - model)) / var_y)

@@ -21,7 +21,7 @@ from datetime import datetime
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker, undefer
 
-from actuator.health import assessment as health
+from actuator import health
 from actuator.identification.version import ANALYSIS_VERSION
 from backend.config import Settings
 from backend.health_service import _estimate, _write_points, refresh_health, thresholds_for

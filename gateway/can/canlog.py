@@ -3,8 +3,8 @@
 A log holds plain frames in a python-can format (``.blf`` or ``.asc``, readable by Vector tools
 and most CAN loggers), so a test recorded on a real bus by any standard logger can be analysed
 offline: `tests_from_log` decodes the frames with the DBC and assembles every test it finds with
-the same integrity checks as the live gateway (`gateway.can.capture.TestAssembly`, and its
-time-outs, `gateway.can.capture.check_timeouts`, on the log's timestamps). A test needs the node's
+the same integrity checks as the live gateway (`gateway.can.TestAssembly`, and its
+time-outs, `gateway.can.check_timeouts`, on the log's timestamps). A test needs the node's
 Identity and Constants frames (and KnownParameters from protocol version 2) somewhere before its
 end (the gateway puts them at the head of each log it writes; a standard logger catches them
 when the gateway asks for them, at start and every ten seconds).
@@ -34,17 +34,11 @@ import can
 from contract.atomic import write_with
 from contract.record import RecordError
 from gateway.can import protocol as wire
-from gateway.can.capture import (
-    IDENTITY_KINDS,
-    NodeIdentity,
-    TestAssembly,
-    TestPlan,
-    Timeouts,
-    build_record,
-    check_timeouts,
-    missing_parts,
-)
+from gateway.can.assembly import TestAssembly, build_record
+from gateway.can.capture import Timeouts, check_timeouts
+from gateway.can.identity import IDENTITY_KINDS, NodeIdentity, missing_parts
 from gateway.can.protocol import Protocol
+from gateway.can.testplan import TestPlan
 
 __all__ = ["LOG_FORMATS", "LoggedTest", "tests_from_log", "write_can_log"]
 

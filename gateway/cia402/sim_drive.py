@@ -34,7 +34,7 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from gateway.cia402.eds import DEFAULT_EDS, load_eds
 from gateway.cia402.scaling import Scaling
-from gateway.sim.node import NodeConfig
+from gateway.sim.config import NodeConfig
 from gateway.sim.plant import CurrentDemand, Demand, ModelPlant, Sensors, VoltageDemand
 
 __all__ = ["MODE_CST", "MODE_VOLTAGE", "DriveHost", "SimulatedDrive", "Statusword"]

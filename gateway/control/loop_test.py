@@ -43,7 +43,7 @@ from actuator.control.loop_experiment import LoopExperiment
 from actuator.identification.records import loop_record
 from actuator.identification.signals import band_limited_noise
 from actuator.model.params import REFERENCE
-from gateway.can.capture import NodeIdentity
+from gateway.can import NodeIdentity
 
 __all__ = ["LoopTestPlan", "LoopTestRun", "force_per_unit"]
 

@@ -1,492 +1,35 @@
-"""The live position loop over CAN: one `actuator.control.loop.ControlStep` per closed-loop actuator.
+"""The live position loops of one gateway (`LiveLoops`): engage, release, re-design, time, stop,
+ride out stalls and degrade, one `actuator.control.loop.ControlStep` per actuator.
 
-The gateway closes the loop the way the paper does: the node's drive runs its own fast current
-loop, the gateway sends it a current demand. Each Feedback frame (current, speed, position at the
-node's control rate) is answered at once with a ControlDemand whose counter echoes the feedback's;
-the drive latches a demand at its next sample, so the loop is designed with one sample of demand
-delay (`ControlStep(demand_delay=1)`).
-
-What `LiveLoops` does for each actuator it controls:
-
-* **Engage** when the service says the node is free (off, at rest, no test due): design the loop
-  (from the backend's latest accepted estimate when there is one, else from the nameplate: the
-  reference actuator with the node's own constants and limits), send a first demand of 0 A, then
-  follow the feedback. The demand first returns the actuator to ``home`` at ``return_speed``
-  (a perturbation test leaves it about a centimetre away), then runs the position profile.
-* **Release** for a perturbation test (the service asks): demand Off; the node coasts to rest and
-  the test runs; the loop engages again afterwards.
-* **Re-design** when the backend's latest accepted estimate changes (polled every
-  ``estimate_poll_s``): gains and observers from the estimate (`design_from_estimate`), bumpless.
-  Designs are computed as jobs, off the loop's thread: one takes about 20 ms.
-* **Time** every step: the period between feedback frames, the lateness of the demand (send time
-  minus the feedback's reception time) and the compute time. A demand misses its deadline when it
-  leaves more than one control period after its feedback, or after the next feedback arrived.
-  Figures go to the log every ``report_every_s`` and, per step, to the Rerun view.
-* **Stop** a loop whose feedback stops for ``feedback_timeout_s`` (the node went silent or turned
-  its drive off on a demand time-out), and engage it again when the node is free.
-* **Ride out stalls.** After a stall only the newest feedback of a node gets a demand (the others
-  still step the observers and the law); the observers are always told the demand that really
-  acted; a jump of the drive's sample counter (frames lost, or the watchdog had the drive off)
-  restarts the observers and the law bumplessly from the readings, the profile going on.
-* **Degrade** when it cannot keep its period (`DeadlineHealth`, `HealthLimits`: too many missed
-  deadlines over the last 200 samples, or one feedback that waited over 50 ms): logged once, FDIA
-  decisions suspended (no flag raised or cleared: irregular samples are no evidence against a
-  sensor), and every feedback answered with 0 V in voltage mode, the drive's own short-circuit
-  brake, which needs no timing and keeps the feedback coming. Once the period has been kept for
-  the recovery window (500 samples), the observers and the law restart from the readings and the
-  demand returns home from where the actuator stopped.
+What each of these does is told in the package's docstring (`gateway.control`).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import re
 import time
-from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Future
-from dataclasses import dataclass, field
-from typing import Any, Protocol
 
 import can
 
-from actuator.control.loop import ControlStep, LoopDesign, LoopOutput, design_from_estimate, design_loop
-from actuator.control.scenario import Setpoint, setpoint_value
-from actuator.model.params import PARAMETER_NAMES, REFERENCE, DriveLimits
+from actuator.control import setpoint_value
+from actuator.control.loop import ControlStep, LoopDesign
+from gateway.can import NodeIdentity
 from gateway.can import protocol as wire
-from gateway.can.capture import NodeIdentity
 from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
+from gateway.control.config import EstimateSource, LoopConfig, LoopView
+from gateway.control.designs import LoopDesigns
 from gateway.control.loop_test import LoopTestRun
+from gateway.control.state import LoopState
+from gateway.control.timing import DeadlineHealth, LoopTiming, TimingSummary
 from gateway.jobs import Jobs
-from gateway.service.uploader import Estimate
 
-__all__ = [
-    "DeadlineHealth",
-    "EstimateSource",
-    "HealthLimits",
-    "LiveLoops",
-    "LoopConfig",
-    "LoopTiming",
-    "LoopView",
-    "TimingSummary",
-    "parse_selection",
-]
+__all__ = ["SELECTION_GRACE_S", "LiveLoops"]
 
 log = logging.getLogger("gateway")
-
-_ACTUATOR_ID = re.compile(r"^EMA-\d{4}$")
 SELECTION_GRACE_S = 5.0  # [s] after start, actuators named but not found are reported
-LATENESS_BIN_S = 50e-6  # the lateness histogram's bin [s]
-LATENESS_BINS = 20000  # up to 1 s; later ones share the last bin
-
-
-def parse_selection(text: str) -> tuple[str, ...]:
-    """Parse ``--closed-loop``: ``all``, or a comma list of actuator ids (EMA-0001) and node ids (0-15).
-
-    Raises
-    ------
-    ValueError
-        Naming the item that is neither.
-    """
-    items = tuple(s.strip() for s in text.split(",") if s.strip())
-    if not items:
-        raise ValueError("--closed-loop needs 'all' or a list such as EMA-0001,EMA-0002 or 0,1")
-    if items == ("all",):
-        return items
-    for s in items:
-        if not (_ACTUATOR_ID.match(s) or (s.isdigit() and 0 <= int(s) < wire.MAX_NODES)):
-            raise ValueError(
-                f"--closed-loop item {s!r} is neither an actuator id like EMA-0001 nor a node id "
-                f"0-{wire.MAX_NODES - 1} (or give 'all')"
-            )
-    return items
-
-
-@dataclass(frozen=True)
-class HealthLimits:
-    """The deadline-health rule of a loop, in samples of the drive's control clock.
-
-    A loop is **degraded** as soon as, when a step starts, more than ``degrade_missed`` of the
-    last ``window`` samples missed their deadline, or the feedback of this step has waited more
-    than ``degrade_wait_s`` (half the drive's 100 ms demand watchdog: the drive has run that long
-    on a stale demand). It **recovers** once it has been degraded for ``recover_samples`` samples
-    and, over the last ``recover_samples`` samples, at most ``recover_missed`` of them missed their
-    deadline and no feedback waited more than ``recover_wait_s``.
-
-    A sample misses its deadline when its demand left more than one period after its feedback,
-    when a newer feedback was already waiting (no demand sent), when the next feedback arrived
-    before it left, or when its feedback never came (a gap in the drive's sample counter).
-
-    Parameters
-    ----------
-    window : int
-        Samples over which the missed fraction is taken to degrade [samples].
-    degrade_missed : float
-        Missed fraction over ``window`` above which the loop degrades.
-    degrade_wait_s : float
-        A feedback that waited longer than this for its step degrades the loop at once [s].
-    recover_samples : int
-        The recovery window [samples].
-    recover_missed : float
-        Largest missed fraction over the recovery window to recover.
-    recover_wait_s : float
-        Longest wait of a feedback over the recovery window to recover [s].
-    degrade : bool
-        False: the loop measures its health but never degrades (the loop as it was before it had
-        a degraded mode, for comparison).
-    """
-
-    window: int = 200
-    degrade_missed: float = 0.2
-    degrade_wait_s: float = 0.05
-    recover_samples: int = 500
-    recover_missed: float = 0.05
-    recover_wait_s: float = 0.02
-    degrade: bool = True
-
-    def __post_init__(self) -> None:
-        if self.window < 1 or self.recover_samples < 1:
-            raise ValueError("the health windows must hold at least one sample")
-        if not (0.0 <= self.recover_missed <= self.degrade_missed < 1.0):
-            raise ValueError("need 0 <= recover_missed <= degrade_missed < 1")
-        if not (0.0 < self.recover_wait_s <= self.degrade_wait_s):
-            raise ValueError("need 0 < recover_wait_s <= degrade_wait_s")
-
-
-@dataclass(frozen=True)
-class LoopConfig:
-    """How the live loops run.
-
-    Parameters
-    ----------
-    select : tuple of str
-        ``("all",)`` or actuator ids and node ids (see `parse_selection`).
-    setpoint : Setpoint
-        The position profile, about ``home`` [m, s].
-    home_m : float
-        Operating position the loop returns to after engaging [m].
-    return_speed_m_s : float
-        Speed of that return [m/s].
-    wn_hz, zeta, third_pole_factor : float
-        Closed-loop specification (`actuator.control.pip.design_pip`).
-    accommodate : bool
-        Feed reconstructions to the controller while a sensor is flagged.
-    estimate_poll_s : float
-        How often to ask the backend for each actuator's latest accepted estimate [s].
-    report_every_s : float
-        Period of the timing lines in the log [s].
-    feedback_timeout_s : float
-        A running loop without feedback this long is stopped [s].
-
-    engage_timeout_s : float
-        An engaged node that sends no feedback this long is given up on (tried again later) [s].
-    health : HealthLimits
-        When the loop declares itself degraded, and when it recovers (`DeadlineHealth`).
-    """
-
-    select: tuple[str, ...] = ("all",)
-    setpoint: Setpoint = field(default_factory=Setpoint)
-    home_m: float = 0.0
-    return_speed_m_s: float = 0.005
-    wn_hz: float = 2.0
-    zeta: float = 0.5
-    third_pole_factor: float = 10.0
-    accommodate: bool = True
-    estimate_poll_s: float = 5.0
-    report_every_s: float = 10.0
-    feedback_timeout_s: float = 0.05
-    engage_timeout_s: float = 0.5
-    health: HealthLimits = field(default_factory=HealthLimits)
-
-    def selects(self, ident: NodeIdentity) -> bool:
-        """Whether this actuator runs in closed loop."""
-        return (
-            self.select == ("all",) or ident.actuator_id in self.select or str(ident.node_id) in self.select
-        )
-
-
-class DeadlineHealth:
-    """Whether a loop keeps its period: the rule of `HealthLimits` over sliding windows.
-
-    Constant memory and a few operations per step: a ring of per-sample miss counts.
-
-    Parameters
-    ----------
-    limits : HealthLimits
-        The rule.
-
-    Attributes
-    ----------
-    degraded : bool
-        The loop's state now.
-    episodes : int
-        Times it degraded.
-    degraded_samples : int
-        Samples it spent degraded [samples].
-    reason : str
-        Why it degraded last (for the log).
-    """
-
-    def __init__(self, limits: HealthLimits) -> None:
-        self.limits = limits
-        self._size = max(limits.window, limits.recover_samples)
-        self._ring = [0] * self._size
-        self._i = 0
-        self._seen = 0
-        self._in_window = 0  # misses over the last `window` samples
-        self._in_recovery = 0  # misses over the last `recover_samples` samples
-        self._clean = 0  # samples since a feedback waited more than recover_wait_s
-        self._held = 0  # samples since the loop degraded
-        self.degraded = False
-        self.episodes = 0
-        self.degraded_samples = 0
-        self.reason = ""
-
-    def _push(self, misses: int) -> None:
-        lim, ring, size, i = self.limits, self._ring, self._size, self._i
-        if self._seen >= lim.window:
-            self._in_window -= ring[(i - lim.window) % size]
-        if self._seen >= lim.recover_samples:
-            self._in_recovery -= ring[(i - lim.recover_samples) % size]
-        ring[i] = misses
-        self._in_window += misses
-        self._in_recovery += misses
-        self._i = (i + 1) % size
-        self._seen += 1
-
-    def step(self, skipped: int, misses: int, waited: float) -> bool:
-        """Take one step; True when the state changed (see `degraded`).
-
-        Parameters
-        ----------
-        skipped : int
-            Samples of the drive's clock with no feedback since the previous step (each missed).
-        misses : int
-            Deadlines this step counts missed: its own (late already, or stale), and the
-            previous step's if this feedback arrived before that demand left.
-        waited : float
-            How long this step's feedback waited before the step started [s].
-        """
-        lim = self.limits
-        for _ in range(min(skipped, self._size)):
-            self._push(1)
-        self._push(misses)
-        n = skipped + 1
-        self._clean = 0 if waited > lim.recover_wait_s else self._clean + n
-        if not self.degraded:
-            if not lim.degrade:
-                return False
-            if self._in_window > lim.degrade_missed * lim.window:
-                self.reason = (
-                    f"{self._in_window} of the last {lim.window} samples missed their deadline "
-                    f"(limit {100 * lim.degrade_missed:.0f} %)"
-                )
-            elif waited > lim.degrade_wait_s:
-                self.reason = (
-                    f"a feedback waited {1e3 * waited:.0f} ms for its step "
-                    f"(limit {1e3 * lim.degrade_wait_s:.0f} ms)"
-                )
-            else:
-                return False
-            self.degraded = True
-            self.episodes += 1
-            self._held = 0
-            return True
-        self._held += n
-        self.degraded_samples += n
-        if (
-            self._held >= lim.recover_samples
-            and self._clean >= lim.recover_samples
-            and self._in_recovery <= lim.recover_missed * lim.recover_samples
-        ):
-            self.degraded = False
-            return True
-        return False
-
-    def describe_recovery(self) -> str:
-        """Why the loop recovered (for the log)."""
-        lim = self.limits
-        return (
-            f"{self._in_recovery} of the last {lim.recover_samples} samples missed their deadline "
-            f"(limit {100 * lim.recover_missed:.0f} %), none waited over {1e3 * lim.recover_wait_s:.0f} ms"
-        )
-
-
-class EstimateSource(Protocol):
-    """Where the latest accepted estimates come from (`gateway.service.uploader.Backend`)."""
-
-    def latest_estimate(self, actuator_id: str) -> Estimate | None:
-        """The newest accepted estimate of an actuator, or None."""
-        ...
-
-
-class LoopView(Protocol):
-    """What the loops send to the live view (`live_view.process.RerunProcess`, `RerunView`)."""
-
-    def add_actuator(self, actuator: str) -> None:
-        """Give the actuator its tab."""
-        ...
-
-    def record(
-        self, actuator: str, t: float, x_demand: float, reading: tuple[float, float, float], out: LoopOutput
-    ) -> None:
-        """One control step."""
-        ...
-
-    def record_timing(
-        self, actuator: str, t: float, period_s: float, lateness_s: float, compute_s: float
-    ) -> None:
-        """The timing of one step."""
-        ...
-
-    def event(self, actuator: str, t: float, text: str, level: str = "INFO") -> None:
-        """A text event."""
-        ...
-
-
-@dataclass(frozen=True)
-class TimingSummary:
-    """Loop timing over a window or a whole run (times in seconds).
-
-    Attributes
-    ----------
-    steps, missed : int
-        Control steps, and those whose demand missed its deadline.
-    period_mean, period_std : float
-        Mean and standard deviation (jitter) of the interval between feedback frames.
-    lateness_p50, lateness_p99, lateness_max : float
-        Demand send time minus feedback reception time.
-    compute_mean : float
-        Mean compute time of a step (observers and PIP).
-    """
-
-    steps: int
-    missed: int
-    period_mean: float
-    period_std: float
-    lateness_p50: float
-    lateness_p99: float
-    lateness_max: float
-    compute_mean: float
-
-    @property
-    def missed_fraction(self) -> float:
-        """Missed deadlines per step."""
-        return self.missed / self.steps if self.steps else 0.0
-
-    def describe(self) -> str:
-        """One line for the log."""
-        if not self.steps:
-            return "no steps"
-        return (
-            f"{self.steps} steps, period {1e3 * self.period_mean:.3f} ms +/- {1e3 * self.period_std:.3f}, "
-            f"lateness p50 {1e3 * self.lateness_p50:.2f} ms p99 {1e3 * self.lateness_p99:.2f} ms "
-            f"max {1e3 * self.lateness_max:.2f} ms, compute {1e6 * self.compute_mean:.0f} us, "
-            f"{self.missed} missed deadline(s) ({100 * self.missed_fraction:.2f} %)"
-        )
-
-
-class LoopTiming:
-    """Timing statistics of one loop: a lateness histogram and running sums (constant memory).
-
-    Parameters
-    ----------
-    period_s : float
-        The control period: the deadline of a demand after its feedback [s].
-    """
-
-    def __init__(self, period_s: float) -> None:
-        self.period_s = period_s
-        self.hist = [0] * LATENESS_BINS
-        self.steps = self.missed = 0
-        self._n_period = 0
-        self._sum_p = self._sum_p2 = self._sum_c = 0.0
-        self._max = 0.0
-
-    def add(self, period: float | None, lateness: float, compute: float, missed: bool) -> None:
-        """Count one step [s]."""
-        self.steps += 1
-        self.missed += missed
-        b = int(lateness / LATENESS_BIN_S) if lateness > 0 else 0
-        self.hist[min(b, LATENESS_BINS - 1)] += 1
-        self._max = max(self._max, lateness)
-        self._sum_c += compute
-        if period is not None:
-            self._n_period += 1
-            self._sum_p += period
-            self._sum_p2 += period * period
-
-    def late_again(self) -> None:
-        """The previous step's demand left after the next feedback arrived: count it missed."""
-        self.missed += 1
-
-    def _quantile(self, q: float) -> float:
-        target = q * self.steps
-        seen = 0
-        for b, n in enumerate(self.hist):
-            seen += n
-            if seen >= target and n:
-                return min((b + 1) * LATENESS_BIN_S, self._max)  # the bin's upper edge
-        return 0.0
-
-    def summary(self) -> TimingSummary:
-        """The figures so far."""
-        n = self._n_period
-        mean = self._sum_p / n if n else 0.0
-        var = max(0.0, self._sum_p2 / n - mean * mean) if n else 0.0
-        return TimingSummary(
-            self.steps,
-            self.missed,
-            mean,
-            math.sqrt(var),
-            self._quantile(0.5),
-            self._quantile(0.99),
-            self._max,
-            self._sum_c / self.steps if self.steps else 0.0,
-        )
-
-
-@dataclass
-class _Loop:
-    """One actuator's loop."""
-
-    ident: NodeIdentity
-    state: str = "off"  # off | designing | engaging | running
-    step: ControlStep | None = None
-    design: LoopDesign | None = None
-    design_from: str = "nameplate"
-    refusing: str | None = None  # the estimate a design job is working on
-    refused: str | None = None  # an estimate no design could be made from: not tried again
-    design_job: Future[tuple[LoopDesign, str]] | None = None
-    estimate_job: Future[Estimate | None] | None = None
-    next_estimate_at: float = 0.0
-    engaged_at: float = 0.0
-    heard_at: float = 0.0
-    k: int = 0  # samples since the loop engaged
-    counter: int | None = None
-    start_x: float = 0.0
-    home_at_k: int = 0
-    last_rx: float | None = None
-    last_tx: float = 0.0
-    last_missed: bool = False
-    flags: tuple[bool, bool, bool] = (False, False, False)
-    sent: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=16))  # (send time, A)
-    timing: LoopTiming | None = None
-    window: LoopTiming | None = None
-    health: DeadlineHealth | None = None
-    hold_x: float = 0.0  # the position demand when the loop degraded [m]
-    loop_test: LoopTestRun | None = None  # a closed-loop identification test in progress
-    degraded_at: float = 0.0  # reception time of the feedback it degraded at [s]
-
-    @property
-    def name(self) -> str:
-        return self.ident.actuator_id
-
-    @property
-    def dt(self) -> float:
-        return 1.0 / self.ident.control_rate_hz
 
 
 _SENSORS = ("current", "velocity", "position")
@@ -536,9 +79,9 @@ class LiveLoops:
         self.estimates = estimates
         self.view = view
         self.wall = wall or time.time
-        self.loops: dict[int, _Loop] = {}
+        self.loops: dict[int, LoopState] = {}
         self._next_report = clock.monotonic() + config.report_every_s
-        self._nameplates: dict[tuple[Any, ...], LoopDesign] = {}
+        self.designs = LoopDesigns(config)
         self._t0 = self.wall()  # the view's time axis starts when the gateway does
         self._demand_range = proto.limits("ControlDemand", "current_demand")
         self._started = clock.monotonic()
@@ -584,7 +127,7 @@ class LiveLoops:
         """The node is free: start its loop (after its design is ready)."""
         lp = self.loops.get(ident.node_id)
         if lp is None or lp.ident != ident:
-            lp = self.loops[ident.node_id] = _Loop(ident)
+            lp = self.loops[ident.node_id] = LoopState(ident)
             lp.timing = LoopTiming(lp.dt)
             lp.window = LoopTiming(lp.dt)
             lp.health = DeadlineHealth(self.config.health)
@@ -595,7 +138,7 @@ class LiveLoops:
         if lp.design is None:
             if lp.design_job is None:
                 lp.refusing = None
-                lp.design_job = self.jobs.submit(lambda: (self._nameplate_design(ident), "nameplate"))
+                lp.design_job = self.jobs.submit(lambda: (self.designs.nameplate(ident), "nameplate"))
             lp.state = "designing"
             return
         self._start(lp, now)
@@ -765,7 +308,7 @@ class LiveLoops:
         if flags != lp.flags:
             self._flags_changed(lp, flags, t)
 
-    def _degrade(self, lp: _Loop, rx: float) -> None:
+    def _degrade(self, lp: LoopState, rx: float) -> None:
         """The loop cannot keep its period: say so once, freeze FDIA, brake the drive."""
         assert lp.step is not None and lp.health is not None
         lp.hold_x = self._demand_at(lp)
@@ -778,7 +321,7 @@ class LiveLoops:
         log.warning("%s: %s", lp.name, text)
         self._event(lp, text, "WARN", rx)
 
-    def _resume(self, lp: _Loop, fb: wire.Feedback, rx: float) -> None:
+    def _resume(self, lp: LoopState, fb: wire.Feedback, rx: float) -> None:
         """The period is kept again: observers and law start again from the readings (the law
         from 0 A, what the brake leaves), and the demand returns home from where the actuator is."""
         assert lp.step is not None and lp.health is not None
@@ -797,7 +340,7 @@ class LiveLoops:
         self._event(lp, text, at=rx)
 
     @staticmethod
-    def _skipped(lp: _Loop, fb: wire.Feedback) -> int:
+    def _skipped(lp: LoopState, fb: wire.Feedback) -> int:
         """Samples missing before this feedback (0 when they are consecutive). The counter is the
         index of the sample on the drive's clock: it jumps over frames lost and over samples the
         drive took with no feedback (its watchdog turned it off). Frames that come late but all
@@ -806,7 +349,7 @@ class LiveLoops:
         return (fb.counter - lp.counter - 1) % 256
 
     @staticmethod
-    def _acting(lp: _Loop, rx: float) -> float:
+    def _acting(lp: LoopState, rx: float) -> float:
         """The demand the drive latched at this feedback's sample: the last one sent before it [A].
 
         A demand that left after the feedback of the next sample came too late for that sample;
@@ -822,7 +365,7 @@ class LiveLoops:
             acting = u
         return acting
 
-    def _demand_at(self, lp: _Loop) -> float:
+    def _demand_at(self, lp: LoopState) -> float:
         """Position demand [m]: back home at the return speed, then the profile about home."""
         home = self.config.home_m
         if lp.k < lp.home_at_k:
@@ -830,7 +373,7 @@ class LiveLoops:
             return lp.start_x + (home - lp.start_x) * frac
         return home + setpoint_value(self.config.setpoint, (lp.k - lp.home_at_k) * lp.dt)
 
-    def _flags_changed(self, lp: _Loop, flags: tuple[bool, bool, bool], t: float) -> None:
+    def _flags_changed(self, lp: LoopState, flags: tuple[bool, bool, bool], t: float) -> None:
         for name, old, new in zip(_SENSORS, lp.flags, flags, strict=True):
             if new and not old:
                 log.warning("%s: %s sensor fault flagged; the loop uses its reconstruction", lp.name, name)
@@ -857,7 +400,7 @@ class LiveLoops:
             self._next_report = now + self.config.report_every_s
             self._report()
 
-    def _collect(self, lp: _Loop, now: float) -> None:
+    def _collect(self, lp: LoopState, now: float) -> None:
         if lp.design_job is not None and lp.design_job.done():
             job, lp.design_job = lp.design_job, None
             try:
@@ -884,10 +427,10 @@ class LiveLoops:
                 ident = lp.ident
                 lp.refusing = estimate.test_uid
                 lp.design_job = self.jobs.submit(
-                    lambda: (self._estimate_design(ident, estimate), estimate.test_uid)
+                    lambda: (self.designs.from_estimate(ident, estimate), estimate.test_uid)
                 )
 
-    def _apply(self, lp: _Loop, design: LoopDesign, source: str, now: float) -> None:
+    def _apply(self, lp: LoopState, design: LoopDesign, source: str, now: float) -> None:
         old = lp.design_from
         lp.design, lp.design_from = design, source
         if lp.step is None:
@@ -916,7 +459,7 @@ class LiveLoops:
         if lp.state == "designing":
             lp.state = "off"  # the service engages it at its next tick if the node is still free
 
-    def _poll_estimate(self, lp: _Loop, now: float) -> None:
+    def _poll_estimate(self, lp: LoopState, now: float) -> None:
         if self.estimates is None or lp.estimate_job is not None or now < lp.next_estimate_at:
             return
         lp.next_estimate_at = now + self.config.estimate_poll_s
@@ -930,42 +473,9 @@ class LiveLoops:
                 log.info("loop of %s: %s", lp.name, w.summary().describe())
                 lp.window = LoopTiming(lp.dt)
 
-    # --- designs ------------------------------------------------------------------------------
-
-    def _spec(self, ident: NodeIdentity) -> dict[str, Any]:
-        c = self.config
-        return {
-            "dt": 1.0 / ident.control_rate_hz,
-            "wn_hz": c.wn_hz,
-            "zeta": c.zeta,
-            "third_pole_factor": c.third_pole_factor,
-            "constants": ident.constants,
-            "limits": DriveLimits(ident.supply_v, ident.current_limit_a),
-        }
-
-    def _nameplate_design(self, ident: NodeIdentity) -> LoopDesign:
-        """The reference actuator's parameters with the node's own constants and limits (cached)."""
-        key = (ident.constants, ident.supply_v, ident.current_limit_a, ident.control_rate_hz)
-        if key not in self._nameplates:
-            self._nameplates[key] = design_loop(REFERENCE, **self._spec(ident))
-        return self._nameplates[key]
-
-    def _estimate_design(self, ident: NodeIdentity, estimate: Estimate) -> LoopDesign:
-        """The design from an estimate; ValueError naming what makes it unusable."""
-        try:
-            params = {k: float(estimate.parameters[k]) for k in PARAMETER_NAMES}
-            std = {k: float(estimate.std.get(k, 0.0)) for k in PARAMETER_NAMES}
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"the estimate of test {estimate.test_uid} is incomplete ({exc})") from None
-        bad = [f"{k}={v:g}" for k, v in params.items() if not (math.isfinite(v) and v > 0)]
-        bad += [f"std {k}={v:g}" for k, v in std.items() if not (math.isfinite(v) and v >= 0)]
-        if bad:
-            raise ValueError(f"the estimate of test {estimate.test_uid} is not physical: {', '.join(bad)}")
-        return design_from_estimate(params, std, **self._spec(ident))
-
     # --- frames and events --------------------------------------------------------------------
 
-    def _start(self, lp: _Loop, now: float) -> None:
+    def _start(self, lp: LoopState, now: float) -> None:
         assert lp.design is not None
         if lp.step is None:
             lp.step = ControlStep(lp.design, accommodate=self.config.accommodate, demand_delay=1)
@@ -983,14 +493,14 @@ class LiveLoops:
             lp.sent.append((self.wall(), 0.0))
             lp.state = "engaging"
 
-    def _stop(self, lp: _Loop, text: str) -> None:
+    def _stop(self, lp: LoopState, text: str) -> None:
         lp.state = "off"
         if lp.loop_test is not None:
             lp.loop_test.abort(f"the loop stopped ({text})")
         log.info("%s", text)
         self._event(lp, text)
 
-    def _demand(self, lp: _Loop, mode: wire.DemandMode, current: float, counter: int) -> bool:
+    def _demand(self, lp: LoopState, mode: wire.DemandMode, current: float, counter: int) -> bool:
         lo, hi = self._demand_range
         current = min(max(current, lo), hi)
         payload = wire.ControlDemand(mode=int(mode), counter=counter, current_demand=current)
@@ -1003,7 +513,7 @@ class LiveLoops:
             return False
         return True
 
-    def _event(self, lp: _Loop, text: str, level: str = "INFO", at: float | None = None) -> None:
+    def _event(self, lp: LoopState, text: str, level: str = "INFO", at: float | None = None) -> None:
         """An event in the view, at ``at`` (a reception time [s]; default the last step's)."""
         if self.view is not None:
             t = at if at is not None else lp.last_rx if lp.last_rx is not None else self.wall()

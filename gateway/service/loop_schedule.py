@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from gateway.can.capture import NodeIdentity
+from gateway.can import NodeIdentity
 from gateway.clock import Clock
 from gateway.control.loop_test import LoopTestPlan, LoopTestRun
 from gateway.control.loops import LiveLoops

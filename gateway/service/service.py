@@ -39,12 +39,12 @@ from typing import Any
 
 import can
 
+from gateway.can import Capture, Failure, NodeIdentity, TestPlan, Timeouts
 from gateway.can import protocol as wire
 from gateway.can.canlog import write_can_log
-from gateway.can.capture import Capture, Failure, NodeIdentity, TestPlan, Timeouts
 from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
-from gateway.control.loops import LiveLoops
+from gateway.control import LiveLoops
 from gateway.jobs import InlineJobs, Jobs, ThreadJobs
 from gateway.service.loop_schedule import LoopSchedule, LoopScheduler
 from gateway.service.spool import Spool

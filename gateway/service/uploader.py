@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import logging
 import random
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -35,6 +35,7 @@ from typing import Any
 import httpx
 
 from gateway.clock import Clock
+from gateway.control.config import Estimate
 from gateway.service.spool import Spool, SpoolCorruptError, SpoolItem
 
 __all__ = [
@@ -42,7 +43,6 @@ __all__ = [
     "BackendUnavailableError",
     "Backoff",
     "DrainReport",
-    "Estimate",
     "Uploader",
     "retry_after",
 ]
@@ -219,15 +219,6 @@ class Backend:
             if a.get("accepted") and isinstance(params, dict) and isinstance(std, dict):
                 return Estimate(str(row.get("test_uid")), params, std)
         return None
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """An accepted condition-monitoring estimate: its test, the parameters and their std [SI]."""
-
-    test_uid: str
-    parameters: Mapping[str, float]
-    std: Mapping[str, float]
 
 
 @dataclass

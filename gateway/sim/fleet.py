@@ -13,7 +13,7 @@ import numpy as np
 
 from actuator.model.params import REFERENCE, PhysicalParams
 from gateway.can.protocol import MAX_NODES
-from gateway.sim.node import NodeConfig
+from gateway.sim.config import NodeConfig
 from gateway.sim.stories import HealthStory, parse_story
 
 __all__ = ["simulated_fleet", "unit_params"]

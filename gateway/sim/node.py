@@ -6,8 +6,8 @@ heartbeat (10 Hz) and, when asked, its identity and constants; follows voltage o
 streams them sample by sample. Its true parameters follow a health story (`gateway.sim.stories`) as it
 ages, its sensors have noise, ADC rounding and faults (`gateway.sim.plant.Sensors`).
 
-A node is pure: frames in (`receive`), frames out (`advance`), time given by the caller. A
-`NodeHost` puts several nodes on one python-can bus, as one simulator box on a real bus would.
+A node is pure: frames in (`receive`), frames out (`advance`), time given by the caller.
+`gateway.sim.host.NodeHost` puts several nodes on one python-can bus.
 """
 
 from __future__ import annotations
@@ -15,28 +15,21 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import can
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.model.drive import SensorFault
 from actuator.model.params import (
-    REFERENCE_CONSTANTS,
-    REFERENCE_LIMITS,
-    Constants,
-    DriveLimits,
     PhysicalParams,
 )
-from actuator.model.simulate import Quantisation, SensorNoise
+from gateway.can import TestPlan
 from gateway.can import protocol as wire
-from gateway.can.capture import TestPlan
 from gateway.can.protocol import Decoded, Protocol
+from gateway.sim.config import NodeConfig
 from gateway.sim.plant import CurrentDemand, Demand, ModelPlant, Plant, Sensors, VoltageDemand
-from gateway.sim.stories import HealthStory, Healthy
 
-__all__ = ["NodeConfig", "NodeHost", "SimulatedNode", "TestTrace"]
+__all__ = ["SimulatedNode", "TestTrace"]
 
 log = logging.getLogger(__name__)
 
@@ -45,69 +38,6 @@ Array = NDArray[np.float64]
 DEMAND_TIMEOUT_S = 0.1  # a node in Voltage/Current mode turns off after this long without a demand
 REST_SPEED = 1e-6  # [rad/s] and [A]: below both the shaft is at rest (then it is settled exactly)
 MIN_RATE_HZ, MAX_RATE_HZ = 50.0, 4095.0
-
-
-@dataclass(frozen=True)
-class NodeConfig:
-    """A simulated actuator.
-
-    Parameters
-    ----------
-    node_id : int
-        0-15, the low nibble of its frame ids.
-    serial_number : int
-        Its identity; the gateway names it ``EMA-<serial, 4 digits>``.
-    story : HealthStory
-        True parameters as a function of age (default: a healthy reference actuator).
-    age_days : float
-        Age at power-up [days].
-    ageing_rate : float
-        Days of ageing per day of node time (above 1: a story told faster than it happens).
-    constants, limits
-        Known constants and drive limits (sent in Constants and Identity).
-    known_ke : float or None
-        A measured Ke [V s/rad] the node reports (Constants.KnownKe), or None.
-    known_kt, known_j : float or None
-        A measured Kt [N m/A] or J [kg m^2] the node reports (KnownParameters), or None.
-    protocol_version : int
-        The version its Identity says (1: it sends no KnownParameters frame).
-    coulomb_nm : float
-        Coulomb friction [N m].
-    noise, quantisation, faults
-        Sensor noise, ADC rounding, sensor faults (times in node time [s]).
-    control_rate_hz : float
-        Rate of feedback in Voltage/Current mode [Hz].
-    seed : int
-        Seed of the sensor noise.
-    """
-
-    node_id: int
-    serial_number: int
-    story: HealthStory = field(default_factory=Healthy)
-    age_days: float = 0.0
-    ageing_rate: float = 1.0
-    constants: Constants = REFERENCE_CONSTANTS
-    limits: DriveLimits = REFERENCE_LIMITS
-    known_ke: float | None = None
-    known_kt: float | None = None
-    known_j: float | None = None
-    protocol_version: int = wire.PROTOCOL_VERSION
-    coulomb_nm: float = 0.0
-    noise: SensorNoise | None = field(default_factory=SensorNoise)
-    quantisation: Quantisation | None = None
-    faults: tuple[SensorFault, ...] = ()
-    control_rate_hz: float = 1000.0
-    heartbeat_period_s: float = 0.1
-    seed: int = 0
-
-    @property
-    def actuator_id(self) -> str:
-        """The name the gateway will give it."""
-        return wire.actuator_id(self.serial_number)
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.node_id < wire.MAX_NODES:
-            raise ValueError(f"node_id must be 0..{wire.MAX_NODES - 1}, got {self.node_id}")
 
 
 @dataclass
@@ -514,62 +444,3 @@ def _bad_parameters(cmd: wire.TestCommand) -> str | None:
     if not cmd.amplitude > 0:
         return "amplitude must be positive"
     return None
-
-
-class NodeHost:
-    """Several simulated nodes on one bus: frames from the bus go to their node, frames out in time order.
-
-    Parameters
-    ----------
-    bus : can.BusABC
-        The bus (in tests a ``virtual`` one).
-    nodes : list of SimulatedNode
-        Distinct node ids.
-    protocol : Protocol
-        For decoding the gateway's frames.
-    epoch_offset : float
-        Added to the nodes' times to stamp their frames [s]: the UNIX time of time 0 when the
-        nodes run on simulated time, so that logs carry calendar times.
-    """
-
-    def __init__(
-        self, bus: can.BusABC, nodes: list[SimulatedNode], protocol: Protocol, epoch_offset: float = 0.0
-    ) -> None:
-        ids = [n.node_id for n in nodes]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"node ids must be distinct, got {ids}")
-        self.bus = bus
-        self.nodes = {n.node_id: n for n in nodes}
-        self.proto = protocol
-        self.epoch_offset = epoch_offset
-        self.frames_sent = 0
-
-    def poll(self, now: float) -> int:
-        """Deliver the bus's frames, run every node to ``now`` [s], send their frames; returns how many."""
-        while (msg := self.bus.recv(timeout=0.0)) is not None:
-            self._dispatch(msg)
-        out: list[can.Message] = []
-        for node in self.nodes.values():
-            out.extend(node.advance(now))
-        out.sort(key=lambda m: m.timestamp)  # stable: each node's own order is kept
-        for msg in out:
-            msg.timestamp += self.epoch_offset
-            self.bus.send(msg)
-        self.frames_sent += len(out)
-        return len(out)
-
-    def next_event(self) -> float:
-        """When the next node has something to do [s]: a run loop may sleep until then."""
-        return min((n.next_event() for n in self.nodes.values()), default=float("inf"))
-
-    def _dispatch(self, msg: can.Message) -> None:
-        try:
-            frame = self.proto.decode(msg)
-        except wire.FrameError:
-            return  # a node ignores what it cannot decode, as a real one would
-        if frame is None:
-            return
-        targets: Any = self.nodes.values() if frame.node is None else [self.nodes.get(frame.node)]
-        for node in targets:
-            if node is not None:
-                node.receive(frame)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from sqlalchemy import select
 
-from actuator.health import assessment as health
+from actuator import health
 from actuator.model.params import REFERENCE
 from backend.health_service import thresholds_for
 from db.models import Actuator, Baseline, TestRun

@@ -24,14 +24,14 @@ from backend.config import Settings
 from backend.server_thread import ServerThread
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
+from gateway.can import TestPlan
 from gateway.can import protocol as wire
-from gateway.can.capture import TestPlan
 from gateway.can.protocol import Protocol
 from gateway.clock import SimClock
 from gateway.service.service import GatewayService, InlineJobs, ServiceConfig
 from gateway.service.spool import Spool
 from gateway.service.uploader import Backend
-from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 
 _channels = itertools.count()
 

@@ -20,10 +20,9 @@ import can
 import pytest
 
 from ema.cli import main
-from gateway.can import canlog
+from gateway.can import TestPlan, canlog
 from gateway.can import protocol as wire
 from gateway.can.canlog import write_can_log
-from gateway.can.capture import TestPlan
 from gateway.can.protocol import Protocol
 from gateway.service.service import ServiceConfig
 from tests.gateway.conftest import Rig, Tamper, quiet_node

@@ -21,8 +21,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gateway.can import TestAssembly, TestPlan
 from gateway.can import protocol as wire
-from gateway.can.capture import TestAssembly, TestPlan
 from gateway.can.protocol import Protocol
 from gateway.service.service import ServiceConfig
 from tests.gateway.conftest import Rig, quiet_node

@@ -22,20 +22,21 @@ import can
 import numpy as np
 import pytest
 
+from actuator.control import Setpoint
 from actuator.control.loop import LoopOutput, design_from_estimate
 from actuator.control.pip import step_metrics
-from actuator.control.scenario import Setpoint
 from actuator.model.drive import SensorFault
 from actuator.model.params import PARAMETER_NAMES, REFERENCE, REFERENCE_CONSTANTS, REFERENCE_LIMITS
-from gateway.can.capture import TestPlan
+from gateway.can import TestPlan
 from gateway.can.protocol import Protocol
 from gateway.clock import SimClock
-from gateway.control.loops import LATENESS_BIN_S, LiveLoops, LoopConfig, LoopTiming, parse_selection
+from gateway.control import Estimate, LiveLoops, LoopConfig, LoopTiming, parse_selection
+from gateway.control.timing import LATENESS_BIN_S
 from gateway.runtime import run_simulated
 from gateway.service.service import GatewayService, InlineJobs, ServiceConfig
 from gateway.service.spool import Spool
-from gateway.service.uploader import Backend, Estimate
-from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.service.uploader import Backend
+from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from gateway.sim.stories import Healthy
 from tests.gateway.conftest import LiveBackend, unique_channel
 
@@ -44,7 +45,7 @@ DESIGN_OVERSHOOT_PCT = 16.3
 
 
 class Steps:
-    """A view that keeps every control step (a `gateway.control.loops.LoopView`)."""
+    """A view that keeps every control step (a `gateway.control.LoopView`)."""
 
     def __init__(self) -> None:
         self.rows: dict[str, list[tuple[float, ...]]] = {}

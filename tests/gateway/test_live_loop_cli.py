@@ -23,11 +23,11 @@ from actuator.model.params import REFERENCE
 from ema.cli import main
 from gateway.can.protocol import Protocol
 from gateway.clock import SystemClock
-from gateway.control.loops import LiveLoops, LoopConfig
+from gateway.control import LiveLoops, LoopConfig
 from gateway.runtime import run_realtime
 from gateway.service.service import GatewayService, ServiceConfig, ThreadJobs
 from gateway.service.spool import Spool
-from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from live_view.process import RerunProcess
 from live_view.view import entity
 from tests.gateway.conftest import unique_channel
@@ -174,7 +174,7 @@ def test_the_real_time_runner_drives_two_loops_over_the_bus(tmp_path: Path) -> N
 
 
 def test_a_sensor_fault_option_means_what_the_same_fault_means_in_a_scenario() -> None:
-    from actuator.control.scenario import parse_scenario
+    from actuator.control import parse_scenario
     from ema.cli_gateway import _sensor_fault
 
     for kind in ("gain", "bias", "loss"):

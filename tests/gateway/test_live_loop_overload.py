@@ -1,4 +1,4 @@
-"""A live loop that cannot keep its period (gateway.control.loops.DeadlineHealth): degraded, not accusing.
+"""A live loop that cannot keep its period (gateway.control.DeadlineHealth): degraded, not accusing.
 
 The starvation is deliberate and deterministic, on simulated time over the virtual bus (the rig of
 tests/gateway/test_live_loop.py): the gateway's tick is held back for bursts of 50-200 ms while the
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from gateway.can import protocol as wire
-from gateway.control.loops import DeadlineHealth, HealthLimits, LoopConfig
+from gateway.control import DeadlineHealth, HealthLimits, LoopConfig
 from tests.gateway.test_live_loop import LoopRig, Steps, node
 
 BRAKE_BOUND_M = 0.3e-3  # travel allowed once the brake acts: it stops the shaft within ~40 ms [m]

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from actuator.control.loop_experiment import effective_load_parameters
-from actuator.identification.closed_loop import LOAD_PARAMETER_NAMES
+from actuator.identification import LOAD_PARAMETER_NAMES
 from actuator.identification.records import identify_record
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS
 from contract.loop_record import parse_loop_record
@@ -69,7 +69,7 @@ def test_a_closed_loop_test_keeps_control_and_identifies_the_load(rigs: Any) -> 
 
 
 def test_a_loop_test_is_aborted_when_a_perturbation_test_takes_the_actuator(rigs: Any) -> None:  # noqa: F811
-    from gateway.can.capture import TestPlan
+    from gateway.can import TestPlan
 
     service = ServiceConfig(
         plan=TestPlan(duration_s=1.0), test_every_s=60.0, first_test_after_s=1.5, loop_tests=SCHEDULE

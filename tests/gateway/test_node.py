@@ -20,7 +20,7 @@ from actuator.model.params import REFERENCE, Constants, DriveLimits
 from actuator.model.simulate import simulate
 from gateway.can import protocol as wire
 from gateway.can.protocol import Protocol
-from gateway.sim.node import NodeConfig, NodeHost, SimulatedNode
+from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from gateway.sim.plant import CurrentDemand, ModelPlant, VoltageDemand
 from gateway.sim.stories import FrictionGrowth, Healthy, WindingDegradation, parse_story
 from tests.gateway.conftest import quiet_node, unique_channel

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from actuator.model.params import Constants
+from gateway.can import TestPlan
 from gateway.can import protocol as wire
-from gateway.can.capture import TestPlan
 from gateway.service.service import ServiceConfig
 from tests.gateway.conftest import LiveBackend, Rig, quiet_node
 from tests.gateway.test_capture import StreamTamper

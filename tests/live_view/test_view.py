@@ -20,8 +20,8 @@ import rerun.blueprint as rrb
 from numpy.testing import assert_allclose
 from rerun.chunk import RrdReader
 
+from actuator.control import parse_scenario, run_scenario
 from actuator.control.loop import ControlStep, design_loop
-from actuator.control.scenario import parse_scenario, run_scenario
 from actuator.model.params import REFERENCE
 from live_view.view import (
     SERIES,

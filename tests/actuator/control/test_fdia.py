@@ -17,15 +17,16 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy import linalg
 
-from actuator.control.fdia import (
+from actuator.control import (
     FdiaConfig,
     ObserverBank,
     design_fdia,
     kalman_gains,
     model_error_from_estimate,
+    parse_scenario,
+    run_scenario,
 )
 from actuator.control.loop import ControlStep, design_from_estimate, design_loop
-from actuator.control.scenario import parse_scenario, run_scenario
 from actuator.model.drive import Drive, SensorFault
 from actuator.model.params import PARAMETER_NAMES, REFERENCE
 from actuator.model.simulate import SensorNoise

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from actuator.control import CSV_COLUMNS, Scenario, ScenarioError, parse_scenario, run_scenario
 from actuator.control.loop import ControlStep, design_loop
 from actuator.control.pip import design_pip, step_metrics
-from actuator.control.scenario import CSV_COLUMNS, Scenario, ScenarioError, parse_scenario, run_scenario
 from actuator.model.drive import Drive, SensorFault
 from actuator.model.simulate import SensorNoise
 

@@ -1,4 +1,4 @@
-"""Health statistics (actuator.health.assessment): baseline, changes, CUSUM levels, blame, time to alarm.
+"""Health statistics (actuator.health): baseline, changes, CUSUM levels, blame, time to alarm.
 
 Oracles: numbers worked out by hand (a baseline of known numbers; a CUSUM sequence on a 3-4-5
 uncertainty triangle), the published average run lengths of the one-sided CUSUM (Brook & Evans
@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pytest
 
-from actuator.health.assessment import (
+from actuator.health import (
     DEFAULT_ALARM_PCT,
     DEFAULT_WATCH_PCT,
     FORECAST_STATES,

@@ -284,7 +284,7 @@ def test_z_scores_with_one_percent_lost_samples_have_unit_spread() -> None:
 
 
 def _gateway_default_test(seed: int, jitter_s: float) -> Trajectory:
-    """The gateway's default test (`gateway.can.capture.TestPlan()`: 4 s at 1 kHz of the default
+    """The gateway's default test (`gateway.can.TestPlan()`: 4 s at 1 kHz of the default
     `PerturbationDesign`) as the protocol carries it: u on the 12.5 mV step the node applies,
     current and speed rounded to 5 mA and 0.25 rad/s, the reference sensor noise; and the node's
     loop ticking with a timing jitter of ``jitter_s``."""

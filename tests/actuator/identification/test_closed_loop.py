@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from actuator.control.loop_experiment import LoopRecord, effective_load_parameters, run_loop_experiment
-from actuator.identification.analysis import analyze
-from actuator.identification.closed_loop import (
+from actuator.identification import (
     LOAD_PARAMETER_NAMES,
     ema_load_parameters,
     identify_loop,
     simulate_position,
 )
+from actuator.identification.analysis import analyze
 from actuator.identification.perturbation import run_test
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS
 from bench.closed_loop_id import EMPS_RELATIVE, emps_comparison, idim_ls, load_emps, monte_carlo, split_check
