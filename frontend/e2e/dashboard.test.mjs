@@ -176,6 +176,30 @@ describe("fleet overview", () => {
     await page.context().close();
   });
 
+  it("is a list of cards on a phone, sorted from a menu", async () => {
+    const page = await open("/", { width: 390, height: 844 });
+    const got = await rows(page);
+    assert.equal(got.length, Object.keys(seed.status).length);
+    const cards = await page.$$eval("[data-testid=fleet-row]", (trs) =>
+      trs.map((tr) => {
+        const r = tr.getBoundingClientRect();
+        return { left: r.left, right: r.right, display: getComputedStyle(tr).display, labels: [...tr.querySelectorAll("td[data-label]")].map((td) => td.dataset.label) };
+      }),
+    );
+    for (const c of cards) {
+      assert.equal(c.display, "grid", "each actuator is a card");
+      assert.ok(c.left >= 0 && c.right <= 390, `a card fits the screen (${c.left}-${c.right})`);
+      assert.deepEqual(c.labels, ["Worst change", "To blame", "Last test", "Open alarms", "Time to alarm"]);
+    }
+    assert.equal(await page.isVisible("[data-testid=sort-actuator_id]"), false, "no column headers");
+    assert.deepEqual(await sidewaysScrollers(page), []);
+    await page.selectOption("[data-testid=sort-select]", "actuator_id");
+    await waitRows(page, (r) => r[0].id === "EMA-0001" && r[5].id === "EMA-0006", "sorted by id from the menu");
+    assert.match(await page.evaluate(() => location.hash), /sort=actuator_id/);
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
   it("reads at a tablet's width", async () => {
     const page = await open("/", { width: 820, height: 1180 });
     await rows(page);
@@ -233,6 +257,81 @@ describe("actuator page", () => {
     assert.ok(abs.every((p) => p.ink > 0));
     assert.match(await page.textContent("[data-testid=trend-L]"), /\[mH\]/);
     await page.screenshot({ path: join(SCREENSHOTS, "actuator-absolute.png"), fullPage: false });
+    page.assertNoErrors();
+    await page.context().close();
+  });
+
+  it("zooms the six plots together: range presets, drag to zoom, double-click back, hover readout", async () => {
+    const id = "EMA-0002";
+    const trend = await apiGet(server.url, `api/v1/actuators/${id}/trend`);
+    const x = trend.t.map((t) => Date.parse(t) / 1000);
+    const plotted = (p, lo, hi) => x.filter((t, i) => t >= lo && t <= hi && trend.accepted[i] && trend.parameters[p].change_pct[i] !== null).length;
+    const page = await open(`/actuators/${id}`);
+    const grid = "[data-testid=trend-grid]";
+    await page.waitForSelector(`${grid}[data-drawn=change]`);
+    /** The window the grid shows, and each plot's points drawn in it. */
+    const state = () =>
+      page.$eval(grid, (g) => ({
+        range: g.dataset.range,
+        lo: Number(g.dataset.xMin),
+        hi: Number(g.dataset.xMax),
+        points: [...g.querySelectorAll("figure")].map((f) => [f.dataset.param, Number(f.dataset.points)]),
+      }));
+    const check = async (what) => {
+      const s = await state();
+      for (const [p, n] of s.points) assert.equal(n, plotted(p, s.lo, s.hi), `${what}: ${p} draws the points of its window`);
+      return s;
+    };
+    const all = await check("all");
+    assert.equal(all.range, "all");
+    assert.equal(all.points.find(([p]) => p === "D")[1], seed.tests[id]);
+
+    // a week: the plots end at the newest test and hold that week's tests
+    await page.click("[data-testid=range-week]");
+    await page.waitForSelector(`${grid}[data-range=week]`);
+    const week = await check("week");
+    const newest = x[x.length - 1];
+    assert.ok(Math.abs(week.lo - (newest - 7 * 86400)) <= 1, "the week ends at the newest test");
+    const inWeek = week.points.find(([p]) => p === "D")[1];
+    assert.ok(inWeek >= 1 && inWeek < seed.tests[id], `a week holds some tests, not all (${inWeek})`);
+    assert.equal(await page.getAttribute("[data-testid=range-week]", "aria-checked"), "true");
+    assert.match(await page.evaluate(() => location.hash), /range=week/);
+    assert.ok((await canvasInk(page)).every((p) => p.ink > 0), "the zoomed plots show their points");
+
+    // drag across the middle of the R plot: all six follow its window
+    await page.click("[data-testid=range-all]");
+    await page.waitForSelector(`${grid}[data-range=all]`);
+    await page.locator("[data-testid=trend-R] .u-over").scrollIntoViewIfNeeded();
+    const over = await page.locator("[data-testid=trend-R] .u-over").boundingBox();
+    const y = over.y + over.height / 2;
+    await page.mouse.move(over.x + over.width * 0.3, y);
+    await page.mouse.down();
+    await page.mouse.move(over.x + over.width * 0.5, y, { steps: 8 });
+    await page.mouse.move(over.x + over.width * 0.7, y, { steps: 8 });
+    await page.mouse.up();
+    await page.waitForFunction(() => /^\d+-\d+$/.test(document.querySelector("[data-testid=trend-grid]")?.dataset.range ?? ""));
+    const zoom = await check("dragged");
+    const span = all.hi - all.lo;
+    assert.ok(Math.abs(zoom.lo - (all.lo + 0.3 * span)) < 0.02 * span && Math.abs(zoom.hi - (all.lo + 0.7 * span)) < 0.02 * span, "the window is the dragged stretch");
+    const n = zoom.points.map(([, k]) => k);
+    assert.ok(n[0] > 0 && n[0] < seed.tests[id], `the window holds some of the tests (${n[0]})`);
+    assert.match(await page.textContent("[data-testid=range-note]"), /Zoomed to .* – /);
+    // the window survives a reload (it is in the URL)
+    await page.reload();
+    await page.waitForSelector(`${grid}[data-drawn=change]`);
+    assert.deepEqual((await state()).range, zoom.range);
+
+    // hover: time, value ± std, the baseline, the status
+    await page.locator("[data-testid=trend-D] .u-over").scrollIntoViewIfNeeded();
+    const box = await page.locator("[data-testid=trend-D] .u-over").boundingBox();
+    await page.mouse.move(box.x + box.width * 0.5, box.y + box.height / 2);
+    const readout = (await page.textContent("[data-testid=readout-D]")).replace(/\s/g, " ");
+    assert.match(readout, /^\d+ \w{3} \d{4} \d\d:\d\d UTC: [+−-]?\d+\.\d % ± \d+\.\d % · baseline \d.* ×10⁻⁴ N·m·s\/rad · (ok|watch|alarm)$/, readout);
+
+    // a double-click shows every test again
+    await page.mouse.dblclick(box.x + box.width * 0.5, box.y + box.height / 2);
+    await page.waitForSelector(`${grid}[data-range=all]`);
+    await check("after the double-click");
     page.assertNoErrors();
     await page.context().close();
   });
@@ -559,6 +658,20 @@ function overflowing(page, width) {
   }, width);
 }
 
+/** Boxes that scroll sideways inside the page (a table too wide for a phone, in its own scroller). */
+function sidewaysScrollers(page) {
+  return page.evaluate(() => {
+    const out = [];
+    for (const el of document.querySelectorAll("body *")) {
+      const ox = getComputedStyle(el).overflowX;
+      if ((ox === "auto" || ox === "scroll") && el.scrollWidth > el.clientWidth + 1) {
+        out.push(`${el.tagName.toLowerCase()}.${[...el.classList].join(".")} (${el.scrollWidth} in ${el.clientWidth} px)`);
+      }
+    }
+    return out;
+  });
+}
+
 /** Every page in the states a user meets, at a desktop's and a phone's width. */
 const PAGES = [
   { name: "fleet", path: "/", ready: "[data-testid=fleet-table][data-ready=true]" },
@@ -579,12 +692,15 @@ describe("accessibility and phones", () => {
         const page = await open(p.path, { width, height: width === 390 ? 844 : 900 });
         await page.waitForSelector(p.ready);
         if (p.then) await p.then(page);
+        // what folds away is checked open too (it must fit a phone as well)
+        if (width === 390) await page.$$eval("main details:not([open])", (ds) => ds.forEach((d) => (d.open = true)));
         await page.waitForTimeout(200);
         const violations = await axeViolations(page);
         assert.deepEqual(violations, [], `axe-core on ${p.name} at ${width} px:\n${JSON.stringify(violations, null, 1)}`);
         if (width === 390) {
           const w = await page.evaluate(() => document.scrollingElement.scrollWidth);
           assert.ok(w <= 390, `${p.name}: the page is ${w} px wide at 390 px; too wide: ${await overflowing(page, 390)}`);
+          assert.deepEqual(await sidewaysScrollers(page), [], `${p.name}: nothing scrolls sideways in its box at 390 px`);
           await page.screenshot({ path: join(SCREENSHOTS, `phone-${p.name}.png`), fullPage: p.name !== "sign-in" });
         }
         page.assertNoErrors();

@@ -7,7 +7,7 @@ import { Ctx, type AppContext } from "./context";
 import type { KeyStore } from "./lib/auth";
 import { useKey, useResource, useRoute } from "./lib/hooks";
 import { saveRerunUrl } from "./lib/settings";
-import { ActuatorPage } from "./pages/Actuator";
+import { ActuatorPage } from "./pages/actuator/ActuatorPage";
 import { AlarmsPage } from "./pages/Alarms";
 import { FleetPage } from "./pages/Fleet";
 

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { allSeries, baselineRuns, nearestPoint, paramSeries, pointCounts, type Trend } from "../src/lib/trend";
+import { allSeries, baselineRuns, nearestPoint, paramSeries, pointCounts, readoutText, type Trend } from "../src/lib/trend";
 
 const PARAM = (change: (number | null)[], value: (number | null)[], std: (number | null)[]) => ({
   value,
@@ -135,5 +135,17 @@ describe("nearestPoint (hover readout)", () => {
   it("is null when nothing is plotted or the index is out of range", () => {
     expect(nearestPoint([0, 1], [null, null], 0)).toBeNull();
     expect(nearestPoint(x, y, 9)).toBeNull();
+  });
+});
+
+describe("readoutText (hover readout)", () => {
+  const plain = (t: string) => t.replace(/\s/g, " ");
+  it("gives the time, value ± std, the baseline it is against and the status", () => {
+    const d = paramSeries(sample(), "D", "change");
+    expect(plain(readoutText(d, 1))).toBe("2 Jan 2026 00:00 UTC: +10.0 % ± 1.0 % · baseline 3 ×10⁻⁴ N·m·s/rad · ok");
+    const abs = paramSeries(sample(), "D", "absolute");
+    expect(plain(readoutText(abs, 4))).toBe("5 Jan 2026 00:00 UTC: 4.1 ± 0.04 ×10⁻⁴ N·m·s/rad · baseline 4 ×10⁻⁴ N·m·s/rad · ok");
+    // the first test on the new baseline was assessed before that baseline was formed
+    expect(plain(readoutText(d, 3))).toMatch(/· baseline 4 ×10⁻⁴ N·m·s\/rad · no baseline yet$/);
   });
 });

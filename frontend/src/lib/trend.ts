@@ -1,6 +1,6 @@
 /** The trend JSON (columnar, GET /actuators/{id}/trend) -> what the plots draw. */
 
-import type { Clock, Forecast } from "./format";
+import { formatDateTime, formatNumber, formatPct, type Clock, type Forecast } from "./format";
 import { PARAMS, PARAM_INFO, type Param } from "./params";
 
 export interface TrendParameter {
@@ -72,6 +72,10 @@ export interface ParamSeries {
   breaks: number[];
   /** Times of refused tests. */
   refused: number[];
+  /** Each test's baseline value in display units (null: none to compare with), for the readout. */
+  baseline: (number | null)[];
+  /** The display unit of `baseline` (the parameter's, whatever the mode). */
+  baselineUnit: string;
   /** Each test's status as assessed then (null: refused or no baseline), for the hover readout. */
   status: (string | null)[];
   /** Latest plotted value and its std, for the plot's header. */
@@ -178,6 +182,10 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
   }));
   const refused: number[] = [];
   for (let i = 0; i < n; i++) if (!trend.accepted[i]) refused.push(x[i]);
+  const baseline = trend.baseline_id.map((id) => {
+    const v = id === null ? undefined : byId.get(id)?.parameters?.[param];
+    return v === undefined || v === null ? null : v * info.scale;
+  });
   return {
     param,
     mode,
@@ -190,6 +198,8 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
     baselineChanges,
     breaks: runs.slice(1).map((r) => r.start),
     refused,
+    baseline,
+    baselineUnit: info.displayUnit,
     status: trend.status_at_test ?? new Array(n).fill(null),
     last,
     range: [ymin, ymax],
@@ -224,4 +234,19 @@ export function nearestPoint(x: number[], y: (number | null)[], i: number): numb
   if (left === null) return right;
   if (right === null) return left;
   return x[i] - x[left] <= x[right] - x[i] ? left : right;
+}
+
+/** The hover readout of point `i`: its time, value ± std, the baseline it is against, its status. */
+export function readoutText(s: ParamSeries, i: number): string {
+  const y = s.y[i] as number;
+  const sd = (s.hi[i] as number) - y;
+  // One decimal like the plot's header.
+  const value =
+    s.mode === "change"
+      ? `${formatPct(y, 1)} ± ${formatPct(sd, 1, false)}`
+      : `${formatNumber(y, 4)} ± ${formatNumber(sd, 2)} ${s.unit}`;
+  const b = s.baseline[i];
+  const against = b === null ? "no baseline" : `baseline ${formatNumber(b, 4)} ${s.baselineUnit}`;
+  const status = s.status[i];
+  return `${formatDateTime(new Date(s.x[i] * 1000).toISOString())}: ${value} · ${against}${status ? ` · ${status === "unknown" ? "no baseline yet" : status}` : ""}`;
 }

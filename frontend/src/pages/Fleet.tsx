@@ -171,6 +171,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
             Clear filters
           </button>
         )}
+        <SortSelect sort={query.sort} onSort={(sort) => setQuery({ ...query, sort, page: 1 }, true)} />
         <ExportButtons label="Export the fleet table" files={[{ path: fleetCsvPath(apiQuery), name: "fleet.csv", text: "CSV" }]} />
       </div>
 
@@ -206,7 +207,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
         <>
           <div class="table-wrap">
             <table
-              class="table fleet-table"
+              class="table fleet-table table-cards"
               ref={tableRef}
               data-testid="fleet-table"
               data-query={list.dataKey?.replace(/^fleet:/, "")}
@@ -248,6 +249,34 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
         </>
       )}
     </div>
+  );
+}
+
+/** The orders of the column headers, as one menu: on a phone the table is cards, without headers. */
+const SORT_CHOICES: [string, string][] = [
+  ["health", "Health (alarms first)"],
+  ["actuator_id", "Actuator id"],
+  ["-worst_change_pct", "Worst change, largest first"],
+  ["-last_test_at", "Last test, newest first"],
+  ["last_test_at", "Last test, oldest first"],
+  ["-open_alarms", "Open alarms, most first"],
+  ["name", "Name"],
+];
+
+function SortSelect({ sort, onSort }: { sort: string; onSort: (s: string) => void }) {
+  const known = SORT_CHOICES.some(([v]) => v === sort);
+  return (
+    <label class="sort-select">
+      <span>Sort by</span>
+      <select value={sort} onChange={(e: JSX.TargetedEvent<HTMLSelectElement>) => onSort(e.currentTarget.value)} data-testid="sort-select">
+        {!known && <option value={sort}>{sort.replace(/^-/, "")}{sort.startsWith("-") ? ", descending" : ""}</option>}
+        {SORT_CHOICES.map(([v, label]) => (
+          <option key={v} value={v}>
+            {label}
+          </option>
+        ))}
+      </select>
+    </label>
   );
 }
 
@@ -307,7 +336,7 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
         navigate(link);
       }}
     >
-      <td>
+      <td class="cell-status">
         <StatusBadge status={a.status} />
       </td>
       <td class="cell-actuator">
@@ -316,7 +345,7 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
         </a>
         {a.name && <span class="actuator-name">{a.name}</span>}
       </td>
-      <td class="num">
+      <td class="num" data-label="Worst change">
         {a.worst_parameter && shown !== null ? (
           <span class={`change change-${a.status}`}>
             {change !== null ? formatPct(change) : formatPct(shown, 1, false)}
@@ -326,7 +355,7 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
           <span class="muted">{a.status === "unknown" ? "baseline forming" : "—"}</span>
         )}
       </td>
-      <td>
+      <td data-label="To blame">
         {a.blame.length ? (
           <span class="blame">
             <ParamList params={a.blame} />
@@ -336,11 +365,11 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
           <span class="muted">—</span>
         )}
       </td>
-      <td>
+      <td data-label="Last test">
         <Time iso={a.last_test_at} text={formatRelative(a.last_test_at, now)} />
       </td>
-      <td class="num">{a.open_alarms ? <span class="alarm-count">{a.open_alarms}</span> : <span class="muted">0</span>}</td>
-      <td class="num">
+      <td class="num" data-label="Open alarms">{a.open_alarms ? <span class="alarm-count">{a.open_alarms}</span> : <span class="muted">0</span>}</td>
+      <td class="num" data-label="Time to alarm">
         {tta && ttaParts ? (
           <span class="tta" title={ttaTitle(tta)}>
             {ttaParts.main}

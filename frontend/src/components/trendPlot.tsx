@@ -1,47 +1,12 @@
-/** uPlot wrappers: a trend small multiple (bands, whiskers, baseline changes) and a signal plot. */
+/** A trend small multiple in uPlot: bands, whiskers, baseline changes, refused tests, drag to zoom. */
 
 import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
-import { forecastText, formatDateTime, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
+import { forecastText, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
 import { PARAM_INFO } from "../lib/params";
-import { nearestPoint, type ParamSeries } from "../lib/trend";
-
-const COLORS = {
-  point: "#2b59c3",
-  line: "rgba(43, 89, 195, 0.35)",
-  whisker: "rgba(43, 89, 195, 0.45)",
-  watch: "rgba(214, 158, 46, 0.13)",
-  watchLine: "rgba(183, 121, 31, 0.65)",
-  alarm: "rgba(200, 55, 45, 0.085)",
-  alarmLine: "rgba(192, 53, 43, 0.7)",
-  center: "rgba(30, 41, 59, 0.35)",
-  baseline: "#6d28d9",
-  refused: "rgba(100, 116, 139, 0.9)",
-  grid: "rgba(15, 23, 42, 0.07)",
-  axis: "#64748b",
-  measured: "rgba(71, 85, 105, 0.55)",
-  model: "#d9480f",
-};
-
-const FONT = '11px "Inter Variable", Inter, system-ui, sans-serif';
-
-function utc(ts: number): Date {
-  return uPlot.tzDate(new Date(ts * 1e3), "Etc/UTC");
-}
-
-const MON = ["Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec"];
-
-/** Time-axis labels on one line, in UTC, as fine as the tick spacing needs. */
-export function timeTicks(splits: number[], incr: number): string[] {
-  return splits.map((s) => {
-    const d = new Date(s * 1000);
-    const day = `${d.getUTCDate()} ${MON[d.getUTCMonth()]}`;
-    if (incr >= 28 * 86400) return `${MON[d.getUTCMonth()]} ${d.getUTCFullYear()}`;
-    if (incr >= 86400) return day;
-    const hm = `${String(d.getUTCHours()).padStart(2, "0")}:${String(d.getUTCMinutes()).padStart(2, "0")}`;
-    return d.getUTCHours() === 0 && d.getUTCMinutes() === 0 ? day : hm;
-  });
-}
+import { countInWindow, MIN_ZOOM_S } from "../lib/timeRange";
+import { nearestPoint, readoutText, type ParamSeries } from "../lib/trend";
+import { COLORS, FONT, timeTicks, utc } from "./plotStyle";
 
 /** Bands, centre line and thresholds, drawn under everything. */
 function drawBands(u: uPlot, s: ParamSeries) {
@@ -191,11 +156,13 @@ function drawMarks(u: uPlot, s: ParamSeries) {
   ctx.restore();
 }
 
+/** The points drawn in the plot's time window (a zoom hides the others). */
 function countDrawn(u: uPlot): number {
+  const xs = u.data[0] as number[];
   const ys = u.data[1] as (number | null)[];
-  let n = 0;
-  for (const v of ys) if (v !== null && v !== undefined) n++;
-  return n;
+  const lo = u.scales.x.min ?? -Infinity;
+  const hi = u.scales.x.max ?? Infinity;
+  return countInWindow(xs, ys, lo, hi);
 }
 
 export function TrendPlot({
@@ -203,6 +170,7 @@ export function TrendPlot({
   height = 170,
   syncKey,
   xRange,
+  onZoom,
   onDrawn,
   flag,
   forecast,
@@ -216,14 +184,24 @@ export function TrendPlot({
   flag?: "watch" | "alarm";
   height?: number;
   syncKey: string;
+  /** The time window shown [s since epoch]; the six plots share it. */
   xRange: [number, number];
+  /** A window dragged on the plot [s], or null on a double-click (back to every test). */
+  onZoom?: (window: [number, number] | null) => void;
   onDrawn?: (param: string, points: number) => void;
 }) {
   const box = useRef<HTMLDivElement>(null);
   const readout = useRef<HTMLSpanElement>(null);
   const fig = useRef<HTMLElement>(null);
+  const plot = useRef<uPlot | null>(null);
+  // The window lives in a ref: a zoom moves the scale of the plot that is there, it does not
+  // rebuild it.
+  const view = useRef(xRange);
+  view.current = xRange;
   const onDrawnRef = useRef(onDrawn);
   onDrawnRef.current = onDrawn;
+  const onZoomRef = useRef(onZoom);
+  onZoomRef.current = onZoom;
   const info = PARAM_INFO[series.param];
 
   useEffect(() => {
@@ -241,10 +219,12 @@ export function TrendPlot({
       cursor: {
         sync: { key: syncKey, setSeries: false },
         points: { size: 8, fill: COLORS.point },
-        drag: { x: false, y: false },
+        // Drag along x to zoom; the grid applies the window to all six plots.
+        drag: { x: true, y: false, setScale: false },
       },
+      select: { show: true, left: 0, top: 0, width: 0, height: 0 },
       scales: {
-        x: { time: true, range: () => [xRange[0], xRange[1]] },
+        x: { time: true, range: () => [view.current[0], view.current[1]] },
         y: { range: () => [s.range[0], s.range[1]] },
       },
       axes: [
@@ -295,26 +275,30 @@ export function TrendPlot({
             }
           },
         ],
+        setSelect: [
+          (u) => {
+            const { left, width } = u.select;
+            if (width <= 0) return;
+            const lo = u.posToVal(left, "x");
+            const hi = u.posToVal(left + width, "x");
+            u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
+            if (hi - lo >= MIN_ZOOM_S) onZoomRef.current?.([lo, hi]);
+          },
+        ],
         setCursor: [
           (u) => {
             const r = readout.current;
             if (!r) return;
             const i = u.cursor.idx === null || u.cursor.idx === undefined ? null : nearestPoint(s.x, s.y, u.cursor.idx);
-            if (i === null) {
-              r.textContent = "";
-              return;
-            }
-            // One decimal like the plot's header, the std, the baseline it is against, the status.
-            const y = s.y[i] as number;
-            const sd = (s.hi[i] as number) - y;
-            const value = s.mode === "change" ? `${formatPct(y, 1)} ± ${formatPct(sd, 1, false)} vs baseline` : `${formatNumber(y, 4)} ± ${formatNumber(sd, 2)} ${s.unit}`;
-            const status = s.status[i];
-            r.textContent = `${formatDateTime(new Date(s.x[i] * 1000).toISOString())}: ${value}${status ? ` · ${status === "unknown" ? "no baseline" : status}` : ""}`;
+            r.textContent = i === null ? "" : readoutText(s, i);
           },
         ],
       },
     };
     const u = new uPlot(opts, [s.x, s.y] as uPlot.AlignedData, el);
+    plot.current = u;
+    const reset = () => onZoomRef.current?.(null);
+    u.over.addEventListener("dblclick", reset);
     const ro = new ResizeObserver(() => {
       const w = Math.max(200, el.clientWidth);
       if (Math.abs(w - u.width) > 1) u.setSize({ width: w, height });
@@ -322,16 +306,24 @@ export function TrendPlot({
     ro.observe(el);
     return () => {
       ro.disconnect();
+      u.over.removeEventListener("dblclick", reset);
+      plot.current = null;
       u.destroy();
     };
-  }, [series, height, syncKey, xRange[0], xRange[1]]);
+  }, [series, height, syncKey]);
+
+  // A new window: move the scale (the range function reads `view`).
+  useEffect(() => {
+    plot.current?.setScale("x", { min: xRange[0], max: xRange[1] });
+  }, [xRange[0], xRange[1]]);
 
   const last = series.last;
   const lastText =
     last === null ? "no estimate" : series.mode === "change" ? formatPct(last.y) : formatNumber(last.y, 4);
+  const shown = countInWindow(series.x, series.y, xRange[0], xRange[1]);
   const caption =
     `${series.param} (${info.name}), ${series.mode === "change" ? "% change against baseline" : `in ${series.unit}`}: ` +
-    `${series.points} accepted tests, latest ${lastText}${series.mode === "change" ? "" : ` ${series.unit}`}` +
+    `${series.points} accepted tests${shown < series.points ? ` (${shown} in the window shown)` : ""}, latest ${lastText}${series.mode === "change" ? "" : ` ${series.unit}`}` +
     (series.baselineChanges.length ? `, ${series.baselineChanges.length} baseline change(s)` : "") +
     (series.refused.length ? `, ${series.refused.length} refused test(s)` : "");
   return (
@@ -352,7 +344,7 @@ export function TrendPlot({
         </span>
       </figcaption>
       <div class="trend-readout" aria-hidden="true">
-        <span ref={readout} />
+        <span ref={readout} data-testid={`readout-${series.param}`} />
       </div>
       <div class="trend-canvas" ref={box} role="img" aria-label={caption} />
       {forecast && <TrendForecast f={forecast} clock={clock} param={series.param} />}
@@ -378,109 +370,3 @@ function TrendForecast({ f, clock, param }: { f: Forecast; clock?: Clock; param:
   );
 }
 
-export interface SignalLine {
-  label: string;
-  values: number[];
-  kind: "measured" | "model";
-}
-
-export function SignalPlot({
-  title,
-  unit,
-  t,
-  lines,
-  fit,
-  height = 200,
-  syncKey,
-}: {
-  title: string;
-  unit: string;
-  t: number[];
-  lines: SignalLine[];
-  fit?: number;
-  height?: number;
-  syncKey: string;
-}) {
-  const box = useRef<HTMLDivElement>(null);
-  useEffect(() => {
-    const el = box.current;
-    if (!el) return undefined;
-    const opts: uPlot.Options = {
-      width: Math.max(240, el.clientWidth),
-      height,
-      legend: { show: false },
-      padding: [10, 12, 0, 0],
-      cursor: { sync: { key: syncKey }, drag: { x: true, y: false } },
-      scales: { x: { time: false } },
-      axes: [
-        {
-          stroke: COLORS.axis,
-          font: FONT,
-          size: 30,
-          grid: { stroke: COLORS.grid, width: 1 },
-          ticks: { stroke: COLORS.grid, width: 1, size: 4 },
-          values: (_u, splits) => splits.map((v) => `${formatNumber(v, 3)} s`),
-        },
-        {
-          stroke: COLORS.axis,
-          font: FONT,
-          size: 50,
-          grid: { stroke: COLORS.grid, width: 1 },
-          ticks: { show: false },
-          values: (_u, splits) => splits.map((v) => formatNumber(v, 3)),
-        },
-      ],
-      series: [
-        {},
-        ...lines.map((l) => ({
-          label: l.label,
-          stroke: l.kind === "model" ? COLORS.model : COLORS.measured,
-          width: l.kind === "model" ? 1.25 : 1.5,
-          points: { show: false },
-        })),
-      ],
-    };
-    const u = new uPlot(opts, [t, ...lines.map((l) => l.values)] as uPlot.AlignedData, el);
-    // Open on the first second, where the model's fit can be seen; double-click shows it all.
-    const end = t[t.length - 1] ?? 0;
-    if (end > 1.5) u.setScale("x", { min: t[0] ?? 0, max: (t[0] ?? 0) + 1 });
-    const ro = new ResizeObserver(() => {
-      const w = Math.max(240, el.clientWidth);
-      if (Math.abs(w - u.width) > 1) u.setSize({ width: w, height });
-    });
-    ro.observe(el);
-    return () => {
-      ro.disconnect();
-      u.destroy();
-    };
-  }, [t, lines, height, syncKey]);
-  return (
-    <figure class="signal-plot" data-testid={`signal-${title.toLowerCase()}`}>
-      <figcaption class="signal-head">
-        <span class="signal-title">
-          {title} <span class="muted">[{unit}]</span>
-        </span>
-        <span class="signal-legend" aria-hidden="true">
-          {lines.map((l) => (
-            <span key={l.label} class={`legend-item legend-${l.kind}`}>
-              <span class="legend-swatch" />
-              {l.label}
-            </span>
-          ))}
-        </span>
-        {fit !== undefined && (
-          <span class="signal-fit" title="coefficient of determination of the model's simulated output">
-            R<sub>T</sub>
-            <sup>2</sup> = {fit.toFixed(1)} %
-          </span>
-        )}
-      </figcaption>
-      <div
-        ref={box}
-        class="signal-canvas"
-        role="img"
-        aria-label={`${title}: measured and model over ${t.length} samples${fit !== undefined ? `, R_T² ${fit.toFixed(1)} %` : ""}`}
-      />
-    </figure>
-  );
-}

@@ -1,0 +1,234 @@
+/** The actuator page's head: name, status, actions (test request, re-baseline, print, live view),
+ * the headline figures and the latest estimates against the baseline. */
+
+import { useEffect, useRef, useState } from "preact/hooks";
+import { asApiError, type Actuator, type ApiError, type TestRequest } from "../../api/client";
+import { RebaselineDialog } from "../../components/dialogs";
+import { ErrorPanel, ParamList, StatusBadge, Time } from "../../components/ui";
+import { useApp } from "../../context";
+import { roleMay } from "../../lib/auth";
+import { formatCount, formatDateTime, formatPct, formatRelative, forecastText, signedChange, type Clock, type Forecast } from "../../lib/format";
+import { useNow } from "../../lib/hooks";
+import { rerunLink } from "../../lib/settings";
+import { faultLabel, STATUS_HINT } from "../../lib/status";
+import { ParamTable } from "./ParamTable";
+
+export function Header({
+  a,
+  clock,
+  onRerunSettings,
+  onChanged,
+}: {
+  a: Actuator;
+  clock: Clock | undefined;
+  onRerunSettings: () => void;
+  onChanged: () => void;
+}) {
+  const { api, keys, notify, rerunUrl, signIn } = useApp();
+  const now = useNow(30_000);
+  const [rebaselineOpen, setRebaselineOpen] = useState(false);
+  const [requestError, setRequestError] = useState<ApiError | null>(null);
+  const [requesting, setRequesting] = useState(false);
+  const [request, setRequest] = useState<TestRequest | null>(null);
+  useFollowRequest(request, setRequest, onChanged);
+  const live = rerunLink(rerunUrl, a.actuator_id);
+  const role = keys.role();
+  const change = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
+  const forecast = a.forecast as Forecast | null | undefined;
+  const ft = forecastText(forecast, clock);
+  const fit = a.latest?.fit_percent?.overall;
+
+  const requestTest = async () => {
+    setRequesting(true);
+    setRequestError(null);
+    try {
+      const r = await api.requestTest(a.actuator_id);
+      setRequest(r);
+      notify(`Perturbation test requested for ${a.actuator_id}.`);
+    } catch (e) {
+      setRequestError(asApiError(e));
+    } finally {
+      setRequesting(false);
+    }
+  };
+  const hint = role && !roleMay(role, "request_test") ? `a ${role} key may not do this` : undefined;
+  // A test request needs a maintainer or admin key: without one the button says why, not a 401.
+  const mayRequest = role !== null && roleMay(role, "request_test");
+  const requestWhy = role === null ? "Requesting a test needs a maintainer key." : hint ? `Requesting a test: ${hint}.` : null;
+
+  return (
+    <section class="act-head" aria-labelledby="act-title">
+      <div class="act-title-row">
+        <div class="act-title">
+          <h1 id="act-title">
+            {a.actuator_id}
+            {a.name && <span class="act-name">{a.name}</span>}
+          </h1>
+          <div class="act-status">
+            <StatusBadge status={a.status} large />
+            <span class="muted">{a.fault ? faultLabel(a.fault) : STATUS_HINT[a.status]}</span>
+            {a.blame.length > 0 && (
+              <span class="act-blame">
+                to blame: <ParamList params={a.blame} />
+              </span>
+            )}
+          </div>
+        </div>
+        <div class="act-actions">
+          <button
+            type="button"
+            class="btn"
+            onClick={requestTest}
+            disabled={requesting || !mayRequest}
+            aria-describedby={requestWhy ? "request-why" : undefined}
+            data-testid="request-test"
+          >
+            {requesting ? "Requesting…" : "Request a test"}
+          </button>
+          <button type="button" class="btn" onClick={() => setRebaselineOpen(true)} title={hint} data-testid="rebaseline">
+            Re-baseline…
+          </button>
+          <button type="button" class="btn btn-ghost" onClick={() => window.print()} data-testid="print">
+            Print report
+          </button>
+          {live ? (
+            <a class="btn btn-primary" href={live} target="_blank" rel="noreferrer" data-testid="live-view">
+              Live view ↗
+            </a>
+          ) : (
+            <button type="button" class="btn btn-ghost" onClick={onRerunSettings} data-testid="live-view-setup">
+              Set up live view
+            </button>
+          )}
+        </div>
+      </div>
+      {requestWhy && (
+        <p class="act-why small muted" id="request-why" data-testid="request-why">
+          {requestWhy}{" "}
+          {role === null && (
+            <button type="button" class="linklike" onClick={() => signIn()}>
+              Sign in
+            </button>
+          )}
+        </p>
+      )}
+      {requestError && <ErrorPanel error={requestError} compact what="Test not requested" />}
+      {request && <RequestCallout r={request} />}
+      <dl class="stats">
+        <div>
+          <dt>Worst change</dt>
+          <dd>
+            {a.worst_parameter ? (
+              <>
+                {formatPct(change ?? a.worst_change_pct)} <span class="muted">{a.worst_parameter}</span>
+              </>
+            ) : (
+              "—"
+            )}
+          </dd>
+        </div>
+        <div data-testid="forecast" data-state={forecast?.state ?? "none"}>
+          <dt>Time to alarm</dt>
+          <dd title="projected from the recent trend, with its confidence interval">
+            {ft.main}
+            {ft.reason && <span class="stat-note">{ft.reason}</span>}
+            {clock?.demo && (
+              <span class="stat-note" data-testid="clock">
+                {clock.label}
+                {ft.service ? `: ${ft.service}` : ""}
+              </span>
+            )}
+          </dd>
+        </div>
+        <div>
+          <dt>Last test</dt>
+          <dd>
+            <Time iso={a.last_test_at} text={formatRelative(a.last_test_at, now)} />
+          </dd>
+        </div>
+        <div>
+          <dt>Tests</dt>
+          <dd>{formatCount(a.tests_count)}</dd>
+        </div>
+        <div>
+          <dt>Latest fit R<sub>T</sub><sup>2</sup></dt>
+          <dd>{fit !== undefined ? `${fit.toFixed(1)} %` : "—"}</dd>
+        </div>
+        <div>
+          <dt>Baseline</dt>
+          <dd>
+            {a.baseline ? (
+              a.baseline.state === "forming" ? (
+                `forming, ${a.baseline.tests.length} of ${a.baseline.tests_required} tests`
+              ) : (
+                <span title={`active since ${formatDateTime(a.baseline.activated_at ?? a.baseline.created_at)}: ${a.baseline.reason}`}>
+                  active, {a.baseline.tests.length} tests
+                </span>
+              )
+            ) : (
+              "none yet"
+            )}
+          </dd>
+        </div>
+        <div>
+          <dt>Open alarms</dt>
+          <dd>{a.open_alarms}</dd>
+        </div>
+      </dl>
+      {a.latest && a.baseline?.parameters && <ParamTable a={a} />}
+      <RebaselineDialog
+        actuatorId={a.actuator_id}
+        open={rebaselineOpen}
+        onClose={() => setRebaselineOpen(false)}
+        onDone={() => {
+          setRebaselineOpen(false);
+          onChanged();
+        }}
+      />
+    </section>
+  );
+}
+
+/** Follow a test request until it is done or failed (every 3 s); `onDone` reloads the page's data
+ * so that the new test's result appears. */
+function useFollowRequest(r: TestRequest | null, set: (r: TestRequest) => void, onDone: () => void) {
+  const { api } = useApp();
+  const onDoneRef = useRef(onDone);
+  onDoneRef.current = onDone;
+  const open = r !== null && (r.state === "pending" || r.state === "running");
+  useEffect(() => {
+    if (!r || !open) return undefined;
+    const c = new AbortController();
+    const id = window.setInterval(() => {
+      api.testRequests(r.actuator_id, c.signal).then(
+        (list) => {
+          const now = list.data.find((x) => x.request_id === r.request_id);
+          if (!now || now.state === r.state) return;
+          set(now);
+          if (now.state === "done") onDoneRef.current();
+        },
+        () => undefined, // a missed poll is retried at the next tick
+      );
+    }, 3000);
+    return () => {
+      window.clearInterval(id);
+      c.abort();
+    };
+  }, [api, r?.request_id, r?.state, open]);
+}
+
+function RequestCallout({ r }: { r: TestRequest }) {
+  const text =
+    r.state === "pending"
+      ? `Test request #${r.request_id} is pending: the gateway runs it when the actuator is idle.`
+      : r.state === "running"
+        ? `Test request #${r.request_id} is running: claimed by ${r.claimed_by ?? "a gateway"}${r.claimed_at ? ` at ${formatDateTime(r.claimed_at)}` : ""}.`
+        : r.state === "done"
+          ? `Test request #${r.request_id} is done${r.completed_at ? ` (${formatDateTime(r.completed_at)})` : ""}: test ${r.test_uid ?? ""} is analysed and shown below.`
+          : `Test request #${r.request_id} failed: ${r.detail || "the gateway gave no reason"}.`;
+  return (
+    <p class={`callout ${r.state === "failed" ? "callout-warn" : "callout-ok"}`} role="status" data-testid="request-callout" data-state={r.state}>
+      {text}
+    </p>
+  );
+}

@@ -1,0 +1,36 @@
+/** "Why this status", in words beside the numbers. */
+
+import { useResource } from "../../lib/hooks";
+import { useApp } from "../../context";
+import { PARAMS } from "../../lib/params";
+import { whyLevel, type ParamHealth } from "../../lib/status";
+import type { Trend } from "../../lib/trend";
+
+/** "Why this status": each parameter's change against its thresholds and the detector's evidence,
+ * in words, from the latest accepted test's assessment. */
+export function WhyStatus({ uid, trend, status }: { uid: string; trend: Trend; status: string }) {
+  const { api } = useApp();
+  const t = useResource(`why:${uid}`, (s) => api.getTest(uid, s));
+  const per = (t.data?.health as { parameters?: Record<string, ParamHealth> } | null | undefined)?.parameters;
+  if (!per || status === "unknown") return null;
+  const th = trend.thresholds;
+  // The parameters worth a word: not ok, or past half their watch threshold; else the largest.
+  const shown = PARAMS.filter((p) => per[p] && (per[p].level !== "ok" || Math.abs(per[p].change_pct) >= th.watch_pct[p] / 2));
+  const list = shown.length ? shown : [PARAMS.reduce((x, y) => (Math.abs(per[y]?.change_pct ?? 0) / th.watch_pct[y] > Math.abs(per[x]?.change_pct ?? 0) / th.watch_pct[x] ? y : x))];
+  return (
+    <details class="why-status" data-testid="why-status" open={status !== "ok"}>
+      <summary>Why this status</summary>
+      <p class="muted small">
+        A level rises only when the tests show, with the confidence of the detector's design, that a change is past its
+        threshold: a change past a threshold but within its uncertainty is not yet a watch.
+      </p>
+      <ul>
+        {list.map((p) => (
+          <li key={p} data-param={p}>
+            {whyLevel(p, per[p], th.watch_pct[p], th.alarm_pct[p], th.cusum_h ?? 5)}
+          </li>
+        ))}
+      </ul>
+    </details>
+  );
+}
