@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.model_output import model_output
+from actuator.identification.model_output import model_output
 from backend.storage import unpack_signals
 
 __all__ = ["CHUNK", "RawSignals", "decimated", "json_chunks", "npy_bytes", "raw_signals"]

@@ -26,6 +26,7 @@ from actuator.identification.acceptance import (
     missing_counts,
     non_physical,
 )
+from actuator.identification.model_output import COULOMB_SMOOTHING_SIGMAS, coulomb_shape
 from actuator.identification.physics import (
     IDENTIFIABLE_NAMES,
     Closure,
@@ -309,7 +310,8 @@ def _physical(
 
     plain_std = stds(jac, ml.covariance)
     speed = ml.yhat[1]
-    shape = np.clip(speed / max(3.0 * float(np.sqrt(ml.noise_var[1])), 1e-9), -1.0, 1.0)
+    smoothing = COULOMB_SMOOTHING_SIGMAS * float(np.sqrt(ml.noise_var[1]))
+    shape = coulomb_shape(speed, smoothing)
     if friction_score(u, y, ml, dt, gain, torque_shape=shape) < config.coulomb_score:
         return plain, plain_std, None, stds(jac, ml.covariance_white)
     big = refine(u, y, ml.q, dt, gain, fixed=fixed, torque_shape=shape)
@@ -333,5 +335,8 @@ def _physical(
         "viscous_D": viscous.D,
         "mean_speed_rad_s": mean_speed,
         "likelihood_ratio": lr,
+        # What the torque's shape was made from, so that a plot redraws the fitted model.
+        "smoothing_rad_s": smoothing,
+        "shape_parameters": plain,
     }
     return params, std, info, stds(jac, big.covariance_white)

@@ -5,20 +5,17 @@ what they talk to (`EstimateSource`, `LoopView`).
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
 from actuator.control import Setpoint
 from actuator.control.loop import LoopOutput
+from contract.vocabulary import ACTUATOR_ID_MAX, ACTUATOR_ID_RE
 from gateway.can import NodeIdentity
 from gateway.can import protocol as wire
 
 __all__ = ["Estimate", "EstimateSource", "HealthLimits", "LoopConfig", "LoopView", "parse_selection"]
-
-
-_ACTUATOR_ID = re.compile(r"^EMA-\d{4}$")
 
 
 def parse_selection(text: str) -> tuple[str, ...]:
@@ -34,11 +31,16 @@ def parse_selection(text: str) -> tuple[str, ...]:
         raise ValueError("--closed-loop needs 'all' or a list such as EMA-0001,EMA-0002 or 0,1")
     if items == ("all",):
         return items
+    if "all" in items:
+        raise ValueError("--closed-loop 'all' stands alone: give 'all' or a list of ids, not both")
     for s in items:
-        if not (_ACTUATOR_ID.match(s) or (s.isdigit() and 0 <= int(s) < wire.MAX_NODES)):
+        # Digits name a node; anything else must be an actuator id by the contract's one rule.
+        is_node = s.isdigit() and 0 <= int(s) < wire.MAX_NODES
+        is_id = not s.isdigit() and len(s) <= ACTUATOR_ID_MAX and ACTUATOR_ID_RE.match(s) is not None
+        if not (is_node or is_id):
             raise ValueError(
-                f"--closed-loop item {s!r} is neither an actuator id like EMA-0001 nor a node id "
-                f"0-{wire.MAX_NODES - 1} (or give 'all')"
+                f"--closed-loop item {s!r} is neither an actuator id like EMA-0001 (1-{ACTUATOR_ID_MAX} "
+                f"of A-Z a-z 0-9 . _ : -) nor a node id 0-{wire.MAX_NODES - 1} (or give 'all')"
             )
     return items
 

@@ -340,13 +340,19 @@ def test_the_lateness_histogram_gives_quantiles_within_a_bin_and_counts_misses()
 
 @pytest.mark.parametrize(
     ("text", "expected"),
-    [("all", ("all",)), ("EMA-0001, EMA-0012", ("EMA-0001", "EMA-0012")), ("0,15", ("0", "15"))],
+    [
+        ("all", ("all",)),
+        ("EMA-0001, EMA-0012", ("EMA-0001", "EMA-0012")),
+        ("0,15", ("0", "15")),
+        # 32-bit serial numbers and any id the backend registers (the contract's one rule)
+        ("EMA-12345,pump-3", ("EMA-12345", "pump-3")),
+    ],
 )
 def test_closed_loop_selections_parse(text: str, expected: tuple[str, ...]) -> None:
     assert parse_selection(text) == expected
 
 
-@pytest.mark.parametrize("text", ["", "EMA-1", "16", "all,EMA-0001", "pump-3"])
+@pytest.mark.parametrize("text", ["", "16", "all,EMA-0001", "EMA/1", "a b", "E" * 65])
 def test_bad_closed_loop_selections_are_refused_by_name(text: str) -> None:
     with pytest.raises(ValueError, match="--closed-loop"):
         parse_selection(text)
