@@ -18,8 +18,10 @@ stacked on a shared time axis, with the residuals and the timing beside them; on
 
 Modes: ``off``; ``save:FILE.rrd`` (record to a file); ``serve`` (a gRPC stream and the web viewer
 on loopback ports: the bundled ``rerun`` server is started with ``--bind 127.0.0.1``, because
-``RecordingStream.serve_grpc`` listens on every interface). Live samples are buffered and sent in
-columns (``send_columns``) every `flush_rows` samples, so that logging costs the 1 kHz loop little.
+``RecordingStream.serve_grpc`` listens on every interface), its page passed on by
+`live_view.offline.OfflineViewer` so that nothing in the browser tries to leave the machine).
+Live samples are buffered and sent in columns (``send_columns``) every `flush_rows` samples, so
+that logging costs the 1 kHz loop little.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from actuator.control.loop import LoopOutput
+from live_view.offline import OfflineViewer
 
 __all__ = [
     "SERIES",
@@ -197,8 +200,10 @@ def grpc_url(grpc_port: int) -> str:
 
 
 def viewer_url(grpc_port: int, web_port: int) -> str:
-    """The address to open in a browser: the web viewer, told where the stream is."""
-    return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url(grpc_port), safe='')}"
+    """The address to open in a browser: the web viewer, told where the stream is (and to skip
+    its welcome screen, which fetches examples from the Internet)."""
+    stream = urllib.parse.quote(grpc_url(grpc_port), safe="")
+    return f"http://127.0.0.1:{web_port}/?url={stream}&hide_welcome_screen"
 
 
 class RowBuffer:
@@ -270,6 +275,7 @@ class RerunView:
         self.flush_rows = max(1, flush_rows)
         self.url: str | None = None
         self._server: subprocess.Popen[bytes] | None = None
+        self._viewer: OfflineViewer | None = None
         self._steps = RowBuffer(self.flush_rows)  # rows: time, then the step series
         self._timings = RowBuffer(self.flush_rows)  # rows: time, period, lateness, compute
         self.rec: rr.RecordingStream | None = None
@@ -300,8 +306,10 @@ class RerunView:
         self.rec.send_blueprint(blueprint(self.actuators), make_active=True, make_default=True)
 
     def _serve(self, grpc_port: int, web_port: int, bp: rrb.Blueprint | None) -> None:
+        # Rerun's own web server on a port of its own, behind the one that keeps the page offline.
+        rerun_web_port = free_port()
         self._server = subprocess.Popen(
-            serve_command(grpc_port, web_port),
+            serve_command(grpc_port, rerun_web_port),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
@@ -322,6 +330,7 @@ class RerunView:
                     ) from None
                 time.sleep(0.1)
         assert self.rec is not None
+        self._viewer = OfflineViewer(rerun_web_port, web_port)
         self.rec.connect_grpc(grpc_url(grpc_port), default_blueprint=bp)
         self.url = viewer_url(grpc_port, web_port)
 
@@ -441,6 +450,9 @@ class RerunView:
         self.flush()
         self.rec.disconnect()
         self.rec = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
         if self._server is not None:
             self._server.terminate()
             try:

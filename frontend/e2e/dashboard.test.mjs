@@ -10,7 +10,7 @@ import { mkdirSync, readFileSync } from "node:fs";
 import { createRequire } from "node:module";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { apiGet, launchBrowser, makeKey, readJson, removeDir, runPython, SCREENSHOTS, startServer, tempDir } from "./lib.mjs";
+import { apiGet, launchBrowser, makeKey, readJson, removeDir, runPython, SCREENSHOTS, startServer, startViewer, tempDir } from "./lib.mjs";
 
 const AXE_SOURCE = readFileSync(createRequire(import.meta.url).resolve("axe-core"), "utf8");
 const LABEL = { ok: "OK", watch: "Watch", alarm: "Alarm", unknown: "No baseline" };
@@ -771,6 +771,45 @@ describe("REST API docs", () => {
     await page.waitForFunction(() => document.body.textContent.includes("/api/v1/actuators"), null, { timeout: 20_000 });
     assert.deepEqual(outside, [], "no request tried to leave the machine");
     await context.close();
+  });
+});
+
+describe("live view", () => {
+  it("the Rerun web viewer the gateway serves loads and streams with nothing off the loopback", async () => {
+    const viewer = await startViewer();
+    const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+    const outside = [];
+    const requests = [];
+    await context.route("**/*", (route) => {
+      const u = new URL(route.request().url());
+      requests.push(u.href.slice(0, 100));
+      if (!["127.0.0.1", "localhost", "[::1]"].includes(u.hostname)) {
+        outside.push(u.href);
+        return route.abort();
+      }
+      return route.continue();
+    });
+    try {
+      const page = await context.newPage();
+      const blocked = [];
+      page.on("console", (m) => {
+        const t = m.text();
+        if (/Content Security Policy/.test(t)) blocked.push(t.slice(0, 160));
+      });
+      const stream = new URL(decodeURIComponent(new URL(viewer.url).searchParams.get("url")).replace(/^rerun\+/, ""));
+      // The viewer is running once its Wasm reads the gateway's stream (a loaded 2-core machine
+      // takes a while to compile 40 MB of Wasm: a guard, not a timing assertion).
+      const reading = page.waitForRequest((r) => new URL(r.url()).port === stream.port && /ReadMessages/.test(r.url()), { timeout: 90_000 });
+      await page.goto(viewer.url);
+      await reading;
+      await page.waitForTimeout(3000); // what it does once running: telemetry, the version check
+      assert.equal(await page.evaluate(() => document.getElementById("the_canvas_id") !== null), true, "the viewer did not crash");
+      assert.deepEqual(outside, [], `no request tried to leave the machine (the page's policy refused: ${blocked.join(" | ")})`);
+      assert.ok(requests.some((u) => u.endsWith("re_viewer_bg.wasm")), "the Wasm came from the gateway's viewer");
+    } finally {
+      await context.close();
+      await viewer.stop();
+    }
   });
 });
 

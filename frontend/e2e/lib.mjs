@@ -125,3 +125,50 @@ export async function apiGet(base, path, key) {
   if (!r.ok) throw new Error(`GET ${path}: ${r.status} ${await r.text()}`);
   return r.json();
 }
+
+/** The live view as `ema gateway --rerun serve` starts it (`live_view.view.RerunView`, a Rerun
+ * server behind `live_view.offline`), with one actuator's tab; resolves with the viewer's URL. */
+export async function startViewer() {
+  const code = [
+    "import sys",
+    "from live_view.view import RerunView",
+    "v = RerunView('serve', ['EMA-0001'])",
+    "v.event('EMA-0001', 0.0, 'e2e: the live view is up')",
+    "v.flush()",
+    "print(v.url, flush=True)",
+    "sys.stdin.read()",
+    "v.close()",
+  ].join("\n");
+  const child = spawn(PYTHON, ["-c", code], { cwd: ROOT, env: { ...process.env, RERUN_ANALYTICS: "0" }, stdio: ["pipe", "pipe", "pipe"] });
+  let err = "";
+  child.stderr.on("data", (d) => {
+    err += d.toString();
+  });
+  const url = await new Promise((res, rej) => {
+    let out = "";
+    const t = setTimeout(() => rej(new Error(`the live view did not start within 120 s:\n${err}`)), 120_000);
+    child.stdout.on("data", (d) => {
+      out += d.toString();
+      const m = /^(http\S+)$/m.exec(out);
+      if (m) {
+        clearTimeout(t);
+        res(m[1]);
+      }
+    });
+    child.once("exit", (c) => {
+      clearTimeout(t);
+      rej(new Error(`the live view exited (${c}):\n${err}`));
+    });
+  });
+  return {
+    url,
+    async stop() {
+      if (child.exitCode !== null) return;
+      const done = new Promise((r) => child.once("exit", r));
+      child.stdin.end();
+      const t = setTimeout(() => child.kill("SIGKILL"), 10_000);
+      await done;
+      clearTimeout(t);
+    },
+  };
+}
