@@ -28,6 +28,7 @@ from pydantic import (
     Field,
     ValidationError,
     WithJsonSchema,
+    model_validator,
 )
 
 from contract.limits import TEMPERATURE_RANGE_C, YEARS
@@ -154,10 +155,14 @@ class RecordConstants(BaseModel):
 
 
 class RecordSignals(BaseModel):
-    """Sampled signals, equal lengths: u [V], i [A], w [rad/s], optional x [m]."""
+    """Sampled signals, equal lengths: u [V], i [A], w [rad/s], optional x [m].
+
+    A current-driven test (``"input": "current"``) has ``i_demand`` [A] and ``x`` instead of u.
+    """
 
     model_config = ConfigDict(extra="allow")
-    u: Samples
+    u: Samples | None = None
+    i_demand: Samples | None = None
     i: Samples
     w: Samples
     x: Samples | None = None
@@ -215,6 +220,20 @@ class TestRecord(BaseModel):
     known: Known = None
     limits: RecordLimits | None = None
     temperature_c: TemperatureC | None = None
+    input: Literal["voltage", "current"] = Field(
+        default="voltage",
+        description="what the test perturbed: the voltage (u, the six-parameter test) or the "
+        "current demand (i_demand, a drive in cyclic synchronous torque: J, D, Coulomb only)",
+    )
+
+    @model_validator(mode="after")
+    def _input_signals(self) -> TestRecord:
+        s = self.signals
+        if self.input == "voltage" and s.u is None:
+            raise ValueError('signals.u is required (a test without u says "input": "current")')
+        if self.input == "current" and (s.i_demand is None or s.x is None):
+            raise ValueError('a test with "input": "current" needs signals.i_demand and signals.x')
+        return self
 
     def to_json(self) -> dict[str, Any]:
         """The record as a JSON-ready dict (the contract's field names); NaN samples as null."""

@@ -69,6 +69,9 @@ class AnalysisResult:
         For a record with a temperature: ``{temperature_c, temperature_std_k, parameters, std}``,
         the parameters referred to 20 C (`actuator.model.thermal.refer`); None otherwise, and then
         absent from the JSON.
+    not_identified : dict
+        Parameters the test cannot determine, each with the reason (a current-driven test: R, L,
+        Ke, `actuator.identification.mechanical`); empty, and absent from the JSON, otherwise.
     """
 
     parameters: dict[str, float] = field(default_factory=dict)
@@ -80,6 +83,7 @@ class AnalysisResult:
     diagnostics: dict[str, Any] = field(default_factory=dict)
     model_output: Array | None = None
     referred: dict[str, Any] | None = None
+    not_identified: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object of the contract (plus ``missing_samples`` and ``diagnostics``, and
@@ -95,6 +99,8 @@ class AnalysisResult:
         }
         if self.referred is not None:
             out["referred"] = self.referred
+        if self.not_identified:
+            out["not_identified"] = self.not_identified
         return out
 
 

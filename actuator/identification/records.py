@@ -18,6 +18,7 @@ import numpy as np
 
 from actuator.identification.analysis import AnalysisResult, analyze
 from actuator.identification.closed_loop import LoopIdResult, identify_loop
+from actuator.identification.mechanical import analyze_current_driven
 from actuator.model.params import Constants as PhysicalConstants
 from actuator.model.params import DriveLimits
 from actuator.model.simulate import Trajectory
@@ -35,8 +36,21 @@ def analyze_record(
 
     A record with a ``temperature_c`` gets ``referred``: its parameters at 20 C with the
     actuator's coefficients ``thermal`` (default copper and NdFeB), `actuator.model.thermal.refer`.
+    A current-driven record (``"input": "current"``) gets the mechanical-only analysis of
+    `actuator.identification.mechanical.analyze_current_driven`.
     """
     s = record.signals
+    if record.input == "current":
+        assert s.i_demand is not None
+        return analyze_current_driven(
+            s.i_demand,
+            s.x,
+            record.sample_rate_hz,
+            kt=(record.known or {}).get("Kt"),
+            gear_ratio=record.constants.gear_ratio,
+            screw_lead_m=record.constants.screw_lead_m,
+        )
+    assert s.u is not None
     limits = record.limits or RecordLimits()
     result = analyze(
         s.u,

@@ -39,7 +39,6 @@ REQUIRED: dict[tuple[int, int | None], str] = {
     (0x606C, None): "velocity actual value",
     (0x6073, None): "max current",
     (0x6075, None): "motor rated current",
-    (0x6078, None): "current actual value",
     (0x6079, None): "DC link circuit voltage",
     (0x6091, 1): "gear ratio: motor revolutions",
     (0x6091, 2): "gear ratio: shaft revolutions",
@@ -91,6 +90,8 @@ def load_eds(path: Path | str | None = None, node_id: int | None = None) -> Obje
     except Exception as exc:  # configparser errors for a file that is not INI at all
         raise EdsError(f"{p} does not load as an EDS: {type(exc).__name__}: {_first_line(exc)}") from None
     missing = missing_objects(od, REQUIRED)
+    if 0x6078 not in od and 0x6077 not in od:
+        missing.append("object 0x6078 (current actual value) or 0x6077 (torque actual value)")
     if missing:
         raise EdsError(f"{p} lacks {missing[0]}, which the cia402 profile needs" + _more(missing))
     return od

@@ -132,6 +132,8 @@ class SimulatedDrive:
         self._sync_pdos: list[PdoMap] = []
         self._event_pdos: list[PdoMap] = []
         self._rpdo_vars: dict[int, object] = {}
+        self._fresh = False
+        self.cycle_s = 1e-3
         self._store_identity()
         self.node.add_write_callback(self._on_write)
         self.node.add_read_callback(self._on_read)
@@ -177,8 +179,6 @@ class SimulatedDrive:
         return None if f is None else int(f())
 
     def _on_read(self, index: int, subindex: int, od: object) -> int | None:
-        if index in (0x6064, 0x606C, 0x6078, 0x6077) and self.samples == 0:
-            self._reading = self.sensors.read(self.plant.state, self.t)
         return self.live_value(index)
 
     def _on_write(self, index: int, subindex: int, od: object, data: bytes) -> None:
@@ -188,7 +188,7 @@ class SimulatedDrive:
         if index == 0x6040:
             self._controlword(value)
         elif index == 0x6060:
-            if value not in self.modes or value in self.faults.refuse_modes:
+            if (value != 0 and value not in self.modes) or value in self.faults.refuse_modes:
                 raise SdoAbortedError(ABORT_VALUE_RANGE)
             if self.statusword == Statusword.OPERATION_ENABLED and value != self.mode:
                 raise SdoAbortedError(ABORT_DEVICE_STATE)
@@ -281,6 +281,13 @@ class SimulatedDrive:
         self._rpdo_vars = {
             v.index: v for m in self.node.rpdo.map.values() if m.enabled for v in m.map if v.length
         }
+        for m in self.node.rpdo.map.values():
+            if m.enabled and self._on_rpdo not in m.callbacks:
+                m.add_callback(self._on_rpdo)
+        self.cycle_s = self.period_s()
+
+    def _on_rpdo(self, pdo: PdoMap) -> None:
+        self._fresh = True
 
     def _fill(self, pdo: PdoMap) -> None:
         for var in pdo.map:
@@ -312,7 +319,12 @@ class SimulatedDrive:
             return
         if self.enabled and f.emcy_at_sample is not None and self.samples >= f.emcy_at_sample[0]:
             self.drive_fault(f.emcy_at_sample[1])
-        self._reading = self.sensors.read(self.plant.state, self.t)
+        # The sensors are read on the cycles the master feeds (an RPDO since the last SYNC), so a
+        # test's noise is the DBC node's for the same seed (bench/gateway.py compares the two);
+        # other cycles report the true state.
+        st = self.plant.state
+        fed, self._fresh = self._fresh, False
+        self._reading = self.sensors.read(st, self.t) if self.enabled and fed else (st.i, st.w, st.x)
         demand = self._demand()
         for pdo in self._sync_pdos:
             self._fill(pdo)
@@ -400,7 +412,7 @@ class DriveHost:
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         for d in self.drives:
             try:
-                d.on_sync(d.period_s())
+                d.on_sync(d.cycle_s)
             except Exception:  # one drive's bug must not stop the others' cycles
                 log.exception("simulated drive %d failed on SYNC", d.node_id)
 

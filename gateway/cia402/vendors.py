@@ -34,6 +34,7 @@ class Vendor:
     product_code: int | None = None
     id_prefix: str | None = None
     voltage_mode: int | None = None
+    voltage_mode_bit: int | None = None
     voltage_demand: int | None = None
     voltage_applied: int | None = None
     volts_per_unit: float = 1e-3
