@@ -59,7 +59,9 @@ def process_upload(body: bytes) -> Processed:
         return Processed(error=str(exc))
     s = record.signals
     signals = {
-        k: _samples(vals) for k, vals in (("u", s.u), ("i", s.i), ("w", s.w), ("x", s.x)) if vals is not None
+        k: _samples(vals)
+        for k, vals in (("u", s.u), ("i_demand", s.i_demand), ("i", s.i), ("w", s.w), ("x", s.x))
+        if vals is not None
     }
     meta = {
         "test_uid": str(record.test_uid),
@@ -72,6 +74,13 @@ def process_upload(body: bytes) -> Processed:
         "n_samples": max((v.size for v in signals.values()), default=0),
     }
     limits = record.limits
+    if record.input == "current":
+        # the health statistics compare the six parameters, which a mechanical-only test lacks
+        return Processed(
+            error='input: a current-driven test ("input": "current", a CiA 402 drive in cyclic '
+            "synchronous torque) has no R, L, Ke: the backend does not store such tests yet; "
+            "analyse it with ema analyze"
+        )
     result = analyze(
         signals["u"],
         signals["i"],

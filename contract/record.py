@@ -161,7 +161,7 @@ class RecordSignals(BaseModel):
     """
 
     model_config = ConfigDict(extra="allow")
-    u: Samples | None = None
+    u: Samples | None  # required; None only in a current-driven test (TestRecord fills it)
     i_demand: Samples | None = None
     i: Samples
     w: Samples
@@ -225,6 +225,14 @@ class TestRecord(BaseModel):
         description="what the test perturbed: the voltage (u, the six-parameter test) or the "
         "current demand (i_demand, a drive in cyclic synchronous torque: J, D, Coulomb only)",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_u_when_current(cls, data: Any) -> Any:
+        signals = data.get("signals") if isinstance(data, dict) else None
+        if data.get("input") == "current" and isinstance(signals, dict) and "u" not in signals:
+            return {**data, "signals": {**signals, "u": None}}
+        return data
 
     @model_validator(mode="after")
     def _input_signals(self) -> TestRecord:

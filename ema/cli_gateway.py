@@ -415,10 +415,14 @@ def _once(gw: _Gateway, discover_s: float) -> int:
 
 def cmd_gateway(args: argparse.Namespace) -> int:
     """Run the gateway (``--once``: test every actuator found once, upload, exit)."""
+    from ema.cli_cia402 import check_options
     from gateway.can.bus import BusOpenError
 
     if args.sim_time and not args.simulate:
         raise _usage(args, "--sim-time runs simulated actuators: give --simulate N")
+    problem = check_options(args)
+    if problem:
+        raise _usage(args, problem)
     if args.once and args.closed_loop:
         raise _usage(args, "--once tests and exits; drop --closed-loop (or --once)")
     if args.loop_test_every > 0 and not args.closed_loop:
@@ -427,6 +431,8 @@ def cmd_gateway(args: argparse.Namespace) -> int:
         raise _usage(
             args, "--simulate puts the actuators on a virtual bus: drop --can-interface or use virtual"
         )
+    if args.profile == "cia402":
+        return _cia402(args)
     try:
         gw = _Gateway(args)
     except _UsageError as exc:
@@ -458,6 +464,45 @@ def cmd_gateway(args: argparse.Namespace) -> int:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         gw.close()
+
+
+def _cia402(args: argparse.Namespace) -> int:
+    """``--profile cia402``: the same settings, fleet and logging, the CiA 402 service."""
+    from ema.cli_cia402 import run_cia402
+    from gateway.can.bus import BusOpenError
+    from gateway.clock import SystemClock
+    from gateway.sim.fleet import simulated_fleet
+
+    try:
+        settings = _settings(args)
+        fleet = (
+            simulated_fleet(
+                args.simulate,
+                seed=args.seed or 0,
+                stories=args.story.split(","),
+                ageing_rate=args.age_rate * 24,
+                age_days=args.start_age,
+            )
+            if args.simulate
+            else []
+        )
+        if args.sensor_fault:
+            if not fleet:
+                raise ValueError("--sensor-fault acts on simulated actuators: give --simulate N")
+            fleet = _with_faults(fleet, args.sensor_fault)
+    except ValueError as exc:
+        raise _usage(args, str(exc)) from None
+    except _GatewayError as exc:
+        print(f"ema gateway: {exc}", file=sys.stderr)
+        return 1
+    undo = _setup_logging(SystemClock(), args.verbose - args.quiet)
+    try:
+        return run_cia402(args, settings, fleet)
+    except BusOpenError as exc:
+        print(f"ema gateway: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        undo()
 
 
 def _on_sigterm(gw: _Gateway) -> Any:
@@ -665,6 +710,9 @@ def register(sub: Any) -> None:
         "node=1,sensor=velocity,kind=loss,start=20,end=24,every=30 (kinds: loss, stuck, bias, "
         "drift, noise, gain; magnitude=M in the sensor's unit); repeatable",
     )
+    from ema.cli_cia402 import add_options
+
+    add_options(g)
     g.add_argument("--run-for", type=_positive_float, metavar="S", help="stop after S seconds")
     g.add_argument("-v", "--verbose", action="count", default=0, help="more detail")
     g.add_argument("-q", "--quiet", action="count", default=0, help="warnings only")

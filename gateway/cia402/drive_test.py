@@ -279,7 +279,8 @@ class DriveTest:
         finally:
             n.emcy.callbacks.remove(on_emcy)
         if run.failure is not None:
-            raise _AbortError(run.failure)
+            # a drive that faulted (EMCY) needs its fault cleared first: retrying cannot help
+            raise _AbortError(run.failure, retry=not run.failure.startswith("EMCY"))
         if run.lost > MAX_LOST_FRACTION * run.n:
             raise _AbortError(
                 f"{run.lost} of {run.n} samples lost: more than the "

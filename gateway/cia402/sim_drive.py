@@ -12,7 +12,7 @@ profile (`gateway.plant`, `gateway.stories`), behind a standard CiA 402 object d
   TPDOs, then applies the demand its RPDO brought before the SYNC for one communication cycle
   period (0x1006). Its physics therefore run on the gateway's SYNC, not on a wall clock: a test
   in lock-step SYNC is simulated time, exact and as fast as the CPU allows;
-- in a cyclic mode with the drive enabled, no SYNC for 100 ms disables it and sends EMCY 0x8250;
+- enabled, without SYNC for ``watchdog_s`` (250 ms) it disables itself and sends EMCY 0x8250;
 - faults for tests: going silent, an EMCY with a drive fault, refusing a mode or the enable.
 
 `DriveHost` puts several drives on one ``canopen.Network``, as one simulator box on a bus.
@@ -46,7 +46,7 @@ MODE_CST = 10
 FEED_UNIT_M = 1e-7  # the simulated drive's feed and position unit (vendors.toml says the same)
 VOLTS_PER_UNIT = 1e-3
 RATED_CURRENT_A = 5.0
-WATCHDOG_S = 0.1
+WATCHDOG_S = 0.25
 ABORT_VALUE_RANGE = 0x06090030
 ABORT_DEVICE_STATE = 0x08000022  # data cannot be transferred because of the present device state
 EMCY_RPDO_TIMEOUT = 0x8250
@@ -374,12 +374,13 @@ class SimulatedDrive:
         self.faults.silent_at_sample = None
         self.faults.silent = True
         self.node.nmt.stop_heartbeat()
+        self.node.remove_network()  # no SDO answers, no NMT any more
         self.statusword = Statusword.SWITCH_ON_DISABLED
 
-    def watchdog(self, now: float) -> None:
-        """In a cyclic mode, enabled, without SYNC for 100 ms: disable, EMCY 0x8250."""
-        if self.enabled and not self.faults.silent and now - self.last_sync > WATCHDOG_S:
-            log.info("drive %d: no SYNC for %.0f ms: disabled", self.node_id, 1e3 * WATCHDOG_S)
+    def watchdog(self, now: float, limit_s: float = WATCHDOG_S) -> None:
+        """Enabled and without SYNC for ``limit_s`` [s]: disable, EMCY 0x8250."""
+        if self.enabled and not self.faults.silent and now - self.last_sync > limit_s:
+            log.info("drive %d: no SYNC for %.0f ms: disabled", self.node_id, 1e3 * limit_s)
             self.drive_fault(EMCY_RPDO_TIMEOUT)
 
 
@@ -392,10 +393,16 @@ class DriveHost:
         The drives' own connection to the bus (``virtual``: a second bus on the gateway's channel).
     drives : sequence of SimulatedDrive
         The drives.
+    watchdog_s : float
+        A drive enabled without SYNC for this long disables itself [s] (on simulated time, a
+        loaded host can pause the SYNC master longer than a real bus would: give more).
     """
 
-    def __init__(self, bus: can.BusABC, drives: Sequence[SimulatedDrive]) -> None:
+    def __init__(
+        self, bus: can.BusABC, drives: Sequence[SimulatedDrive], watchdog_s: float = WATCHDOG_S
+    ) -> None:
         self.drives = list(drives)
+        self.watchdog_s = watchdog_s
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.05  # a quick stop at shutdown
         for d in self.drives:
@@ -420,7 +427,7 @@ class DriveHost:
         while not self._stop.wait(0.02):
             now = time.monotonic()
             for d in self.drives:
-                d.watchdog(now)
+                d.watchdog(now, self.watchdog_s)
 
     def close(self) -> None:
         """Stop the heartbeats and the watchdog, and disconnect (shuts the drives' bus down)."""

@@ -165,8 +165,8 @@ class SyncCycle:
         True: the next SYNC as soon as the drives answered (simulated drives: simulated time);
         False: at the period (live).
     response_timeout_s : float, optional
-        Longest wait for the drives' answer to one SYNC [s] (default 1 s in lock-step, where only
-        a silent drive is that slow, and 50 ms live).
+        Longest wait for the drives' answer to one SYNC [s] (default 50 ms: far more than a drive
+        needs, and less than a drive's SYNC watchdog, so one silent drive does not stop the others).
     clock : callable
         Wall time [s] in the frames' timestamp scale (``time.time``).
     """
@@ -183,7 +183,7 @@ class SyncCycle:
         self.network = network
         self.period_s = 1.0 / rate_hz
         self.lockstep = lockstep
-        self.response_timeout_s = response_timeout_s or (1.0 if lockstep else 0.05)
+        self.response_timeout_s = response_timeout_s or 0.05
         self.clock = clock
         self.stats = CycleStats()
         self._runs: list[CyclicRun] = []
@@ -269,8 +269,11 @@ class SyncCycle:
                 del s.times[:256]
         self.network.sync.transmit()
         deadline = self.clock() + self.response_timeout_s
+        # wait for the drives that answered the previous SYNC: one that did not costs one
+        # time-out, not one per sample until the silence rule fails its test
+        awaited = [r for r in runs if r._complete(k - (r.k0 or 0) - 1) or k == r.k0]
         with self._cond:
-            while not all(r.done.is_set() or r._complete(k - (r.k0 or 0)) for r in runs):
+            while not all(r.done.is_set() or r._complete(k - (r.k0 or 0)) for r in awaited):
                 left = deadline - self.clock()
                 if left <= 0:
                     break

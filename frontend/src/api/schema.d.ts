@@ -1461,12 +1461,19 @@ export interface components {
         /**
          * RecordSignals
          * @description Sampled signals, equal lengths: u [V], i [A], w [rad/s], optional x [m].
+         *
+         *     A current-driven test (``"input": "current"``) has ``i_demand`` [A] and ``x`` instead of u.
          */
         RecordSignals: {
             /** I */
             i: (number | null)[];
+            /**
+             * I Demand
+             * @default null
+             */
+            i_demand: (number | null)[] | null;
             /** U */
-            u: (number | null)[];
+            u: (number | null)[] | null;
             /** W */
             w: (number | null)[];
             /**
@@ -1544,6 +1551,13 @@ export interface components {
              */
             actuator_id: string;
             constants: components["schemas"]["RecordConstants"];
+            /**
+             * Input
+             * @description what the test perturbed: the voltage (u, the six-parameter test) or the current demand (i_demand, a drive in cyclic synchronous torque: J, D, Coulomb only)
+             * @default voltage
+             * @enum {string}
+             */
+            input: "voltage" | "current";
             /**
              * Known
              * @description known Ke [V s/rad], Kt [N m/A] or J [kg m^2] (Kt and J not both)

@@ -1,0 +1,108 @@
+"""``ema gateway --profile cia402`` end to end: simulated CiA 402 drives, the spool, the backend.
+
+Oracles: the simulated fleet's truth (`gateway.sim.fleet.unit_params`), the backend's stored
+analyses, ``failures.jsonl`` and the one-line messages the CLI promises.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from ema.cli import main
+from ema.record import analyze_record, parse_record
+from gateway.cia402.drive_test import CiaPlan
+from gateway.cia402.eds import DEFAULT_EDS
+from gateway.cia402.service import Cia402Config, Cia402Service, run
+from gateway.cia402.sim_drive import DriveHost, SimulatedDrive
+from gateway.service.spool import Spool
+from gateway.sim.fleet import simulated_fleet, unit_params
+from tests.gateway.conftest import LiveBackend, unique_channel
+
+FAST = ["--once", "--sim-time", "--duration", "2", "--rate", "500", "--profile", "cia402"]
+
+
+def _gateway(*extra: str) -> int:
+    return main(["gateway", "--can-channel", unique_channel("cia"), *extra])
+
+
+def test_once_with_simulated_cia402_drives_uploads_estimates_that_match_their_truth(
+    backend: LiveBackend, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [*FAST, "--simulate", "2", "--seed", "4", "--spool", str(tmp_path / "spool")]
+    assert _gateway(*argv, "--backend", backend.url, "--api-key", backend.keys["gateway"]) == 0
+    err = capsys.readouterr().err
+    assert "once: 2 test(s) captured, 0 failed; 2 uploaded; 0 item(s) in the spool" in err, err
+    with backend.client("viewer") as v:
+        for k in range(2):
+            a = v.get(f"/actuators/EMA-000{k + 1}").json()
+            assert a["tests_count"] == 1 and a["latest"]["accepted"] is True
+            truth = unit_params(k, 4).as_dict()
+            est, std = a["latest"]["parameters"], a["latest"]["std"]
+            for p in ("R", "L", "D", "J", "Kt", "Ke"):
+                assert abs(est[p] - truth[p]) <= 5 * std[p] + 1e-3 * truth[p], (k, p, est[p], truth[p])
+
+
+def test_once_with_cst_only_drives_gives_current_driven_records(
+    backend: LiveBackend, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spool = tmp_path / "spool"
+    argv = [*FAST, "--simulate", "1", "--sim-modes", "cst", "--spool", str(spool)]
+    assert _gateway(*argv, "--backend", "http://127.0.0.1:9") == 0
+    err = capsys.readouterr().err
+    assert "cst test" in err and "torque (current) demand" in err
+    (path,) = spool.glob("*-test-*.json")
+    record = json.loads(path.read_text())
+    assert record["input"] == "current" and "u" not in record["signals"] and record["known"]["Kt"] > 0
+    # the analysis gives the mechanics; the backend refuses such a test with the reason (it is
+    # quarantined, not retried for ever)
+    result = analyze_record(parse_record(record))
+    assert result.accepted and result.parameters["J"] == pytest.approx(unit_params(0, 0).J, rel=0.03)
+    argv = [*FAST, "--simulate", "1", "--sim-modes", "cst", "--spool", str(spool), "--duration", "1"]
+    assert _gateway(*argv, "--backend", backend.url, "--api-key", backend.keys["gateway"]) == 0
+    reasons = [p.read_text() for p in (spool / "quarantine").glob("*.reason")]
+    assert len(reasons) == 2 and all("does not store such tests yet" in r for r in reasons)
+
+
+def test_a_bad_eds_or_option_is_one_line_and_touches_no_bus(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "drive.eds"
+    bad.write_text(DEFAULT_EDS.read_text().replace("[6079]", "[6979]").replace("=0x6079", "=0x6979"))
+    assert _gateway(*FAST, "--simulate", "1", "--eds", str(bad), "--spool", str(tmp_path / "s")) == 1
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith("ema gateway: ") and "lacks object 0x6079 (DC link circuit voltage)" in line
+    with pytest.raises(SystemExit) as exit_:
+        _gateway(*FAST, "--simulate", "1", "--closed-loop", "all")
+    assert exit_.value.code == 2
+    assert "--closed-loop is not available with --profile cia402" in capsys.readouterr().err
+
+
+def test_a_drive_that_goes_silent_is_a_recorded_failure_and_the_gateway_goes_on(tmp_path: Path) -> None:
+    channel = unique_channel("cia-silent")
+    fleet = simulated_fleet(2, seed=2)
+    drives = [SimulatedDrive(c) for c in fleet]
+    drives[0].faults.silent_at_sample = 200
+    host = DriveHost(can.Bus(interface="virtual", channel=channel), drives, watchdog_s=1.0)
+    spool = Spool(tmp_path / "spool")
+    config = Cia402Config(plan=CiaPlan(duration_s=2.0, rate_hz=500.0), test_every_s=None, lockstep=True)
+    svc = Cia402Service(can.Bus(interface="virtual", channel=channel), spool, None, config)
+    try:
+        svc.once = True
+        t0 = time.monotonic()
+        run(svc, lambda: len([d for d in svc.drives.values() if d.ident]) == 2 or time.monotonic() - t0 > 10)
+        svc.start_once()
+        run(svc, lambda: svc.once_done or time.monotonic() - t0 > 60)
+    finally:
+        svc.close()
+        host.close()
+    assert svc.once_done
+    assert [r["actuator_id"] for r in svc.records] == ["EMA-0002"]
+    (entry,) = [json.loads(line) for line in (spool.dir / "failures.jsonl").read_text().splitlines()]
+    assert entry["actuator_id"] == "EMA-0001" and entry["attempts"] == 1
+    assert "silent" in entry["reason"] or "heartbeat lost" in entry["reason"]
+    assert not drives[0].enabled
