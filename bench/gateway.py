@@ -1,6 +1,6 @@
 """Gateway benchmarks: decode and capture throughput, 8 actuators at 1 kHz live, CAN vs direct.
 
-Run: ``.venv/bin/python bench/gateway.py [--realtime 8 16] [--seeds 10]``.
+Run: ``.venv/bin/python bench/gateway.py [--realtime 8 16] [--seeds 10] [--cia402 4]``.
 
 1. **Throughput** (simulated time): the frames of N simultaneous 4 s, 1 kHz tests are generated
    once, then fed to the gateway service; its CPU time per frame (decode, integrity checks,
@@ -198,6 +198,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--realtime", type=int, nargs="*", default=[8, 16], metavar="N")
     ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--cia402", type=int, default=4, metavar="N", help="CiA 402 drives at once (0: skip)")
     args = ap.parse_args()
 
     th = throughput(8)
@@ -209,8 +210,10 @@ def main() -> None:
     print(f"   capture of one 4 s test: {th['capture_cpu_s_per_test']:.3f} s CPU")
     n_core = th["actuators_1khz_per_core"]
     print(f"   largest number of 1 kHz actuators one core decodes and captures at once: {n_core:.0f}")
+    dbc_per_drive = None
     for n in args.realtime:
         rt = realtime(n)
+        dbc_per_drive = rt["cpu_gateway_s"] / n / rt["wall_s"]
         lost = "none lost" if rt["records"] == n and not rt["failures"] else f"FAILURES {rt['failures']}"
         print(
             f"2. real time, {n} actuators at 1 kHz at once: {rt['records']}/{n} records, {lost}; "
@@ -228,6 +231,13 @@ def main() -> None:
             f"   {p:<3} mean {v['mean_abs_std']:.3f} std, max {v['max_abs_std']:.3f} std "
             f"({v['max_abs_rel_pct']:.4f} % of the value)"
         )
+    if args.cia402:
+        from bench.gateway_cia402 import report
+
+        if args.cia402 not in args.realtime:
+            rt = realtime(args.cia402)
+            dbc_per_drive = rt["cpu_gateway_s"] / args.cia402 / rt["wall_s"]
+        report(args.cia402, dbc_per_drive)
 
 
 if __name__ == "__main__":

@@ -126,11 +126,13 @@ def _with_arrays(record: TestRecord) -> TestRecord:
     s = record.signals
     arrays: dict[str, Any] = {
         k: np.asarray([np.nan if v is None else v for v in vals], dtype=np.float64)
-        for k, vals in (("u", s.u), ("i", s.i), ("w", s.w), ("x", s.x))
+        for k, vals in (("u", s.u), ("i_demand", s.i_demand), ("i", s.i), ("w", s.w), ("x", s.x))
         if vals is not None
     }
     extras = dict(s.model_extra or {})
-    record.signals = RecordSignals.model_construct(x=arrays.pop("x", None), **arrays, **extras)
+    record.signals = RecordSignals.model_construct(
+        x=arrays.pop("x", None), u=arrays.pop("u", None), **arrays, **extras
+    )
     return record
 
 

@@ -7,7 +7,7 @@ once; uploads run as jobs, as in the DBC profile's service.
 1. **Discovery.** A node id heard on 0x700 + id (boot-up or heartbeat) is identified by SDO
    (`gateway.cia402.identity`): named from 0x1018, its constants read, its test chosen. A drive
    that cannot be tested is *refused*: one log line and one ``failures.jsonl`` entry. A drive
-   whose heartbeat stops for three producer periods (at least 0.3 s) is *silent*; a test running
+   whose heartbeat stops for three producer periods (at least 0.5 s) is *silent*; a test running
    on it fails ("heartbeat lost").
 2. **Registry.** A found actuator is looked up at the backend, and registered when new.
 3. **Tests.** On the schedule (``test_every_s``) or once each (``--once``); a failed attempt is
@@ -223,7 +223,7 @@ class Cia402Service:
         for node_id, (t, state) in heard.items():
             d = self.drives.setdefault(node_id, DriveState(node_id))
             d.nmt = _NMT.get(state, d.nmt)
-            limit = max(0.3, 3e-3 * (d.ident.heartbeat_ms if d.ident and d.ident.heartbeat_ms else 100))
+            limit = max(0.5, 3e-3 * (d.ident.heartbeat_ms if d.ident and d.ident.heartbeat_ms else 100))
             quiet = wall - t
             if quiet > limit and not d.silent:
                 d.silent = True

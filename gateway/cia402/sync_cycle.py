@@ -13,13 +13,15 @@ A TPDO belongs to the last SYNC sent before the frame's timestamp, so a frame is
 the wrong sample; SYNC k+1 is not sent before the drives answered SYNC k (or the response time
 out passed), so a drive slower than one period makes the cycle late, not the sample wrong. A
 sample whose frames did not come is lost (its i, w, x are null in the record); a drive silent for
-``gap_s`` (and 20 periods) fails its test.
+``gap_s`` (and 20 periods) fails its test. A drive that missed a SYNC is not waited for again
+until it answers, so one silent drive costs the others one time-out, not one per sample.
 """
 
 from __future__ import annotations
 
 import bisect
 import logging
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -60,7 +62,9 @@ class CyclicRun:
     rate_hz : float
         Sample rate [Hz] (for the silence rule).
     gap_s : float
-        Longest silence mid-test [s] (at least 20 periods).
+        Longest silence mid-test [s]: a drive is silent after this long on the wall clock and at
+        least ``gap_s`` (and 20) sample periods of the cycle (in lock-step the cycle runs faster
+        than real time, and must not call a drive silent that a loaded host held up).
     """
 
     def __init__(
@@ -86,6 +90,8 @@ class CyclicRun:
         self.failure: str | None = None
         self.done = threading.Event()
         self._gap = max(round(gap_s * rate_hz), 20)
+        self._gap_s = gap_s
+        self._last_wall = time.monotonic()  # when the last frame came (the silence rule's clock)
         self._next = 0  # the next sample the cycle will close
         self._last_seen = -1
         self._decoders: list[list[PdoVariable]] = [[v for v in m.map if v.length] for m in self.tpdos]
@@ -121,6 +127,7 @@ class CyclicRun:
             return False
         rows[j] = values
         self._last_seen = max(self._last_seen, j)
+        self._last_wall = time.monotonic()
         return all(r[j] is not None for r in self.rows)
 
     def _complete(self, j: int) -> bool:
@@ -136,13 +143,15 @@ class CyclicRun:
         self._next = j + 1
         if self.done.is_set():
             return
-        if j - self._last_seen >= self._gap:
+        quiet_s = time.monotonic() - self._last_wall
+        last = j >= self.n - 1
+        if j - self._last_seen >= self._gap and (quiet_s >= self._gap_s or last):
             quiet = (j - self._last_seen) if self._last_seen >= 0 else j + 1
             self.fail(
-                f"the drive went silent mid-test: no TPDO for {quiet} samples"
+                f"the drive went silent mid-test: no TPDO for {quiet} samples ({quiet_s:.2f} s)"
                 + (f" after sample {self._last_seen}" if self._last_seen >= 0 else " from the start")
             )
-        elif j >= self.n - 1:
+        elif last:
             self.done.set()
 
 
@@ -226,6 +235,16 @@ class SyncCycle:
                 pdo.callbacks.remove(cb)
 
     def _loop(self) -> None:
+        # the threads that hand a cycle on (this one, canopen's notifier) must not wait for the
+        # interpreter behind a busy thread for the default 5 ms
+        saved = sys.getswitchinterval()
+        sys.setswitchinterval(min(saved, 0.0005))
+        try:
+            self._cycles()
+        finally:
+            sys.setswitchinterval(saved)
+
+    def _cycles(self) -> None:
         t_next = self.clock()
         while True:
             with self._cond:

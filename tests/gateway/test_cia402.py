@@ -16,7 +16,8 @@ import canopen
 import pytest
 
 from actuator.identification.perturbation import PerturbationDesign
-from ema.record import analyze_record, parse_record
+from actuator.identification.record_parser import parse_record
+from actuator.identification.records import analyze_record
 from gateway.can.capture import Failure
 from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.drive_test import CiaPlan, DriveTest

@@ -13,8 +13,9 @@ from pathlib import Path
 import can
 import pytest
 
+from actuator.identification.record_parser import parse_record
+from actuator.identification.records import analyze_record
 from ema.cli import main
-from ema.record import analyze_record, parse_record
 from gateway.cia402.drive_test import CiaPlan
 from gateway.cia402.eds import DEFAULT_EDS
 from gateway.cia402.service import Cia402Config, Cia402Service, run
