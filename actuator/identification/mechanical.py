@@ -27,7 +27,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from actuator.identification.analysis import AnalysisResult
-from actuator.identification.closed_loop import LoopAcceptance, identify_loop
+from actuator.identification.closed_loop import identify_loop
+from actuator.identification.closed_loop_acceptance import LoopAcceptance
 
 __all__ = ["NOT_IDENTIFIABLE", "analyze_current_driven"]
 

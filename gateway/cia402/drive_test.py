@@ -38,7 +38,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 from actuator.identification.perturbation import PerturbationDesign, split_seed
 from actuator.identification.record_parser import parse_record
 from contract.record import SCHEMA, RecordError
-from gateway.can.capture import Failure
+from gateway.can.assembly import Failure
 from gateway.cia402.identity import DriveIdentity
 from gateway.cia402.sync_cycle import CyclicRun, SyncCycle
 

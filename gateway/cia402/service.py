@@ -34,7 +34,7 @@ import can
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from gateway.can.capture import Failure
+from gateway.can.assembly import Failure
 from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.drive_test import CiaPlan, DriveTest
 from gateway.cia402.eds import load_eds

@@ -18,7 +18,7 @@ import pytest
 from actuator.identification.perturbation import PerturbationDesign
 from actuator.identification.record_parser import parse_record
 from actuator.identification.records import analyze_record
-from gateway.can.capture import Failure
+from gateway.can.assembly import Failure
 from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.drive_test import CiaPlan, DriveTest
 from gateway.cia402.eds import load_eds
