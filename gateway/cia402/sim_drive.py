@@ -235,6 +235,10 @@ class SimulatedDrive:
         self.params = self.config.story.params_at(self.age_days)
         self.plant.set_params(self.params)
         self.plant.enable_current_loop()
+        # the drive reads its sensors once as it enables (as the DBC node notes its start
+        # position), so a test's noise is the DBC node's for the same seed
+        st = self.plant.state
+        self._reading = self.sensors.read(st, self.t)
         self.samples = 0
         self.tests_enabled += 1
         self.last_sync = self.clock()
@@ -287,7 +291,7 @@ class SimulatedDrive:
         self.cycle_s = self.period_s()
 
     def _on_rpdo(self, pdo: PdoMap) -> None:
-        self._fresh = True
+        self._fresh = self.enabled  # a demand written before the enable feeds no cycle
 
     def _fill(self, pdo: PdoMap) -> None:
         for var in pdo.map:
