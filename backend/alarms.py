@@ -4,6 +4,10 @@ States: ``active_unacknowledged`` -> (ack) ``active_acknowledged`` -> (normal) `
 ``active_unacknowledged`` -> (normal) ``cleared_unacknowledged`` -> (ack) ``cleared``. One open
 alarm per actuator and cause: a worsening (watch -> alarm) updates it instead of adding another.
 An alarm is open until it is both cleared and acknowledged.
+
+Hysteresis (`backend.alarm_hysteresis`): an alarm rises at once, but clears, or softens from alarm
+to watch, only once its condition has been back past the recovery margin for a few tests.
+Shelved alarms (`backend.alarm_timers`) change as usual but notify nobody.
 """
 
 from __future__ import annotations
@@ -13,6 +17,8 @@ from dataclasses import dataclass
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
+from actuator.health import FAULT_FAMILIES
+from backend.alarm_hysteresis import Hysteresis
 from backend.webhooks.events import alarm_changed
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
 
@@ -32,9 +38,18 @@ class Condition:
 
 
 def sync_alarms(
-    session: Session, actuator: Actuator, conditions: list[Condition], actor: str = "system"
+    session: Session,
+    actuator: Actuator,
+    conditions: list[Condition],
+    actor: str = "system",
+    hysteresis: Hysteresis | None = None,
 ) -> None:
-    """Bring the actuator's alarms in line with the current conditions (one per cause)."""
+    """Bring the actuator's alarms in line with the current conditions (one per cause).
+
+    With ``hysteresis`` an open alarm whose condition is gone or milder keeps its severity until
+    it has recovered past the margin; without (no baseline in force, e.g. after a re-baseline)
+    it follows the conditions at once.
+    """
     if not conditions and actuator.open_alarms == 0:
         return  # the usual healthy test: nothing to raise, nothing open to clear
     now = utcnow()
@@ -58,6 +73,7 @@ def sync_alarms(
                 message=cond.message,
                 raised_at=now,
                 updated_at=now,
+                escalation_since=now,
             )
             session.add(alarm)
             session.flush()
@@ -65,23 +81,28 @@ def sync_alarms(
             alarm_changed(session, alarm, "raised")
             continue
         before = (alarm.state, alarm.severity)
+        severity = cond.severity
+        if hysteresis is not None and SEVERITY_RANK[severity] < SEVERITY_RANK[alarm.severity]:
+            severity = hysteresis.hold(_family(alarm), alarm.severity) or severity
         if alarm.state == "cleared_unacknowledged":  # back before anyone acknowledged it: same alarm
             alarm.state = "active_unacknowledged"
             alarm.cleared_at = None
-            _event(session, alarm, "reactivated", actor, severity=cond.severity)
-        if cond.severity != alarm.severity or list(cond.parameters) != alarm.parameters:
-            worse = SEVERITY_RANK[cond.severity] > SEVERITY_RANK[alarm.severity]
+            alarm.escalation_since = now
+            _event(session, alarm, "reactivated", actor, severity=severity)
+        if severity != alarm.severity or list(cond.parameters) != alarm.parameters:
+            worse = SEVERITY_RANK[severity] > SEVERITY_RANK[alarm.severity]
             if worse and alarm.state == "active_acknowledged":
                 alarm.state = "active_unacknowledged"  # a worse condition needs a new acknowledgement
+                alarm.escalation_since, alarm.escalation_level = now, 0
             _event(
                 session,
                 alarm,
                 "escalated" if worse else "updated",
                 actor,
-                severity=cond.severity,
+                severity=severity,
                 parameters=list(cond.parameters),
             )
-        alarm.severity = cond.severity
+        alarm.severity = severity
         alarm.parameters = list(cond.parameters)
         alarm.message = cond.message
         alarm.updated_at = now
@@ -89,6 +110,13 @@ def sync_alarms(
             alarm_changed(session, alarm, "updated")
     for cause, alarm in open_alarms.items():
         if cause in current or alarm.state.startswith("cleared"):
+            continue
+        kept = hysteresis.hold(_family(alarm), alarm.severity) if hysteresis is not None else None
+        if kept is not None:  # not recovered past the margin yet: the alarm stays active
+            if kept != alarm.severity:
+                _event(session, alarm, "updated", actor, severity=kept, parameters=alarm.parameters)
+                alarm.severity, alarm.updated_at = kept, now
+                alarm_changed(session, alarm, "updated")
             continue
         alarm.state = "cleared" if alarm.state == "active_acknowledged" else "cleared_unacknowledged"
         alarm.is_open = alarm.state != "cleared"
@@ -136,6 +164,11 @@ def acknowledge(session: Session, alarm: Alarm, actor: str, comment: str) -> boo
     _event(session, alarm, "acknowledged", actor, comment=comment)
     alarm_changed(session, alarm, "acknowledged")
     return True
+
+
+def _family(alarm: Alarm) -> tuple[str, ...]:
+    """The parameters whose recovery clears an alarm: its cause's family (or those it blamed)."""
+    return FAULT_FAMILIES.get(alarm.cause) or tuple(alarm.parameters)
 
 
 def _event(session: Session, alarm: Alarm, kind: str, actor: str, **detail: object) -> None:

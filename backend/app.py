@@ -19,6 +19,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from backend.alarm_timers import start_timers
 from backend.analysis_service import AnalysisPool
 from backend.api.deps import CurrentReader
 from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests, webhooks
@@ -137,9 +138,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if purged:
             log.info("retention: dropped the raw signals of %d tests", purged)
         stop_webhooks = start_worker(app.state.sessions, settings)
+        stop_timers = start_timers(app.state.sessions, settings)
         try:
             yield
         finally:
+            await stop_timers()
             await stop_webhooks()
             app.state.pool.close()
             engine.dispose()

@@ -22,8 +22,8 @@ ROLES = ("viewer", "maintainer", "gateway", "admin")
 # What each role may do. Reads are separate: every role may read (and anyone, with public reads).
 _GATEWAY = frozenset({"upload_test", "register_new_actuator", "read_test_requests", "update_test_request"})
 _MAINTAINER = frozenset(
-    {"upload_test", "register_new_actuator", "update_actuator", "ack_alarm", "rebaseline", "request_test",
-     "read_test_requests"}
+    {"upload_test", "register_new_actuator", "update_actuator", "ack_alarm", "shelve_alarm", "rebaseline",
+     "request_test", "read_test_requests"}
 )  # fmt: skip
 PERMISSIONS: dict[str, frozenset[str]] = {
     "viewer": frozenset(),

@@ -66,6 +66,35 @@ class Settings(BaseSettings):
         "the fleet summary reports the progress",
     )
 
+    alarm_recovery_margin: float = Field(
+        default=0.2,
+        ge=0.0,
+        lt=1.0,
+        description="hysteresis: an alarm clears (or drops from alarm to watch) only once its parameters' "
+        "change is back inside the threshold by this fraction of it (0.2: inside 80 % of it)",
+    )
+    alarm_clear_tests: int = Field(
+        default=3,
+        ge=1,
+        le=50,
+        description="consecutive accepted tests past the recovery margin that an alarm needs to clear",
+    )
+    alarm_escalate_after_s: float = Field(
+        default=8 * 3600.0,
+        ge=0.0,
+        description="an active alarm nobody acknowledged escalates one level after this long, and again "
+        "after as long again [s]; 0 turns escalation off",
+    )
+    alarm_escalation_max: int = Field(
+        default=3, ge=1, le=10, description="highest escalation level of an unacknowledged alarm"
+    )
+    alarm_max_shelve_s: float = Field(
+        default=30 * 86400.0, gt=0, description="longest an alarm may be shelved for [s]"
+    )
+    alarm_timer_poll_s: float = Field(
+        default=5.0, gt=0, description="how often shelves that ran out and overdue alarms are looked for [s]"
+    )
+
     webhook_allow_private: bool = Field(
         default=False, description="webhooks may target loopback, link-local and private addresses"
     )

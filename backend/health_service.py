@@ -19,6 +19,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from actuator import health
+from backend.alarm_hysteresis import Hysteresis
 from backend.alarms import Condition, sync_alarms
 from backend.config import Settings
 from backend.errors import Problem
@@ -167,12 +168,11 @@ def refresh_health(
         upload) only it is assessed, continuing the detectors from the previous test: the cost
         does not grow with the actuator's history. Otherwise the whole period is walked again.
     """
-    del settings  # the thresholds carry everything the assessment needs
     th = thresholds_for(session, a)
     b = _current_baseline(session, a)
     given = _given_baseline(b)
     if not full and new is not None and given is not None and _is_newest(a, new):
-        _assess_newest(session, a, b, given, new, th)
+        _assess_newest(session, a, b, given, new, th, settings)
         return
     rows = list(
         session.scalars(
@@ -186,7 +186,7 @@ def refresh_health(
         _activate(b, series.baseline)
         full = True  # the members were stored before the baseline existed: write them all
     _write_points(rows, series, b, full)
-    _update_actuator(session, a, series, b)
+    _update_actuator(session, a, series, b, settings)
 
 
 def _given_baseline(b: Baseline) -> health.Baseline | None:
@@ -207,7 +207,13 @@ def _is_newest(a: Actuator, new: TestRun) -> bool:
 
 
 def _assess_newest(
-    session: Session, a: Actuator, b: Baseline, given: health.Baseline, new: TestRun, th: health.Thresholds
+    session: Session,
+    a: Actuator,
+    b: Baseline,
+    given: health.Baseline,
+    new: TestRun,
+    th: health.Thresholds,
+    settings: Settings,
 ) -> None:
     """`refresh_health` for a new latest test: one detector step from the stored state."""
     stored = session.scalars(
@@ -226,7 +232,7 @@ def _assess_newest(
         new.status, new.health = point.status, point.to_json()
     else:
         new.status, new.health = None, None
-    _update_actuator(session, a, health.summarise(points, given, state, th), b, newest=new)
+    _update_actuator(session, a, health.summarise(points, given, state, th), b, settings, newest=new)
 
 
 def _activate(b: Baseline, formed: health.Baseline) -> None:
@@ -249,7 +255,12 @@ def _write_points(rows: list[TestRun], series: health.SeriesHealth, b: Baseline,
 
 
 def _update_actuator(
-    session: Session, a: Actuator, series: health.SeriesHealth, b: Baseline, newest: TestRun | None = None
+    session: Session,
+    a: Actuator,
+    series: health.SeriesHealth,
+    b: Baseline,
+    settings: Settings,
+    newest: TestRun | None = None,
 ) -> None:
     """Carry the series' conclusions to the actuator row and its alarms.
 
@@ -283,7 +294,12 @@ def _update_actuator(
     else:
         a.worst_parameter, a.worst_change_pct = None, None
     a.time_to_alarm = _forecast_json(series, b, thresholds_n=_n_baseline(session, a))
-    sync_alarms(session, a, _conditions(last, series) if last is not None else [])
+    conditions = _conditions(last, series) if last is not None else []
+    hysteresis = None  # without a baseline in force (a re-baseline) nothing holds the alarms up
+    if last is not None and (conditions or a.open_alarms):
+        th = thresholds_for(session, a)
+        hysteresis = Hysteresis(series.points, th, settings.alarm_recovery_margin, settings.alarm_clear_tests)
+    sync_alarms(session, a, conditions, hysteresis=hysteresis)
     if a.status != previous:
         status_changed(session, a, previous)
 

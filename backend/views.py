@@ -124,4 +124,11 @@ def alarm_public(alarm: Alarm, actuator_id: str) -> AlarmPublic:
         acknowledged_by=alarm.acknowledged_by,
         acknowledged_at=alarm.acknowledged_at,
         comment=alarm.comment,
+        shelved=alarm.shelved_until is not None,
+        shelved_until=alarm.shelved_until,
+        shelved_at=alarm.shelved_at,
+        shelved_by=alarm.shelved_by,
+        shelve_reason=alarm.shelve_reason,
+        escalation_level=alarm.escalation_level or 0,
+        escalated_at=alarm.escalated_at,
     )

@@ -24,6 +24,7 @@ from sqlalchemy import (
     Text,
     TypeDecorator,
     UniqueConstraint,
+    text,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -246,7 +247,10 @@ class Alarm(Base):
     """An alarm with the ISA-18.2 style lifecycle; at most one open per actuator and cause."""
 
     __tablename__ = "alarms"
-    __table_args__ = (Index("ix_alarms_actuator_cause_open", "actuator_pk", "cause", "is_open"),)
+    __table_args__ = (
+        Index("ix_alarms_actuator_cause_open", "actuator_pk", "cause", "is_open"),
+        Index("ix_alarms_shelved_until", "shelved_until"),
+    )
     id: Mapped[int] = mapped_column(primary_key=True)
     actuator_pk: Mapped[int] = mapped_column(ForeignKey("actuators.id", ondelete="CASCADE"))
     cause: Mapped[str] = mapped_column(String(32))
@@ -261,6 +265,15 @@ class Alarm(Base):
     acknowledged_by: Mapped[str | None] = mapped_column(String(100), default=None)
     acknowledged_at: Mapped[datetime | None] = mapped_column(default=None)
     comment: Mapped[str | None] = mapped_column(Text, default=None)
+    # Shelving: no notification until ``shelved_until`` (then the timers unshelve it).
+    shelved_until: Mapped[datetime | None] = mapped_column(default=None)
+    shelved_at: Mapped[datetime | None] = mapped_column(default=None)
+    shelved_by: Mapped[str | None] = mapped_column(String(100), default=None)
+    shelve_reason: Mapped[str | None] = mapped_column(Text, default=None)
+    # Escalation of an active alarm nobody acknowledged: its level and when its clock (re)started.
+    escalation_level: Mapped[int] = mapped_column(default=0, server_default=text("0"))
+    escalation_since: Mapped[datetime | None] = mapped_column(default=None)
+    escalated_at: Mapped[datetime | None] = mapped_column(default=None)
 
 
 class AlarmEvent(Base):

@@ -124,8 +124,13 @@ def _actuator_id(session: Session, alarm: Alarm) -> str:
 
 
 def alarm_changed(session: Session, alarm: Alarm, kind: str) -> None:
-    """``alarm.<kind>`` (raised, updated, acknowledged, cleared) with the alarm as the API gives it."""
+    """``alarm.<kind>`` (raised, updated, acknowledged, cleared) with the alarm as the API gives it.
+
+    A shelved alarm notifies nobody; its unshelving sends ``alarm.updated`` with its state then."""
     from backend.views import alarm_public  # backend.views imports the health service, which imports us
+
+    if alarm.shelved_until is not None:
+        return
 
     aid = _actuator_id(session, alarm)
     emit(session, f"alarm.{kind}", alarm_public(alarm, aid).model_dump(mode="json"), aid)

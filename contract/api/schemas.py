@@ -37,9 +37,11 @@ __all__ = [
     "ForecastPublic",
     "RebaselineRequest",
     "SearchText",
+    "ShelveRequest",
     "TestPublic",
     "TestsPublic",
     "ThresholdsOverride",
+    "UnshelveRequest",
 ]
 
 NO_NUL = r"^[^\x00]*$"
@@ -285,6 +287,17 @@ class AlarmPublic(BaseModel):
     acknowledged_by: str | None
     acknowledged_at: datetime | None
     comment: str | None
+    shelved: bool = Field(default=False, description="shelved: it changes as usual but notifies nobody")
+    shelved_until: datetime | None = Field(default=None, description="when the shelf ends by itself")
+    shelved_at: datetime | None = None
+    shelved_by: str | None = None
+    shelve_reason: str | None = None
+    escalation_level: int = Field(
+        default=0,
+        description="0, or how many times it escalated while active and unacknowledged "
+        "(every EMA_ALARM_ESCALATE_AFTER_S)",
+    )
+    escalated_at: datetime | None = Field(default=None, description="its last escalation")
 
 
 class AlarmsPublic(BaseModel):
@@ -304,6 +317,21 @@ class AckRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     comment: Note = Field(examples=["brake inspection booked for Monday"])
+
+
+class ShelveRequest(BaseModel):
+    """Shelve an alarm: it notifies nobody until ``until``, then it is unshelved by itself."""
+
+    model_config = ConfigDict(extra="forbid")
+    reason: Note = Field(examples=["sensor cable replaced on Friday; the drift is known"])
+    until: UtcTime = Field(description="when the shelf ends (in the future, at most EMA_ALARM_MAX_SHELVE_S)")
+
+
+class UnshelveRequest(BaseModel):
+    """End a shelf before its time."""
+
+    model_config = ConfigDict(extra="forbid")
+    comment: str = Field(default="", max_length=2000, pattern=NO_NUL)
 
 
 class RebaselineRequest(BaseModel):

@@ -257,7 +257,7 @@ export interface paths {
         };
         /**
          * List Alarms
-         * @description Alarms, newest first, filterable by state, severity, actuator and open/closed.
+         * @description Alarms, newest first, filterable by state, severity, actuator, open/closed and shelved.
          */
         get: operations["alarms-list_alarms"];
         put?: never;
@@ -322,6 +322,47 @@ export interface paths {
         get: operations["alarms-alarm_history"];
         put?: never;
         post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/alarms/{alarm_id}/shelve": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Shelve Alarm
+         * @description Shelve an open alarm until a time, with a reason (maintainer or admin): it notifies nobody
+         *     until then, and is unshelved by itself at that time. Shelving a shelved alarm moves its end.
+         */
+        post: operations["alarms-shelve_alarm"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/alarms/{alarm_id}/unshelve": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Unshelve Alarm
+         * @description End an alarm's shelf before its time (maintainer or admin); receivers get its state.
+         */
+        post: operations["alarms-unshelve_alarm"];
         delete?: never;
         options?: never;
         head?: never;
@@ -948,6 +989,17 @@ export interface components {
             cleared_at: string | null;
             /** Comment */
             comment: string | null;
+            /**
+             * Escalated At
+             * @description its last escalation
+             */
+            escalated_at?: string | null;
+            /**
+             * Escalation Level
+             * @description 0, or how many times it escalated while active and unacknowledged (every EMA_ALARM_ESCALATE_AFTER_S)
+             * @default 0
+             */
+            escalation_level: number;
             /** Message */
             message: string;
             /** Parameters */
@@ -962,6 +1014,23 @@ export interface components {
              * @enum {string}
              */
             severity: "watch" | "alarm";
+            /** Shelve Reason */
+            shelve_reason?: string | null;
+            /**
+             * Shelved
+             * @description shelved: it changes as usual but notifies nobody
+             * @default false
+             */
+            shelved: boolean;
+            /** Shelved At */
+            shelved_at?: string | null;
+            /** Shelved By */
+            shelved_by?: string | null;
+            /**
+             * Shelved Until
+             * @description when the shelf ends by itself
+             */
+            shelved_until?: string | null;
             /**
              * State
              * @enum {string}
@@ -1495,6 +1564,23 @@ export interface components {
             total: number;
         };
         /**
+         * ShelveRequest
+         * @description Shelve an alarm: it notifies nobody until ``until``, then it is unshelved by itself.
+         */
+        ShelveRequest: {
+            /**
+             * Reason
+             * @example sensor cable replaced on Friday; the drift is known
+             */
+            reason: string;
+            /**
+             * Until
+             * Format: date-time
+             * @description when the shelf ends (in the future, at most EMA_ALARM_MAX_SHELVE_S)
+             */
+            until: string;
+        };
+        /**
          * TestPublic
          * @description A stored test and its analysis.
          */
@@ -1688,6 +1774,17 @@ export interface components {
             watch_pct?: {
                 [key: string]: number;
             } | null;
+        };
+        /**
+         * UnshelveRequest
+         * @description End a shelf before its time.
+         */
+        UnshelveRequest: {
+            /**
+             * Comment
+             * @default
+             */
+            comment: string;
         };
         /**
          * WebhookCreate
@@ -3110,6 +3207,8 @@ export interface operations {
                 /** @description only open (true) or only closed (false) alarms */
                 open?: boolean | null;
                 severity?: ("watch" | "alarm")[] | null;
+                /** @description only shelved (true) or only unshelved (false) */
+                shelved?: boolean | null;
                 state?: ("active_unacknowledged" | "active_acknowledged" | "cleared_unacknowledged" | "cleared")[] | null;
             };
             header?: never;
@@ -3433,6 +3532,256 @@ export interface operations {
             };
             /** @description Not Found */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "alarms-shelve_alarm": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                alarm_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ShelveRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AlarmPublic"];
+                };
+            };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "alarms-unshelve_alarm": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                alarm_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["UnshelveRequest"] | null;
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AlarmPublic"];
+                };
+            };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
                 headers: {
                     [name: string]: unknown;
                 };

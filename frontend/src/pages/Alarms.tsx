@@ -171,6 +171,16 @@ export function AlarmsPage({ params }: { params: URLSearchParams }) {
                         </td>
                         <td data-label="State">
                           <AlarmStateTag state={al.state} />
+                          {al.shelved && al.shelved_until && (
+                            <div class="muted small" data-testid="shelved" title={al.shelve_reason ?? undefined}>
+                              shelved, ends <Time iso={al.shelved_until} text={formatRelative(al.shelved_until, now)} />
+                            </div>
+                          )}
+                          {al.escalation_level > 0 && (
+                            <div class="small" data-testid="escalated">
+                              escalated ×{al.escalation_level} (not acknowledged)
+                            </div>
+                          )}
                         </td>
                         <td data-label="Raised">
                           <Time iso={al.raised_at} text={formatRelative(al.raised_at, now)} />

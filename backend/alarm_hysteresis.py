@@ -1,0 +1,93 @@
+"""Hysteresis of alarms (ISA-18.2 deadband and off-delay): when an open alarm may clear or soften.
+
+The health assessment gives each test a level per parameter (`actuator.health`); an alarm follows
+the level of its cause's parameters. Left at that, a parameter hovering on its threshold flaps:
+raised, cleared, raised again at every other test. So an alarm rises at once but comes down only
+when its condition has returned past a *recovery margin*, in every one of the last
+``clear_tests`` accepted tests:
+
+* an open alarm clears when each parameter of its cause is at ``ok`` and its change is inside
+  ``(1 - margin)`` times its watch threshold, in each of those tests;
+* an alarm at severity ``alarm`` drops to ``watch`` when no parameter of its cause is at
+  ``alarm`` and each change is inside ``(1 - margin)`` times its alarm threshold, in each of
+  those tests.
+
+With the defaults (margin 0.2, three tests) friction (watch 10 %, alarm 20 %) must be back under
+8 % for three tests in a row to clear. A worsening is never delayed. Pure functions on
+`actuator.health` points: no I/O.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from actuator import health
+
+__all__ = ["Hysteresis"]
+
+
+@dataclass(frozen=True)
+class Hysteresis:
+    """What an open alarm may do, given the actuator's most recent assessed tests.
+
+    Parameters
+    ----------
+    points : sequence of PointHealth
+        The actuator's assessed tests in time order (baseline members are ignored); only the last
+        ``clear_tests`` matter.
+    thresholds : Thresholds
+        The thresholds the points were assessed against [%].
+    margin : float
+        Recovery margin, a fraction of the threshold in [0, 1) [-].
+    clear_tests : int
+        Consecutive accepted tests that must be past the margin [tests].
+    """
+
+    points: Sequence[health.PointHealth]
+    thresholds: health.Thresholds
+    margin: float = 0.2
+    clear_tests: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.margin < 1.0:
+            raise ValueError(f"the recovery margin must be in [0, 1), got {self.margin}")
+        if self.clear_tests < 1:
+            raise ValueError(f"clear_tests must be at least 1, got {self.clear_tests}")
+        assessed = [p for p in self.points if not p.in_baseline and p.parameters]
+        object.__setattr__(self, "points", tuple(assessed[-self.clear_tests :]))
+
+    def hold(self, parameters: Iterable[str], severity: str) -> str | None:
+        """The severity an open alarm keeps, or None when it has recovered and may clear.
+
+        Parameters
+        ----------
+        parameters : iterable of str
+            The parameters of the alarm's cause (`actuator.health.FAULT_FAMILIES`).
+        severity : str
+            The alarm's severity now, ``watch`` or ``alarm``.
+
+        Returns
+        -------
+        str or None
+            ``alarm`` while it may not soften, ``watch`` while it may not clear, None once it
+            has recovered. Fewer than ``clear_tests`` assessed tests never recover an alarm.
+        """
+        params = tuple(parameters)
+        if len(self.points) < self.clear_tests:
+            return severity
+        if severity == "alarm" and not self._back_inside(params, self.thresholds.alarm_pct, ("ok", "watch")):
+            return "alarm"
+        if not self._back_inside(params, self.thresholds.watch_pct, ("ok",)):
+            return "watch"
+        return None
+
+    def _back_inside(self, params: Sequence[str], limits: dict[str, float], levels: tuple[str, ...]) -> bool:
+        """Every recent test has every parameter at one of ``levels`` and inside the margin."""
+        keep = 1.0 - self.margin
+        return all(
+            ph.level in levels and abs(ph.change_pct) <= keep * limits[p]
+            for point in self.points
+            for p in params
+            if (ph := point.parameters.get(p)) is not None
+        )
