@@ -101,6 +101,7 @@ STATEFUL_RULES = [
     "PUT /api/v1/fleet/thresholds",
     "POST /api/v1/webhooks",
     "PATCH /api/v1/webhooks/{webhook_id}",
+    "POST /api/v1/alarms/{alarm_id}/shelve",
 ]
 """Operations whose bodies can be refused for a reason JSON Schema cannot state.
 
@@ -111,7 +112,10 @@ naming the field; that is the right answer, so for these operations (only) the p
 check counts 422 among the expected statuses. Every other check runs on them as on the rest.
 
 Webhook URLs likewise: the host is resolved and a loopback, link-local or private address is
-refused (422 naming the rule), and a name that does not resolve (this machine has no DNS) too."""
+refused (422 naming the rule), and a name that does not resolve (this machine has no DNS) too.
+
+A shelf's end must lie in the future and within the longest shelf from now: a time that is valid
+by the schema may have passed (422 naming ``until``)."""
 
 CONFIG = schemathesis.Config.from_dict(
     {
