@@ -4,7 +4,7 @@ The health assessment gives each test a level per parameter (`actuator.health`);
 the level of its cause's parameters. Left at that, a parameter hovering on its threshold flaps:
 raised, cleared, raised again at every other test. So an alarm rises at once but comes down only
 when its condition has returned past a *recovery margin*, in every one of the last
-``clear_tests`` accepted tests:
+``clear_tests`` accepted tests (every one of the baseline period's, if it has fewer):
 
 * an open alarm clears when each parameter of its cause is at ``ok`` and its change is inside
   ``(1 - margin)`` times its watch threshold, in each of those tests;
@@ -41,7 +41,8 @@ class Hysteresis:
     margin : float
         Recovery margin, a fraction of the threshold in [0, 1) [-].
     clear_tests : int
-        Consecutive accepted tests that must be past the margin [tests].
+        Consecutive accepted tests that must be past the margin [tests]; they are counted in the
+        points given (the upload path gives the trend window, at least 3 tests).
     """
 
     points: Sequence[health.PointHealth]
@@ -71,11 +72,11 @@ class Hysteresis:
         -------
         str or None
             ``alarm`` while it may not soften, ``watch`` while it may not clear, None once it
-            has recovered. Fewer than ``clear_tests`` assessed tests never recover an alarm.
+            has recovered. When the baseline period has fewer than ``clear_tests`` assessed
+            tests, all of them must be past the margin: the period shows no condition at all
+            (a re-analysis or new thresholds found that it never was).
         """
         params = tuple(parameters)
-        if len(self.points) < self.clear_tests:
-            return severity
         if severity == "alarm" and not self._back_inside(params, self.thresholds.alarm_pct, ("ok", "watch")):
             return "alarm"
         if not self._back_inside(params, self.thresholds.watch_pct, ("ok",)):
