@@ -22,7 +22,7 @@ from backend.alarm_hysteresis import Hysteresis
 from backend.webhooks.events import alarm_changed
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
 
-__all__ = ["Condition", "acknowledge", "sync_alarms"]
+__all__ = ["Condition", "acknowledge", "alarm_scope", "sync_alarms"]
 
 SEVERITY_RANK = {"watch": 1, "alarm": 2}
 
@@ -37,29 +37,36 @@ class Condition:
     message: str
 
 
+def alarm_scope(cause: str) -> str:
+    """Which assessment owns an alarm: ``loop`` (closed-loop tests, causes ``loop_*``) or ``test``."""
+    return "loop" if cause.startswith("loop_") else "test"
+
+
 def sync_alarms(
     session: Session,
     actuator: Actuator,
     conditions: list[Condition],
     actor: str = "system",
     hysteresis: Hysteresis | None = None,
+    scope: str = "test",
 ) -> None:
-    """Bring the actuator's alarms in line with the current conditions (one per cause).
+    """Bring the actuator's alarms of one ``scope`` in line with the current conditions (one per cause).
 
     With ``hysteresis`` an open alarm whose condition is gone or milder keeps its severity until
     it has recovered past the margin; without (no baseline in force, e.g. after a re-baseline)
-    it follows the conditions at once.
+    it follows the conditions at once. ``scope`` is the assessment the conditions come from
+    (`alarm_scope`): the condition monitoring of the perturbation tests, or the closed-loop tests;
+    the other's alarms are left alone.
     """
     if not conditions and actuator.open_alarms == 0:
         return  # the usual healthy test: nothing to raise, nothing open to clear
     now = utcnow()
-    open_alarms = {
-        a.cause: a
-        for a in session.scalars(
-            # FOR UPDATE (PostgreSQL): an acknowledgement in flight finishes first, and is seen
-            select(Alarm).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True)).with_for_update()
-        )
-    }
+    # FOR UPDATE (PostgreSQL): an acknowledgement in flight finishes first, and is seen
+    every_open = session.scalars(
+        select(Alarm).where(Alarm.actuator_pk == actuator.id, Alarm.is_open.is_(True)).with_for_update()
+    ).all()
+    open_alarms = {a.cause: a for a in every_open if alarm_scope(a.cause) == scope}
+    others = sum(1 for a in every_open if alarm_scope(a.cause) != scope)
     current = {c.cause: c for c in conditions}
     for cause, cond in current.items():
         alarm = open_alarms.get(cause)
@@ -126,7 +133,7 @@ def sync_alarms(
         alarm_changed(session, alarm, "cleared")
     still_open = [a for a in open_alarms.values() if a.is_open]
     raised = [c for c in current if c not in open_alarms]
-    actuator.open_alarms = len(still_open) + len(raised)
+    actuator.open_alarms = len(still_open) + len(raised) + others
 
 
 _ACK = {"active_unacknowledged": "active_acknowledged", "cleared_unacknowledged": "cleared"}

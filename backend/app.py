@@ -22,7 +22,17 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from backend.alarm_timers import start_timers
 from backend.analysis_service import AnalysisPool
 from backend.api.deps import CurrentReader
-from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests, webhooks
+from backend.api.routes import (
+    actuators,
+    alarms,
+    fleet,
+    keys,
+    loop_tests,
+    loop_trend,
+    test_requests,
+    tests,
+    webhooks,
+)
 from backend.config import Settings, get_settings
 from backend.errors import COMMON_ERRORS, ServerErrors, install_handlers, problem_response
 from backend.locks import KeyedLocks
@@ -162,7 +172,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.auth_failures = AuthFailureLimiter(settings.auth_fail_limit)
     app.state.trend_images = TrendImages(max_waiting=settings.trend_render_queue)
     install_handlers(app)
-    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, keys, webhooks):
+    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, loop_trend, keys, webhooks):
         app.include_router(module.router, prefix="/api/v1", responses=COMMON_ERRORS)
 
     def openapi() -> dict[str, Any]:

@@ -93,6 +93,7 @@ def _loop_config(args: argparse.Namespace) -> Any:
         wn_hz=args.loop_wn_hz,
         zeta=args.loop_zeta,
         accommodate=not args.no_accommodation,
+        design_from=args.loop_design_from,
     )
 
 
@@ -665,6 +666,13 @@ def register(sub: Any) -> None:
         choices=("sleep", "spin"),
         default="sleep",
         help="between samples: sleep, or spin (wakes within microseconds; takes a core)",
+    )
+    loop.add_argument(
+        "--loop-design-from",
+        choices=("tests", "loop-tests"),
+        default="tests",
+        help="re-design each loop from the latest accepted perturbation test (tests, the default) "
+        "or closed-loop identification (loop-tests: J, D, Kt from its mass, friction, force/A)",
     )
     loop.add_argument(
         "--loop-test-every",

@@ -7,6 +7,8 @@
 - ``loop``: one control step, observer bank then PIP law, on one actuator (`ControlStep`), and its
   design from an estimate (`design_from_estimate`); the gateway runs exactly this step;
 - ``loop_experiment``: the paper's closed-loop experiment on the simulator;
+- ``loop_model``: a closed-loop identification's load model back at the motor, for a design
+  (`motor_parameters_from_load`);
 - ``scenario_file``: the scenario file of ``ema scenario`` and its validation (`parse_scenario`);
 - ``scenario``: a scenario run in simulated time against the simulated drive (`run_scenario`).
 
@@ -29,6 +31,7 @@ from actuator.control.loop_experiment import (
     effective_load_parameters,
     run_loop_experiment,
 )
+from actuator.control.loop_model import motor_parameters_from_load
 from actuator.control.pip import (
     PipController,
     PipDesign,
@@ -70,6 +73,7 @@ __all__ = [
     "identify",
     "kalman_gains",
     "model_error_from_estimate",
+    "motor_parameters_from_load",
     "parse_scenario",
     "place_poles",
     "run_loop_experiment",

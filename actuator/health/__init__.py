@@ -14,7 +14,9 @@ does I/O. In the order of the blocks:
 - ``prognosis`` (prognostics): the time to alarm of each parameter from its trend
   (`project_time_to_alarm`, `forecast_parameter`);
 - ``like_units``: statistics across like units of a fleet (robust scale, outliers, a fleet
-  baseline for a unit that has none of its own).
+  baseline for a unit that has none of its own);
+- ``loop_trend``: the same baseline and CUSUM levels for the four load parameters of the
+  closed-loop identification (`assess_loop_series`; the offset is trended, not judged).
 
 Parameters are the six symbols of `actuator.model.params.PARAMETER_NAMES` in SI units; changes are
 in percent of the baseline value; times are epoch seconds [s].
@@ -36,6 +38,15 @@ from actuator.health.like_units import (
     robust_scale,
     robust_z,
     unit_value,
+)
+from actuator.health.loop_trend import (
+    LOOP_MONITORED,
+    LOOP_PARAMETERS,
+    LoopBaseline,
+    LoopPoint,
+    LoopThresholds,
+    assess_loop_series,
+    form_loop_baseline,
 )
 from actuator.health.prognosis import (
     FORECAST_STATES,
@@ -63,6 +74,8 @@ __all__ = [
     "FAULT_FAMILIES",
     "FORECAST_STATES",
     "LEVELS",
+    "LOOP_MONITORED",
+    "LOOP_PARAMETERS",
     "MIN_SCALE_REL",
     "MIN_UNITS",
     "OUTLIER_Z",
@@ -72,6 +85,9 @@ __all__ = [
     "Baseline",
     "DetectorState",
     "Forecast",
+    "LoopBaseline",
+    "LoopPoint",
+    "LoopThresholds",
     "ParameterDistribution",
     "ParameterHealth",
     "PointHealth",
@@ -79,6 +95,7 @@ __all__ = [
     "SeriesHealth",
     "TestEstimate",
     "Thresholds",
+    "assess_loop_series",
     "assess_series",
     "assess_test",
     "blame_and_faults",
@@ -89,6 +106,7 @@ __all__ = [
     "fleet_baseline",
     "forecast_parameter",
     "form_baseline",
+    "form_loop_baseline",
     "outliers",
     "project_time_to_alarm",
     "robust_scale",

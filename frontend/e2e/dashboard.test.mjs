@@ -365,6 +365,33 @@ describe("actuator page", () => {
     await page.screenshot({ path: join(SCREENSHOTS, "actuator-tablet.png"), fullPage: true });
     await page.context().close();
   });
+
+  it("shows the closed-loop identification card: the four load parameters and their level", async () => {
+    const loop = await apiGet(server.url, "api/v1/actuators/EMA-0001/loop-trend");
+    assert.equal(loop.count, seed.loop_tests["EMA-0001"]);
+    const page = await open("/actuators/EMA-0001");
+    await page.waitForSelector("[data-testid=loop-table]");
+    const shown = await page.$$eval("[data-testid=loop-table] tbody tr", (trs) =>
+      trs.map((tr) => ({ param: tr.dataset.param, cells: [...tr.querySelectorAll("td")].map((td) => td.textContent.trim()) })),
+    );
+    assert.deepEqual(shown.map((r) => r.param), ["mass_kg", "viscous_Ns_per_m", "coulomb_N", "offset_N"]);
+    const last = loop.points.at(-1);
+    // the newest mass as the API has it, to the card's four significant figures
+    const mass = Number(shown[0].cells[0].replace(/[^0-9.]/g, ""));
+    assert.ok(Math.abs(mass - last.parameters.mass_kg) <= 1, `mass ${mass} vs ${last.parameters.mass_kg}`);
+    assert.equal(shown[3].cells[4], "not judged", "the offset is trended, not judged");
+    assert.equal(await page.getAttribute("[data-testid=loop-level]", "data-level"), loop.level);
+    assert.equal(loop.level, "ok");
+    await page.locator("[data-testid=loop-card]").screenshot({ path: join(SCREENSHOTS, "actuator-loop.png") });
+    page.assertNoErrors();
+    await page.context().close();
+
+    const none = await open("/actuators/EMA-0003");
+    await none.waitForSelector("[data-testid=loop-card] [data-testid=empty]");
+    assert.match(await none.textContent("[data-testid=loop-card]"), /No closed-loop test yet/);
+    none.assertNoErrors();
+    await none.context().close();
+  });
 });
 
 describe("actuator page, changing actuator", () => {

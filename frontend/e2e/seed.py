@@ -8,6 +8,9 @@ model, uploaded over the real API, analysed by SRIV, assessed against a baseline
 * EMA-0004 a baseline still forming (status unknown); EMA-0005 healthy with one refused test;
 * EMA-0006 re-baselined after maintenance (the baseline change is marked in its trend).
 
+EMA-0001 also has six closed-loop identification tests (``ema.loop/1``, the section 4.1
+experiment on the simulator): a baseline of five and one judged against it (the loop card).
+
 Writes a JSON file with a maintainer, a viewer and a gateway key and what the tests should see.
 """
 
@@ -25,12 +28,13 @@ sys.path.insert(0, str(ROOT))
 
 from fastapi.testclient import TestClient  # noqa: E402
 
+from actuator.control.loop_experiment import LoopExperiment, run_loop_experiment  # noqa: E402
 from actuator.model.params import REFERENCE  # noqa: E402
 from actuator.identification.perturbation import run_test  # noqa: E402
 from backend.app import create_app  # noqa: E402
 from backend.auth import create_key  # noqa: E402
 from backend.config import Settings  # noqa: E402
-from actuator.identification.records import record_from_trajectory  # noqa: E402
+from actuator.identification.records import loop_record, record_from_trajectory  # noqa: E402
 
 CONSTANTS = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}
 T0 = datetime(2026, 9, 1, 6, 0, tzinfo=UTC)
@@ -50,6 +54,25 @@ def record(actuator_id: str, day: int, seed: int, duration_s: float = 4.0, **sca
     when = T0 + timedelta(days=day)
     return record_from_trajectory(
         run_test(p, seed=seed, duration_s=duration_s), 1000.0, actuator_id=actuator_id, started_at=when
+    )
+
+
+LOOP_TESTS = 6
+
+
+def loop_test(actuator_id: str, day: int, seed: int) -> dict[str, Any]:
+    """A 4 s closed-loop identification record of the reference actuator (ideal current loop)."""
+    rec = run_loop_experiment(experiment=LoopExperiment(duration_s=4.0), seed=seed, current_loop_hz=None)
+    return loop_record(
+        rec.demand,
+        rec.x,
+        rec.rate_hz,
+        rec.force_per_unit,
+        x_ref=rec.x_ref,
+        actuator_id=actuator_id,
+        started_at=T0 + timedelta(days=day, hours=2),
+        gear_ratio=CONSTANTS["gear_ratio"],
+        screw_lead_m=CONSTANTS["screw_lead_m"],
     )
 
 
@@ -109,6 +132,10 @@ def main(db: Path, keys_out: Path) -> int:
         for day in range(10, n):
             seed += 1
             upload(record("EMA-0006", day, seed, D=1.02))
+        for day in range(LOOP_TESTS):  # EMA-0001: closed-loop tests, healthy
+            seed += 1
+            r = client.post("/api/v1/loop-tests", content=json.dumps(loop_test("EMA-0001", day, seed)), headers=hg)
+            assert r.status_code == 201 and r.json()["accepted"], r.text
 
         fleet = client.get("/api/v1/actuators", params={"limit": 100}, headers=hm).json()
         alarms = client.get("/api/v1/alarms", params={"limit": 100}, headers=hm).json()
@@ -120,6 +147,7 @@ def main(db: Path, keys_out: Path) -> int:
             {k: a[k] for k in ("alarm_id", "actuator_id", "state", "severity")} for a in alarms["data"]
         ],
         "tests": {a["actuator_id"]: a["tests_count"] for a in fleet["data"]},
+        "loop_tests": {"EMA-0001": LOOP_TESTS},
     }
     keys_out.write_text(json.dumps(out, indent=2))
     print(f"seeded {db} in {time.perf_counter() - t_start:.1f} s: {expect}", file=sys.stderr)

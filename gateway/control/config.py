@@ -125,6 +125,11 @@ class LoopConfig:
         An engaged node that sends no feedback this long is given up on (tried again later) [s].
     health : HealthLimits
         When the loop declares itself degraded, and when it recovers (`DeadlineHealth`).
+    design_from : {"tests", "loop-tests"}
+        What a re-design follows: the latest accepted condition-monitoring estimate (the six
+        parameters of a perturbation test), or the latest accepted closed-loop identification
+        (J, D and Kt at the motor from its mass, viscous friction and force per ampere; R, L, Ke
+        the nameplate's: `actuator.control.loop_model`).
     """
 
     select: tuple[str, ...] = ("all",)
@@ -140,6 +145,7 @@ class LoopConfig:
     feedback_timeout_s: float = 0.05
     engage_timeout_s: float = 0.5
     health: HealthLimits = field(default_factory=HealthLimits)
+    design_from: str = "tests"
 
     def selects(self, ident: NodeIdentity) -> bool:
         """Whether this actuator runs in closed loop."""
@@ -150,11 +156,20 @@ class LoopConfig:
 
 @dataclass(frozen=True)
 class Estimate:
-    """An accepted condition-monitoring estimate: its test, the parameters and their std [SI]."""
+    """An accepted estimate to design the loop from: its test, the parameters and their std [SI].
+
+    A condition-monitoring estimate has the six ``parameters``; a closed-loop identification
+    (``ema.loop/1``) has the four ``load`` parameters, their ``load_std`` and ``force_per_unit``
+    [N/A] instead (and empty ``parameters``): `actuator.control.loop_model` turns them into a
+    design model with the actuator's constants.
+    """
 
     test_uid: str
     parameters: Mapping[str, float]
     std: Mapping[str, float]
+    load: Mapping[str, float] | None = None
+    load_std: Mapping[str, float] | None = None
+    force_per_unit: float | None = None
 
 
 class EstimateSource(Protocol):
@@ -162,6 +177,10 @@ class EstimateSource(Protocol):
 
     def latest_estimate(self, actuator_id: str) -> Estimate | None:
         """The newest accepted estimate of an actuator, or None."""
+        ...
+
+    def latest_loop_estimate(self, actuator_id: str) -> Estimate | None:
+        """The newest accepted closed-loop identification of an actuator, or None."""
         ...
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from actuator.control import motor_parameters_from_load
 from actuator.control.loop import LoopDesign, design_from_estimate, design_loop
 from actuator.model.params import PARAMETER_NAMES, REFERENCE, DriveLimits
 from gateway.can import NodeIdentity
@@ -51,6 +52,15 @@ class LoopDesigns:
 
     def from_estimate(self, ident: NodeIdentity, estimate: Estimate) -> LoopDesign:
         """The design from an estimate; ValueError naming what makes it unusable."""
+        if estimate.load is not None:  # a closed-loop identification: J, D, Kt from the load model
+            fpu = estimate.force_per_unit if estimate.force_per_unit is not None else math.nan
+            try:
+                params, std = motor_parameters_from_load(
+                    estimate.load, estimate.load_std or {}, fpu, ident.constants, REFERENCE
+                )
+            except ValueError as exc:
+                raise ValueError(f"loop test {estimate.test_uid}: {exc}") from None
+            return design_from_estimate(params, std, **self.spec(ident))
         try:
             params = {k: float(estimate.parameters[k]) for k in PARAMETER_NAMES}
             std = {k: float(estimate.std.get(k, 0.0)) for k in PARAMETER_NAMES}

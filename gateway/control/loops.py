@@ -464,7 +464,10 @@ class LiveLoops:
             return
         lp.next_estimate_at = now + self.config.estimate_poll_s
         source, aid = self.estimates, lp.name
-        lp.estimate_job = self.jobs.submit(lambda: source.latest_estimate(aid))
+        if self.config.design_from == "loop-tests":
+            lp.estimate_job = self.jobs.submit(lambda: source.latest_loop_estimate(aid))
+        else:
+            lp.estimate_job = self.jobs.submit(lambda: source.latest_estimate(aid))
 
     def _report(self) -> None:
         for lp in self.loops.values():

@@ -220,6 +220,25 @@ class Backend:
                 return Estimate(str(row.get("test_uid")), params, std)
         return None
 
+    def latest_loop_estimate(self, actuator_id: str) -> Estimate | None:
+        """The newest accepted closed-loop identification of an actuator (None: none yet).
+
+        Raises
+        ------
+        BackendUnavailableError
+            If the backend cannot be reached or refuses the request.
+        """
+        r = self._request("GET", f"/actuators/{actuator_id}/loop-tests", params={"limit": 50})
+        if r.status_code == 404:
+            return None
+        if r.status_code != 200:
+            raise BackendUnavailableError(f"cannot read the loop tests of {actuator_id}: {problem_detail(r)}")
+        for row in r.json().get("data", []):
+            load, std = row.get("parameters"), row.get("std")
+            if row.get("accepted") and isinstance(load, dict) and isinstance(std, dict):
+                return Estimate(str(row.get("test_uid")), {}, {}, load, std, float(row["force_per_unit"]))
+        return None
+
 
 @dataclass
 class DrainReport:

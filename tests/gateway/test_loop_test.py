@@ -9,6 +9,7 @@ the plan's band, and what the backend stored.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from actuator.identification import LOAD_PARAMETER_NAMES
 from actuator.identification.records import identify_record
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS
 from contract.loop_record import parse_loop_record
-from gateway.control.loop_test import LoopTestPlan, force_per_unit
+from gateway.control import Estimate, LoopConfig, LoopTestPlan, force_per_unit
 from gateway.service.loop_schedule import LoopSchedule
 from gateway.service.service import ServiceConfig
 from gateway.sim.stories import Healthy
@@ -114,3 +115,38 @@ def test_a_plan_that_cannot_work_is_refused_with_its_reason() -> None:
         LoopTestPlan(noise_bandwidth_hz=600.0).check(1000.0)
     with pytest.raises(ValueError, match="must be wider than its steps"):
         LoopTestPlan(band_m=0.002).check(1000.0)
+
+
+class LoopModels:
+    """An estimate source with one closed-loop identification (`Backend.latest_loop_estimate`)."""
+
+    def __init__(self, estimate: Estimate) -> None:
+        self.estimate = estimate
+        self.asked = 0
+
+    def latest_estimate(self, actuator_id: str) -> Estimate | None:
+        raise AssertionError("a loop designed from loop tests never asks for the perturbation tests")
+
+    def latest_loop_estimate(self, actuator_id: str) -> Estimate | None:
+        self.asked += 1
+        return self.estimate
+
+
+def test_the_live_loop_redesigns_from_the_closed_loop_model(rigs: Any) -> None:  # noqa: F811
+    plant = REFERENCE.scaled(J=1.3, D=1.2)
+    load = effective_load_parameters(plant)
+    std = {k: 1e-3 * abs(v) + 1e-6 for k, v in load.items()}
+    fpu = REFERENCE.Kt * 2 * math.pi * REFERENCE_CONSTANTS.gear_ratio / REFERENCE_CONSTANTS.screw_lead_m
+    source = LoopModels(Estimate("loop-uid", {}, {}, load, std, fpu))
+    rig = rigs([node(story=Healthy(plant))], config=LoopConfig(design_from="loop-tests"), estimates=source)
+    rig.run(1.5)
+    lp = rig.loops.loops[0]
+    assert source.asked >= 1 and lp.design_from == "loop-uid"
+    assert lp.design is not None
+    r = 2 * math.pi * REFERENCE_CONSTANTS.gear_ratio / REFERENCE_CONSTANTS.screw_lead_m
+    assert lp.design.params.J == pytest.approx(load["mass_kg"] / r**2, rel=1e-12)
+    assert lp.design.params.D == pytest.approx(plant.D, rel=1e-12)
+    assert lp.design.params.Kt == pytest.approx(REFERENCE.Kt, rel=1e-12)
+    assert lp.design.params.R == REFERENCE.R  # not identified in closed loop: the nameplate's
+    assert any("re-designed from test loop-uid" in t for _, t in rig.view.events)
+    assert rig.loops.loops[0].state == "running"

@@ -26,6 +26,7 @@ from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.api.params import ActuatorIdPath, Offset, TestUid
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.loop_trend import refresh_loop_alarms
 from contract.loop_record import LoopRecord, LoopRecordError, parse_loop_record
 from db.models import LOOP_PARAMS, Actuator, LoopTestRun
 
@@ -139,7 +140,10 @@ def _store(request: Request, record: LoopRecord, digest: str, who: Principal) ->
         found = _existing(session, uid, digest)
         if found is not None:
             return 200, found
-        a = session.scalar(select(Actuator).where(Actuator.actuator_id == record.actuator_id))
+        # FOR UPDATE (PostgreSQL): two uploads of one actuator assess its loop trend one at a time
+        a = session.scalar(
+            select(Actuator).where(Actuator.actuator_id == record.actuator_id).with_for_update()
+        )
         if a is None:
             raise Problem(
                 404,
@@ -168,6 +172,9 @@ def _store(request: Request, record: LoopRecord, digest: str, who: Principal) ->
                 setattr(t, f"s_{k}", float(result.std[k]))
         session.add(t)
         try:
+            if result.accepted:
+                session.flush()
+                refresh_loop_alarms(session, a)
             session.commit()
         except IntegrityError:  # the same test_uid committed concurrently: look again
             session.rollback()

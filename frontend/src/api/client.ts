@@ -22,6 +22,7 @@ export type FleetSummary = S["FleetSummary"];
 export type TestRun = S["TestPublic"];
 export type Tests = S["TestsPublic"];
 export type TestRequest = S["TestRequestPublic"];
+export type LoopTrend = S["LoopTrendPublic"];
 export type ListActuatorsQuery = NonNullable<paths["/api/v1/actuators"]["get"]["parameters"]["query"]>;
 export type ListAlarmsQuery = NonNullable<paths["/api/v1/alarms"]["get"]["parameters"]["query"]>;
 
@@ -192,6 +193,8 @@ export function createApi(opts: ApiOptions = {}) {
       unwrap(client.GET("/api/v1/tests/{test_uid}", { params: { path: { test_uid: uid } }, ...sig(signal) })),
     raw: (uid: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/tests/{test_uid}/raw", { params: { path: { test_uid: uid } }, ...sig(signal) })) as Promise<unknown> as Promise<RawSignals>,
+    loopTrend: (id: string, signal?: AbortSignal) =>
+      unwrap(client.GET("/api/v1/actuators/{actuator_id}/loop-trend", { params: { path: { actuator_id: id } }, ...sig(signal) })),
     listBaselines: (id: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/actuators/{actuator_id}/baselines", { params: { path: { actuator_id: id } }, ...sig(signal) })),
     rebaseline: (id: string, reason: string) =>

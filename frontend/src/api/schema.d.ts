@@ -97,6 +97,69 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/actuators/{actuator_id}/loop-trend": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Loop Trend
+         * @description Mass, viscous and Coulomb friction and offset at the load per accepted closed-loop test, with
+         *     the baseline (the first 5), each test's change against it [%], its uncertainty and z, and the
+         *     health level per monitored parameter (CUSUM on the watch and alarm thresholds; the offset is
+         *     trended, not judged). ``level`` is the newest test's (``unknown`` until the baseline exists).
+         */
+        get: operations["loop-tests-loop_trend"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/actuators/{actuator_id}/loop-trend.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Loop Trend Table Csv
+         * @description The loop trend as CSV, one row per accepted test, oldest first; units in the header.
+         */
+        get: operations["loop-tests-loop_trend_table_csv"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/actuators/{actuator_id}/loop-trend.png": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Loop Trend Image
+         * @description The four load parameters over time, +/-2 std, the baseline band; watch/alarm in colour.
+         */
+        get: operations["loop-tests-loop_trend_image"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/actuators/{actuator_id}/test-requests": {
         parameters: {
             query?: never;
@@ -1370,6 +1433,22 @@ export interface components {
             [key: string]: unknown;
         };
         /**
+         * LoopBaselinePublic
+         * @description Mean and spread of the first accepted loop tests [SI].
+         */
+        LoopBaselinePublic: {
+            /** N */
+            n: number;
+            /** Parameters */
+            parameters: {
+                [key: string]: number;
+            };
+            /** Std */
+            std: {
+                [key: string]: number;
+            };
+        };
+        /**
          * LoopRecord
          * @description One closed-loop identification experiment (``ema.loop/1``).
          */
@@ -1473,6 +1552,88 @@ export interface components {
             count: number;
             /** Data */
             data: components["schemas"]["LoopTestPublic"][];
+        };
+        /**
+         * LoopThresholdsPublic
+         * @description Watch and alarm thresholds [% of the scale], the baseline size and the Coulomb scale's speed.
+         */
+        LoopThresholdsPublic: {
+            /** Alarm Pct */
+            alarm_pct: {
+                [key: string]: number;
+            };
+            /** N Baseline */
+            n_baseline: number;
+            /** V Ref M S */
+            v_ref_m_s: number;
+            /** Watch Pct */
+            watch_pct: {
+                [key: string]: number;
+            };
+        };
+        /**
+         * LoopTrendPoint
+         * @description One accepted closed-loop test against the baseline.
+         */
+        LoopTrendPoint: {
+            /** Change Pct */
+            change_pct: {
+                [key: string]: number;
+            };
+            /** Fit Percent */
+            fit_percent: number | null;
+            /** In Baseline */
+            in_baseline: boolean;
+            /** Level */
+            level: string;
+            /** Levels */
+            levels: {
+                [key: string]: string;
+            };
+            /** Parameters */
+            parameters: {
+                [key: string]: number;
+            };
+            /** Started At */
+            started_at: string;
+            /** Std */
+            std: {
+                [key: string]: number;
+            };
+            /** Test Uid */
+            test_uid: string;
+            /** U Pct */
+            u_pct: {
+                [key: string]: number;
+            };
+            /** Z */
+            z: {
+                [key: string]: number;
+            };
+        };
+        /**
+         * LoopTrendPublic
+         * @description An actuator's load parameters over its accepted closed-loop tests, oldest first.
+         */
+        LoopTrendPublic: {
+            /** Actuator Id */
+            actuator_id: string;
+            baseline: components["schemas"]["LoopBaselinePublic"] | null;
+            /** Count */
+            count: number;
+            /** Level */
+            level: string;
+            /** Monitored */
+            monitored: string[];
+            /** Parameters */
+            parameters: string[];
+            /** Points */
+            points: components["schemas"]["LoopTrendPoint"][];
+            thresholds: components["schemas"]["LoopThresholdsPublic"];
+            /** Units */
+            units: {
+                [key: string]: string;
+            };
         };
         /**
          * RebaselineRequest
@@ -2516,6 +2677,265 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["LoopTestsPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "loop-tests-loop_trend": {
+        parameters: {
+            query?: {
+                limit?: number;
+            };
+            header?: never;
+            path: {
+                actuator_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["LoopTrendPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "loop-tests-loop_trend_table_csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                actuator_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": unknown;
+                    "text/csv": unknown;
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "loop-tests-loop_trend_image": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                actuator_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": unknown;
+                    "image/png": unknown;
                 };
             };
             /** @description no key, or an unknown one */

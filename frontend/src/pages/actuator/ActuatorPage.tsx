@@ -13,6 +13,7 @@ import { ErrorPanel, Spinner } from "../../components/ui";
 import { AlarmsPanel } from "./AlarmsPanel";
 import { BaselinesCard } from "./BaselinesCard";
 import { Header } from "./Header";
+import { LoopCard } from "./LoopCard";
 import { Signals } from "./Signals";
 import { TrendCard } from "./TrendCard";
 import { TestsTable, TESTS_PAGE } from "./TestsTable";
@@ -139,6 +140,7 @@ export function ActuatorPage({
         </section>
         {trendSettled && <BaselinesCard id={id} />}
       </div>
+      {trendSettled && <LoopCard id={id} />}
     </div>
   );
 }
