@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from actuator.health.loop_trend import LOOP_MONITORED, LoopThresholds, assess_loop_series
+from actuator.health import LOOP_MONITORED, LoopThresholds, assess_loop_series
 
 TRUE = {"mass_kg": 15791.0, "viscous_Ns_per_m": 47374.0, "coulomb_N": 0.0, "offset_N": 0.0}
 STD = {"mass_kg": 0.5, "viscous_Ns_per_m": 2.5, "coulomb_N": 0.03, "offset_N": 0.001}
