@@ -303,6 +303,13 @@ def monte_carlo(seeds: int, *, experiment: LoopExperiment | None = None, first_s
     return MonteCarlo(np.array(errors), np.array(stds), np.array(crbs), refused, np.array(secs))
 
 
+def _wilson(p: np.ndarray, n: int, z: float = 1.96) -> tuple[np.ndarray, np.ndarray]:
+    """Wilson score interval of a binomial proportion ``p`` over ``n`` trials."""
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
 def _pct(a: float, b: float) -> str:
     return f"{100.0 * (a / b - 1.0):+.1f} %"
 
@@ -431,6 +438,15 @@ def report_simulator(seeds: int) -> None:
         f"{'within 2 std of the truth':<28}"
         + "".join(f"{100 * v:>13.0f}%" for v in mc.coverage)
         + "   (target >= 95 %)"
+    )
+    # Sampling noise of that count: an exactly honest std puts 95.45 % inside; over n seeds the
+    # count scatters binomially, so the 95 % interval says what a given n can tell apart.
+    n = mc.errors.shape[0]
+    lo, hi = _wilson(mc.coverage, n)
+    print(
+        f"{'  95 % interval (Wilson)':<28}"
+        + "".join(f"{f'{100 * a:.0f}-{100 * b:.0f}%':>14}" for a, b in zip(lo, hi, strict=True))
+        + f"   (n = {n}; an honest std: 95.4 %)"
     )
     print(
         f"{'reported std / CRB':<28}" + "".join(f"{v:>14.3f}" for v in mc.std_over_crb) + "   (target <= 1.5)"
