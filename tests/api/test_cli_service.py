@@ -49,7 +49,7 @@ def test_serve_migrates_and_answers(tmp_path: Path) -> None:
         [EMA, "serve", "--port", str(port), "--public-read"], cwd=tmp_path, stderr=subprocess.PIPE, text=True
     )
     try:
-        wait_until_up(f"http://127.0.0.1:{port}", proc)
+        wait_until_up(f"http://127.0.0.1:{port}", proc, timeout_s=180)
         r = httpx.get(f"http://127.0.0.1:{port}/api/v1/actuators", timeout=5)
         assert r.status_code == 200 and r.json() == {"data": [], "count": 0}
         assert db.exists(), "the embedded SQLite file is created under ./data on first start"

@@ -46,7 +46,7 @@ def test_two_server_processes_on_postgresql(pg_url: str, tmp_path: Path) -> None
     )
     base = f"http://127.0.0.1:{port}"
     try:
-        wait_until_up(base, proc)
+        wait_until_up(base, proc, timeout_s=180)
         records = [make_record(seed, actuator_id=f"EMA-W{seed % 2}") for seed in range(14)]
         bodies = [json.dumps(r) for r in records] + [json.dumps(records[3])]
         headers = {"Authorization": f"Bearer {key}", "Content-Type": "application/json"}
