@@ -15,7 +15,9 @@ perturbation test on SYNC, and returns the drive to the state it found. See docs
 | `sim_drive` | simulated CiA 402 drives (``canopen.LocalNode``) on the common model |
 | `sync_cycle` | the SYNC master: demands out, TPDOs in, one sample per SYNC |
 | `drive_test` | one test on one drive: configure, enable, run, restore, record |
+| `identity` | a drive's identity, constants and test mode, read by SDO |
 | `service` | discovery, schedule, spool and upload for a bus of CiA 402 drives |
+| `requests`, `registry` | the backend's test requests; the actuator registry |
 """
 
 __all__: list[str] = []

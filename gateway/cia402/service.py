@@ -10,7 +10,8 @@ once; uploads run as jobs, as in the DBC profile's service.
    whose heartbeat stops for three producer periods (at least 0.5 s) is *silent*; a test running
    on it fails ("heartbeat lost").
 2. **Registry.** A found actuator is looked up at the backend, and registered when new.
-3. **Tests.** On the schedule (``test_every_s``) or once each (``--once``); a failed attempt is
+3. **Tests.** On the schedule (``test_every_s``), once each (``--once``), or when the backend
+   asks (`gateway.cia402.requests`: polled, claimed, answered after the upload); a failed attempt is
    retried (``max_attempts``) unless retrying cannot help (a refused mode or transition); a test
    that still fails is recorded with its reason in ``failures.jsonl``, with how the drive was
    left. One drive's failure costs that drive only.
@@ -39,12 +40,14 @@ from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.drive_test import CiaPlan, DriveTest
 from gateway.cia402.eds import load_eds
 from gateway.cia402.identity import DriveIdentity, read_identity
+from gateway.cia402.registry import check_registry
+from gateway.cia402.requests import TestRequests
 from gateway.cia402.sync_cycle import SyncCycle
 from gateway.cia402.vendors import Vendor, load_vendors
 from gateway.clock import Clock, SystemClock
 from gateway.jobs import InlineJobs, Jobs
 from gateway.service.spool import Spool
-from gateway.service.uploader import Backend, BackendUnavailableError, DrainReport, Uploader, problem_detail
+from gateway.service.uploader import Backend, BackendUnavailableError, DrainReport, Uploader
 
 __all__ = ["Cia402Config", "Cia402Service", "run"]
 
@@ -79,6 +82,8 @@ class Cia402Config:
         The per-actuator config file.
     sdo_timeout_s : float
         SDO response time-out [s].
+    request_poll_s : float
+        Period of polling the backend for test requests [s].
     """
 
     plan: CiaPlan = field(default_factory=CiaPlan)
@@ -91,6 +96,7 @@ class Cia402Config:
     vendors: list[Vendor] = field(default_factory=load_vendors)
     drive_config: DriveConfig = field(default_factory=DriveConfig)
     sdo_timeout_s: float = 1.0
+    request_poll_s: float = 5.0
 
 
 @dataclass
@@ -106,6 +112,7 @@ class DriveState:
     identifying: Future[DriveIdentity] | None = None
     identify_after: float = 0.0
     test: DriveTest | None = None
+    requests: list[int] = field(default_factory=list)  # the backend's requests this test answers
     running: Future[dict[str, Any] | Failure] | None = None
     attempts: int = 0
     not_before: float = 0.0
@@ -177,6 +184,11 @@ class Cia402Service:
         self._drain: Future[DrainReport] | None = None
         self._registry: dict[int, Future[str]] = {}
         self._puts = 0
+        self.requests = (
+            TestRequests(backend, self.jobs, spool, self.config.request_poll_s)
+            if backend is not None
+            else None
+        )
 
     # --- the bus --------------------------------------------------------------------------------
 
@@ -213,7 +225,9 @@ class Cia402Service:
     @property
     def once_done(self) -> bool:
         """In once mode: every drive's test has its outcome and no job is in flight."""
-        pending = any(d.due_at is not None or d.running or d.identifying for d in self.drives.values())
+        pending = any(
+            d.due_at is not None or d.running or d.identifying or d.requests for d in self.drives.values()
+        )
         return self.once and not pending and not self._registry
 
     def _discover(self, now: float) -> None:
@@ -288,7 +302,24 @@ class Cia402Service:
 
     # --- tests ----------------------------------------------------------------------------------
 
+    def _take_requests(self, now: float) -> None:
+        """Claimed requests make their drive's test due now (a refused drive answers at once)."""
+        if self.requests is None:
+            return
+        for d in self.drives.values():
+            if d.ident is None or d.running is not None or d.ident.actuator_id not in self.requests.claimed:
+                continue
+            rids = self.requests.take(d.ident.actuator_id)
+            if d.ident.refused is not None:
+                self._puts += self.requests.answer(
+                    rids, None, f"{d.ident.actuator_id} is not tested: {d.ident.refused}"
+                )
+                continue
+            d.requests += rids
+            d.due_at = now
+
     def _start_tests(self, now: float) -> None:
+        self._take_requests(now)
         running = sum(1 for d in self.drives.values() if d.running is not None)
         for d in sorted(self.drives.values(), key=lambda s: s.node_id):
             if running >= self.config.max_parallel:
@@ -339,6 +370,10 @@ class Cia402Service:
             self._give_up(d, Failure(f"cannot write the record to the spool: {exc}", False), "", now)
             return
         self.records.append(record)
+        if self.requests is not None and d.requests:
+            self._puts += self.requests.answer(
+                d.requests, record["test_uid"], f"test {record['test_uid']} captured"
+            )
         cap = record["capture"]
         lost = f", {cap['lost_samples']} sample(s) lost" if cap["lost_samples"] else ", no sample lost"
         log.info(
@@ -362,6 +397,9 @@ class Cia402Service:
             "test of %s failed after %d attempt(s): %s; drive %s", d.name, d.attempts, failure.reason, safe
         )
         self._record_failure(d, failure.reason, d.attempts, safe)
+        if self.requests is not None and d.requests:
+            detail = f"the test failed after {d.attempts} attempt(s): {failure.reason}"
+            self._puts += self.requests.answer(d.requests, None, detail)
         self._test_over(d, now)
         d.failures += 1
 
@@ -382,9 +420,13 @@ class Cia402Service:
 
     def _test_over(self, d: DriveState, now: float) -> None:
         d.attempts = 0
+        d.requests = []
         d.not_before = now + self.config.retry_after_s
         every = self.config.test_every_s
-        d.due_at = None if self.once or every is None else max(now, (d.due_at or now) + every)
+        if self.once or every is None:
+            d.due_at = None
+        elif d.due_at is None or d.due_at <= now:  # a requested test leaves the schedule as it was
+            d.due_at = max(now, (d.due_at or now) + every)
         self._kick_drain()
 
     # --- backend --------------------------------------------------------------------------------
@@ -410,12 +452,15 @@ class Cia402Service:
         if self._drain is None and self.uploader.due and (self._puts or len(self.spool)):
             self._puts = 0
             self._drain = self.jobs.submit(self.uploader.drain)
+        if self.backend.has_key and self.requests is not None and not self.once:
+            known = {d.ident.actuator_id for d in self.drives.values() if d.ident is not None}
+            self.requests.tick(now, known.__contains__)
         if self.backend.has_key:
             for d in self.drives.values():
                 if d.ident is not None and d.ident.refused is None and d.registry == "unchecked":
                     d.registry = "checking"
                     self._registry[d.node_id] = self.jobs.submit(
-                        partial(_check_registry, self.backend, d.ident)
+                        partial(check_registry, self.backend, d.ident)
                     )
         self._collect()
 
@@ -448,33 +493,6 @@ class Cia402Service:
                 d.test.fail("the gateway is stopping")
         self.workers.shutdown(wait=True)
         self.network.disconnect()
-
-
-def _check_registry(backend: Backend, ident: DriveIdentity) -> str:
-    """Look the actuator up; register it when new. Runs as a job; returns what happened."""
-    r = backend.get_actuator(ident.actuator_id)
-    if r.status_code == 200:
-        return "known"
-    if r.status_code != 404:
-        return f"cannot check it at the backend: {problem_detail(r)}"
-    c = ident.constants
-    body: dict[str, Any] = {
-        "actuator_id": ident.actuator_id,
-        "name": f"{ident.vendor.name}, serial {ident.serial_number}",
-        "constants": {
-            "amplifier_gain": c.amplifier_gain,
-            "gear_ratio": c.gear_ratio,
-            "screw_lead_m": c.screw_lead_m,
-        },
-    }
-    if ident.known:
-        body["known"] = ident.known
-    r = backend.register_actuator(body)
-    if r.status_code == 201:
-        return "registered at the backend"
-    if r.status_code in (403, 409):
-        return "known" if r.status_code == 409 else "new to the backend: its first upload registers it"
-    return f"cannot register it: {problem_detail(r)}"
 
 
 def run(service: Cia402Service, stop: Callable[[], bool], period_s: float = 0.02) -> None:

@@ -107,3 +107,35 @@ def test_a_drive_that_goes_silent_is_a_recorded_failure_and_the_gateway_goes_on(
     assert entry["actuator_id"] == "EMA-0001" and entry["attempts"] == 1
     assert "silent" in entry["reason"] or "heartbeat lost" in entry["reason"]
     assert not drives[0].enabled
+
+
+def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBackend, tmp_path: Path) -> None:
+    constants = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}
+    with backend.client("maintainer") as m:
+        for aid in ("EMA-0001", "EMA-0009"):
+            m.post("/actuators", json={"actuator_id": aid, "constants": constants})
+        rid = m.post("/actuators/EMA-0001/test-requests").json()["request_id"]
+        other = m.post("/actuators/EMA-0009/test-requests").json()["request_id"]  # not on this bus
+    channel = unique_channel("cia-req")
+    host = DriveHost(
+        can.Bus(interface="virtual", channel=channel), [SimulatedDrive(simulated_fleet(1)[0])], 1.0
+    )
+    config = Cia402Config(
+        plan=CiaPlan(duration_s=2.0, rate_hz=500.0), test_every_s=None, lockstep=True, request_poll_s=0.2
+    )
+    gw = backend.gateway()
+    svc = Cia402Service(can.Bus(interface="virtual", channel=channel), Spool(tmp_path / "spool"), gw, config)
+    try:
+        t0 = time.monotonic()
+        run(svc, lambda: (bool(svc.uploaded) and len(svc.spool) == 0) or time.monotonic() - t0 > 30)
+    finally:
+        svc.close()
+        host.close()
+        gw.close()
+    with backend.client("maintainer") as m:
+        done = m.get("/test-requests", params={"state": "done"}).json()["data"]
+        pending = m.get("/test-requests", params={"state": "pending"}).json()["data"]
+        tests = m.get("/actuators/EMA-0001/tests").json()["data"]
+    assert [d["request_id"] for d in done] == [rid] and [p["request_id"] for p in pending] == [other]
+    assert done[0]["test_uid"] == tests[0]["test_uid"] == svc.uploaded[0]
+    assert tests[0]["analysis"]["accepted"] is True and len(svc.records) == 1

@@ -1,0 +1,101 @@
+"""The backend's test requests for the cia402 profile: polled, claimed, answered after the upload.
+
+As on the DBC profile (docs/gateway.md, "Registry and test requests"): every ``poll_s`` the
+gateway lists ``GET /test-requests?state=pending``, claims those for drives on its bus
+(``POST .../claim``: one gateway gets each), runs the test at once, and answers with
+``{"ok": true, "test_uid": ...}`` behind the test's record in the spool, or ``{"ok": false,
+"detail": <reason>}`` when the test failed or the drive is not tested.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from concurrent.futures import Future
+from functools import partial
+from typing import Any
+
+from gateway.jobs import Jobs
+from gateway.service.spool import Spool
+from gateway.service.uploader import Backend, BackendUnavailableError, problem_detail
+
+__all__ = ["TestRequests"]
+
+log = logging.getLogger("gateway")
+
+
+class TestRequests:
+    """Polls and claims test requests; the service asks which are claimed for a drive.
+
+    Parameters
+    ----------
+    backend : Backend
+        The backend.
+    jobs : Jobs
+        Executor for the calls.
+    spool : Spool
+        Where the answers go (behind the test's record).
+    poll_s : float
+        Period of the polls [s].
+    """
+
+    __test__ = False
+
+    def __init__(self, backend: Backend, jobs: Jobs, spool: Spool, poll_s: float = 5.0) -> None:
+        self.backend = backend
+        self.jobs = jobs
+        self.spool = spool
+        self.poll_s = poll_s
+        self.claimed: dict[str, list[int]] = {}  # actuator id -> claimed request ids, not yet run
+        self._seen: set[int] = set()
+        self._poll: Future[list[dict[str, Any]]] | None = None
+        self._claims: dict[int, tuple[Future[Any], str]] = {}
+        self._next_poll = 0.0
+
+    def tick(self, now: float, ours: Callable[[str], bool]) -> None:
+        """Poll when due; claim the pending requests for ``ours(actuator_id)``; collect results."""
+        if self._poll is None and now >= self._next_poll:
+            self._next_poll = now + self.poll_s
+            self._poll = self.jobs.submit(self.backend.pending_requests)
+        if self._poll is not None and self._poll.done():
+            fut, self._poll = self._poll, None
+            try:
+                pending = fut.result()
+            except BackendUnavailableError as exc:
+                log.debug("cannot poll test requests: %s", exc)
+                pending = []
+            for req in pending:
+                rid, aid = req.get("request_id"), req.get("actuator_id")
+                if isinstance(rid, int) and isinstance(aid, str) and ours(aid) and rid not in self._seen:
+                    self._seen.add(rid)
+                    self._claims[rid] = (self.jobs.submit(partial(self.backend.claim, rid)), aid)
+        for rid, (fut_c, aid) in list(self._claims.items()):
+            if not fut_c.done():
+                continue
+            del self._claims[rid]
+            try:
+                r = fut_c.result()
+            except BackendUnavailableError:
+                self._seen.discard(rid)  # try again at the next poll
+                continue
+            if r.status_code != 200:
+                log.info("test request %d for %s went to another gateway: %s", rid, aid, problem_detail(r))
+                continue
+            who = r.json().get("requested_by", "someone")
+            log.info("test of %s requested by %s (request %d): claimed", aid, who, rid)
+            self.claimed.setdefault(aid, []).append(rid)
+
+    @property
+    def busy(self) -> bool:
+        """A poll or a claim is in flight."""
+        return self._poll is not None or bool(self._claims)
+
+    def take(self, actuator_id: str) -> list[int]:
+        """The requests a test of this actuator now answers (they are then the test's)."""
+        return self.claimed.pop(actuator_id, [])
+
+    def answer(self, request_ids: list[int], test_uid: str | None, detail: str) -> int:
+        """Spool the answers of the requests a test answered; returns how many were spooled."""
+        for rid in request_ids:
+            self.spool.put_completion(rid, test_uid is not None, test_uid, detail)
+        return len(request_ids)
