@@ -151,14 +151,20 @@ def _table(name: str, result: AnalysisResult) -> str:
         lines.append(
             f"  fit R_T^2: current {f['current']:.1f} %, speed {f['speed']:.1f} %, "
             f"overall {f['overall']:.1f} %"
+            if "current" in f
+            else f"  fit R_T^2: position {f['position']:.1f} % (a current-driven test)"
         )
     for reason in result.reasons:
         lines.append(f"  - {reason}")
     if result.accepted:
         lines.append(f"  {'param':<6}{'estimate':>14}{'std':>13}{'rel. std':>10}  unit")
-        for k in PARAMETER_NAMES:
+        units = {**PARAMETER_UNITS, "coulomb_Nm": "N m", "offset_Nm": "N m"}
+        for k in [p for p in (*PARAMETER_NAMES, "coulomb_Nm", "offset_Nm") if p in result.parameters]:
             v, s = result.parameters[k], result.std[k]
-            lines.append(f"  {k:<6}{v:>14.6g}{s:>13.3g}{100 * s / v:>9.2f}%  {PARAMETER_UNITS[k]}")
+            rel = f"{100 * s / abs(v):>9.2f}%" if v else f"{'-':>10}"
+            lines.append(f"  {k:<6}{v:>14.6g}{s:>13.3g}{rel}  {units[k]}")
+    for k, why in result.not_identified.items():
+        lines.append(f"  {k:<6}{'not identified':>14}: {why}")
     if result.referred is not None:
         ref = result.referred
         t, st = ref["temperature_c"], ref["temperature_std_k"]

@@ -63,6 +63,9 @@ def test_once_with_cst_only_drives_gives_current_driven_records(
     # quarantined, not retried for ever)
     result = analyze_record(parse_record(record))
     assert result.accepted and result.parameters["J"] == pytest.approx(unit_params(0, 0).J, rel=0.03)
+    assert main(["analyze", str(path)]) == 0  # the table: J, D, Coulomb; R, L, Ke with the reason
+    out = capsys.readouterr().out
+    assert "coulomb_Nm" in out and "R     not identified: not identifiable from a current-driven test" in out
     argv = [*FAST, "--simulate", "1", "--sim-modes", "cst", "--spool", str(spool), "--duration", "1"]
     assert _gateway(*argv, "--backend", backend.url, "--api-key", backend.keys["gateway"]) == 0
     reasons = [p.read_text() for p in (spool / "quarantine").glob("*.reason")]
