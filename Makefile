@@ -55,6 +55,7 @@ bench: setup
 	$(BIN)/python bench/health.py
 	$(BIN)/python bench/control.py
 	$(BIN)/python bench/closed_loop_id.py
+	$(BIN)/python bench/loop_test_gateway.py
 	scripts/ensure-postgres.sh
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/webhooks.py
