@@ -265,7 +265,10 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
         out[f"theta_bias_over_std_{name}"] = bias.tolist()
     speedup = side["greybox_dlsim"]["median_ms"] / side["ours"]["median_ms"]
     speedup_lf = side["greybox_lfilter"]["median_ms"] / side["ours"]["median_ms"]
-    print(f"speed-up over grey-box: {speedup:.0f}x (dlsim), {speedup_lf:.1f}x (lfilter); target >= 50x")
+    print(
+        f"speed-up over grey-box in this run: {speedup:.0f}x (dlsim), {speedup_lf:.1f}x (lfilter); "
+        "targets >= 50x (dlsim), >= 10x (lfilter)"
+    )
     print(
         f"ours: median {side['ours']['median_ms']:.2f} ms, 90th percentile "
         f"{1e3 * float(np.percentile(series['ours'].seconds, 90)):.2f} ms per record "
