@@ -17,8 +17,9 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --no-deps -e .
 	@touch $(STAMP)
 
+# DEMO_ARGS: options of ema demo (bench/demo_startup.py passes its own data folder and port).
 demo: setup frontend
-	$(BIN)/ema demo
+	$(BIN)/ema demo $(DEMO_ARGS)
 
 # The backend alone, embedded SQLite under ./data, reads open to anyone on this machine.
 serve: setup
@@ -32,19 +33,30 @@ lint: setup
 typecheck: setup
 	$(BIN)/mypy
 
-# The database tests run on SQLite and on the PostgreSQL at 127.0.0.1:5432 (database "test"), one
-# scratch database per worker; the tests run on every core (pytest-xdist).
+# The database tests run on SQLite and on the PostgreSQL at 127.0.0.1:5432 (database "test").
 pytest: setup
 	scripts/ensure-postgres.sh
-	$(BIN)/pytest -q -n auto --dist worksteal
+	$(BIN)/pytest -q
 
 # The dashboard: npm packages from the lock file, Debian's chromium if missing, build, Vitest,
 # end-to-end tests in headless chromium against a real ema serve.
 frontend-test: setup
 	frontend/scripts/test.sh
 
-frontend: setup
-	cd frontend && npm ci --no-audit --no-fund && npm run build
+# The dashboard is built only when its sources or packages changed, and the packages installed only
+# when the lock file did: make demo with the set-up done starts the demo at once (npm ci and the
+# build took most of a minute before every start).
+FRONTEND_SOURCES := $(shell find frontend/src frontend/index.html frontend/vite.config.ts frontend/tsconfig.json frontend/package.json -type f 2>/dev/null)
+
+frontend/node_modules/.package-lock.json: frontend/package-lock.json
+	cd frontend && npm ci --no-audit --no-fund
+	@touch $@
+
+frontend/dist/index.html: frontend/node_modules/.package-lock.json $(FRONTEND_SOURCES)
+	cd frontend && npm run build
+	@touch $@
+
+frontend: setup frontend/dist/index.html
 
 # The dashboard first: the demo test of pytest serves its build.
 test: lint typecheck frontend-test pytest
@@ -55,7 +67,6 @@ bench: setup
 	$(BIN)/python bench/health.py
 	$(BIN)/python bench/control.py
 	$(BIN)/python bench/closed_loop_id.py
-	$(BIN)/python bench/loop_test_gateway.py
 	scripts/ensure-postgres.sh
 	$(BIN)/python bench/throughput.py
 	$(BIN)/python bench/webhooks.py

@@ -1,6 +1,7 @@
 """A newcomer's first minute: how long ``ema demo`` takes to print its URLs and to seed the dashboard.
 
-Run: ``.venv/bin/python bench/demo_startup.py [--days 30]``. Starts ``ema demo`` as the demo test
+Run: ``.venv/bin/python bench/demo_startup.py [--days 30] [--make]``. Starts ``ema demo`` (with
+``--make``: ``make demo``, as a newcomer does once the set-up is done) as the demo test
 does (its own data folder, a free port, ``RERUN_ANALYTICS=0``), and prints the seconds from the
 start to the dashboard's URL on its output, to a fully seeded dashboard (every history test
 stored, read back from the API) and to the Rerun viewer's URL, then the CPU seconds each
@@ -27,6 +28,7 @@ import httpx
 import psutil
 
 EMA = str(Path(sys.executable).with_name("ema"))
+ROOT = Path(__file__).resolve().parents[1]
 ACTUATORS = 12
 
 
@@ -36,10 +38,21 @@ def _port() -> int:
         return int(s.getsockname()[1])
 
 
+def _demo_pid(root: psutil.Process) -> int | None:
+    """The ``ema demo`` process: the root itself, or (through make) its descendant."""
+    for p in [root, *root.children(recursive=True)]:
+        cmd = p.cmdline()
+        if "demo" in cmd and any(Path(c).name == "ema" for c in cmd):
+            return p.pid
+    return None
+
+
 def _role(p: psutil.Process, demo_pid: int) -> str:
     """Which component a process of the demo's tree is (by its ancestor the demo started)."""
     if p.pid == demo_pid:
         return "demo (simulation feed, uploads)"
+    if demo_pid not in {a.pid for a in p.parents()}:
+        return "make"
     top, depth = p, 0
     while (parent := top.parent()) is not None and parent.pid != demo_pid:
         top, depth = parent, depth + 1
@@ -55,17 +68,21 @@ class CpuMeter:
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
+        self.demo: int | None = None
         self.seen: dict[int, tuple[str, float]] = {}
 
     def sample(self) -> None:
         try:
             root = psutil.Process(self.pid)
             procs = [root, *root.children(recursive=True)]
+            self.demo = self.demo or _demo_pid(root)
         except psutil.Error:
+            return
+        if self.demo is None:
             return
         for p in procs:
             try:
-                role = self.seen[p.pid][0] if p.pid in self.seen else _role(p, self.pid)
+                role = self.seen[p.pid][0] if p.pid in self.seen else _role(p, self.demo)
                 t = p.cpu_times()
                 self.seen[p.pid] = (role, max(t.user + t.system, self.seen.get(p.pid, ("", 0.0))[1]))
             except psutil.Error:
@@ -87,6 +104,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--days", type=int, default=30, help="days of history (default 30, as make demo)")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after S seconds")
+    parser.add_argument(
+        "--make", action="store_true", help="start it as a newcomer does, with make demo (set-up done)"
+    )
     args = parser.parse_args()
     total = args.days * ACTUATORS
     load = os.getloadavg()[0]
@@ -95,9 +115,15 @@ def main() -> int:
         base = f"http://127.0.0.1:{port}"
         env = {**os.environ, "RERUN_ANALYTICS": "0"}
         data = str(Path(tmp) / "demo")
-        cmd = [EMA, "demo", "--data-dir", data, "--port", str(port), "--days", str(args.days)]
+        options = ["--data-dir", data, "--port", str(port), "--days", str(args.days)]
+        cmd = [EMA, "demo", *options]
+        if args.make:  # make's own checks (venv, dashboard build up to date) count too
+            cmd = ["make", "-s", "-C", str(ROOT), "demo", f"DEMO_ARGS={' '.join(options)}"]
         t0 = time.monotonic()
-        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # In a process group of its own, stopped as a terminal's Ctrl-C stops it: the whole group.
+        proc = subprocess.Popen(
+            cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
         marks: dict[str, float] = {}
         out: list[str] = []
 
@@ -137,7 +163,7 @@ def main() -> int:
                 time.sleep(0.25)
         finally:
             t_stop = time.monotonic()
-            proc.send_signal(signal.SIGINT)
+            os.killpg(proc.pid, signal.SIGINT)
             try:
                 code = proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
@@ -148,7 +174,10 @@ def main() -> int:
     if "seeded" not in marks:
         print("the demo did not seed its history in time:\n" + "".join(out), file=sys.stderr)
         return 1
-    print(f"ema demo, {total} history tests ({args.days} days x {ACTUATORS}); load average {load:.1f}")
+    how = "make demo" if args.make else "ema demo"
+    print(
+        f"{how}, {total} history tests ({args.days} days x {ACTUATORS}); load average {load:.1f} at the start"
+    )
     print(f"  URLs printed           {marks['urls']:6.1f} s   (target 10 s)")
     print(f"  fully seeded dashboard {marks['seeded']:6.1f} s   (target 30 s; {total} tests stored)")
     viewer = marks.get("viewer", float("nan"))
