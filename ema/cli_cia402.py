@@ -23,7 +23,6 @@ log = logging.getLogger("gateway")
 
 _NOT_WITH_CIA402 = (
     ("closed_loop", "--closed-loop"),
-    ("save_can", "--save-can"),
     ("rerun", "--rerun"),
 )
 
@@ -113,6 +112,8 @@ def _config(args: argparse.Namespace) -> Any:
         eds=eds,
         vendors=load_vendors(args.vendors),
         drive_config=load_drive_config(args.drive_config),
+        can_log_dir=Path(args.save_can) if args.save_can else None,
+        can_log_format=args.can_log_format,
     )
 
 

@@ -27,8 +27,8 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from datetime import datetime
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import can
@@ -36,14 +36,14 @@ import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from gateway.can.assembly import Failure
-from gateway.cia402.drive_config import DriveConfig
-from gateway.cia402.drive_test import CiaPlan, DriveTest
+from gateway.cia402.config import Cia402Config
+from gateway.cia402.drive_test import DriveTest
 from gateway.cia402.eds import load_eds
+from gateway.cia402.framelog import FrameRecorder, RecordingNetwork, save_test_log
 from gateway.cia402.identity import DriveIdentity, read_identity
 from gateway.cia402.registry import check_registry
 from gateway.cia402.requests import TestRequests
 from gateway.cia402.sync_cycle import SyncCycle
-from gateway.cia402.vendors import Vendor, load_vendors
 from gateway.clock import Clock, SystemClock
 from gateway.jobs import InlineJobs, Jobs
 from gateway.service.spool import Spool
@@ -54,49 +54,6 @@ __all__ = ["Cia402Config", "Cia402Service", "run"]
 log = logging.getLogger("gateway")
 
 _NMT = {0: "INITIALISING", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OPERATIONAL"}
-
-
-@dataclass(frozen=True)
-class Cia402Config:
-    """How the gateway behaves on a CiA 402 bus.
-
-    Parameters
-    ----------
-    plan : CiaPlan
-        The test (its seed is drawn anew for every test).
-    test_every_s : float or None
-        Interval of scheduled tests per drive [s]; None: none (``--once`` tests each once).
-    max_parallel : int
-        Tests at once (one SYNC for all).
-    max_attempts : int
-        Attempts per test before it is recorded as failed.
-    retry_after_s : float
-        Wait between attempts [s].
-    lockstep : bool
-        The SYNC cycle in lock-step (simulated drives: simulated time, ``--sim-time``).
-    eds : Path or None
-        The drives' EDS (default ``gateway/ema-drive.eds``).
-    vendors : list of Vendor
-        The vendor table.
-    drive_config : DriveConfig
-        The per-actuator config file.
-    sdo_timeout_s : float
-        SDO response time-out [s].
-    request_poll_s : float
-        Period of polling the backend for test requests [s].
-    """
-
-    plan: CiaPlan = field(default_factory=CiaPlan)
-    test_every_s: float | None = 24 * 3600.0
-    max_parallel: int = 4
-    max_attempts: int = 3
-    retry_after_s: float = 1.0
-    lockstep: bool = False
-    eds: Path | None = None
-    vendors: list[Vendor] = field(default_factory=load_vendors)
-    drive_config: DriveConfig = field(default_factory=DriveConfig)
-    sdo_timeout_s: float = 1.0
-    request_poll_s: float = 5.0
 
 
 @dataclass
@@ -112,6 +69,8 @@ class DriveState:
     identifying: Future[DriveIdentity] | None = None
     identify_after: float = 0.0
     test: DriveTest | None = None
+    recorder: FrameRecorder | None = None
+    started_at: datetime | None = None
     requests: list[int] = field(default_factory=list)  # the backend's requests this test answers
     running: Future[dict[str, Any] | Failure] | None = None
     attempts: int = 0
@@ -165,7 +124,7 @@ class Cia402Service:
         self.clock: Clock = clock or SystemClock()
         self.rng = rng or random.Random()
         self.uploader = Uploader(spool, backend, self.clock, self.rng) if backend else None
-        self.network = canopen.Network(bus)
+        self.network = RecordingNetwork(bus)
         self.network.NOTIFIER_CYCLE = 0.05  # a quick stop at shutdown
         self._lock = threading.Lock()
         self._heard: dict[int, tuple[float, int]] = {}
@@ -341,6 +300,10 @@ class Cia402Service:
                 d.attempts,
                 self.config.max_attempts,
             )
+            if self.config.can_log_dir is not None:
+                d.recorder = FrameRecorder(d.node_id)
+                self.network.start(d.recorder)
+            d.started_at = self.clock.utcnow()
             d.running = self.workers.submit(d.test.execute)
             running += 1
 
@@ -357,10 +320,24 @@ class Cia402Service:
                 log.exception("test of %s failed unexpectedly", d.name)
                 outcome = Failure(f"the test failed: {type(exc).__name__}: {exc}", False)
             safe = test.safe if test is not None else ""
+            self._save_can_log(d, outcome)
             if isinstance(outcome, Failure):
                 self._failed(d, outcome, safe, now)
             else:
                 self._captured(d, outcome, now)
+
+    def _save_can_log(self, d: DriveState, outcome: dict[str, Any] | Failure) -> None:
+        rec, d.recorder = d.recorder, None
+        if rec is None or d.ident is None or self.config.can_log_dir is None:
+            return
+        self.network.stop(rec)
+        ok = isinstance(outcome, dict)
+        when = d.started_at or self.clock.utcnow()
+        name = save_test_log(
+            self.config.can_log_dir, self.config.can_log_format, d.ident.actuator_id, when, rec, ok
+        )
+        if name is not None and isinstance(outcome, dict):
+            outcome.setdefault("excitation", {})["can_log"] = name
 
     def _captured(self, d: DriveState, record: dict[str, Any], now: float) -> None:
         try:

@@ -52,13 +52,20 @@ def test_once_with_cst_only_drives_gives_current_driven_records(
     backend: LiveBackend, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     spool = tmp_path / "spool"
+    logs = tmp_path / "can"
     argv = [*FAST, "--simulate", "1", "--sim-modes", "cst", "--spool", str(spool)]
-    assert _gateway(*argv, "--backend", "http://127.0.0.1:9") == 0
+    assert _gateway(*argv, "--backend", "http://127.0.0.1:9", "--save-can", str(logs)) == 0
     err = capsys.readouterr().err
     assert "cst test" in err and "torque (current) demand" in err
     (path,) = spool.glob("*-test-*.json")
     record = json.loads(path.read_text())
     assert record["input"] == "current" and "u" not in record["signals"] and record["known"]["Kt"] > 0
+    # the raw frames of the test: every SYNC and every TPDO of its 1000 samples, and its SDO set-up
+    (blf,) = logs.glob("EMA-0001-*-ok.blf")
+    assert record["excitation"]["can_log"] == blf.name
+    ids = [m.arbitration_id for m in can.LogReader(str(blf))]
+    assert ids.count(0x080) >= 1000 and ids.count(0x181) == ids.count(0x281) == 1000
+    assert ids.count(0x201) >= 1000 and 0x601 in ids and 0x581 in ids
     # the analysis gives the mechanics; the backend refuses such a test with the reason (it is
     # quarantined, not retried for ever)
     result = analyze_record(parse_record(record))
