@@ -1,6 +1,6 @@
 """Gateway benchmarks: decode and capture throughput, 8 actuators at 1 kHz live, CAN vs direct.
 
-Run: ``.venv/bin/python bench/gateway.py [--realtime 8 16] [--seeds 10] [--cia402 4]``.
+Run: ``.venv/bin/python bench/gateway.py [--realtime 8 16] [--seeds 10] [--cia402 4] [--parts 1,2,3,4]``.
 
 1. **Throughput** (simulated time): the frames of N simultaneous 4 s, 1 kHz tests are generated
    once, then fed to the gateway service; its CPU time per frame (decode, integrity checks,
@@ -199,8 +199,28 @@ def main() -> None:
     ap.add_argument("--realtime", type=int, nargs="*", default=[8, 16], metavar="N")
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--cia402", type=int, default=4, metavar="N", help="CiA 402 drives at once (0: skip)")
+    ap.add_argument("--parts", default="1,2,3,4", metavar="P,..", help="which parts to run (default all)")
     args = ap.parse_args()
+    parts = {p.strip() for p in args.parts.split(",")}
+    dbc_per_drive: dict[int, float] = {}
+    if "1" in parts:
+        _throughput()
+    if "2" in parts:
+        for n in args.realtime:
+            dbc_per_drive[n] = _realtime(n)
+    if "3" in parts:
+        _fidelity(args.seeds)
+    if "4" in parts and args.cia402:
+        from bench.gateway_cia402 import report
 
+        n = args.cia402
+        if n not in dbc_per_drive:
+            rt = realtime(n)
+            dbc_per_drive[n] = rt["cpu_gateway_s"] / n / rt["wall_s"]
+        report(n, dbc_per_drive[n])
+
+
+def _throughput() -> None:
     th = throughput(8)
     print("1. throughput (8 simultaneous 4 s tests at 1 kHz, gateway side only)")
     print(
@@ -210,34 +230,32 @@ def main() -> None:
     print(f"   capture of one 4 s test: {th['capture_cpu_s_per_test']:.3f} s CPU")
     n_core = th["actuators_1khz_per_core"]
     print(f"   largest number of 1 kHz actuators one core decodes and captures at once: {n_core:.0f}")
-    dbc_per_drive = None
-    for n in args.realtime:
-        rt = realtime(n)
-        dbc_per_drive = rt["cpu_gateway_s"] / n / rt["wall_s"]
-        lost = "none lost" if rt["records"] == n and not rt["failures"] else f"FAILURES {rt['failures']}"
-        print(
-            f"2. real time, {n} actuators at 1 kHz at once: {rt['records']}/{n} records, {lost}; "
-            f"{rt['wall_s']:.2f} s wall for the 4 s tests"
-        )
-        print(
-            f"   CPU: gateway {rt['cpu_gateway_s']:.2f} s ({100 * rt['cpu_gateway_s'] / rt['wall_s']:.0f} % "
-            f"of a core, with python-can's reading and the loop's idle polling), simulated nodes "
-            f"{rt['cpu_nodes_s']:.2f} s"
-        )
-    fi = fidelity(args.seeds)
-    print(f"3. CAN record vs the node's own readings, same test ({args.seeds} seeds): |difference| in std")
+
+
+def _realtime(n: int) -> float:
+    """Part 2 for N nodes; returns the gateway's CPU per node [fraction of a core]."""
+    rt = realtime(n)
+    lost = "none lost" if rt["records"] == n and not rt["failures"] else f"FAILURES {rt['failures']}"
+    print(
+        f"2. real time, {n} actuators at 1 kHz at once: {rt['records']}/{n} records, {lost}; "
+        f"{rt['wall_s']:.2f} s wall for the 4 s tests"
+    )
+    print(
+        f"   CPU: gateway {rt['cpu_gateway_s']:.2f} s ({100 * rt['cpu_gateway_s'] / rt['wall_s']:.0f} % "
+        f"of a core, with python-can's reading and the loop's idle polling), simulated nodes "
+        f"{rt['cpu_nodes_s']:.2f} s"
+    )
+    return float(rt["cpu_gateway_s"] / n / rt["wall_s"])
+
+
+def _fidelity(seeds: int) -> None:
+    fi = fidelity(seeds)
+    print(f"3. CAN record vs the node's own readings, same test ({seeds} seeds): |difference| in std")
     for p, v in fi.items():
         print(
             f"   {p:<3} mean {v['mean_abs_std']:.3f} std, max {v['max_abs_std']:.3f} std "
             f"({v['max_abs_rel_pct']:.4f} % of the value)"
         )
-    if args.cia402:
-        from bench.gateway_cia402 import report
-
-        if args.cia402 not in args.realtime:
-            rt = realtime(args.cia402)
-            dbc_per_drive = rt["cpu_gateway_s"] / args.cia402 / rt["wall_s"]
-        report(args.cia402, dbc_per_drive)
 
 
 if __name__ == "__main__":

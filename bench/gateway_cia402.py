@@ -134,9 +134,11 @@ def dbc_record(
     )
 
 
-def against_dbc(rt: dict[str, Any]) -> dict[str, float]:
-    """Largest |cia402 - dbc| / std per parameter over the real-time run's records."""
+def against_dbc(rt: dict[str, Any]) -> tuple[dict[str, float], list[str]]:
+    """Largest |cia402 - dbc| / std per parameter over the real-time run's records, and the
+    records the analysis refused (with the reason: say it, do not compare them)."""
     worst = dict.fromkeys(PARAMETER_NAMES, 0.0)
+    refused: list[str] = []
     for rec in rt["records"]:
         k = int(rec["actuator_id"].split("-")[1]) - 1
         cfg = rt["fleet"][k]
@@ -146,10 +148,12 @@ def against_dbc(rt: dict[str, Any]) -> dict[str, float]:
             parse_record(dbc_record(cfg, ex["seed"], len(rec["signals"]["u"]) / 1000.0, design))
         )
         got = analyze_record(parse_record(rec))
-        assert ref.accepted and got.accepted, (ref.reasons, got.reasons)
+        if not (ref.accepted and got.accepted):
+            refused.append(f"{rec['actuator_id']}: {(got.reasons or ref.reasons)[0]}")
+            continue
         for p in PARAMETER_NAMES:
             worst[p] = max(worst[p], abs(got.parameters[p] - ref.parameters[p]) / ref.std[p])
-    return worst
+    return worst, refused
 
 
 def report(n: int = 4, dbc_cpu_per_drive_s: float | None = None) -> None:
@@ -172,8 +176,9 @@ def report(n: int = 4, dbc_cpu_per_drive_s: float | None = None) -> None:
         f"the workers){dbc}; simulated drives "
         f"{100 * rt['cpu_drives_s'] / n / rt['wall_s']:.1f} % of a core each"
     )
-    worst = against_dbc(rt)
+    worst, refused = against_dbc(rt)
     flag = "" if max(worst.values()) < 0.2 else "  ABOVE 0.2"
+    flag += "".join(f"; not compared, refused by the analysis: {r}" for r in refused)
     print(
         "   the same tests through the DBC profile: max |difference| "
         + ", ".join(f"{p} {v:.3f}" for p, v in worst.items())
