@@ -23,7 +23,17 @@ from hypothesis import strategies as st
 from schemathesis.python import asgi as schemathesis_asgi
 
 from actuator.model.params import REFERENCE
-from backend.api.routes import actuators, alarms, fleet, keys, loop_tests, test_requests, tests, webhooks
+from backend.api.routes import (
+    actuators,
+    alarms,
+    fleet,
+    keys,
+    loop_tests,
+    loop_trend,
+    test_requests,
+    tests,
+    webhooks,
+)
 from backend.app import create_app
 from backend.auth import ROLES, Principal, hash_key, may
 from backend.config import Settings
@@ -44,7 +54,7 @@ AUDIT_ROLE = "maintainer"  # /audit checks its role in the handler, not with a `
 def _least_roles() -> dict[tuple[str, str], str]:
     """(METHOD, path) -> the least role whose key may call it (reads: viewer)."""
     out: dict[tuple[str, str], str] = {}
-    for module in (actuators, alarms, fleet, test_requests, tests, loop_tests, keys, webhooks):
+    for module in (actuators, alarms, fleet, test_requests, tests, loop_tests, loop_trend, keys, webhooks):
         for route in module.router.routes:
             assert isinstance(route, APIRoute)
             actions = [
