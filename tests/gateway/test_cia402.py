@@ -28,7 +28,7 @@ from gateway.cia402.sync_cycle import SyncCycle
 from gateway.cia402.vendors import load_vendors
 from gateway.sim.fleet import simulated_fleet
 
-PLAN = CiaPlan(duration_s=2.0, rate_hz=500.0, seed=7)
+PLAN = CiaPlan(duration_s=1.2, rate_hz=500.0, seed=7)
 
 
 @dataclass

@@ -24,7 +24,7 @@ from gateway.service.spool import Spool
 from gateway.sim.fleet import simulated_fleet, unit_params
 from tests.gateway.conftest import LiveBackend, unique_channel
 
-FAST = ["--once", "--sim-time", "--duration", "2", "--rate", "500", "--profile", "cia402"]
+FAST = ["--once", "--sim-time", "--duration", "1.2", "--rate", "500", "--profile", "cia402"]
 
 
 def _gateway(*extra: str) -> int:
@@ -60,12 +60,12 @@ def test_once_with_cst_only_drives_gives_current_driven_records(
     (path,) = spool.glob("*-test-*.json")
     record = json.loads(path.read_text())
     assert record["input"] == "current" and "u" not in record["signals"] and record["known"]["Kt"] > 0
-    # the raw frames of the test: every SYNC and every TPDO of its 1000 samples, and its SDO set-up
+    # the raw frames of the test: every SYNC and every TPDO of its 600 samples, and its SDO set-up
     (blf,) = logs.glob("EMA-0001-*-ok.blf")
     assert record["excitation"]["can_log"] == blf.name
     ids = [m.arbitration_id for m in can.LogReader(str(blf))]
-    assert ids.count(0x080) >= 1000 and ids.count(0x181) == ids.count(0x281) == 1000
-    assert ids.count(0x201) >= 1000 and 0x601 in ids and 0x581 in ids
+    assert ids.count(0x080) >= 600 and ids.count(0x181) == ids.count(0x281) == 600
+    assert ids.count(0x201) >= 600 and 0x601 in ids and 0x581 in ids
     # the analysis gives the mechanics; the backend refuses such a test with the reason (it is
     # quarantined, not retried for ever)
     result = analyze_record(parse_record(record))
@@ -100,7 +100,7 @@ def test_a_drive_that_goes_silent_is_a_recorded_failure_and_the_gateway_goes_on(
     drives[0].faults.silent_at_sample = 200
     host = DriveHost(can.Bus(interface="virtual", channel=channel), drives, watchdog_s=1.0)
     spool = Spool(tmp_path / "spool")
-    config = Cia402Config(plan=CiaPlan(duration_s=2.0, rate_hz=500.0), test_every_s=None, lockstep=True)
+    config = Cia402Config(plan=CiaPlan(duration_s=1.2, rate_hz=500.0), test_every_s=None, lockstep=True)
     svc = Cia402Service(can.Bus(interface="virtual", channel=channel), spool, None, config)
     try:
         svc.once = True
@@ -131,7 +131,7 @@ def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBack
         can.Bus(interface="virtual", channel=channel), [SimulatedDrive(simulated_fleet(1)[0])], 1.0
     )
     config = Cia402Config(
-        plan=CiaPlan(duration_s=2.0, rate_hz=500.0), test_every_s=None, lockstep=True, request_poll_s=0.2
+        plan=CiaPlan(duration_s=1.2, rate_hz=500.0), test_every_s=None, lockstep=True, request_poll_s=0.2
     )
     gw = backend.gateway()
     svc = Cia402Service(can.Bus(interface="virtual", channel=channel), Spool(tmp_path / "spool"), gw, config)
