@@ -12,7 +12,18 @@ from sqlalchemy.orm import Session
 
 from db.models import ApiKey, utcnow
 
-__all__ = ["ROLES", "Principal", "create_key", "hash_key", "list_keys", "lookup_key", "may", "revoke_key"]
+__all__ = [
+    "PERMISSIONS",
+    "ROLES",
+    "Principal",
+    "create_key",
+    "hash_key",
+    "key_prefix",
+    "list_keys",
+    "lookup_key",
+    "may",
+    "revoke_key",
+]
 
 LAST_USED_STEP = timedelta(minutes=1)
 """``last_used_at`` is written at most this often per key (not one write per request)."""
@@ -56,6 +67,11 @@ def may(principal: Principal, action: str) -> bool:
     return action in PERMISSIONS.get(principal.role, frozenset())
 
 
+def key_prefix(role: str) -> str:
+    """How the keys of a role begin (``ema_ma_`` for a maintainer): the dashboard tells a key's role by it."""
+    return f"ema_{role[:2]}_"
+
+
 def hash_key(key: str) -> str:
     """The stored form of a key."""
     return hashlib.sha256(key.encode()).hexdigest()
@@ -68,7 +84,7 @@ def create_key(session: Session, role: str, name: str = "") -> str:
     """
     if role not in ROLES:
         raise ValueError(f"unknown role {role!r}; use one of {', '.join(ROLES)}")
-    key = f"ema_{role[:2]}_{secrets.token_urlsafe(32)}"
+    key = f"{key_prefix(role)}{secrets.token_urlsafe(32)}"
     row = ApiKey(name=name or f"{role} key", prefix=key[:12], key_hash=hash_key(key), role=role)
     session.add(row)
     if not name:

@@ -246,7 +246,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from actuator.identification.analysis import analyze
 
     print("EMA fleet health demo: one perturbation test on the simulated reference actuator")
-    print("  (4 s of band-limited noise on a 2 V offset, 1 kHz, sensor noise of DESIGN.md)\n")
+    print("  (4 s of band-limited noise on a 2 V offset, 1 kHz, reference sensor noise)\n")
     truth = REFERENCE.scaled(D=args.friction)
     traj = run_test(truth, seed=args.seed)
     result = analyze(traj.u, traj.i, traj.w, 1000.0, supply_v=24.0, current_limit_a=10.0)

@@ -2,7 +2,7 @@
 
 ``ema design-pip`` prints the PIP gains designed by pole placement, the closed-loop poles and the
 predicted overshoot and 2 % settling time. ``ema scenario F.toml --out run.csv [--rrd run.rrd]``
-runs a closed-loop scenario in simulated time and writes the CSV of DESIGN.md (and a Rerun
+runs a closed-loop scenario in simulated time and writes the scenario CSV (docs/control.md) (and a Rerun
 recording). Errors a user can cause (a bad file, an unknown key, a bad value) are one line on
 stderr with exit status 2, never a traceback.
 """
@@ -75,7 +75,7 @@ def register(sub: Any) -> None:
     sc = sub.add_parser(
         "scenario",
         help="run a closed-loop scenario and write its CSV",
-        description="Run a closed-loop scenario (TOML, see DESIGN.md) in simulated time with the "
+        description="Run a closed-loop scenario (TOML, see docs/control.md) in simulated time with the "
         "loop the gateway runs, and write one CSV row per control step.",
     )
     sc.add_argument("file", metavar="F.toml", help="scenario file")
@@ -228,7 +228,7 @@ def _read_scenario(name: str) -> dict[str, Any]:
 
 
 def write_csv(stream: TextIO, columns: Mapping[str, np.ndarray]) -> None:
-    """Write the CSV of DESIGN.md: a header, then one row per control step (flags as 0/1)."""
+    """Write the scenario CSV (docs/control.md): a header, then one row per control step (flags as 0/1)."""
     stream.write(",".join(CSV_COLUMNS) + "\n")
     formats = ["%d" if k in _FLAG_COLUMNS else "%.10g" for k in CSV_COLUMNS]
     table = np.column_stack([columns[k] for k in CSV_COLUMNS])

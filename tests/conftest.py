@@ -16,5 +16,5 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture
 def reference() -> PhysicalParams:
-    """The lab-scale reference actuator of DESIGN.md."""
+    """The lab-scale reference actuator (docs/model.md)."""
     return REFERENCE

@@ -160,7 +160,7 @@ def test_analyze_json_lines_in_input_order_with_good_and_bad_files(
 def test_analyze_json_error_lines_carry_the_result_fields(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    # DESIGN.md: "one such object per input file": every line has the analysis-result fields,
+    # The CLI contract: "one such object per input file": every line has the analysis-result fields,
     # so that a JSON Lines consumer can read parameters/std/fit_percent without a special case.
     bad = tmp_path / "bad.json"
     bad.write_text("[]", encoding="utf-8")

@@ -3,7 +3,7 @@
 A scenario is a plant (how the true actuator differs from the design model), a position demand,
 the control specification, whether FDIA accommodates, and sensor faults. `run_scenario` drives the
 same `actuator.control.loop.ControlStep` the gateway runs, against the simulated drive
-(`actuator.model.drive.Drive`), one control step per sample, and returns the CSV columns of DESIGN.md.
+(`actuator.model.drive.Drive`), one control step per sample, and returns the scenario CSV columns.
 Everything is seeded: the same scenario gives the same numbers.
 
 ``[control] design_model = "identified"`` first runs a perturbation test on the true plant
@@ -57,7 +57,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "fault_velocity",
     "fault_position",
 )
-"""The CSV contract of DESIGN.md, in order."""
+"""The scenario CSV's columns (docs/control.md), in order."""
 
 _EXTRA_COLUMNS: tuple[str, ...] = (
     "i_hat",
@@ -91,7 +91,7 @@ class ScenarioResult:
     Attributes
     ----------
     columns : dict of str to ndarray
-        The CSV columns of DESIGN.md (`CSV_COLUMNS`), one row per control step, plus the extra
+        The scenario CSV columns (`CSV_COLUMNS`), one row per control step, plus the extra
         columns of the live view (reconstructions, residuals, thresholds, test statistics).
     design : LoopDesign
         The design the loop ran with.

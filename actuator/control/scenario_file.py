@@ -1,7 +1,7 @@
 """The scenario file of ``ema scenario``: its model (`Scenario`, `Setpoint`), validated from the
 parsed TOML with one-line errors (`parse_scenario`, `ScenarioError`).
 
-Keys beyond DESIGN.md (all optional): ``[plant] nameplate`` (absolute parameters of the design
+Keys beyond the basic scenario (all optional): ``[plant] nameplate`` (absolute parameters of the design
 model, SI; default the reference actuator: the true plant is the nameplate times ``scale``),
 ``[plant] noise`` (multiple of the reference sensor noise, default 1), ``[plant] quantise`` (round
 the readings to 12-bit ADC steps, default false), ``[plant] current_loop_hz`` (default 500),

@@ -46,7 +46,7 @@ Array = NDArray[np.float64]
 
 @dataclass
 class AnalysisResult:
-    """The analysis-result contract of DESIGN.md, plus diagnostics.
+    """The analysis-result contract (docs/api.md), plus diagnostics.
 
     Attributes
     ----------

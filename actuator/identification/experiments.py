@@ -1,7 +1,7 @@
 """The condition-monitoring experiments of the paper (section 6), run on the project's simulator.
 
 Each experiment simulates a series of perturbation tests (`actuator.identification.perturbation.run_test`, the
-default `PerturbationDesign` and the reference sensor noise of DESIGN.md), analyses each record with
+default `PerturbationDesign` and the reference sensor noise of docs/model.md), analyses each record with
 `actuator.identification.analysis.analyze` exactly as the backend would, and returns the truth, the estimates,
 their standard deviations and the percentage change of every parameter against the nominal
 (fault-free) actuator:
@@ -277,7 +277,7 @@ def change_experiment(
     design : PerturbationDesign, optional
         Excitation (default: `PerturbationDesign()`, the product's default test).
     noise : SensorNoise, optional
-        Sensor noise (default: the reference noise of DESIGN.md, 0.05 A and 1 rad/s).
+        Sensor noise (default: the reference noise of docs/model.md, 0.05 A and 1 rad/s).
 
     Returns
     -------

@@ -92,7 +92,7 @@ def run_test(
     design : PerturbationDesign, optional
         The excitation (default: `PerturbationDesign()`).
     noise : SensorNoise, optional
-        Sensor noise (default: the reference noise of DESIGN.md).
+        Sensor noise (default: the reference noise of docs/model.md).
     quantisation : Quantisation, optional
         ADC resolution (default: none).
     coulomb_nm : float

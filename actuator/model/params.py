@@ -122,7 +122,7 @@ class DriveLimits:
 
 
 REFERENCE = PhysicalParams(R=1.0, L=1.25e-3, D=3.0e-4, J=1.0e-4, Kt=0.05, Ke=0.05)
-"""The lab-scale reference actuator of DESIGN.md."""
+"""The lab-scale reference actuator (docs/model.md)."""
 
 REFERENCE_CONSTANTS = Constants(amplifier_gain=1.0, gear_ratio=10.0, screw_lead_m=0.005)
 REFERENCE_LIMITS = DriveLimits(supply_v=24.0, current_limit_a=10.0)

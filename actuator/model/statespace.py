@@ -41,7 +41,7 @@ Array = NDArray[np.float64]
 
 
 def state_space(p: PhysicalParams, c: Constants) -> tuple[Array, Array, Array]:
-    """Continuous state space ``(A, B, C)`` of DESIGN.md, states ``[I, w, x]``.
+    """Continuous state space ``(A, B, C)`` of docs/model.md, states ``[I, w, x]``.
 
     Parameters
     ----------
@@ -173,7 +173,7 @@ class ContinuousTF:
 
 
 def continuous_tf(p: PhysicalParams, amplifier_gain: float = 1.0) -> ContinuousTF:
-    """The continuous transfer functions of DESIGN.md, normalised by L J.
+    """The continuous transfer functions of docs/model.md, normalised by L J.
 
     ``I/u = Ag (J s + D) / Delta(s)``, ``w/u = Ag Kt / Delta(s)``.
     """

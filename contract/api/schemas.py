@@ -42,6 +42,7 @@ __all__ = [
     "TestsPublic",
     "ThresholdsOverride",
     "UnshelveRequest",
+    "TimeToAlarmPublic",
 ]
 
 NO_NUL = r"^[^\x00]*$"
@@ -208,6 +209,22 @@ class BaselinesPublic(BaseModel):
     count: int
 
 
+class TimeToAlarmPublic(BaseModel):
+    """The projection of the worst parameter's trend to its alarm threshold (null: none).
+
+    Times are on the clock of the tests' timestamps (`ClockPublic`)."""
+
+    model_config = ConfigDict(extra="allow")
+    parameter: str | None = None
+    seconds: float = Field(description="from the last test to the alarm threshold [s]")
+    low_s: float | None = Field(default=None, description="lower end of the interval [s]")
+    high_s: float | None = Field(default=None, description="upper end of the interval [s]")
+    threshold_pct: float | None = None
+    confidence: float | None = None
+    n_tests: int | None = None
+    slope_pct_per_day: float | None = None
+
+
 class ActuatorPublic(BaseModel):
     """An actuator with its latest analysis, baseline and health."""
 
@@ -222,7 +239,9 @@ class ActuatorPublic(BaseModel):
     fault: str | None
     worst_change_pct: float | None
     worst_parameter: str | None
-    time_to_alarm: dict[str, Any] | None
+    time_to_alarm: TimeToAlarmPublic | None = Field(
+        description="the projection to the alarm threshold, when there is one (`forecast` says why not)"
+    )
     forecast: ForecastPublic | None = Field(
         default=None, description="always set once assessed: the time to alarm, or why there is none"
     )

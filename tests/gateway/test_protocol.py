@@ -1,7 +1,7 @@
 """The CAN protocol (gateway/ema.dbc, gateway.can.protocol): layout, round trips, resolution.
 
 Oracles: the DBC's own declared ranges and steps (every encodable value comes back within half a
-step, every bit pattern decodes and re-encodes to itself), the reference actuator of DESIGN.md
+step, every bit pattern decodes and re-encodes to itself), the reference actuator (docs/model.md)
 (its sensor noise and signal extremes), and a DBC deliberately broken in one node copy.
 """
 

@@ -29,6 +29,7 @@ from backend.health_service import (
 from backend.ingest import register_actuator
 from backend.trend_images import TrendImages, load_trend
 from backend.views import actuator_public, baseline_public, test_public
+from contract.api.health import ThresholdsPublic, TrendPublic
 from contract.api.schemas import (
     ActuatorCreate,
     ActuatorPublic,
@@ -311,7 +312,7 @@ def list_tests(
     return TestsPublic(data=[test_public(t, a.actuator_id) for t in rows], count=count)
 
 
-@router.get("/actuators/{actuator_id}/trend", responses={404: PROBLEM})
+@router.get("/actuators/{actuator_id}/trend", response_model=TrendPublic, responses={404: PROBLEM})
 def trend(
     actuator_id: ActuatorIdPath,
     session: SessionDep,
@@ -416,7 +417,7 @@ def create_baseline(
     return baseline_public(b, session)
 
 
-@router.get("/actuators/{actuator_id}/thresholds", responses={404: PROBLEM})
+@router.get("/actuators/{actuator_id}/thresholds", response_model=ThresholdsPublic, responses={404: PROBLEM})
 def read_thresholds(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> dict[str, Any]:
     """The thresholds in force for this actuator (defaults, fleet and actuator overrides merged)."""
     return effective_thresholds(session, get_actuator(session, actuator_id))

@@ -14,6 +14,7 @@ from backend.auth import Principal
 from backend.errors import BODY_ERRORS, Problem, require_json
 from backend.health_service import clock_json, fleet_thresholds, refresh_health, set_fleet_thresholds
 from backend.views import actuator_public
+from contract.api.health import AuditPublic, ThresholdsPublic
 from contract.api.schemas import ClockPublic, FleetSummary, SeedingProgress, ThresholdsOverride
 from db.models import Actuator, Alarm, AuditEntry
 
@@ -70,13 +71,18 @@ def _seeding(session: SessionDep, total: int | None) -> SeedingProgress | None:
     return SeedingProgress(done=int(done), total=total) if done < total else None
 
 
-@router.get("/fleet/thresholds")
+@router.get("/fleet/thresholds", response_model=ThresholdsPublic)
 def read_fleet_thresholds(session: SessionDep, _: CurrentReader) -> dict[str, Any]:
     """The fleet's health thresholds (defaults merged with the fleet overrides)."""
     return fleet_thresholds(session)
 
 
-@router.put("/fleet/thresholds", responses=BODY_ERRORS, dependencies=[Depends(require_json)])
+@router.put(
+    "/fleet/thresholds",
+    response_model=ThresholdsPublic,
+    responses=BODY_ERRORS,
+    dependencies=[Depends(require_json)],
+)
 def write_fleet_thresholds(
     session: SessionDep,
     settings: SettingsDep,
@@ -93,7 +99,7 @@ def write_fleet_thresholds(
     return result
 
 
-@router.get("/audit")
+@router.get("/audit", response_model=AuditPublic)
 def read_audit(
     session: SessionDep,
     who: CurrentReader,

@@ -11,8 +11,9 @@ from pydantic import BaseModel, Field
 from backend.api.deps import SessionDep, requires
 from backend.api.params import Offset, RowId
 from backend.audit import audit
-from backend.auth import Principal, list_keys, revoke_key
+from backend.auth import PERMISSIONS, ROLES, Principal, key_prefix, list_keys, revoke_key
 from backend.errors import PROBLEM, Problem
+from contract.api.health import RolePublic, RolesPublic
 from db.models import ApiKey
 
 __all__ = ["KeyPublic", "KeysPublic", "router"]
@@ -78,3 +79,11 @@ def revoke(key_id: RowId, session: SessionDep, who: Admin) -> KeyPublic:
         audit(session, who, "key.revoke", str(key_id), name=row.name, role=row.role)
         session.commit()
     return key_public(row)
+
+
+@router.get("/roles", response_model=RolesPublic)
+def read_roles() -> RolesPublic:
+    """The roles of API keys, how their keys begin and what each may do besides reading (no key
+    needed: the server decides every request; this lets a client show only what a key may do)."""
+    data = [RolePublic(role=r, key_prefix=key_prefix(r), may=sorted(PERMISSIONS[r])) for r in ROLES]
+    return RolesPublic(data=data, count=len(data))

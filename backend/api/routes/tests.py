@@ -18,6 +18,7 @@ from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.ingest import store_upload
 from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
 from backend.views import test_public
+from contract.api.health import RawSignalsPublic
 from contract.api.schemas import TestPublic
 from contract.record import TestRecord
 from db.models import Actuator, TestRun
@@ -114,6 +115,7 @@ RAW_FORMATS = Literal["json", "npy"]
 
 @router.get(
     "/tests/{test_uid}/raw",
+    response_model=RawSignalsPublic,
     responses={
         200: {
             "content": {"application/json": {}, "application/x-npy": {}},

@@ -622,6 +622,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/roles": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Roles
+         * @description The roles of API keys, how their keys begin and what each may do besides reading (no key
+         *     needed: the server decides every request; this lets a client show only what a key may do).
+         */
+        get: operations["keys-read_roles"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/test-requests": {
         parameters: {
             query?: never;
@@ -977,10 +998,8 @@ export interface components {
             thresholds: {
                 [key: string]: unknown;
             } | null;
-            /** Time To Alarm */
-            time_to_alarm: {
-                [key: string]: unknown;
-            } | null;
+            /** @description the projection to the alarm threshold, when there is one (`forecast` says why not) */
+            time_to_alarm: components["schemas"]["TimeToAlarmPublic"] | null;
             /**
              * Updated At
              * Format: date-time
@@ -1154,6 +1173,33 @@ export interface components {
             error: string | null;
             /** Status Code */
             status_code: number | null;
+        };
+        /** AuditEntryPublic */
+        AuditEntryPublic: {
+            /** Action */
+            action: string;
+            /** Actor */
+            actor: string;
+            /**
+             * At
+             * @description ISO 8601 time
+             */
+            at: string;
+            /** Detail */
+            detail: {
+                [key: string]: unknown;
+            };
+            /** Role */
+            role: string;
+            /** Target */
+            target: string;
+        };
+        /** AuditPublic */
+        AuditPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["AuditEntryPublic"][];
         };
         /**
          * BaselinePublic
@@ -1636,6 +1682,36 @@ export interface components {
             };
         };
         /**
+         * RawSignalsPublic
+         * @description A test's stored signals as JSON columns: ``t`` [s] and ``u`` [V], ``i`` [A], ``w`` [rad/s],
+         *     ``x`` [m] when recorded, ``model_i`` and ``model_w`` (the fitted model) for an accepted test.
+         *
+         *     With ``max_points`` the answer is a min/max view instead: ``n_samples``, ``bucket_samples``,
+         *     ``t`` (each bucket's first time) and ``<signal>_min``, ``<signal>_max`` per signal.
+         */
+        RawSignalsPublic: {
+            /** Actuator Id */
+            actuator_id: string;
+            /**
+             * Bucket Samples
+             * @description with max_points: samples per bucket
+             */
+            bucket_samples?: number | null;
+            /**
+             * N Samples
+             * @description with max_points: the samples
+             */
+            n_samples?: number | null;
+            /** Sample Rate Hz */
+            sample_rate_hz: number | null;
+            /** T */
+            t: (number | null)[];
+            /** Test Uid */
+            test_uid: string;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
          * RebaselineRequest
          * @description Start a new baseline (after maintenance): it forms from the next accepted tests.
          */
@@ -1713,6 +1789,39 @@ export interface components {
             x: (number | null)[] | null;
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * RolePublic
+         * @description A role of API keys and what it may do (every role may read).
+         */
+        RolePublic: {
+            /**
+             * Key Prefix
+             * @description how its keys begin, e.g. ema_ma_
+             * @example ema_ma_
+             */
+            key_prefix: string;
+            /**
+             * May
+             * @example [
+             *       "ack_alarm",
+             *       "rebaseline",
+             *       "request_test"
+             *     ]
+             */
+            may: string[];
+            /**
+             * Role
+             * @example maintainer
+             */
+            role: string;
+        };
+        /** RolesPublic */
+        RolesPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["RolePublic"][];
         };
         /**
          * SeedingProgress
@@ -1935,6 +2044,202 @@ export interface components {
             watch_pct?: {
                 [key: string]: number;
             } | null;
+        };
+        /**
+         * ThresholdsPublic
+         * @description The health thresholds in force: per parameter |change| against baseline [%] for a watch
+         *     and for an alarm, and the settings of the detectors (see `ThresholdsOverride`).
+         */
+        ThresholdsPublic: {
+            /**
+             * Alarm Pct
+             * @example {
+             *       "D": 20,
+             *       "L": 10,
+             *       "R": 10
+             *     }
+             */
+            alarm_pct: {
+                [key: string]: number;
+            };
+            /**
+             * Cusum H
+             * @description CUSUM decision interval [standard uncertainties]
+             */
+            cusum_h: number;
+            /**
+             * Cusum K
+             * @description CUSUM reference value [standard uncertainties]
+             */
+            cusum_k: number;
+            /**
+             * N Baseline
+             * @description accepted tests that form a baseline
+             */
+            n_baseline: number;
+            /**
+             * Trend Confidence
+             * @description confidence of the projection interval [-]
+             */
+            trend_confidence: number;
+            /**
+             * Trend Min Tests
+             * @description fewest tests for a projection
+             */
+            trend_min_tests: number;
+            /**
+             * Trend Window
+             * @description most recent tests of the time-to-alarm projection
+             */
+            trend_window: number;
+            /**
+             * Watch Pct
+             * @example {
+             *       "D": 10,
+             *       "L": 5,
+             *       "R": 5
+             *     }
+             */
+            watch_pct: {
+                [key: string]: number;
+            };
+        };
+        /**
+         * TimeToAlarmPublic
+         * @description The projection of the worst parameter's trend to its alarm threshold (null: none).
+         *
+         *     Times are on the clock of the tests' timestamps (`ClockPublic`).
+         */
+        TimeToAlarmPublic: {
+            /** Confidence */
+            confidence?: number | null;
+            /**
+             * High S
+             * @description upper end of the interval [s]
+             */
+            high_s?: number | null;
+            /**
+             * Low S
+             * @description lower end of the interval [s]
+             */
+            low_s?: number | null;
+            /** N Tests */
+            n_tests?: number | null;
+            /** Parameter */
+            parameter?: string | null;
+            /**
+             * Seconds
+             * @description from the last test to the alarm threshold [s]
+             */
+            seconds: number;
+            /** Slope Pct Per Day */
+            slope_pct_per_day?: number | null;
+            /** Threshold Pct */
+            threshold_pct?: number | null;
+        } & {
+            [key: string]: unknown;
+        };
+        /** TrendBaselinePublic */
+        TrendBaselinePublic: {
+            /** Activated At */
+            activated_at: string | null;
+            /** Baseline Id */
+            baseline_id: number;
+            /** Parameters */
+            parameters: {
+                [key: string]: number;
+            } | null;
+            /** Reason */
+            reason: string;
+            /**
+             * Since
+             * @description ISO 8601 time of the first test it includes
+             */
+            since: string;
+            /**
+             * State
+             * @enum {string}
+             */
+            state: "forming" | "active" | "superseded";
+        };
+        /**
+         * TrendParameterPublic
+         * @description One parameter's columns, one entry per test: value and std [SI], change against the
+         *     test's own baseline and its std [%].
+         */
+        TrendParameterPublic: {
+            /** Change Pct */
+            change_pct: (number | null)[];
+            /** Std */
+            std: (number | null)[];
+            /** Std Pct */
+            std_pct: (number | null)[];
+            /** Value */
+            value: (number | null)[];
+        };
+        /**
+         * TrendPublic
+         * @description An actuator's trend, columnar: one entry per test in every list, oldest first.
+         */
+        TrendPublic: {
+            /** Accepted */
+            accepted: boolean[];
+            /** Actuator Id */
+            actuator_id: string;
+            /**
+             * Analysis Version
+             * @description the analysis method's version of each point
+             */
+            analysis_version: string[];
+            /**
+             * Analysis Versions
+             * @description points per version (more than one: mixed)
+             */
+            analysis_versions: {
+                [key: string]: number;
+            };
+            /** Baseline Id */
+            baseline_id: (number | null)[];
+            /** Baselines */
+            baselines: components["schemas"]["TrendBaselinePublic"][];
+            clock: components["schemas"]["ClockPublic"];
+            forecast?: components["schemas"]["ForecastPublic"] | null;
+            /** Forecasts */
+            forecasts?: {
+                [key: string]: components["schemas"]["ForecastPublic"];
+            } | null;
+            /** Parameters */
+            parameters: {
+                [key: string]: components["schemas"]["TrendParameterPublic"];
+            };
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "ok" | "watch" | "alarm" | "unknown";
+            /** Status At Test */
+            status_at_test: (("ok" | "watch" | "alarm" | "unknown") | null)[];
+            /**
+             * T
+             * @description ISO 8601 times of the tests
+             */
+            t: string[];
+            /** Test Uid */
+            test_uid: string[];
+            thresholds: components["schemas"]["TrendThresholds"];
+        };
+        /** TrendThresholds */
+        TrendThresholds: {
+            /** Alarm Pct */
+            alarm_pct: {
+                [key: string]: number;
+            };
+            /** Cusum H */
+            cusum_h?: number | null;
+            /** Watch Pct */
+            watch_pct: {
+                [key: string]: number;
+            };
         };
         /**
          * UnshelveRequest
@@ -3197,9 +3502,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ThresholdsPublic"];
                 };
             };
             /** @description no key, or an unknown one */
@@ -3288,7 +3591,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": unknown;
+                    "application/json": components["schemas"]["TrendPublic"];
                 };
             };
             /** @description no key, or an unknown one */
@@ -4266,9 +4569,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["AuditPublic"];
                 };
             };
             /** @description no key, or an unknown one */
@@ -4573,9 +4874,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ThresholdsPublic"];
                 };
             };
             /** @description no key, or an unknown one */
@@ -4653,9 +4952,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ThresholdsPublic"];
                 };
             };
             /** @description the body could not be read (not UTF-8 text) */
@@ -5079,6 +5376,80 @@ export interface operations {
             };
             /** @description Not Found */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "keys-read_roles": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RolesPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5665,7 +6036,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": unknown;
+                    "application/json": components["schemas"]["RawSignalsPublic"];
                     "application/x-npy": unknown;
                 };
             };

@@ -24,7 +24,7 @@ from actuator.model.simulate import SensorNoise
 
 SCENARIOS = Path(__file__).resolve().parents[3] / "docs" / "scenarios"
 
-DESIGN_MD_EXAMPLE = """
+DOCS_EXAMPLE = """
 duration_s = 10.0
 rate_hz = 1000.0
 seed = 1
@@ -63,8 +63,8 @@ def _rms(c: dict[str, np.ndarray], t0: float = 0.0, t1: float = math.inf) -> flo
 # --- the TOML contract -----------------------------------------------------------------------------
 
 
-def test_the_design_md_example_parses() -> None:
-    s = parse_scenario(tomllib.loads(DESIGN_MD_EXAMPLE))
+def test_the_docs_example_parses() -> None:
+    s = parse_scenario(tomllib.loads(DOCS_EXAMPLE))
     assert s.duration_s == 10.0 and s.seed == 1 and s.fdia_enabled
     assert s.plant.D == pytest.approx(1.2 * 3.0e-4)
     assert s.setpoint.kind == "steps" and s.setpoint.amplitude_m == 0.005
@@ -138,7 +138,7 @@ def test_scenario_error_is_a_value_error() -> None:
 
 
 def test_columns_are_the_csv_contract_one_row_per_step_and_deterministic() -> None:
-    s = parse_scenario(tomllib.loads(DESIGN_MD_EXAMPLE) | {"duration_s": 3.2})
+    s = parse_scenario(tomllib.loads(DOCS_EXAMPLE) | {"duration_s": 3.2})
     a = run_scenario(s).csv_columns()
     b = run_scenario(s).csv_columns()
     assert tuple(a) == CSV_COLUMNS == (
@@ -148,7 +148,7 @@ def test_columns_are_the_csv_contract_one_row_per_step_and_deterministic() -> No
     assert all(v.shape == (3200,) for v in a.values())
     assert all(np.array_equal(a[k], b[k]) for k in a)
     assert np.allclose(np.diff(a["t"]), 1e-3)
-    other = run_scenario(parse_scenario(tomllib.loads(DESIGN_MD_EXAMPLE) | {"duration_s": 3.2, "seed": 2}))
+    other = run_scenario(parse_scenario(tomllib.loads(DOCS_EXAMPLE) | {"duration_s": 3.2, "seed": 2}))
     assert not np.array_equal(a["w_meas"], other.columns["w_meas"])
 
 

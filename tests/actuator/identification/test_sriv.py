@@ -31,7 +31,7 @@ def _true_theta(p: PhysicalParams, dt: float = 1e-3) -> np.ndarray:
 
 @cache
 def _monte_carlo(n_seeds: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SRIV errors, ARX errors and SRIV reported std over seeded reference tests (DESIGN.md noise)."""
+    """SRIV errors, ARX errors and SRIV reported std over seeded reference tests."""
     true = _true_theta(REFERENCE)
     e_sriv, e_arx, std = [], [], []
     for seed in range(n_seeds):

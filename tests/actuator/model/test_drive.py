@@ -1,6 +1,6 @@
 """The drive the loop sees (actuator.model.drive): PI current loop, limits, friction, sensors and faults.
 
-Oracles: an independent integration of the DESIGN.md equations (scipy.integrate.solve_ivp) under
+Oracles: an independent integration of the model's equations (docs/model.md) (scipy.integrate.solve_ivp) under
 the same digital PI; closed-form steady states (speed at the supply limit, stiction, the PI's ramp
 error behind a rising back-emf); the requested noise levels; and each fault's definition.
 """

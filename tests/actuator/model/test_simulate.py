@@ -1,6 +1,6 @@
 """The actuator simulator (actuator.model.simulate).
 
-Oracles: an independent integration of the DESIGN.md ODEs (scipy.integrate.solve_ivp, one
+Oracles: an independent integration of the model's ODEs (docs/model.md) (scipy.integrate.solve_ivp, one
 interval per held input sample), closed-form steady states with and without Coulomb friction,
 the requested noise levels, and the definition of rounding to an LSB.
 """

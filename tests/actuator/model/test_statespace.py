@@ -1,4 +1,4 @@
-"""The common model (actuator.model.statespace) against DESIGN.md and independent scipy implementations.
+"""The common model (actuator.model.statespace) against docs/model.md and independent scipy implementations.
 
 Oracles: hand-computed matrix entries of the reference actuator, `scipy.signal.cont2discrete`
 (ZOH), `scipy.signal.ss2tf`, `scipy.signal.dlsim`, and round trips (zoh -> inverse_zoh,

@@ -1,0 +1,37 @@
+"""GET /api/v1/roles: the role table the dashboard shows actions by, and the typed answers.
+
+Oracle: what the server really allows each role (a request per role) and the keys it hands out.
+"""
+
+from __future__ import annotations
+
+from tests.api.conftest import Api, make_record
+
+
+def test_roles_need_no_key_and_say_what_the_server_allows(api: Api) -> None:
+    r = api.get("/api/v1/roles", role=None)
+    assert r.status_code == 200
+    roles = {x["role"]: x for x in r.json()["data"]}
+    assert set(roles) == {"viewer", "maintainer", "gateway", "admin"} and r.json()["count"] == 4
+    for role, key in api.keys.items():  # every key the server made begins with its role's prefix
+        assert key.startswith(roles[role]["key_prefix"])
+    assert "ack_alarm" in roles["maintainer"]["may"] and roles["viewer"]["may"] == []
+    # The table matches the server's decisions: fleet settings are the admin's alone.
+    for role, entry in roles.items():
+        answer = api.client.put("/api/v1/fleet/thresholds", json={"cusum_h": 5.0}, headers=api.h(role))
+        assert (answer.status_code == 200) == ("fleet_settings" in entry["may"]), role
+
+
+def test_thresholds_and_trend_answer_their_schemas(api: Api) -> None:
+    assert api.upload(make_record(seed=1)).status_code in (200, 201)
+    th = api.get("/api/v1/actuators/EMA-0001/thresholds").json()
+    assert set(th) == {
+        "watch_pct", "alarm_pct", "n_baseline", "cusum_k", "cusum_h",
+        "trend_window", "trend_min_tests", "trend_confidence",
+    }  # fmt: skip
+    assert th == api.get("/api/v1/fleet/thresholds").json()  # no actuator override
+    spec = api.get("/openapi.json", role=None).json()
+    ok = spec["paths"]["/api/v1/actuators/{actuator_id}/trend"]["get"]["responses"]["200"]
+    assert ok["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/TrendPublic"}
+    trend = api.get("/api/v1/actuators/EMA-0001/trend").json()
+    assert set(spec["components"]["schemas"]["TrendPublic"]["required"]) <= set(trend)
