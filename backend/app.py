@@ -20,7 +20,6 @@ from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.alarm_timers import start_timers
-from backend.analysis_service import AnalysisPool
 from backend.api.deps import CurrentReader
 from backend.api.routes import (
     actuators,
@@ -39,6 +38,7 @@ from backend.locks import KeyedLocks
 from backend.metrics import CONTENT_TYPE_LATEST, Metrics
 from backend.retention import purge_all
 from backend.security import AuthFailureLimiter, SecurityHeaders
+from backend.services.analysis import AnalysisPool
 from backend.trend_images import TrendImages
 from backend.webhooks.worker import start_worker
 from db.migrate import upgrade

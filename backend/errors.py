@@ -16,16 +16,20 @@ from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from contract.errors import Conflict, EmaError, Invalid, NotFound
+
 __all__ = [
     "BODY_ERRORS",
     "COMMON_ERRORS",
     "DB_RETRY_AFTER_S",
     "PROBLEM",
+    "SERVICE_STATUS",
     "Problem",
     "ServerErrors",
     "install_handlers",
     "problem_response",
     "require_json",
+    "service_problem",
 ]
 
 PROBLEM: dict[str, Any] = {"content": {"application/problem+json": {}}}
@@ -119,6 +123,19 @@ def problem_response(
     return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=out)
 
 
+SERVICE_STATUS: dict[type[EmaError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
+"""The one mapping of the services' errors to HTTP statuses."""
+
+
+def service_problem(exc: EmaError) -> JSONResponse:
+    """A service's error as its problem document (an `Invalid` of a field also as ``errors``)."""
+    status = next((code for kind, code in SERVICE_STATUS.items() if isinstance(exc, kind)), 500)
+    extra = dict(exc.extra)
+    if isinstance(exc, Invalid) and exc.field is not None:
+        extra.setdefault("errors", [{"field": exc.field, "message": exc.detail}])
+    return problem_response(status, exc.detail, **extra)
+
+
 def require_json(request: Request) -> None:
     """Refuse a request body that is not JSON with 415 (a dependency of the routes with a body)."""
     ctype = request.headers.get("content-type")
@@ -156,6 +173,10 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(Problem)
     async def _problem(_: Request, exc: Problem) -> JSONResponse:
         return problem_response(exc.status, exc.detail, exc.title, headers=exc.headers, **exc.extra)
+
+    @app.exception_handler(EmaError)
+    async def _service_error(_: Request, exc: EmaError) -> JSONResponse:
+        return service_problem(exc)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:

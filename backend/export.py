@@ -67,7 +67,7 @@ def trend_csv(trend: dict[str, Any]) -> str:
     """One row per test, oldest first: time, uid, accepted, status, baseline, temperature, and per
     parameter its value and std [SI] and its change against its baseline and that change's std [%].
 
-    ``trend`` is `backend.health_service.trend_data`'s dict."""
+    ``trend`` is `backend.services.health.trend_data`'s dict."""
     header = ["time [UTC]", "test_uid", "accepted", "status", "baseline_id", TEMPERATURE]
     for p in PARAMS:
         u = PARAMETER_UNITS[p]

@@ -4,7 +4,7 @@ health levels, alarms, CSV and PNG.
 The statistics are `actuator.health.loop_trend` (pure): the series of accepted loop tests in time
 order, recomputed from the stored rows on every read and every upload, so a late upload
 (store-and-forward) lands in its place. The levels of the newest test raise, update or clear the
-actuator's loop alarms (`backend.alarms.sync_alarms` with ``scope="loop"``: causes
+actuator's loop alarms (`backend.services.alarms.sync_alarms` with ``scope="loop"``: causes
 ``loop_friction`` for viscous and Coulomb friction, ``loop_mass`` for the mass; the offset is
 trended, never alarmed). The actuator's ``status`` stays that of its condition-monitoring tests.
 """
@@ -30,7 +30,7 @@ from actuator.health import (
     LoopThresholds,
     assess_loop_series,
 )
-from backend.alarms import Condition, sync_alarms
+from backend.services.alarms import Condition, sync_alarms
 from db.models import Actuator, LoopTestRun
 
 __all__ = ["LOOP_CAUSES", "loop_trend_csv", "loop_trend_data", "loop_trend_png", "refresh_loop_alarms"]

@@ -20,8 +20,9 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
 from backend.errors import Problem
-from backend.health_service import trend_plot_input
 from backend.plots import TrendData, render_trend
+from backend.services.health import trend_plot_input
+from backend.services.lookup import get_actuator
 
 __all__ = ["RENDER_RETRY_AFTER_S", "TrendImages"]
 
@@ -88,7 +89,5 @@ class TrendImages:
 
 
 def load_trend(session: Session, actuator_id: str) -> TrendData:
-    """The plot input of a registered actuator (404 for an unknown one)."""
-    from backend.api.routes.actuators import get_actuator
-
+    """The plot input of a registered actuator (`NotFound` for an unknown one)."""
     return trend_plot_input(session, get_actuator(session, actuator_id))

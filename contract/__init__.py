@@ -7,6 +7,8 @@ What users and the other packages rely on, written once:
 - `contract.vocabulary`: parameter names and units, statuses, alarm states, fault families, the
   actuator-id rule;
 - `contract.limits`: the detector settings' ranges and the other shared bounds;
+- `contract.errors`: `EmaError` and its kinds `NotFound`, `Conflict`, `Invalid`, which the
+  services raise and the backend answers as problems (404, 409, 422);
 - `contract.atomic`: the one atomic, fsynced file write every writer of the product uses;
 - `contract.api`: the REST API's request and answer bodies.
 

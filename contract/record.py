@@ -61,13 +61,16 @@ _YEAR_PATTERN = r"^(19[7-9][0-9]|20[0-9][0-9])-"
 
 
 def format_time(value: datetime) -> str:
-    """A time as the contracts write it: UTC, whole seconds, ``Z`` (``2026-12-12T13:35:00Z``).
+    """A time as the product writes it in records: ISO 8601 in UTC with ``Z``, the microseconds
+    only when there are any.
 
     >>> from datetime import timedelta, timezone
-    >>> format_time(datetime(2026, 12, 12, 14, 35, 0, 700, tzinfo=timezone(timedelta(hours=1))))
+    >>> format_time(datetime(2026, 12, 12, 14, 35, 0, tzinfo=timezone(timedelta(hours=1))))
     '2026-12-12T13:35:00Z'
+    >>> format_time(datetime(2026, 12, 12, 13, 35, 0, 700, tzinfo=UTC))
+    '2026-12-12T13:35:00.000700Z'
     """
-    return value.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return value.astimezone(UTC).isoformat().replace("+00:00", "Z")
 
 
 def _text_time(value: object) -> object:

@@ -297,6 +297,7 @@ def identify_loop(
     A noise-free record of a mass with friction driven by a slow sine plus random steps:
 
     >>> import numpy as np
+    >>> from actuator.identification.closed_loop_model import simulate_position
     >>> t = np.arange(4000) / 1000.0
     >>> u = np.sin(2 * np.pi * t) + 0.2 * np.repeat(np.random.default_rng(1).standard_normal(200), 20)
     >>> truth = {"mass_kg": 2.0, "viscous_Ns_per_m": 6.0, "coulomb_N": 0.5, "offset_N": 0.1}

@@ -117,7 +117,7 @@ def record_from_trajectory(
         "schema": SCHEMA,
         "test_uid": test_uid,
         "actuator_id": actuator_id,
-        "started_at": format_time(started_at or datetime.now(UTC)),
+        "started_at": format_time((started_at or datetime.now(UTC)).replace(microsecond=0)),
     }
     record.update(body)
     return record
@@ -172,7 +172,7 @@ def loop_record(
         "signals": signals,
     }
     digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
-    stamp = format_time(started_at or datetime.now(UTC))
+    stamp = format_time((started_at or datetime.now(UTC)).replace(microsecond=0))
     return {
         "schema": LOOP_SCHEMA,
         "test_uid": str(uuid.uuid5(uuid.NAMESPACE_URL, f"{source}:{digest}")),

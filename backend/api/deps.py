@@ -1,36 +1,110 @@
-"""Request dependencies: settings, a database session, and who is calling."""
+"""Request dependencies, typed: the app's state, settings, a database session, and who is calling.
+
+Routes take what they need as parameters (``SettingsDep``, ``SessionDep``, ``PoolDep``,
+``LocksDep``, ``MetricsDep``, ``SessionsDep``, ``TrendImagesDep``, or all of it as ``AppStateDep``)
+instead of reading the untyped ``request.app.state``.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.exc import SQLAlchemyError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from backend.auth import Principal, lookup_key, may
 from backend.config import Settings
 from backend.errors import Problem
+from backend.locks import KeyedLocks
+from backend.metrics import Metrics
+from backend.services.analysis import AnalysisPool
+from backend.trend_images import TrendImages
 
-__all__ = ["CurrentReader", "SessionDep", "SettingsDep", "requires"]
+__all__ = [
+    "AppState",
+    "AppStateDep",
+    "CurrentReader",
+    "LocksDep",
+    "MetricsDep",
+    "PoolDep",
+    "SessionDep",
+    "SessionsDep",
+    "SettingsDep",
+    "TrendImagesDep",
+    "requires",
+]
 
 _bearer = HTTPBearer(auto_error=False, description="an API key: `Authorization: Bearer <key>`")
 
 
-def get_settings(request: Request) -> Settings:
+@dataclass(frozen=True)
+class AppState:
+    """What `backend.app.create_app` puts on ``app.state``, typed.
+
+    ``sessions``, ``pool``, ``locks`` and ``metrics`` exist while the app runs (its lifespan).
+    """
+
+    settings: Settings
+    sessions: sessionmaker[Session]
+    pool: AnalysisPool
+    locks: KeyedLocks
+    metrics: Metrics
+    trend_images: TrendImages
+
+
+def app_state(request: Request) -> AppState:
+    s = request.app.state
+    return AppState(s.settings, s.sessions, s.pool, s.locks, s.metrics, s.trend_images)
+
+
+def app_settings(request: Request) -> Settings:
+    """The settings the app was made with (`backend.config.get_settings` reads the environment)."""
     settings: Settings = request.app.state.settings
     return settings
 
 
+def app_sessions(request: Request) -> sessionmaker[Session]:
+    sessions: sessionmaker[Session] = request.app.state.sessions
+    return sessions
+
+
 def get_session(request: Request) -> Iterator[Session]:
-    with request.app.state.sessions() as session:
+    with app_sessions(request)() as session:
         yield session
 
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
+def analysis_pool(request: Request) -> AnalysisPool:
+    pool: AnalysisPool = request.app.state.pool
+    return pool
+
+
+def upload_locks(request: Request) -> KeyedLocks:
+    locks: KeyedLocks = request.app.state.locks
+    return locks
+
+
+def app_metrics(request: Request) -> Metrics:
+    metrics: Metrics = request.app.state.metrics
+    return metrics
+
+
+def trend_images(request: Request) -> TrendImages:
+    images: TrendImages = request.app.state.trend_images
+    return images
+
+
+AppStateDep = Annotated[AppState, Depends(app_state)]
+SettingsDep = Annotated[Settings, Depends(app_settings)]
 SessionDep = Annotated[Session, Depends(get_session)]
+SessionsDep = Annotated[sessionmaker[Session], Depends(app_sessions)]
+PoolDep = Annotated[AnalysisPool, Depends(analysis_pool)]
+LocksDep = Annotated[KeyedLocks, Depends(upload_locks)]
+MetricsDep = Annotated[Metrics, Depends(app_metrics)]
+TrendImagesDep = Annotated[TrendImages, Depends(trend_images)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 
 
@@ -46,7 +120,7 @@ def _principal(request: Request, credentials: HTTPAuthorizationCredentials | Non
             f"too many failed authentications from {client}; try again in {wait} s",
             headers={"Retry-After": str(wait)},
         )
-    with request.app.state.sessions() as session:
+    with app_sessions(request)() as session:
         who = lookup_key(session, credentials.credentials)
         if session.dirty:  # last_used_at, once a minute at most: best effort
             try:
@@ -64,7 +138,7 @@ def get_reader(request: Request, credentials: Credentials) -> Principal:
     who = _principal(request, credentials)
     if who is not None:
         return who
-    if request.app.state.settings.public_read:
+    if app_settings(request).public_read:
         return Principal("public", "public")
     raise Problem(
         401,

@@ -24,8 +24,8 @@ from sqlalchemy.orm import Session, sessionmaker, undefer
 from actuator import health
 from actuator.identification.version import ANALYSIS_VERSION
 from backend.config import Settings
-from backend.health_service import _estimate, _write_points, refresh_health, thresholds_for
 from backend.reanalysis.engine import Selection
+from backend.services.health import _estimate, _write_points, refresh_health, thresholds_for
 from backend.webhooks.events import history_rewrite
 from db.models import PARAMS, Actuator, Baseline, Reanalysis, TestRun, utcnow
 

@@ -127,7 +127,7 @@ def alarm_changed(session: Session, alarm: Alarm, kind: str) -> None:
     """``alarm.<kind>`` (raised, updated, acknowledged, cleared) with the alarm as the API gives it.
 
     A shelved alarm notifies nobody; its unshelving sends ``alarm.updated`` with its state then."""
-    from backend.views import alarm_public  # backend.views imports the health service, which imports us
+    from backend.api.presenters import alarm_public  # it imports the health service, which imports us
 
     if alarm.shelved_until is not None:
         return
@@ -138,7 +138,7 @@ def alarm_changed(session: Session, alarm: Alarm, kind: str) -> None:
 
 def status_changed(session: Session, a: Actuator, previous: str) -> None:
     """``actuator.status_changed`` with the actuator as the API gives it and its previous status."""
-    from backend.views import actuator_public
+    from backend.api.presenters import actuator_public
 
     if _QUIET.get() or not session.scalar(select(Webhook.id).where(Webhook.enabled.is_(True)).limit(1)):
         return  # building the actuator's view costs two queries: skip it when nobody listens
@@ -150,7 +150,7 @@ def status_changed(session: Session, a: Actuator, previous: str) -> None:
 
 def upload_refused(session: Session, t: TestRun, a: Actuator) -> None:
     """``test.refused`` with the test as the API gives it (its reasons in ``analysis.reasons``)."""
-    from backend.views import test_public
+    from backend.api.presenters import test_public
 
     if t.accepted:
         return

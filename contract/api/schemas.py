@@ -41,8 +41,8 @@ __all__ = [
     "TestPublic",
     "TestsPublic",
     "ThresholdsOverride",
-    "UnshelveRequest",
     "TimeToAlarmPublic",
+    "UnshelveRequest",
 ]
 
 NO_NUL = r"^[^\x00]*$"

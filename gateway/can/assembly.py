@@ -25,14 +25,14 @@ import math
 import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from actuator.identification.record_parser import parse_record
-from contract.record import SCHEMA
+from contract.record import SCHEMA, format_time
 from gateway.can import protocol as wire
 from gateway.can.identity import NodeIdentity
 from gateway.can.protocol import Protocol
@@ -334,7 +334,7 @@ def build_record(
         "schema": SCHEMA,
         "test_uid": test_uid or str(uuid.uuid4()),
         "actuator_id": node.actuator_id,
-        "started_at": started_at.astimezone(UTC).isoformat().replace("+00:00", "Z"),
+        "started_at": format_time(started_at),
         "sample_rate_hz": float(plan.rate_hz),
         "constants": {
             "amplifier_gain": c.amplifier_gain,

@@ -6,7 +6,7 @@ from sqlalchemy import select
 
 from actuator import health
 from actuator.model.params import REFERENCE
-from backend.health_service import thresholds_for
+from backend.services.health import thresholds_for
 from db.models import Actuator, Baseline, TestRun
 from tests.api.conftest import Api, make_record
 
@@ -28,7 +28,7 @@ def _stored(api: Api) -> tuple[list[dict[str, object] | None], dict[str, object]
             since=b.since.timestamp(),
             test_ids=list(b.test_uids),
         )
-        from backend.health_service import _estimate
+        from backend.services.health import _estimate
 
         series = health.assess_series([_estimate(t) for t in rows], thresholds_for(session, a), given)
         fresh = {p.test_id: p.to_json() for p in series.points}

@@ -15,9 +15,9 @@ from sqlalchemy import func, select, update
 
 from actuator.identification.version import ANALYSIS_VERSION
 from backend.config import Settings
-from backend.health_service import refresh_health
 from backend.reanalysis.confirm import confirm
 from backend.reanalysis.engine import Selection, analyze_batch, batches, pending_tests, run
+from backend.services.health import refresh_health
 from db.models import PARAMS, Actuator, Alarm, Reanalysis, TestRun, Webhook, WebhookDelivery
 from db.session import make_engine, make_sessionmaker
 from ema.cli import main

@@ -6,17 +6,18 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import APIRouter, Depends, Query, Response
 from sqlalchemy import ColumnElement, func, or_, select
 from sqlalchemy.orm import Session
 
-from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
+from backend.api.deps import CurrentReader, SessionDep, SessionsDep, SettingsDep, TrendImagesDep, requires
 from backend.api.params import ActuatorIdPath, AnalysisVersionQuery, Offset
+from backend.api.presenters import actuator_public, baseline_public, test_public
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.export import fleet_csv, trend_csv
-from backend.health_service import (
+from backend.services.health import (
     clock_json,
     effective_thresholds,
     forecast_public,
@@ -26,9 +27,9 @@ from backend.health_service import (
     trend_json,
     validate_thresholds,
 )
-from backend.ingest import register_actuator
-from backend.trend_images import TrendImages, load_trend
-from backend.views import actuator_public, baseline_public, test_public
+from backend.services.ingest import register_actuator
+from backend.services.lookup import get_actuator
+from backend.trend_images import load_trend
 from contract.api.health import ThresholdsPublic, TrendPublic
 from contract.api.schemas import (
     ActuatorCreate,
@@ -62,16 +63,6 @@ Sort = Literal[
 ]  # fmt: skip
 assert set(Sort.__args__) == {"health", *SORTS, *(f"-{k}" for k in SORTS)}  # type: ignore[attr-defined]
 JSON_BODY = [Depends(require_json)]
-
-
-def get_actuator(session: Session, actuator_id: str) -> Actuator:
-    """The actuator or a 404 that says how to register it."""
-    a = session.scalar(select(Actuator).where(Actuator.actuator_id == actuator_id))
-    if a is None:
-        raise Problem(
-            404, f"actuator {actuator_id!r} is not registered (POST /api/v1/actuators registers it)"
-        )
-    return a
 
 
 @router.post(
@@ -363,24 +354,24 @@ _IMAGE_ERRORS: dict[int | str, dict[str, Any]] = {
     "/actuators/{actuator_id}/trend.svg",
     responses={200: {"content": {"image/svg+xml": {}}}, **_IMAGE_ERRORS},
 )
-async def trend_svg(actuator_id: ActuatorIdPath, request: Request, _: CurrentReader) -> Response:
+async def trend_svg(
+    actuator_id: ActuatorIdPath, images: TrendImagesDep, sessions: SessionsDep, _: CurrentReader
+) -> Response:
     """The six parameters as % change against baseline, with watch/alarm bands (paper Figs. 10/11)."""
-    return Response(await _render(request, actuator_id, "svg"), media_type="image/svg+xml")
+    # No session is held while the image is drawn (see backend.trend_images).
+    svg = await images.image(sessions, actuator_id, "svg", load_trend)
+    return Response(svg, media_type="image/svg+xml")
 
 
 @router.get(
     "/actuators/{actuator_id}/trend.png",
     responses={200: {"content": {"image/png": {}}}, **_IMAGE_ERRORS},
 )
-async def trend_png(actuator_id: ActuatorIdPath, request: Request, _: CurrentReader) -> Response:
+async def trend_png(
+    actuator_id: ActuatorIdPath, images: TrendImagesDep, sessions: SessionsDep, _: CurrentReader
+) -> Response:
     """The same trend plot as a PNG image."""
-    return Response(await _render(request, actuator_id, "png"), media_type="image/png")
-
-
-async def _render(request: Request, actuator_id: str, fmt: str) -> bytes:
-    # No session is held while the image is drawn (see backend.trend_images).
-    images: TrendImages = request.app.state.trend_images
-    return await images.image(request.app.state.sessions, actuator_id, fmt, load_trend)
+    return Response(await images.image(sessions, actuator_id, "png", load_trend), media_type="image/png")
 
 
 @router.get("/actuators/{actuator_id}/baselines", response_model=BaselinesPublic, responses={404: PROBLEM})

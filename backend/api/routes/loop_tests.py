@@ -19,14 +19,15 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from actuator.identification.records import identify_record
-from backend.api.deps import CurrentReader, SessionDep, requires
+from backend.api.deps import CurrentReader, SessionDep, SessionsDep, requires
 from backend.api.params import ActuatorIdPath, Offset, TestUid
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.loop_trend import refresh_loop_alarms
+from backend.services.lookup import get_actuator, with_actuator
 from contract.loop_record import LoopRecord, LoopRecordError, parse_loop_record
 from db.models import LOOP_PARAMS, Actuator, LoopTestRun
 
@@ -124,17 +125,18 @@ def _no_constant(name: str) -> None:
     },
 )
 async def upload_loop_test(
-    request: Request, who: Annotated[Principal, Depends(requires("upload_test"))]
+    request: Request, sessions: SessionsDep, who: Annotated[Principal, Depends(requires("upload_test"))]
 ) -> JSONResponse:
     """Identify and store a closed-loop record. The same record again (same test_uid and content)
     returns 200 with the stored result and changes nothing, so a gateway can retry safely."""
     record, digest = _parse(await request.body())
-    status, payload = await run_in_threadpool(_store, request, record, digest, who)
+    status, payload = await run_in_threadpool(_store, sessions, record, digest, who)
     return JSONResponse(payload, status_code=status)
 
 
-def _store(request: Request, record: LoopRecord, digest: str, who: Principal) -> tuple[int, dict[str, Any]]:
-    sessions = request.app.state.sessions
+def _store(
+    sessions: sessionmaker[Session], record: LoopRecord, digest: str, who: Principal
+) -> tuple[int, dict[str, Any]]:
     uid = str(record.test_uid)
     with sessions() as session:
         found = _existing(session, uid, digest)
@@ -203,14 +205,13 @@ def _existing(session: Session, uid: str, digest: str) -> dict[str, Any] | None:
 @router.get("/loop-tests/{test_uid}", response_model=LoopTestPublic, responses={404: PROBLEM})
 def get_loop_test(test_uid: TestUid, session: SessionDep, _: CurrentReader) -> LoopTestPublic:
     """One closed-loop identification."""
-    row = session.execute(
-        select(LoopTestRun, Actuator.actuator_id)
-        .join(Actuator, Actuator.id == LoopTestRun.actuator_pk)
-        .where(LoopTestRun.test_uid == str(test_uid))
-    ).first()
-    if row is None:
-        raise Problem(404, f"no closed-loop test with test_uid {test_uid!r}")
-    return _public(row[0], row[1])
+    run, a = with_actuator(
+        session,
+        LoopTestRun,
+        LoopTestRun.test_uid == str(test_uid),
+        f"no closed-loop test with test_uid {test_uid!r}",
+    )
+    return _public(run, a.actuator_id)
 
 
 @router.get("/actuators/{actuator_id}/loop-tests", response_model=LoopTestsPublic, responses={404: PROBLEM})
@@ -223,9 +224,7 @@ def list_loop_tests(
 ) -> LoopTestsPublic:
     """An actuator's closed-loop identifications, newest first: the trend of mass, viscous and
     Coulomb friction and offset at the load."""
-    a = session.scalar(select(Actuator).where(Actuator.actuator_id == actuator_id))
-    if a is None:
-        raise Problem(404, f"no actuator {actuator_id!r}")
+    a = get_actuator(session, actuator_id)
     count = session.scalar(select(func.count()).where(LoopTestRun.actuator_pk == a.id)) or 0
     rows = session.scalars(
         select(LoopTestRun)

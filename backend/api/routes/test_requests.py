@@ -13,10 +13,10 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import SessionDep, requires
 from backend.api.params import ActuatorIdPath, ActuatorIdQuery, Offset, RowId
-from backend.api.routes.actuators import get_actuator
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.services.lookup import get_actuator, with_actuator
 from contract.api.schemas import Detail
 from db.models import Actuator, TestRequest, utcnow
 
@@ -92,14 +92,8 @@ def _public(r: TestRequest, actuator_id: str) -> TestRequestPublic:
 
 
 def _load(session: Session, request_id: int) -> tuple[TestRequest, str]:
-    row = session.execute(
-        select(TestRequest, Actuator.actuator_id)
-        .join(Actuator, Actuator.id == TestRequest.actuator_pk)
-        .where(TestRequest.id == request_id)
-    ).first()
-    if row is None:
-        raise Problem(404, f"no test request {request_id}")
-    return row[0], row[1]
+    r, a = with_actuator(session, TestRequest, TestRequest.id == request_id, f"no test request {request_id}")
+    return r, a.actuator_id
 
 
 @router.post(

@@ -11,13 +11,14 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
-from backend.api.deps import CurrentReader, SessionDep, requires
+from backend.api.deps import AppState, AppStateDep, CurrentReader, SessionDep, SessionsDep, requires
 from backend.api.params import TestUid
+from backend.api.presenters import test_public
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.ingest import store_upload
 from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
-from backend.views import test_public
+from backend.services.ingest import store_upload
+from backend.services.lookup import with_actuator
 from contract.api.health import RawSignalsPublic
 from contract.api.schemas import TestPublic
 from contract.record import TestRecord
@@ -57,27 +58,27 @@ RECORD_DEFS = {
     },
 )
 async def upload_test(
-    request: Request, who: Annotated[Principal, Depends(requires("upload_test"))]
+    request: Request, state: AppStateDep, who: Annotated[Principal, Depends(requires("upload_test"))]
 ) -> JSONResponse:
     """Analyse and store a perturbation test. Repeating the same record (same test_uid and
     content) returns 200 with the stored result and changes nothing, so a gateway can retry
     safely."""
     body = await request.body()
-    with request.app.state.metrics.analysis_seconds.time():
-        done = await request.app.state.pool.process(body)
+    with state.metrics.analysis_seconds.time():
+        done = await state.pool.process(body)
     if done.error is not None:
-        request.app.state.metrics.upload(422, None)
+        state.metrics.upload(422, None)
         raise Problem(422, done.error)
+    assert done.meta is not None  # set on every record the pool could read
     # one actuator's health series is updated by one upload at a time
-    async with request.app.state.locks.hold(done.meta["actuator_id"]):
-        status, payload = await run_in_threadpool(_store, request, done, who)
-    request.app.state.metrics.upload(status, payload)
+    async with state.locks.hold(done.meta["actuator_id"]):
+        status, payload = await run_in_threadpool(_store, state, done, who)
+    state.metrics.upload(status, payload)
     return JSONResponse(payload, status_code=status)
 
 
-def _store(request: Request, done: Any, who: Principal) -> tuple[int, dict[str, Any]]:
-    sessions = request.app.state.sessions
-    settings = request.app.state.settings
+def _store(state: AppState, done: Any, who: Principal) -> tuple[int, dict[str, Any]]:
+    sessions, settings = state.sessions, state.settings
     for attempt in range(2):
         with sessions() as session:
             try:
@@ -93,14 +94,9 @@ def _store(request: Request, done: Any, who: Principal) -> tuple[int, dict[str, 
 
 
 def _load(session: SessionDep, test_uid: uuid.UUID) -> tuple[TestRun, Actuator]:
-    row = session.execute(
-        select(TestRun, Actuator)
-        .join(Actuator, Actuator.id == TestRun.actuator_pk)
-        .where(TestRun.test_uid == str(test_uid))
-    ).first()
-    if row is None:
-        raise Problem(404, f"no test with test_uid {test_uid!r}")
-    return row[0], row[1]
+    return with_actuator(
+        session, TestRun, TestRun.test_uid == str(test_uid), f"no test with test_uid {test_uid!r}"
+    )
 
 
 @router.get("/tests/{test_uid}", response_model=TestPublic, responses={404: PROBLEM})
@@ -128,6 +124,7 @@ RAW_FORMATS = Literal["json", "npy"]
 def get_raw(
     test_uid: TestUid,
     request: Request,
+    sessions: SessionsDep,
     _: CurrentReader,
     format: Annotated[RAW_FORMATS, Query(description="json (columns) or npy (a binary table)")] = "json",
     max_points: Annotated[
@@ -143,7 +140,7 @@ def get_raw(
     others the stored float32, missing samples NaN. ``max_points=N``: at most N buckets, each
     with ``t`` of its first sample and per signal ``<name>_min``/``<name>_max``, so that every
     spike survives in a plot. The JSON is streamed, so a long test starts arriving at once."""
-    with request.app.state.sessions() as session:  # closed before the answer is written
+    with sessions() as session:  # closed before the answer is written
         t, a = _load(session, test_uid)
         if t.raw_purged_at is not None:
             raise Problem(

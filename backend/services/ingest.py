@@ -8,14 +8,14 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from actuator.identification.version import ANALYSIS_VERSION, analysis_settings
-from backend.analysis_service import Processed
 from backend.audit import audit
 from backend.auth import Principal
 from backend.config import Settings
-from backend.errors import Problem
-from backend.health_service import refresh_health
 from backend.retention import purge_actuator
+from backend.services.analysis import Processed
+from backend.services.health import refresh_health
 from backend.webhooks.events import upload_refused
+from contract.errors import Conflict, NotFound
 from db.models import PARAMS, Actuator, TestRun
 
 __all__ = ["register_actuator", "store_upload"]
@@ -66,9 +66,10 @@ def store_upload(
 
     Raises
     ------
-    Problem
-        409 for a used test_uid with different content or constants that contradict the
-        registry, 404 for an unknown actuator that this key may not register.
+    Conflict
+        For a used test_uid with different content, or constants that contradict the registry.
+    NotFound
+        For an unknown actuator that this key may not register.
     """
     assert done.meta is not None and done.analysis is not None
     meta = done.meta
@@ -80,16 +81,14 @@ def store_upload(
         if who.role == "gateway" and settings.gateway_may_register:
             a = register_actuator(session, who, meta["actuator_id"], meta["constants"], known=meta["known"])
         else:
-            raise Problem(
-                404,
+            raise NotFound(
                 f"actuator {meta['actuator_id']!r} is not registered; register it first with "
                 "POST /api/v1/actuators",
                 actuator_id=meta["actuator_id"],
             )
     mismatch = _constants_mismatch(a, meta["constants"])
     if mismatch:
-        raise Problem(
-            409,
+        raise Conflict(
             f"the record does not match actuator {a.actuator_id}: {mismatch}; fix the gateway's "
             "configuration or register the actuator under a new id",
         )
@@ -106,8 +105,7 @@ def store_upload(
 
 def _repeat(session: Session, existing: TestRun, done: Processed) -> tuple[int, TestRun, Actuator]:
     if existing.digest != done.digest:
-        raise Problem(
-            409,
+        raise Conflict(
             f"test_uid {existing.test_uid} was already used for a different record; every test "
             "needs its own UUID",
         )

@@ -6,7 +6,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from backend.health_service import baseline_since, current_baseline, forecast_public
+from backend.services.health import baseline_since, current_baseline, forecast_public
 from contract.api.schemas import (
     ActuatorPublic,
     AlarmPublic,

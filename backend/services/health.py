@@ -20,11 +20,11 @@ from sqlalchemy.orm import Session
 
 from actuator import health
 from backend.alarm_hysteresis import Hysteresis
-from backend.alarms import Condition, sync_alarms
 from backend.config import Settings
-from backend.errors import Problem
 from backend.plots import TrendData
+from backend.services.alarms import Condition, sync_alarms
 from backend.webhooks.events import status_changed
+from contract.errors import Invalid
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
 
 __all__ = [
@@ -59,11 +59,11 @@ def thresholds_for(session: Session, a: Actuator) -> health.Thresholds:
 
 
 def validate_thresholds(override: dict[str, Any]) -> None:
-    """Raise a 422 that names the bad key when an override is invalid."""
+    """Raise `Invalid` naming the bad key when an override is invalid."""
     try:
         health.Thresholds().merged(override)
     except (ValueError, TypeError) as exc:
-        raise Problem(422, f"thresholds: {exc}") from None
+        raise Invalid(f"thresholds: {exc}", field="thresholds") from None
 
 
 def effective_thresholds(session: Session, a: Actuator) -> dict[str, Any]:
