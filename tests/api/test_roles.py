@@ -8,8 +8,9 @@ from __future__ import annotations
 from tests.api.conftest import Api, make_record
 
 
-def test_roles_need_no_key_and_say_what_the_server_allows(api: Api) -> None:
-    r = api.get("/api/v1/roles", role=None)
+def test_roles_say_what_the_server_allows(api: Api) -> None:
+    assert api.get("/api/v1/roles", role=None).status_code == 401  # a read like any other
+    r = api.get("/api/v1/roles", role="viewer")
     assert r.status_code == 200
     roles = {x["role"]: x for x in r.json()["data"]}
     assert set(roles) == {"viewer", "maintainer", "gateway", "admin"} and r.json()["count"] == 4

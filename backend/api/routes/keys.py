@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query
 from pydantic import BaseModel, Field
 
-from backend.api.deps import SessionDep, requires
+from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.api.params import Offset, RowId
 from backend.audit import audit
 from backend.auth import PERMISSIONS, ROLES, Principal, key_prefix, list_keys, revoke_key
@@ -82,8 +82,9 @@ def revoke(key_id: RowId, session: SessionDep, who: Admin) -> KeyPublic:
 
 
 @router.get("/roles", response_model=RolesPublic)
-def read_roles() -> RolesPublic:
-    """The roles of API keys, how their keys begin and what each may do besides reading (no key
-    needed: the server decides every request; this lets a client show only what a key may do)."""
+def read_roles(_: CurrentReader) -> RolesPublic:
+    """The roles of API keys, how their keys begin and what each may do besides reading (a read
+    like any other; the server still decides every request: this lets a client show only what a
+    key may do)."""
     data = [RolePublic(role=r, key_prefix=key_prefix(r), may=sorted(PERMISSIONS[r])) for r in ROLES]
     return RolesPublic(data=data, count=len(data))

@@ -631,8 +631,9 @@ export interface paths {
         };
         /**
          * Read Roles
-         * @description The roles of API keys, how their keys begin and what each may do besides reading (no key
-         *     needed: the server decides every request; this lets a client show only what a key may do).
+         * @description The roles of API keys, how their keys begin and what each may do besides reading (a read
+         *     like any other; the server still decides every request: this lets a client show only what a
+         *     key may do).
          */
         get: operations["keys-read_roles"];
         put?: never;
