@@ -48,13 +48,15 @@ from gateway.sim.fleet import simulated_fleet
 PROTO = Protocol.load()
 
 
-def _frames_of_tests(n: int, plan: TestPlan) -> tuple[list[can.Message], list[can.Message]]:
-    """The frames N nodes send before (identities) and while each runs one test."""
-    nodes = [SimulatedNode(c, PROTO) for c in simulated_fleet(n, seed=1)]
-    head: list[can.Message] = []
-    for node in nodes:
-        head += node.advance(0.5)
-        node.receive(wire.Decoded(node.node_id, plan.command(), 0.5))
+def _frames_of_tests(
+    nodes: list[SimulatedNode], commands: list[can.Message], plan: TestPlan
+) -> list[can.Message]:
+    """The frames the nodes send while each runs the test the gateway commanded."""
+    by_node = {node.node_id: node for node in nodes}
+    for msg in commands:
+        decoded = PROTO.decode(msg)
+        if decoded is not None and decoded.node in by_node:
+            by_node[decoded.node].receive(decoded)
     frames: list[can.Message] = []
     t = 0.5
     while t < 0.5 + plan.duration_s + 0.1:
@@ -63,22 +65,25 @@ def _frames_of_tests(n: int, plan: TestPlan) -> tuple[list[can.Message], list[ca
         for node in nodes:
             batch += node.advance(t)
         frames += sorted(batch, key=lambda m: m.timestamp)
-    return head, frames
+    return frames
 
 
 def throughput(n: int = 8) -> dict[str, float]:
     """Gateway CPU per frame on pre-generated traffic (no node simulation in the timing)."""
     plan = TestPlan(duration_s=4.0)
-    head, body = _frames_of_tests(n, plan)
+    nodes = [SimulatedNode(c, PROTO) for c in simulated_fleet(n, seed=1)]
+    head = [m for node in nodes for m in node.advance(0.5)]
+    commands: list[can.Message] = []
     with tempfile.TemporaryDirectory() as tmp:
         clock = SimClock()
         cfg = ServiceConfig(plan=plan, max_parallel=n)
         svc = GatewayService(
-            PROTO, lambda m: None, clock, Spool(Path(tmp)), None, cfg, InlineJobs(), random.Random(0)
+            PROTO, commands.append, clock, Spool(Path(tmp)), None, cfg, InlineJobs(), random.Random(0)
         )
         svc.tick(head)
         clock.advance(0.5)
-        svc.tick()  # starts the n captures (their commands go nowhere: the traffic is recorded)
+        svc.tick()  # starts the n captures; the nodes then answer the commands it sent (each its seed)
+        body = _frames_of_tests(nodes, commands, plan)
         chunks = [body[k : k + 500] for k in range(0, len(body), 500)]
         t0 = time.process_time()
         for chunk in chunks:
