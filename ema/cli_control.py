@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import cmath
+import io
 import json
 import math
 import sys
@@ -31,6 +32,7 @@ from actuator.model.params import (
     REFERENCE_CONSTANTS,
     PhysicalParams,
 )
+from contract.atomic import write_atomic
 from ema.cli_args import UsageError, positive
 
 __all__ = ["load_params", "register", "write_csv"]
@@ -286,8 +288,9 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         raise UsageError(f"{args.file}: {exc}") from None
     try:
-        with open(args.out, "w", encoding="utf-8", newline="") as stream:
-            write_csv(stream, result.columns)
+        buffer = io.StringIO(newline="")
+        write_csv(buffer, result.columns)
+        write_atomic(Path(args.out), buffer.getvalue())  # all rows or the old file, never a part
     except OSError as exc:
         raise UsageError(f"--out {args.out}: cannot write: {exc.strerror or exc}") from None
     if args.rrd:

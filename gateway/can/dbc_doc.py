@@ -10,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from contract.atomic import write_atomic
 from gateway.can.protocol import BROADCAST_KINDS, PAYLOADS, Protocol
 
 __all__ = ["BEGIN", "END", "protocol_tables", "replace_tables"]
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.write(tables)
         return 0
     path = Path(args.write)
-    path.write_text(replace_tables(path.read_text(encoding="utf-8"), tables), encoding="utf-8")
+    write_atomic(path, replace_tables(path.read_text(encoding="utf-8"), tables))
     return 0
 
 
