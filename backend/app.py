@@ -28,6 +28,7 @@ from backend.api.routes import (
     keys,
     loop_tests,
     loop_trend,
+    models,
     test_requests,
     tests,
     webhooks,
@@ -172,7 +173,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.auth_failures = AuthFailureLimiter(settings.auth_fail_limit)
     app.state.trend_images = TrendImages(max_waiting=settings.trend_render_queue)
     install_handlers(app)
-    for module in (actuators, tests, alarms, fleet, test_requests, loop_tests, loop_trend, keys, webhooks):
+    for module in (
+        actuators,
+        tests,
+        alarms,
+        fleet,
+        models,
+        test_requests,
+        loop_tests,
+        loop_trend,
+        keys,
+        webhooks,
+    ):
         app.include_router(module.router, prefix="/api/v1", responses=COMMON_ERRORS)
 
     def openapi() -> dict[str, Any]:

@@ -90,6 +90,11 @@ class TrendData:
     fault : str or None
         The suggested fault for the subtitle: fault codes of `actuator.health.FAULT_FAMILIES`
         (comma-separated; shown in words) or free text.
+    measured_change_pct : mapping of str to sequence of float or None, optional
+        For tests with a temperature, ``change_pct`` is referred to 20 C and this is the change as
+        measured: drawn faint behind it.
+    temperature_c : sequence of float or None, optional
+        Each test's temperature [C]: drawn on a right-hand axis of the R and Kt panels.
     """
 
     actuator_id: str
@@ -104,6 +109,8 @@ class TrendData:
     levels: Mapping[str, Sequence[str | None]] | None = None
     blame: Sequence[str] = ()
     fault: str | None = None
+    measured_change_pct: Mapping[str, Sequence[float | None]] | None = None
+    temperature_c: Sequence[float | None] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.times)
@@ -113,6 +120,10 @@ class TrendData:
         }
         if self.levels is not None:
             columns["levels"] = self.levels
+        if self.measured_change_pct is not None:
+            columns["measured_change_pct"] = self.measured_change_pct
+        if self.temperature_c is not None and len(self.temperature_c) != n:
+            raise ValueError(f"temperature_c has {len(self.temperature_c)} values for {n} test times")
         for name, per in columns.items():
             for p, values in per.items():
                 if len(values) != n:
@@ -240,6 +251,7 @@ def _figure(data: TrendData) -> Figure:
     cuts = np.array(sorted(_date_num(t) for t in data.baseline_times), dtype=float)
     for ax, p in zip(axes.ravel(), PARAMETER_NAMES, strict=True):
         _panel(ax, p, series[p], data, cuts)
+        _thermal(ax, p, data, x, keep)
     for ax in axes[:, 0]:
         ax.set_ylabel("change vs baseline [%]", fontsize=9.5, color=_TEXT)
     if empty:
@@ -247,8 +259,36 @@ def _figure(data: TrendData) -> Figure:
     else:
         _time_axis(axes, series, cuts)
     _draw_titles(fig, data, series)
-    _legend(fig, bool(cuts.size), data.levels is not None)
+    _legend(fig, bool(cuts.size), data.levels is not None, _has_temperature(data))
     return fig
+
+
+_MEASURED = "#8a8a8a"
+_TEMPERATURE = "#c2571a"
+
+
+def _has_temperature(data: TrendData) -> bool:
+    return data.temperature_c is not None and any(t is not None for t in data.temperature_c)
+
+
+def _thermal(ax: Axes, p: str, data: TrendData, x: np.ndarray, keep: np.ndarray) -> None:
+    """As measured (faint, behind the referred points) and the temperature (R and Kt panels)."""
+    if not _has_temperature(data):
+        return
+    n = len(data.times)
+    if data.measured_change_pct is not None:
+        m = _column(data.measured_change_pct.get(p), n)
+        sel = keep & np.isfinite(m)
+        if sel.any():
+            ax.plot(x[sel], m[sel], color=_MEASURED, lw=0.7, alpha=0.5, marker=".", ms=2.5, zorder=1.5)
+    if p in ("R", "Kt"):
+        t = _column(data.temperature_c, n)
+        sel = np.isfinite(t)
+        twin = ax.twinx()
+        twin.plot(x[sel], t[sel], color=_TEMPERATURE, lw=0.7, alpha=0.6, zorder=1)
+        twin.tick_params(labelsize=7.5, colors=_TEMPERATURE)
+        twin.spines[["top"]].set_visible(False)
+        twin.set_ylabel("temperature [C]", fontsize=8, color=_TEMPERATURE)
 
 
 def _panel(ax: Axes, p: str, s: _Series, data: TrendData, cuts: np.ndarray) -> None:
@@ -351,10 +391,23 @@ def _empty(fig: Figure, axes: np.ndarray) -> None:
         )
 
 
-def _legend(fig: Figure, baselines: bool, levels: bool) -> None:
+def _legend(fig: Figure, baselines: bool, levels: bool, thermal: bool = False) -> None:
     handles: list[Any] = [
-        Line2D([], [], color=_LEVEL_COLOURS["ok"], marker="o", ls="", ms=5, label="test, ±1 std"),
+        Line2D(
+            [],
+            [],
+            color=_LEVEL_COLOURS["ok"],
+            marker="o",
+            ls="",
+            ms=5,
+            label="test at 20 C, ±1 std" if thermal else "test, ±1 std",
+        ),
     ]
+    if thermal:
+        handles += [
+            Line2D([], [], color=_MEASURED, marker=".", lw=0.7, label="as measured"),
+            Line2D([], [], color=_TEMPERATURE, lw=0.7, label="temperature"),
+        ]
     if levels:
         handles += [
             Line2D([], [], color=_LEVEL_COLOURS[lv], marker="o", ls="", ms=5, label=f"test at {lv}")

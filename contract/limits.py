@@ -6,7 +6,16 @@
 
 from __future__ import annotations
 
-__all__ = ["INT32_MAX", "PCT_MAX", "SETTING_RANGES", "TEMPERATURE_RANGE_C", "YEARS"]
+__all__ = [
+    "ALPHA_COPPER",
+    "BETA_NDFEB",
+    "COEFFICIENT_RANGES",
+    "INT32_MAX",
+    "PCT_MAX",
+    "SETTING_RANGES",
+    "TEMPERATURE_RANGE_C",
+    "YEARS",
+]
 
 PCT_MAX = 1000.0
 """Largest watch or alarm threshold [%]: a tenfold change is a fault whatever the parameter."""
@@ -35,3 +44,18 @@ YEARS = (1970, 2099)
 TEMPERATURE_RANGE_C = (-60.0, 200.0)
 """Temperatures a record may carry [C]: below -60 C no drive runs, above 200 C no winding insulation
 (class H is 180 C) survives."""
+
+ALPHA_COPPER = 0.00393
+"""Temperature coefficient of copper resistance at 20 C [1/K]."""
+
+BETA_NDFEB = -0.0012
+"""Reversible temperature coefficient of a sintered NdFeB magnet's flux [1/K]."""
+
+COEFFICIENT_RANGES: dict[str, tuple[float, float]] = {
+    "alpha_R": (0.002, 0.006),
+    "beta_K": (-0.004, 0.0),
+}
+"""Physical ranges of an actuator's temperature coefficients [1/K]. alpha_R: aluminium
+0.0039-0.0043, copper 0.00393, brass and alloyed windings down to ~0.002, nickel ~0.006. beta_K:
+ferrite -0.002, NdFeB -0.0008 to -0.0013, SmCo -0.0003 to -0.0004, bonded magnets and the flux of
+the whole circuit up to ~-0.004; a magnet does not gain flux with heat."""

@@ -113,6 +113,13 @@ class Actuator(Base):
     known: Mapped[dict[str, Any] | None] = mapped_column(default=None)
     tags: Mapped[dict[str, Any]] = mapped_column(default=dict)
     thresholds: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    # Like units and temperature (issue 13): the actuator's type, its own temperature
+    # coefficients (None: copper and NdFeB), its referred value in its model's distribution
+    # (the median of its last tests) and the parameters for which it is an outlier of the model.
+    model: Mapped[str | None] = mapped_column(String(64), default=None, index=True)
+    thermal: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    fleet_value: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    outlier: Mapped[dict[str, Any] | None] = mapped_column(default=None)
     status: Mapped[str] = mapped_column(String(16), default="unknown", index=True)
     blame: Mapped[list[Any]] = mapped_column(default=list)
     fault: Mapped[str | None] = mapped_column(String(32), default=None)
@@ -142,6 +149,7 @@ class TestRun(Base):
     digest: Mapped[str] = mapped_column(String(64))
     sample_rate_hz: Mapped[float | None] = mapped_column(Float, default=None)
     n_samples: Mapped[int] = mapped_column(Integer)
+    temperature_c: Mapped[float | None] = mapped_column(Float, default=None)
     raw: Mapped[bytes | None] = mapped_column(LargeBinary, default=None, deferred=True)
     raw_bytes: Mapped[int] = mapped_column(Integer, default=0)
     raw_purged_at: Mapped[datetime | None] = mapped_column(default=None)

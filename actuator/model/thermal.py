@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from contract.limits import TEMPERATURE_RANGE_C
+from contract.limits import ALPHA_COPPER, BETA_NDFEB, COEFFICIENT_RANGES, TEMPERATURE_RANGE_C
 
 __all__ = [
     "ALPHA_COPPER",
@@ -52,24 +52,8 @@ __all__ = [
 T_REF_C = 20.0
 """Reference temperature of the referred parameters [C]."""
 
-ALPHA_COPPER = 0.00393
-"""Temperature coefficient of copper resistance at 20 C [1/K]."""
-
-BETA_NDFEB = -0.0012
-"""Reversible temperature coefficient of a sintered NdFeB magnet's flux [1/K]."""
-
-
 DEFAULT_TEMPERATURE_STD_K = 1.0
 """Standard uncertainty of a record's temperature [K]: the sensor and its distance from the winding."""
-
-COEFFICIENT_RANGES: dict[str, tuple[float, float]] = {
-    "alpha_R": (0.002, 0.006),
-    "beta_K": (-0.004, 0.0),
-}
-"""Physical ranges of the coefficients [1/K]. alpha_R: aluminium 0.0039-0.0043, copper 0.00393,
-brass and alloyed windings down to ~0.002, nickel ~0.006. beta_K: ferrite -0.002, NdFeB -0.0008 to
--0.0013, SmCo -0.0003 to -0.0004, bonded magnets and the flux of the whole circuit up to ~-0.004;
-a magnet does not gain flux with heat."""
 
 MATERIAL = {"alpha_R": ALPHA_COPPER, "beta_K": BETA_NDFEB}
 

@@ -6,7 +6,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from actuator.model.thermal import Thermal
 from backend.services.health import baseline_since, current_baseline, forecast_public
+from backend.services.like_units import coefficients_json, referred_of, thermal_of
 from contract.api.schemas import (
     ActuatorPublic,
     AlarmPublic,
@@ -20,8 +22,8 @@ from db.models import Actuator, Alarm, Baseline, TestRun
 __all__ = ["actuator_public", "alarm_public", "analysis_public", "baseline_public", "test_public"]
 
 
-def analysis_public(t: TestRun) -> AnalysisPublic:
-    """The analysis-result contract of a stored test."""
+def analysis_public(t: TestRun, thermal: Thermal | None = None) -> AnalysisPublic:
+    """The analysis-result contract of a stored test; ``referred`` with the actuator's ``thermal``."""
     fits = {}
     if t.fit_overall is not None:
         fits = {"current": t.fit_current or 0.0, "speed": t.fit_speed or 0.0, "overall": t.fit_overall}
@@ -32,6 +34,7 @@ def analysis_public(t: TestRun) -> AnalysisPublic:
         accepted=t.accepted,
         reasons=list(t.reasons),
         analysis_version=t.analysis_version or "1",
+        referred=referred_of(t, thermal or Thermal()),
     )
 
 
@@ -62,6 +65,7 @@ def actuator_public(
     if latest is None and a.latest_test_id is not None:
         latest = session.get(TestRun, a.latest_test_id)
     b = current_baseline(session, a) if baseline is True else (baseline or None)
+    thermal = thermal_of(a)
     return ActuatorPublic(
         actuator_id=a.actuator_id,
         name=a.name,
@@ -71,6 +75,9 @@ def actuator_public(
         known=a.known,
         tags=a.tags or {},
         thresholds=a.thresholds,
+        model=a.model,
+        thermal=coefficients_json(session, a, b),
+        outlier=a.outlier,
         status=a.status,
         blame=list(a.blame or []),
         fault=a.fault,
@@ -80,7 +87,7 @@ def actuator_public(
         open_alarms=a.open_alarms,
         tests_count=a.tests_count,
         last_test_at=a.last_test_at,
-        latest=analysis_public(latest) if latest is not None else None,
+        latest=analysis_public(latest, thermal) if latest is not None else None,
         baseline=baseline_public(b, session) if b is not None else None,
         created_at=a.created_at,
         updated_at=a.updated_at,
@@ -88,9 +95,15 @@ def actuator_public(
 
 
 def test_public(
-    t: TestRun, actuator_id: str, health: dict[str, Any] | None = None, *, settings: bool = False
+    t: TestRun,
+    actuator_id: str,
+    health: dict[str, Any] | None = None,
+    thermal: Thermal | None = None,
+    *,
+    settings: bool = False,
 ) -> TestPublic:
-    """A stored test; ``settings`` adds its analysis settings (a deferred column: one query)."""
+    """A stored test; ``settings`` adds its analysis settings (a deferred column: one query);
+    ``referred`` uses the actuator's coefficients ``thermal``."""
     return TestPublic(
         test_uid=t.test_uid,
         actuator_id=actuator_id,
@@ -99,9 +112,10 @@ def test_public(
         uploaded_by=t.uploaded_by,
         sample_rate_hz=t.sample_rate_hz,
         n_samples=t.n_samples,
+        temperature_c=t.temperature_c,
         raw_available=t.raw_purged_at is None and t.raw_bytes > 0,
         stored_bytes=t.raw_bytes,
-        analysis=analysis_public(t),
+        analysis=analysis_public(t, thermal),
         status=t.status,
         baseline_id=t.baseline_id,
         health=health,

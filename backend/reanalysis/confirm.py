@@ -25,7 +25,8 @@ from actuator import health
 from actuator.identification.version import ANALYSIS_VERSION
 from backend.config import Settings
 from backend.reanalysis.engine import Selection
-from backend.services.health import _estimate, _write_points, refresh_health, thresholds_for
+from backend.services.health import _write_points, refresh_health, thresholds_for
+from backend.services.like_units import estimate_of, thermal_of
 from backend.webhooks.events import history_rewrite
 from db.models import PARAMS, Actuator, Baseline, Reanalysis, TestRun, utcnow
 
@@ -172,7 +173,8 @@ def _reform_superseded(
     if end is not None:
         q = q.where(TestRun.started_at < end)
     rows = list(session.scalars(q.order_by(TestRun.started_at, TestRun.id)))
-    series = health.assess_series([_estimate(t) for t in rows], th, None)
+    thermal = thermal_of(a)
+    series = health.assess_series([estimate_of(t, thermal) for t in rows], th, None)
     if series.baseline is not None:
         b.parameters = dict(series.baseline.parameters)
         b.std = dict(series.baseline.std)

@@ -73,6 +73,8 @@ def process_upload(body: bytes) -> Processed:
         "limits": record.limits.model_dump() if record.limits else None,
         "n_samples": max((v.size for v in signals.values()), default=0),
     }
+    if record.temperature_c is not None:  # only then: the digest of older records stays the same
+        meta["temperature_c"] = record.temperature_c
     limits = record.limits
     if record.input == "current":
         # the health statistics compare the six parameters, which a mechanical-only test lacks

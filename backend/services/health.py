@@ -23,6 +23,13 @@ from backend.alarm_hysteresis import Hysteresis
 from backend.config import Settings
 from backend.plots import TrendData
 from backend.services.alarms import Condition, sync_alarms
+from backend.services.like_units import (
+    estimate_of,
+    fleet_baseline_for,
+    referred_values,
+    thermal_of,
+    update_fleet_value,
+)
 from backend.webhooks.events import status_changed
 from contract.errors import Invalid
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
@@ -143,16 +150,6 @@ def rebaseline(
     return b
 
 
-def _estimate(t: TestRun) -> health.TestEstimate:
-    return health.TestEstimate(
-        test_id=t.test_uid,
-        time_s=t.started_at.timestamp(),
-        parameters=t.parameters(),
-        std=t.stds(),
-        accepted=t.accepted,
-    )
-
-
 def refresh_health(
     session: Session, a: Actuator, settings: Settings, *, full: bool = False, new: TestRun | None = None
 ) -> None:
@@ -181,12 +178,19 @@ def refresh_health(
             .order_by(TestRun.started_at, TestRun.id)
         )
     )
-    series = health.assess_series([_estimate(t) for t in rows], th, given)
+    thermal = thermal_of(a)
+    estimates = [estimate_of(t, thermal) for t in rows]
+    series = health.assess_series(estimates, th, given)
+    fleet = None
     if b.state == "forming" and series.baseline is not None:
         _activate(b, series.baseline)
         full = True  # the members were stored before the baseline existed: write them all
+    elif b.state == "forming" and (fleet := fleet_baseline_for(session, a)) is not None:
+        # A new unit of a known model is judged against its model until its own baseline forms.
+        series = health.assess_series(estimates, th, fleet)
+        full = True
     _write_points(rows, series, b, full)
-    _update_actuator(session, a, series, b, settings)
+    _update_actuator(session, a, series, b, settings, provisional=fleet is not None)
 
 
 def _given_baseline(b: Baseline) -> health.Baseline | None:
@@ -227,7 +231,7 @@ def _assess_newest(
     state = points[-1].detector_state() if points else health.DetectorState.initial()
     new.baseline_id = b.id
     if new.accepted:
-        point, state = health.assess_test(_estimate(new), given, state, th)
+        point, state = health.assess_test(estimate_of(new, thermal_of(a)), given, state, th)
         points.append(point)
         new.status, new.health = point.status, point.to_json()
     else:
@@ -261,11 +265,13 @@ def _update_actuator(
     b: Baseline,
     settings: Settings,
     newest: TestRun | None = None,
+    provisional: bool = False,
 ) -> None:
     """Carry the series' conclusions to the actuator row and its alarms.
 
     ``newest`` is a test known to be the actuator's latest (the usual upload): then the latest
-    accepted test and time need no query when it was accepted.
+    accepted test and time need no query when it was accepted. ``provisional``: the series was
+    assessed against the model's fleet baseline while the actuator's own forms.
     """
     if newest is not None and newest.accepted:
         a.latest_test_id, a.last_test_at = newest.id, newest.started_at
@@ -284,10 +290,11 @@ def _update_actuator(
             .limit(1)
         )
     previous = a.status
-    a.status = series.status if b.state == "active" else "unknown"
-    a.blame = list(series.blame) if b.state == "active" else []
-    a.fault = ",".join(series.faults) if b.state == "active" and series.faults else None
-    last = series.points[-1] if series.points and b.state == "active" else None
+    judged = b.state == "active" or provisional
+    a.status = series.status if judged else "unknown"
+    a.blame = list(series.blame) if judged else []
+    a.fault = ",".join(series.faults) if judged and series.faults else None
+    last = series.points[-1] if series.points and judged else None
     if last is not None and last.parameters:
         worst = max(last.parameters, key=lambda p: abs(last.parameters[p].change_pct))
         a.worst_parameter, a.worst_change_pct = worst, round(abs(last.parameters[worst].change_pct), 4)
@@ -300,6 +307,7 @@ def _update_actuator(
         th = thresholds_for(session, a)
         hysteresis = Hysteresis(series.points, th, settings.alarm_recovery_margin, settings.alarm_clear_tests)
     sync_alarms(session, a, conditions, hysteresis=hysteresis)
+    update_fleet_value(session, a)
     if a.status != previous:
         status_changed(session, a, previous)
 
@@ -401,6 +409,9 @@ def trend_data(
     """The actuator's last ``limit`` tests as columns, each compared with its own baseline.
 
     The per-parameter columns are numpy arrays (NaN for none): serialise with `trend_json`.
+    ``value``, ``std``, ``change_pct`` and ``std_pct`` are what the assessment used: referred to
+    20 C for a test with a temperature (``referred``), as measured otherwise; ``measured`` and
+    ``measured_change_pct`` are always as measured; ``temperature_c`` is each test's temperature.
     ``analysis_version`` keeps only the tests analysed by that version of the method; every
     point carries its version and ``analysis_versions`` counts them (a trend that mixes two
     methods says so).
@@ -408,6 +419,7 @@ def trend_data(
     cols = [TestRun.test_uid, TestRun.started_at, TestRun.accepted, TestRun.baseline_id, TestRun.status]
     cols += [getattr(TestRun, f"p_{k}") for k in PARAMS] + [getattr(TestRun, f"s_{k}") for k in PARAMS]
     cols.append(TestRun.analysis_version)
+    cols.append(TestRun.temperature_c)
     where = [TestRun.actuator_pk == a.id]
     if analysis_version is not None:
         where.append(TestRun.analysis_version == analysis_version)
@@ -419,6 +431,7 @@ def trend_data(
     versions = [r[17] or "1" for r in rows]
     baselines = {b.id: b for b in session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id))}
     th = thresholds_for(session, a)
+    temps = [r[18] for r in rows]
     out: dict[str, Any] = {
         "actuator_id": a.actuator_id,
         "status": a.status,
@@ -429,6 +442,8 @@ def trend_data(
         "status_at_test": [r[4] for r in rows],
         "analysis_version": versions,
         "analysis_versions": dict(sorted(Counter(versions).items())),
+        "temperature_c": temps,
+        "referred": [bool(r[2]) and t is not None for r, t in zip(rows, temps, strict=True)],
         "thresholds": {"watch_pct": th.watch_pct, "alarm_pct": th.alarm_pct, "cusum_h": th.cusum_h},
         **{k: v for k, v in forecast_public(a.time_to_alarm, a.status).items() if k != "time_to_alarm"},
         "baselines": [
@@ -448,6 +463,8 @@ def trend_data(
     # "none" (a refused test, no baseline yet) and is written as null by orjson.
     n = len(rows)
     data = np.array([[np.nan if v is None else v for v in r[5:17]] for r in rows], dtype=float).reshape(n, 12)
+    measured = data[:, :6].copy()
+    referred_values(data, np.array([np.nan if t is None else t for t in temps], dtype=float), thermal_of(a))
     refs = {
         bid: [float((b.parameters or {}).get(k) or np.nan) for k in PARAMS] for bid, b in baselines.items()
     }
@@ -458,14 +475,18 @@ def trend_data(
     with np.errstate(invalid="ignore", divide="ignore"):
         change = np.round(100.0 * (data[:, :6] - ref) / ref, 6)
         std_pct = np.round(100.0 * data[:, 6:] / ref, 6)
+        change_measured = np.round(100.0 * (measured - ref) / ref, 6)
     # Rows of the transposes are contiguous, as orjson needs.
     data_t, change_t, std_t = data.T.copy(), change.T.copy(), std_pct.T.copy()
+    meas_t, change_meas_t = measured.T.copy(), change_measured.T.copy()
     for j, k in enumerate(PARAMS):
         out["parameters"][k] = {
             "value": data_t[j],
             "std": data_t[6 + j],
             "change_pct": change_t[j],
             "std_pct": std_t[j],
+            "measured": meas_t[j],
+            "measured_change_pct": change_meas_t[j],
         }
     return out
 
@@ -501,6 +522,8 @@ def trend_plot_input(session: Session, a: Actuator, limit: int = 1000) -> TrendD
         accepted=d["accepted"],
         blame=list(a.blame or []),
         fault=a.fault,
+        measured_change_pct={k: _nullable(v["measured_change_pct"]) for k, v in d["parameters"].items()},
+        temperature_c=d["temperature_c"],
     )
 
 

@@ -31,6 +31,8 @@ def register_actuator(
     known: dict[str, float] | None = None,
     tags: dict[str, str] | None = None,
     thresholds: dict[str, object] | None = None,
+    model: str | None = None,
+    thermal: dict[str, float] | None = None,
 ) -> Actuator:
     """Add an actuator to the registry (the caller checked that it is new and allowed)."""
     a = Actuator(
@@ -42,12 +44,24 @@ def register_actuator(
         known=known,
         tags=tags or {},
         thresholds=thresholds,
+        model=model,
+        thermal=thermal,
         status="unknown",
         blame=[],
     )
     session.add(a)
     session.flush()
-    audit(session, who, "actuator.register", actuator_id, constants=constants, known=known, tags=tags or {})
+    audit(
+        session,
+        who,
+        "actuator.register",
+        actuator_id,
+        constants=constants,
+        known=known,
+        tags=tags or {},
+        **({"model": model} if model else {}),
+        **({"thermal": thermal} if thermal else {}),
+    )
     return a
 
 
@@ -126,6 +140,7 @@ def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:
         digest=done.digest,
         sample_rate_hz=meta["sample_rate_hz"],
         n_samples=meta["n_samples"],
+        temperature_c=meta.get("temperature_c"),
         raw=done.raw or None,
         raw_bytes=len(done.raw),
         accepted=bool(res["accepted"]),

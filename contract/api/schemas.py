@@ -12,6 +12,13 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 from pydantic.json_schema import SkipJsonSchema
 
+from contract.api.thermal import (
+    ModelName,
+    OutlierPublic,
+    ReferredPublic,
+    ThermalModel,
+    ThermalPublic,
+)
 from contract.limits import INT32_MAX, PCT_MAX, SETTING_RANGES
 from contract.record import Known, PositiveFinite, UtcTime
 from contract.vocabulary import ActuatorId, AlarmState, Parameter, Status
@@ -123,6 +130,10 @@ class ActuatorCreate(BaseModel):
     known: Known = None
     tags: Tags = Field(default_factory=dict, examples=[{"aircraft": "G-ABCD", "site": "EGLL"}])
     thresholds: ThresholdsOverride | None = Field(default=None, description="per-actuator health thresholds")
+    model: ModelName | None = None
+    thermal: ThermalModel | None = Field(
+        default=None, description="temperature coefficients (default: materials)"
+    )
 
 
 class ActuatorUpdate(BaseModel):
@@ -135,6 +146,10 @@ class ActuatorUpdate(BaseModel):
     name: Annotated[Name | SkipJsonSchema[None], AfterValidator(_not_null)] = None
     tags: Annotated[Tags | SkipJsonSchema[None], AfterValidator(_not_null)] = None
     thresholds: ThresholdsOverride | None = None
+    model: ModelName | None = Field(default=None, description="the model (type); null: none")
+    thermal: ThermalModel | None = Field(
+        default=None, description="temperature coefficients (maintainer); null: back to the materials'"
+    )
 
 
 class AnalysisPublic(BaseModel):
@@ -150,6 +165,9 @@ class AnalysisPublic(BaseModel):
         description='the analysis method\'s version that made this result ("1": stored before '
         "results were versioned); `ema reanalyze` brings old tests to the current one",
         examples=["2"],
+    )
+    referred: ReferredPublic | None = Field(
+        default=None, description="for a test with a temperature: the parameters referred to 20 C"
     )
 
 
@@ -234,6 +252,11 @@ class ActuatorPublic(BaseModel):
     known: dict[str, float] | None
     tags: dict[str, str]
     thresholds: dict[str, Any] | None
+    model: str | None = None
+    thermal: ThermalPublic | None = None
+    outlier: OutlierPublic | None = Field(
+        default=None, description="against the other units of its model (null: no model or no test)"
+    )
     status: Status
     blame: list[str]
     fault: str | None
@@ -271,6 +294,7 @@ class TestPublic(BaseModel):
     uploaded_by: str
     sample_rate_hz: float | None
     n_samples: int
+    temperature_c: float | None = None
     raw_available: bool
     stored_bytes: int
     analysis: AnalysisPublic

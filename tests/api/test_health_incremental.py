@@ -28,9 +28,10 @@ def _stored(api: Api) -> tuple[list[dict[str, object] | None], dict[str, object]
             since=b.since.timestamp(),
             test_ids=list(b.test_uids),
         )
-        from backend.services.health import _estimate
+        from backend.services.like_units import estimate_of, thermal_of
 
-        series = health.assess_series([_estimate(t) for t in rows], thresholds_for(session, a), given)
+        estimates = [estimate_of(t, thermal_of(a)) for t in rows]
+        series = health.assess_series(estimates, thresholds_for(session, a), given)
         fresh = {p.test_id: p.to_json() for p in series.points}
         stored = [t.health for t in rows]
         expected = [fresh.get(t.test_uid) for t in rows]

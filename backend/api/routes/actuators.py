@@ -19,6 +19,7 @@ from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.export import fleet_csv, trend_csv
 from backend.services.health import (
     clock_json,
+    current_baseline,
     effective_thresholds,
     forecast_public,
     rebaseline,
@@ -28,6 +29,7 @@ from backend.services.health import (
     validate_thresholds,
 )
 from backend.services.ingest import register_actuator
+from backend.services.like_units import reform_baseline, thermal_of, update_fleet_value
 from backend.services.lookup import get_actuator
 from backend.trend_images import load_trend
 from contract.api.health import ThresholdsPublic, TrendPublic
@@ -102,6 +104,8 @@ def create_actuator(
         known=body.known,
         tags=body.tags,
         thresholds=thresholds,
+        model=body.model,
+        thermal=body.thermal.model_dump() if body.thermal is not None else None,
     )
     session.commit()
     return actuator_public(session, a)
@@ -259,7 +263,11 @@ def update_actuator(
     settings: SettingsDep,
     who: Annotated[Principal, Depends(requires("update_actuator"))],
 ) -> ActuatorPublic:
-    """Change name, tags or per-actuator thresholds (the health is re-assessed with them)."""
+    """Change name, tags, per-actuator thresholds, model or temperature coefficients.
+
+    New thresholds re-assess the health; new coefficients (``thermal``, null for the materials')
+    re-refer every test with a temperature, re-form the baseline from its tests and re-assess;
+    a new model moves the actuator to that model's distribution."""
     a = get_actuator(session, actuator_id)
     changes = body.model_dump(exclude_unset=True)
     if body.thresholds is not None:
@@ -267,8 +275,12 @@ def update_actuator(
         validate_thresholds(changes["thresholds"])
     for key, value in changes.items():
         setattr(a, key, value)
-    if "thresholds" in changes:
-        refresh_health(session, a, settings)
+    if "thermal" in changes:
+        reform_baseline(session, a, current_baseline(session, a))
+    if "thresholds" in changes or "thermal" in changes:
+        refresh_health(session, a, settings, full="thermal" in changes)
+    elif "model" in changes:
+        update_fleet_value(session, a)
     audit(session, who, "actuator.update", actuator_id, **changes)
     session.commit()
     return actuator_public(session, a)
@@ -300,7 +312,7 @@ def list_tests(
         .limit(limit)
         .offset(offset)
     )
-    return TestsPublic(data=[test_public(t, a.actuator_id) for t in rows], count=count)
+    return TestsPublic(data=[test_public(t, a.actuator_id, thermal=thermal_of(a)) for t in rows], count=count)
 
 
 @router.get("/actuators/{actuator_id}/trend", response_model=TrendPublic, responses={404: PROBLEM})

@@ -18,6 +18,7 @@ from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
 from backend.services.ingest import store_upload
+from backend.services.like_units import thermal_of
 from backend.services.lookup import with_actuator
 from contract.api.health import RawSignalsPublic
 from contract.api.schemas import TestPublic
@@ -84,7 +85,7 @@ def _store(state: AppState, done: Any, who: Principal) -> tuple[int, dict[str, A
             try:
                 status, t, a = store_upload(session, done, who, settings)
                 session.commit()
-                return status, test_public(t, a.actuator_id, t.health).model_dump(mode="json")
+                return status, test_public(t, a.actuator_id, t.health, thermal_of(a)).model_dump(mode="json")
             except IntegrityError:
                 # The same test_uid (or a new actuator) committed concurrently: look again.
                 session.rollback()
@@ -103,7 +104,7 @@ def _load(session: SessionDep, test_uid: uuid.UUID) -> tuple[TestRun, Actuator]:
 def get_test(test_uid: TestUid, session: SessionDep, _: CurrentReader) -> TestPublic:
     """One test with its analysis and its health against the baseline."""
     t, a = _load(session, test_uid)
-    return test_public(t, a.actuator_id, t.health, settings=True)
+    return test_public(t, a.actuator_id, t.health, thermal_of(a), settings=True)
 
 
 RAW_FORMATS = Literal["json", "npy"]
