@@ -229,6 +229,7 @@ class _Gateway:
                     stories=args.story.split(","),
                     ageing_rate=args.age_rate * 24,
                     age_days=args.start_age,
+                    thermal=args.thermal,
                 )
                 if args.simulate
                 else []
@@ -575,6 +576,13 @@ def register(sub: Any) -> None:
         metavar="S,..",
         help="health stories, one for all or one per node: healthy, friction[:PCT_PER_DAY], "
         "winding[:R_PCT:L_PCT] (default healthy)",
+    )
+    sim.add_argument(
+        "--thermal",
+        default="none",
+        metavar="T",
+        help="temperature of the simulated actuators: none (no sensor), day (a -10..60 C day: ambient "
+        "cycle and self-heating at work) or day:MEAN_C:AMPLITUDE_K:WORK_RISE_K (default none)",
     )
     sim.add_argument(
         "--age-rate",

@@ -306,6 +306,7 @@ def build_record(
     started_at: datetime,
     test_uid: str | None = None,
     capture: Mapping[str, int] | None = None,
+    temperature_c: float | None = None,
 ) -> dict[str, Any]:
     """An ``ema.test/1`` record of a captured test (validated against the contract).
 
@@ -323,6 +324,8 @@ def build_record(
         The idempotency key (default: a new random UUID).
     capture : dict, optional
         The capture's report (`TestAssembly.report`), kept in the record as ``capture``.
+    temperature_c : float, optional
+        The node's winding temperature at the test's start [C] (its Temperature frame).
 
     Raises
     ------
@@ -356,5 +359,7 @@ def build_record(
         record["known"] = node.known
     if capture is not None:
         record["capture"] = dict(capture)
+    if temperature_c is not None:
+        record["temperature_c"] = float(temperature_c)
     parse_record(record)
     return record

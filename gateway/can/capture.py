@@ -80,6 +80,12 @@ class Capture:
         self.t_command = now
         self.t_last = now
         self.error_frames = 0
+        self.temperature_c: float | None = None
+
+    def on_temperature(self, temperature_c: float) -> None:
+        """The node's winding temperature [C] at the test's start (the first one given is kept)."""
+        if self.temperature_c is None:
+            self.temperature_c = temperature_c
 
     def on_frame(self, msg: can.Message, frame: Decoded, now: float) -> None:
         """A frame of this node's test (TestData or TestEnd) arrived at ``now`` [s]."""
@@ -111,7 +117,14 @@ class Capture:
         if a.end is None:
             return None
         try:
-            return build_record(self.node, self.plan, a.signals(), self.started_at, capture=a.report())
+            return build_record(
+                self.node,
+                self.plan,
+                a.signals(),
+                self.started_at,
+                capture=a.report(),
+                temperature_c=self.temperature_c,
+            )
         except (RecordError, RuntimeError) as exc:  # the node's data, not the gateway: its test only
             return Failure(f"the test cannot be written as a record: {exc}", False)
 

@@ -69,6 +69,8 @@ __all__ = [
     "Payload",
     "Protocol",
     "ProtocolError",
+    "Temperature",
+    "TemperatureSensor",
     "TestCommand",
     "TestData",
     "TestEnd",
@@ -138,6 +140,14 @@ class TestSignal(enum.IntEnum):
     __test__ = False
     NOISE = 0
     PRBS = 1
+
+
+class TemperatureSensor(enum.IntEnum):
+    """Temperature.Sensor: where the temperature is measured (NONE: no sensor, no temperature)."""
+
+    NONE = 0
+    WINDING = 1
+    HOUSING = 2
 
 
 class TestResult(enum.IntEnum):
@@ -284,6 +294,15 @@ class TestEnd:
     start_position: float
 
 
+@dataclass(frozen=True)
+class Temperature:
+    """Node to gateway, 1 Hz and at each test's start: winding temperature [C], `TemperatureSensor`."""
+
+    KIND: ClassVar[str] = "Temperature"
+    winding: float
+    sensor: int = 1
+
+
 Payload: TypeAlias = (
     GatewayHeartbeat
     | Heartbeat
@@ -295,6 +314,7 @@ Payload: TypeAlias = (
     | TestCommand
     | TestData
     | TestEnd
+    | Temperature
 )
 PAYLOADS: tuple[type[Any], ...] = (
     GatewayHeartbeat,
@@ -307,6 +327,7 @@ PAYLOADS: tuple[type[Any], ...] = (
     TestCommand,
     TestData,
     TestEnd,
+    Temperature,
 )
 BROADCAST_KINDS = frozenset({"GatewayHeartbeat"})
 

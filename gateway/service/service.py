@@ -112,6 +112,10 @@ class ServiceConfig:
     loop_tests: LoopSchedule = field(default_factory=LoopSchedule)
 
 
+TEMPERATURE_FRESH_S = 3.0
+"""A temperature reading older than this [s] is not taken as the temperature of a starting test."""
+
+
 @dataclass
 class NodeState:
     """What the gateway knows of one node id."""
@@ -135,6 +139,7 @@ class NodeState:
     failures: int = 0
     handed_over: bool = False  # its loop let go of it for a test that has not started yet
     malformed: set[str] = field(default_factory=set)  # kinds of frames already reported malformed
+    temperature: tuple[float, float] | None = None  # (winding temperature [C], when heard [s])
 
     @property
     def name(self) -> str:
@@ -308,6 +313,8 @@ class GatewayService:
                 self.loops.on_feedback(d.node, p, msg, now, answer=newest)
         elif isinstance(p, wire.TestData | wire.TestEnd) and st.capture is not None:
             st.capture.on_frame(msg, d, now)
+        elif isinstance(p, wire.Temperature):
+            self._temperature(st, p, now)
 
     def _malformed(self, msg: can.Message, exc: wire.FrameError) -> None:
         """A frame with a protocol id that cannot be decoded: it spoils what needs it, only that.
@@ -513,11 +520,24 @@ class GatewayService:
         self._puts += 1
         self._kick_drain()
 
+    def _temperature(self, st: NodeState, p: wire.Temperature, now: float) -> None:
+        """A node's winding temperature: kept for its next test's record (``temperature_c``)."""
+        if p.sensor == wire.TemperatureSensor.NONE or self.proto.out_of_range(p):
+            st.temperature = None
+            return
+        st.temperature = (round(p.winding, 1), now)
+        if st.capture is not None:
+            st.capture.on_temperature(st.temperature[0])
+
     def _start(self, st: NodeState, now: float) -> None:
         assert st.identity is not None
         plan = replace(self.config.plan, seed=self.rng.randrange(4096))
         preamble = [m for _, m in st.ident_frames.values()]
         cap = Capture(self.proto, st.identity, plan, now, self.clock.utcnow(), self.config.timeouts, preamble)
+        # A reading from the last few seconds is the temperature at the test's start; the node
+        # also sends one as the test starts, which the capture takes when it has none.
+        if st.temperature is not None and now - st.temperature[1] <= TEMPERATURE_FRESH_S:
+            cap.on_temperature(st.temperature[0])
         st.attempts += 1
         st.capture = cap
         why = "once" if self.once else "scheduled"

@@ -16,6 +16,7 @@ from actuator.model.params import (
 from actuator.model.simulate import Quantisation, SensorNoise
 from gateway.can import protocol as wire
 from gateway.sim.stories import HealthStory, Healthy
+from gateway.sim.thermal import ThermalEnvironment
 
 __all__ = ["NodeConfig"]
 
@@ -52,6 +53,10 @@ class NodeConfig:
         Rate of feedback in Voltage/Current mode [Hz].
     seed : int
         Seed of the sensor noise.
+    thermal : ThermalEnvironment or None
+        Ambient cycle, self-heating and temperature sensor (`gateway.sim.thermal`): the story's
+        parameters are at 20 C and a test runs at the winding temperature, which the node sends
+        in its Temperature frame (1 Hz and at each test's start). None: no sensor, no frame.
     """
 
     node_id: int
@@ -72,6 +77,7 @@ class NodeConfig:
     control_rate_hz: float = 1000.0
     heartbeat_period_s: float = 0.1
     seed: int = 0
+    thermal: ThermalEnvironment | None = None
 
     @property
     def actuator_id(self) -> str:

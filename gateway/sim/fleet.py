@@ -8,13 +8,16 @@ on Kt = Ke together, so that the SI identity Kt = Ke still holds), then aged by 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from actuator.model.params import REFERENCE, PhysicalParams
+from actuator.model.thermal import ALPHA_COPPER, BETA_NDFEB, Thermal
 from gateway.can.protocol import MAX_NODES
 from gateway.sim.config import NodeConfig
 from gateway.sim.stories import HealthStory, parse_story
+from gateway.sim.thermal import ThermalEnvironment, parse_thermal
 
 __all__ = ["simulated_fleet", "unit_params"]
 
@@ -34,6 +37,7 @@ def simulated_fleet(
     ageing_rate: float = 1.0,
     spread: float = 0.03,
     age_days: float = 0.0,
+    thermal: str = "none",
 ) -> list[NodeConfig]:
     """``n`` node configurations (1-16).
 
@@ -51,6 +55,10 @@ def simulated_fleet(
         Relative std of the manufacturing spread.
     age_days : float
         Age of every node at power-up [days] (a demo continues a seeded history).
+    thermal : str
+        The units' temperature (`gateway.sim.thermal.parse_thermal`): ``none`` (no sensor),
+        ``day`` or ``day:MEAN:AMPLITUDE:RISE``; each unit's coefficients get a spread too (2 % on
+        alpha_R, 5 % on beta_K) and its working day starts a little later than the previous one's.
 
     Raises
     ------
@@ -63,6 +71,7 @@ def simulated_fleet(
         raise ValueError(f"the start age cannot be negative, got {age_days:g} days")
     if len(stories) not in (1, n):
         raise ValueError(f"give one story for all nodes or one per node ({n}), got {len(stories)}")
+    env = parse_thermal(thermal)
     out = []
     for k in range(n):
         story: HealthStory = parse_story(stories[k if len(stories) == n else 0], unit_params(k, seed, spread))
@@ -74,6 +83,17 @@ def simulated_fleet(
                 age_days=age_days,
                 ageing_rate=ageing_rate,
                 seed=seed * 1000 + k,
+                thermal=_unit_thermal(env, k, seed),
             )
         )
     return out
+
+
+def _unit_thermal(env: ThermalEnvironment | None, k: int, seed: int) -> ThermalEnvironment | None:
+    if env is None:
+        return None
+    g = np.random.default_rng([seed, k, 13]).standard_normal(2)
+    coefficients = Thermal(ALPHA_COPPER * (1 + 0.02 * float(g[0])), BETA_NDFEB * (1 + 0.05 * float(g[1])))
+    start, end = env.work_hours
+    shift = (k % 4) * 0.5  # shifts of half an hour: not every unit at work at once
+    return replace(env, coefficients=coefficients, work_hours=(start + shift, end + shift))

@@ -131,6 +131,7 @@ class SimulatedNode:
         self._fault_clears_at = np.inf
         self._out: list[can.Message] = []
         self._limits: dict[tuple[str, str], tuple[float, float]] = {}
+        self._temperature_rng = np.random.default_rng([config.seed, 13])
         self._send_identity()
 
     # --- inputs -------------------------------------------------------------------------------
@@ -233,6 +234,8 @@ class SimulatedNode:
                 uptime=int(self.t - self.boot_at) % (1 << 24),
             )
         )
+        if self.config.thermal is not None and self._hb_counter % 10 == 0:
+            self._send_temperature()  # 1 Hz at the default 10 Hz heartbeat
         self._hb_counter = (self._hb_counter + 1) % 256
         self._next_hb += self.config.heartbeat_period_s
 
@@ -352,8 +355,18 @@ class SimulatedNode:
         lsb = self.proto.resolution("TestEnd", "start_position")
         return self._clip("TestEnd", "start_position", lsb * round(x / lsb))
 
+    def _send_temperature(self) -> None:
+        env = self.config.thermal
+        assert env is not None
+        reading = env.reading_c(self.age_days, self._temperature_rng)
+        self._emit(wire.Temperature(winding=reading, sensor=int(wire.TemperatureSensor.WINDING)))
+
     def _start_test(self, cmd: wire.TestCommand) -> None:
         self.params = self.config.story.params_at(self.age_days)
+        if self.config.thermal is not None:
+            # The story is at 20 C; the test runs at the winding's temperature, reported first.
+            self.params = self.config.thermal.params_at(self.params, self.age_days)
+            self._send_temperature()
         self.plant.set_params(self.params)
         plan = TestPlan.from_command(cmd)
         n = plan.n_samples

@@ -23,6 +23,8 @@ export type TestRun = S["TestPublic"];
 export type Tests = S["TestsPublic"];
 export type TestRequest = S["TestRequestPublic"];
 export type LoopTrend = S["LoopTrendPublic"];
+export type Models = S["ModelsPublic"];
+export type ModelDistribution = S["ModelDistributionPublic"];
 export type ListActuatorsQuery = NonNullable<paths["/api/v1/actuators"]["get"]["parameters"]["query"]>;
 export type ListAlarmsQuery = NonNullable<paths["/api/v1/alarms"]["get"]["parameters"]["query"]>;
 
@@ -175,6 +177,9 @@ export function createApi(opts: ApiOptions = {}) {
       unwrap(client.GET("/api/v1/actuators/{actuator_id}", { params: { path: { actuator_id: id } }, ...sig(signal) })),
     fleetSummary: (signal?: AbortSignal, headers?: Record<string, string>) =>
       unwrap(client.GET("/api/v1/fleet/summary", { params: { query: { worst: 0 } }, ...sig(signal), ...(headers ? { headers } : {}) })),
+    listModels: (signal?: AbortSignal) => unwrap(client.GET("/api/v1/fleet/models", { ...sig(signal) })),
+    getModel: (model: string, signal?: AbortSignal) =>
+      unwrap(client.GET("/api/v1/fleet/models/{model}", { params: { path: { model } }, ...sig(signal) })),
     listTests: (id: string, query: { limit?: number; offset?: number; accepted?: boolean }, signal?: AbortSignal) =>
       unwrap(
         client.GET("/api/v1/actuators/{actuator_id}/tests", {

@@ -46,7 +46,11 @@ export interface paths {
         head?: never;
         /**
          * Update Actuator
-         * @description Change name, tags or per-actuator thresholds (the health is re-assessed with them).
+         * @description Change name, tags, per-actuator thresholds, model or temperature coefficients.
+         *
+         *     New thresholds re-assess the health; new coefficients (``thermal``, null for the materials')
+         *     re-refer every test with a temperature, re-form the baseline from its tests and re-assess;
+         *     a new model moves the actuator to that model's distribution.
          */
         patch: operations["actuators-update_actuator"];
         trace?: never;
@@ -495,6 +499,48 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/fleet/models": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Models
+         * @description The models of the registry with their number of units and of outliers, by name.
+         */
+        get: operations["fleet-list_models"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/fleet/models/{model}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Model
+         * @description Per referred parameter (at 20 C), the distribution over the model's units (median, robust
+         *     scale Qn, quartiles, extremes), and each unit's value, robust z-score and outlier flag
+         *     (|z| > 5 for some parameter, with at least 5 units).
+         */
+        get: operations["fleet-read_model"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/fleet/summary": {
         parameters: {
             query?: never;
@@ -926,6 +972,8 @@ export interface components {
                 Ke?: number;
                 Kt?: number;
             } | null;
+            /** Model */
+            model?: string | null;
             /**
              * Name
              * @default
@@ -943,6 +991,8 @@ export interface components {
             tags?: {
                 [key: string]: string;
             };
+            /** @description temperature coefficients (default: materials) */
+            thermal?: components["schemas"]["ThermalModel"] | null;
             /** @description per-actuator health thresholds */
             thresholds?: components["schemas"]["ThresholdsOverride"] | null;
         };
@@ -980,10 +1030,14 @@ export interface components {
             /** Last Test At */
             last_test_at: string | null;
             latest: components["schemas"]["AnalysisPublic"] | null;
+            /** Model */
+            model?: string | null;
             /** Name */
             name: string;
             /** Open Alarms */
             open_alarms: number;
+            /** @description against the other units of its model (null: no model or no test) */
+            outlier?: components["schemas"]["OutlierPublic"] | null;
             /**
              * Status
              * @enum {string}
@@ -995,6 +1049,7 @@ export interface components {
             };
             /** Tests Count */
             tests_count: number;
+            thermal?: components["schemas"]["ThermalPublic"] | null;
             /** Thresholds */
             thresholds: {
                 [key: string]: unknown;
@@ -1026,6 +1081,11 @@ export interface components {
          *     (the fleet's apply again). ``name`` and ``tags`` may not be null.
          */
         ActuatorUpdate: {
+            /**
+             * Model
+             * @description the model (type); null: none
+             */
+            model?: string | null;
             /** Name */
             name?: string;
             /**
@@ -1035,6 +1095,8 @@ export interface components {
             tags?: {
                 [key: string]: string;
             };
+            /** @description temperature coefficients (maintainer); null: back to the materials' */
+            thermal?: components["schemas"]["ThermalModel"] | null;
             thresholds?: components["schemas"]["ThresholdsOverride"] | null;
         };
         /** AlarmEventPublic */
@@ -1156,6 +1218,8 @@ export interface components {
             };
             /** Reasons */
             reasons: string[];
+            /** @description for a test with a temperature: the parameters referred to 20 C */
+            referred?: components["schemas"]["ReferredPublic"] | null;
             /** Std */
             std: {
                 [key: string]: number;
@@ -1265,6 +1329,33 @@ export interface components {
             label: string;
             /** Rate */
             rate: number;
+        };
+        /**
+         * CoefficientEstimatePublic
+         * @description A coefficient fitted from the actuator's baseline tests (R or Kt against temperature).
+         */
+        CoefficientEstimatePublic: {
+            /**
+             * Far From Material
+             * @description more than 4 std and 25 % from the material's value: a sensor reading the wrong place, or a winding with a hot spot
+             */
+            far_from_material: boolean;
+            /**
+             * Material
+             * @description the material's value it is compared with [1/K]
+             */
+            material: number;
+            /** N Tests */
+            n_tests: number;
+            /**
+             * Span K
+             * @description temperature span of the tests [K]
+             */
+            span_k: number;
+            /** Std */
+            std: number;
+            /** Value */
+            value: number;
         };
         /**
          * CompleteRequest
@@ -1683,6 +1774,86 @@ export interface components {
             };
         };
         /**
+         * ModelDistributionPublic
+         * @description Per referred parameter, the distribution over a model's units, and each unit's z-score.
+         *
+         *     A unit's value is the median of its last 5 accepted tests, referred to 20 C.
+         */
+        ModelDistributionPublic: {
+            /** Min Units */
+            min_units: number;
+            /** Model */
+            model: string;
+            /** N Units */
+            n_units: number;
+            /** N With Values */
+            n_with_values: number;
+            /** Outlier Threshold */
+            outlier_threshold: number;
+            /**
+             * Parameters
+             * @description per parameter: n, median, scale (robust: Qn), q25, q75, min, max [SI]
+             */
+            parameters: {
+                [key: string]: {
+                    [key: string]: number;
+                };
+            };
+            /**
+             * Units
+             * @description actuator_id, status, value, z, outlier, outlier_parameters per unit
+             */
+            units: {
+                [key: string]: unknown;
+            }[];
+        };
+        /** ModelsPublic */
+        ModelsPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["ModelSummaryPublic"][];
+        };
+        /** ModelSummaryPublic */
+        ModelSummaryPublic: {
+            /** Model */
+            model: string;
+            /** N Units */
+            n_units: number;
+            /** Outliers */
+            outliers: number;
+        };
+        /**
+         * OutlierPublic
+         * @description The actuator against the other units of its model.
+         */
+        OutlierPublic: {
+            /**
+             * N Units
+             * @description units of the model with a value
+             */
+            n_units: number;
+            /**
+             * Outlier
+             * @description |robust z| above the threshold for some parameter
+             */
+            outlier: boolean;
+            /**
+             * Parameters
+             * @description the parameters for which it is an outlier
+             */
+            parameters: string[];
+            /** Threshold */
+            threshold: number;
+            /**
+             * Z
+             * @description robust z-score per referred parameter
+             */
+            z: {
+                [key: string]: number;
+            };
+        };
+        /**
          * RawSignalsPublic
          * @description A test's stored signals as JSON columns: ``t`` [s] and ``u`` [V], ``i`` [A], ``w`` [rad/s],
          *     ``x`` [m] when recorded, ``model_i`` and ``model_w`` (the fitted model) for an accepted test.
@@ -1792,6 +1963,36 @@ export interface components {
             [key: string]: unknown;
         };
         /**
+         * ReferredPublic
+         * @description The parameters of a test with a temperature, referred to 20 C.
+         */
+        ReferredPublic: {
+            /**
+             * Parameters
+             * @description at 20 C [SI]
+             */
+            parameters: {
+                [key: string]: number;
+            };
+            /**
+             * Std
+             * @description their std, with the temperature's [SI]
+             */
+            std: {
+                [key: string]: number;
+            };
+            /**
+             * Temperature C
+             * @description the test's temperature [C]
+             */
+            temperature_c: number;
+            /**
+             * Temperature Std K
+             * @description its standard uncertainty, propagated [K]
+             */
+            temperature_std_k: number;
+        };
+        /**
          * RolePublic
          * @description A role of API keys and what it may do (every role may read).
          */
@@ -1892,6 +2093,8 @@ export interface components {
             status: ("ok" | "watch" | "alarm" | "unknown") | null;
             /** Stored Bytes */
             stored_bytes: number;
+            /** Temperature C */
+            temperature_c?: number | null;
             /** Test Uid */
             test_uid: string;
             /** Uploaded By */
@@ -2005,6 +2208,46 @@ export interface components {
             count: number;
             /** Data */
             data: components["schemas"]["TestPublic"][];
+        };
+        /**
+         * ThermalModel
+         * @description An actuator's temperature coefficients [1/K]; a missing one keeps the material's value.
+         */
+        ThermalModel: {
+            /**
+             * Alpha R
+             * @description resistance: R(T) = R20 (1 + alpha_R (T - 20)); copper 0.00393; range 0.002 to 0.006
+             * @default 0.00393
+             */
+            alpha_R: number;
+            /**
+             * Beta K
+             * @description Kt(T) = Ke(T) = K20 (1 + beta_K (T - 20)); NdFeB -0.0012; range -0.004 to 0
+             * @default -0.0012
+             */
+            beta_K: number;
+        };
+        /**
+         * ThermalPublic
+         * @description The coefficients in use and those estimated from the actuator's own tests.
+         */
+        ThermalPublic: {
+            /** Alpha R */
+            alpha_R: number;
+            /** Beta K */
+            beta_K: number;
+            /**
+             * Estimated
+             * @description alpha_R and beta_K fitted from the baseline tests with a temperature (null: fewer than 3 such tests or a span under 10 K)
+             */
+            estimated: {
+                [key: string]: components["schemas"]["CoefficientEstimatePublic"] | null;
+            };
+            /**
+             * Source
+             * @description 'material' (copper and NdFeB) or 'actuator' (set by a maintainer)
+             */
+            source: string;
         };
         /**
          * ThresholdsOverride
@@ -4739,6 +4982,165 @@ export interface operations {
             };
             /** @description the key's role may not do this */
             403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "fleet-list_models": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ModelsPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "fleet-read_model": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                model: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ModelDistributionPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description Not Found */
+            404: {
                 headers: {
                     [name: string]: unknown;
                 };

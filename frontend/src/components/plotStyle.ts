@@ -16,6 +16,7 @@ export const COLORS = {
   grid: "rgba(15, 23, 42, 0.07)",
   axis: "#64748b",
   measured: "rgba(71, 85, 105, 0.55)",
+  asMeasured: "rgba(100, 116, 139, 0.35)",
   model: "#d9480f",
 };
 

@@ -255,6 +255,14 @@ export function TrendPlot({
           paths: () => null,
           points: { show: true, size: s.points > 300 ? 3.5 : 5, stroke: COLORS.point, fill: COLORS.point, width: 1 },
         },
+        // As measured at the test's temperature, faint behind the values referred to 20 C.
+        {
+          label: `${s.param} as measured`,
+          stroke: COLORS.asMeasured,
+          width: 1,
+          spanGaps: false,
+          points: { show: true, size: 3, stroke: COLORS.asMeasured, fill: COLORS.asMeasured, width: 1 },
+        },
       ],
       hooks: {
         drawClear: [(u) => drawBands(u, s)],
@@ -295,7 +303,7 @@ export function TrendPlot({
         ],
       },
     };
-    const u = new uPlot(opts, [s.x, s.y] as uPlot.AlignedData, el);
+    const u = new uPlot(opts, [s.x, s.y, s.measured] as uPlot.AlignedData, el);
     plot.current = u;
     const reset = () => onZoomRef.current?.(null);
     u.over.addEventListener("dblclick", reset);
@@ -325,7 +333,8 @@ export function TrendPlot({
     `${series.param} (${info.name}), ${series.mode === "change" ? "% change against baseline" : `in ${series.unit}`}: ` +
     `${series.points} accepted tests${shown < series.points ? ` (${shown} in the window shown)` : ""}, latest ${lastText}${series.mode === "change" ? "" : ` ${series.unit}`}` +
     (series.baselineChanges.length ? `, ${series.baselineChanges.length} baseline change(s)` : "") +
-    (series.refused.length ? `, ${series.refused.length} refused test(s)` : "");
+    (series.refused.length ? `, ${series.refused.length} refused test(s)` : "") +
+    (series.measured.some((v) => v !== null) ? ", tests with a temperature referred to 20 °C (as measured: faint)" : "");
   return (
     <figure
       class={`trend-plot${flag ? ` trend-flag trend-flag-${flag}` : ""}`}

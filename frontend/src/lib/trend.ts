@@ -8,6 +8,10 @@ export interface TrendParameter {
   std: (number | null)[];
   change_pct: (number | null)[];
   std_pct: (number | null)[];
+  /** As measured at the test's temperature (value, change_pct are referred to 20 C where the test
+   * had a temperature); absent from an older backend. */
+  measured?: (number | null)[];
+  measured_change_pct?: (number | null)[];
 }
 
 export interface TrendBaseline {
@@ -39,6 +43,9 @@ export interface Trend {
   forecasts?: Record<string, Forecast> | null;
   /** The clock of the times (the demo's runs a day a minute). */
   clock?: Clock;
+  /** Each test's temperature [C] (null: none) and whether its values are referred to 20 C. */
+  temperature_c?: (number | null)[];
+  referred?: boolean[];
 }
 
 export type TrendMode = "change" | "absolute";
@@ -78,6 +85,10 @@ export interface ParamSeries {
   baselineUnit: string;
   /** Each test's status as assessed then (null: refused or no baseline), for the hover readout. */
   status: (string | null)[];
+  /** As measured, for the tests whose plotted value is referred to 20 C (null elsewhere): drawn faint. */
+  measured: (number | null)[];
+  /** Each test's temperature [C] (null: none). */
+  temperature: (number | null)[];
   /** Latest plotted value and its std, for the plot's header. */
   last: { y: number; std: number; x: number } | null;
   /** A y range that holds the data with its whiskers and the alarm band. */
@@ -116,6 +127,16 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
   const values = mode === "change" ? col?.change_pct : col?.value;
   const stds = mode === "change" ? col?.std_pct : col?.std;
   const scale = mode === "change" ? 1 : info.scale;
+  const measuredCol = mode === "change" ? col?.measured_change_pct : col?.measured;
+  const measured: (number | null)[] = new Array(n).fill(null);
+  for (let i = 0; i < n; i++) {
+    const m = measuredCol?.[i];
+    if (trend.referred?.[i] && trend.accepted[i] && m !== null && m !== undefined && Number.isFinite(m)) {
+      measured[i] = m * scale;
+      if (m * scale < ymin) ymin = m * scale;
+      if (m * scale > ymax) ymax = m * scale;
+    }
+  }
   for (let i = 0; i < n; i++) {
     const v = values?.[i];
     const s = stds?.[i];
@@ -201,6 +222,8 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
     baseline,
     baselineUnit: info.displayUnit,
     status: trend.status_at_test ?? new Array(n).fill(null),
+    measured,
+    temperature: trend.temperature_c ?? new Array(n).fill(null),
     last,
     range: [ymin, ymax],
     unit: mode === "change" ? "%" : info.displayUnit,
@@ -248,5 +271,12 @@ export function readoutText(s: ParamSeries, i: number): string {
   const b = s.baseline[i];
   const against = b === null ? "no baseline" : `baseline ${formatNumber(b, 4)} ${s.baselineUnit}`;
   const status = s.status[i];
-  return `${formatDateTime(new Date(s.x[i] * 1000).toISOString())}: ${value} · ${against}${status ? ` · ${status === "unknown" ? "no baseline yet" : status}` : ""}`;
+  const t = s.temperature[i];
+  const m = s.measured[i];
+  const thermal =
+    t === null || t === undefined
+      ? ""
+      : ` · at ${formatNumber(t, 3)} °C` +
+        (m === null ? "" : `, referred to 20 °C (as measured ${s.mode === "change" ? formatPct(m, 1) : formatNumber(m, 4)})`);
+  return `${formatDateTime(new Date(s.x[i] * 1000).toISOString())}: ${value}${thermal} · ${against}${status ? ` · ${status === "unknown" ? "no baseline yet" : status}` : ""}`;
 }

@@ -3,6 +3,7 @@
 import type { JSX } from "preact";
 import { useEffect, useLayoutEffect, useRef, useState } from "preact/hooks";
 import type { Actuator } from "../api/client";
+import { ModelDistributions } from "../components/models";
 import { fleetRefreshMs, SeedingBanner } from "../components/seeding";
 import { Command, EmptyState, ErrorPanel, ExportButtons, ParamList, Spinner, StatusBadge, Time } from "../components/ui";
 import { useApp } from "../context";
@@ -248,6 +249,7 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
           />
         </>
       )}
+      <ModelDistributions refreshMs={refreshMs} />
     </div>
   );
 }

@@ -11,6 +11,7 @@ import { formatCount, formatDateTime, formatPct, formatRelative, forecastText, s
 import { useNow } from "../../lib/hooks";
 import { rerunLink } from "../../lib/settings";
 import { faultLabel, STATUS_HINT } from "../../lib/status";
+import { ThermalStats } from "../../components/thermal";
 import { ParamTable } from "./ParamTable";
 
 export function Header({
@@ -174,6 +175,7 @@ export function Header({
           <dt>Open alarms</dt>
           <dd>{a.open_alarms}</dd>
         </div>
+        <ThermalStats a={a} />
       </dl>
       {a.latest && a.baseline?.parameters && <ParamTable a={a} />}
       <RebaselineDialog

@@ -1,0 +1,83 @@
+/** Like units on the fleet page: per model, the distribution of each referred parameter over its
+ * units (median, robust scale, range) and the units flagged as outliers of their model. */
+
+import type { ModelDistribution } from "../api/client";
+import { useApp } from "../context";
+import { formatNumber } from "../lib/format";
+import { useResource } from "../lib/hooks";
+import { actuatorHref } from "../lib/router";
+
+const PARAMS = ["R", "L", "D", "J", "Kt", "Ke"] as const;
+
+/** The per-model section; nothing while no actuator has a model. */
+export function ModelDistributions({ refreshMs }: { refreshMs?: number }) {
+  const { api } = useApp();
+  const models = useResource("models", (s) => api.listModels(s), { refreshMs });
+  const list = models.data?.data ?? [];
+  if (!list.length) return null;
+  return (
+    <section class="models" data-testid="models" aria-labelledby="models-title">
+      <h2 id="models-title">Like units</h2>
+      <p class="page-sub">
+        Each model's parameters at 20 °C over its units: a unit more than 5 robust standard deviations from its siblings'
+        median is an outlier, even while its own baseline is young.
+      </p>
+      {list.map((m) => (
+        <ModelCard key={m.model} model={m.model} refreshMs={refreshMs} />
+      ))}
+    </section>
+  );
+}
+
+function ModelCard({ model, refreshMs }: { model: string; refreshMs?: number }) {
+  const { api } = useApp();
+  const res = useResource(`model:${model}`, (s) => api.getModel(model, s), { refreshMs });
+  const d: ModelDistribution | undefined = res.data;
+  if (!d) return null;
+  const outliers = d.units.filter((u) => u.outlier);
+  return (
+    <div class="card" data-testid="model" data-model={model}>
+      <h3>
+        {model} <span class="muted small">{d.n_units} units</span>
+      </h3>
+      <table class="table">
+        <thead>
+          <tr>
+            <th scope="col">Parameter</th>
+            <th scope="col" class="num">Units</th>
+            <th scope="col" class="num">Median</th>
+            <th scope="col" class="num">Spread (robust)</th>
+            <th scope="col" class="num">Range</th>
+          </tr>
+        </thead>
+        <tbody>
+          {PARAMS.filter((p) => d.parameters[p]).map((p) => {
+            const q = d.parameters[p];
+            return (
+              <tr key={p} data-param={p}>
+                <td>{p}</td>
+                <td class="num">{q.n}</td>
+                <td class="num">{formatNumber(q.median, 4)}</td>
+                <td class="num">{formatNumber((100 * q.scale) / q.median, 2)} %</td>
+                <td class="num">
+                  {formatNumber(q.min, 4)} – {formatNumber(q.max, 4)}
+                </td>
+              </tr>
+            );
+          })}
+        </tbody>
+      </table>
+      <p data-testid="model-outliers">
+        {outliers.length === 0
+          ? "No outlier."
+          : outliers.map((u, k) => (
+              <span key={String(u.actuator_id)}>
+                {k > 0 ? ", " : "Outliers: "}
+                <a href={actuatorHref(String(u.actuator_id))}>{String(u.actuator_id)}</a> (
+                {(u.outlier_parameters as string[]).join(", ")})
+              </span>
+            ))}
+      </p>
+    </div>
+  );
+}
