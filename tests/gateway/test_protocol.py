@@ -35,7 +35,7 @@ def _signal(kind: str, field: str) -> cantools.database.can.Signal:
 
 def test_the_dbc_defines_every_message_for_16_nodes_with_the_node_id_in_the_low_nibble() -> None:
     db = cantools.database.load_file(DBC_PATH)
-    assert len(db.messages) == len(NODE_KINDS) * 16 + 1 == 9 * 16 + 1
+    assert len(db.messages) == len(NODE_KINDS) * 16 + 1 == 10 * 16 + 1
     for cls in NODE_KINDS:
         base = PROTO.frame_id(cls.KIND, 0)
         assert base & 0xF == 0, cls.KIND
