@@ -12,9 +12,9 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import pytest
-from ema.record import record_from_trajectory
 
 from actuator.identification.perturbation import run_test
+from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE, PhysicalParams
 from actuator.model.thermal import Thermal, at_temperature
 from tests.api.conftest import CONSTANTS, Api

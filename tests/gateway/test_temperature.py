@@ -13,9 +13,10 @@ from collections.abc import Callable
 import cantools
 import numpy as np
 import pytest
-from ema.record import TestRecord, parse_record
 
+from actuator.identification.record_parser import parse_record
 from actuator.model.thermal import TEMPERATURE_RANGE_C, at_temperature
+from contract.record import TestRecord
 from gateway.can import protocol as wire
 from gateway.can.capture import TestPlan
 from gateway.can.protocol import DBC_PATH, Protocol
