@@ -30,6 +30,7 @@ from backend.api.routes import (
     keys,
     loop_tests,
     loop_trend,
+    models,
     test_requests,
     tests,
     webhooks,
@@ -54,7 +55,18 @@ AUDIT_ROLE = "maintainer"  # /audit checks its role in the handler, not with a `
 def _least_roles() -> dict[tuple[str, str], str]:
     """(METHOD, path) -> the least role whose key may call it (reads: viewer)."""
     out: dict[tuple[str, str], str] = {}
-    for module in (actuators, alarms, fleet, test_requests, tests, loop_tests, loop_trend, keys, webhooks):
+    for module in (
+        actuators,
+        alarms,
+        fleet,
+        models,
+        test_requests,
+        tests,
+        loop_tests,
+        loop_trend,
+        keys,
+        webhooks,
+    ):
         for route in module.router.routes:
             assert isinstance(route, APIRoute)
             actions = [
