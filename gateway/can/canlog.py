@@ -35,7 +35,7 @@ from contract.atomic import write_with
 from contract.record import RecordError
 from gateway.can import protocol as wire
 from gateway.can.assembly import TestAssembly, build_record
-from gateway.can.capture import Timeouts, check_timeouts
+from gateway.can.capture import TEMPERATURE_FRESH_S, Timeouts, check_timeouts
 from gateway.can.identity import IDENTITY_KINDS, NodeIdentity, missing_parts
 from gateway.can.protocol import Protocol
 from gateway.can.testplan import TestPlan
@@ -92,6 +92,8 @@ class _Open:
     assembly: TestAssembly
     started: float
     last: float
+    temperature_before: float | None = None
+    temperature_during: float | None = None
 
 
 @dataclass
@@ -102,6 +104,7 @@ class _Reader:
     malformed: dict[int, dict[str, str]] = field(default_factory=dict)
     open: dict[int, _Open] = field(default_factory=dict)
     found: list[LoggedTest] = field(default_factory=list)
+    temperatures: dict[int, tuple[float, float] | None] = field(default_factory=dict)
 
     def frame(self, msg: can.Message) -> None:
         ts = float(msg.timestamp)
@@ -161,13 +164,25 @@ class _Reader:
                 self.open[node].assembly.fail("a new test started before this one ended")
                 self._close(node)
             plan = TestPlan.from_command(p)
-            self.open[node] = _Open(plan, TestAssembly(plan, self.proto), ts, ts)
+            self.open[node] = _Open(
+                plan, TestAssembly(plan, self.proto), ts, ts, self._fresh_temperature(node, ts)
+            )
+        elif isinstance(p, wire.Temperature):
+            ok = p.sensor != wire.TemperatureSensor.NONE and not self.proto.out_of_range(p)
+            self.temperatures[node] = (round(p.winding, 1), ts) if ok else None
+            if ok and node in self.open and self.open[node].temperature_during is None:
+                self.open[node].temperature_during = round(p.winding, 1)  # sent as the test started
         elif isinstance(p, wire.TestData | wire.TestEnd) and node in self.open:
             t = self.open[node]
             t.last = ts
             t.assembly.add(p, ts)
             if t.assembly.finished:
                 self._close(node)
+
+    def _fresh_temperature(self, node: int, ts: float) -> float | None:
+        """The node's temperature heard at most `TEMPERATURE_FRESH_S` before ``ts`` (as the gateway)."""
+        seen = self.temperatures.get(node)
+        return seen[0] if seen is not None and ts - seen[1] <= TEMPERATURE_FRESH_S else None
 
     def _close(self, node: int) -> None:
         t = self.open.pop(node)
@@ -211,7 +226,15 @@ def _record(ident: NodeIdentity, t: _Open, a: TestAssembly) -> dict[str, Any]:
         json.dumps([ident.actuator_id, t.started, signals], separators=(",", ":")).encode()
     ).hexdigest()
     uid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-canlog:{digest}"))
-    return build_record(ident, t.plan, signals, started_at, test_uid=uid, capture=a.report())
+    return build_record(
+        ident,
+        t.plan,
+        signals,
+        started_at,
+        test_uid=uid,
+        capture=a.report(),
+        temperature_c=t.temperature_during if t.temperature_during is not None else t.temperature_before,
+    )
 
 
 def tests_from_log(

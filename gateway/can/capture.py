@@ -18,7 +18,10 @@ from gateway.can.identity import NodeIdentity
 from gateway.can.protocol import Decoded, Protocol
 from gateway.can.testplan import TestPlan
 
-__all__ = ["Capture", "Timeouts", "check_timeouts"]
+__all__ = ["TEMPERATURE_FRESH_S", "Capture", "Timeouts", "check_timeouts"]
+
+TEMPERATURE_FRESH_S = 3.0
+"""A temperature reading older than this [s] is not taken as the temperature of a starting test."""
 
 
 @dataclass(frozen=True)
@@ -80,12 +83,21 @@ class Capture:
         self.t_command = now
         self.t_last = now
         self.error_frames = 0
-        self.temperature_c: float | None = None
+        self.temperature_during: float | None = None
+        self.temperature_before: float | None = None
 
-    def on_temperature(self, temperature_c: float) -> None:
-        """The node's winding temperature [C] at the test's start (the first one given is kept)."""
-        if self.temperature_c is None:
-            self.temperature_c = temperature_c
+    @property
+    def temperature_c(self) -> float | None:
+        """The winding temperature [C] of the record: the node's reading as the test started (the
+        first during the test), else a reading from just before it."""
+        return self.temperature_during if self.temperature_during is not None else self.temperature_before
+
+    def on_temperature(self, temperature_c: float, before: bool = False) -> None:
+        """A reading of the node's winding temperature [C]; ``before``: heard before the command."""
+        if before:
+            self.temperature_before = temperature_c
+        elif self.temperature_during is None:
+            self.temperature_during = temperature_c
 
     def on_frame(self, msg: can.Message, frame: Decoded, now: float) -> None:
         """A frame of this node's test (TestData or TestEnd) arrived at ``now`` [s]."""

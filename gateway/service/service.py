@@ -42,6 +42,7 @@ import can
 from gateway.can import Capture, Failure, NodeIdentity, TestPlan, Timeouts
 from gateway.can import protocol as wire
 from gateway.can.canlog import write_can_log
+from gateway.can.capture import TEMPERATURE_FRESH_S
 from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
 from gateway.control import LiveLoops
@@ -112,10 +113,6 @@ class ServiceConfig:
     loop_tests: LoopSchedule = field(default_factory=LoopSchedule)
 
 
-TEMPERATURE_FRESH_S = 3.0
-"""A temperature reading older than this [s] is not taken as the temperature of a starting test."""
-
-
 @dataclass
 class NodeState:
     """What the gateway knows of one node id."""
@@ -140,6 +137,7 @@ class NodeState:
     handed_over: bool = False  # its loop let go of it for a test that has not started yet
     malformed: set[str] = field(default_factory=set)  # kinds of frames already reported malformed
     temperature: tuple[float, float] | None = None  # (winding temperature [C], when heard [s])
+    temperature_frame: can.Message | None = None  # its frame, for a saved test's raw log
 
     @property
     def name(self) -> str:
@@ -314,7 +312,7 @@ class GatewayService:
         elif isinstance(p, wire.TestData | wire.TestEnd) and st.capture is not None:
             st.capture.on_frame(msg, d, now)
         elif isinstance(p, wire.Temperature):
-            self._temperature(st, p, now)
+            self._temperature(st, p, now, msg)
 
     def _malformed(self, msg: can.Message, exc: wire.FrameError) -> None:
         """A frame with a protocol id that cannot be decoded: it spoils what needs it, only that.
@@ -520,13 +518,15 @@ class GatewayService:
         self._puts += 1
         self._kick_drain()
 
-    def _temperature(self, st: NodeState, p: wire.Temperature, now: float) -> None:
+    def _temperature(self, st: NodeState, p: wire.Temperature, now: float, msg: can.Message) -> None:
         """A node's winding temperature: kept for its next test's record (``temperature_c``)."""
         if p.sensor == wire.TemperatureSensor.NONE or self.proto.out_of_range(p):
-            st.temperature = None
+            st.temperature, st.temperature_frame = None, None
             return
-        st.temperature = (round(p.winding, 1), now)
+        st.temperature, st.temperature_frame = (round(p.winding, 1), now), msg
         if st.capture is not None:
+            if st.capture.temperature_during is None:
+                st.capture.frames.append(msg)  # the raw log then gives the same record
             st.capture.on_temperature(st.temperature[0])
 
     def _start(self, st: NodeState, now: float) -> None:
@@ -534,10 +534,12 @@ class GatewayService:
         plan = replace(self.config.plan, seed=self.rng.randrange(4096))
         preamble = [m for _, m in st.ident_frames.values()]
         cap = Capture(self.proto, st.identity, plan, now, self.clock.utcnow(), self.config.timeouts, preamble)
-        # A reading from the last few seconds is the temperature at the test's start; the node
-        # also sends one as the test starts, which the capture takes when it has none.
+        # The node sends its temperature as the test starts, which the capture takes; a reading
+        # from the last few seconds stands in when none comes.
         if st.temperature is not None and now - st.temperature[1] <= TEMPERATURE_FRESH_S:
-            cap.on_temperature(st.temperature[0])
+            cap.on_temperature(st.temperature[0], before=True)
+            if st.temperature_frame is not None:
+                cap.frames.append(st.temperature_frame)
         st.attempts += 1
         st.capture = cap
         why = "once" if self.once else "scheduled"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 import cantools
 import numpy as np
@@ -17,6 +18,7 @@ import pytest
 from actuator.identification.record_parser import parse_record
 from actuator.model.thermal import TEMPERATURE_RANGE_C, at_temperature
 from contract.record import TestRecord
+from gateway.can import canlog
 from gateway.can import protocol as wire
 from gateway.can.capture import TestPlan
 from gateway.can.protocol import DBC_PATH, Protocol
@@ -99,3 +101,16 @@ def test_a_simulated_fleet_with_a_day_gives_each_unit_its_own_coefficients() -> 
     assert all(c.thermal is None for c in simulated_fleet(2, seed=3))
     with pytest.raises(ValueError, match="thermal 'hot'"):
         simulated_fleet(2, thermal="hot")
+
+
+def test_a_saved_can_log_gives_the_same_temperature(rig_factory: Callable[..., Rig], tmp_path: Path) -> None:
+    env = ThermalEnvironment(sensor_std_k=0.0)
+    node = quiet_node(1, thermal=env, age_days=16.5 / 24)
+    cfg = ServiceConfig(plan=PLAN, can_log_dir=tmp_path / "can", can_log_format="asc")
+    rig = rig_factory([node], config=cfg)
+    rig.run(3.0, until=lambda: bool(rig.service.records))
+    (rec,) = rig.service.records
+    (log,) = sorted((tmp_path / "can").glob("*.asc"))
+    (found,) = canlog.tests_from_log(log, PROTO)
+    assert found.record is not None, found.failure
+    assert found.record["temperature_c"] == rec["temperature_c"]
