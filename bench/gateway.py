@@ -40,7 +40,7 @@ from gateway.can.protocol import Protocol
 from gateway.clock import SimClock, SystemClock
 from gateway.jobs import InlineJobs
 from gateway.runtime import run_realtime
-from gateway.service.service import GatewayService, ServiceConfig
+from gateway.service import GatewayService, ServiceConfig
 from gateway.service.spool import Spool
 from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from gateway.sim.fleet import simulated_fleet

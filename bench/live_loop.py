@@ -5,10 +5,11 @@ Run: ``.venv/bin/python bench/live_loop.py [--seconds 30] [--quick] [--configs s
 
 The issue's target: at 1 kHz live on this machine the loop misses fewer than 1 % of its
 deadlines with 4 actuators. Four simulated actuators (`gateway.sim.SimulatedNode`, healthy
-reference, node ids 0-3) and the gateway (`gateway.service.service.GatewayService` with
+reference, node ids 0-3) and the gateway (`gateway.service.GatewayService` with
 `gateway.control.LiveLoops`, default `LoopConfig`: 1 mm steps every 4 s) meet on a python-can
-``virtual`` bus and run in one thread with `gateway.runtime.run_realtime`, as ``ema gateway
---simulate 4 --closed-loop all`` does; no perturbation tests, no backend. Each configuration
+``virtual`` bus and run in one thread with `gateway.runtime.run_realtime`, built by the product's
+own composition root (`gateway.app.Gateway`) as ``ema gateway --simulate 4 --closed-loop all``
+builds them; no perturbation tests, no backend. Each configuration
 (wait = sleep or spin; Rerun view off, ``save:FILE.rrd`` or ``serve`` in its child process)
 warms up until the four loops run, then is measured for ``--seconds``:
 
@@ -34,11 +35,11 @@ warms up until the four loops run, then is measured for ``--seconds``:
 * **CPU**: this process's CPU time per wall second (all its threads), the Rerun view's
   processes', every other process's (the machine's other load), and the guest's steal time.
 
-The probes (subclasses of the node, host, loops and service, and a wrapper of the runtime's
-wait) add about 1 us per checkpoint. Last, the **software budget**: the same four loops and nodes
-in simulated time (`gateway.runtime.run_simulated`: no waiting, no stalls), CPU per 1 ms period;
-with ``--profile``, where that CPU goes (cProfile). ``--gc-freeze`` and ``--view-nice N`` try
-changes the product does not make. Leftover ``rerun`` servers of ``serve`` runs are ended.
+The probe (`ProbeObserver`, on the gateway's public measurement hooks,
+`gateway.observer.RunObserver`) adds about 1 us per checkpoint. Last, the **software budget**:
+the same four loops and nodes in simulated time (`gateway.runtime.run_simulated`: no waiting, no
+stalls), CPU per 1 ms period; with ``--profile``, where that CPU goes (cProfile). ``--gc-freeze``
+and ``--view-nice N`` try changes the product does not make. Leftover ``rerun`` servers of ``serve`` runs are ended.
 
 ``--starve sigstop|hog|both`` measures the degraded mode instead (`gateway.control.DeadlineHealth`):
 the four loops on the real clock while a child process stops this one with SIGSTOP for
@@ -64,7 +65,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -73,20 +74,18 @@ from typing import Any
 
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
-import can
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import gateway.runtime as runtime
-from gateway.can import protocol as wire
+from gateway.app import Gateway, GatewayPlan
 from gateway.can.protocol import Protocol
-from gateway.clock import SimClock, SystemClock
+from gateway.clock import SimClock
 from gateway.control import HealthLimits, LiveLoops, LoopConfig, LoopTiming
-from gateway.service.service import GatewayService, InlineJobs, ServiceConfig, ThreadJobs
-from gateway.service.spool import Spool
-from gateway.sim import NodeConfig, NodeHost, SimulatedNode
-from live_view.process import RerunProcess
+from gateway.observer import RunObserver
+from gateway.service import ServiceConfig
+from gateway.settings import GatewaySettings
+from gateway.sim import NodeConfig
 
 PROTO = Protocol.load()
 N_ACTUATORS = 4
@@ -136,6 +135,7 @@ class Probe:
     c_last: float = 0.0
     allow: float = 0.0
     kind_last: str = "start"
+    t_poll: float = 0.0  # when the current poll of the nodes began [s]
     open_from: int | None = None  # first stall of the episode the nodes have not caught up with
     poll_lag: float = 0.0  # largest lateness of a node sample in this poll [s]
     iterations: int = 0
@@ -182,101 +182,48 @@ class Probe:
             self.gc_long.append((now - d, now))
 
 
-class ProbeNode(SimulatedNode):
-    """A simulated node that checkpoints every sample and counts its late demands with their times."""
+class ProbeObserver(RunObserver):
+    """The probe on the gateway's public measurement hooks (`gateway.observer.RunObserver`): it
+    checkpoints every poll, node sample, tick, control step and wait, counts the nodes' late
+    demands and demand time-outs, and closes a stall's episode once the nodes caught up."""
 
-    probe: Probe
+    def __init__(self, probe: Probe) -> None:
+        self.probe = probe
 
-    def _step(self) -> None:
+    def checkpoint(self, where: str) -> None:
         p = self.probe
-        p.poll_lag = max(p.poll_lag, time.monotonic() - self.t)
-        timed_out = self.fault_bits & wire.FAULT_DEMAND_TIMEOUT
-        super()._step()
-        if not timed_out and self.fault_bits & wire.FAULT_DEMAND_TIMEOUT:
+        if where == "poll":
+            p.iterations += 1
+            p.mark("poll")
+            p.t_poll = p.t_last
+            p.poll_lag = 0.0
+        elif where == "polled":
+            p.mark("polled")
+            if p.open_from is not None and p.poll_lag < DT:
+                for s in p.stalls[p.open_from :]:
+                    s.caught = p.t_poll
+                p.open_from = None
+        else:
+            p.mark(where)
+
+    def waiting(self, seconds: float) -> None:
+        self.probe.allow = seconds  # the time the loop means to wait is not a stall
+
+    def node_sample(self, node_id: int, t: float, demand_timed_out: bool, late_demand: bool) -> None:
+        p = self.probe
+        p.poll_lag = max(p.poll_lag, time.monotonic() - t)
+        if demand_timed_out:
             p.demand_timeouts += p.active
-        p.mark("node")
+        if late_demand and p.active:
+            p.node_late.append(time.time())
 
-    def _count_demand(self) -> None:
-        late = self.late_demands
-        super()._count_demand()
-        if self.late_demands != late and self.probe.active:
-            self.probe.node_late.append(time.time())
+    def control_step(self, node_id: int, rx: float, tx: float, missed: int, answered: bool) -> None:
+        if self.probe.active:
+            self.probe.steps.setdefault(node_id, []).append((rx, tx, missed, answered))
 
-
-class ProbeHost(NodeHost):
-    """The node host, checkpointing each poll and closing a stall's episode once the nodes caught up."""
-
-    probe: Probe
-
-    def poll(self, now: float) -> int:
-        p = self.probe
-        p.iterations += 1
-        p.mark("poll")
-        t_poll = p.t_last
-        p.poll_lag = 0.0
-        n = super().poll(now)
-        p.mark("polled")
-        if p.open_from is not None and p.poll_lag < DT:
-            for s in p.stalls[p.open_from :]:
-                s.caught = t_poll
-            p.open_from = None
-        return n
-
-
-class ProbeLoops(LiveLoops):
-    """The live loops, recording every control step (feedback reception, demand sent, misses)."""
-
-    probe: Probe
-
-    def on_feedback(
-        self, node_id: int, fb: wire.Feedback, msg: can.Message, now: float, answer: bool = True
-    ) -> None:
-        lp = self.loops.get(node_id)
-        if lp is None or lp.timing is None:
-            super().on_feedback(node_id, fb, msg, now, answer)
-            return
-        timing, tx0 = lp.timing, lp.last_tx
-        missed0 = timing.missed
-        super().on_feedback(node_id, fb, msg, now, answer)
-        p = self.probe
-        if lp.last_tx != tx0 and p.active:
-            step = (msg.timestamp, lp.last_tx, timing.missed - missed0, answer)
-            p.steps.setdefault(node_id, []).append(step)
-        p.mark("step")
-
-    def _stop(self, lp: Any, text: str) -> None:
+    def loop_stopped(self, actuator: str, text: str) -> None:
         if self.probe.active and "the gateway stops" not in text:
             self.probe.loop_stops.append(text)
-        super()._stop(lp, text)
-
-
-class ProbeService(GatewayService):
-    """The gateway service, checkpointing each tick."""
-
-    probe: Probe
-
-    def tick(self, frames: Iterable[can.Message] = ()) -> None:
-        self.probe.mark("tick")
-        super().tick(frames)
-        self.probe.mark("ticked")
-
-
-@contextmanager
-def probed_wait(probe: Probe) -> Iterator[None]:
-    """Wrap the runtime's wait: the time it means to wait is not a stall."""
-    original = runtime._wait_until
-
-    def wait(clock: SystemClock, t: float, spin: bool) -> None:
-        probe.mark("wait")
-        probe.allow = max(0.0, t - clock.monotonic())
-        original(clock, t, spin)
-        probe.mark("waited")
-
-    runtime._wait_until = wait
-    try:
-        yield
-    finally:
-        runtime._wait_until = original
 
 
 class _LogCounter(logging.Handler):
@@ -486,46 +433,59 @@ class Experiment:
         return ", ".join(parts) or "none"
 
 
+def _gateway(
+    channel: str,
+    spool: Path,
+    *,
+    sim: bool = False,
+    rerun: str = "off",
+    spin: bool = False,
+    seed: int = 0,
+    loops: LoopConfig | None = None,
+    clock: SimClock | None = None,
+    observer: RunObserver | None = None,
+    view: Any = None,
+) -> Gateway:
+    """The bench's gateway, built as ``ema gateway`` builds it (`gateway.app.Gateway`): four healthy
+    reference actuators (node ids 0-3, noise seeds ``seed`` to ``seed + 3``) on a virtual bus, the
+    live loops, no backend."""
+    settings = GatewaySettings(can_interface="virtual", can_channel=channel, spool_dir=spool)
+    fleet = tuple(NodeConfig(node_id=k, serial_number=k + 1, seed=seed + k) for k in range(N_ACTUATORS))
+    plan = GatewayPlan(
+        service=ServiceConfig(test_every_s=None),
+        fleet=fleet,
+        loops=loops or LoopConfig(),
+        sim_time=sim,
+        seed=seed,
+        rerun=rerun,
+        spin=spin,
+        upload=False,
+    )
+    return Gateway(settings, plan, clock=clock, observer=observer, view=view)
+
+
 def run_config(wait: str, view: str, seconds: float, seed: int, exp: Experiment = Experiment()) -> Result:
     """Run one configuration: ``wait`` sleep|spin, ``view`` off|save|serve."""
     name = f"{wait}/{view}"
     probe = Probe()
     ch = f"bench-live-{random.Random(seed).getrandbits(32):08x}-{name}"
-    gw_bus = can.Bus(interface="virtual", channel=ch)
-    node_bus = can.Bus(interface="virtual", channel=ch)
-    clock = SystemClock()
     tmp = tempfile.TemporaryDirectory(prefix="ema-live-loop-")
     rrd = Path(tmp.name) / "live.rrd"
-    rerun: RerunProcess | None = None
-    if view != "off":
-        rerun = RerunProcess("serve" if view == "serve" else f"save:{rrd}")
-        if exp.view_nice:
-            for pid in _ours(_processes()):
-                os.setpriority(os.PRIO_PROCESS, pid, exp.view_nice)
-    boot = clock.monotonic()
-    nodes: list[SimulatedNode] = []
-    for k in range(N_ACTUATORS):
-        node = ProbeNode(NodeConfig(node_id=k, serial_number=k + 1, seed=seed + k), PROTO, boot_at=boot)
-        node.probe = probe
-        nodes.append(node)
-    host = ProbeHost(node_bus, nodes, PROTO)
-    host.probe = probe
-    loop_jobs = ThreadJobs()
-    loops = ProbeLoops(PROTO, gw_bus.send, clock, LoopConfig(), loop_jobs, view=rerun)
-    loops.probe = probe
-    svc = ProbeService(
-        PROTO,
-        gw_bus.send,
-        clock,
-        Spool(Path(tmp.name) / "spool"),
-        None,
-        ServiceConfig(test_every_s=None),
-        InlineJobs(),
-        random.Random(seed),
-        loops=loops,
+    rerun = "off" if view == "off" else "serve" if view == "serve" else f"save:{rrd}"
+    gw = _gateway(
+        ch,
+        Path(tmp.name) / "spool",
+        rerun=rerun,
+        spin=wait == "spin",
+        seed=seed,
+        observer=ProbeObserver(probe),
     )
-    svc.probe = probe
-
+    if gw.view is not None and exp.view_nice:
+        for pid in _ours(_processes()):
+            os.setpriority(os.PRIO_PROCESS, pid, exp.view_nice)
+    boot = gw.clock.monotonic()
+    nodes, loops = gw.nodes, gw.loops
+    assert loops is not None
     phase = _Phase()
     counter = _LogCounter()
     base: dict[str, Any] = {}
@@ -563,8 +523,8 @@ def run_config(wait: str, view: str, seconds: float, seed: int, exp: Experiment 
 
     gc.callbacks.append(probe.gc_callback)
     try:
-        with probed_wait(probe), quiet_gateway_log(counter):
-            runtime.run_realtime(svc, gw_bus, stop, host=host, spin=wait == "spin")
+        with quiet_gateway_log(counter):
+            gw.run(stop)
     finally:
         gc.callbacks.remove(probe.gc_callback)  # frozen objects stay so (gc.unfreeze() costs a long GC)
         probe.active = False
@@ -572,16 +532,12 @@ def run_config(wait: str, view: str, seconds: float, seed: int, exp: Experiment 
     cpu = time.process_time() - base["cpu"]
     cpu_kids, cpu_others = _cpu_split(base["procs"], _processes())
     steal = _steal() - base["steal"]
-    loops.close()
+    servers = _ours(_processes()) if gw.view is not None else set()
+    gw.close()
     rrd_bytes = None
-    if rerun is not None:
-        servers = _ours(_processes())
-        rerun.close()
+    if view != "off":
         _end_leftovers(servers)
         rrd_bytes = rrd.stat().st_size if rrd.exists() else None
-    loop_jobs.shutdown()
-    gw_bus.shutdown()
-    node_bus.shutdown()
     tmp.cleanup()
 
     for s in probe.stalls:
@@ -740,7 +696,7 @@ class Budget:
 
 # what a period's time goes to: (label, file suffix, function) cumulative times in the profile
 _PARTS = (
-    ("nodes: NodeHost.poll (samples, plant, Feedback encode, demand decode)", "gateway/sim/node.py", "poll"),
+    ("nodes: NodeHost.poll (samples, plant, Feedback encode, demand decode)", "gateway/sim/host.py", "poll"),
     ("  node sample SimulatedNode._step", "gateway/sim/node.py", "_step"),
     ("  plant ModelPlant.step", "gateway/sim/plant.py", "step"),
     ("gateway: GatewayService.tick", "gateway/service/service.py", "tick"),
@@ -758,46 +714,28 @@ def budget(seconds: float, seed: int, profile: bool = False, top: int = 15) -> B
     """The four loops in simulated time (`gateway.runtime.run_simulated`: a node sample, a tick a period)."""
     clock = SimClock(datetime(2025, 1, 1, tzinfo=UTC))
     ch = f"bench-live-sim-{seed}"
-    gw_bus = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
-    node_bus = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
-    boot = clock.monotonic()
-    nodes = [
-        SimulatedNode(NodeConfig(node_id=k, serial_number=k + 1, seed=seed + k), PROTO, boot_at=boot)
-        for k in range(N_ACTUATORS)
-    ]
-    host = NodeHost(node_bus, nodes, PROTO, epoch_offset=clock.utcnow().timestamp() - boot)
-    wall = lambda: clock.utcnow().timestamp()  # noqa: E731
-    loops = LiveLoops(PROTO, gw_bus.send, clock, LoopConfig(), InlineJobs(), wall=wall)
     with tempfile.TemporaryDirectory(prefix="ema-live-loop-") as tmp:
-        svc = GatewayService(
-            PROTO,
-            gw_bus.send,
-            clock,
-            Spool(Path(tmp)),
-            None,
-            ServiceConfig(test_every_s=None),
-            InlineJobs(),
-            random.Random(seed),
-            loops=loops,
-        )
+        gw = _gateway(ch, Path(tmp), sim=True, seed=seed, clock=clock)
+        loops = gw.loops
+        assert loops is not None
         counter = _LogCounter()
         with quiet_gateway_log(counter):
             running = lambda: sum(lp.state == "running" for lp in loops.loops.values()) == N_ACTUATORS  # noqa: E731
-            runtime.run_simulated(svc, gw_bus, host, clock, running, max_s=10.0)
-            runtime.run_simulated(svc, gw_bus, host, clock, lambda: False, max_s=WARMUP_S)
+            gw.run(running, max_s=10.0)
+            gw.run(lambda: False, max_s=WARMUP_S)
             steps0 = sum(lp.timing.steps for lp in loops.loops.values() if lp.timing is not None)
             prof = cProfile.Profile() if profile else None
             c0 = time.process_time()
             if prof is not None:
                 prof.enable()
-            sim = runtime.run_simulated(svc, gw_bus, host, clock, lambda: False, max_s=seconds)
+            t_sim = clock.monotonic()
+            gw.run(lambda: False, max_s=seconds)
+            sim = clock.monotonic() - t_sim
             if prof is not None:
                 prof.disable()
             cpu = time.process_time() - c0
             steps = sum(lp.timing.steps for lp in loops.loops.values() if lp.timing is not None) - steps0
-            loops.close()
-    gw_bus.shutdown()
-    node_bus.shutdown()
+        gw.close()
     parts: list[tuple[str, float]] = []
     heaviest: list[str] = []
     if prof is not None:
@@ -904,27 +842,16 @@ def run_starved(kind: str, guarded: bool, seconds: float, seed: int, burst: tupl
     """Four loops on the real clock, starved by ``kind`` (sigstop | hog), with the degraded mode or not."""
     name = f"{kind}/{'degraded mode' if guarded else 'unguarded'}"
     ch = f"bench-starve-{random.Random(seed).getrandbits(32):08x}-{kind}-{guarded}"
-    gw_bus = can.Bus(interface="virtual", channel=ch)
-    node_bus = can.Bus(interface="virtual", channel=ch)
-    clock = SystemClock()
-    boot = clock.monotonic()
-    nodes = [
-        SimulatedNode(NodeConfig(node_id=k, serial_number=k + 1, seed=seed + k), PROTO, boot_at=boot)
-        for k in range(N_ACTUATORS)
-    ]
-    host = NodeHost(node_bus, nodes, PROTO)
     holder: list[LiveLoops] = []
     track = _Track(holder)
     config = LoopConfig() if guarded else LoopConfig(health=UNGUARDED)
-    loop_jobs = ThreadJobs()
-    loops = LiveLoops(PROTO, gw_bus.send, clock, config, loop_jobs, view=track)
-    holder.append(loops)
     stops: list[str] = []
     tmp = tempfile.TemporaryDirectory(prefix="ema-live-starve-")
-    svc = GatewayService(
-        PROTO, gw_bus.send, clock, Spool(Path(tmp.name) / "spool"), None,
-        ServiceConfig(test_every_s=None), InlineJobs(), random.Random(seed), loops=loops,
-    )  # fmt: skip
+    gw = _gateway(ch, Path(tmp.name) / "spool", seed=seed, loops=config, view=track)
+    boot = gw.clock.monotonic()
+    loops = gw.loops
+    assert loops is not None
+    holder.append(loops)
     counter = _LogCounter()
     child: subprocess.Popen[str] | None = None
     hogs: list[subprocess.Popen[bytes]] = []
@@ -956,7 +883,7 @@ def run_starved(kind: str, guarded: bool, seconds: float, seed: int, burst: tupl
 
     try:
         with quiet_gateway_log(counter):
-            runtime.run_realtime(svc, gw_bus, stop, host=host)
+            gw.run(stop)
     finally:
         bursts = 0
         if child is not None:
@@ -974,10 +901,7 @@ def run_starved(kind: str, guarded: bool, seconds: float, seed: int, burst: tupl
     healths = [lp.health for lp in loops.loops.values() if lp.health is not None]
     lo, hi = min(0.0, config.setpoint.amplitude_m), max(0.0, config.setpoint.amplitude_m)
     out_of_range = [max(x - hi, lo - x, 0.0) for rows in track.rows.values() for _, x, _ in rows]
-    loops.close()
-    loop_jobs.shutdown()
-    gw_bus.shutdown()
-    node_bus.shutdown()
+    gw.close()
     tmp.cleanup()
     return Starved(
         name=name,

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
-import random
 import signal
 import sys
 from collections.abc import Callable
 from datetime import UTC, datetime
-from pathlib import Path
 from typing import Any
+
+from ema.gateway_options import fleet_from_args, plan_from_args
 
 __all__ = ["register"]
 
@@ -80,308 +79,76 @@ def _settings(args: argparse.Namespace) -> Any:
         raise _GatewayError(f"bad setting {'.'.join(map(str, err['loc']))}: {err['msg']}") from None
 
 
-def _loop_config(args: argparse.Namespace) -> Any:
-    """The closed-loop settings (``--closed-loop`` and the ``--loop-*`` options), or None."""
-    if not args.closed_loop:
-        return None
-    from actuator.control import Setpoint
-    from gateway.control import LoopConfig, parse_selection
+def _start(args: argparse.Namespace) -> tuple[Any, Callable[[], None]]:
+    """The gateway of ``gateway.app``, with the log on its clock; and what undoes the logging."""
+    from gateway.app import Gateway, ViewStartError
+    from gateway.clock import SimClock, SystemClock
 
-    return LoopConfig(
-        select=parse_selection(args.closed_loop),
-        setpoint=Setpoint(args.loop_profile, args.loop_amplitude * 1e-3, args.loop_period),
-        wn_hz=args.loop_wn_hz,
-        zeta=args.loop_zeta,
-        accommodate=not args.no_accommodation,
-        design_from=args.loop_design_from,
-    )
-
-
-_FAULT_KEYS = {"node", "sensor", "kind", "start", "end", "magnitude", "every"}
-
-
-def _sensor_fault(text: str) -> tuple[str, Any]:
-    """Parse ``node=1,sensor=velocity,kind=loss,start=20,end=24[,magnitude=M][,every=S]``."""
-    from actuator.model.drive import FAULT_KINDS, SENSORS, SensorFault, fault_magnitude
-
-    example = "node=1,sensor=velocity,kind=loss,start=20,end=24,every=30"
-    fields: dict[str, str] = {}
-    for part in text.split(","):
-        key, sep, value = part.partition("=")
-        if not sep or key.strip() not in _FAULT_KEYS:
-            raise ValueError(
-                f"--sensor-fault {text!r}: {part!r} is not one of {sorted(_FAULT_KEYS)}=VALUE; e.g. {example}"
-            )
-        fields[key.strip()] = value.strip()
-    missing = [k for k in ("node", "sensor", "kind", "start") if k not in fields]
-    if missing:
-        raise ValueError(f"--sensor-fault {text!r} needs {', '.join(missing)}; e.g. {example}")
-    if fields["sensor"] not in SENSORS:
-        raise ValueError(
-            f"--sensor-fault sensor must be one of {', '.join(SENSORS)}, got {fields['sensor']!r}"
-        )
-    if fields["kind"] not in FAULT_KINDS:
-        raise ValueError(
-            f"--sensor-fault kind must be one of {', '.join(FAULT_KINDS)}, got {fields['kind']!r}"
-        )
+    settings = _settings(args)
     try:
-        numbers = {k: float(fields[k]) for k in ("start", "end", "magnitude", "every") if k in fields}
-    except ValueError:
-        raise ValueError(
-            f"--sensor-fault {text!r}: start, end, magnitude and every are numbers (s, s, unit, s)"
-        ) from None
-    start, end = numbers["start"], numbers.get("end", float("inf"))
-    if not 0 <= start < end:
-        raise ValueError(f"--sensor-fault needs 0 <= start < end, got start={start:g}, end={end:g}")
-    every = numbers.get("every", float("inf"))
-    if math.isfinite(every) and not every > end - start:
-        raise ValueError(f"--sensor-fault every={every:g} must be longer than the fault ({end - start:g} s)")
-    try:
-        magnitude = fault_magnitude(fields["kind"], numbers.get("magnitude"))
+        plan = plan_from_args(args)
     except ValueError as exc:
-        raise ValueError(f"--sensor-fault {exc}") from None
-    fault = SensorFault(fields["sensor"], fields["kind"], start, end, magnitude, every)
-    return fields["node"], fault
-
-
-def _with_faults(fleet: list[Any], specs: list[str]) -> list[Any]:
-    """The simulated fleet with the ``--sensor-fault`` faults on their nodes."""
-    from dataclasses import replace
-
-    faults: dict[int, list[Any]] = {}
-    for text in specs:
-        node, fault = _sensor_fault(text)
-        match = [c for c in fleet if node in (str(c.node_id), c.actuator_id)]
-        if not match:
-            names = ", ".join(f"{c.node_id} ({c.actuator_id})" for c in fleet)
-            raise ValueError(f"--sensor-fault node={node}: no simulated node has that id; they are {names}")
-        faults.setdefault(match[0].node_id, []).append(fault)
-    return [replace(c, faults=(*c.faults, *faults.get(c.node_id, ()))) for c in fleet]
-
-
-def _config(args: argparse.Namespace) -> Any:
-    from actuator.identification.perturbation import PerturbationDesign
-    from gateway.can import TestPlan
-    from gateway.control.loop_test import LoopTestPlan
-    from gateway.service.loop_schedule import LoopSchedule
-    from gateway.service.service import ServiceConfig
-
-    design = PerturbationDesign(args.signal, args.amplitude, args.bandwidth, args.offset)
-    loop_plan = LoopTestPlan(
-        duration_s=args.loop_test_duration,
-        step_m=args.loop_test_step * 1e-3,
-        noise_rms_a=args.loop_test_noise,
-        band_m=args.loop_test_band * 1e-3,
-    )
+        raise _UsageError(str(exc)) from None
+    clock = SimClock(datetime.now(UTC).replace(microsecond=0)) if plan.sim_time else SystemClock()
+    undo_logging = _setup_logging(clock, args.verbose - args.quiet)
     try:
-        loop_plan.check(args.rate)
+        gw = Gateway(settings, plan, clock=clock)
     except ValueError as exc:
-        raise ValueError(f"the closed-loop test (--loop-test-*): {exc}") from None
-    every = args.loop_test_every
-    return ServiceConfig(
-        plan=TestPlan(args.duration, args.rate, design),
-        test_every_s=None if args.test_every <= 0 else args.test_every,
-        first_test_after_s=0.0,
-        max_parallel=args.max_parallel,
-        can_log_dir=Path(args.save_can) if args.save_can else None,
-        can_log_format=args.can_log_format,
-        rerun=args.rerun,
-        loop_tests=LoopSchedule(loop_plan, None if every <= 0 else every),
-    )
+        undo_logging()
+        raise _UsageError(str(exc)) from None
+    except ViewStartError as exc:
+        undo_logging()
+        raise _GatewayError(str(exc)) from None
+    except BaseException:
+        undo_logging()
+        raise
+    _announce(gw, args)
+    return gw, undo_logging
 
 
-class _Gateway:
-    """Everything one ``ema gateway`` run wires together."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        from gateway.clock import SimClock, SystemClock
-
-        self.args = args
-        self.settings = _settings(args)
-        self.sim = bool(args.sim_time)
-        self.clock: Any = SimClock(datetime.now(UTC).replace(microsecond=0)) if self.sim else SystemClock()
-        self.undo_logging = _setup_logging(self.clock, args.verbose - args.quiet)
-        try:
-            self._wire(args)
-        except BaseException:
-            self.undo_logging()
-            raise
-
-    def _wire(self, args: argparse.Namespace) -> None:
-        from gateway.can.bus import open_bus
-        from gateway.can.protocol import Protocol
-        from gateway.jobs import InlineJobs, ThreadJobs
-        from gateway.service.service import GatewayService
-        from gateway.service.spool import Spool
-        from gateway.service.uploader import Backend
-        from gateway.sim import NodeHost, SimulatedNode
-        from gateway.sim.fleet import simulated_fleet
-
-        s = self.settings
-        proto = Protocol.load()
-        try:
-            config = _config(args)
-            config.plan.check(proto)
-            fleet = (
-                simulated_fleet(
-                    args.simulate,
-                    seed=args.seed or 0,
-                    stories=args.story.split(","),
-                    ageing_rate=args.age_rate * 24,
-                    age_days=args.start_age,
-                    thermal=args.thermal,
-                )
-                if args.simulate
-                else []
-            )
-            if args.sensor_fault:
-                if not fleet:
-                    raise ValueError("--sensor-fault acts on simulated actuators: give --simulate N")
-                fleet = _with_faults(fleet, args.sensor_fault)
-            loop_config = _loop_config(args)
-        except ValueError as exc:
-            raise _UsageError(str(exc)) from None
-        self.spool = Spool(s.spool_dir)
-        key = s.api_key.get_secret_value() if s.api_key else None
-        self.backend = Backend(s.backend_url, key)
-        self.bus = open_bus(s, preserve_timestamps=self.sim)
-        self.node_bus = None
-        self.host = None
-        if fleet:
-            self.node_bus = open_bus(s, preserve_timestamps=self.sim)
-            now = self.clock.monotonic()
-            nodes = [SimulatedNode(cfg, proto, boot_at=now) for cfg in fleet]
-            offset = self.clock.utcnow().timestamp() - now
-            self.host = NodeHost(self.node_bus, nodes, proto, epoch_offset=offset if self.sim else 0.0)
-        self.jobs: Any = InlineJobs() if self.sim else ThreadJobs()
-        self.view: Any = None
-        self.loops = None
-        if loop_config is not None:
-            self.loops = self._loops(proto, loop_config)
-        self.service = GatewayService(
-            proto,
-            self.bus.send,
-            self.clock,
-            self.spool,
-            self.backend,
-            config,
-            self.jobs,
-            random.Random(args.seed),
-            loops=self.loops,
+def _announce(gw: Any, a: argparse.Namespace) -> None:
+    s, fleet = gw.settings, gw.plan.fleet
+    where = f"{s.can_interface}:{s.can_channel}" + (f" at {s.can_bitrate} bit/s" if s.can_bitrate else "")
+    sims = ""
+    if fleet:
+        stories = ", ".join(f"{c.serial_number:04d} {c.story.describe()}" for c in fleet)
+        when = "simulated" if gw.sim else "real"
+        sims = f"; {len(fleet)} simulated actuator(s) on {when} time ({stories})"
+    log.info("gateway on %s%s", where, sims)
+    key = "with a gateway key" if gw.backend.has_key else "WITHOUT an API key (tests stay in the spool)"
+    log.info("backend %s %s; spool %s", s.backend_url, key, gw.spool.dir)
+    if len(gw.spool):
+        log.info("%d item(s) from earlier runs wait in the spool", len(gw.spool))
+    if gw.loops is not None:
+        c = gw.loops.config
+        which = "every actuator" if c.select == ("all",) else ", ".join(c.select)
+        sp = c.setpoint
+        log.info(
+            "closed loop on %s: PIP at %g Hz, zeta %g, %s of %g mm every %g s; FDIA %s",
+            which,
+            c.wn_hz,
+            c.zeta,
+            sp.kind,
+            1e3 * sp.amplitude_m,
+            sp.period_s,
+            "accommodating" if c.accommodate else "detecting only",
         )
-        self.stopping = False
-        self._announce(fleet)
-
-    def _loops(self, proto: Any, config: Any) -> Any:
-        """The live loops, with their own job worker (a design must not wait behind an upload)."""
-        from gateway.control import LiveLoops
-        from gateway.jobs import InlineJobs, ThreadJobs
-        from live_view.process import RerunProcess
-        from live_view.view import RerunView, parse_mode
-
-        try:
-            parsed = parse_mode(self.args.rerun or "off")
-        except ValueError as exc:
-            raise _UsageError(str(exc)) from None
-        if parsed.kind != "off":
-            # on simulated time the view is written in step (deterministic); live, a child
-            # process sends it, so that logging never holds up the loop
-            self.view = self._view_or_fail(
-                (lambda: RerunView(parsed, ())) if self.sim else (lambda: RerunProcess(parsed))
-            )
-        self.loop_jobs: Any = InlineJobs() if self.sim else ThreadJobs()
-        wall = (lambda: self.clock.utcnow().timestamp()) if self.sim else None
-        return LiveLoops(
-            proto,
-            self.bus.send,
-            self.clock,
-            config,
-            self.loop_jobs,
-            estimates=self.backend,
-            view=self.view,
-            wall=wall,
-        )
-
-    def _view_or_fail(self, make: Callable[[], Any]) -> Any:
-        try:
-            return make()
-        except (RuntimeError, OSError) as exc:
-            raise _GatewayError(f"cannot start the Rerun view: {exc}") from None
-
-    def _announce(self, fleet: list[Any]) -> None:
-        s, a = self.settings, self.args
-        where = f"{s.can_interface}:{s.can_channel}" + (f" at {s.can_bitrate} bit/s" if s.can_bitrate else "")
-        sims = ""
-        if fleet:
-            stories = ", ".join(f"{c.serial_number:04d} {c.story.describe()}" for c in fleet)
-            when = "simulated" if self.sim else "real"
-            sims = f"; {len(fleet)} simulated actuator(s) on {when} time ({stories})"
-        log.info("gateway on %s%s", where, sims)
-        key = "with a gateway key" if self.backend.has_key else "WITHOUT an API key (tests stay in the spool)"
-        log.info("backend %s %s; spool %s", s.backend_url, key, self.spool.dir)
-        if len(self.spool):
-            log.info("%d item(s) from earlier runs wait in the spool", len(self.spool))
-        if self.loops is not None:
-            c = self.loops.config
-            which = "every actuator" if c.select == ("all",) else ", ".join(c.select)
-            sp = c.setpoint
-            log.info(
-                "closed loop on %s: PIP at %g Hz, zeta %g, %s of %g mm every %g s; FDIA %s",
-                which,
-                c.wn_hz,
-                c.zeta,
-                sp.kind,
-                1e3 * sp.amplitude_m,
-                sp.period_s,
-                "accommodating" if c.accommodate else "detecting only",
-            )
-        if self.view is not None and getattr(self.view, "url", None):
-            log.info("Rerun viewer: %s", self.view.url)
-        elif a.rerun and a.rerun.startswith("save:"):
-            log.info("recording the live loops to %s", a.rerun[5:])
-        elif a.rerun and a.rerun != "off" and self.loops is None:
-            log.warning("--rerun %s shows the closed loops: give --closed-loop too", a.rerun)
-
-    def loop(self, stop: Callable[[], bool], max_s: float | None = None) -> None:
-        """Run the service until ``stop()`` (or ``max_s`` on the gateway's clock, or a signal)."""
-        from gateway.runtime import run_realtime, run_simulated
-
-        t0 = self.clock.monotonic()
-
-        def done() -> bool:
-            late = max_s is not None and self.clock.monotonic() - t0 >= max_s
-            return self.stopping or late or stop()
-
-        if self.sim:
-            assert self.host is not None
-            run_simulated(self.service, self.bus, self.host, self.clock, done)
-        else:
-            run_realtime(self.service, self.bus, done, host=self.host, spin=self.args.loop_wait == "spin")
-
-    def close(self) -> None:
-        if self.loops is not None:
-            self.loops.close()
-        if self.view is not None:
-            self.view.close()
-        if hasattr(getattr(self, "loop_jobs", None), "shutdown"):
-            self.loop_jobs.shutdown()
-        for bus in (self.bus, self.node_bus):
-            if bus is not None:
-                bus.shutdown()
-        if hasattr(self.jobs, "shutdown"):
-            self.jobs.shutdown()
-        self.backend.close()
-        self.undo_logging()
+    if gw.view is not None and getattr(gw.view, "url", None):
+        log.info("Rerun viewer: %s", gw.view.url)
+    elif a.rerun and a.rerun.startswith("save:"):
+        log.info("recording the live loops to %s", a.rerun[5:])
+    elif a.rerun and a.rerun != "off" and gw.loops is None:
+        log.warning("--rerun %s shows the closed loops: give --closed-loop too", a.rerun)
 
 
 class _UsageError(Exception):
     """A bad option: exit status 2."""
 
 
-def _once(gw: _Gateway, discover_s: float) -> int:
+def _once(gw: Any, discover_s: float) -> int:
     svc = gw.service
     svc.once = True  # no scheduled tests while listening: the one test each starts after
-    gw.loop(lambda: False, max_s=discover_s)
+    gw.run(lambda: False, max_s=discover_s)
     found = [st for st in svc.nodes.values() if st.identity is not None]
     if not found:
         s = gw.settings
@@ -393,7 +160,7 @@ def _once(gw: _Gateway, discover_s: float) -> int:
     plan, cfg = svc.config.plan, svc.config
     rounds = -(-len(found) // cfg.max_parallel)
     limit = rounds * cfg.max_attempts * (plan.duration_s + 5.0) + 30.0
-    gw.loop(lambda: svc.once_done, max_s=limit)
+    gw.run(lambda: svc.once_done, max_s=limit)
     if not svc.once_done:
         log.warning("once: gave up waiting after %.0f s", limit)
     report = svc.drain_now()
@@ -436,7 +203,7 @@ def cmd_gateway(args: argparse.Namespace) -> int:
     if args.profile == "cia402":
         return _cia402(args)
     try:
-        gw = _Gateway(args)
+        gw, undo_logging = _start(args)
     except _UsageError as exc:
         raise _usage(args, str(exc)) from None
     except (BusOpenError, _GatewayError, OSError) as exc:
@@ -446,7 +213,7 @@ def cmd_gateway(args: argparse.Namespace) -> int:
     try:
         if args.once:
             return _once(gw, args.discover)
-        gw.loop(lambda: False, max_s=args.run_for)
+        gw.run(lambda: False, max_s=args.run_for)
         log.info("stopped; %d item(s) wait in the spool %s", len(gw.spool), gw.spool.dir)
         return 0
     except _GatewayError as exc:
@@ -466,6 +233,7 @@ def cmd_gateway(args: argparse.Namespace) -> int:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         gw.close()
+        undo_logging()
 
 
 def _cia402(args: argparse.Namespace) -> int:
@@ -473,25 +241,10 @@ def _cia402(args: argparse.Namespace) -> int:
     from ema.cli_cia402 import run_cia402
     from gateway.can.bus import BusOpenError
     from gateway.clock import SystemClock
-    from gateway.sim.fleet import simulated_fleet
 
     try:
         settings = _settings(args)
-        fleet = (
-            simulated_fleet(
-                args.simulate,
-                seed=args.seed or 0,
-                stories=args.story.split(","),
-                ageing_rate=args.age_rate * 24,
-                age_days=args.start_age,
-            )
-            if args.simulate
-            else []
-        )
-        if args.sensor_fault:
-            if not fleet:
-                raise ValueError("--sensor-fault acts on simulated actuators: give --simulate N")
-            fleet = _with_faults(fleet, args.sensor_fault)
+        fleet = fleet_from_args(args)
     except ValueError as exc:
         raise _usage(args, str(exc)) from None
     except _GatewayError as exc:
@@ -507,7 +260,7 @@ def _cia402(args: argparse.Namespace) -> int:
         undo()
 
 
-def _on_sigterm(gw: _Gateway) -> Any:
+def _on_sigterm(gw: Any) -> Any:
     """Stop the loop cleanly on SIGTERM (docker stop); returns the previous handler."""
 
     def stop(signum: int, frame: Any) -> None:

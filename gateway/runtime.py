@@ -18,6 +18,7 @@ from collections.abc import Callable
 import can
 
 from gateway.clock import SimClock, SystemClock
+from gateway.observer import RunObserver
 from gateway.service.service import GatewayService
 from gateway.sim import NodeHost
 
@@ -31,10 +32,15 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
     return frames
 
 
-def _wait_until(clock: SystemClock, t: float, spin: bool) -> None:
+def _wait_until(clock: SystemClock, t: float, spin: bool, observer: RunObserver | None = None) -> None:
     """Wait until ``clock.monotonic() >= t``: sleeping, or yielding the CPU but keeping it busy."""
+    if observer is not None:
+        observer.checkpoint("wait")
+        observer.waiting(max(0.0, t - clock.monotonic()))
     while (left := t - clock.monotonic()) > 0:
         time.sleep(0 if spin else left)
+    if observer is not None:
+        observer.checkpoint("waited")
 
 
 def run_realtime(
@@ -46,6 +52,7 @@ def run_realtime(
     clock: SystemClock | None = None,
     period_s: float = 0.001,
     spin: bool = False,
+    observer: RunObserver | None = None,
 ) -> None:
     """Run until ``stop()`` is true (checked every loop).
 
@@ -66,6 +73,8 @@ def run_realtime(
     spin : bool
         Wait by yielding the CPU in a busy loop rather than sleeping: a live loop then wakes
         within microseconds, and a virtual machine does not park its idle CPU; it costs a core.
+    observer : RunObserver, optional
+        Told where the loop is, before and after the nodes' poll, the tick and the wait.
 
     Raises
     ------
@@ -83,12 +92,20 @@ def run_realtime(
     try:
         while not stop():
             if host is not None:
+                if observer is not None:
+                    observer.checkpoint("poll")
                 host.poll(clock.monotonic())
+                if observer is not None:
+                    observer.checkpoint("polled")
             frames = waiting + _drain(bus)
+            if observer is not None:
+                observer.checkpoint("tick")
             service.tick(frames)
+            if observer is not None:
+                observer.checkpoint("ticked")
             if host is not None:
                 # the next sample or heartbeat of a node: a demand sent now reaches it before that
-                _wait_until(clock, min(host.next_event(), clock.monotonic() + period_s), spin)
+                _wait_until(clock, min(host.next_event(), clock.monotonic() + period_s), spin, observer)
                 waiting = []
             else:
                 msg = bus.recv(timeout=period_s)  # wakes as soon as a frame arrives

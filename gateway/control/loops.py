@@ -25,6 +25,7 @@ from gateway.control.loop_test import LoopTestRun
 from gateway.control.state import LoopState
 from gateway.control.timing import DeadlineHealth, LoopTiming, TimingSummary
 from gateway.jobs import Jobs
+from gateway.observer import RunObserver
 
 __all__ = ["SELECTION_GRACE_S", "LiveLoops"]
 
@@ -54,6 +55,8 @@ class LiveLoops:
         The backend (None: nameplate designs only).
     view : LoopView, optional
         The live view (Rerun).
+    observer : RunObserver, optional
+        Told of every control step and every loop that stops (measurement only).
     wall : callable, optional
         Time base of the frames' timestamps [s] (``time.time`` on a live bus; on simulated time
         the clock's UTC time).
@@ -70,6 +73,7 @@ class LiveLoops:
         estimates: EstimateSource | None = None,
         view: LoopView | None = None,
         wall: Callable[[], float] | None = None,
+        observer: RunObserver | None = None,
     ) -> None:
         self.proto = proto
         self._send = send
@@ -78,6 +82,7 @@ class LiveLoops:
         self.jobs = jobs
         self.estimates = estimates
         self.view = view
+        self.observer = observer
         self.wall = wall or time.time
         self.loops: dict[int, LoopState] = {}
         self._next_report = clock.monotonic() + config.report_every_s
@@ -217,6 +222,22 @@ class LiveLoops:
         that cannot keep its period is degraded (FDIA decisions suspended, the drive braked at
         0 V) until it keeps it again for the recovery window, then restarts from the readings.
         """
+        if self.observer is None:
+            self._take_feedback(node_id, fb, msg, now, answer)
+            return
+        lp = self.loops.get(node_id)
+        timing = lp.timing if lp is not None else None
+        missed0 = timing.missed if timing is not None else 0
+        tx0 = lp.last_tx if lp is not None else None
+        self._take_feedback(node_id, fb, msg, now, answer)
+        if lp is not None and timing is not None and lp.last_tx != tx0:
+            self.observer.control_step(node_id, msg.timestamp, lp.last_tx, timing.missed - missed0, answer)
+        self.observer.checkpoint("step")
+
+    def _take_feedback(
+        self, node_id: int, fb: wire.Feedback, msg: can.Message, now: float, answer: bool
+    ) -> None:
+        """The control step of `on_feedback`."""
         lp = self.loops.get(node_id)
         if lp is None or lp.state not in ("engaging", "running") or lp.step is None:
             return
@@ -497,6 +518,8 @@ class LiveLoops:
             lp.state = "engaging"
 
     def _stop(self, lp: LoopState, text: str) -> None:
+        if self.observer is not None:
+            self.observer.loop_stopped(lp.name, text)
         lp.state = "off"
         if lp.loop_test is not None:
             lp.loop_test.abort(f"the loop stopped ({text})")

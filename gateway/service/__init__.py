@@ -1,6 +1,43 @@
 """The gateway service: discovery, scheduling, capture, the spool and the upload to the backend.
 
-- ``service``: the service's tick (discovery, tests, the backend's test requests);
-- ``spool``: store and forward on disk; ``uploader``: the ordered, retried upload of the spool;
-- ``loop_schedule``: when the closed-loop identification tests run, and their records' way up.
+- ``service``: `GatewayService`, one tick at a time: discovery and the registry check, the test
+  schedule and the backend's test requests, captures, the spool and its upload, the hand-over of a
+  node between its live loop and its tests;
+- ``spool``: store and forward on disk (`Spool`, `atomic_write`);
+- ``uploader``: the backend client (`Backend`) and the ordered, retried upload of the spool
+  (`Uploader`, exponential backoff with jitter);
+- ``loop_schedule``: when the closed-loop identification tests run on the live loops, and their
+  records' way up (`LoopSchedule`, `LoopScheduler`).
+
+Public names: ``__all__`` below, importable from ``gateway.service``.
 """
+
+from gateway.service.loop_schedule import LoopSchedule, LoopScheduler
+from gateway.service.service import GatewayService, NodeState, ServiceConfig
+from gateway.service.spool import Spool, SpoolCorruptError, SpoolItem, strict_json
+from gateway.service.uploader import (
+    Backend,
+    BackendUnavailableError,
+    Backoff,
+    DrainReport,
+    Uploader,
+    retry_after,
+)
+
+__all__ = [
+    "Backend",
+    "BackendUnavailableError",
+    "Backoff",
+    "DrainReport",
+    "GatewayService",
+    "LoopSchedule",
+    "LoopScheduler",
+    "NodeState",
+    "ServiceConfig",
+    "Spool",
+    "SpoolCorruptError",
+    "SpoolItem",
+    "Uploader",
+    "retry_after",
+    "strict_json",
+]

@@ -46,12 +46,12 @@ from gateway.can.capture import TEMPERATURE_FRESH_S
 from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
 from gateway.control import LiveLoops
-from gateway.jobs import InlineJobs, Jobs, ThreadJobs
+from gateway.jobs import InlineJobs, Jobs
 from gateway.service.loop_schedule import LoopSchedule, LoopScheduler
 from gateway.service.spool import Spool
 from gateway.service.uploader import Backend, BackendUnavailableError, DrainReport, Uploader, problem_detail
 
-__all__ = ["GatewayService", "InlineJobs", "Jobs", "NodeState", "ServiceConfig", "ThreadJobs"]
+__all__ = ["GatewayService", "NodeState", "ServiceConfig"]
 
 log = logging.getLogger("gateway")
 

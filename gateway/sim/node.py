@@ -26,6 +26,7 @@ from actuator.model.params import (
 from gateway.can import TestPlan
 from gateway.can import protocol as wire
 from gateway.can.protocol import Decoded, Protocol
+from gateway.observer import RunObserver
 from gateway.sim.config import NodeConfig
 from gateway.sim.plant import CurrentDemand, Demand, ModelPlant, Plant, Sensors, VoltageDemand
 
@@ -98,9 +99,15 @@ class SimulatedNode:
     """
 
     def __init__(
-        self, config: NodeConfig, protocol: Protocol, boot_at: float = 0.0, plant: Plant | None = None
+        self,
+        config: NodeConfig,
+        protocol: Protocol,
+        boot_at: float = 0.0,
+        plant: Plant | None = None,
+        observer: RunObserver | None = None,
     ) -> None:
         self.config = config
+        self.observer = observer  # told of every sample (measurement only)
         self.proto = protocol
         self.node_id = config.node_id
         self.boot_at = boot_at
@@ -201,7 +208,10 @@ class SimulatedNode:
             self.t = t_next
             self._check_back()
             if stepping and t_next >= self._next_step:
-                self._step()
+                if self.observer is None:
+                    self._step()
+                else:
+                    self._observed_step(self.observer)
             if t_next >= self._next_hb:
                 self._heartbeat()
         self.t = max(self.t, until)
@@ -238,6 +248,13 @@ class SimulatedNode:
             self._send_temperature()  # 1 Hz at the default 10 Hz heartbeat
         self._hb_counter = (self._hb_counter + 1) % 256
         self._next_hb += self.config.heartbeat_period_s
+
+    def _observed_step(self, observer: RunObserver) -> None:
+        timed_out, late = self.fault_bits & wire.FAULT_DEMAND_TIMEOUT, self.late_demands
+        self._step()
+        now_timed_out = bool(self.fault_bits & wire.FAULT_DEMAND_TIMEOUT) and not timed_out
+        observer.node_sample(self.node_id, self.t, now_timed_out, self.late_demands != late)
+        observer.checkpoint("node")
 
     def _step(self) -> None:
         if self._test is not None:

@@ -24,14 +24,15 @@ from backend.config import Settings
 from backend.server_thread import ServerThread
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
+from gateway.app import Gateway, GatewayPlan
 from gateway.can import TestPlan
 from gateway.can import protocol as wire
 from gateway.can.protocol import Protocol
 from gateway.clock import SimClock
-from gateway.service.service import GatewayService, InlineJobs, ServiceConfig
-from gateway.service.spool import Spool
+from gateway.service import ServiceConfig
 from gateway.service.uploader import Backend
-from gateway.sim import NodeConfig, NodeHost, SimulatedNode
+from gateway.settings import GatewaySettings
+from gateway.sim import NodeConfig
 
 _channels = itertools.count()
 
@@ -99,30 +100,34 @@ class Rig:
         spool_dir: Path | None = None,
     ) -> None:
         self.clock = SimClock()
-        self.proto = Protocol.load()
         na, gb = unique_channel("nodes"), unique_channel("gw")
-        self.node_bus = can.Bus(interface="virtual", channel=na, preserve_timestamps=True)
-        self.gw_bus = can.Bus(interface="virtual", channel=gb, preserve_timestamps=True)
-        self.bridge = Bridge(na, gb, self.proto)
-        self.nodes = {c.node_id: SimulatedNode(c, self.proto) for c in nodes}
-        self.host = NodeHost(self.node_bus, list(self.nodes.values()), self.proto)
-        self.spool = Spool(spool_dir or tmp / "spool")
+        node_bus = can.Bus(interface="virtual", channel=na, preserve_timestamps=True)
+        gw_bus = can.Bus(interface="virtual", channel=gb, preserve_timestamps=True)
         self.sent: list[can.Message] = []
-        self.service = GatewayService(
-            self.proto,
-            self._send,
-            self.clock,
-            self.spool,
-            backend,
-            config or ServiceConfig(plan=TestPlan(duration_s=1.0)),
-            InlineJobs(),
-            random.Random(seed),
+        # the product's composition root, with a bridge between the nodes and the gateway
+        self.gateway = Gateway(
+            GatewaySettings(spool_dir=spool_dir or tmp / "spool"),
+            GatewayPlan(
+                service=config or ServiceConfig(plan=TestPlan(duration_s=1.0)),
+                fleet=nodes,
+                sim_time=True,
+                seed=seed,
+            ),
+            clock=self.clock,
+            backend=backend,
+            buses=(gw_bus, node_bus),
+            tap=self.sent.append,
+            epoch_frames=False,
         )
+        self.proto = self.gateway.proto
+        self.node_bus, self.gw_bus = node_bus, gw_bus
+        self.bridge = Bridge(na, gb, self.proto)
+        self.nodes = {n.node_id: n for n in self.gateway.nodes}
+        assert self.gateway.host is not None
+        self.host = self.gateway.host
+        self.spool = self.gateway.spool
+        self.service = self.gateway.service
         self.max_running = 0
-
-    def _send(self, msg: can.Message) -> None:
-        self.sent.append(msg)
-        self.gw_bus.send(msg)
 
     def step(self, dt: float = 0.002) -> None:
         self.clock.advance(dt)
@@ -146,6 +151,7 @@ class Rig:
         return self.clock.monotonic() - t0
 
     def close(self) -> None:
+        self.gateway.close()
         for bus in (self.node_bus, self.gw_bus):
             bus.shutdown()
         self.bridge.shutdown()

@@ -32,8 +32,9 @@ from gateway.can.protocol import Protocol
 from gateway.clock import SimClock
 from gateway.control import Estimate, LiveLoops, LoopConfig, LoopTiming, parse_selection
 from gateway.control.timing import LATENESS_BIN_S
+from gateway.jobs import InlineJobs
 from gateway.runtime import run_simulated
-from gateway.service.service import GatewayService, InlineJobs, ServiceConfig
+from gateway.service import GatewayService, ServiceConfig
 from gateway.service.spool import Spool
 from gateway.service.uploader import Backend
 from gateway.sim import NodeConfig, NodeHost, SimulatedNode

@@ -24,8 +24,9 @@ from ema.cli import main
 from gateway.can.protocol import Protocol
 from gateway.clock import SystemClock
 from gateway.control import LiveLoops, LoopConfig
+from gateway.jobs import ThreadJobs
 from gateway.runtime import run_realtime
-from gateway.service.service import GatewayService, ServiceConfig, ThreadJobs
+from gateway.service import GatewayService, ServiceConfig
 from gateway.service.spool import Spool
 from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from live_view.process import RerunProcess
@@ -175,7 +176,7 @@ def test_the_real_time_runner_drives_two_loops_over_the_bus(tmp_path: Path) -> N
 
 def test_a_sensor_fault_option_means_what_the_same_fault_means_in_a_scenario() -> None:
     from actuator.control import parse_scenario
-    from ema.cli_gateway import _sensor_fault
+    from ema.gateway_options import _sensor_fault
 
     for kind in ("gain", "bias", "loss"):
         _, fault = _sensor_fault(f"node=0,sensor=current,kind={kind},start=1,end=2")
