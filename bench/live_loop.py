@@ -39,7 +39,8 @@ The probe (`ProbeObserver`, on the gateway's public measurement hooks,
 `gateway.observer.RunObserver`) adds about 1 us per checkpoint. Last, the **software budget**:
 the same four loops and nodes in simulated time (`gateway.runtime.run_simulated`: no waiting, no
 stalls), CPU per 1 ms period; with ``--profile``, where that CPU goes (cProfile). ``--gc-freeze``
-and ``--view-nice N`` try changes the product does not make. Leftover ``rerun`` servers of ``serve`` runs are ended.
+and ``--view-nice N`` try changes the product does not make. Leftover ``rerun`` servers of
+``serve`` runs are ended.
 
 ``--starve sigstop|hog|both`` measures the degraded mode instead (`gateway.control.DeadlineHealth`):
 the four loops on the real clock while a child process stops this one with SIGSTOP for

@@ -3,6 +3,8 @@
 - ``service``: `GatewayService`, one tick at a time: discovery and the registry check, the test
   schedule and the backend's test requests, captures, the spool and its upload, the hand-over of a
   node between its live loop and its tests;
+- ``state``: what the service is told (`ServiceConfig`) and knows of each node (`NodeState`);
+- ``registry``: a found actuator looked up at the backend, registered when new, never changed;
 - ``spool``: store and forward on disk (`Spool`, `atomic_write`);
 - ``uploader``: the backend client (`Backend`) and the ordered, retried upload of the spool
   (`Uploader`, exponential backoff with jitter);
@@ -13,8 +15,10 @@ Public names: ``__all__`` below, importable from ``gateway.service``.
 """
 
 from gateway.service.loop_schedule import LoopSchedule, LoopScheduler
-from gateway.service.service import GatewayService, NodeState, ServiceConfig
+from gateway.service.registry import check_registry, registry_result
+from gateway.service.service import GatewayService
 from gateway.service.spool import Spool, SpoolCorruptError, SpoolItem, strict_json
+from gateway.service.state import NodeState, ServiceConfig
 from gateway.service.uploader import (
     Backend,
     BackendUnavailableError,
@@ -38,6 +42,8 @@ __all__ = [
     "SpoolCorruptError",
     "SpoolItem",
     "Uploader",
+    "check_registry",
+    "registry_result",
     "retry_after",
     "strict_json",
 ]

@@ -32,14 +32,13 @@ import logging
 import random
 from collections.abc import Callable, Iterable
 from concurrent.futures import Future
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import can
 
-from gateway.can import Capture, Failure, NodeIdentity, TestPlan, Timeouts
+from gateway.can import Capture, Failure, NodeIdentity
 from gateway.can import protocol as wire
 from gateway.can.canlog import write_can_log
 from gateway.can.capture import TEMPERATURE_FRESH_S
@@ -47,104 +46,18 @@ from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
 from gateway.control import LiveLoops
 from gateway.jobs import InlineJobs, Jobs
-from gateway.service.loop_schedule import LoopSchedule, LoopScheduler
+from gateway.service.loop_schedule import LoopScheduler
+from gateway.service.registry import check_registry, registry_result
 from gateway.service.spool import Spool
+from gateway.service.state import NodeState, ServiceConfig
 from gateway.service.uploader import Backend, BackendUnavailableError, DrainReport, Uploader, problem_detail
 
-__all__ = ["GatewayService", "NodeState", "ServiceConfig"]
+__all__ = ["GatewayService"]
 
 log = logging.getLogger("gateway")
 
 
 HOUSEKEEPING_S = 0.002  # [s] period of everything in a tick but the frames
-
-
-@dataclass(frozen=True)
-class ServiceConfig:
-    """How the gateway behaves.
-
-    Parameters
-    ----------
-    plan : TestPlan
-        The perturbation test (its seed is drawn anew for every test).
-    test_every_s : float or None
-        Interval of scheduled tests per actuator [s]; None: only tests the backend asks for.
-    first_test_after_s : float
-        Delay from discovery to an actuator's first scheduled test [s].
-    max_parallel : int
-        Tests running at once on the bus. One 1 kHz test is about 1000 frames/s, an eighth of a
-        1 Mbit/s bus: keep this at 4 or less on a real bus.
-    max_attempts : int
-        Attempts per test before it is recorded as failed.
-    retry_after_s : float
-        Wait between attempts [s] (the node must also be at rest again).
-    silent_after_s : float
-        A node without a heartbeat for this long is silent [s].
-    identify_every_s : float
-        Period of the identify requests [s] (so that a logger on the bus catches the identities).
-    request_poll_s : float
-        Period of polling the backend for test requests [s].
-    timeouts : Timeouts
-        Capture time-outs.
-    can_log_dir : Path or None
-        Save each test's raw frames here (None: do not).
-    can_log_format : {"blf", "asc"}
-        Format of those logs.
-    rerun : str or None
-        The ``--rerun`` mode, kept for the live control loop's Rerun view (not used by the tests).
-    loop_tests : LoopSchedule
-        The closed-loop identification tests of the actuators under live control
-        (`gateway.loop_schedule`; none by default).
-    """
-
-    plan: TestPlan = field(default_factory=TestPlan)
-    test_every_s: float | None = 24 * 3600.0
-    first_test_after_s: float = 0.0
-    max_parallel: int = 4
-    max_attempts: int = 3
-    retry_after_s: float = 1.0
-    silent_after_s: float = 1.0
-    identify_every_s: float = 10.0
-    request_poll_s: float = 5.0
-    timeouts: Timeouts = field(default_factory=Timeouts)
-    can_log_dir: Path | None = None
-    can_log_format: str = "blf"
-    rerun: str | None = None
-    loop_tests: LoopSchedule = field(default_factory=LoopSchedule)
-
-
-@dataclass
-class NodeState:
-    """What the gateway knows of one node id."""
-
-    node_id: int
-    identity: NodeIdentity | None = None
-    heartbeat: wire.Heartbeat | None = None
-    heard_at: float = -1e300
-    silent: bool = False
-    ident_frames: dict[str, tuple[Any, can.Message]] = field(default_factory=dict)
-    capture: Capture | None = None
-    attempts: int = 0
-    not_before: float = 0.0
-    ended_at: float = -1e300
-    due_at: float | None = None
-    requests: list[int] = field(default_factory=list)
-    registry: str = "unchecked"  # unchecked | checking | known | new | mismatch
-    registry_after: float = 0.0
-    last_failure: str = ""
-    tests_done: int = 0
-    failures: int = 0
-    handed_over: bool = False  # its loop let go of it for a test that has not started yet
-    malformed: set[str] = field(default_factory=set)  # kinds of frames already reported malformed
-    temperature: tuple[float, float] | None = None  # (winding temperature [C], when heard [s])
-    temperature_frame: can.Message | None = None  # its frame, for a saved test's raw log
-
-    @property
-    def name(self) -> str:
-        """``EMA-0003 (node 3)`` or ``node 3``."""
-        return (
-            f"{self.identity.actuator_id} (node {self.node_id})" if self.identity else f"node {self.node_id}"
-        )
 
 
 class GatewayService:
@@ -732,7 +645,9 @@ class GatewayService:
                 st.registry = "checking"
                 st.registry_after = now + 30.0  # if this check fails, the next one waits
                 ident = st.identity
-                self._registry_jobs[st.node_id] = self.jobs.submit(partial(self._check_registry, ident))
+                self._registry_jobs[st.node_id] = self.jobs.submit(
+                    partial(check_registry, self.backend, ident)
+                )
         if not self.once and self._poll is None and now >= self._next_poll and self._known_ids():
             self._next_poll = now + self.config.request_poll_s
             self._poll = self.jobs.submit(self.backend.pending_requests)
@@ -761,7 +676,7 @@ class GatewayService:
         for node_id, fut_r in list(self._registry_jobs.items()):
             if fut_r.done():
                 del self._registry_jobs[node_id]
-                self._registry_result(self.nodes[node_id], fut_r)
+                registry_result(self.nodes[node_id], fut_r)
 
     def _requests_listed(self, fut: Future[list[dict[str, Any]]]) -> None:
         try:
@@ -797,67 +712,3 @@ class GatewayService:
             return
         st.requests.append(rid)
         log.info("test of %s requested by %s (request %d): claimed", st.name, who, rid)
-
-    def _check_registry(self, ident: NodeIdentity) -> str:
-        """Look the actuator up; register it when new. Runs as a job; returns the outcome."""
-        assert self.backend is not None
-        r = self.backend.get_actuator(ident.actuator_id)
-        if r.status_code == 200:
-            mismatch = _constants_mismatch(ident, r.json().get("constants") or {})
-            return f"mismatch:{mismatch}" if mismatch else "known"
-        if r.status_code != 404:
-            return f"error:{problem_detail(r)}"
-        c = ident.constants
-        body: dict[str, Any] = {
-            "actuator_id": ident.actuator_id,
-            "name": f"serial {ident.serial_number}",
-            "constants": {
-                "amplifier_gain": c.amplifier_gain,
-                "gear_ratio": c.gear_ratio,
-                "screw_lead_m": c.screw_lead_m,
-            },
-        }
-        if ident.known:
-            body["known"] = ident.known
-        r = self.backend.register_actuator(body)
-        if r.status_code == 201:
-            return "registered"
-        if r.status_code == 409:
-            return "known"
-        if r.status_code == 403:
-            return "new"
-        return f"error:{problem_detail(r)}"
-
-    def _registry_result(self, st: NodeState, fut: Future[str]) -> None:
-        try:
-            outcome = fut.result()
-        except BackendUnavailableError as exc:
-            st.registry = "unchecked"  # look again on a later tick
-            log.debug("cannot look up %s: %s", st.name, exc)
-            return
-        kind, _, detail = outcome.partition(":")
-        st.registry = {"registered": "known", "error": "unchecked"}.get(kind, kind)
-        if kind == "registered":
-            log.info("registered %s at the backend", st.name)
-        elif kind == "new":
-            log.info("%s is new to the backend: its first upload registers it", st.name)
-        elif kind == "mismatch":
-            log.warning(
-                "%s is registered with other constants (%s); its tests will be refused until the node "
-                "or the registry is corrected: the gateway never changes a registered actuator",
-                st.name,
-                detail,
-            )
-        elif kind == "error":
-            log.warning("cannot check %s at the backend: %s", st.name, detail)
-
-
-def _constants_mismatch(ident: NodeIdentity, registered: dict[str, Any]) -> str | None:
-    c = ident.constants
-    ours = {"amplifier_gain": c.amplifier_gain, "gear_ratio": c.gear_ratio, "screw_lead_m": c.screw_lead_m}
-    diffs = []
-    for key, value in ours.items():
-        theirs = registered.get(key)
-        if isinstance(theirs, int | float) and abs(float(theirs) - value) > 1e-9 * max(abs(value), 1.0):
-            diffs.append(f"{key} {value:g} on the node, {float(theirs):g} registered")
-    return "; ".join(diffs) or None
