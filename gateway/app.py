@@ -21,7 +21,7 @@ import can
 
 from gateway.can import Protocol, open_bus
 from gateway.clock import Clock, SimClock, SystemClock
-from gateway.control import LiveLoops, LoopConfig, LoopView
+from gateway.control import EstimateSource, LiveLoops, LoopConfig, LoopView
 from gateway.jobs import InlineJobs, Jobs, ThreadJobs
 from gateway.observer import RunObserver
 from gateway.runtime import run_realtime, run_simulated
@@ -94,6 +94,9 @@ class Gateway:
         Measurement hooks (`gateway.observer`).
     view : LoopView, optional
         A view of the loops of the caller's own, instead of the Rerun view of ``plan.rerun``.
+    estimates : EstimateSource or None, optional
+        Where the live loops get their estimates from (default: the backend; None: nameplate
+        designs only).
     epoch_frames : bool, optional
         Whether the simulated nodes stamp their frames with epoch seconds (default: on simulated
         time, as the live loops' time base is the clock's UTC time) or with the clock's monotonic
@@ -120,6 +123,7 @@ class Gateway:
         tap: Callable[[can.Message], None] | None = None,
         observer: RunObserver | None = None,
         view: LoopView | None = None,
+        estimates: EstimateSource | Literal["backend"] | None = "backend",
         epoch_frames: bool | None = None,
     ) -> None:
         self.settings = settings
@@ -131,6 +135,7 @@ class Gateway:
         self.observer = observer
         self.view: Any = view
         self._epoch_frames = self.sim if epoch_frames is None else epoch_frames
+        self._estimates = estimates
         self.stopping = False
         self.proto = Protocol.load()
         plan.service.plan.check(self.proto)
@@ -226,7 +231,7 @@ class Gateway:
             self.clock,
             config,
             self._jobs(),
-            estimates=self.backend,
+            estimates=self.backend if self._estimates == "backend" else self._estimates,
             view=view,
             wall=wall,
             observer=self.observer,

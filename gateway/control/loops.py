@@ -251,7 +251,7 @@ class LiveLoops:
             misses += 1
         skipped = 0
         if lp.state == "running" and lp.counter is not None and lp.last_rx is not None:
-            skipped = self._skipped(lp, fb)
+            skipped = lp.skipped(fb.counter)
         waited = self.wall() - rx
         misses += (not answer) or waited > lp.dt
         if lp.state == "engaging":
@@ -282,7 +282,7 @@ class LiveLoops:
             gap = f"{skipped} feedback sample(s) missing"
             log.warning("%s: %s: observers and law start again from the readings", lp.name, gap)
             self._event(lp, f"{gap}: observers restarted", "WARN")
-            lp.step.reset(self._acting(lp, rx))
+            lp.step.reset(lp.acting(rx))
             lp.flags = (False, False, False)
         degraded = health.degraded
         x_d = lp.hold_x if degraded else self._demand_at(lp)
@@ -296,12 +296,12 @@ class LiveLoops:
         c0 = time.perf_counter()
         # degraded: the observers run on for the view, their decisions suspended; the law's
         # output is not sent
-        out = lp.step.step(fb.current, fb.speed, fb.position, x_d, 0.0 if degraded else self._acting(lp, rx))
+        out = lp.step.step(fb.current, fb.speed, fb.position, x_d, 0.0 if degraded else lp.acting(rx))
         compute = time.perf_counter() - c0
         demand = 0.0 if degraded else out.i_demand
         if test is not None and not test.done:
             # the sample's demand is the one the drive latched; the injection acts from the next
-            test.add(self._acting(lp, rx), fb.position, x_d)
+            test.add(lp.acting(rx), fb.position, x_d)
             limit = lp.ident.current_limit_a
             demand = min(max(demand + test.injection(fb.position), -limit), limit)
         if answer:
@@ -359,32 +359,6 @@ class LiveLoops:
         )
         log.info("%s: %s", lp.name, text)
         self._event(lp, text, at=rx)
-
-    @staticmethod
-    def _skipped(lp: LoopState, fb: wire.Feedback) -> int:
-        """Samples missing before this feedback (0 when they are consecutive). The counter is the
-        index of the sample on the drive's clock: it jumps over frames lost and over samples the
-        drive took with no feedback (its watchdog turned it off). Frames that come late but all
-        together after a stall are consecutive: the observers take them as they are."""
-        assert lp.counter is not None
-        return (fb.counter - lp.counter - 1) % 256
-
-    @staticmethod
-    def _acting(lp: LoopState, rx: float) -> float:
-        """The demand the drive latched at this feedback's sample: the last one sent before it [A].
-
-        A demand that left after the feedback of the next sample came too late for that sample;
-        the one before it acted once more. Telling the observers so keeps a late demand from
-        looking like a current-sensor fault.
-        """
-        if not lp.sent:
-            return 0.0
-        acting = lp.sent[0][1]  # nothing older is known: the oldest is the best guess
-        for tx, u in lp.sent:
-            if tx >= rx:
-                break
-            acting = u
-        return acting
 
     def _demand_at(self, lp: LoopState) -> float:
         """Position demand [m]: back home at the return speed, then the profile about home."""

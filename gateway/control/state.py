@@ -54,3 +54,31 @@ class LoopState:
     @property
     def dt(self) -> float:
         return 1.0 / self.ident.control_rate_hz
+
+    def skipped(self, counter: int) -> int:
+        """Samples missing before the feedback with this counter (0 when they are consecutive).
+
+        The counter is the index of the sample on the drive's clock: it jumps over frames lost and
+        over samples the drive took with no feedback (its watchdog turned it off). Frames that
+        come late but all together after a stall are consecutive: the observers take them as
+        they are.
+        """
+        assert self.counter is not None
+        return (counter - self.counter - 1) % 256
+
+    def acting(self, rx: float) -> float:
+        """The demand the drive latched at the sample of a feedback received at ``rx`` [A]: the
+        last one sent before it.
+
+        A demand that left after the feedback of the next sample came too late for that sample;
+        the one before it acted once more. Telling the observers so keeps a late demand from
+        looking like a current-sensor fault.
+        """
+        if not self.sent:
+            return 0.0
+        acting = self.sent[0][1]  # nothing older is known: the oldest is the best guess
+        for tx, u in self.sent:
+            if tx >= rx:
+                break
+            acting = u
+        return acting

@@ -18,7 +18,6 @@ from typing import Any
 
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
-import can
 import numpy as np
 import pytest
 
@@ -27,17 +26,16 @@ from actuator.control.loop import LoopOutput, design_from_estimate
 from actuator.control.pip import step_metrics
 from actuator.model.drive import SensorFault
 from actuator.model.params import PARAMETER_NAMES, REFERENCE, REFERENCE_CONSTANTS, REFERENCE_LIMITS
+from gateway.app import Gateway, GatewayPlan
 from gateway.can import TestPlan
 from gateway.can.protocol import Protocol
 from gateway.clock import SimClock
-from gateway.control import Estimate, LiveLoops, LoopConfig, LoopTiming, parse_selection
+from gateway.control import Estimate, LoopConfig, LoopTiming, parse_selection
 from gateway.control.timing import LATENESS_BIN_S
-from gateway.jobs import InlineJobs
-from gateway.runtime import run_simulated
-from gateway.service import GatewayService, ServiceConfig
-from gateway.service.spool import Spool
+from gateway.service import ServiceConfig
 from gateway.service.uploader import Backend
-from gateway.sim import NodeConfig, NodeHost, SimulatedNode
+from gateway.settings import GatewaySettings
+from gateway.sim import NodeConfig, SimulatedNode
 from gateway.sim.stories import Healthy
 from tests.gateway.conftest import LiveBackend, unique_channel
 
@@ -113,44 +111,33 @@ class LoopRig:
         backend: Backend | None = None,
     ) -> None:
         self.clock = SimClock(datetime(2026, 6, 1, tzinfo=UTC))
-        self.proto = Protocol.load()
-        channel = unique_channel("loop")
-        self.gw_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-        self.node_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-        self.nodes = {c.node_id: SimulatedNode(c, self.proto, boot_at=self.clock.monotonic()) for c in nodes}
-        self.host = NodeHost(
-            self.node_bus, list(self.nodes.values()), self.proto, epoch_offset=self.clock.utcnow().timestamp()
-        )
         self.view = Steps()
-        self.loops = LiveLoops(
-            self.proto,
-            self.gw_bus.send,
-            self.clock,
-            config or LoopConfig(),
-            InlineJobs(),
-            estimates=estimates,
+        self.gateway = Gateway(
+            GatewaySettings(
+                can_interface="virtual", can_channel=unique_channel("loop"), spool_dir=tmp / "spool"
+            ),
+            GatewayPlan(
+                service=service or ServiceConfig(test_every_s=None),
+                fleet=nodes,
+                loops=config or LoopConfig(),
+                sim_time=True,
+            ),
+            clock=self.clock,
+            backend=backend,
             view=self.view,
-            wall=lambda: self.clock.utcnow().timestamp(),
+            estimates=estimates,
         )
-        self.service = GatewayService(
-            self.proto,
-            self.gw_bus.send,
-            self.clock,
-            Spool(tmp / "spool"),
-            backend,
-            service or ServiceConfig(test_every_s=None),
-            InlineJobs(),
-            loops=self.loops,
-        )
+        gw = self.gateway
+        self.proto, self.gw_bus, self.node_bus = gw.proto, gw.bus, gw.node_bus
+        assert gw.host is not None and gw.loops is not None
+        self.host, self.loops, self.service = gw.host, gw.loops, gw.service
+        self.nodes = {n.node_id: n for n in gw.nodes}
 
     def run(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
-        run_simulated(
-            self.service, self.gw_bus, self.host, self.clock, until or (lambda: False), max_s=seconds
-        )
+        self.gateway.run(until or (lambda: False), max_s=seconds)
 
     def close(self) -> None:
-        self.gw_bus.shutdown()
-        self.node_bus.shutdown()
+        self.gateway.close()
 
 
 @pytest.fixture
