@@ -4,6 +4,7 @@
 - ``fdia_design``: the bank of observers for sensor fault detection, isolation and accommodation
   (paper, 5): the scheme, its gains and thresholds (`design_fdia`);
 - ``fdia_bank``: that bank at run time, one step per sample (`ObserverBank`, `FdiaStep`);
+- ``fdia_detectors``: the bank's CUSUMs and liveness counts (internal to the bank);
 - ``loop``: one control step, observer bank then PIP law, on one actuator (`ControlStep`), and its
   design from an estimate (`design_from_estimate`); the gateway runs exactly this step;
 - ``loop_experiment``: the paper's closed-loop experiment on the simulator;
