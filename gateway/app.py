@@ -32,6 +32,11 @@ from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 __all__ = ["Gateway", "GatewayPlan", "ViewStartError"]
 
 
+# The order of closing: the loops stop (and say their figures) before their view, whose worker
+# goes next; the buses before the service's worker, whose backend client goes last.
+_LOOPS, _VIEW, _LOOP_JOBS, _BUSES, _SERVICE_JOBS, _BACKEND = range(6)
+
+
 class ViewStartError(RuntimeError):
     """The live Rerun view could not be started; the message says why."""
 
@@ -139,7 +144,7 @@ class Gateway:
         self.stopping = False
         self.proto = Protocol.load()
         plan.service.plan.check(self.proto)
-        self._closers: list[Callable[[], None]] = []
+        self._closers: list[tuple[int, Callable[[], None]]] = []  # (order of closing, close)
         try:
             self._wire(backend, buses, tap)
         except BaseException:
@@ -158,14 +163,14 @@ class Gateway:
             key = s.api_key.get_secret_value() if s.api_key else None
             backend = Backend(s.backend_url, key) if plan.upload else None
             if backend is not None:
-                self._closers.append(backend.close)
+                self._closers.append((_BACKEND, backend.close))
         self.backend: Backend | None = backend
         if buses is None:
             self.bus = open_bus(s, preserve_timestamps=self.sim)
-            self._closers.append(self.bus.shutdown)
+            self._closers.append((_BUSES, self.bus.shutdown))
             self.node_bus = open_bus(s, preserve_timestamps=self.sim) if plan.fleet else None
             if self.node_bus is not None:
-                self._closers.append(self.node_bus.shutdown)
+                self._closers.append((_BUSES, self.node_bus.shutdown))
         else:
             self.bus, self.node_bus = buses
         self.send: Callable[[can.Message], None] = self.bus.send
@@ -187,7 +192,7 @@ class Gateway:
             ]
             offset = self.clock.utcnow().timestamp() - now if self._epoch_frames else 0.0
             self.host = NodeHost(self.node_bus, self.nodes, self.proto, epoch_offset=offset)
-        self.jobs: Jobs = self._jobs()
+        self.jobs: Jobs = self._jobs(_SERVICE_JOBS)
         self.loops = self._loops(plan.loops) if plan.loops is not None else None
         self.service = GatewayService(
             self.proto,
@@ -201,12 +206,12 @@ class Gateway:
             loops=self.loops,
         )
 
-    def _jobs(self) -> Jobs:
+    def _jobs(self, order: int) -> Jobs:
         """A worker: in the caller's thread on simulated time (deterministic), else a thread."""
         if self.sim:
             return InlineJobs()
         jobs = ThreadJobs()
-        self._closers.append(jobs.shutdown)
+        self._closers.append((order, jobs.shutdown))
         return jobs
 
     def _loops(self, config: LoopConfig) -> LiveLoops:
@@ -222,7 +227,7 @@ class Gateway:
                 self.view = RerunView(parsed, ()) if self.sim else RerunProcess(parsed)
             except (RuntimeError, OSError) as exc:
                 raise ViewStartError(f"cannot start the Rerun view: {exc}") from None
-            self._closers.append(self.view.close)
+            self._closers.append((_VIEW, self.view.close))
         view: LoopView | None = self.view
         wall = (lambda: self.clock.utcnow().timestamp()) if self.sim else None
         loops = LiveLoops(
@@ -230,13 +235,13 @@ class Gateway:
             self.send,
             self.clock,
             config,
-            self._jobs(),
+            self._jobs(_LOOP_JOBS),
             estimates=self.backend if self._estimates == "backend" else self._estimates,
             view=view,
             wall=wall,
             observer=self.observer,
         )
-        self._closers.append(loops.close)
+        self._closers.append((_LOOPS, loops.close))
         return loops
 
     def run(self, stop: Callable[[], bool], max_s: float | None = None) -> None:
@@ -258,6 +263,5 @@ class Gateway:
     def close(self) -> None:
         """Stop the loops and the view, shut the workers and the buses, close the backend client."""
         closers, self._closers = self._closers, []
-        # the reverse order of opening: the loops stop before their view, the buses go last but one
-        for close in reversed(closers):
+        for _, close in sorted(closers, key=lambda c: c[0]):  # stable: the buses in opening order
             close()
