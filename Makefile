@@ -36,7 +36,7 @@ typecheck: setup
 # The database tests run on SQLite and on the PostgreSQL at 127.0.0.1:5432 (database "test").
 pytest: setup
 	scripts/ensure-postgres.sh
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n auto --dist worksteal
 
 # The dashboard: npm packages from the lock file, Debian's chromium if missing, build, Vitest,
 # end-to-end tests in headless chromium against a real ema serve.
