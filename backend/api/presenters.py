@@ -76,7 +76,7 @@ def actuator_public(
         tags=a.tags or {},
         thresholds=a.thresholds,
         model=a.model,
-        thermal=coefficients_json(session, a, b),
+        thermal=coefficients_json(session, a, b, estimate=baseline is True),
         outlier=a.outlier,
         status=a.status,
         blame=list(a.blame or []),

@@ -86,12 +86,18 @@ def estimate_of(t: TestRun, thermal: Thermal) -> health.TestEstimate:
     )
 
 
-def coefficients_json(session: Session, a: Actuator, b: Baseline | None) -> dict[str, Any]:
+def coefficients_json(
+    session: Session, a: Actuator, b: Baseline | None, *, estimate: bool = True
+) -> dict[str, Any]:
     """``thermal`` of the actuator resource: the coefficients in use and those fitted from its tests.
 
     The fit uses the baseline's tests (the first accepted tests while it forms) that carry a
-    temperature, so that a later fault does not bend the line."""
+    temperature, so that a later fault does not bend the line. ``estimate=False`` (the fleet
+    list: one query less per actuator) leaves ``estimated`` null."""
     th = thermal_of(a)
+    if not estimate:
+        source = "actuator" if a.thermal else "material"
+        return {"alpha_R": th.alpha_R, "beta_K": th.beta_K, "source": source, "estimated": None}
     q = select(TestRun).where(TestRun.actuator_pk == a.id, TestRun.accepted.is_(True))
     if b is not None and b.state == "active" and b.test_uids:
         q = q.where(TestRun.test_uid.in_(list(b.test_uids)))

@@ -96,9 +96,10 @@ class ThermalPublic(BaseModel):
     alpha_R: float
     beta_K: float
     source: str = Field(description="'material' (copper and NdFeB) or 'actuator' (set by a maintainer)")
-    estimated: dict[str, CoefficientEstimatePublic | None] = Field(
-        description="alpha_R and beta_K fitted from the baseline tests with a temperature (null: fewer "
-        "than 3 such tests or a span under 10 K)"
+    estimated: dict[str, CoefficientEstimatePublic | None] | None = Field(
+        default=None,
+        description="alpha_R and beta_K fitted from the baseline tests with a temperature (each null: "
+        "fewer than 3 such tests or a span under 10 K); null in the fleet list (read the actuator)",
     )
 
 

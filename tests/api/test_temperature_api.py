@@ -95,6 +95,8 @@ def test_health_and_trend_use_the_referred_parameters(api: Api) -> None:
     est = a["thermal"]["estimated"]["alpha_R"]
     assert est is not None and abs(est["value"] - 0.00393) < 4 * est["std"] + 1e-4
     assert not est["far_from_material"]
+    # The fleet list leaves the fit out (one query less per actuator): read the actuator for it.
+    assert api.get("/api/v1/actuators").json()["data"][0]["thermal"]["estimated"] is None
     tr = api.get("/api/v1/actuators/EMA-0001/trend").json()
     assert tr["temperature_c"] == TEMPS[:5] and all(tr["referred"])
     hot = TEMPS.index(58.0)

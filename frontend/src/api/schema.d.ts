@@ -2238,11 +2238,11 @@ export interface components {
             beta_K: number;
             /**
              * Estimated
-             * @description alpha_R and beta_K fitted from the baseline tests with a temperature (null: fewer than 3 such tests or a span under 10 K)
+             * @description alpha_R and beta_K fitted from the baseline tests with a temperature (each null: fewer than 3 such tests or a span under 10 K); null in the fleet list (read the actuator)
              */
-            estimated: {
+            estimated?: {
                 [key: string]: components["schemas"]["CoefficientEstimatePublic"] | null;
-            };
+            } | null;
             /**
              * Source
              * @description 'material' (copper and NdFeB) or 'actuator' (set by a maintainer)
