@@ -18,8 +18,7 @@ from db.models import PARAMS
 
 __all__ = ["FLEET_COLUMNS", "fleet_csv", "trend_csv"]
 
-# The tests carry no temperature yet: the column is there (empty) so that readers need not change
-# when records start to carry one.
+# Each test's temperature (empty when its record had none); the values are then referred to 20 C.
 TEMPERATURE = "temperature [degC]"
 
 FLEET_COLUMNS = (
@@ -67,6 +66,7 @@ def trend_csv(trend: dict[str, Any]) -> str:
     """One row per test, oldest first: time, uid, accepted, status, baseline, temperature, and per
     parameter its value and std [SI] and its change against its baseline and that change's std [%].
 
+    For a test with a temperature the values are referred to 20 C, as the assessment used them.
     ``trend`` is `backend.services.health.trend_data`'s dict."""
     header = ["time [UTC]", "test_uid", "accepted", "status", "baseline_id", TEMPERATURE]
     for p in PARAMS:
@@ -76,7 +76,7 @@ def trend_csv(trend: dict[str, Any]) -> str:
     rows = []
     for i, t in enumerate(trend["t"]):
         row: list[Any] = [t, trend["test_uid"][i], trend["accepted"][i], trend["status_at_test"][i]]
-        row += [trend["baseline_id"][i], None]
+        row += [trend["baseline_id"][i], (trend.get("temperature_c") or [None] * len(trend["t"]))[i]]
         for p in PARAMS:
             row += [float(cols[p][k][i]) for k in ("value", "std", "change_pct", "std_pct")]
         rows.append(row)

@@ -104,6 +104,8 @@ def test_health_and_trend_use_the_referred_parameters(api: Api) -> None:
     # As measured at 58 C, R is ~15 % up; referred, within the noise of the baseline.
     assert r_col["measured_change_pct"][hot] == pytest.approx(100 * 0.00393 * 38, abs=2.0)
     assert abs(r_col["change_pct"][hot]) < 1.5
+    csv_rows = api.get("/api/v1/actuators/EMA-0001/trend.csv").text.splitlines()
+    assert csv_rows[1 + hot].split(",")[5] == "58.0"  # the temperature column
     # A winding fault, R +8 % at 20 C, tested hot and cold: found and blamed on R.
     for k, t in enumerate(TEMPS[5:], start=5):
         api.upload(_record(k, "EMA-0001", REFERENCE.scaled(R=1.08), temperature_c=t))
