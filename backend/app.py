@@ -26,6 +26,7 @@ from backend.api.routes import (
     alarms,
     fleet,
     keys,
+    live_loops,
     loop_tests,
     loop_trend,
     models,
@@ -182,6 +183,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         test_requests,
         loop_tests,
         loop_trend,
+        live_loops,
         keys,
         webhooks,
     ):

@@ -31,7 +31,9 @@ LAST_USED_STEP = timedelta(minutes=1)
 ROLES = ("viewer", "maintainer", "gateway", "admin")
 
 # What each role may do. Reads are separate: every role may read (and anyone, with public reads).
-_GATEWAY = frozenset({"upload_test", "register_new_actuator", "read_test_requests", "update_test_request"})
+_GATEWAY = frozenset(
+    {"upload_test", "register_new_actuator", "read_test_requests", "update_test_request", "report_live_loops"}
+)
 _MAINTAINER = frozenset(
     {"upload_test", "register_new_actuator", "update_actuator", "ack_alarm", "shelve_alarm", "rebaseline",
      "request_test", "read_test_requests"}
@@ -41,7 +43,8 @@ PERMISSIONS: dict[str, frozenset[str]] = {
     "gateway": _GATEWAY,
     "maintainer": _MAINTAINER,
     # An admin may do all a maintainer may, what a gateway does with test requests, and more.
-    "admin": _MAINTAINER | {"update_test_request", "fleet_settings", "manage_keys", "manage_webhooks"},
+    "admin": _MAINTAINER
+    | {"update_test_request", "report_live_loops", "fleet_settings", "manage_keys", "manage_webhooks"},
 }
 
 

@@ -438,3 +438,17 @@ class WebhookAttempt(Base):
     status_code: Mapped[int | None] = mapped_column(Integer, default=None)
     error: Mapped[str | None] = mapped_column(Text, default=None)
     duration_ms: Mapped[float] = mapped_column(Float, default=0.0)
+
+
+class LiveLoop(Base):
+    """An actuator whose position loop a gateway runs closed loop, as that gateway last said.
+
+    A gateway (its API key) replaces all its rows with each report; a row past ``expires_at``
+    (the gateway stopped reporting) no longer counts."""
+
+    __tablename__ = "live_loops"
+    key_id: Mapped[int] = mapped_column(primary_key=True)
+    actuator_id: Mapped[str] = mapped_column(String(64), primary_key=True, index=True)
+    gateway: Mapped[str] = mapped_column(String(200))
+    reported_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime] = mapped_column(index=True)

@@ -577,9 +577,24 @@ describe("actions", () => {
 describe("maintenance", () => {
   it("re-baselines with a reason, requests a test, and links the live view", async () => {
     const rerun = encodeURIComponent("http://127.0.0.1:9090/?actuator={actuator_id}");
-    const page = await open("/actuators/EMA-0001", { query: `?rerun=${rerun}` });
+    const gwJson = { Authorization: `Bearer ${seed.keys.gateway}`, "Content-Type": "application/json" };
+    const report = (ids) =>
+      fetch(new URL("api/v1/live-loops", server.url), { method: "PUT", headers: gwJson, body: JSON.stringify({ actuator_ids: ids, ttl_s: 3600 }) });
+    // no gateway runs its loop: no live view to offer, and the page says why
+    assert.equal((await report([])).status, 200);
+    let page = await open("/actuators/EMA-0001", { query: `?rerun=${rerun}` });
+    await page.waitForSelector("[data-testid=no-live-loop]");
+    assert.match(await page.textContent("[data-testid=no-live-loop]"), /no gateway runs EMA-0001 in closed loop/);
+    assert.equal(await page.locator("[data-testid=live-view], [data-testid=live-view-setup]").count(), 0);
+    await page.context().close();
+    // the gateway reports that it runs EMA-0001 closed loop: the link is there
+    assert.equal((await report(["EMA-0001"])).status, 200);
+    page = await open("/actuators/EMA-0001", { query: `?rerun=${rerun}` });
     await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    await page.waitForSelector("[data-testid=live-view]");
     assert.equal(await page.getAttribute("[data-testid=live-view]", "href"), "http://127.0.0.1:9090/?actuator=EMA-0001");
+    assert.equal(await page.getAttribute("[data-testid=live-view]", "title"), "closed loop on e2e gateway");
+    assert.equal(await page.locator("[data-testid=no-live-loop]").count(), 0);
     await signIn(page, seed.keys.maintainer);
     await page.waitForSelector("[data-testid=auth] .key-badge");
     await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");

@@ -46,6 +46,7 @@ from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
 from gateway.control import LiveLoops
 from gateway.jobs import InlineJobs, Jobs
+from gateway.service.live_report import LiveLoopReporter
 from gateway.service.loop_schedule import LoopScheduler
 from gateway.service.registry import check_registry, registry_result
 from gateway.service.spool import Spool
@@ -114,6 +115,7 @@ class GatewayService:
             if loops is not None
             else None
         )
+        self.live_report = LiveLoopReporter(backend, self.jobs) if loops is not None and backend else None
         self._feedback_ids = {proto.message("Feedback", n).frame_id: n for n in range(wire.MAX_NODES)}
         self.nodes: dict[int, NodeState] = {}
         self.once = False
@@ -648,6 +650,12 @@ class GatewayService:
                 self._registry_jobs[st.node_id] = self.jobs.submit(
                     partial(check_registry, self.backend, ident)
                 )
+        if self.live_report is not None and self.loops is not None and not self.once:
+            loops = self.loops
+            found = [st.identity for st in self.nodes.values() if st.identity is not None]
+            self.live_report.tick(
+                now, (i.actuator_id for i in found if i.refused is None and loops.selects(i))
+            )
         if not self.once and self._poll is None and now >= self._next_poll and self._known_ids():
             self._next_poll = now + self.config.request_poll_s
             self._poll = self.jobs.submit(self.backend.pending_requests)

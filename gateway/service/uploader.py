@@ -184,6 +184,10 @@ class Backend:
         """``POST /test-requests/{id}/claim``: 200 ours, 409 someone else's."""
         return self._request("POST", f"/test-requests/{request_id}/claim")
 
+    def report_live_loops(self, actuator_ids: list[str], ttl_s: float) -> httpx.Response:
+        """``PUT /live-loops``: the actuators this gateway runs closed loop, for ``ttl_s`` [s]."""
+        return self._request("PUT", "/live-loops", json={"actuator_ids": actuator_ids, "ttl_s": ttl_s})
+
     def pending_requests(self) -> list[dict[str, Any]]:
         """Pending test requests, oldest first (``GET /test-requests?state=pending``)."""
         r = self._request("GET", "/test-requests", params={"state": "pending", "limit": 500})

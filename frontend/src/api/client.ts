@@ -25,6 +25,7 @@ export type TestRequest = S["TestRequestPublic"];
 export type LoopTrend = S["LoopTrendPublic"];
 export type Models = S["ModelsPublic"];
 export type ModelDistribution = S["ModelDistributionPublic"];
+export type LiveLoops = S["LiveLoopsPublic"];
 export type ListActuatorsQuery = NonNullable<paths["/api/v1/actuators"]["get"]["parameters"]["query"]>;
 export type ListAlarmsQuery = NonNullable<paths["/api/v1/alarms"]["get"]["parameters"]["query"]>;
 
@@ -213,6 +214,9 @@ export function createApi(opts: ApiOptions = {}) {
       unwrap(client.POST("/api/v1/actuators/{actuator_id}/test-requests", { params: { path: { actuator_id: id } } })),
     testRequests: (id: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/test-requests", { params: { query: { actuator_id: id, limit: 500 } }, ...sig(signal) })),
+    /** The gateways that run this actuator's position loop now (none: no live view to offer). */
+    liveLoops: (id: string, signal?: AbortSignal) =>
+      unwrap(client.GET("/api/v1/live-loops", { params: { query: { actuator_id: id } }, ...sig(signal) })),
     listAlarms: (query: ListAlarmsQuery, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/alarms", { params: { query }, ...sig(signal) })),
     alarmHistory: (alarmId: number, signal?: AbortSignal) =>

@@ -627,6 +627,31 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/live-loops": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Live Loops
+         * @description The actuators some gateway runs closed loop now (reports not yet expired), by actuator id.
+         */
+        get: operations["live-loops-list_live_loops"];
+        /**
+         * Report Live Loops
+         * @description Say which actuators this gateway runs closed loop now: replaces the previous report made
+         *     with the same key, and holds for ``ttl_s``.
+         */
+        put: operations["live-loops-report_live_loops"];
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/loop-tests": {
         parameters: {
             query?: never;
@@ -1544,6 +1569,51 @@ export interface components {
             count: number;
             /** Data */
             data: components["schemas"]["KeyPublic"][];
+        };
+        /**
+         * LiveLoopPublic
+         * @description One actuator's live loop: which gateway runs it (its key's name), when it said so, until
+         *     when that holds.
+         */
+        LiveLoopPublic: {
+            /** Actuator Id */
+            actuator_id: string;
+            /**
+             * Expires At
+             * Format: date-time
+             */
+            expires_at: string;
+            /** Gateway */
+            gateway: string;
+            /**
+             * Reported At
+             * Format: date-time
+             */
+            reported_at: string;
+        };
+        /** LiveLoopsPublic */
+        LiveLoopsPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["LiveLoopPublic"][];
+        };
+        /**
+         * LiveLoopsReport
+         * @description A gateway's closed loops, as it runs them now (an empty list: none).
+         */
+        LiveLoopsReport: {
+            /**
+             * Actuator Ids
+             * @description the actuators it runs closed loop
+             */
+            actuator_ids: string[];
+            /**
+             * Ttl S
+             * @description how long the report holds without a new one [s]
+             * @default 90
+             */
+            ttl_s: number;
         };
         /**
          * LoopAxis
@@ -5561,6 +5631,188 @@ export interface operations {
             };
             /** @description Not Found */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "live-loops-list_live_loops": {
+        parameters: {
+            query?: {
+                /** @description one actuator */
+                actuator_id?: string | null;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["LiveLoopsPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "live-loops-report_live_loops": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["LiveLoopsReport"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["LiveLoopsPublic"];
+                };
+            };
+            /** @description the body could not be read (not UTF-8 text) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is larger than EMA_MAX_BODY_BYTES */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the body is not Content-Type: application/json */
+            415: {
                 headers: {
                     [name: string]: unknown;
                 };

@@ -8,7 +8,7 @@ import { ErrorPanel, ParamList, StatusBadge, Time } from "../../components/ui";
 import { useApp } from "../../context";
 import { roleMay } from "../../lib/auth";
 import { formatCount, formatDateTime, formatPct, formatRelative, forecastText, signedChange, type Clock, type Forecast } from "../../lib/format";
-import { useNow } from "../../lib/hooks";
+import { useNow, useResource } from "../../lib/hooks";
 import { rerunLink } from "../../lib/settings";
 import { faultLabel, STATUS_HINT } from "../../lib/status";
 import { ThermalStats } from "../../components/thermal";
@@ -32,7 +32,11 @@ export function Header({
   const [requesting, setRequesting] = useState(false);
   const [request, setRequest] = useState<TestRequest | null>(null);
   useFollowRequest(request, setRequest, onChanged);
-  const live = rerunLink(rerunUrl, a.actuator_id);
+  // The live view only while a gateway runs this actuator's loop (it reports which it runs).
+  const loops = useResource(`live:${a.actuator_id}`, (sig) => api.liveLoops(a.actuator_id, sig), { refreshMs: 30_000 });
+  const looped = loops.data ? loops.data.count > 0 : loops.error ? false : undefined;
+  const loopBy = loops.data?.data[0] ? `closed loop on ${loops.data.data[0].gateway}` : undefined;
+  const live = looped ? rerunLink(rerunUrl, a.actuator_id) : null;
   const role = keys.role();
   const change = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
   const forecast = a.forecast as Forecast | null | undefined;
@@ -92,15 +96,15 @@ export function Header({
           <button type="button" class="btn btn-ghost" onClick={() => window.print()} data-testid="print">
             Print report
           </button>
-          {live ? (
-            <a class="btn btn-primary" href={live} target="_blank" rel="noreferrer" data-testid="live-view">
+          {looped === false ? null : live ? (
+            <a class="btn btn-primary" href={live} target="_blank" rel="noreferrer" data-testid="live-view" title={loopBy}>
               Live view ↗
             </a>
-          ) : (
+          ) : looped ? (
             <button type="button" class="btn btn-ghost" onClick={onRerunSettings} data-testid="live-view-setup">
               Set up live view
             </button>
-          )}
+          ) : null}
         </div>
       </div>
       {requestWhy && (
@@ -111,6 +115,11 @@ export function Header({
               Sign in
             </button>
           )}
+        </p>
+      )}
+      {looped === false && (
+        <p class="act-why small muted" data-testid="no-live-loop">
+          No live view: no gateway runs {a.actuator_id} in closed loop now (<code>ema gateway --closed-loop</code>).
         </p>
       )}
       {requestError && <ErrorPanel error={requestError} compact what="Test not requested" />}
