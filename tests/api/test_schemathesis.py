@@ -28,6 +28,7 @@ from backend.api.routes import (
     alarms,
     fleet,
     keys,
+    live_loops,
     loop_tests,
     loop_trend,
     models,
@@ -64,6 +65,7 @@ def _least_roles() -> dict[tuple[str, str], str]:
         tests,
         loop_tests,
         loop_trend,
+        live_loops,
         keys,
         webhooks,
     ):
