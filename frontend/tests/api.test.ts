@@ -137,9 +137,12 @@ describe("the session key", () => {
     expect(roleOfKey("ema_ad_x")).toBe("admin");
     expect(roleOfKey("ema_ga_x")).toBe("gateway");
     expect(roleOfKey("something")).toBeNull();
-    expect(roleMay("maintainer", "ack_alarm")).toBe(true);
-    expect(roleMay("viewer", "ack_alarm")).toBe(false);
-    expect(roleMay(null, "ack_alarm")).toBe(false);
+    const table = { data: [{ role: "viewer", key_prefix: "ema_vi_", may: [] }, { role: "maintainer", key_prefix: "ema_ma_", may: ["ack_alarm", "request_test"] }], count: 2 };
+    expect(roleMay(table, "maintainer", "ack_alarm")).toBe(true);
+    expect(roleMay(table, "viewer", "ack_alarm")).toBe(false);
+    expect(roleMay(table, null, "ack_alarm")).toBe(false);
+    expect(roleMay(undefined, "maintainer", "ack_alarm")).toBe(false); // the table not loaded yet
+    expect(roleMay(table, "admin", "ack_alarm")).toBe(false); // a role the server does not list
   });
 });
 

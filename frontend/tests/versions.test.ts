@@ -14,7 +14,10 @@ function trend(versions: Record<string, number> | undefined): Trend {
     thresholds: { watch_pct: {}, alarm_pct: {} },
     baselines: [],
     parameters: {},
-    analysis_versions: versions,
+    analysis_version: [],
+    clock: { rate: 1, label: "", demo: false },
+    // an older backend's answer has no versions: what the dashboard must still read
+    analysis_versions: versions as Record<string, number>,
   };
 }
 

@@ -26,6 +26,7 @@ export type LoopTrend = S["LoopTrendPublic"];
 export type Models = S["ModelsPublic"];
 export type ModelDistribution = S["ModelDistributionPublic"];
 export type LiveLoops = S["LiveLoopsPublic"];
+export type Roles = S["RolesPublic"];
 export type ListActuatorsQuery = NonNullable<paths["/api/v1/actuators"]["get"]["parameters"]["query"]>;
 export type ListAlarmsQuery = NonNullable<paths["/api/v1/alarms"]["get"]["parameters"]["query"]>;
 
@@ -214,6 +215,8 @@ export function createApi(opts: ApiOptions = {}) {
       unwrap(client.POST("/api/v1/actuators/{actuator_id}/test-requests", { params: { path: { actuator_id: id } } })),
     testRequests: (id: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/test-requests", { params: { query: { actuator_id: id, limit: 500 } }, ...sig(signal) })),
+    /** The roles of API keys and what each may do (the server's own table). */
+    roles: (signal?: AbortSignal) => unwrap(client.GET("/api/v1/roles", { ...sig(signal) })),
     /** The gateways that run this actuator's position loop now (none: no live view to offer). */
     liveLoops: (id: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/live-loops", { params: { query: { actuator_id: id } }, ...sig(signal) })),

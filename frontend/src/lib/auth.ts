@@ -1,17 +1,11 @@
 /** The API key for actions, kept for the browser session (sessionStorage), and its role. */
 
+import type { Roles } from "../api/client";
+
 export type Role = "viewer" | "maintainer" | "gateway" | "admin";
 
 const STORAGE_KEY = "ema.apiKey";
 const PREFIX: Record<string, Role> = { vi: "viewer", ma: "maintainer", ga: "gateway", ad: "admin" };
-
-/** What each role may do in the dashboard (the server decides; this only guides the UI). */
-const MAY: Record<Role, ReadonlySet<string>> = {
-  viewer: new Set(),
-  gateway: new Set(),
-  maintainer: new Set(["ack_alarm", "rebaseline", "request_test"]),
-  admin: new Set(["ack_alarm", "rebaseline", "request_test"]),
-};
 
 /** The role a key was made for, from its prefix (`ema_ma_…` is a maintainer key). */
 export function roleOfKey(key: string): Role | null {
@@ -19,8 +13,11 @@ export function roleOfKey(key: string): Role | null {
   return (m && PREFIX[m[1]]) || null;
 }
 
-export function roleMay(role: Role | null, action: string): boolean {
-  return role !== null && MAY[role].has(action);
+/** Whether a role may perform an action, by the server's table (`GET /api/v1/roles`); false
+ * while the table is not loaded (the server decides in any case: this only guides the UI). */
+export function roleMay(roles: Roles | undefined, role: Role | null, action: string): boolean {
+  if (role === null || !roles) return false;
+  return roles.data.some((r) => r.role === role && r.may.includes(action));
 }
 
 type Listener = (key: string | null) => void;

@@ -1,5 +1,6 @@
 /** Formatting of numbers, times and durations for people: one place, tested. */
 
+import type { components } from "../api/schema";
 import { PARAM_INFO, type Param } from "./params";
 
 const MINUS = "\u2212";
@@ -136,25 +137,11 @@ export function maskKey(key: string): string {
 }
 
 /** The API's forecast of a parameter or an actuator (GET /actuators/{id}: `forecast`). */
-export interface Forecast {
-  state: "estimate" | "alarm" | "not_significant" | "improving" | "too_few_tests" | "no_baseline";
-  parameter?: string | null;
-  reason: string;
-  n_tests: number;
-  change_pct?: number | null;
-  slope_pct_per_day?: number | null;
-  seconds?: number | null;
-  low_s?: number | null;
-  high_s?: number | null;
-  confidence?: number | null;
-}
+/** When a parameter reaches its alarm threshold, or why that cannot be said yet (the API's type). */
+export type Forecast = components["schemas"]["ForecastPublic"];
 
 /** The clock of the tests' times (GET /fleet/clock): the demo's runs a day a minute. */
-export interface Clock {
-  rate: number;
-  label: string;
-  demo: boolean;
-}
+export type Clock = components["schemas"]["ClockPublic"];
 
 const SHORT: Record<Forecast["state"], string> = {
   estimate: "",

@@ -379,7 +379,7 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
             <span class="tta-param">{ttaParts.param}</span>
           </span>
         ) : (
-          <NoForecast f={a.forecast as Forecast | null | undefined} />
+          <NoForecast f={a.forecast} />
         )}
       </td>
     </tr>

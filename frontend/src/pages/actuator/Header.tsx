@@ -7,7 +7,7 @@ import { RebaselineDialog } from "../../components/dialogs";
 import { ErrorPanel, ParamList, StatusBadge, Time } from "../../components/ui";
 import { useApp } from "../../context";
 import { roleMay } from "../../lib/auth";
-import { formatCount, formatDateTime, formatPct, formatRelative, forecastText, signedChange, type Clock, type Forecast } from "../../lib/format";
+import { formatCount, formatDateTime, formatPct, formatRelative, forecastText, signedChange, type Clock } from "../../lib/format";
 import { useNow, useResource } from "../../lib/hooks";
 import { rerunLink } from "../../lib/settings";
 import { faultLabel, STATUS_HINT } from "../../lib/status";
@@ -39,7 +39,7 @@ export function Header({
   const live = looped ? rerunLink(rerunUrl, a.actuator_id) : null;
   const role = keys.role();
   const change = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
-  const forecast = a.forecast as Forecast | null | undefined;
+  const forecast = a.forecast;
   const ft = forecastText(forecast, clock);
   const fit = a.latest?.fit_percent?.overall;
 
@@ -56,9 +56,11 @@ export function Header({
       setRequesting(false);
     }
   };
-  const hint = role && !roleMay(role, "request_test") ? `a ${role} key may not do this` : undefined;
+  // What a role may do, from the server's own table (fetched once per page).
+  const roles = useResource("roles", (sig) => api.roles(sig));
+  const hint = role && roles.data && !roleMay(roles.data, role, "request_test") ? `a ${role} key may not do this` : undefined;
   // A test request needs a maintainer or admin key: without one the button says why, not a 401.
-  const mayRequest = role !== null && roleMay(role, "request_test");
+  const mayRequest = roleMay(roles.data, role, "request_test");
   const requestWhy = role === null ? "Requesting a test needs a maintainer key." : hint ? `Requesting a test: ${hint}.` : null;
 
   return (
