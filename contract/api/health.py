@@ -53,6 +53,12 @@ class TrendParameterPublic(BaseModel):
     std: Column
     change_pct: Column
     std_pct: Column
+    measured: Column | None = Field(
+        default=None, description="the value as measured, before referral to 20 C [SI]"
+    )
+    measured_change_pct: Column | None = Field(
+        default=None, description="change of the as-measured value against the baseline [%]"
+    )
 
 
 class TrendBaselinePublic(BaseModel):
@@ -82,6 +88,13 @@ class TrendPublic(BaseModel):
     status_at_test: list[Status | None]
     analysis_version: list[str] = Field(description="the analysis method's version of each point")
     analysis_versions: dict[str, int] = Field(description="points per version (more than one: mixed)")
+    temperature_c: list[float | None] | None = Field(
+        default=None, description="each test's winding temperature at its start [C], null when not recorded"
+    )
+    referred: list[bool] | None = Field(
+        default=None,
+        description="whether each point's values are referred to 20 C (accepted, with a temperature)",
+    )
     thresholds: TrendThresholds
     forecast: ForecastPublic | None = None
     forecasts: dict[str, ForecastPublic] | None = None

@@ -2484,6 +2484,16 @@ export interface components {
         TrendParameterPublic: {
             /** Change Pct */
             change_pct: (number | null)[];
+            /**
+             * Measured
+             * @description the value as measured, before referral to 20 C [SI]
+             */
+            measured?: (number | null)[] | null;
+            /**
+             * Measured Change Pct
+             * @description change of the as-measured value against the baseline [%]
+             */
+            measured_change_pct?: (number | null)[] | null;
             /** Std */
             std: (number | null)[];
             /** Std Pct */
@@ -2527,6 +2537,11 @@ export interface components {
                 [key: string]: components["schemas"]["TrendParameterPublic"];
             };
             /**
+             * Referred
+             * @description whether each point's values are referred to 20 C (accepted, with a temperature)
+             */
+            referred?: boolean[] | null;
+            /**
              * Status
              * @enum {string}
              */
@@ -2538,6 +2553,11 @@ export interface components {
              * @description ISO 8601 times of the tests
              */
             t: string[];
+            /**
+             * Temperature C
+             * @description each test's winding temperature at its start [C], null when not recorded
+             */
+            temperature_c?: (number | null)[] | null;
             /** Test Uid */
             test_uid: string[];
             thresholds: components["schemas"]["TrendThresholds"];
