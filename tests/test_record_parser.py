@@ -58,6 +58,8 @@ def test_values_are_those_of_the_full_model() -> None:
         (("signals", "w", 0), "1.5"),
         (("signals", "i", 9), [1.0]),
         (("signals", "x", 2), False),
+        (("signals", "i_demand"), "AAA"),  # an optional signal is checked like the others
+        (("signals", "i_demand"), [1.0, True]),
         (("signals", "u"), "not a list"),
         (("signals", "i"), {"0": 1.0}),
         (("sample_rate_hz",), True),

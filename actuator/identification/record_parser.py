@@ -34,6 +34,7 @@ __all__ = [
 Array = NDArray[np.float64]
 _NUMBERS = frozenset({float, int})
 _REQUIRED = ("u", "i", "w")
+_OPTIONAL = ("x", "i_demand")
 _EMPTY_SIGNALS: dict[str, list[float]] = {"u": [], "i": [], "w": []}
 
 
@@ -106,18 +107,20 @@ def _try_fast(data: Any, booleans: bool) -> TestRecord | None:
         if arr is None:
             return None
         arrays[key] = arr
-    x = signals.get("x")
-    if x is not None:
-        arr = _samples(x, booleans)
-        if arr is None:
-            return None
-        arrays["x"] = arr
-    extras = {k: v for k, v in signals.items() if k not in arrays and k != "x"}
+    for key in _OPTIONAL:  # every sampled signal the model knows is checked, not passed through
+        vals = signals.get(key)
+        if vals is not None:
+            arr = _samples(vals, booleans)
+            if arr is None:
+                return None
+            arrays[key] = arr
+    extras = {k: v for k, v in signals.items() if k not in arrays and k not in _OPTIONAL}
     try:
         head = TestRecord.model_validate({**data, "signals": _EMPTY_SIGNALS})
     except ValueError:
         return None  # the full validation gives the message
-    head.signals = RecordSignals.model_construct(x=arrays.pop("x", None), **arrays, **extras)
+    optional = {k: arrays.pop(k, None) for k in _OPTIONAL}
+    head.signals = RecordSignals.model_construct(**optional, **arrays, **extras)
     return head
 
 
