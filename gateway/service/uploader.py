@@ -97,7 +97,10 @@ class Backoff:
 
     def delay(self, failures: int, rng: random.Random) -> float:
         """The wait after ``failures`` consecutive failures (>= 1) [s], in ``[d/2, d]``."""
-        d = min(self.cap_s, self.base_s * self.factor ** max(0, failures - 1))
+        # The exponent is bounded: a backend down for a long time means thousands of failures, and
+        # 2.0 ** 1024 is a float overflow (it stopped the gateway), long after the cap is reached.
+        grown = self.base_s * self.factor ** min(max(0, failures - 1), 64)
+        d = min(self.cap_s, grown)
         return d * (0.5 + 0.5 * rng.random())
 
 

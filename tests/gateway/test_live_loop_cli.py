@@ -73,8 +73,8 @@ def test_closed_loop_on_simulated_time_records_the_fixed_paths_to_rrd(
 @pytest.mark.parametrize(
     ("argv", "text"),
     [
-        (["--simulate", "1", "--sim-time", "--closed-loop", "pump"],
-         "ema gateway: --closed-loop item 'pump'"),
+        (["--simulate", "1", "--sim-time", "--closed-loop", "pu/mp"],  # '/' is in no actuator id
+         "ema gateway: --closed-loop item 'pu/mp'"),
         (["--simulate", "1", "--once", "--closed-loop", "all"], "ema gateway: --once tests and exits"),
         (["--simulate", "1", "--sim-time", "--closed-loop", "all", "--rerun", "save:x.txt"],
          "ema gateway: --rerun save:FILE needs a file name ending in .rrd"),

@@ -184,3 +184,10 @@ def test_retry_after_sets_the_wait(tmp_path: Path, header: str) -> None:
         assert 5.5 < report.retry_after_s <= 7.0  # not the 1000 s exponential backoff
         clock.advance(wait)
     assert up.drain().waiting == 0
+
+
+@pytest.mark.parametrize("failures", [1025, 10**6])
+def test_a_long_outage_waits_the_cap_instead_of_overflowing(failures: int) -> None:
+    # thousands of failed drains (a backend down for days) once overflowed 2.0 ** n and stopped the gateway
+    d = Backoff(base_s=1.0, factor=2.0, cap_s=300.0).delay(failures, random.Random(1))
+    assert 150.0 <= d <= 300.0
