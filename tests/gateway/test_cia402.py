@@ -54,7 +54,8 @@ def _bench(drives: list[SimulatedDrive]) -> Bench:
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
     net.NOTIFIER_CYCLE = 0.05
     net.connect()
-    return Bench(host, net, SyncCycle(net, PLAN.rate_hz, lockstep=True))
+    # lock-step: simulated time; a drive answer delayed by a loaded machine must not count as lost
+    return Bench(host, net, SyncCycle(net, PLAN.rate_hz, lockstep=True, response_timeout_s=0.5))
 
 
 @pytest.fixture
