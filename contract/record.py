@@ -26,6 +26,7 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
+    TypeAdapter,
     ValidationError,
     WithJsonSchema,
     model_validator,
@@ -164,7 +165,9 @@ class RecordSignals(BaseModel):
     """
 
     model_config = ConfigDict(extra="allow")
-    u: Samples | None  # required; None only in a current-driven test (TestRecord fills it)
+    # Required; None only in a current-driven test (TestRecord fills it). The published schema
+    # says "array": a null u is refused for every voltage test, and the backend stores no other.
+    u: Annotated[Samples | None, WithJsonSchema(TypeAdapter(Samples).json_schema())]
     i_demand: Samples | None = None
     i: Samples
     w: Samples

@@ -2021,7 +2021,7 @@ export interface components {
              */
             i_demand: (number | null)[] | null;
             /** U */
-            u: (number | null)[] | null;
+            u: (number | null)[];
             /** W */
             w: (number | null)[];
             /**
