@@ -14,17 +14,45 @@ when its condition has returned past a *recovery margin*, in every one of the la
 
 With the defaults (margin 0.2, three tests) friction (watch 10 %, alarm 20 %) must be back under
 8 % for three tests in a row to clear. A worsening is never delayed. Pure functions on
-`actuator.health` points: no I/O.
+`actuator.health` points: no I/O. The closed-loop tests' alarms (`backend.loop_trend`) use the same
+rule on their own points (`actuator.health.LoopPoint`, `actuator.health.LoopThresholds`): anything
+with the shape of `Judged` and `Limits` will do.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
-from actuator import health
+__all__ = ["Hysteresis", "Judged", "Limits"]
 
-__all__ = ["Hysteresis"]
+
+class Level(Protocol):
+    """One parameter of one test: its level and its change against the baseline [%]."""
+
+    @property
+    def level(self) -> str: ...
+    @property
+    def change_pct(self) -> float: ...
+
+
+class Judged(Protocol):
+    """One assessed test (`actuator.health.PointHealth`, `actuator.health.LoopPoint`)."""
+
+    @property
+    def in_baseline(self) -> bool: ...
+    @property
+    def parameters(self) -> Mapping[str, Level]: ...
+
+
+class Limits(Protocol):
+    """Watch and alarm thresholds per parameter [%] (`actuator.health.Thresholds`, ...)."""
+
+    @property
+    def watch_pct(self) -> Mapping[str, float]: ...
+    @property
+    def alarm_pct(self) -> Mapping[str, float]: ...
 
 
 @dataclass(frozen=True)
@@ -33,10 +61,10 @@ class Hysteresis:
 
     Parameters
     ----------
-    points : sequence of PointHealth
+    points : sequence of Judged (PointHealth, LoopPoint)
         The actuator's assessed tests in time order (baseline members are ignored); only the last
         ``clear_tests`` matter.
-    thresholds : Thresholds
+    thresholds : Limits (Thresholds, LoopThresholds)
         The thresholds the points were assessed against [%].
     margin : float
         Recovery margin, a fraction of the threshold in [0, 1) [-].
@@ -45,8 +73,8 @@ class Hysteresis:
         points given (the upload path gives the trend window, at least 3 tests).
     """
 
-    points: Sequence[health.PointHealth]
-    thresholds: health.Thresholds
+    points: Sequence[Judged]
+    thresholds: Limits
     margin: float = 0.2
     clear_tests: int = 3
 
@@ -83,7 +111,9 @@ class Hysteresis:
             return "watch"
         return None
 
-    def _back_inside(self, params: Sequence[str], limits: dict[str, float], levels: tuple[str, ...]) -> bool:
+    def _back_inside(
+        self, params: Sequence[str], limits: Mapping[str, float], levels: tuple[str, ...]
+    ) -> bool:
         """Every recent test has every parameter at one of ``levels`` and inside the margin."""
         keep = 1.0 - self.margin
         return all(

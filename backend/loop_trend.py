@@ -6,7 +6,10 @@ order, recomputed from the stored rows on every read and every upload, so a late
 (store-and-forward) lands in its place. The levels of the newest test raise, update or clear the
 actuator's loop alarms (`backend.services.alarms.sync_alarms` with ``scope="loop"``: causes
 ``loop_friction`` for viscous and Coulomb friction, ``loop_mass`` for the mass; the offset is
-trended, never alarmed). The actuator's ``status`` stays that of its condition-monitoring tests.
+trended, never alarmed), with the condition monitoring's hysteresis (`backend.alarm_hysteresis`,
+the same ``EMA_ALARM_RECOVERY_MARGIN`` and ``EMA_ALARM_CLEAR_TESTS``): an alarm rises at once and
+clears, or softens, only once its parameters have been back past the margin for that many loop
+tests. The actuator's ``status`` stays that of its condition-monitoring tests.
 """
 
 from __future__ import annotations
@@ -24,12 +27,15 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from actuator.health import (
+    LOOP_FAULT_FAMILIES,
     LOOP_MONITORED,
     LOOP_PARAMETERS,
     LoopPoint,
     LoopThresholds,
     assess_loop_series,
 )
+from backend.alarm_hysteresis import Hysteresis
+from backend.config import Settings
 from backend.services.alarms import Condition, sync_alarms
 from db.models import Actuator, LoopTestRun
 
@@ -42,10 +48,7 @@ TITLES = {
     "coulomb_N": "Coulomb friction Fc",
     "offset_N": "offset (trended, not alarmed)",
 }
-LOOP_CAUSES: dict[str, tuple[str, ...]] = {
-    "loop_friction": ("viscous_Ns_per_m", "coulomb_N"),
-    "loop_mass": ("mass_kg",),
-}
+LOOP_CAUSES = LOOP_FAULT_FAMILIES
 _MESSAGES = {
     "loop_friction": "friction at the load changed (closed-loop identification)",
     "loop_mass": "mass at the load changed: inertia, or the torque constant (closed-loop identification)",
@@ -105,9 +108,14 @@ def loop_trend_data(session: Session, a: Actuator, limit: int = 1000) -> dict[st
     }
 
 
-def refresh_loop_alarms(session: Session, a: Actuator) -> None:
-    """Bring the actuator's loop alarms in line with its newest accepted loop test."""
-    _, points = _assess(_series(session, a), LoopThresholds())
+def refresh_loop_alarms(session: Session, a: Actuator, settings: Settings) -> None:
+    """Bring the actuator's loop alarms in line with its newest accepted loop test.
+
+    An open alarm whose condition is gone or milder is held by the hysteresis of ``settings``
+    (``alarm_recovery_margin``, ``alarm_clear_tests``); a worsening is never delayed.
+    """
+    thresholds = LoopThresholds()
+    _, points = _assess(_series(session, a), thresholds)
     last = points[-1] if points else None
     conditions = []
     if last is not None and not last.in_baseline:
@@ -118,7 +126,12 @@ def refresh_loop_alarms(session: Session, a: Actuator) -> None:
             severity = "alarm" if any(last.levels[p] == "alarm" for p in bad) else "watch"
             changes = ", ".join(f"{p} {last.change_pct[p]:+.1f} %" for p in bad)
             conditions.append(Condition(cause, severity, tuple(bad), f"{_MESSAGES[cause]} ({changes})"))
-    sync_alarms(session, a, conditions, scope="loop")
+    hysteresis = None  # while the baseline forms there is nothing to recover against
+    if last is not None and not last.in_baseline:
+        hysteresis = Hysteresis(
+            points, thresholds, settings.alarm_recovery_margin, settings.alarm_clear_tests
+        )
+    sync_alarms(session, a, conditions, hysteresis=hysteresis, scope="loop")
 
 
 def loop_trend_csv(data: dict[str, Any]) -> str:

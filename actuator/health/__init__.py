@@ -40,6 +40,7 @@ from actuator.health.like_units import (
     unit_value,
 )
 from actuator.health.loop_trend import (
+    LOOP_FAULT_FAMILIES,
     LOOP_MONITORED,
     LOOP_PARAMETERS,
     LoopBaseline,
@@ -74,6 +75,7 @@ __all__ = [
     "FAULT_FAMILIES",
     "FORECAST_STATES",
     "LEVELS",
+    "LOOP_FAULT_FAMILIES",
     "LOOP_MONITORED",
     "LOOP_PARAMETERS",
     "MIN_SCALE_REL",

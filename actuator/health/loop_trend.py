@@ -40,9 +40,11 @@ import numpy as np
 from actuator.health.cusum import cusum_update
 
 __all__ = [
+    "LOOP_FAULT_FAMILIES",
     "LOOP_MONITORED",
     "LOOP_PARAMETERS",
     "LoopBaseline",
+    "LoopLevel",
     "LoopPoint",
     "LoopThresholds",
     "assess_loop_series",
@@ -52,6 +54,11 @@ __all__ = [
 LOOP_PARAMETERS: tuple[str, ...] = ("mass_kg", "viscous_Ns_per_m", "coulomb_N", "offset_N")
 LOOP_MONITORED: tuple[str, ...] = ("mass_kg", "viscous_Ns_per_m", "coulomb_N")
 """The health-relevant ones (see the module docstring); ``offset_N`` is trended only."""
+LOOP_FAULT_FAMILIES: dict[str, tuple[str, ...]] = {
+    "loop_friction": ("viscous_Ns_per_m", "coulomb_N"),
+    "loop_mass": ("mass_kg",),
+}
+"""The loop alarms' causes and the parameters each stands for (an alarm clears when all recover)."""
 
 _DIRECTIONS = (("up", 1.0), ("down", -1.0))
 _LEVEL_RANK = {"ok": 0, "watch": 1, "alarm": 2}
@@ -112,6 +119,14 @@ class LoopBaseline:
 
 
 @dataclass(frozen=True)
+class LoopLevel:
+    """One monitored parameter of one test: its level and its change [% of its scale]."""
+
+    level: str
+    change_pct: float
+
+
+@dataclass(frozen=True)
 class LoopPoint:
     """One test against the baseline: per parameter change [%], u [%], z, CUSUMs and level.
 
@@ -125,6 +140,12 @@ class LoopPoint:
     z: dict[str, float] = field(default_factory=dict)
     levels: dict[str, str] = field(default_factory=dict)
     cusum: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def parameters(self) -> dict[str, LoopLevel]:
+        """Per monitored parameter its level and change, the shape of `PointHealth.parameters`
+        (what the alarms' hysteresis reads); empty in the baseline."""
+        return {p: LoopLevel(v, self.change_pct[p]) for p, v in self.levels.items()}
 
     @property
     def level(self) -> str:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from actuator.health import FAULT_FAMILIES
+from actuator.health import FAULT_FAMILIES, LOOP_FAULT_FAMILIES
 from backend.alarm_hysteresis import Hysteresis
 from backend.webhooks.events import alarm_changed
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
@@ -175,7 +175,7 @@ def acknowledge(session: Session, alarm: Alarm, actor: str, comment: str) -> boo
 
 def _family(alarm: Alarm) -> tuple[str, ...]:
     """The parameters whose recovery clears an alarm: its cause's family (or those it blamed)."""
-    return FAULT_FAMILIES.get(alarm.cause) or tuple(alarm.parameters)
+    return FAULT_FAMILIES.get(alarm.cause) or LOOP_FAULT_FAMILIES.get(alarm.cause) or tuple(alarm.parameters)
 
 
 def _event(session: Session, alarm: Alarm, kind: str, actor: str, **detail: object) -> None:

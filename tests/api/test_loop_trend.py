@@ -76,10 +76,42 @@ def test_a_friction_rise_is_trended_and_alarmed(api: Api) -> None:
     assert api.get("/api/v1/actuators/EMA-0001").json()["open_alarms"] == 1
     # the condition monitoring's assessment (no perturbation test here) leaves the loop alarm alone
     assert api.get("/api/v1/actuators/EMA-0001").json()["status"] == "unknown"
-    # back to normal: the alarm clears, waiting for its acknowledgement
-    _upload(api, 7)
+    # back to normal: with hysteresis (3 tests inside 80 % of the watch threshold) the alarm holds
+    # for two tests and clears at the third, then waits for its acknowledgement
+    for seed in (7, 8):
+        _upload(api, seed)
+        (alarm,) = _loop_alarms(api)
+        assert (alarm["state"], alarm["severity"]) == ("active_unacknowledged", "alarm"), seed
+    _upload(api, 9)
     (alarm,) = _loop_alarms(api)
     assert alarm["state"] == "cleared_unacknowledged"
+
+
+def test_a_loop_alarm_softens_and_clears_with_hysteresis(api: Api) -> None:
+    """Alarm (friction +50 %) -> watch only after three tests under 80 % of the alarm threshold
+    (+12 %: watch, inside 16 %) -> cleared only after three under 80 % of the watch threshold."""
+    _register(api)
+    for seed in range(1, 6):
+        _upload(api, seed)
+    _upload(api, 6, friction=1.5)
+    seen = []
+    for seed, friction in ((7, 1.12), (8, 1.12), (9, 1.12), (10, 1.0), (11, 1.0), (12, 1.0)):
+        point = _upload(api, seed, friction)
+        trend = api.get("/api/v1/actuators/EMA-0001/loop-trend").json()["points"][-1]
+        assert trend["test_uid"] == point["test_uid"]
+        (alarm,) = _loop_alarms(api)
+        seen.append((trend["levels"]["viscous_Ns_per_m"], alarm["severity"], alarm["state"]))
+    active = "active_unacknowledged"
+    assert seen == [
+        ("watch", "alarm", active),  # the condition is milder at once; the alarm holds
+        ("watch", "alarm", active),
+        ("watch", "watch", active),  # three tests inside 16 %: softens
+        ("ok", "watch", active),  # back to normal; held
+        ("ok", "watch", active),
+        ("ok", "watch", "cleared_unacknowledged"),  # three tests inside 8 %: clears
+    ]
+    kinds = [e["kind"] for e in api.get(f"/api/v1/alarms/{alarm['alarm_id']}/history").json()]
+    assert kinds.count("raised") == 1 and kinds[-1] == "returned_to_normal"
 
 
 def test_the_loop_trend_as_csv_and_png(api: Api) -> None:

@@ -22,9 +22,10 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from actuator.identification.records import identify_record
-from backend.api.deps import CurrentReader, SessionDep, SessionsDep, requires
+from backend.api.deps import CurrentReader, SessionDep, SessionsDep, SettingsDep, requires
 from backend.api.params import ActuatorIdPath, Offset, TestUid
 from backend.auth import Principal
+from backend.config import Settings
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.loop_trend import refresh_loop_alarms
 from backend.services.lookup import get_actuator, with_actuator
@@ -125,17 +126,20 @@ def _no_constant(name: str) -> None:
     },
 )
 async def upload_loop_test(
-    request: Request, sessions: SessionsDep, who: Annotated[Principal, Depends(requires("upload_test"))]
+    request: Request,
+    sessions: SessionsDep,
+    settings: SettingsDep,
+    who: Annotated[Principal, Depends(requires("upload_test"))],
 ) -> JSONResponse:
     """Identify and store a closed-loop record. The same record again (same test_uid and content)
     returns 200 with the stored result and changes nothing, so a gateway can retry safely."""
     record, digest = _parse(await request.body())
-    status, payload = await run_in_threadpool(_store, sessions, record, digest, who)
+    status, payload = await run_in_threadpool(_store, sessions, record, digest, who, settings)
     return JSONResponse(payload, status_code=status)
 
 
 def _store(
-    sessions: sessionmaker[Session], record: LoopRecord, digest: str, who: Principal
+    sessions: sessionmaker[Session], record: LoopRecord, digest: str, who: Principal, settings: Settings
 ) -> tuple[int, dict[str, Any]]:
     uid = str(record.test_uid)
     with sessions() as session:
@@ -176,7 +180,7 @@ def _store(
         try:
             if result.accepted:
                 session.flush()
-                refresh_loop_alarms(session, a)
+                refresh_loop_alarms(session, a, settings)
             session.commit()
         except IntegrityError:  # the same test_uid committed concurrently: look again
             session.rollback()
