@@ -39,8 +39,8 @@ from gateway.clock import SimClock
 from gateway.control import LiveLoops, LoopConfig, LoopTestPlan
 from gateway.jobs import InlineJobs
 from gateway.runtime import run_simulated
+from gateway.service import GatewayService, ServiceConfig
 from gateway.service.loop_schedule import LoopSchedule
-from gateway.service.service import GatewayService, ServiceConfig
 from gateway.service.spool import Spool
 from gateway.sim import NodeConfig, NodeHost, SimulatedNode
 from gateway.sim.stories import Healthy

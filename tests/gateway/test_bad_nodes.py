@@ -24,7 +24,7 @@ from gateway.can import TestPlan, canlog
 from gateway.can import protocol as wire
 from gateway.can.canlog import write_can_log
 from gateway.can.protocol import Protocol
-from gateway.service.service import ServiceConfig
+from gateway.service import ServiceConfig
 from tests.gateway.conftest import Rig, Tamper, quiet_node
 
 PROTO = Protocol.load()

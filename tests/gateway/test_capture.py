@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from gateway.can import TestAssembly, TestPlan
 from gateway.can import protocol as wire
 from gateway.can.protocol import Protocol
-from gateway.service.service import ServiceConfig
+from gateway.service import ServiceConfig
 from tests.gateway.conftest import Rig, quiet_node
 
 PROTO = Protocol.load()

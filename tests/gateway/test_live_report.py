@@ -8,8 +8,8 @@ import httpx
 
 from gateway.control import LoopConfig
 from gateway.jobs import InlineJobs
+from gateway.service import ServiceConfig
 from gateway.service.live_report import LiveLoopReporter
-from gateway.service.service import ServiceConfig
 from gateway.service.uploader import BackendUnavailableError
 from tests.gateway.conftest import LiveBackend
 from tests.gateway.test_live_loop import node, rigs  # noqa: F401 - the fixture

@@ -25,8 +25,8 @@ from actuator.identification.records import identify_record
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS
 from contract.loop_record import parse_loop_record
 from gateway.control import Estimate, LoopConfig, LoopTestPlan, force_per_unit
+from gateway.service import ServiceConfig
 from gateway.service.loop_schedule import LoopSchedule
-from gateway.service.service import ServiceConfig
 from gateway.sim.stories import Healthy
 from tests.gateway.conftest import LiveBackend
 from tests.gateway.test_live_loop import node, rigs  # noqa: F401  (the rig fixture)

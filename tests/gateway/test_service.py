@@ -16,7 +16,7 @@ import pytest
 from actuator.model.params import Constants
 from gateway.can import TestPlan
 from gateway.can import protocol as wire
-from gateway.service.service import ServiceConfig
+from gateway.service import ServiceConfig
 from tests.gateway.conftest import LiveBackend, Rig, quiet_node
 from tests.gateway.test_capture import StreamTamper
 

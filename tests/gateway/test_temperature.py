@@ -22,7 +22,7 @@ from gateway.can import canlog
 from gateway.can import protocol as wire
 from gateway.can.capture import TestPlan
 from gateway.can.protocol import DBC_PATH, Protocol
-from gateway.service.service import ServiceConfig
+from gateway.service import ServiceConfig
 from gateway.sim.fleet import simulated_fleet
 from gateway.sim.thermal import ThermalEnvironment, parse_thermal
 from tests.gateway.conftest import Rig, quiet_node
