@@ -1,6 +1,7 @@
 """The CAN side of the gateway: the EMA protocol, the bus, and a test from its plan to its record.
 
-- ``protocol``: typed frames encoded and decoded with cantools from ``gateway/ema.dbc`` (the DBC
+- ``frames``: the protocol's vocabulary: one frozen dataclass per message, the enums and bit flags;
+- ``protocol``: those frames encoded and decoded with cantools from ``gateway/ema.dbc`` (the DBC
   stays at the top of ``gateway/``, where the docs and CAN tools point; `DBC_PATH`);
 - ``bus``: the python-can bus from settings (`open_bus`);
 - ``testplan``: what the gateway asks of a node for a test (`TestPlan`);
