@@ -26,6 +26,8 @@ covariance accounts for what was lost.
 
 from __future__ import annotations
 
+import cmath
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,34 +39,76 @@ from actuator.model.statespace import identifiable_ss, zoh
 __all__ = ["Refinement", "friction_score", "output_sensitivities", "refine"]
 
 Array = NDArray[np.float64]
+Num = float | complex
 
 
-def _zoh2(A: Array, B: Array, dt: float) -> tuple[Array, Array] | None:
-    """Closed-form ZOH of a 2-state system (Putzer's formula), or None near repeated poles.
+def _zoh2(a00: Num, a01: Num, a10: Num, a11: Num, dt: float) -> tuple[complex, ...] | None:
+    """Scalars of the closed-form ZOH of a 2-state system (Putzer's formula), or None near
+    repeated poles.
 
-    ``exp(A t) = c0 I + c1 A`` with scalar functions of the two eigenvalues; the same for the
-    integral that gives ``Bd``. Ten times faster than a general `expm` for these tiny matrices,
-    and analytic, so complex-step derivatives pass through it.
+    ``exp(A t) = c0 I + c1 A`` with scalar functions of the two eigenvalues, and the integral of
+    it over one period ``d0 I + d1 A``. Returns ``(c0, c1, d0, d1)``. Python scalars, not numpy:
+    for a 2x2 matrix the call overhead of numpy is most of the cost, and complex-step
+    derivatives pass through these analytic formulas.
+
+    Parameters
+    ----------
+    a00, a01, a10, a11 : float or complex
+        Entries of the state matrix A [1/s and mixed units].
+    dt : float
+        Sample period [s].
     """
-    tr = A[0, 0] + A[1, 1]
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    root = np.sqrt(complex(tr * tr - 4.0 * det)) if not np.iscomplexobj(A) else np.sqrt(tr * tr - 4.0 * det)
+    tr = a00 + a11
+    det = a00 * a11 - a01 * a10
+    root = cmath.sqrt(tr * tr - 4.0 * det)
     l1, l2 = (tr + root) / 2.0, (tr - root) / 2.0
     gap = l1 - l2
     if abs(gap) < 1e-6 * max(abs(l1), abs(l2), 1.0 / dt) or abs(l1) * dt < 1e-9 or abs(l2) * dt < 1e-9:
         return None
-    e1, e2 = np.exp(l1 * dt), np.exp(l2 * dt)
-    c0 = (l1 * e2 - l2 * e1) / gap
-    c1 = (e1 - e2) / gap
+    e1, e2 = cmath.exp(l1 * dt), cmath.exp(l2 * dt)
     f1, f2 = (e1 - 1.0) / l1, (e2 - 1.0) / l2  # integrals of exp(l s) over one period
-    d0 = (l1 * f2 - l2 * f1) / gap
-    d1 = (f1 - f2) / gap
-    eye = np.eye(2)
-    Ad = c0 * eye + c1 * A
-    Bd = (d0 * eye + d1 * A) @ B
-    if not np.iscomplexobj(A):
-        Ad, Bd = Ad.real, Bd.real
-    return Ad, Bd
+    return (l1 * e2 - l2 * e1) / gap, (e1 - e2) / gap, (l1 * f2 - l2 * f1) / gap, (f1 - f2) / gap
+
+
+def _theta_values(q: Sequence[Num], dt: float, amplifier_gain: float, tau: Num | None) -> list[Num]:
+    """`_theta` as a list of Python scalars (complex when ``q`` or ``tau`` is)."""
+    R, L, Ke, beta, gamma = q
+    a00, a01, a10, a11 = -R / L, -Ke / L, gamma, -beta
+    fast = _zoh2(a00, a01, a10, a11, dt)
+    if fast is None:  # near repeated poles: the general matrix exponential
+        return list(_theta_general(np.asarray(q), dt, amplifier_gain, tau))
+    c0, c1, d0, d1 = fast
+    m00, m01, m10, m11 = d0 + d1 * a00, d1 * a01, d1 * a10, d0 + d1 * a11
+    Ad00, Ad01, Ad10, Ad11 = c0 + c1 * a00, c1 * a01, c1 * a10, c0 + c1 * a11
+    g = amplifier_gain / L
+    cols = [(m00 * g, m10 * g)]
+    if tau is not None:
+        cols.append((-m01 * tau, -m11 * tau))
+    real = not any(isinstance(x, complex) for x in (*q, tau))
+    if real:  # the eigenvalues were complex numbers; the exponential is real
+        Ad00, Ad01, Ad10, Ad11 = Ad00.real, Ad01.real, Ad10.real, Ad11.real
+        cols = [(b0.real, b1.real) for b0, b1 in cols]
+    out: list[Num] = [-(Ad00 + Ad11), Ad00 * Ad11 - Ad01 * Ad10]
+    # Numerators C_j adj(zI - Ad) b for each input column b, outputs I = x1 and w = x2.
+    for b0, b1 in cols:
+        out += [b0, -Ad11 * b0 + Ad01 * b1, b1, Ad10 * b0 - Ad00 * b1]
+    return out
+
+
+def _theta_general(q: Array, dt: float, amplifier_gain: float, tau: Num | None) -> Array:
+    """`_theta` through the general matrix exponential (for near-repeated poles)."""
+    A, B = identifiable_ss(q, amplifier_gain)
+    if tau is not None:
+        B = np.hstack([B, np.array([[0.0 * tau], [-tau]])])
+    Ad, Bd = zoh(A, B, dt)
+    a = np.array([-np.trace(Ad), np.linalg.det(Ad)])
+    parts = [a]
+    for m in range(Bd.shape[1]):
+        b = Bd[:, m]
+        parts.append(
+            np.array([b[0], -Ad[1, 1] * b[0] + Ad[0, 1] * b[1], b[1], Ad[1, 0] * b[0] - Ad[0, 0] * b[1]])
+        )
+    return np.concatenate(parts)
 
 
 def _theta(q: Array, dt: float, amplifier_gain: float, tau: complex | float | None = None) -> Array:
@@ -73,20 +117,8 @@ def _theta(q: Array, dt: float, amplifier_gain: float, tau: complex | float | No
     The inputs are the voltage and, when ``tau`` is given, a friction-torque input of unit shape
     (the sign of the speed) scaled by ``tau = Tc / J`` [rad/s^2].
     """
-    A, B = identifiable_ss(q, amplifier_gain)
-    if tau is not None:
-        B = np.hstack([B, np.array([[0.0 * tau], [-tau]])])
-    fast = _zoh2(A, B, dt)
-    Ad, Bd = fast if fast is not None else zoh(A, B, dt)
-    a = np.array([-np.trace(Ad), np.linalg.det(Ad)])
-    # Numerators C_j adj(zI - Ad) b for each input column b, outputs I = x1 and w = x2.
-    parts = [a]
-    for m in range(Bd.shape[1]):
-        b = Bd[:, m]
-        parts.append(
-            np.array([b[0], -Ad[1, 1] * b[0] + Ad[0, 1] * b[1], b[1], Ad[1, 0] * b[0] - Ad[0, 0] * b[1]])
-        )
-    return np.concatenate(parts)
+    values = _theta_values(np.asarray(q).tolist(), dt, amplifier_gain, tau)
+    return np.array(values)
 
 
 def _theta_jacobian(
@@ -98,21 +130,21 @@ def _theta_jacobian(
     derivative to machine precision with one evaluation per coordinate and no cancellation.
     """
     h = 1e-20
+    base = [complex(x) for x in np.asarray(q).tolist()]
+    step = cmath.exp(1j * h)
     cols = []
-    for k in np.flatnonzero(free):
-        qc = q.astype(complex)
-        qc[k] *= np.exp(1j * h)
-        cols.append(_theta(qc, dt, amplifier_gain, tau).imag / h)
+    for k in np.flatnonzero(free).tolist():
+        qc = base.copy()
+        qc[k] *= step
+        cols.append([v.imag / h for v in _theta_values(qc, dt, amplifier_gain, tau)])
     if tau is not None:
-        cols.append(_theta(q.astype(complex), dt, amplifier_gain, tau + 1j * h).imag / h)
-    return np.column_stack(cols)
+        cols.append([v.imag / h for v in _theta_values(base, dt, amplifier_gain, tau + 1j * h)])
+    return np.array(cols).T
 
 
-def _filtered(theta: Array, x: Array) -> tuple[Array, Array]:
-    """``x / A`` and ``x / A^2`` for the model's denominator (x may hold several rows)."""
-    den = np.array([1.0, theta[0], theta[1]])
-    v = signal.lfilter([1.0], den, x, axis=-1)
-    return v, signal.lfilter([1.0], den, v, axis=-1)
+def _filtered(theta: Array, x: Array) -> Array:
+    """``x / A`` for the model's denominator, row by row (one filter call for every row)."""
+    return np.asarray(signal.lfilter([1.0], [1.0, theta[0], theta[1]], x, axis=-1), dtype=float)
 
 
 def _outputs(theta: Array, v: Array) -> Array:
@@ -121,34 +153,35 @@ def _outputs(theta: Array, v: Array) -> Array:
     ``v`` holds the inputs filtered by 1/A, shape (n_inputs, n) or (n,).
     """
     v = np.atleast_2d(v)
+    b = theta[2:].reshape(v.shape[0], 2, 2)  # [input m, output j, lag]
     # np.empty, not np.zeros: a large calloc maps fresh zero pages, which costs more than the filter.
     out = np.empty((2, v.shape[1]))
-    out[:, :2] = 0.0
-    for j in range(2):
-        out[j, 1:] = 0.0
-        for m in range(v.shape[0]):
-            c = 2 + 4 * m + 2 * j
-            out[j, 1:] += theta[c] * v[m, :-1]
-            out[j, 2:] += theta[c + 1] * v[m, :-2]
+    out[:, 0] = 0.0
+    np.matmul(b[:, :, 0].T, v[:, :-1], out=out[:, 1:])
+    out[:, 2:] += b[:, :, 1].T @ v[:, :-2]
     return out
 
 
-def _sensitivities(theta: Array, inputs: Array) -> tuple[Array, Array, Array]:
-    """Model outputs, their derivatives ``S[j, m, k] = d yhat_j(k) / d theta_m`` and ``inputs / A``."""
-    v, v2 = _filtered(theta, inputs)
+def _sensitivities(theta: Array, inputs: Array, v: Array | None = None) -> tuple[Array, Array, Array]:
+    """Model outputs, their derivatives ``S[j, m, k] = d yhat_j(k) / d theta_m`` and ``inputs / A``.
+
+    ``v``, when given, is ``inputs / A`` already filtered (by the line search that accepted
+    ``theta``), so that it is not filtered twice.
+    """
+    if v is None:
+        v = _filtered(theta, inputs)
+    v2 = _filtered(theta, v)
     yhat = _outputs(theta, v)
     z = _outputs(theta, v2)  # yhat_j / A
-    n = inputs.shape[1]
-    S = np.empty((2, theta.size, n))
-    S[:, :, :2] = 0.0
+    n_in, n = v.shape
+    S = np.zeros((2, theta.size, n))
+    S[:, 0, 1:] = -z[:, :-1]
+    S[:, 1, 2:] = -z[:, :-2]
     for j in range(2):
-        S[j, 0, 1:] = -z[j, :-1]
-        S[j, 1, 2:] = -z[j, :-2]
-        for m in range(inputs.shape[0]):
-            own, other = 2 + 4 * m + 2 * j, 2 + 4 * m + 2 * (1 - j)
+        for m in range(n_in):
+            own = 2 + 4 * m + 2 * j  # one output does not depend on the other's numerator
             S[j, own, 1:] = v[m, :-1]
             S[j, own + 1, 2:] = v[m, :-2]
-            S[j, other : other + 2] = 0.0  # one output does not depend on the other's numerator
     return yhat, S, v
 
 
@@ -289,7 +322,7 @@ def refine(
         if float(step @ grad) < tol:
             q, tau = _apply(q, tau, free, step)
             theta = _theta(q, dt, amplifier_gain, tau)
-            yhat = _outputs(theta, _filtered(theta, inputs)[0])
+            yhat = _outputs(theta, _filtered(theta, inputs))
             resid = mask.resid(y - yhat)
             converged = True
             break
@@ -297,7 +330,8 @@ def refine(
         for _ in range(20):  # halve the step until the criterion decreases
             q_new, tau_new = _apply(q, tau, free, step)
             theta_new = _theta(q_new, dt, amplifier_gain, tau_new)
-            resid_new = mask.resid(y - _outputs(theta_new, _filtered(theta_new, inputs)[0]))
+            v_new = _filtered(theta_new, inputs)
+            resid_new = mask.resid(y - _outputs(theta_new, v_new))
             if _cost(resid_new, var) <= cost:
                 break
             step *= 0.5
@@ -305,7 +339,8 @@ def refine(
             converged = True  # no decrease along the Gauss-Newton direction: at the optimum to precision
             break
         q, tau = q_new, tau_new
-        yhat, S, _ = _sensitivities(theta_new, inputs)
+        # The accepted trial's filtered inputs are reused: one filter pass fewer per step.
+        yhat, S, _ = _sensitivities(theta_new, inputs, v_new)
         S = mask.rows(S)
         resid = mask.resid(y - yhat)
         var = np.maximum(mask.var(resid), 1e-300)
@@ -351,9 +386,8 @@ def _score_covariance(S: Array, resid: Array, var: Array, T: Array) -> Array:
     expectation is the information matrix. Missing samples contribute zeros.
     """
     n = S.shape[2]
-    g = T.T @ (S[0] * (resid[0] / var[0]))
-    for j in range(1, S.shape[0]):
-        g += T.T @ (S[j] * (resid[j] / var[j]))
+    weighted = resid / var[:, None]
+    g = T.T @ np.einsum("jmk,jk->mk", S, weighted)
     # The Bartlett-weighted sum of the lag products is (1 / (L + 1)) h h' for the moving sums
     # h(k) = g(k) + .. + g(k - L) over the full overlap: one product instead of L + 1.
     lags = score_lags(n)
@@ -385,7 +419,8 @@ class _Mask:
     def var(self, r: Array) -> Array:
         """Variance per output over the observed samples (``r`` is zero at the missing ones)."""
         if self.observed is None or self.count is None:
-            return np.asarray(r.var(axis=1), dtype=float)
+            dev = r - (r.sum(axis=1) / r.shape[1])[:, None]
+            return np.asarray(_row_squares(dev) / r.shape[1], dtype=float)
         mean = r.sum(axis=1) / self.count
         dev = np.where(self.observed, r - mean[:, None], 0.0)
         return np.asarray((dev**2).sum(axis=1) / self.count, dtype=float)
@@ -423,7 +458,7 @@ def friction_score(
     if fit.sensitivity is None:
         raise ValueError("the fit carries no sensitivities")
     theta = _theta(fit.q, dt, amplifier_gain, 1.0)
-    v, _ = _filtered(theta, torque_shape)
+    v = _filtered(theta, torque_shape)
     # Response of the outputs to the torque input at tau = 1: d yhat / d tau at tau = 0.
     ys = _outputs(np.concatenate([theta[:2], theta[6:10]]), v)
     resid = y - fit.yhat
@@ -453,14 +488,19 @@ def _apply(q: Array, tau: float | None, free: Array, step: Array) -> tuple[Array
 
 
 def _cost(resid: Array, var: Array) -> float:
-    return float(np.sum(np.sum(resid**2, axis=1) / var))
+    return float(_row_squares(resid) @ (1.0 / var))
+
+
+def _row_squares(x: Array) -> Array:
+    """``sum_k x[j, k]^2`` per row, shape (n_rows,): one pass, no squared temporary."""
+    return np.asarray(np.einsum("jk,jk->j", x, x), dtype=float)
 
 
 def _normal_equations(S: Array, resid: Array, var: Array, T: Array) -> tuple[Array, Array]:
     """Gauss-Newton normal equations in ``log q``: ``sum_j T' S_j' S_j T / s_j^2`` and the gradient."""
-    normal = np.zeros((T.shape[1], T.shape[1]))
-    grad = np.zeros(T.shape[1])
-    for j in range(S.shape[0]):
-        normal += T.T @ (S[j] @ S[j].T) @ T / var[j]
-        grad += T.T @ (S[j] @ resid[j]) / var[j]
+    w = 1.0 / var
+    # Both outputs in one batched product each: the Gram matrices S_j S_j' and S_j r_j.
+    gram = np.matmul(S, S.transpose(0, 2, 1))
+    normal = T.T @ np.tensordot(w, gram, axes=1) @ T
+    grad = T.T @ (w @ np.matmul(S, resid[:, :, None])[:, :, 0])
     return normal, grad

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,79 +67,96 @@ class SrivResult:
         return np.concatenate([self.a, self.b.ravel()])
 
 
-def _lags(x: Array, first: int, count: int, out: Array | None = None) -> Array:
-    """Rows ``x(k - first) .. x(k - first - count + 1)``, zero before the start (from rest).
-
-    Returns shape (count, n): rows, so that each lag is a contiguous copy.
-    """
-    n = x.size
-    if out is None:
-        out = np.empty((count, n))
-    for c in range(count):
-        lag = first + c
-        out[c, :lag] = 0.0
-        out[c, lag:] = x[: n - lag]
-    return out
-
-
 @lru_cache(maxsize=16)
-def _layout(na: int, nb: int, n_out: int) -> tuple[tuple[Any, Any, Any, Array, Array, int], ...]:
-    """Index arrays that pick each output's IV blocks out of the Gram matrix of `_solve`.
+def _layout(na: int, nb: int, nk: int, n_out: int) -> _Layout:
+    """Where everything of `_Workspace.solve` comes from, computed once per model structure."""
+    return _Layout(na, nb, nk, n_out)
 
-    Per output: (theta block, psi x phi block, psi x psi block, theta indices, psi rows, target).
+
+class _Layout:
+    """Index maps of the weighted IV normal equations (one model structure).
+
+    The lag matrix K has the rows ``[uf lags nk.., (xf_j lags 1..na, yf_j lags 1..na, yf_j) for
+    each output j]``; its Gram matrix G holds every product the equations need. For output j the
+    regressor is ``phi_j = [-yf_j lags, uf lags]`` and the instrument ``psi_j`` the same with the
+    auxiliary-model output ``xf_j``; the numerator columns of the other outputs are zero, so only
+    compact blocks are needed. They are gathered from G by flat index maps, with a sign for the
+    output lags (which enter the regressors negated), so that every output's contribution is one
+    fancy index and the weighted sum over outputs one product.
     """
-    width = 2 * na + 1
-    out = []
-    for j in range(n_out):
-        c = nb + j * width
-        psi = np.r_[c : c + na, 0:nb]  # instrument: aux-model lags, input lags
-        phi = np.r_[c + na : c + 2 * na, 0:nb]  # regressor: output lags, input lags
-        idx = np.r_[0:na, na + j * nb : na + (j + 1) * nb]
-        out.append((np.ix_(idx, idx), np.ix_(psi, phi), np.ix_(psi, psi), idx, psi, c + 2 * na))
-    return tuple(out)
+
+    def __init__(self, na: int, nb: int, nk: int, n_out: int) -> None:
+        width = 2 * na + 1
+        rows = nb + n_out * width
+        p = na + n_out * nb
+        self.na, self.nb, self.nk = na, nb, nk
+        self.pad = max(na, nk + nb - 1)
+        series, delays = [0] * nb, list(range(nk, nk + nb))
+        for j in range(n_out):
+            x, y = 1 + 2 * j, 2 + 2 * j  # the auxiliary model's and the measured output's rows
+            series += [x] * na + [y] * na + [y]
+            delays += [*range(1, na + 1), *range(1, na + 1), 0]
+        # Row r of K is the window of the padded series[r] that starts at offset[r].
+        self.series = np.array(series)
+        self.offset = self.pad - np.array(delays)
+        sign = np.concatenate([np.ones(nb), np.tile(np.r_[-np.ones(2 * na), 1.0], n_out)])
+        zero = rows * rows  # index of an appended zero: entries a block does not fill
+        cross = np.full((n_out, p, p), zero)
+        auto = np.full((n_out, p, p), zero)
+        target = np.full((n_out, p), zero)
+        for j in range(n_out):
+            c = nb + j * width
+            psi = np.r_[c : c + na, 0:nb]  # instrument: aux-model lags, input lags
+            phi = np.r_[c + na : c + 2 * na, 0:nb]  # regressor: output lags, input lags
+            idx = np.r_[0:na, na + j * nb : na + (j + 1) * nb]
+            cross[j][np.ix_(idx, idx)] = psi[:, None] * rows + phi[None, :]
+            auto[j][np.ix_(idx, idx)] = psi[:, None] * rows + psi[None, :]
+            target[j][idx] = psi * rows + c + 2 * na
+        signs = np.append(np.multiply.outer(sign, sign).ravel(), 0.0)
+        self.p = p
+        self.gather = np.hstack([cross.reshape(n_out, -1), auto.reshape(n_out, -1), target])
+        self.gather_sign = signs[self.gather]
+        # The numerators applied to a series: offsets of its lags nk .. nk + nb - 1.
+        self.fir_offset = self.pad - np.arange(nk, nk + nb)
 
 
-@lru_cache(maxsize=16)
-def _signs(na: int, nb: int, n_out: int) -> Array:
-    """+1 for the input lags, -1 for the output lags, +1 for the targets, in `_solve`'s order."""
-    block = np.r_[-np.ones(2 * na), 1.0]
-    return np.concatenate([np.ones(nb), np.tile(block, n_out)])
+class _Workspace:
+    """The padded series of one `sriv` (or `arx`) call, reused by every iteration.
 
-
-def _solve(
-    uf: Array, yf: Array, xf: Array, weights: Array, na: int, nb: int, nk: int, rows: Mask | None = None
-) -> tuple[Array, Array]:
-    """Weighted IV solution and the information matrix of the instruments.
-
-    For output j the regressor is ``phi_j = [-yf_j(k-1..na), uf(k-nk..)]`` and the instrument
-    ``psi_j`` the same with the auxiliary-model output ``xf_j``. The numerator columns of the other
-    outputs are zero, so only the compact blocks are needed; all of them come from one Gram matrix
-    of the series ``[uf lags, (-xf_j lags, -yf_j lags, yf_j) for each j]``; ``rows`` (boolean,
-    shape (n,)) keeps only some equations (samples) in it.
+    Row 0 holds uf, rows 1, 3, .. the prefiltered auxiliary-model outputs xf_j, rows 2, 4, .. the
+    prefiltered outputs yf_j, each after ``pad`` zeros (the system starts from rest). Every lag
+    is then a window of this one array: the lag matrix is one gather, not a copy per lag.
     """
-    n_out = yf.shape[0]
-    p = na + n_out * nb
-    width = 2 * na + 1
-    K = np.empty((nb + n_out * width, uf.size))
-    _lags(uf, nk, nb, K[:nb])
-    for j in range(n_out):
-        c = nb + j * width
-        _lags(xf[j], 1, na, K[c : c + na])
-        _lags(yf[j], 1, na, K[c + na : c + 2 * na])
-        K[c + 2 * na] = yf[j]
-    if rows is not None:
-        K[:, ~rows] = 0.0
-    G = K @ K.T
-    sign = _signs(na, nb, n_out)  # the output lags enter the regressors negated
-    G *= np.multiply.outer(sign, sign)
-    lhs = np.zeros((p, p))
-    rhs = np.zeros(p)
-    info = np.zeros((p, p))
-    for (block, cross, auto, idx, psi, target), w in zip(_layout(na, nb, n_out), weights, strict=True):
-        lhs[block] += w * G[cross]
-        rhs[idx] += w * G[psi, target]
-        info[block] += w * G[auto]
-    return np.linalg.solve(lhs, rhs), info
+
+    def __init__(self, n: int, na: int, nb: int, nk: int, n_out: int) -> None:
+        self.layout = _layout(na, nb, nk, n_out)
+        self.pad = self.layout.pad
+        self.padded = np.zeros((1 + 2 * n_out, self.pad + n))
+        self.windows = np.lib.stride_tricks.sliding_window_view(self.padded, n, axis=1)
+
+    def fir(self, b: Array, row: int) -> Array:
+        """``sum_l b_j[l] v(k - nk - l)`` for every output j, ``v`` the series in ``row``."""
+        return np.asarray(b @ self.windows[row, self.layout.fir_offset], dtype=float)
+
+    def solve(self, weights: Array, rows: Mask | None = None) -> tuple[Array, Array]:
+        """Weighted IV solution and the information matrix of the instruments.
+
+        ``weights`` are ``1/s_j^2`` per output; ``rows`` (boolean, shape (n,)) keeps only some
+        equations (samples).
+        """
+        lay = self.layout
+        K = self.windows[lay.series, lay.offset]
+        if rows is not None:
+            K[:, ~rows] = 0.0
+        G = np.empty(K.shape[0] ** 2 + 1)
+        np.matmul(K, K.T, out=G[:-1].reshape(K.shape[0], K.shape[0]))
+        G[-1] = 0.0
+        # One gather for all three: [lhs blocks, information blocks, right-hand sides] per output.
+        blocks = weights @ (G[lay.gather] * lay.gather_sign)
+        p = lay.p
+        lhs, info = blocks[: p * p].reshape(p, p), blocks[p * p : 2 * p * p].reshape(p, p)
+        rhs = blocks[2 * p * p :]
+        return np.linalg.solve(lhs, rhs), info
 
 
 def _stabilise(a: Array) -> Array:
@@ -176,26 +192,41 @@ def arx(u: Array, y: Array, na: int = 2, nb: int = 2, nk: int = 1) -> SrivResult
     ys = np.atleast_2d(np.asarray(y, dtype=float))
     n_out = ys.shape[0]
     observed = np.isfinite(ys)
-    rows = None
     if not observed.all():
         ys = np.where(observed, ys, 0.0)
-        # Equation k uses y_j(k) and y_j(k - 1 .. k - na) of every output.
-        usable = observed.all(axis=0)
-        rows = usable.copy()
-        for lag in range(1, na + 1):
-            rows[lag:] &= usable[:-lag]
-    weights = 1.0 / np.maximum(_observed_var(ys, observed), 1e-300)
-    theta, info = _solve(u, ys, ys, weights, na, nb, nk, rows)
-    a, b = theta[:na], theta[na:].reshape(n_out, nb)
+    work = _Workspace(u.size, na, nb, nk, n_out)
+    a, b, info, weights = _arx(work, u, ys, observed)
     noise_var = _observed_var(ys - _simulate(a, b, u, nk), observed)
     cov = np.linalg.inv(info).astype(float, copy=False) * float(np.mean(noise_var * weights))
     return SrivResult(a, b, cov, noise_var, 0, True)
 
 
-def _observed_var(x: Array, observed: Mask) -> Array:
-    """Variance of each row over its observed samples, shape (n_rows,)."""
-    if observed.all():
-        return np.asarray(x.var(axis=1), dtype=float)
+def _arx(work: _Workspace, u: Array, ys: Array, observed: Mask) -> tuple[Array, Array, Array, Array]:
+    """`arx` without its residuals: ``(a, b, information, weights)``; ``ys`` is zero where missing."""
+    rows: Mask | None = None
+    if not observed.all():
+        # Equation k uses y_j(k) and y_j(k - 1 .. k - na) of every output.
+        usable: Mask = np.asarray(observed.all(axis=0))
+        rows = usable.copy()
+        for lag in range(1, work.layout.na + 1):
+            rows[lag:] &= usable[:-lag]
+    weights = 1.0 / np.maximum(_observed_var(ys, observed), 1e-300)
+    pad = work.pad
+    work.padded[0, pad:] = u
+    work.padded[1:, pad:] = np.repeat(ys, 2, axis=0)  # least squares: the outputs are the instruments
+    theta, info = work.solve(weights, rows)
+    na = work.layout.na
+    return theta[:na], theta[na:].reshape(ys.shape[0], -1), info, weights
+
+
+def _observed_var(x: Array, observed: Mask, complete: bool | None = None) -> Array:
+    """Variance of each row over its observed samples, shape (n_rows,).
+
+    ``complete`` says that every sample is observed, when the caller knows it already.
+    """
+    if complete if complete is not None else observed.all():
+        dev = x - (x.sum(axis=1) / x.shape[1])[:, None]
+        return np.asarray(np.einsum("jk,jk->j", dev, dev) / x.shape[1], dtype=float)
     count = np.maximum(observed.sum(axis=1), 1)
     xm = np.where(observed, x, 0.0)
     mean = xm.sum(axis=1) / count
@@ -205,12 +236,11 @@ def _observed_var(x: Array, observed: Mask) -> Array:
 
 def _simulate(a: Array, b: Array, u: Array, nk: int) -> Array:
     """Noise-free outputs of the model from rest, shape (n_outputs, n)."""
-    return _fir(b, signal.lfilter([1.0], np.concatenate([[1.0], a]), u), nk)
-
-
-def _fir(b: Array, v: Array, nk: int) -> Array:
-    """``sum_l b_j[l] v(k - nk - l)`` for every output j: the numerators applied to ``v = u/A``."""
-    return b @ _lags(v, nk, b.shape[1])
+    v = signal.lfilter([1.0], np.concatenate([[1.0], a]), u)
+    out = np.zeros((b.shape[0], u.size))
+    for lag in range(b.shape[1]):  # sum_l b_j[l] v(k - nk - l): the numerators applied to u/A
+        out[:, nk + lag :] += np.multiply.outer(b[:, lag], v[: u.size - nk - lag])
+    return out
 
 
 def sriv(
@@ -263,28 +293,33 @@ def sriv(
     u = np.asarray(u, dtype=float)
     ys = np.atleast_2d(np.asarray(y, dtype=float))
     n_out = ys.shape[0]
-    start = arx(u, ys, na, nb, nk)
-    a, b = _stabilise(start.a), start.b
     observed = np.isfinite(ys)
     complete = bool(observed.all())
     rows = None if complete else observed.all(axis=0)
     measured = ys if complete else np.where(observed, ys, 0.0)
+    work = _Workspace(u.size, na, nb, nk, n_out)
+    a, b, _, _ = _arx(work, u, measured, observed)
+    a = _stabilise(a)
     theta = np.concatenate([a, b.ravel()])
     converged = False
     iterations = 0
     info = np.eye(theta.size)
+    pad = work.pad
+    series = work.padded[:, pad:]  # uf, then xf_j and yf_j for each output j
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         den = np.concatenate([[1.0], a])
         # One denominator for all outputs: x_j = B_j (u/A) and the prefiltered x_j = B_j (u/A^2).
-        uf = signal.lfilter([1.0], den, u)
-        uff = signal.lfilter([1.0], den, uf)
-        xs = _fir(b, uf, nk)
-        xf = _fir(b, uff, nk)
+        series[0] = signal.lfilter([1.0], den, u)
+        xs = work.fir(b, 0)
         if not complete:
             ys = np.where(observed, measured, xs)  # missing samples from the auxiliary model
-        yf = signal.lfilter([1.0], den, ys, axis=1)
-        weights = 1.0 / np.maximum(_observed_var(ys - xs, observed), 1e-300)
-        new, info = _solve(uf, yf, xf, weights, na, nb, nk, rows)
+        # u/A^2 and every y_j/A in one filter call: the per-call overhead is paid once.
+        second = signal.lfilter([1.0], den, np.vstack([series[0], ys]), axis=1)
+        series[2::2] = second[1:]
+        series[1] = second[0]  # u/A^2 for a moment, to apply the numerators to it
+        series[1::2] = work.fir(b, 1)
+        weights = 1.0 / np.maximum(_observed_var(ys - xs, observed, complete), 1e-300)
+        new, info = work.solve(weights, rows)
         new = np.concatenate([_stabilise(new[:na]), new[na:]])
         change = np.max(np.abs(new - theta)) / max(np.max(np.abs(new)), 1e-300)
         theta = new
