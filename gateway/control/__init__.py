@@ -4,6 +4,7 @@
 - ``config``: `LoopConfig`, `HealthLimits`, `parse_selection`, and what the loops talk to
   (`EstimateSource`, `Estimate`, `LoopView`);
 - ``designs``: the loop designs, from the nameplate or from an accepted estimate;
+- ``redesign``: `Redesigns`, which design each loop runs: the design jobs and the estimate polls;
 - ``timing``: `LoopTiming`, `TimingSummary` and `DeadlineHealth`;
 - ``state``: `LoopState`, one actuator's loop between two feedbacks;
 - ``loop_test``: the closed-loop identification test that runs on a loop (`LoopTestPlan`, `LoopTestRun`).

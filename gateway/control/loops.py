@@ -14,14 +14,14 @@ from collections.abc import Callable
 import can
 
 from actuator.control import setpoint_value
-from actuator.control.loop import ControlStep, LoopDesign
+from actuator.control.loop import ControlStep
 from gateway.can import NodeIdentity
 from gateway.can import protocol as wire
 from gateway.can.protocol import Protocol as Wire
 from gateway.clock import Clock
 from gateway.control.config import EstimateSource, LoopConfig, LoopView
-from gateway.control.designs import LoopDesigns
 from gateway.control.loop_test import LoopTestRun
+from gateway.control.redesign import Redesigns
 from gateway.control.state import LoopState
 from gateway.control.timing import DeadlineHealth, LoopTiming, TimingSummary
 from gateway.jobs import Jobs
@@ -86,7 +86,7 @@ class LiveLoops:
         self.wall = wall or time.time
         self.loops: dict[int, LoopState] = {}
         self._next_report = clock.monotonic() + config.report_every_s
-        self.designs = LoopDesigns(config)
+        self.redesigns = Redesigns(config, jobs, estimates)
         self._t0 = self.wall()  # the view's time axis starts when the gateway does
         self._demand_range = proto.limits("ControlDemand", "current_demand")
         self._started = clock.monotonic()
@@ -141,9 +141,7 @@ class LiveLoops:
         if lp.state != "off":
             return
         if lp.design is None:
-            if lp.design_job is None:
-                lp.refusing = None
-                lp.design_job = self.jobs.submit(lambda: (self.designs.nameplate(ident), "nameplate"))
+            self.redesigns.nameplate(lp)
             lp.state = "designing"
             return
         self._start(lp, now)
@@ -256,10 +254,7 @@ class LiveLoops:
         misses += (not answer) or waited > lp.dt
         if lp.state == "engaging":
             lp.state = "running"
-            lp.start_x = fb.position
-            lp.k = 0
-            dist = abs(self.config.home_m - fb.position)
-            lp.home_at_k = math.ceil(dist / self.config.return_speed_m_s / lp.dt)
+            self._return_home(lp, fb.position)
             lp.hold_x = fb.position
             text = f"loop engaged at {1e3 * fb.position:.2f} mm ({lp.design_from} design)"
             if health.degraded:
@@ -349,16 +344,20 @@ class LiveLoops:
         lp.step.reset(0.0)
         lp.step.suspend_fdia(False)
         lp.flags = (False, False, False)
-        lp.start_x = fb.position
-        lp.k = 0
-        dist = abs(self.config.home_m - fb.position)
-        lp.home_at_k = math.ceil(dist / self.config.return_speed_m_s / lp.dt)
+        self._return_home(lp, fb.position)
         text = (
             f"loop recovered after {rx - lp.degraded_at:.2f} s degraded ({lp.health.describe_recovery()}): "
             f"observers restarted, control resumes at {1e3 * fb.position:.2f} mm"
         )
         log.info("%s: %s", lp.name, text)
         self._event(lp, text, at=rx)
+
+    def _return_home(self, lp: LoopState, x: float) -> None:
+        """Restart the position profile from ``x`` [m]: first back home at the return speed."""
+        lp.start_x = x
+        lp.k = 0
+        dist = abs(self.config.home_m - x)
+        lp.home_at_k = math.ceil(dist / self.config.return_speed_m_s / lp.dt)
 
     def _demand_at(self, lp: LoopState) -> float:
         """Position demand [m]: back home at the return speed, then the profile about home."""
@@ -383,86 +382,19 @@ class LiveLoops:
     def tick(self, now: float) -> None:
         """Collect designs and estimates, poll the backend, stop loops that lost their node, report."""
         for lp in self.loops.values():
-            self._collect(lp, now)
+            said = self.redesigns.collect(lp)
+            if said is not None:
+                self._event(lp, said)
             if lp.state == "running" and now - lp.heard_at > self.config.feedback_timeout_s:
                 self._stop(
                     lp, f"no feedback from {lp.name} for {1e3 * (now - lp.heard_at):.0f} ms: loop stopped"
                 )
             elif lp.state == "engaging" and now - lp.engaged_at > self.config.engage_timeout_s:
                 self._stop(lp, f"{lp.name} sent no feedback after its first demand: loop not started")
-            self._poll_estimate(lp, now)
+            self.redesigns.poll(lp, now)
         if now >= self._next_report:
             self._next_report = now + self.config.report_every_s
             self._report()
-
-    def _collect(self, lp: LoopState, now: float) -> None:
-        if lp.design_job is not None and lp.design_job.done():
-            job, lp.design_job = lp.design_job, None
-            try:
-                design, source = job.result()
-            except Exception as exc:  # a design that cannot be made: keep what runs
-                log.warning(
-                    "cannot design the loop of %s: %s; it keeps its %s design", lp.name, exc, lp.design_from
-                )
-                if lp.refusing is not None:
-                    lp.refused = lp.refusing
-                if lp.state == "designing":
-                    lp.state = "off"
-                return
-            self._apply(lp, design, source, now)
-        if lp.estimate_job is not None and lp.estimate_job.done():
-            ejob, lp.estimate_job = lp.estimate_job, None
-            try:
-                estimate = ejob.result()
-            except Exception as exc:
-                log.debug("cannot fetch the estimate of %s: %s", lp.name, exc)
-                return
-            fresh = estimate is not None and estimate.test_uid not in (lp.design_from, lp.refused)
-            if estimate is not None and fresh and lp.design_job is None:
-                ident = lp.ident
-                lp.refusing = estimate.test_uid
-                lp.design_job = self.jobs.submit(
-                    lambda: (self.designs.from_estimate(ident, estimate), estimate.test_uid)
-                )
-
-    def _apply(self, lp: LoopState, design: LoopDesign, source: str, now: float) -> None:
-        old = lp.design_from
-        lp.design, lp.design_from = design, source
-        if lp.step is None:
-            lp.step = ControlStep(design, accommodate=self.config.accommodate, demand_delay=1)
-        else:
-            lp.step.redesign(design)
-        if source != "nameplate":
-            p = design.params
-            g = design.pip
-            log.info(
-                "%s: loop re-designed from test %s (was %s): R %.3g ohm, L %.3g H, D %.3g, J %.3g, "
-                "Kt %.3g; gains kw %.3g kx %.3g ki %.3g",
-                lp.name,
-                source,
-                old,
-                p.R,
-                p.L,
-                p.D,
-                p.J,
-                p.Kt,
-                g.k_w,
-                g.k_x,
-                g.k_i,
-            )
-            self._event(lp, f"re-designed from test {source}")
-        if lp.state == "designing":
-            lp.state = "off"  # the service engages it at its next tick if the node is still free
-
-    def _poll_estimate(self, lp: LoopState, now: float) -> None:
-        if self.estimates is None or lp.estimate_job is not None or now < lp.next_estimate_at:
-            return
-        lp.next_estimate_at = now + self.config.estimate_poll_s
-        source, aid = self.estimates, lp.name
-        if self.config.design_from == "loop-tests":
-            lp.estimate_job = self.jobs.submit(lambda: source.latest_loop_estimate(aid))
-        else:
-            lp.estimate_job = self.jobs.submit(lambda: source.latest_estimate(aid))
 
     def _report(self) -> None:
         for lp in self.loops.values():
