@@ -319,11 +319,16 @@ class FleetSetting(Base):
 
 
 class TestRequest(Base):
-    """A perturbation test asked for by a person or a maintenance system; a gateway runs it."""
+    """A test asked for by a person or a maintenance system; a gateway runs it.
+
+    ``kind`` is ``test`` (a perturbation test, ``ema.test/1``) or ``loop`` (a closed-loop
+    identification test on the live loop, ``ema.loop/1``).
+    """
 
     __tablename__ = "test_requests"
     __test__ = False
     id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[str] = mapped_column(String(8), default="test", server_default="test")
     actuator_pk: Mapped[int] = mapped_column(ForeignKey("actuators.id", ondelete="CASCADE"), index=True)
     state: Mapped[str] = mapped_column(String(16), index=True)  # pending | running | done | failed
     requested_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -66,6 +66,8 @@ class TestRequests:
                 pending = []
             for req in pending:
                 rid, aid = req.get("request_id"), req.get("actuator_id")
+                if req.get("kind", "test") != "test":
+                    continue  # a closed-loop test needs the DBC profile's live loop: not ours to claim
                 if isinstance(rid, int) and isinstance(aid, str) and ours(aid) and rid not in self._seen:
                     self._seen.add(rid)
                     self._claims[rid] = (self.jobs.submit(partial(self.backend.claim, rid)), aid)

@@ -3,6 +3,11 @@
 Every call runs as a job on a `Jobs` executor (a worker thread on a live bus, inline in simulated
 time); `BackendLink.collect` takes their results back on the service's thread. The link also
 reports the closed-loop actuators for the live view (`LiveLoopReporter`).
+
+A test request of kind ``loop`` (a closed-loop identification test) is claimed with
+``kind=loop`` (a request is claimed only by a gateway that says it runs its kind) and left in the
+node's ``loop_requests`` for the live loops' scheduler; an actuator this gateway does not run in
+closed loop gets a failed answer with that reason.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from concurrent.futures import Future
 from functools import partial
 from typing import Any
 
+from gateway.can import NodeIdentity
 from gateway.clock import Clock
 from gateway.jobs import Jobs
 from gateway.service.live_report import LiveLoopReporter
@@ -46,6 +52,9 @@ class BackendLink:
         Period of the test-request polls [s].
     report_live : bool
         Report the closed-loop actuators to the backend (the gateway runs live loops).
+    closed_loop : callable, optional
+        Whether the gateway runs an actuator in closed loop (`gateway.control.LiveLoops.selects`);
+        None: no live loops, so no closed-loop test can run here.
     """
 
     def __init__(
@@ -57,8 +66,10 @@ class BackendLink:
         jobs: Jobs,
         request_poll_s: float,
         report_live: bool,
+        closed_loop: Callable[[NodeIdentity], bool] | None = None,
     ) -> None:
         self.backend = backend
+        self.closed_loop = closed_loop
         self.spool = spool
         self.jobs = jobs
         self.request_poll_s = request_poll_s
@@ -71,6 +82,7 @@ class BackendLink:
         self._claims: dict[int, tuple[Future[Any], str]] = {}
         self._registry_jobs: dict[int, Future[str]] = {}
         self._claimed: set[int] = set()
+        self._loop_claims: set[int] = set()  # claims in flight of kind "loop"
         self._next_poll = 0.0
         # What the spool holds, without listing the directory every tick: the count the last
         # upload pass left plus what was put since it started (an overestimate is harmless).
@@ -187,11 +199,17 @@ class BackendLink:
         for req in pending:
             rid, aid = req.get("request_id"), req.get("actuator_id")
             if isinstance(rid, int) and aid in ours and rid not in self._claimed and rid not in self._claims:
-                self._claims[rid] = (self.jobs.submit(partial(backend.claim, rid)), str(aid))
+                claim = partial(backend.claim, rid)
+                if req.get("kind", "test") == "loop":  # a backend that predates kinds sends none
+                    self._loop_claims.add(rid)
+                    claim = partial(backend.claim, rid, ("loop",))
+                self._claims[rid] = (self.jobs.submit(claim), str(aid))
 
     def _claimed_result(
         self, rid: int, actuator_id: str, fut: Future[Any], nodes: dict[int, NodeState]
     ) -> None:
+        loop = rid in self._loop_claims
+        self._loop_claims.discard(rid)
         try:
             r = fut.result()
         except BackendUnavailableError as exc:
@@ -209,8 +227,31 @@ class BackendLink:
             self.spool.put_completion(rid, False, None, f"{actuator_id} is no longer on this gateway's bus")
             self.spooled()
             return
+        if loop:
+            self._loop_claimed(rid, st, who)
+            return
         st.requests.append(rid)
         log.info("test of %s requested by %s (request %d): claimed", st.name, who, rid)
+
+    def _loop_claimed(self, rid: int, st: NodeState, who: str) -> None:
+        """A claimed closed-loop request: to the node's ``loop_requests``, or answered that it cannot run."""
+        assert st.identity is not None
+        ident = st.identity
+        why = ident.refused
+        if why is None and (self.closed_loop is None or not self.closed_loop(ident)):
+            why = (
+                "it is not under closed-loop control on this gateway (a closed-loop test runs on the "
+                "live loop: ema gateway --closed-loop)"
+            )
+        if why is not None:
+            log.warning("closed-loop test of %s requested by %s (request %d): %s", st.name, who, rid, why)
+            self.spool.put_completion(
+                rid, False, None, f"{ident.actuator_id} is not tested closed loop: {why}"
+            )
+            self.spooled()
+            return
+        st.loop_requests.append(rid)
+        log.info("closed-loop test of %s requested by %s (request %d): claimed", st.name, who, rid)
 
 
 def _known_ids(nodes: dict[int, NodeState]) -> dict[str, NodeState]:

@@ -61,7 +61,14 @@ class ServiceBase:
             else None
         )
         self.link = BackendLink(
-            backend, spool, clock, self.rng, self.jobs, self.config.request_poll_s, loops is not None
+            backend,
+            spool,
+            clock,
+            self.rng,
+            self.jobs,
+            self.config.request_poll_s,
+            loops is not None,
+            closed_loop=loops.selects if loops is not None else None,
         )
         self._feedback_ids = {proto.message("Feedback", n).frame_id: n for n in range(wire.MAX_NODES)}
         self.nodes: dict[int, NodeState] = {}

@@ -8,6 +8,11 @@ It runs for the plan's duration with the loop closed (`gateway.loop_test`). A fi
 perturbation test's record (store and forward, `gateway.uploader`); an aborted one is logged and
 written to the spool's ``failures.jsonl`` with ``"kind": "loop"``, and the next is tried at the
 next scheduled time.
+
+On request (a maintainer's ``POST /actuators/{id}/test-requests?kind=loop``, claimed by the
+service): the test starts as soon as the loop is ready, schedule or not, and its answer is
+spooled behind its record (``ok`` with the record's ``test_uid``), or, when it aborts or the node
+goes silent first, as a failure with the reason.
 """
 
 from __future__ import annotations
@@ -82,37 +87,62 @@ class LoopScheduler:
         self.rng = rng
         self.on_spooled = on_spooled
         self.due_at: dict[int, float] = {}
+        self.requested: dict[int, list[int]] = {}  # node id -> claimed request ids, not yet started
+        self._answers: dict[int, list[int]] = {}  # node id -> the requests its running test answers
         self.records: list[dict[str, Any]] = []  # spooled this run (for callers and tests)
         self.failures: list[tuple[str, str]] = []  # (actuator_id, reason) of aborted tests
 
+    def request(self, ident: NodeIdentity, request_id: int) -> None:
+        """A claimed request for a closed-loop test of ``ident``: it runs once the loop is ready."""
+        self.requested.setdefault(ident.node_id, []).append(request_id)
+
+    def give_up(self, ident: NodeIdentity, reason: str) -> None:
+        """Answer the requests still waiting for a test of ``ident`` as failed, with ``reason``."""
+        for rid in self.requested.pop(ident.node_id, []):
+            self._answer(rid, None, f"the closed-loop test of {ident.actuator_id} was not run: {reason}")
+
     def tick(self, free: Iterable[NodeIdentity], now: float) -> None:
-        """Collect ended tests; start the due ones on ``free`` nodes (no perturbation test wanted)."""
+        """Collect ended tests; start the due and the requested ones on ``free`` nodes (no
+        perturbation test wanted)."""
         for run in self.loops.finished_loop_tests():
             self._ended(run, now)
         every = self.schedule.every_s
-        if every is None:
-            return
         for ident in free:
-            if not self.loops.loop_test_ready(ident.node_id):
+            asked = bool(self.requested.get(ident.node_id))
+            if (every is None and not asked) or not self.loops.loop_test_ready(ident.node_id):
                 continue
-            due = self.due_at.setdefault(ident.node_id, now + self.schedule.first_after_s)
-            if now < due:
-                continue
-            self.due_at[ident.node_id] = max(now, due + every)
+            if every is not None:
+                due = self.due_at.setdefault(ident.node_id, now + self.schedule.first_after_s)
+                if now < due and not asked:
+                    continue
+                if now >= due:  # a requested test in between leaves the schedule as it was
+                    self.due_at[ident.node_id] = max(now, due + every)
+            self._answers[ident.node_id] = self.requested.pop(ident.node_id, [])
             plan = replace(self.schedule.plan, seed=self.rng.randrange(4096))
             home = self.loops.config.home_m
             run = LoopTestRun(plan, ident, home, self.clock.utcnow())
             self.loops.start_loop_test(ident.node_id, run)
+            answers = self._answers[ident.node_id]
             log.info(
-                "closed-loop test of %s: %g s, steps of %g mm, %g A rms of noise on the current demand",
+                "closed-loop test of %s: %g s, steps of %g mm, %g A rms of noise on the current demand, %s",
                 ident.actuator_id,
                 plan.duration_s,
                 1e3 * plan.step_m,
                 plan.noise_rms_a,
+                f"requested ({', '.join(f'request {r}' for r in answers)})" if answers else "scheduled",
             )
+
+    def _answer(self, request_id: int, test_uid: str | None, detail: str) -> None:
+        try:
+            self.spool.put_completion(request_id, test_uid is not None, test_uid, detail)
+        except OSError as exc:  # the claim lapses in the backend and the request is asked again
+            log.error("cannot write to the spool %s: %s", self.spool.dir, exc)
+            return
+        self.on_spooled()
 
     def _ended(self, run: LoopTestRun, now: float) -> None:
         aid = run.ident.actuator_id
+        answers = self._answers.pop(run.ident.node_id, [])
         if run.failure is not None:
             log.warning("closed-loop test of %s aborted: %s", aid, run.failure)
             self.failures.append((aid, run.failure))
@@ -123,19 +153,25 @@ class LoopScheduler:
                 "at": self.clock.utcnow().isoformat(),
                 "attempts": 1,
                 "reason": run.failure,
-                "requests": [],
+                "requests": answers,
             }
             try:
                 self.spool.record_failure(entry)
             except OSError as exc:
                 log.error("cannot write to the spool %s: %s", self.spool.dir, exc)
+            for rid in answers:
+                self._answer(rid, None, f"the closed-loop test failed: {run.failure}")
             return
         record = run.record()
         try:
             self.spool.put_loop(record)
         except OSError as exc:
             log.error("cannot write the closed-loop record of %s to the spool: %s", aid, exc)
+            for rid in answers:
+                self._answer(rid, None, f"cannot write the closed-loop record to the spool: {exc}")
             return
         self.records.append(record)
+        for rid in answers:  # behind its record in the spool: the backend has the test first
+            self._answer(rid, record["test_uid"], f"closed-loop test {record['test_uid']} captured")
         log.info("closed-loop test %s of %s: %d samples; spooled", record["test_uid"], aid, run.n_samples)
         self.on_spooled()

@@ -22,7 +22,9 @@ What it does, in the order a node meets it:
    (polled: ``GET /test-requests?state=pending``, claimed, answered after the upload); a test
    starts only when the node is off and at rest and fewer than ``max_parallel`` run. A failed
    attempt is retried (``max_attempts``); a test that still fails is recorded with its reason in
-   the spool's ``failures.jsonl``, and a request it answered is completed as failed.
+   the spool's ``failures.jsonl``, and a request it answered is completed as failed. A request
+   of kind ``loop`` (a closed-loop identification test) is claimed too (`gateway.service.backend_link`)
+   and run on the live loop by its scheduler (`gateway.service.loop_schedule`), which answers it.
 4. **Store and forward.** A record goes to the spool first, then up (`gateway.service.uploader`).
 """
 
@@ -177,6 +179,11 @@ class GatewayService(Discovery, TestRuns):
             elif self._idle(st) and not self._test_wanted(st, now):
                 loops.engage(st.identity, now)
         if self.loop_tests is not None:
+            for st in self.nodes.values():  # closed-loop requests the link claimed: to the scheduler
+                if st.loop_requests and st.identity is not None:
+                    for rid in st.loop_requests:
+                        self.loop_tests.request(st.identity, rid)
+                    st.loop_requests = []
             free = [
                 st.identity
                 for st in self.nodes.values()

@@ -85,6 +85,7 @@ class NodeState:
     ended_at: float = -1e300
     due_at: float | None = None
     requests: list[int] = field(default_factory=list)
+    loop_requests: list[int] = field(default_factory=list)  # claimed closed-loop requests, for the loops
     registry: str = "unchecked"  # unchecked | checking | known | new | mismatch
     registry_after: float = 0.0
     last_failure: str = ""

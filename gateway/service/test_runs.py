@@ -40,6 +40,8 @@ class TestRuns(ServiceBase):
                 if st.capture is None and st.identity is not None and waiting:
                     reason = st.last_failure or "the node went silent before its test"
                     self._give_up(st, Failure(f"{reason}; then the node went silent", False), now)
+                if self.loop_tests is not None and st.identity is not None:
+                    self.loop_tests.give_up(st.identity, "the node went silent")
 
     # --- tests --------------------------------------------------------------------------------
 

@@ -183,9 +183,12 @@ class Backend:
         """``POST /test-requests/{id}/complete``."""
         return self._request("POST", f"/test-requests/{request_id}/complete", json=body)
 
-    def claim(self, request_id: int) -> httpx.Response:
-        """``POST /test-requests/{id}/claim``: 200 ours, 409 someone else's."""
-        return self._request("POST", f"/test-requests/{request_id}/claim")
+    def claim(self, request_id: int, kinds: tuple[str, ...] = ("test",)) -> httpx.Response:
+        """``POST /test-requests/{id}/claim?kind=...``: 200 ours, 409 someone else's (or a kind not
+        in ``kinds``, the kinds of test this gateway says it runs)."""
+        return self._request(
+            "POST", f"/test-requests/{request_id}/claim", params=[("kind", k) for k in kinds]
+        )
 
     def report_live_loops(self, actuator_ids: list[str], ttl_s: float) -> httpx.Response:
         """``PUT /live-loops``: the actuators this gateway runs closed loop, for ``ttl_s`` [s]."""

@@ -56,3 +56,34 @@ def test_a_claim_left_running_goes_back_to_pending(api: Api) -> None:
     pending = api.get("/api/v1/test-requests", role="gateway", params={"state": "pending"}).json()
     assert [p["request_id"] for p in pending["data"]] == [rid], "its gateway died: another may take it"
     assert api.post(f"/api/v1/test-requests/{rid}/claim", role="gateway").status_code == 200
+
+
+def test_a_closed_loop_request_is_claimed_only_by_a_gateway_that_runs_that_kind(api: Api) -> None:
+    api.post("/api/v1/actuators", {"actuator_id": "EMA-0004", "constants": CONSTANTS})
+    plain = api.post("/api/v1/actuators/EMA-0004/test-requests").json()
+    assert plain["kind"] == "test", "without a kind: a perturbation test, as before"
+    r = api.post("/api/v1/actuators/EMA-0004/test-requests", params={"kind": "loop"})
+    assert r.status_code == 201 and r.json()["kind"] == "loop" and r.json()["state"] == "pending"
+    rid = r.json()["request_id"]
+    assert api.post("/api/v1/actuators/EMA-0004/test-requests", params={"kind": "open"}).status_code == 422
+    listed = api.get("/api/v1/test-requests", role="gateway", params={"state": "pending"}).json()
+    assert [(p["request_id"], p["kind"]) for p in listed["data"]] == [
+        (plain["request_id"], "test"),
+        (rid, "loop"),
+    ]
+    loops = api.get("/api/v1/test-requests", role="gateway", params={"kind": "loop"}).json()
+    assert [p["request_id"] for p in loops["data"]] == [rid] and loops["count"] == 1
+    # a gateway that knows only perturbation tests (no kind on its claim) cannot take it
+    refused = api.post(f"/api/v1/test-requests/{rid}/claim", role="gateway")
+    assert refused.status_code == 409 and "'loop'" in refused.json()["detail"]
+    state = api.get("/api/v1/test-requests", role="gateway", params={"kind": "loop"}).json()["data"][0]
+    assert state["state"] == "pending", "a refused claim leaves the request for another gateway"
+    claimed = api.client.post(
+        f"/api/v1/test-requests/{rid}/claim",
+        params=[("kind", "test"), ("kind", "loop")],
+        headers=api.h("gateway"),
+    )
+    assert claimed.status_code == 200 and claimed.json()["state"] == "running"
+    uid = "00000000-0000-4000-8000-000000000002"
+    done = api.post(f"/api/v1/test-requests/{rid}/complete", {"ok": True, "test_uid": uid}, role="gateway")
+    assert done.status_code == 200 and (done.json()["state"], done.json()["kind"]) == ("done", "loop")

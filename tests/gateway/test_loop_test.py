@@ -33,6 +33,7 @@ from tests.gateway.test_live_loop import node, rigs  # noqa: F401  (the rig fixt
 
 PLAN = LoopTestPlan(duration_s=2.0, step_period_s=0.5)  # small: the bench has the long runs
 SCHEDULE = LoopSchedule(plan=PLAN, every_s=60.0, first_after_s=0.5)
+CONSTANTS = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}  # the simulated nodes'
 
 
 def test_a_closed_loop_test_keeps_control_and_identifies_the_load(rigs: Any) -> None:  # noqa: F811
@@ -150,3 +151,73 @@ def test_the_live_loop_redesigns_from_the_closed_loop_model(rigs: Any) -> None: 
     assert lp.design.params.R == REFERENCE.R  # not identified in closed loop: the nameplate's
     assert any("re-designed from test loop-uid" in t for _, t in rig.view.events)
     assert rig.loops.loops[0].state == "running"
+
+
+def test_a_requested_loop_test_is_claimed_run_uploaded_and_answered(
+    rigs: Any,  # noqa: F811
+    backend: LiveBackend,
+) -> None:
+    """A maintainer asks for a closed-loop test (kind loop); the gateway claims it, runs it on the
+    live loop (no schedule: requests only), uploads the ema.loop/1 record and answers done; an
+    actuator it does not run closed loop gets a failed answer with the reason."""
+    with backend.client("maintainer") as m:
+        for aid in ("EMA-0001", "EMA-0002"):
+            assert m.post("/actuators", json={"actuator_id": aid, "constants": CONSTANTS}).status_code == 201
+        rid = m.post("/actuators/EMA-0001/test-requests", params={"kind": "loop"}).json()["request_id"]
+        other = m.post("/actuators/EMA-0002/test-requests", params={"kind": "loop"}).json()["request_id"]
+    rig = rigs(
+        [node(0), node(1)],
+        config=LoopConfig(select=("EMA-0001",)),
+        service=ServiceConfig(
+            test_every_s=None, request_poll_s=0.5, loop_tests=LoopSchedule(plan=PLAN, every_s=None)
+        ),
+        backend=backend.gateway(),
+    )
+    sched = rig.service.loop_tests
+    assert sched is not None
+    rig.run(6.0, until=lambda: bool(sched.records or sched.failures))
+    assert sched.failures == [] and len(sched.records) == 1
+    uid = sched.records[0]["test_uid"]
+    rig.service.drain_now()
+    assert rig.service.spool.pending() == []
+    with backend.client("maintainer") as m:
+        answered = {
+            r["request_id"]: r for r in m.get("/test-requests", params={"kind": "loop"}).json()["data"]
+        }
+        stored = m.get(f"/loop-tests/{uid}").json()
+    assert (answered[rid]["state"], answered[rid]["test_uid"]) == ("done", uid)
+    assert answered[other]["state"] == "failed"
+    assert "not under closed-loop control on this gateway" in answered[other]["detail"]
+    assert stored["accepted"], stored["reasons"]
+    assert stored["actuator_id"] == "EMA-0001"
+    assert rig.service.records == [], "no perturbation test was run for a closed-loop request"
+    texts = [t for _, t in rig.view.events]
+    assert not any("released" in t for t in texts), "the loop kept control throughout"
+
+
+def test_a_requested_loop_test_that_aborts_is_answered_failed(rigs: Any, backend: LiveBackend) -> None:  # noqa: F811
+    """The loop test aborts (a perturbation test takes the actuator): the request fails with the reason."""
+    from gateway.can import TestPlan
+
+    with backend.client("maintainer") as m:
+        assert (
+            m.post("/actuators", json={"actuator_id": "EMA-0001", "constants": CONSTANTS}).status_code == 201
+        )
+        rid = m.post("/actuators/EMA-0001/test-requests", params={"kind": "loop"}).json()["request_id"]
+    service = ServiceConfig(
+        plan=TestPlan(duration_s=1.0),
+        test_every_s=60.0,
+        first_test_after_s=1.5,
+        request_poll_s=0.5,
+        loop_tests=LoopSchedule(plan=PLAN, every_s=None),
+    )
+    rig = rigs([node()], service=service, backend=backend.gateway())
+    sched = rig.service.loop_tests
+    assert sched is not None
+    rig.run(6.0, until=lambda: bool(sched.records or sched.failures))
+    assert sched.records == [] and len(sched.failures) == 1
+    rig.service.drain_now()
+    with backend.client("maintainer") as m:
+        (req,) = m.get("/test-requests", params={"kind": "loop"}).json()["data"]
+    assert req["request_id"] == rid and req["state"] == "failed"
+    assert req["detail"].startswith("the closed-loop test failed: ") and sched.failures[0][1] in req["detail"]

@@ -1,4 +1,10 @@
-"""On-demand perturbation tests: a maintainer asks, a gateway claims, runs and completes."""
+"""On-demand tests: a maintainer asks, a gateway claims, runs and completes.
+
+A request is of a ``kind``: ``test`` (the default: a perturbation test, ``ema.test/1``) or
+``loop`` (a closed-loop identification test on the live loop, ``ema.loop/1``). A gateway claims
+only the kinds it says it runs (``kind`` on the claim, ``test`` by default), so one that knows only
+perturbation tests never takes a closed-loop request for one.
+"""
 
 from __future__ import annotations
 
@@ -24,14 +30,17 @@ __all__ = ["router"]
 
 router = APIRouter(tags=["test-requests"])
 State = Literal["pending", "running", "done", "failed"]
+Kind = Literal["test", "loop"]
+KIND_DOC = "test: a perturbation test (ema.test/1); loop: a closed-loop identification test (ema.loop/1)"
 
 
 class TestRequestPublic(BaseModel):
-    """A request for a perturbation test and what became of it."""
+    """A request for a test and what became of it."""
 
     __test__ = False
     request_id: int
     actuator_id: str
+    kind: Kind = Field(description=KIND_DOC)
     state: State
     requested_at: datetime
     requested_by: str
@@ -49,7 +58,8 @@ class TestRequestsPublic(BaseModel):
 
 
 class CompleteRequest(BaseModel):
-    """The gateway's answer: the uploaded test (``ok`` true, ``test_uid`` required), or why there is none."""
+    """The gateway's answer: the uploaded test (``ok`` true, ``test_uid`` required: the ``ema.test/1``
+    record, or the ``ema.loop/1`` record of a ``loop`` request), or why there is none."""
 
     model_config = ConfigDict(
         extra="forbid",
@@ -80,6 +90,7 @@ def _public(r: TestRequest, actuator_id: str) -> TestRequestPublic:
     return TestRequestPublic(
         request_id=r.id,
         actuator_id=actuator_id,
+        kind="loop" if r.kind == "loop" else "test",
         state=r.state,
         requested_at=r.requested_at,
         requested_by=r.requested_by,
@@ -106,13 +117,16 @@ def request_test(
     actuator_id: ActuatorIdPath,
     session: SessionDep,
     who: Annotated[Principal, Depends(requires("request_test"))],
+    kind: Annotated[Kind, Query(description=KIND_DOC)] = "test",
 ) -> TestRequestPublic:
-    """Ask the actuator's gateway for a new perturbation test (it runs when the actuator is idle)."""
+    """Ask the actuator's gateway for a new test: a perturbation test (``kind=test``, the default;
+    it runs when the actuator is idle) or a closed-loop identification test (``kind=loop``; it runs
+    on the live loop of a gateway that controls the actuator, which keeps control)."""
     a = get_actuator(session, actuator_id)
-    r = TestRequest(actuator_pk=a.id, state="pending", requested_by=who.name)
+    r = TestRequest(actuator_pk=a.id, state="pending", requested_by=who.name, kind=kind)
     session.add(r)
     session.flush()
-    audit(session, who, "test_request.create", actuator_id, request_id=r.id)
+    audit(session, who, "test_request.create", actuator_id, request_id=r.id, kind=kind)
     session.commit()
     return _public(r, a.actuator_id)
 
@@ -122,6 +136,7 @@ def list_requests(
     session: SessionDep,
     _: Annotated[Principal, Depends(requires("read_test_requests"))],
     state: Annotated[list[State] | None, Query()] = None,
+    kind: Annotated[list[Kind] | None, Query(description="only these kinds (default: all)")] = None,
     actuator_id: ActuatorIdQuery = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
     offset: Offset = 0,
@@ -134,6 +149,8 @@ def list_requests(
     where: list[ColumnElement[bool]] = []
     if state:
         where.append(TestRequest.state.in_(state))
+    if kind:
+        where.append(TestRequest.kind.in_(kind))
     if actuator_id:
         where.append(Actuator.actuator_id == actuator_id)
     base = select(TestRequest, Actuator.actuator_id).join(Actuator, Actuator.id == TestRequest.actuator_pk)
@@ -152,9 +169,22 @@ def claim(
     request_id: RowId,
     session: SessionDep,
     who: Annotated[Principal, Depends(requires("update_test_request"))],
+    kind: Annotated[
+        list[Kind] | None, Query(description="the kinds this gateway runs (default: test only)")
+    ] = None,
 ) -> TestRequestPublic:
-    """Take a pending request (exactly one gateway gets it: the update is conditional)."""
-    _load(session, request_id)
+    """Take a pending request (exactly one gateway gets it: the update is conditional).
+
+    A request of a kind the gateway does not say it runs is not claimed (409): a gateway that
+    predates closed-loop requests never runs a perturbation test for one."""
+    runs = kind or ["test"]
+    r, _aid = _load(session, request_id)
+    if r.kind not in runs:
+        raise Problem(
+            409,
+            f"test request {request_id} asks for a {r.kind!r} test; this gateway runs "
+            f"{', '.join(repr(k) for k in runs)} (claim with kind={r.kind} if it runs that kind)",
+        )
     done = session.execute(
         update(TestRequest)
         .where(TestRequest.id == request_id, TestRequest.state == "pending")

@@ -211,8 +211,13 @@ export function createApi(opts: ApiOptions = {}) {
           body: { reason },
         }),
       ),
-    requestTest: (id: string) =>
-      unwrap(client.POST("/api/v1/actuators/{actuator_id}/test-requests", { params: { path: { actuator_id: id } } })),
+    /** Ask for a perturbation test (`test`) or a closed-loop identification test on the live loop (`loop`). */
+    requestTest: (id: string, kind: "test" | "loop" = "test") =>
+      unwrap(
+        client.POST("/api/v1/actuators/{actuator_id}/test-requests", {
+          params: { path: { actuator_id: id }, query: { kind } },
+        }),
+      ),
     testRequests: (id: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/test-requests", { params: { query: { actuator_id: id, limit: 500 } }, ...sig(signal) })),
     /** The roles of API keys and what each may do (the server's own table). */

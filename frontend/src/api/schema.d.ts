@@ -175,7 +175,9 @@ export interface paths {
         put?: never;
         /**
          * Request Test
-         * @description Ask the actuator's gateway for a new perturbation test (it runs when the actuator is idle).
+         * @description Ask the actuator's gateway for a new test: a perturbation test (``kind=test``, the default;
+         *     it runs when the actuator is idle) or a closed-loop identification test (``kind=loop``; it runs
+         *     on the live loop of a gateway that controls the actuator, which keeps control).
          */
         post: operations["test-requests-request_test"];
         delete?: never;
@@ -750,6 +752,9 @@ export interface paths {
         /**
          * Claim
          * @description Take a pending request (exactly one gateway gets it: the update is conditional).
+         *
+         *     A request of a kind the gateway does not say it runs is not claimed (409): a gateway that
+         *     predates closed-loop requests never runs a perturbation test for one.
          */
         post: operations["test-requests-claim"];
         delete?: never;
@@ -1384,7 +1389,8 @@ export interface components {
         };
         /**
          * CompleteRequest
-         * @description The gateway's answer: the uploaded test (``ok`` true, ``test_uid`` required), or why there is none.
+         * @description The gateway's answer: the uploaded test (``ok`` true, ``test_uid`` required: the ``ema.test/1``
+         *     record, or the ``ema.loop/1`` record of a ``loop`` request), or why there is none.
          */
         CompleteRequest: {
             /**
@@ -2235,7 +2241,7 @@ export interface components {
         };
         /**
          * TestRequestPublic
-         * @description A request for a perturbation test and what became of it.
+         * @description A request for a test and what became of it.
          */
         TestRequestPublic: {
             /** Actuator Id */
@@ -2248,6 +2254,12 @@ export interface components {
             completed_at: string | null;
             /** Detail */
             detail: string;
+            /**
+             * Kind
+             * @description test: a perturbation test (ema.test/1); loop: a closed-loop identification test (ema.loop/1)
+             * @enum {string}
+             */
+            kind: "test" | "loop";
             /** Request Id */
             request_id: number;
             /**
@@ -3644,7 +3656,10 @@ export interface operations {
     };
     "test-requests-request_test": {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description test: a perturbation test (ema.test/1); loop: a closed-loop identification test (ema.loop/1) */
+                kind?: "test" | "loop";
+            };
             header?: never;
             path: {
                 actuator_id: string;
@@ -6175,6 +6190,8 @@ export interface operations {
             query?: {
                 /** @description one actuator */
                 actuator_id?: string | null;
+                /** @description only these kinds (default: all) */
+                kind?: ("test" | "loop")[] | null;
                 limit?: number;
                 /** @description rows to skip */
                 offset?: number;
@@ -6253,7 +6270,10 @@ export interface operations {
     };
     "test-requests-claim": {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description the kinds this gateway runs (default: test only) */
+                kind?: ("test" | "loop")[] | null;
+            };
             header?: never;
             path: {
                 request_id: number;

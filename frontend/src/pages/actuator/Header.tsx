@@ -43,13 +43,13 @@ export function Header({
   const ft = forecastText(forecast, clock);
   const fit = a.latest?.fit_percent?.overall;
 
-  const requestTest = async () => {
+  const requestTest = async (kind: "test" | "loop" = "test") => {
     setRequesting(true);
     setRequestError(null);
     try {
-      const r = await api.requestTest(a.actuator_id);
+      const r = await api.requestTest(a.actuator_id, kind);
       setRequest(r);
-      notify(`Perturbation test requested for ${a.actuator_id}.`);
+      notify(`${kind === "loop" ? "Closed-loop identification" : "Perturbation"} test requested for ${a.actuator_id}.`);
     } catch (e) {
       setRequestError(asApiError(e));
     } finally {
@@ -85,13 +85,27 @@ export function Header({
           <button
             type="button"
             class="btn"
-            onClick={requestTest}
+            onClick={() => requestTest("test")}
             disabled={requesting || !mayRequest}
             aria-describedby={requestWhy ? "request-why" : undefined}
             data-testid="request-test"
           >
             {requesting ? "Requesting…" : "Request a test"}
           </button>
+          {looped && (
+            // Only where a gateway runs the loop: the closed-loop test runs on it, keeping control.
+            <button
+              type="button"
+              class="btn"
+              onClick={() => requestTest("loop")}
+              disabled={requesting || !mayRequest}
+              aria-describedby={requestWhy ? "request-why" : undefined}
+              title={loopBy}
+              data-testid="request-loop-test"
+            >
+              Request a closed-loop test
+            </button>
+          )}
           <button type="button" class="btn" onClick={() => setRebaselineOpen(true)} title={hint} data-testid="rebaseline">
             Re-baseline…
           </button>
@@ -231,13 +245,16 @@ function useFollowRequest(r: TestRequest | null, set: (r: TestRequest) => void, 
 }
 
 function RequestCallout({ r }: { r: TestRequest }) {
+  const loop = r.kind === "loop";
   const text =
     r.state === "pending"
-      ? `Test request #${r.request_id} is pending: the gateway runs it when the actuator is idle.`
+      ? loop
+        ? `Closed-loop test request #${r.request_id} is pending: the gateway runs it on the live loop, which keeps control.`
+        : `Test request #${r.request_id} is pending: the gateway runs it when the actuator is idle.`
       : r.state === "running"
         ? `Test request #${r.request_id} is running: claimed by ${r.claimed_by ?? "a gateway"}${r.claimed_at ? ` at ${formatDateTime(r.claimed_at)}` : ""}.`
         : r.state === "done"
-          ? `Test request #${r.request_id} is done${r.completed_at ? ` (${formatDateTime(r.completed_at)})` : ""}: test ${r.test_uid ?? ""} is analysed and shown below.`
+          ? `Test request #${r.request_id} is done${r.completed_at ? ` (${formatDateTime(r.completed_at)})` : ""}: ${loop ? "closed-loop test" : "test"} ${r.test_uid ?? ""} is analysed and shown below.`
           : `Test request #${r.request_id} failed: ${r.detail || "the gateway gave no reason"}.`;
   return (
     <p class={`callout ${r.state === "failed" ? "callout-warn" : "callout-ok"}`} role="status" data-testid="request-callout" data-state={r.state}>
