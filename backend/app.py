@@ -19,7 +19,6 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from backend.alarm_timers import start_timers
 from backend.api.deps import CurrentReader
 from backend.api.routes import (
     actuators,
@@ -40,6 +39,7 @@ from backend.locks import KeyedLocks
 from backend.metrics import CONTENT_TYPE_LATEST, Metrics
 from backend.retention import purge_all
 from backend.security import AuthFailureLimiter, SecurityHeaders
+from backend.services.alarm_timers import start_timers
 from backend.services.analysis import AnalysisPool
 from backend.trend_images import TrendImages
 from backend.webhooks.worker import start_worker

@@ -5,9 +5,9 @@ States: ``active_unacknowledged`` -> (ack) ``active_acknowledged`` -> (normal) `
 alarm per actuator and cause: a worsening (watch -> alarm) updates it instead of adding another.
 An alarm is open until it is both cleared and acknowledged.
 
-Hysteresis (`backend.alarm_hysteresis`): an alarm rises at once, but clears, or softens from alarm
+Hysteresis (`backend.services.alarm_hysteresis`): an alarm rises at once, but clears, or softens from alarm
 to watch, only once its condition has been back past the recovery margin for a few tests.
-Shelved alarms (`backend.alarm_timers`) change as usual but notify nobody.
+Shelved alarms (`backend.services.alarm_timers`) change as usual but notify nobody.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from actuator.health import FAULT_FAMILIES, LOOP_FAULT_FAMILIES
-from backend.alarm_hysteresis import Hysteresis
-from backend.webhooks.events import alarm_changed
+from backend.services.alarm_hysteresis import Hysteresis
+from backend.services.notify import alarm_changed
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
 
 __all__ = ["Condition", "acknowledge", "alarm_scope", "sync_alarms"]

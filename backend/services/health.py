@@ -9,20 +9,21 @@ thresholds apply to the whole period; only rows whose assessment can have change
 from __future__ import annotations
 
 from collections import Counter
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 import numpy as np
 import orjson
 from numpy.typing import NDArray
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from actuator import health
-from backend.alarm_hysteresis import Hysteresis
 from backend.config import Settings
 from backend.plots import TrendData
+from backend.services.alarm_hysteresis import Hysteresis
 from backend.services.alarms import Condition, sync_alarms
+from backend.services.baselines import EPOCH, baseline_since, current_baseline
 from backend.services.like_units import (
     estimate_of,
     fleet_baseline_for,
@@ -30,17 +31,15 @@ from backend.services.like_units import (
     thermal_of,
     update_fleet_value,
 )
-from backend.webhooks.events import status_changed
+from backend.services.notify import status_changed
+from backend.services.public import forecast_public
 from contract.errors import Invalid
 from db.models import PARAMS, Actuator, Baseline, FleetSetting, TestRun, utcnow
 
 __all__ = [
-    "baseline_since",
     "clock_json",
-    "current_baseline",
     "effective_thresholds",
     "fleet_thresholds",
-    "forecast_public",
     "rebaseline",
     "refresh_health",
     "set_fleet_thresholds",
@@ -51,7 +50,6 @@ __all__ = [
     "validate_thresholds",
 ]
 
-EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
 FLEET_KEY = "thresholds"
 
 
@@ -91,32 +89,6 @@ def set_fleet_thresholds(session: Session, override: dict[str, Any]) -> dict[str
         row.value = override
     session.flush()
     return fleet_thresholds(session)
-
-
-def current_baseline(session: Session, a: Actuator) -> Baseline | None:
-    """The actuator's baseline in force: active, or forming after a re-baseline.
-
-    There is at most one that is not superseded (`rebaseline` supersedes the others)."""
-    return session.scalar(
-        select(Baseline)
-        .where(Baseline.actuator_pk == a.id, Baseline.state.in_(("active", "forming")))
-        .order_by(Baseline.id.desc())
-        .limit(1)
-    )
-
-
-def baseline_since(session: Session, b: Baseline) -> datetime:
-    """The first test time a baseline covers. The first baseline of an actuator covers all its
-    tests (stored as the epoch, so that a late upload of an older test still belongs to it): its
-    first test's time, or when the baseline was made while there is none."""
-    if b.since > EPOCH:
-        return b.since
-    first = session.scalar(select(func.min(TestRun.started_at)).where(TestRun.actuator_pk == b.actuator_pk))
-    return _aware(first) if first is not None else _aware(b.created_at)
-
-
-def _aware(t: datetime) -> datetime:
-    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 def _current_baseline(session: Session, a: Actuator) -> Baseline:
@@ -331,33 +303,6 @@ def _forecast_json(series: health.SeriesHealth, b: Baseline, thresholds_n: int) 
     out["forecast"] = series.forecast.to_json()
     out["forecasts"] = {p: f.to_json() for p, f in series.forecasts.items()}
     return out
-
-
-def forecast_public(stored: dict[str, Any] | None, status: str) -> dict[str, Any]:
-    """The API's ``time_to_alarm``, ``forecast`` and ``forecasts`` from the stored column.
-
-    ``time_to_alarm`` is the projection as it always was (None without an estimate). A row
-    stored before forecasts existed has its forecast made from it (an estimate, or no baseline
-    while the status is unknown; otherwise None until its next test)."""
-    stored = dict(stored or {})
-    forecast = stored.pop("forecast", None)
-    forecasts = stored.pop("forecasts", None)
-    tta = stored if "seconds" in stored else None
-    if forecast is None:
-        if tta is not None:
-            forecast = {
-                "state": "estimate",
-                "parameter": tta.get("parameter"),
-                "reason": f"projected from the trend of {tta.get('n_tests')} tests",
-                "n_tests": tta.get("n_tests", 0),
-                "change_pct": None,
-                "slope_pct_per_day": tta.get("slope_pct_per_day"),
-                "slope_std_pct_per_day": None,
-                **{k: tta.get(k) for k in ("seconds", "low_s", "high_s", "threshold_pct", "confidence")},
-            }
-        elif status == "unknown":
-            forecast = health.Forecast.none("no_baseline", "no baseline yet").to_json()
-    return {"time_to_alarm": tta, "forecast": forecast, "forecasts": forecasts}
 
 
 def clock_json(settings: Settings) -> dict[str, Any]:

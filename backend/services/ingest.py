@@ -14,7 +14,7 @@ from backend.config import Settings
 from backend.retention import purge_actuator
 from backend.services.analysis import Processed
 from backend.services.health import refresh_health
-from backend.webhooks.events import upload_refused
+from backend.services.notify import upload_refused
 from contract.errors import Conflict, NotFound
 from db.models import PARAMS, Actuator, TestRun
 

@@ -1,16 +1,11 @@
 """Webhooks: push events to maintenance systems, signed per the Standard Webhooks specification.
 
 `events` writes what happened into the outbox (``webhook_deliveries``) in the transaction of the
-change; `worker` sends the outbox off the request path, in order per actuator, with retries;
-`urls` keeps webhook URLs off loopback, link-local and private networks.
+change (the events themselves are made by `backend.services.notify`); `worker` sends the
+outbox off the request path, in order per actuator, with retries; `urls` keeps webhook URLs off
+loopback, link-local and private networks.
 """
 
-from backend.webhooks.events import (
-    EVENT_TYPES,
-    alarm_changed,
-    emit,
-    status_changed,
-    upload_refused,
-)
+from backend.webhooks.events import EVENT_TYPES, emit
 
-__all__ = ["EVENT_TYPES", "alarm_changed", "emit", "status_changed", "upload_refused"]
+__all__ = ["EVENT_TYPES", "emit"]

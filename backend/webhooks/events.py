@@ -19,16 +19,14 @@ import orjson
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from db.models import Actuator, Alarm, TestRun, Webhook, WebhookDelivery, utcnow
+from db.models import Webhook, WebhookDelivery, utcnow
 
 __all__ = [
     "EVENT_TYPES",
-    "alarm_changed",
     "emit",
     "history_rewrite",
     "payload",
-    "status_changed",
-    "upload_refused",
+    "quiet",
 ]
 
 EVENT_TYPES = (
@@ -56,6 +54,11 @@ def history_rewrite() -> Iterator[None]:
         yield
     finally:
         _QUIET.reset(token)
+
+
+def quiet() -> bool:
+    """Whether events are held back now (inside `history_rewrite`)."""
+    return _QUIET.get()
 
 
 def new_msg_id() -> str:
@@ -116,47 +119,3 @@ def emit(
     ]
     session.add_all(rows)
     return rows
-
-
-def _actuator_id(session: Session, alarm: Alarm) -> str:
-    a = session.get(Actuator, alarm.actuator_pk)
-    return a.actuator_id if a is not None else ""
-
-
-def alarm_changed(session: Session, alarm: Alarm, kind: str) -> None:
-    """``alarm.<kind>`` (raised, updated, acknowledged, cleared) with the alarm as the API gives it.
-
-    A shelved alarm notifies nobody; its unshelving sends ``alarm.updated`` with its state then."""
-    from backend.api.presenters import alarm_public  # it imports the health service, which imports us
-
-    if alarm.shelved_until is not None:
-        return
-
-    aid = _actuator_id(session, alarm)
-    emit(session, f"alarm.{kind}", alarm_public(alarm, aid).model_dump(mode="json"), aid)
-
-
-def status_changed(session: Session, a: Actuator, previous: str) -> None:
-    """``actuator.status_changed`` with the actuator as the API gives it and its previous status."""
-    from backend.api.presenters import actuator_public
-
-    if _QUIET.get() or not session.scalar(select(Webhook.id).where(Webhook.enabled.is_(True)).limit(1)):
-        return  # building the actuator's view costs two queries: skip it when nobody listens
-    session.flush()
-    data = actuator_public(session, a).model_dump(mode="json")
-    data["previous_status"] = previous
-    emit(session, "actuator.status_changed", data, a.actuator_id)
-
-
-def upload_refused(session: Session, t: TestRun, a: Actuator) -> None:
-    """``test.refused`` with the test as the API gives it (its reasons in ``analysis.reasons``)."""
-    from backend.api.presenters import test_public
-
-    if t.accepted:
-        return
-    emit(
-        session,
-        "test.refused",
-        test_public(t, a.actuator_id, t.health).model_dump(mode="json"),
-        a.actuator_id,
-    )

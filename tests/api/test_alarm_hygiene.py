@@ -18,8 +18,8 @@ import pytest
 from sqlalchemy import select
 
 from actuator.model.params import REFERENCE
-from backend.alarm_timers import AlarmTimers
 from backend.config import Settings
+from backend.services.alarm_timers import AlarmTimers
 from backend.services.health import refresh_health
 from db.models import PARAMS, Actuator, Alarm, AlarmEvent, AuditEntry, TestRun, WebhookDelivery
 from tests.api.conftest import CONSTANTS, Api, ApiWith

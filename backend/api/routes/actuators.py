@@ -12,16 +12,14 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import CurrentReader, SessionDep, SessionsDep, SettingsDep, TrendImagesDep, requires
 from backend.api.params import ActuatorIdPath, AnalysisVersionQuery, Offset
-from backend.api.presenters import actuator_public, baseline_public, test_public
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.export import fleet_csv, trend_csv
+from backend.services.baselines import current_baseline
 from backend.services.health import (
     clock_json,
-    current_baseline,
     effective_thresholds,
-    forecast_public,
     rebaseline,
     refresh_health,
     trend_data,
@@ -31,6 +29,7 @@ from backend.services.health import (
 from backend.services.ingest import register_actuator
 from backend.services.like_units import reform_baseline, thermal_of, update_fleet_value
 from backend.services.lookup import get_actuator
+from backend.services.public import actuator_public, baseline_public, forecast_public, test_public
 from backend.trend_images import load_trend
 from contract.api.health import ThresholdsPublic, TrendPublic
 from contract.api.schemas import (

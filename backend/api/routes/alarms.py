@@ -8,14 +8,14 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Query
 from sqlalchemy import ColumnElement, func, select
 
-from backend.alarm_timers import shelve, unshelve
 from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.api.params import ActuatorIdQuery, Offset, RowId
-from backend.api.presenters import alarm_public
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.services.alarm_timers import shelve, unshelve
 from backend.services.alarms import acknowledge
+from backend.services.public import alarm_public
 from contract.api.schemas import (
     AckRequest,
     AlarmEventPublic,

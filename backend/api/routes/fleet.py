@@ -9,11 +9,11 @@ from sqlalchemy import func, select
 
 from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.api.params import Offset
-from backend.api.presenters import actuator_public
 from backend.audit import audit
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, Problem, require_json
 from backend.services.health import clock_json, fleet_thresholds, refresh_health, set_fleet_thresholds
+from backend.services.public import actuator_public
 from contract.api.health import AuditPublic, ThresholdsPublic
 from contract.api.schemas import ClockPublic, FleetSummary, SeedingProgress, ThresholdsOverride
 from db.models import Actuator, Alarm, AuditEntry

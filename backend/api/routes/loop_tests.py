@@ -27,8 +27,8 @@ from backend.api.params import ActuatorIdPath, Offset, TestUid
 from backend.auth import Principal
 from backend.config import Settings
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.loop_trend import refresh_loop_alarms
 from backend.services.lookup import get_actuator, with_actuator
+from backend.services.loop_trend import refresh_loop_alarms
 from contract.loop_record import LoopRecord, LoopRecordError, parse_loop_record
 from db.models import LOOP_PARAMS, Actuator, LoopTestRun
 

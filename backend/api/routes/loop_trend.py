@@ -12,7 +12,7 @@ from sqlalchemy import select
 from backend.api.deps import CurrentReader, SessionDep
 from backend.api.params import ActuatorIdPath
 from backend.errors import PROBLEM, Problem
-from backend.loop_trend import loop_trend_csv, loop_trend_data, loop_trend_png
+from backend.services.loop_trend import loop_trend_csv, loop_trend_data, loop_trend_png
 from db.models import Actuator
 
 __all__ = ["LoopTrendPublic", "router"]

@@ -13,13 +13,13 @@ from sqlalchemy.exc import IntegrityError
 
 from backend.api.deps import AppState, AppStateDep, CurrentReader, SessionDep, SessionsDep, requires
 from backend.api.params import TestUid
-from backend.api.presenters import test_public
 from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
 from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
 from backend.services.ingest import store_upload
 from backend.services.like_units import thermal_of
 from backend.services.lookup import with_actuator
+from backend.services.public import test_public
 from contract.api.health import RawSignalsPublic
 from contract.api.schemas import TestPublic
 from contract.record import TestRecord

@@ -27,7 +27,7 @@ from sqlalchemy import CursorResult, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.config import Settings
-from backend.webhooks.events import alarm_changed
+from backend.services.notify import alarm_changed
 from db.models import Alarm, AlarmEvent, utcnow
 
 __all__ = ["AlarmTimers", "escalate_due", "shelve", "start_timers", "unshelve", "unshelve_due"]

@@ -1,4 +1,8 @@
-"""Rows -> API schemas (the one place that knows both shapes)."""
+"""Rows -> API schemas (the one place that knows both shapes).
+
+The routes answer with these, and the webhook events (`backend.services.notify`) carry them: a
+webhook's ``data`` is the resource as the REST API gives it.
+"""
 
 from __future__ import annotations
 
@@ -6,8 +10,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from actuator import health
 from actuator.model.thermal import Thermal
-from backend.services.health import baseline_since, current_baseline, forecast_public
+from backend.services.baselines import baseline_since, current_baseline
 from backend.services.like_units import coefficients_json, referred_of, thermal_of
 from contract.api.schemas import (
     ActuatorPublic,
@@ -19,7 +24,14 @@ from contract.api.schemas import (
 )
 from db.models import Actuator, Alarm, Baseline, TestRun
 
-__all__ = ["actuator_public", "alarm_public", "analysis_public", "baseline_public", "test_public"]
+__all__ = [
+    "actuator_public",
+    "alarm_public",
+    "analysis_public",
+    "baseline_public",
+    "forecast_public",
+    "test_public",
+]
 
 
 def analysis_public(t: TestRun, thermal: Thermal | None = None) -> AnalysisPublic:
@@ -146,3 +158,30 @@ def alarm_public(alarm: Alarm, actuator_id: str) -> AlarmPublic:
         escalation_level=alarm.escalation_level or 0,
         escalated_at=alarm.escalated_at,
     )
+
+
+def forecast_public(stored: dict[str, Any] | None, status: str) -> dict[str, Any]:
+    """The API's ``time_to_alarm``, ``forecast`` and ``forecasts`` from the stored column.
+
+    ``time_to_alarm`` is the projection as it always was (None without an estimate). A row
+    stored before forecasts existed has its forecast made from it (an estimate, or no baseline
+    while the status is unknown; otherwise None until its next test)."""
+    stored = dict(stored or {})
+    forecast = stored.pop("forecast", None)
+    forecasts = stored.pop("forecasts", None)
+    tta = stored if "seconds" in stored else None
+    if forecast is None:
+        if tta is not None:
+            forecast = {
+                "state": "estimate",
+                "parameter": tta.get("parameter"),
+                "reason": f"projected from the trend of {tta.get('n_tests')} tests",
+                "n_tests": tta.get("n_tests", 0),
+                "change_pct": None,
+                "slope_pct_per_day": tta.get("slope_pct_per_day"),
+                "slope_std_pct_per_day": None,
+                **{k: tta.get(k) for k in ("seconds", "low_s", "high_s", "threshold_pct", "confidence")},
+            }
+        elif status == "unknown":
+            forecast = health.Forecast.none("no_baseline", "no baseline yet").to_json()
+    return {"time_to_alarm": tta, "forecast": forecast, "forecasts": forecasts}

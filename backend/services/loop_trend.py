@@ -6,7 +6,7 @@ order, recomputed from the stored rows on every read and every upload, so a late
 (store-and-forward) lands in its place. The levels of the newest test raise, update or clear the
 actuator's loop alarms (`backend.services.alarms.sync_alarms` with ``scope="loop"``: causes
 ``loop_friction`` for viscous and Coulomb friction, ``loop_mass`` for the mass; the offset is
-trended, never alarmed), with the condition monitoring's hysteresis (`backend.alarm_hysteresis`,
+trended, never alarmed), with the condition monitoring's hysteresis (`backend.services.alarm_hysteresis`,
 the same ``EMA_ALARM_RECOVERY_MARGIN`` and ``EMA_ALARM_CLEAR_TESTS``): an alarm rises at once and
 clears, or softens, only once its parameters have been back past the margin for that many loop
 tests. The actuator's ``status`` stays that of its condition-monitoring tests.
@@ -34,8 +34,8 @@ from actuator.health import (
     LoopThresholds,
     assess_loop_series,
 )
-from backend.alarm_hysteresis import Hysteresis
 from backend.config import Settings
+from backend.services.alarm_hysteresis import Hysteresis
 from backend.services.alarms import Condition, sync_alarms
 from db.models import Actuator, LoopTestRun
 

@@ -14,7 +14,7 @@ when its condition has returned past a *recovery margin*, in every one of the la
 
 With the defaults (margin 0.2, three tests) friction (watch 10 %, alarm 20 %) must be back under
 8 % for three tests in a row to clear. A worsening is never delayed. Pure functions on
-`actuator.health` points: no I/O. The closed-loop tests' alarms (`backend.loop_trend`) use the same
+`actuator.health` points: no I/O. The closed-loop tests' alarms (`backend.services.loop_trend`) use the same
 rule on their own points (`actuator.health.LoopPoint`, `actuator.health.LoopThresholds`): anything
 with the shape of `Judged` and `Limits` will do.
 """
