@@ -28,6 +28,7 @@ if __name__ == "__main__":  # one BLAS thread ("one core") when run as the bench
 
 import argparse
 import itertools
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -47,6 +48,7 @@ EMPS_PATH = Path(
     os.environ.get("EMA_EMPS_DATA") or Path(__file__).resolve().parents[1] / ".." / EMPS_RELATIVE
 )
 NAMES = LOAD_PARAMETER_NAMES
+NOMINAL_2STD = 0.9545  # P(|z| <= 2) for a normal error and an exact std
 SHORT = {
     "mass_kg": "M [kg]",
     "viscous_Ns_per_m": "Fv [N s/m]",
@@ -193,6 +195,63 @@ def emps_comparison(data: Emps) -> dict[str, Any]:
     }
 
 
+def _refined(theta: np.ndarray, idim: Idim, free: list[int]) -> np.ndarray:
+    """``theta`` with its ``free`` entries re-fitted by least squares on ``idim``'s force equation."""
+    held = [i for i in range(4) if i not in free]
+    coef, *_ = np.linalg.lstsq(idim.X[:, free], idim.y - idim.X[:, held] @ theta[held], rcond=None)
+    out = theta.copy()
+    out[free] = coef
+    return out
+
+
+def _position_fit(data: Emps, theta: np.ndarray, a: int, b: int) -> float:
+    """R_T^2 [%] of the position simulated from the demand on samples ``a:b`` (from the measured
+    position and its central-difference speed there)."""
+    from actuator.identification import simulate_position
+
+    q = data.qm[a:b]
+    v0 = 0.5 * (data.qm[a + 1] - data.qm[a - 1]) * data.rate_hz if a > 0 else 0.0
+    x, _ = simulate_position(
+        dict(zip(NAMES, theta.tolist(), strict=True)), data.vir[a:b], data.rate_hz, data.gtau, x0=q[0], v0=v0
+    )
+    return float(100.0 * (1.0 - np.var(q - x) / np.var(q)))
+
+
+def held_out_trials(data: Emps, cmp: dict[str, Any]) -> dict[str, tuple[float, float, float]]:
+    """Each method's figures held out, and the refinement tried to close the force-error gap.
+
+    Returns per row ``(force error on the record [%], force error held out [%], position R_T^2
+    [%])``; the position of the rows "held out" is simulated on one half with the parameters of
+    the other (the mean of both ways), that of the refined row on the whole record.
+    """
+    peer, ours = cmp["peer"], cmp["ours"]
+    a, b = cmp["halves"]["ours"]
+    pa, pb = cmp["halves"]["peer"]
+    n = data.qm.size
+    cut = n // 2
+    half = peer.y.size // 2
+    first, second = slice(0, half), slice(half, None)
+
+    def held(ta: np.ndarray, tb: np.ndarray) -> float:
+        return 0.5 * (peer.relative_force_error(ta, second) + peer.relative_force_error(tb, first))
+
+    out = {}
+    for name, ta, tb in (("IDIM-LS", pa.theta, pb.theta), ("closed-loop SRIV", _vector(a), _vector(b))):
+        position = 0.5 * (_position_fit(data, ta, cut, n) + _position_fit(data, tb, 0, cut))
+        whole = peer.theta if name == "IDIM-LS" else _vector(ours)
+        out[name] = (peer.relative_force_error(whole), held(ta, tb), position)
+    # The refinement tried: Coulomb friction and offset re-fitted on the force, M and Fv held.
+    free = [2, 3]
+    t = _refined(_vector(ours), peer, free)
+    ta, tb = _refined(_vector(a), pa, free), _refined(_vector(b), pb, free)
+    out["ours, Fc and offset refined on the force"] = (
+        peer.relative_force_error(t),
+        held(ta, tb),
+        _position_fit(data, t, 0, n),
+    )
+    return out
+
+
 def split_check(data: Emps, parts: int) -> tuple[np.ndarray, np.ndarray]:
     """Estimates on ``parts`` consecutive pieces: their spread and the mean reported std.
 
@@ -210,6 +269,31 @@ def split_check(data: Emps, parts: int) -> tuple[np.ndarray, np.ndarray]:
         std.append(_std(r))
     e, s = np.array(est), np.array(std)
     return e.std(axis=0, ddof=1), np.sqrt(np.mean(s**2, axis=0))
+
+
+def bootstrap_check(data: Emps, reps: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Moving-block residual bootstrap of the whole record: (bootstrap std, reported std).
+
+    The measured position is replaced by the simulated one plus the residual resampled in blocks
+    (the batch-means block length, so its colour is kept), and identified again from the same
+    demand. The spread of those estimates is what the residual's noise alone does to them: it
+    checks the batch-means std against the data's own noise, but (unlike the split) not the
+    model error (a force that changes along the record, such as the offset's).
+    """
+    ours = identify_loop(data.vir, data.qm, data.rate_hz, data.gtau, keep_simulated=True)
+    assert ours.simulated is not None
+    resid = data.qm - ours.simulated
+    n = resid.size
+    block = int(ours.diagnostics.get("std_block_samples") or 1000)
+    rng = np.random.default_rng(seed)
+    est = []
+    for _ in range(reps):
+        starts = rng.integers(0, n - block, size=n // block + 1)
+        e = np.concatenate([resid[s : s + block] for s in starts])[:n]
+        r = identify_loop(data.vir, ours.simulated + e - e.mean() + resid.mean(), data.rate_hz, data.gtau)
+        if r.accepted:
+            est.append(_vector(r))
+    return np.array(est).std(axis=0, ddof=1), _std(ours)
 
 
 # --- simulator: Cramer-Rao bound --------------------------------------------------------------
@@ -280,6 +364,25 @@ class MonteCarlo:
         return np.asarray(np.sqrt(np.mean(self.std**2, 0) / np.mean(self.crb**2, 0)), dtype=float)
 
     @property
+    def z(self) -> np.ndarray:
+        """Per seed and parameter, the error in units of the reported std [-]; honest: N(0, 1)."""
+        return np.asarray(self.errors / self.std, dtype=float)
+
+    @property
+    def rms_z(self) -> np.ndarray:
+        """RMS of `z` per parameter: 1 for an honest std (a std too small shows as > 1)."""
+        return np.asarray(np.sqrt(np.mean(self.z**2, axis=0)), dtype=float)
+
+    def count_probability(self) -> np.ndarray:
+        """Per parameter, the probability that an honest std puts this few seeds or fewer within
+        2 std (binomial, p = 95.45 %): small (< 5 %) means the std is really too small."""
+        from scipy import stats
+
+        n = self.errors.shape[0]
+        inside = np.round(self.coverage * n)
+        return np.asarray(stats.binom.cdf(inside, n, NOMINAL_2STD), dtype=float)
+
+    @property
     def rms_error_over_crb(self) -> np.ndarray:
         """RMS error over RMS bound, per parameter (the estimator's efficiency)."""
         return np.asarray(np.sqrt(np.mean(self.errors**2, 0) / np.mean(self.crb**2, 0)), dtype=float)
@@ -344,6 +447,13 @@ def report_emps(data: Emps) -> dict[str, Any]:
         "   (the peer's own LS criterion: it is the minimum by construction)"
     )
     print(f"  held out (halves): IDIM-LS {cv['IDIM-LS']:.3f} %   ours {cv['closed-loop SRIV']:.3f} %")
+    print("held out, and the refinement tried (force on the record / held out; position R_T^2):")
+    for name, (fe_all, fe_held, pos) in held_out_trials(data, cmp).items():
+        print(f"  {name:<42} {fe_all:.3f} % / {fe_held:.3f} %;  position {pos:.3f} %")
+    print(
+        "  (position of the first two rows: simulated on one half from the parameters of the other;\n"
+        "   of the refined row: on the whole record, from the measured start)"
+    )
     x_peer, _ = simulate_position(
         dict(zip(NAMES, peer.theta.tolist(), strict=True)), data.vir, data.rate_hz, data.gtau, x0=data.qm[0]
     )
@@ -370,6 +480,12 @@ def report_emps(data: Emps) -> dict[str, Any]:
             f"  {parts:<8}"
             + "".join(f"{sp:>12.3g}/{rp:<11.3g}" for sp, rp in zip(spread, reported, strict=True))
         )
+    boot, reported = bootstrap_check(data)
+    print(
+        "  bootstrap (40 moving-block resamples of the residual, the whole record): "
+        + ", ".join(f"{SHORT[k]} {b:.3g}/{r:.3g}" for k, b, r in zip(NAMES, boot, reported, strict=True))
+        + "  (spread/std: the residual's noise only, not the model error)"
+    )
     print("noise-model order (RIV with an AR noise model; 0 = SRIV, the default):")
     for order in (1, 2):
         r = identify_loop(
@@ -449,13 +565,26 @@ def report_simulator(seeds: int) -> None:
         + f"   (n = {n}; an honest std: 95.4 %)"
     )
     print(
+        f"{'  P(this few | honest std)':<28}"
+        + "".join(f"{100 * v:>13.0f}%" for v in mc.count_probability())
+        + "   (binomial; < 5 %: the std would be too small)"
+    )
+    se = 1.0 / math.sqrt(2 * n)
+    print(
+        f"{'RMS error / reported std':<28}"
+        + "".join(f"{v:>14.3f}" for v in mc.rms_z)
+        + f"   (honest: 1 +/- {se:.3f})"
+    )
+    mean_z, se_z = mc.z.mean(0), mc.z.std(0, ddof=1) / math.sqrt(n)
+    print(
+        f"{'mean error / reported std':<28}"
+        + "".join(f"{f'{m:+.3f}({s:.2f})':>14}" for m, s in zip(mean_z, se_z, strict=True))
+        + "   (bias; its standard error)"
+    )
+    print(
         f"{'reported std / CRB':<28}" + "".join(f"{v:>14.3f}" for v in mc.std_over_crb) + "   (target <= 1.5)"
     )
     print(f"{'RMS error / CRB':<28}" + "".join(f"{v:>14.3f}" for v in mc.rms_error_over_crb))
-    print(
-        f"{'mean error / RMS std':<28}"
-        + "".join(f"{v:>14.3f}" for v in mc.errors.mean(0) / np.sqrt(np.mean(mc.std**2, 0)))
-    )
     print(f"{'CRB (RMS over seeds)':<28}" + "".join(f"{v:>14.3g}" for v in np.sqrt(np.mean(mc.crb**2, 0))))
     print(
         "\nthe drive's 500 Hz PI current loop instead of an ideal one (10 seeds): the back-emf leaks through"

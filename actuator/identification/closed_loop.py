@@ -454,6 +454,7 @@ def _result(
     diagnostics["innovation_std_m"] = math.sqrt(sigma2)
     diagnostics["residual_whiteness"] = portmanteau
     diagnostics["std_method"] = "white-noise information" if white else f"batch means, {block}-sample blocks"
+    diagnostics["std_block_samples"] = None if white else block
     diagnostics["white_noise_std"] = dict(zip(LOAD_PARAMETER_NAMES, white_std.tolist(), strict=True))
     parameters = dict(zip(LOAD_PARAMETER_NAMES, params.tolist(), strict=True))
     stds = dict(zip(LOAD_PARAMETER_NAMES, std.tolist(), strict=True))

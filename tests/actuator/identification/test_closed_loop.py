@@ -168,6 +168,11 @@ def test_simulator_coverage_and_std_against_the_cramer_rao_bound() -> None:
     # 2-std intervals: nominal 95.4 %; with 32 seeds a count of 28 or fewer (<= 87.5 %) would
     # happen by chance to an honest std in under 2 % of runs per parameter.
     assert np.all(mc.coverage >= 29 / 32), mc.coverage
+    # The errors in units of the reported std: RMS 1 for an honest std. Over 32 seeds its 99 %
+    # interval is sqrt(chi2(32) quantiles / 32) = 0.69-1.33 (a std 30 % too small fails), and the
+    # mean (a bias) stays within 3 standard errors of 0.
+    assert np.all((mc.rms_z >= 0.69) & (mc.rms_z <= 1.33)), mc.rms_z
+    assert np.all(np.abs(mc.z.mean(axis=0)) <= 3.0 / np.sqrt(32)), mc.z.mean(axis=0)
     # The reported std is close to the bound, and the errors really are that small.
     assert np.all(mc.std_over_crb <= 1.5), mc.std_over_crb
     assert np.all(mc.std_over_crb >= 0.9), mc.std_over_crb
