@@ -45,6 +45,18 @@ describe("the typed client", () => {
     expect(JSON.parse(f.calls[1].body!)).toEqual({ comment: "brake inspection booked" });
   });
 
+  it("asks for a perturbation test by default and a closed-loop test with kind=loop", async () => {
+    const req = { request_id: 3, actuator_id: "EMA-0001", kind: "loop", state: "pending" };
+    const f = fakeFetch(json(201, { ...req, kind: "test" }), json(201, req));
+    const api = createApi({ baseUrl: "http://h", fetch: f.fetch, getKey: () => "ema_ma_k" });
+    expect((await api.requestTest("EMA-0001")).kind).toBe("test");
+    expect((await api.requestTest("EMA-0001", "loop")).kind).toBe("loop");
+    expect(f.calls.map((c) => [c.method, c.url])).toEqual([
+      ["POST", "http://h/api/v1/actuators/EMA-0001/test-requests?kind=test"],
+      ["POST", "http://h/api/v1/actuators/EMA-0001/test-requests?kind=loop"],
+    ]);
+  });
+
   it("lets a call bring its own key (checking a new key while signed in with another)", async () => {
     const f = fakeFetch(json(200, { count: 0, by_status: {}, open_alarms: {}, worst: [] }));
     const api = createApi({ baseUrl: "http://h", fetch: f.fetch, getKey: () => "ema_vi_old" });
