@@ -26,120 +26,18 @@ covariance accounts for what was lost.
 
 from __future__ import annotations
 
-import cmath
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from actuator.model.statespace import identifiable_ss, zoh
+from actuator.identification.zoh_map import theta as _theta
+from actuator.identification.zoh_map import theta_jacobian as _theta_jacobian
 
 __all__ = ["Refinement", "friction_score", "output_sensitivities", "refine"]
 
 Array = NDArray[np.float64]
-Num = float | complex
-
-
-def _zoh2(a00: Num, a01: Num, a10: Num, a11: Num, dt: float) -> tuple[complex, ...] | None:
-    """Scalars of the closed-form ZOH of a 2-state system (Putzer's formula), or None near
-    repeated poles.
-
-    ``exp(A t) = c0 I + c1 A`` with scalar functions of the two eigenvalues, and the integral of
-    it over one period ``d0 I + d1 A``. Returns ``(c0, c1, d0, d1)``. Python scalars, not numpy:
-    for a 2x2 matrix the call overhead of numpy is most of the cost, and complex-step
-    derivatives pass through these analytic formulas.
-
-    Parameters
-    ----------
-    a00, a01, a10, a11 : float or complex
-        Entries of the state matrix A [1/s and mixed units].
-    dt : float
-        Sample period [s].
-    """
-    tr = a00 + a11
-    det = a00 * a11 - a01 * a10
-    root = cmath.sqrt(tr * tr - 4.0 * det)
-    l1, l2 = (tr + root) / 2.0, (tr - root) / 2.0
-    gap = l1 - l2
-    if abs(gap) < 1e-6 * max(abs(l1), abs(l2), 1.0 / dt) or abs(l1) * dt < 1e-9 or abs(l2) * dt < 1e-9:
-        return None
-    e1, e2 = cmath.exp(l1 * dt), cmath.exp(l2 * dt)
-    f1, f2 = (e1 - 1.0) / l1, (e2 - 1.0) / l2  # integrals of exp(l s) over one period
-    return (l1 * e2 - l2 * e1) / gap, (e1 - e2) / gap, (l1 * f2 - l2 * f1) / gap, (f1 - f2) / gap
-
-
-def _theta_values(q: Sequence[Num], dt: float, amplifier_gain: float, tau: Num | None) -> list[Num]:
-    """`_theta` as a list of Python scalars (complex when ``q`` or ``tau`` is)."""
-    R, L, Ke, beta, gamma = q
-    a00, a01, a10, a11 = -R / L, -Ke / L, gamma, -beta
-    fast = _zoh2(a00, a01, a10, a11, dt)
-    if fast is None:  # near repeated poles: the general matrix exponential
-        return list(_theta_general(np.asarray(q), dt, amplifier_gain, tau))
-    c0, c1, d0, d1 = fast
-    m00, m01, m10, m11 = d0 + d1 * a00, d1 * a01, d1 * a10, d0 + d1 * a11
-    Ad00, Ad01, Ad10, Ad11 = c0 + c1 * a00, c1 * a01, c1 * a10, c0 + c1 * a11
-    g = amplifier_gain / L
-    cols = [(m00 * g, m10 * g)]
-    if tau is not None:
-        cols.append((-m01 * tau, -m11 * tau))
-    real = not any(isinstance(x, complex) for x in (*q, tau))
-    if real:  # the eigenvalues were complex numbers; the exponential is real
-        Ad00, Ad01, Ad10, Ad11 = Ad00.real, Ad01.real, Ad10.real, Ad11.real
-        cols = [(b0.real, b1.real) for b0, b1 in cols]
-    out: list[Num] = [-(Ad00 + Ad11), Ad00 * Ad11 - Ad01 * Ad10]
-    # Numerators C_j adj(zI - Ad) b for each input column b, outputs I = x1 and w = x2.
-    for b0, b1 in cols:
-        out += [b0, -Ad11 * b0 + Ad01 * b1, b1, Ad10 * b0 - Ad00 * b1]
-    return out
-
-
-def _theta_general(q: Array, dt: float, amplifier_gain: float, tau: Num | None) -> Array:
-    """`_theta` through the general matrix exponential (for near-repeated poles)."""
-    A, B = identifiable_ss(q, amplifier_gain)
-    if tau is not None:
-        B = np.hstack([B, np.array([[0.0 * tau], [-tau]])])
-    Ad, Bd = zoh(A, B, dt)
-    a = np.array([-np.trace(Ad), np.linalg.det(Ad)])
-    parts = [a]
-    for m in range(Bd.shape[1]):
-        b = Bd[:, m]
-        parts.append(
-            np.array([b[0], -Ad[1, 1] * b[0] + Ad[0, 1] * b[1], b[1], Ad[1, 0] * b[0] - Ad[0, 0] * b[1]])
-        )
-    return np.concatenate(parts)
-
-
-def _theta(q: Array, dt: float, amplifier_gain: float, tau: complex | float | None = None) -> Array:
-    """Discrete coefficients ``[a1, a2, (b_i1, b_i2, b_w1, b_w2) per input]``.
-
-    The inputs are the voltage and, when ``tau`` is given, a friction-torque input of unit shape
-    (the sign of the speed) scaled by ``tau = Tc / J`` [rad/s^2].
-    """
-    values = _theta_values(np.asarray(q).tolist(), dt, amplifier_gain, tau)
-    return np.array(values)
-
-
-def _theta_jacobian(
-    q: Array, dt: float, amplifier_gain: float, free: Array, tau: float | None = None
-) -> Array:
-    """``d theta / d (log q_free, tau)``, shape (len(theta), n_free [+ 1]).
-
-    Complex-step differentiation: the ZOH map is analytic, so ``Im theta(q e^{ih}) / h`` is the
-    derivative to machine precision with one evaluation per coordinate and no cancellation.
-    """
-    h = 1e-20
-    base = [complex(x) for x in np.asarray(q).tolist()]
-    step = cmath.exp(1j * h)
-    cols = []
-    for k in np.flatnonzero(free).tolist():
-        qc = base.copy()
-        qc[k] *= step
-        cols.append([v.imag / h for v in _theta_values(qc, dt, amplifier_gain, tau)])
-    if tau is not None:
-        cols.append([v.imag / h for v in _theta_values(base, dt, amplifier_gain, tau + 1j * h)])
-    return np.array(cols).T
 
 
 def _filtered(theta: Array, x: Array) -> Array:
@@ -156,33 +54,58 @@ def _outputs(theta: Array, v: Array) -> Array:
     b = theta[2:].reshape(v.shape[0], 2, 2)  # [input m, output j, lag]
     # np.empty, not np.zeros: a large calloc maps fresh zero pages, which costs more than the filter.
     out = np.empty((2, v.shape[1]))
-    out[:, 0] = 0.0
-    np.matmul(b[:, :, 0].T, v[:, :-1], out=out[:, 1:])
-    out[:, 2:] += b[:, :, 1].T @ v[:, :-2]
+    out[:, :2] = 0.0
+    out[:, 1] = b[0, :, 0] * v[0, 0]
+    out[:, 2:] = b[0, :, :1] * v[0, 1:-1] + b[0, :, 1:] * v[0, :-2]
+    for m in range(1, v.shape[0]):
+        out[:, 1] += b[m, :, 0] * v[m, 0]
+        out[:, 2:] += b[m, :, :1] * v[m, 1:-1] + b[m, :, 1:] * v[m, :-2]
     return out
 
 
-def _sensitivities(theta: Array, inputs: Array, v: Array | None = None) -> tuple[Array, Array, Array]:
-    """Model outputs, their derivatives ``S[j, m, k] = d yhat_j(k) / d theta_m`` and ``inputs / A``.
+# The lags of the filtered inputs that the sensitivities are made of, per input: u/A^2 delayed
+# by 2, 3, 4 samples (the a-coefficients' terms, -q^-k yhat/A, through the numerators) and u/A
+# delayed by 1 and 2 (the b-coefficients' terms).
+_LAGS = ((1, 2), (1, 3), (1, 4), (0, 1), (0, 2))
 
-    ``v``, when given, is ``inputs / A`` already filtered (by the line search that accepted
-    ``theta``), so that it is not filtered twice.
+
+def _lag_rows(v: Array, v2: Array) -> Array:
+    """The rows `_LAGS` of ``v = inputs / A`` and ``v2 = inputs / A^2``, zero before the start.
+
+    Returns shape (5 n_inputs, n).
     """
-    if v is None:
-        v = _filtered(theta, inputs)
-    v2 = _filtered(theta, v)
-    yhat = _outputs(theta, v)
-    z = _outputs(theta, v2)  # yhat_j / A
     n_in, n = v.shape
-    S = np.zeros((2, theta.size, n))
-    S[:, 0, 1:] = -z[:, :-1]
-    S[:, 1, 2:] = -z[:, :-2]
+    L = np.zeros((len(_LAGS) * n_in, n))
+    for m in range(n_in):
+        for r, (which, lag) in enumerate(_LAGS):
+            L[len(_LAGS) * m + r, lag:] = (v2 if which else v)[m, : n - lag]
+    return L
+
+
+def _chained(theta: Array, T: Array, L: Array) -> Array:
+    """Sensitivities in the coordinates of ``T``: ``T' S_j`` for each output j, shape (2, p, n).
+
+    ``S[j, m, k] = d yhat_j(k) / d theta_m`` is never formed: ``d yhat / d a_1 = -q^-1 yhat / A``
+    is ``-(b_1 q^-2 + b_2 q^-3) u / A^2`` (and likewise for ``a_2``, and for every input), so each
+    output's sensitivities are one small coefficient matrix times the lag rows ``L``
+    (`_lag_rows`). With ``T = I`` they are ``S`` itself; with the ZOH map's Jacobian, those in
+    ``log q``, in one product.
+    """
+    n_in = L.shape[0] // len(_LAGS)
+    C = np.zeros((2, T.shape[1], L.shape[0]))
+    t_a1, t_a2 = T[0], T[1]
     for j in range(2):
         for m in range(n_in):
             own = 2 + 4 * m + 2 * j  # one output does not depend on the other's numerator
-            S[j, own, 1:] = v[m, :-1]
-            S[j, own + 1, 2:] = v[m, :-2]
-    return yhat, S, v
+            b1, b2 = theta[own], theta[own + 1]
+            c = len(_LAGS) * m
+            C[j, :, c] = -b1 * t_a1
+            C[j, :, c + 1] = -b2 * t_a1 - b1 * t_a2
+            C[j, :, c + 2] = -b2 * t_a2
+            C[j, :, c + 3] = T[own]
+            C[j, :, c + 4] = T[own + 1]
+    # Both outputs in one matrix product (a broadcast matmul would loop over them).
+    return np.asarray((C.reshape(-1, L.shape[0]) @ L).reshape(2, T.shape[1], L.shape[1]), dtype=float)
 
 
 def output_sensitivities(theta: Array, u: Array) -> tuple[Array, Array]:
@@ -202,8 +125,9 @@ def output_sensitivities(theta: Array, u: Array) -> tuple[Array, Array]:
     S : ndarray, shape (2, 6, n)
         ``S[j, m, k] = d yhat_j(k) / d theta_m`` (one contiguous row per coefficient).
     """
-    yhat, S, _ = _sensitivities(theta, np.atleast_2d(u))
-    return yhat, S
+    v = _filtered(theta, np.atleast_2d(u))
+    S = _chained(theta, np.eye(theta.size), _lag_rows(v, _filtered(theta, v)))
+    return _outputs(theta, v), S
 
 
 @dataclass(frozen=True)
@@ -305,14 +229,17 @@ def refine(
     n_free = int(np.count_nonzero(free))
     converged = False
     theta = _theta(q, dt, amplifier_gain, tau)
-    yhat, S, _ = _sensitivities(theta, inputs)
-    S = mask.rows(S)
+    v = _filtered(theta, inputs)
+    yhat = _outputs(theta, v)
+    L = _lag_rows(v, _filtered(theta, v))  # what the sensitivities at theta are made of
     resid = mask.resid(y - yhat)
     var = np.maximum(mask.var(resid), 1e-300)
     iterations = 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
-        normal, grad = _normal_equations(S, resid, var, T)
+        Sz = mask.rows(_chained(theta, T, L))  # d yhat / d (log q_free, tau)
+        fresh = True
+        normal, grad = _normal_equations(Sz, resid, var)
         step = np.linalg.solve(normal, grad).astype(float, copy=False)
         # Trust region: no coordinate moves by more than a factor e^0.5 in one step, so that a
         # start far from the optimum (or data the model cannot explain) cannot overflow.
@@ -321,8 +248,8 @@ def refine(
         # fraction of a standard deviation, so take it and stop.
         if float(step @ grad) < tol:
             q, tau = _apply(q, tau, free, step)
-            theta = _theta(q, dt, amplifier_gain, tau)
-            yhat = _outputs(theta, _filtered(theta, inputs))
+            theta_end = _theta(q, dt, amplifier_gain, tau)
+            yhat = _outputs(theta_end, _filtered(theta_end, inputs))
             resid = mask.resid(y - yhat)
             converged = True
             break
@@ -331,22 +258,24 @@ def refine(
             q_new, tau_new = _apply(q, tau, free, step)
             theta_new = _theta(q_new, dt, amplifier_gain, tau_new)
             v_new = _filtered(theta_new, inputs)
-            resid_new = mask.resid(y - _outputs(theta_new, v_new))
+            yhat_new = _outputs(theta_new, v_new)
+            resid_new = mask.resid(y - yhat_new)
             if _cost(resid_new, var) <= cost:
                 break
             step *= 0.5
         else:
             converged = True  # no decrease along the Gauss-Newton direction: at the optimum to precision
             break
-        q, tau = q_new, tau_new
+        q, tau, theta, yhat, resid = q_new, tau_new, theta_new, yhat_new, resid_new
         # The accepted trial's filtered inputs are reused: one filter pass fewer per step.
-        yhat, S, _ = _sensitivities(theta_new, inputs, v_new)
-        S = mask.rows(S)
-        resid = mask.resid(y - yhat)
+        L = _lag_rows(v_new, _filtered(theta, v_new))
+        fresh = False
         var = np.maximum(mask.var(resid), 1e-300)
+    if not fresh:  # the iteration limit: the sensitivities of the last point, with the last Jacobian
+        Sz = mask.rows(_chained(theta, T, L))
     # The information matrix of the last step; the final step moved q by far less than its std.
     bread = np.linalg.inv(normal)
-    cov_z = bread @ _score_covariance(S, resid, var, T) @ bread
+    cov_z = bread @ _score_covariance(Sz, resid, var) @ bread
     n_p = 5 if tau is None else 6
     idx = np.flatnonzero(np.append(free, [True] * (n_p - 5)))
     scale = np.append(q, [1.0] * (n_p - 5))[idx]  # log coordinates for q, linear for tau
@@ -354,7 +283,6 @@ def refine(
     cov[np.ix_(idx, idx)] = cov_z * np.outer(scale, scale)
     cov_white = np.zeros((n_p, n_p))
     cov_white[np.ix_(idx, idx)] = bread * np.outer(scale, scale)
-    sens = np.stack([S[j].T @ T for j in range(2)])
     return Refinement(
         q,
         cov,
@@ -363,7 +291,7 @@ def refine(
         iterations,
         tau,
         _cost(resid, var),
-        sens,
+        Sz.transpose(0, 2, 1),
         converged,
         observed,
         cov_white,
@@ -376,18 +304,19 @@ def score_lags(n: int) -> int:
     return max(1, round(root))
 
 
-def _score_covariance(S: Array, resid: Array, var: Array, T: Array) -> Array:
-    """Newey-West covariance of the score ``g = sum_k g(k)``, ``g(k) = sum_j T' S_j(k) r_j(k) / s_j^2``.
+def _score_covariance(Sz: Array, resid: Array, var: Array) -> Array:
+    """Newey-West covariance of the score ``g = sum_k g(k)``, ``g(k) = sum_j Sz_j(k) r_j(k) / s_j^2``.
 
-    ``M = sum_|l|<=L w_l sum_k g(k) g(k - l)'`` with the Bartlett taper ``w_l = 1 - |l| / (L + 1)``
-    (positive semi-definite) over ``L = score_lags(n)`` lags. Built from the per-sample score
-    contributions, it holds for residuals that are correlated in time, between the outputs, or
-    whose variance follows the signal (sampling jitter, quantisation); for white residuals its
-    expectation is the information matrix. Missing samples contribute zeros.
+    ``Sz[j]`` are the sensitivities of output j in the fitted coordinates (``T' S_j`` for the
+    ZOH map's Jacobian T), shape (2, p, n). ``M = sum_|l|<=L w_l sum_k g(k) g(k - l)'`` with the
+    Bartlett taper ``w_l = 1 - |l| / (L + 1)`` (positive semi-definite) over
+    ``L = score_lags(n)`` lags. Built from the per-sample score contributions, it holds for
+    residuals that are correlated in time, between the outputs, or whose variance follows the
+    signal (sampling jitter, quantisation); for white residuals its expectation is the
+    information matrix. Missing samples contribute zeros.
     """
-    n = S.shape[2]
-    weighted = resid / var[:, None]
-    g = T.T @ np.einsum("jmk,jk->mk", S, weighted)
+    n = Sz.shape[2]
+    g = np.einsum("jpk,jk->pk", Sz, resid / var[:, None])
     # The Bartlett-weighted sum of the lag products is (1 / (L + 1)) h h' for the moving sums
     # h(k) = g(k) + .. + g(k - L) over the full overlap: one product instead of L + 1.
     lags = score_lags(n)
@@ -411,7 +340,7 @@ class _Mask:
         return r if self.observed is None else np.where(self.observed, r, 0.0)
 
     def rows(self, S: Array) -> Array:
-        """Sensitivities ``S[j, m, k]`` with zeros at the missing samples of output j."""
+        """Sensitivities ``S[j, m, k]`` with zeros at the missing samples of output j (in place)."""
         if self.observed is not None:
             S *= self.observed[:, None, :]
         return S
@@ -465,14 +394,14 @@ def friction_score(
     if fit.observed is not None:  # missing samples carry no information
         ys = np.where(fit.observed, ys, 0.0)
         resid = np.where(fit.observed, resid, 0.0)
-    info_qq = np.zeros((fit.sensitivity.shape[2],) * 2)
-    info_qt = np.zeros(fit.sensitivity.shape[2])
+    Sz = fit.sensitivity.transpose(0, 2, 1)  # (2, p, n), one contiguous row per coordinate
+    info_qq = np.zeros((Sz.shape[1],) * 2)
+    info_qt = np.zeros(Sz.shape[1])
     info_tt = grad = 0.0
     for j in range(2):
         w = 1.0 / max(float(fit.noise_var[j]), 1e-300)
-        G = fit.sensitivity[j]
-        info_qq += w * G.T @ G
-        info_qt += w * G.T @ ys[j]
+        info_qq += w * (Sz[j] @ Sz[j].T)
+        info_qt += w * (Sz[j] @ ys[j])
         info_tt += w * float(ys[j] @ ys[j])
         grad += w * float(ys[j] @ resid[j])
     schur = info_tt - float(info_qt @ np.linalg.solve(info_qq, info_qt))
@@ -496,11 +425,12 @@ def _row_squares(x: Array) -> Array:
     return np.asarray(np.einsum("jk,jk->j", x, x), dtype=float)
 
 
-def _normal_equations(S: Array, resid: Array, var: Array, T: Array) -> tuple[Array, Array]:
-    """Gauss-Newton normal equations in ``log q``: ``sum_j T' S_j' S_j T / s_j^2`` and the gradient."""
-    w = 1.0 / var
-    # Both outputs in one batched product each: the Gram matrices S_j S_j' and S_j r_j.
-    gram = np.matmul(S, S.transpose(0, 2, 1))
-    normal = T.T @ np.tensordot(w, gram, axes=1) @ T
-    grad = T.T @ (w @ np.matmul(S, resid[:, :, None])[:, :, 0])
+def _normal_equations(Sz: Array, resid: Array, var: Array) -> tuple[Array, Array]:
+    """Gauss-Newton normal equations in ``log q``: ``sum_j Sz_j Sz_j' / s_j^2`` and the gradient.
+
+    ``Sz[j] = T' S_j`` are the sensitivities of output j in ``log q`` (`_chained`).
+    """
+    # One BLAS product per output (a batched matmul of transposed views is not one).
+    normal = (Sz[0] @ Sz[0].T) / var[0] + (Sz[1] @ Sz[1].T) / var[1]
+    grad = (Sz[0] @ resid[0]) / var[0] + (Sz[1] @ resid[1]) / var[1]
     return normal, grad

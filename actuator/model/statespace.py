@@ -17,6 +17,7 @@ that closes the set (Kt = Ke, or a known Kt or J) lives in `actuator.identificat
 
 from __future__ import annotations
 
+import cmath
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,6 +160,53 @@ def _real_logm(M: Array) -> Array:
     return np.asarray(np.real(logM), dtype=float)
 
 
+def _inverse_zoh_companion(a1: float, a2: float, dt: float) -> tuple[Array, Array] | None:
+    """`inverse_zoh` of the controllable-canonical realisation of ``1 + a1 z^-1 + a2 z^-2``, in
+    closed form; None when its poles are close to each other or to 1 (then the general path).
+
+    With the poles mu_1, mu_2 of ``Ad`` and ``lambda_i = log(mu_i) / dt``, every function of the
+    2x2 ``Ad`` is its interpolation at the two poles: ``Ac = log(Ad) / dt = alpha0 I + alpha1 Ad``
+    and ``Bc = Psi^-1 Bd`` with ``Psi = int_0^dt exp(Ac s) ds``, whose inverse interpolates
+    ``lambda / (mu - 1)``. Python scalars: the eigen-decomposition of the 3x3 augmented matrix
+    cost ten times more for the same numbers.
+
+    Parameters
+    ----------
+    a1, a2 : float
+        Denominator coefficients (dimensionless).
+    dt : float
+        Sample period [s].
+
+    Raises
+    ------
+    ValueError
+        If a pole is on the closed negative real axis (as `inverse_zoh`).
+    """
+    root = cmath.sqrt(a1 * a1 - 4.0 * a2)
+    mu1, mu2 = (-a1 + root) / 2.0, (-a1 - root) / 2.0
+    for mu in (mu1, mu2):
+        if abs(mu.imag) < 1e-12 and mu.real <= 0.0:
+            raise ValueError(
+                f"the discrete model has a pole at {min(mu1.real, mu2.real):.3g} on the negative real axis; "
+                "it is the sample of no continuous system"
+            )
+    scale = max(abs(mu1), abs(mu2), 1.0)
+    if min(abs(mu1 - mu2), abs(mu1 - 1.0), abs(mu2 - 1.0)) < 1e-3 * scale:
+        return None
+    lam1, lam2 = cmath.log(mu1) / dt, cmath.log(mu2) / dt
+    gap = mu1 - mu2
+    alpha1, alpha0 = (lam1 - lam2) / gap, (mu1 * lam2 - mu2 * lam1) / gap
+    k1, k2 = lam1 / (mu1 - 1.0), lam2 / (mu2 - 1.0)
+    gamma1, gamma0 = (k1 - k2) / gap, (mu1 * k2 - mu2 * k1) / gap
+    if max(abs(alpha1.imag), abs(alpha0.imag)) > 1e-9 * max(abs(alpha1.real) + abs(alpha0.real), 1.0):
+        return None  # not a real logarithm: the general path says so
+    al1, al0, ga1, ga0 = alpha1.real, alpha0.real, gamma1.real, gamma0.real
+    # Ad = [[-a1, -a2], [1, 0]], Bd = [1, 0]'.
+    Ac = np.array([[al0 - al1 * a1, -al1 * a2], [al1, al0]])
+    Bc = np.array([[ga0 - ga1 * a1], [ga1]])
+    return Ac, Bc
+
+
 @dataclass(frozen=True)
 class ContinuousTF:
     """Monic continuous transfer functions from u to I and to w with one denominator.
@@ -244,7 +292,8 @@ class DiscreteTF:
         in which its states are the two outputs (possible whenever C is invertible).
         """
         Ad, Bd, C = self.state_space()
-        Ac, Bc = inverse_zoh(Ad, Bd, self.dt)
+        fast = _inverse_zoh_companion(float(self.a[0]), float(self.a[1]), self.dt)
+        Ac, Bc = fast if fast is not None else inverse_zoh(Ad, Bd, self.dt)
         if abs(np.linalg.det(C)) < 1e-300:
             raise ValueError("the identified numerators are linearly dependent")
         T = C  # new state z = C x = [I, w]

@@ -191,5 +191,8 @@ def test_score_covariance_is_the_bartlett_weighted_sum_of_lagged_score_products(
         expected += (1 - lag / (lags + 1)) * (c + c.T)
     assert lags == 10
     assert_allclose(
-        _score_covariance(S, resid, var, T), expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max()
+        _score_covariance(np.einsum("mp,jmk->jpk", T, S), resid, var),
+        expected,
+        rtol=1e-10,
+        atol=1e-10 * np.abs(expected).max(),
     )

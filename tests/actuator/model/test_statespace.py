@@ -184,3 +184,34 @@ def test_scaling_j_d_kt_together_leaves_the_transfer_functions_unchanged(lam: fl
 def test_scaling_only_j_changes_the_transfer_functions() -> None:
     a, b = continuous_tf(REFERENCE), continuous_tf(REFERENCE.scaled(J=2.0))
     assert not np.allclose(a.den, b.den, rtol=1e-3)
+
+
+@pytest.mark.parametrize(
+    "p",
+    [REFERENCE, OTHER, PhysicalParams(R=0.1, L=5e-3, D=1e-5, J=1e-4, Kt=0.1, Ke=0.1)],  # the last underdamped
+)
+@pytest.mark.parametrize("dt", [1e-3, 5e-4])
+def test_closed_form_inverse_zoh_of_the_realisation_equals_the_general_one(
+    p: PhysicalParams, dt: float
+) -> None:
+    # Oracle: the eigen-decomposition / scipy logm path of inverse_zoh on the same realisation.
+    from actuator.model.statespace import _inverse_zoh_companion
+
+    d = discrete_tf(*electromechanical_ss(p), dt)
+    Ad, Bd, _ = d.state_space()
+    fast = _inverse_zoh_companion(float(d.a[0]), float(d.a[1]), dt)
+    assert fast is not None
+    Ac, Bc = inverse_zoh(Ad, Bd, dt)
+    assert_allclose(fast[0], Ac, rtol=0, atol=1e-11 * np.abs(Ac).max())
+    assert_allclose(fast[1], Bc, rtol=0, atol=1e-10 * np.abs(Bc).max())
+    tf, ref = d.to_continuous(), continuous_tf(p)
+    assert_allclose(tf.den, ref.den, rtol=1e-9)
+    assert_allclose(tf.num_i, ref.num_i, rtol=1e-9)
+
+
+def test_closed_form_inverse_zoh_leaves_near_repeated_poles_to_the_general_path() -> None:
+    from actuator.model.statespace import _inverse_zoh_companion
+
+    assert _inverse_zoh_companion(-2.0 * 0.9, 0.81, 1e-3) is None  # a double pole at 0.9
+    with pytest.raises(ValueError, match=r"pole at -0\.5 on the negative real axis"):
+        _inverse_zoh_companion(-0.3 + 0.5, -0.5 * 0.3, 1e-3)  # poles 0.3 and -0.5
