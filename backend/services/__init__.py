@@ -9,6 +9,7 @@
 - ``loop_trend``: the closed-loop tests' trend and alarms;
 - ``public``: stored rows to the API's schemas (the routes answer with them, webhooks carry them);
 - ``notify``: the webhook events of these changes, into the outbox;
+- ``test_requests``: on-demand tests: asked, claimed by one gateway, completed;
 - ``lookup``: the one way to load a row with its actuator, or say which is missing;
 - errors are `contract.errors`'s `EmaError` and its kinds (`NotFound`, `Conflict`, `Invalid`), which
   `backend.errors` answers as RFC 9457 problems (404, 409, 422) in one place.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import select
@@ -18,7 +19,7 @@ from backend.services.notify import upload_refused
 from contract.errors import Conflict, NotFound
 from db.models import PARAMS, Actuator, TestRun
 
-__all__ = ["register_actuator", "store_upload"]
+__all__ = ["Stored", "register_actuator", "store_upload"]
 
 
 def register_actuator(
@@ -73,10 +74,18 @@ def _constants_mismatch(a: Actuator, constants: dict[str, float]) -> str | None:
     return None
 
 
-def store_upload(
-    session: Session, done: Processed, who: Principal, settings: Settings
-) -> tuple[int, TestRun, Actuator]:
-    """Store a processed upload; returns (HTTP status, test, actuator): 201 new, 200 repeated.
+@dataclass(frozen=True)
+class Stored:
+    """A stored upload: its test row, its actuator, and whether it is new (not a repeat)."""
+
+    test: TestRun
+    actuator: Actuator
+    new: bool
+
+
+def store_upload(session: Session, done: Processed, who: Principal, settings: Settings) -> Stored:
+    """Store a processed upload; a repeat of a stored record (same test_uid and content) changes
+    nothing and is `Stored` with ``new`` False.
 
     Raises
     ------
@@ -114,10 +123,10 @@ def store_upload(
     upload_refused(session, t, a)
     purge_actuator(session, a, settings)
     audit(session, who, "test.upload", t.test_uid, actuator_id=a.actuator_id, accepted=t.accepted)
-    return 201, t, a
+    return Stored(t, a, new=True)
 
 
-def _repeat(session: Session, existing: TestRun, done: Processed) -> tuple[int, TestRun, Actuator]:
+def _repeat(session: Session, existing: TestRun, done: Processed) -> Stored:
     if existing.digest != done.digest:
         raise Conflict(
             f"test_uid {existing.test_uid} was already used for a different record; every test "
@@ -125,7 +134,7 @@ def _repeat(session: Session, existing: TestRun, done: Processed) -> tuple[int, 
         )
     a = session.get(Actuator, existing.actuator_pk)
     assert a is not None
-    return 200, existing, a
+    return Stored(existing, a, new=False)
 
 
 def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:

@@ -43,6 +43,7 @@ from contract.api.schemas import (
     SearchText,
     TestsPublic,
 )
+from contract.errors import Conflict
 from db.models import Actuator, Baseline, TestRun
 
 __all__ = ["router"]
@@ -86,8 +87,7 @@ def create_actuator(
     if who.role == "gateway" and not settings.gateway_may_register:
         raise Problem(403, "gateway keys may not register actuators here (EMA_GATEWAY_MAY_REGISTER is off)")
     if session.scalar(select(Actuator.id).where(Actuator.actuator_id == body.actuator_id)) is not None:
-        raise Problem(
-            409,
+        raise Conflict(
             f"actuator {body.actuator_id!r} is already registered; PATCH it to change name, "
             "tags or thresholds",
         )

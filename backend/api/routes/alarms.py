@@ -12,7 +12,7 @@ from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.api.params import ActuatorIdQuery, Offset, RowId
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.errors import BODY_ERRORS, PROBLEM, require_json
 from backend.services.alarm_timers import shelve, unshelve
 from backend.services.alarms import acknowledge
 from backend.services.public import alarm_public
@@ -24,6 +24,7 @@ from contract.api.schemas import (
     ShelveRequest,
     UnshelveRequest,
 )
+from contract.errors import Conflict, Invalid, NotFound
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
 
 __all__ = ["router"]
@@ -71,7 +72,7 @@ def _alarm(session: SessionDep, alarm_id: int) -> tuple[Alarm, str]:
         .where(Alarm.id == alarm_id)
     ).first()
     if row is None:
-        raise Problem(404, f"no alarm {alarm_id}")
+        raise NotFound(f"no alarm {alarm_id}")
     return row[0], row[1]
 
 
@@ -105,8 +106,8 @@ def ack_alarm(
     """Acknowledge an alarm with a comment (maintainer or admin)."""
     alarm, aid = _alarm(session, alarm_id)
     if not acknowledge(session, alarm, who.name, body.comment):
-        raise Problem(
-            409, f"alarm {alarm_id} is {alarm.state.replace('_', ' ')}: there is nothing to acknowledge"
+        raise Conflict(
+            f"alarm {alarm_id} is {alarm.state.replace('_', ' ')}: there is nothing to acknowledge"
         )
     _recount(session, alarm)
     audit(session, who, "alarm.ack", str(alarm_id), actuator_id=aid, comment=body.comment)
@@ -128,8 +129,8 @@ def _recount(session: SessionDep, alarm: Alarm) -> None:
         )
 
 
-def _until_problem(message: str) -> Problem:
-    return Problem(422, f"until: {message}", errors=[{"field": "until", "message": message}])
+def _bad_until(message: str) -> Invalid:
+    return Invalid(f"until: {message}", errors=[{"field": "until", "message": message}])
 
 
 @router.post(
@@ -151,16 +152,14 @@ def shelve_alarm(
     now = utcnow()
     longest = timedelta(seconds=settings.alarm_max_shelve_s)
     if body.until <= now:
-        raise _until_problem(f"the shelf must end in the future (now is {now.isoformat()})")
+        raise _bad_until(f"the shelf must end in the future (now is {now.isoformat()})")
     if body.until > now + longest:
-        raise _until_problem(
+        raise _bad_until(
             f"an alarm may be shelved for at most {longest} (EMA_ALARM_MAX_SHELVE_S), "
             f"that is until {(now + longest).isoformat()}"
         )
     if not alarm.is_open or not shelve(session, alarm, who.name, body.reason, body.until, now):
-        raise Problem(
-            409, f"alarm {alarm_id} is closed (cleared and acknowledged): there is nothing to shelve"
-        )
+        raise Conflict(f"alarm {alarm_id} is closed (cleared and acknowledged): there is nothing to shelve")
     audit(
         session,
         who,
@@ -190,7 +189,7 @@ def unshelve_alarm(
     alarm, aid = _alarm(session, alarm_id)
     comment = body.comment if body is not None else ""
     if not unshelve(session, alarm, who.name, utcnow(), comment or f"unshelved by {who.name}"):
-        raise Problem(409, f"alarm {alarm_id} is not shelved")
+        raise Conflict(f"alarm {alarm_id} is not shelved")
     audit(session, who, "alarm.unshelve", str(alarm_id), actuator_id=aid, comment=comment)
     session.commit()
     return alarm_public(alarm, aid)

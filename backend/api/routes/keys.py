@@ -12,8 +12,9 @@ from backend.api.deps import CurrentReader, SessionDep, requires
 from backend.api.params import Offset, RowId
 from backend.audit import audit
 from backend.auth import PERMISSIONS, ROLES, Principal, key_prefix, list_keys, revoke_key
-from backend.errors import PROBLEM, Problem
+from backend.errors import PROBLEM
 from contract.api.health import RolePublic, RolesPublic
+from contract.errors import NotFound
 from db.models import ApiKey
 
 __all__ = ["KeyPublic", "KeysPublic", "router"]
@@ -73,7 +74,7 @@ def revoke(key_id: RowId, session: SessionDep, who: Admin) -> KeyPublic:
     """Revoke a key (admin): it is refused from its next request on. Revoking again changes nothing."""
     row = session.get(ApiKey, key_id)
     if row is None:
-        raise Problem(404, f"no API key {key_id} (GET /api/v1/keys lists them)")
+        raise NotFound(f"no API key {key_id} (GET /api/v1/keys lists them)")
     if row.revoked_at is None:
         revoke_key(session, key_id)
         audit(session, who, "key.revoke", str(key_id), name=row.name, role=row.role)

@@ -26,9 +26,10 @@ from backend.api.deps import CurrentReader, SessionDep, SessionsDep, SettingsDep
 from backend.api.params import ActuatorIdPath, Offset, TestUid
 from backend.auth import Principal
 from backend.config import Settings
-from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.errors import BODY_ERRORS, PROBLEM, require_json
 from backend.services.lookup import get_actuator, with_actuator
 from backend.services.loop_trend import refresh_loop_alarms
+from contract.errors import Conflict, Invalid, NotFound
 from contract.loop_record import LoopRecord, LoopRecordError, parse_loop_record
 from db.models import LOOP_PARAMS, Actuator, LoopTestRun
 
@@ -89,11 +90,11 @@ def _parse(body: bytes) -> tuple[LoopRecord, str]:
     try:
         data = json.loads(body, parse_constant=_no_constant)
     except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as exc:
-        raise Problem(422, f"the body is not strict JSON: {exc}") from None
+        raise Invalid(f"the body is not strict JSON: {exc}") from None
     try:
         record = parse_loop_record(data)
     except LoopRecordError as exc:
-        raise Problem(422, f"not an ema.loop/1 record: {exc}") from None
+        raise Invalid(f"not an ema.loop/1 record: {exc}") from None
     digest = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
     return record, digest
 
@@ -151,8 +152,7 @@ def _store(
             select(Actuator).where(Actuator.actuator_id == record.actuator_id).with_for_update()
         )
         if a is None:
-            raise Problem(
-                404,
+            raise NotFound(
                 f"actuator {record.actuator_id!r} is not registered; register it first with "
                 "POST /api/v1/actuators",
                 actuator_id=record.actuator_id,
@@ -200,8 +200,8 @@ def _existing(session: Session, uid: str, digest: str) -> dict[str, Any] | None:
     if row is None:
         return None
     if row[0].digest != digest:
-        raise Problem(
-            409, f"test_uid {uid} was already used for a different record; every record needs its own UUID"
+        raise Conflict(
+            f"test_uid {uid} was already used for a different record; every record needs its own UUID"
         )
     return _public(row[0], row[1]).model_dump(mode="json")
 

@@ -11,8 +11,9 @@ from sqlalchemy import select
 
 from backend.api.deps import CurrentReader, SessionDep
 from backend.api.params import ActuatorIdPath
-from backend.errors import PROBLEM, Problem
+from backend.errors import PROBLEM
 from backend.services.loop_trend import loop_trend_csv, loop_trend_data, loop_trend_png
+from contract.errors import NotFound
 from db.models import Actuator
 
 __all__ = ["LoopTrendPublic", "router"]
@@ -70,7 +71,7 @@ class LoopTrendPublic(BaseModel):
 def _actuator(session: SessionDep, actuator_id: str) -> Actuator:
     a = session.scalar(select(Actuator).where(Actuator.actuator_id == actuator_id))
     if a is None:
-        raise Problem(404, f"no actuator {actuator_id!r}")
+        raise NotFound(f"no actuator {actuator_id!r}")
     return a
 
 

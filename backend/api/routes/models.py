@@ -8,9 +8,10 @@ from fastapi import APIRouter, Path
 from sqlalchemy import select
 
 from backend.api.deps import CurrentReader, SessionDep
-from backend.errors import PROBLEM, Problem
+from backend.errors import PROBLEM
 from backend.services.like_units import model_distribution
 from contract.api.thermal import MODEL_PATTERN, ModelDistributionPublic, ModelsPublic, ModelSummaryPublic
+from contract.errors import NotFound
 from db.models import Actuator
 
 __all__ = ["router"]
@@ -42,5 +43,5 @@ def read_model(model: ModelPath, session: SessionDep, _: CurrentReader) -> Model
     (|z| > 5 for some parameter, with at least 5 units)."""
     d = model_distribution(session, model)
     if d is None:
-        raise Problem(404, f"no actuator has model {model!r}; set it with PATCH /api/v1/actuators/{{id}}")
+        raise NotFound(f"no actuator has model {model!r}; set it with PATCH /api/v1/actuators/{{id}}")
     return ModelDistributionPublic(**d)

@@ -9,22 +9,19 @@ perturbation tests never takes a closed-loop request for one.
 from __future__ import annotations
 
 import uuid
-from datetime import datetime, timedelta
+from datetime import datetime
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query
 from pydantic import BaseModel, ConfigDict, Field
-from sqlalchemy import ColumnElement, func, select, update
-from sqlalchemy.orm import Session
 
 from backend.api.deps import SessionDep, requires
 from backend.api.params import ActuatorIdPath, ActuatorIdQuery, Offset, RowId
-from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
-from backend.services.lookup import get_actuator, with_actuator
+from backend.errors import BODY_ERRORS, PROBLEM, require_json
+from backend.services import test_requests as requests
 from contract.api.schemas import Detail
-from db.models import Actuator, TestRequest, utcnow
+from db.models import TestRequest
 
 __all__ = ["router"]
 
@@ -73,20 +70,8 @@ class CompleteRequest(BaseModel):
     detail: Detail = ""
 
 
-STALE_CLAIM = timedelta(minutes=10)
-
-
-def _requeue_stale(session: Session) -> None:
-    cutoff = utcnow() - STALE_CLAIM
-    stale = (TestRequest.state == "running") & (TestRequest.claimed_at < cutoff)
-    changed = session.execute(
-        update(TestRequest).where(stale).values(state="pending", claimed_by=None, claimed_at=None)
-    )
-    if changed.rowcount:  # type: ignore[attr-defined]
-        session.commit()
-
-
-def _public(r: TestRequest, actuator_id: str) -> TestRequestPublic:
+def _public(found: tuple[TestRequest, str]) -> TestRequestPublic:
+    r, actuator_id = found
     return TestRequestPublic(
         request_id=r.id,
         actuator_id=actuator_id,
@@ -100,11 +85,6 @@ def _public(r: TestRequest, actuator_id: str) -> TestRequestPublic:
         test_uid=r.test_uid,
         detail=r.detail,
     )
-
-
-def _load(session: Session, request_id: int) -> tuple[TestRequest, str]:
-    r, a = with_actuator(session, TestRequest, TestRequest.id == request_id, f"no test request {request_id}")
-    return r, a.actuator_id
 
 
 @router.post(
@@ -122,13 +102,7 @@ def request_test(
     """Ask the actuator's gateway for a new test: a perturbation test (``kind=test``, the default;
     it runs when the actuator is idle) or a closed-loop identification test (``kind=loop``; it runs
     on the live loop of a gateway that controls the actuator, which keeps control)."""
-    a = get_actuator(session, actuator_id)
-    r = TestRequest(actuator_pk=a.id, state="pending", requested_by=who.name, kind=kind)
-    session.add(r)
-    session.flush()
-    audit(session, who, "test_request.create", actuator_id, request_id=r.id, kind=kind)
-    session.commit()
-    return _public(r, a.actuator_id)
+    return _public(requests.create_request(session, who, actuator_id, kind))
 
 
 @router.get("/test-requests", response_model=TestRequestsPublic)
@@ -145,19 +119,8 @@ def list_requests(
 
     A request claimed more than ten minutes ago and never completed (its gateway died) goes back
     to ``pending``, so another gateway can take it."""
-    _requeue_stale(session)
-    where: list[ColumnElement[bool]] = []
-    if state:
-        where.append(TestRequest.state.in_(state))
-    if kind:
-        where.append(TestRequest.kind.in_(kind))
-    if actuator_id:
-        where.append(Actuator.actuator_id == actuator_id)
-    base = select(TestRequest, Actuator.actuator_id).join(Actuator, Actuator.id == TestRequest.actuator_pk)
-    base = base.where(*where)
-    count = session.scalar(select(func.count()).select_from(base.subquery())) or 0
-    rows = session.execute(base.order_by(TestRequest.id).limit(limit).offset(offset))
-    return TestRequestsPublic(data=[_public(r, aid) for r, aid in rows], count=count)
+    found, count = requests.list_requests(session, state, kind, actuator_id, limit, offset)
+    return TestRequestsPublic(data=[_public(f) for f in found], count=count)
 
 
 @router.post(
@@ -177,27 +140,7 @@ def claim(
 
     A request of a kind the gateway does not say it runs is not claimed (409): a gateway that
     predates closed-loop requests never runs a perturbation test for one."""
-    runs = kind or ["test"]
-    r, _aid = _load(session, request_id)
-    if r.kind not in runs:
-        raise Problem(
-            409,
-            f"test request {request_id} asks for a {r.kind!r} test; this gateway runs "
-            f"{', '.join(repr(k) for k in runs)} (claim with kind={r.kind} if it runs that kind)",
-        )
-    done = session.execute(
-        update(TestRequest)
-        .where(TestRequest.id == request_id, TestRequest.state == "pending")
-        .values(state="running", claimed_at=utcnow(), claimed_by=who.name)
-    )
-    if done.rowcount != 1:  # type: ignore[attr-defined]
-        session.rollback()
-        r, _aid = _load(session, request_id)
-        raise Problem(409, f"test request {request_id} is {r.state}, not pending")
-    session.commit()
-    r, aid = _load(session, request_id)
-    session.refresh(r)
-    return _public(r, aid)
+    return _public(requests.claim_request(session, who, request_id, kind or ["test"]))
 
 
 @router.post(
@@ -213,28 +156,5 @@ def complete(
     who: Annotated[Principal, Depends(requires("update_test_request"))],
 ) -> TestRequestPublic:
     """Report the outcome of a claimed request: the uploaded test, or the reason for failing."""
-    r, aid = _load(session, request_id)
-    if r.state != "running":
-        raise Problem(409, f"test request {request_id} is {r.state}; only a running request can be completed")
-    if body.ok and not body.test_uid:
-        raise Problem(422, "test_uid: required when ok is true")
     test_uid = str(body.test_uid) if body.test_uid is not None else None
-    # Conditional on the state: of concurrent completions exactly one changes the row.
-    done = session.execute(
-        update(TestRequest)
-        .where(TestRequest.id == request_id, TestRequest.state == "running")
-        .values(
-            state="done" if body.ok else "failed",
-            completed_at=utcnow(),
-            test_uid=test_uid,
-            detail=body.detail,
-        )
-        .execution_options(synchronize_session=False)
-    )
-    session.refresh(r)
-    if done.rowcount != 1:  # type: ignore[attr-defined]
-        session.rollback()
-        raise Problem(409, f"test request {request_id} is {r.state}; only a running request can be completed")
-    audit(session, who, "test_request.complete", aid, request_id=r.id, ok=body.ok, test_uid=test_uid)
-    session.commit()
-    return _public(r, aid)
+    return _public(requests.complete_request(session, who, request_id, body.ok, test_uid, body.detail))

@@ -22,6 +22,7 @@ from backend.services.lookup import with_actuator
 from backend.services.public import test_public
 from contract.api.health import RawSignalsPublic
 from contract.api.schemas import TestPublic
+from contract.errors import Invalid
 from contract.record import TestRecord
 from db.models import Actuator, TestRun
 
@@ -69,7 +70,7 @@ async def upload_test(
         done = await state.pool.process(body)
     if done.error is not None:
         state.metrics.upload(422, None)
-        raise Problem(422, done.error)
+        raise Invalid(done.error)
     assert done.meta is not None  # set on every record the pool could read
     # one actuator's health series is updated by one upload at a time
     async with state.locks.hold(done.meta["actuator_id"]):
@@ -83,9 +84,11 @@ def _store(state: AppState, done: Any, who: Principal) -> tuple[int, dict[str, A
     for attempt in range(2):
         with sessions() as session:
             try:
-                status, t, a = store_upload(session, done, who, settings)
+                stored = store_upload(session, done, who, settings)
                 session.commit()
-                return status, test_public(t, a.actuator_id, t.health, thermal_of(a)).model_dump(mode="json")
+                t, a = stored.test, stored.actuator
+                payload = test_public(t, a.actuator_id, t.health, thermal_of(a)).model_dump(mode="json")
+                return 201 if stored.new else 200, payload
             except IntegrityError:
                 # The same test_uid (or a new actuator) committed concurrently: look again.
                 session.rollback()

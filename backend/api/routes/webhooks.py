@@ -16,9 +16,10 @@ from backend.api.deps import SessionDep, SettingsDep, requires
 from backend.api.params import Offset, RowId
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.errors import BODY_ERRORS, PROBLEM, require_json
 from backend.webhooks.events import EVENT_TYPES, TEST_EVENT, emit
 from backend.webhooks.urls import UrlRefused, check_address, check_syntax
+from contract.errors import Conflict, Invalid, NotFound
 from db.models import Webhook, WebhookAttempt, WebhookDelivery, utcnow
 
 __all__ = ["router"]
@@ -151,13 +152,13 @@ async def _check_reachable(url: str, allow_private: bool) -> None:
     try:
         await run_in_threadpool(check_address, url, allow_private)
     except UrlRefused as exc:
-        raise Problem(422, f"url: {exc}", errors=[{"field": "url", "message": str(exc)}]) from None
+        raise Invalid(f"url: {exc}", errors=[{"field": "url", "message": str(exc)}]) from None
 
 
 def _load(session: SessionDep, webhook_id: int) -> Webhook:
     h = session.get(Webhook, webhook_id)
     if h is None:
-        raise Problem(404, f"no webhook {webhook_id}")
+        raise NotFound(f"no webhook {webhook_id}")
     return h
 
 
@@ -303,9 +304,9 @@ def replay_delivery(webhook_id: RowId, delivery_id: RowId, session: SessionDep, 
     """Send a delivery again, with the same ``webhook-id`` and body (admin); its tries start over."""
     d = session.get(WebhookDelivery, delivery_id)
     if d is None or d.webhook_id != webhook_id:
-        raise Problem(404, f"webhook {webhook_id} has no delivery {delivery_id}")
+        raise NotFound(f"webhook {webhook_id} has no delivery {delivery_id}")
     if d.state == "pending":
-        raise Problem(409, f"delivery {delivery_id} is still pending: it will be sent without a replay")
+        raise Conflict(f"delivery {delivery_id} is still pending: it will be sent without a replay")
     d.state, d.attempts, d.next_attempt_at, d.leased_until = "pending", 0, utcnow(), None
     audit(session, who, "webhook.replay", str(d.id), msg_id=d.msg_id)
     session.commit()
