@@ -148,20 +148,24 @@ class Series:
 
     estimates: list[np.ndarray] = field(default_factory=list)
     seconds: list[float] = field(default_factory=list)
+    cpu_seconds: list[float] = field(default_factory=list)
     refused: int = 0
 
-    def add(self, est: np.ndarray | None, seconds: float) -> None:
+    def add(self, est: np.ndarray | None, seconds: float, cpu_seconds: float = float("nan")) -> None:
         self.seconds.append(seconds)
+        self.cpu_seconds.append(cpu_seconds)
         if est is None:
             self.refused += 1
         else:
             self.estimates.append(est)
 
 
-def _timed(fn: Callable[..., T], *args: object) -> tuple[T, float]:
-    t0 = time.perf_counter()
+def _timed(fn: Callable[..., T], *args: object) -> tuple[T, float, float]:
+    """The result, the wall time and the CPU time of this process [s]: on a shared machine the
+    CPU time is the steadier figure (a preempted call's wall time counts the other jobs)."""
+    c0, t0 = time.process_time(), time.perf_counter()
     out = fn(*args)
-    return out, time.perf_counter() - t0
+    return out, time.perf_counter() - t0, time.process_time() - c0
 
 
 def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
@@ -177,7 +181,9 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
         runs = [_timed(analyze, tr.u, tr.i, tr.w, rate) for _ in range(3 if seed < 50 else 1)]
         reported = runs[0][0]
         estimate = np.array([reported.parameters[k] for k in NAMES]) if reported.accepted else None
-        series["ours"].add(estimate, float(np.median([r[1] for r in runs])))
+        series["ours"].add(
+            estimate, float(np.median([r[1] for r in runs])), float(np.median([r[2] for r in runs]))
+        )
         if reported.accepted:
             z_scores.append([(reported.parameters[k] - getattr(truth, k)) / reported.std[k] for k in NAMES])
         series["arx"].add(*_timed(est_arx, tr.u, tr.i, tr.w, rate))
@@ -237,14 +243,19 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
         s = series[name]
         est = np.array(s.estimates if name not in ("ours", "arx") else s.estimates[:greybox_seeds])
         med = 1e3 * float(np.median(s.seconds))
+        cpu = 1e3 * float(np.median(s.cpu_seconds))
         if est.size == 0:
-            side[name] = {"median_ms": med, "refused": s.refused}
+            side[name] = {"median_ms": med, "median_cpu_ms": cpu, "refused": s.refused}
             print(f"{label:<34}{med:>10.2f}  no estimate: {s.refused} records without a continuous model")
             continue
         ref = crlb_sub
         err = est - t
         rms = np.sqrt(np.mean(err**2, axis=0))  # RMS error: includes the bias, which is ARX's flaw
-        side[name] = {"median_ms": med, "rms_over_crlb": dict(zip(NAMES, (rms / ref).tolist(), strict=True))}
+        side[name] = {
+            "median_ms": med,
+            "median_cpu_ms": cpu,
+            "rms_over_crlb": dict(zip(NAMES, (rms / ref).tolist(), strict=True)),
+        }
         print(f"{label:<34}{med:>10.2f}" + "".join(f"{v:>14.2f}" for v in rms / ref))
     out["side_by_side"] = side
     ours_g = np.array(series["ours"].estimates[:greybox_seeds])
@@ -265,9 +276,16 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
         out[f"theta_bias_over_std_{name}"] = bias.tolist()
     speedup = side["greybox_dlsim"]["median_ms"] / side["ours"]["median_ms"]
     speedup_lf = side["greybox_lfilter"]["median_ms"] / side["ours"]["median_ms"]
+    cpu_lf = side["greybox_lfilter"]["median_cpu_ms"] / side["ours"]["median_cpu_ms"]
+    cpu_dl = side["greybox_dlsim"]["median_cpu_ms"] / side["ours"]["median_cpu_ms"]
     print(
         f"speed-up over grey-box in this run: {speedup:.0f}x (dlsim), {speedup_lf:.1f}x (lfilter); "
         "targets >= 50x (dlsim), >= 10x (lfilter)"
+    )
+    print(
+        f"  in CPU time of this process (steadier on a shared machine): {cpu_dl:.0f}x (dlsim), "
+        f"{cpu_lf:.1f}x (lfilter); ours {side['ours']['median_cpu_ms']:.2f} ms, grey-box lfilter "
+        f"{side['greybox_lfilter']['median_cpu_ms']:.2f} ms CPU"
     )
     print(
         f"ours: median {side['ours']['median_ms']:.2f} ms, 90th percentile "
@@ -276,6 +294,8 @@ def accuracy(rate: float, seeds: int, greybox_seeds: int) -> dict[str, object]:
     )
     out["speedup_vs_greybox_dlsim"] = speedup
     out["speedup_vs_greybox_lfilter"] = speedup_lf
+    out["cpu_speedup_vs_greybox_dlsim"] = cpu_dl
+    out["cpu_speedup_vs_greybox_lfilter"] = cpu_lf
     return out
 
 

@@ -8,7 +8,10 @@ steps, and its inverse information matrix is the Cramer-Rao bound evaluated at t
 
 Sensitivities come from the discrete transfer functions (``d yhat / d a_k = -q^-k yhat / A``,
 ``d yhat / d b_k = q^-k u / A``), chained with the Jacobian of the ZOH map from ``log q`` to the
-discrete coefficients, so one step costs five IIR filter passes over the record.
+discrete coefficients (`actuator.identification.zoh_map`). Both are linear in a few lags of
+``u / A`` and ``u / A^2``, so the sensitivities in ``log q`` of both outputs are one small matrix
+product over five lag rows (`_chained`), and a Gauss-Newton step costs two IIR filter passes over
+the record (the line search's ``u / A`` is kept for the next step).
 
 The covariance is the sandwich ``H^-1 M H^-1`` of the Gauss-Newton information ``H`` and the
 Newey-West estimate ``M`` of the score's covariance from its per-sample contributions

@@ -210,10 +210,11 @@ def _arx(work: _Workspace, u: Array, ys: Array, observed: Mask) -> tuple[Array, 
         rows = usable.copy()
         for lag in range(1, work.layout.na + 1):
             rows[lag:] &= usable[:-lag]
-    weights = 1.0 / np.maximum(_observed_var(ys, observed), 1e-300)
-    pad = work.pad
-    work.padded[0, pad:] = u
-    work.padded[1:, pad:] = np.repeat(ys, 2, axis=0)  # least squares: the outputs are the instruments
+    weights = 1.0 / np.maximum(_observed_var(ys, observed, rows is None), 1e-300)
+    series = work.padded[:, work.pad :]
+    series[0] = u
+    series[1::2] = ys  # least squares: the outputs are their own instruments
+    series[2::2] = ys
     theta, info = work.solve(weights, rows)
     na = work.layout.na
     return theta[:na], theta[na:].reshape(ys.shape[0], -1), info, weights
