@@ -22,6 +22,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -34,15 +35,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from actuator.identification.record_parser import parse_record
 from actuator.identification.records import analyze_record
 from actuator.model.params import PARAMETER_NAMES
+from gateway.app import Gateway, GatewayPlan
 from gateway.can import NodeIdentity, TestAssembly, TestPlan, build_record
 from gateway.can import protocol as wire
 from gateway.can.protocol import Protocol
-from gateway.clock import SimClock, SystemClock
-from gateway.jobs import InlineJobs
+from gateway.clock import Clock, SimClock, SystemClock
 from gateway.runtime import run_realtime
-from gateway.service import GatewayService, ServiceConfig
-from gateway.service.spool import Spool
-from gateway.sim import NodeConfig, NodeHost, SimulatedNode
+from gateway.service import ServiceConfig
+from gateway.settings import GatewaySettings
+from gateway.sim import NodeConfig, SimulatedNode
 from gateway.sim.fleet import simulated_fleet
 
 PROTO = Protocol.load()
@@ -77,9 +78,12 @@ def throughput(n: int = 8) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         clock = SimClock()
         cfg = ServiceConfig(plan=plan, max_parallel=n)
-        svc = GatewayService(
-            PROTO, commands.append, clock, Spool(Path(tmp)), None, cfg, InlineJobs(), random.Random(0)
+        # no bus traffic: the commands the service sends are taken by the tap, the frames fed in
+        bus = can.Bus(interface="virtual", channel=f"bench-{random.getrandbits(32):08x}")
+        gw = _gateway(
+            Path(tmp), GatewayPlan(service=cfg, sim_time=True, seed=0), clock, (bus, None), commands.append
         )
+        svc = gw.service
         svc.tick(head)
         clock.advance(0.5)
         svc.tick()  # starts the n captures; the nodes then answer the commands it sent (each its seed)
@@ -93,6 +97,8 @@ def throughput(n: int = 8) -> dict[str, float]:
         svc.tick()
         cpu = time.process_time() - t0
         assert len(svc.records) == n, (len(svc.records), svc.attempt_failures)
+        gw.close()
+        bus.shutdown()
     data = sum(1 for m in body if m.arbitration_id & ~0xF == 0x280)
     per_frame = cpu / len(body)
     return {
@@ -105,29 +111,40 @@ def throughput(n: int = 8) -> dict[str, float]:
     }
 
 
+def _gateway(
+    spool: Path,
+    plan: GatewayPlan,
+    clock: Clock,
+    buses: tuple[can.BusABC, can.BusABC | None],
+    tap: Callable[[can.Message], None] | None = None,
+) -> Gateway:
+    """The gateway as ``ema gateway`` builds it (`gateway.app`), without a backend."""
+    return Gateway(GatewaySettings(spool_dir=spool), plan, clock=clock, backend=None, buses=buses, tap=tap)
+
+
 def realtime(n: int, duration_s: float = 4.0) -> dict[str, Any]:
     """N nodes testing at once on the real clock; the gateway on its Notifier."""
     ch = f"bench-{random.getrandbits(32):08x}"
     gw_bus = can.Bus(interface="virtual", channel=ch)
     node_bus = can.Bus(interface="virtual", channel=ch)
     clock = SystemClock()
-    nodes = [SimulatedNode(c, PROTO, boot_at=clock.monotonic()) for c in simulated_fleet(n, seed=2)]
-    host = NodeHost(node_bus, nodes, PROTO)
     stop = threading.Event()
     node_cpu = {"s": 0.0}
 
-    def run_nodes() -> None:
-        t0 = time.thread_time()
-        while not stop.is_set():
-            host.poll(clock.monotonic())
-            time.sleep(0.0005)
-        node_cpu["s"] = time.thread_time() - t0
-
     with tempfile.TemporaryDirectory() as tmp:
         cfg = ServiceConfig(plan=TestPlan(duration_s=duration_s), max_parallel=n, max_attempts=1)
-        svc = GatewayService(
-            PROTO, gw_bus.send, clock, Spool(Path(tmp)), None, cfg, InlineJobs(), random.Random(0)
-        )
+        plan = GatewayPlan(service=cfg, fleet=simulated_fleet(n, seed=2), seed=0)
+        gw = _gateway(Path(tmp), plan, clock, (gw_bus, node_bus))
+        svc, host, nodes = gw.service, gw.host, gw.nodes
+        assert host is not None
+
+        def run_nodes() -> None:  # the nodes in a thread of their own: their CPU is told apart
+            t0 = time.thread_time()
+            while not stop.is_set():
+                host.poll(clock.monotonic())
+                time.sleep(0.0005)
+            node_cpu["s"] = time.thread_time() - t0
+
         svc.once = True
         thread = threading.Thread(target=run_nodes, daemon=True)
         thread.start()
@@ -141,6 +158,7 @@ def realtime(n: int, duration_s: float = 4.0) -> dict[str, Any]:
         stop.set()
         thread.join()
         cpu = time.process_time() - cpu0
+        gw.close()
     gw_bus.shutdown()
     node_bus.shutdown()
     sent = sum(node.tests_run for node in nodes)

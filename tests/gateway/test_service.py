@@ -17,7 +17,7 @@ from actuator.model.params import Constants
 from gateway.can import TestPlan
 from gateway.can import protocol as wire
 from gateway.service import ServiceConfig
-from tests.gateway.conftest import LiveBackend, Rig, quiet_node
+from tests.gateway.conftest import LiveBackend, Rig, quiet_node, unique_channel
 from tests.gateway.test_capture import StreamTamper
 
 PLAN = TestPlan(duration_s=1.0)
@@ -204,20 +204,30 @@ def test_a_bus_that_refuses_frames_does_not_stop_the_gateway(
 ) -> None:
     import can
 
-    from gateway.can.protocol import Protocol
+    from gateway.app import Gateway, GatewayPlan
     from gateway.clock import SimClock
-    from gateway.service.service import GatewayService
-    from gateway.service.spool import Spool
+    from gateway.settings import GatewaySettings
 
     def refuse(msg: can.Message) -> None:
         raise can.CanOperationError("Transmit buffer full")  # nothing acknowledges on an empty bus
 
     clock = SimClock()
-    svc = GatewayService(Protocol.load(), refuse, clock, Spool(tmp_path), config=ServiceConfig(plan=PLAN))
+    bus = can.Bus(interface="virtual", channel=unique_channel())
+    gw = Gateway(
+        GatewaySettings(spool_dir=tmp_path),
+        GatewayPlan(service=ServiceConfig(plan=PLAN), sim_time=True),
+        clock=clock,
+        backend=None,
+        buses=(bus, None),
+        tap=refuse,  # called before every frame goes on the bus: the bus refuses them all
+    )
+    svc = gw.service
     with caplog.at_level(logging.WARNING, logger="gateway"):
         for _ in range(300):  # 30 s of heartbeats
             clock.advance(0.1)
             svc.tick()
+    gw.close()
+    bus.shutdown()
     warnings = [r for r in caplog.records if "cannot send on the bus" in r.getMessage()]
     assert len(warnings) == 1  # said once a minute, not ten times a second
 
