@@ -11,8 +11,8 @@ next scheduled time.
 
 On request (a maintainer's ``POST /actuators/{id}/test-requests?kind=loop``, claimed by the
 service): the test starts as soon as the loop is ready, schedule or not, and its answer is
-spooled behind its record (``ok`` with the record's ``test_uid``), or, when it aborts or the node
-goes silent first, as a failure with the reason.
+spooled behind its record (``ok`` with the record's ``test_uid``), or, when it aborts, the node
+goes silent first or the loop is not ready within ``request_wait_s``, as a failure with the reason.
 """
 
 from __future__ import annotations
@@ -46,11 +46,15 @@ class LoopSchedule:
         Interval between an actuator's closed-loop tests [s]; None: none.
     first_after_s : float
         Delay from an actuator's loop first running to its first closed-loop test [s].
+    request_wait_s : float
+        How long a requested test waits for its loop to be ready before it is answered as failed
+        [s]; under the backend's ten minutes after which an unanswered claim is offered again.
     """
 
     plan: LoopTestPlan = field(default_factory=LoopTestPlan)
     every_s: float | None = None
     first_after_s: float = 5.0
+    request_wait_s: float = 300.0
 
 
 class LoopScheduler:
@@ -89,23 +93,37 @@ class LoopScheduler:
         self.due_at: dict[int, float] = {}
         self.requested: dict[int, list[int]] = {}  # node id -> claimed request ids, not yet started
         self._answers: dict[int, list[int]] = {}  # node id -> the requests its running test answers
+        self._asked: dict[int, tuple[NodeIdentity, float]] = {}  # node id -> its oldest waiting request
         self.records: list[dict[str, Any]] = []  # spooled this run (for callers and tests)
         self.failures: list[tuple[str, str]] = []  # (actuator_id, reason) of aborted tests
 
-    def request(self, ident: NodeIdentity, request_id: int) -> None:
-        """A claimed request for a closed-loop test of ``ident``: it runs once the loop is ready."""
+    def request(self, ident: NodeIdentity, request_id: int, now: float) -> None:
+        """A claimed request for a closed-loop test of ``ident``: it runs once the loop is ready
+        (within ``request_wait_s`` of ``now`` [s], or it is answered as failed)."""
         self.requested.setdefault(ident.node_id, []).append(request_id)
+        self._asked.setdefault(ident.node_id, (ident, now))
 
     def give_up(self, ident: NodeIdentity, reason: str) -> None:
         """Answer the requests still waiting for a test of ``ident`` as failed, with ``reason``."""
+        self._asked.pop(ident.node_id, None)
         for rid in self.requested.pop(ident.node_id, []):
             self._answer(rid, None, f"the closed-loop test of {ident.actuator_id} was not run: {reason}")
+
+    def _expire(self, now: float) -> None:
+        wait = self.schedule.request_wait_s
+        for ident, since in list(self._asked.values()):
+            if now - since > wait:
+                self.give_up(
+                    ident,
+                    f"its live loop was not ready within {wait:g} s (running, home and keeping its period)",
+                )
 
     def tick(self, free: Iterable[NodeIdentity], now: float) -> None:
         """Collect ended tests; start the due and the requested ones on ``free`` nodes (no
         perturbation test wanted)."""
         for run in self.loops.finished_loop_tests():
             self._ended(run, now)
+        self._expire(now)
         every = self.schedule.every_s
         for ident in free:
             asked = bool(self.requested.get(ident.node_id))
@@ -118,6 +136,7 @@ class LoopScheduler:
                 if now >= due:  # a requested test in between leaves the schedule as it was
                     self.due_at[ident.node_id] = max(now, due + every)
             self._answers[ident.node_id] = self.requested.pop(ident.node_id, [])
+            self._asked.pop(ident.node_id, None)
             plan = replace(self.schedule.plan, seed=self.rng.randrange(4096))
             home = self.loops.config.home_m
             run = LoopTestRun(plan, ident, home, self.clock.utcnow())

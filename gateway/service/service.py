@@ -182,7 +182,7 @@ class GatewayService(Discovery, TestRuns):
             for st in self.nodes.values():  # closed-loop requests the link claimed: to the scheduler
                 if st.loop_requests and st.identity is not None:
                     for rid in st.loop_requests:
-                        self.loop_tests.request(st.identity, rid)
+                        self.loop_tests.request(st.identity, rid, now)
                     st.loop_requests = []
             free = [
                 st.identity

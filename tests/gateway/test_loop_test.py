@@ -221,3 +221,33 @@ def test_a_requested_loop_test_that_aborts_is_answered_failed(rigs: Any, backend
         (req,) = m.get("/test-requests", params={"kind": "loop"}).json()["data"]
     assert req["request_id"] == rid and req["state"] == "failed"
     assert req["detail"].startswith("the closed-loop test failed: ") and sched.failures[0][1] in req["detail"]
+
+
+def test_a_requested_loop_test_whose_loop_is_not_ready_in_time_is_answered_failed(
+    rigs: Any,  # noqa: F811
+    backend: LiveBackend,
+) -> None:
+    """The loop is not ready (still going home, slowly: 3 mm at 0.5 mm/s) within the wait:
+    answered failed, and no test runs for it later."""
+    with backend.client("maintainer") as m:
+        assert (
+            m.post("/actuators", json={"actuator_id": "EMA-0001", "constants": CONSTANTS}).status_code == 201
+        )
+        rid = m.post("/actuators/EMA-0001/test-requests", params={"kind": "loop"}).json()["request_id"]
+    schedule = LoopSchedule(plan=PLAN, every_s=None, request_wait_s=0.01)
+    rig = rigs(
+        [node()],
+        config=LoopConfig(home_m=0.003, return_speed_m_s=0.0005),
+        service=ServiceConfig(test_every_s=None, request_poll_s=0.5, loop_tests=schedule),
+        backend=backend.gateway(),
+    )
+    sched = rig.service.loop_tests
+    assert sched is not None
+    rig.run(4.0)
+    assert sched.records == [] and sched.failures == [], "no test was started for an expired request"
+    assert rig.loops.loops[0].state == "running", "the loop itself runs"
+    rig.service.drain_now()
+    with backend.client("maintainer") as m:
+        (req,) = m.get("/test-requests", params={"kind": "loop"}).json()["data"]
+    assert (req["request_id"], req["state"]) == (rid, "failed")
+    assert "its live loop was not ready within 0.01 s" in req["detail"]
