@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import uuid
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -53,6 +54,7 @@ __all__ = [
     "UtcTime",
     "format_time",
     "one_line",
+    "read_record_file",
     "validate_record",
 ]
 
@@ -293,3 +295,19 @@ def validate_record(data: Any) -> TestRecord:
         return TestRecord.model_validate(data)
     except ValidationError as exc:
         raise RecordError(one_line(exc)) from None
+
+
+def read_record_file(path: Path) -> bytes:
+    """The bytes of a record file, checked to be text (`RecordError` says what is wrong in one line).
+
+    Parse them with ``actuator.identification.record_parser.parse_record_bytes``.
+    """
+    try:
+        body = path.read_bytes()
+    except OSError as exc:
+        raise RecordError(f"cannot read: {exc.strerror or exc}") from None
+    try:
+        body.decode("utf-8")
+    except UnicodeDecodeError:
+        raise RecordError("not a text file (expected JSON)") from None
+    return body

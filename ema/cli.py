@@ -16,7 +16,6 @@ import numpy as np
 
 from actuator.identification.analysis import AnalysisResult
 from actuator.identification.perturbation import PerturbationDesign, run_test
-from actuator.identification.record_parser import load_record
 from actuator.identification.records import analyze_record, record_from_trajectory
 from actuator.model.params import (
     PARAMETER_NAMES,
@@ -31,6 +30,7 @@ from actuator.model.thermal import TEMPERATURE_RANGE_C, Thermal, at_temperature
 from contract.atomic import write_json
 from contract.record import RecordError
 from ema.cli_args import UsageError, positive
+from ema.records import load_record
 
 __all__ = ["main"]
 

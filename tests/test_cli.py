@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from actuator.identification.record_parser import load_record
 from actuator.identification.records import analyze_record
 from actuator.model.params import PARAMETER_NAMES, REFERENCE
 from ema.cli import main
+from ema.records import load_record
 
 
 def _simulate(path: Path, *extra: str) -> Path:

@@ -20,12 +20,13 @@ import pytest
 from numpy.testing import assert_allclose
 
 from actuator.identification.perturbation import run_test
-from actuator.identification.record_parser import load_record, parse_record
+from actuator.identification.record_parser import parse_record
 from actuator.identification.records import analyze_record, record_from_trajectory
 from actuator.model.params import REFERENCE, REFERENCE_LIMITS, Constants
 from actuator.model.simulate import Trajectory
 from contract.atomic import write_json
 from contract.record import SCHEMA, RecordError
+from ema.records import load_record
 
 
 @cache

@@ -17,7 +17,6 @@ import pytest
 
 from actuator.identification.perturbation import run_test
 from actuator.identification.record_parser import (
-    load_record_fast,
     parse_record_bytes,
     parse_record_fast,
     signal_arrays,
@@ -25,6 +24,7 @@ from actuator.identification.record_parser import (
 from actuator.identification.records import record_from_trajectory
 from actuator.model.params import REFERENCE
 from contract.record import RecordError, validate_record
+from ema.records import load_record
 
 
 @cache
@@ -104,7 +104,7 @@ def test_bytes_and_files(tmp_path: Path) -> None:
         parse_record_bytes(body[:-40])
     path = tmp_path / "r.json"
     path.write_bytes(body)
-    assert load_record_fast(path).test_uid == parse_record_bytes(body).test_uid
+    assert load_record(path).test_uid == parse_record_bytes(body).test_uid
     path.write_bytes(b"\xff\xfe{}")
     with pytest.raises(RecordError, match=r"^not a text file \(expected JSON\)$"):
-        load_record_fast(path)
+        load_record(path)

@@ -15,12 +15,13 @@ from typing import Any
 import pytest
 
 from actuator.identification.perturbation import run_test
-from actuator.identification.record_parser import load_record, parse_record
+from actuator.identification.record_parser import parse_record
 from actuator.identification.records import analyze_record, record_from_trajectory
 from actuator.model.params import REFERENCE, PhysicalParams
 from actuator.model.thermal import Thermal, at_temperature
 from contract.record import RecordError
 from ema.cli import main
+from ema.records import load_record
 
 
 @cache

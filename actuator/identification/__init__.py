@@ -12,7 +12,8 @@ The ISO 13374 data-manipulation block. The open-loop path, in the order of the a
 - ``acceptance``: the rules deciding whether a record supports an estimate;
 - ``analysis``: the five steps, record in, estimate out (`analyze`, `AnalysisResult`);
 - ``version``: the method's version and settings, stored beside every result;
-- ``record_parser``: the one fast reader of ``ema.test/1`` records (`parse_record`);
+- ``record_parser``: the one fast reader of ``ema.test/1`` records (`parse_record`, from bytes:
+  `parse_record_bytes`; it reads no file);
 - ``records``: a record's signals into the analysis (`analyze_record`), a simulation or arrays
   into a record;
 - ``experiments``: the paper's condition-monitoring experiments on the simulator.
@@ -61,8 +62,6 @@ from actuator.identification.physics import (
     with_coulomb,
 )
 from actuator.identification.record_parser import (
-    load_record,
-    load_record_fast,
     parse_record,
     parse_record_bytes,
     parse_record_fast,
@@ -115,8 +114,6 @@ __all__ = [
     "identifiable_from_tf",
     "identify_loop",
     "identify_record",
-    "load_record",
-    "load_record_fast",
     "loop_record",
     "missing_counts",
     "non_physical",

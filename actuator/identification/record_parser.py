@@ -9,11 +9,14 @@ the pydantic model validates the rest of the record (ids, time, constants, limit
 The strictness is exactly that of `contract.record.TestRecord`: anything the fast road is not sure of
 (a boolean or a string among the samples, a signal that is not a list, a missing field, ...) is
 validated by the full model instead, so the same one-line message names the problem.
+
+It parses what it is given, bytes or decoded JSON, and reads no file (``actuator`` does no I/O):
+a record file is read by `contract.record.read_record_file`, or ``ema.records.load_record`` for
+both steps.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,8 +26,6 @@ from numpy.typing import NDArray
 from contract.record import SCHEMA, RecordError, RecordSignals, TestRecord, validate_record
 
 __all__ = [
-    "load_record",
-    "load_record_fast",
     "parse_record",
     "parse_record_bytes",
     "parse_record_fast",
@@ -156,19 +157,6 @@ def parse_record_bytes(body: bytes | str) -> TestRecord:
     return fast if fast is not None else _with_arrays(validate_record(data))
 
 
-def load_record_fast(path: Path) -> TestRecord:
-    """Read and validate a record file; `RecordError` says what is wrong in one line."""
-    try:
-        body = path.read_bytes()
-    except OSError as exc:
-        raise RecordError(f"cannot read: {exc.strerror or exc}") from None
-    try:
-        body.decode("utf-8")
-    except UnicodeDecodeError:
-        raise RecordError("not a text file (expected JSON)") from None
-    return parse_record_bytes(body)
-
-
 def signal_arrays(record: TestRecord) -> dict[str, Array]:
     """The record's signals as float64 arrays (``x`` only when present), NaN for a null."""
     s = record.signals
@@ -185,5 +173,3 @@ def signal_arrays(record: TestRecord) -> dict[str, Array]:
 
 parse_record = parse_record_fast
 """Validate a decoded JSON record, signals as float64 arrays (the reader the product uses)."""
-load_record = load_record_fast
-"""Read and validate a record file, signals as float64 arrays; `RecordError` in one line."""

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from actuator.identification.record_parser import load_record
 from actuator.identification.records import analyze_record
 from actuator.model.params import PARAMETER_NAMES
 from ema.cli import main
+from ema.records import load_record
 from gateway.service.spool import Spool
 from gateway.sim.fleet import unit_params
 from tests.gateway.conftest import LiveBackend, unique_channel
