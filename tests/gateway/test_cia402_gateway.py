@@ -126,6 +126,8 @@ def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBack
             m.post("/actuators", json={"actuator_id": aid, "constants": constants})
         rid = m.post("/actuators/EMA-0001/test-requests").json()["request_id"]
         other = m.post("/actuators/EMA-0009/test-requests").json()["request_id"]  # not on this bus
+        # a closed-loop test needs the DBC profile's live loop: this gateway leaves it alone
+        loop = m.post("/actuators/EMA-0001/test-requests", params={"kind": "loop"}).json()["request_id"]
     channel = unique_channel("cia-req")
     host = DriveHost(
         can.Bus(interface="virtual", channel=channel), [SimulatedDrive(simulated_fleet(1)[0])], 1.0
@@ -146,6 +148,6 @@ def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBack
         done = m.get("/test-requests", params={"state": "done"}).json()["data"]
         pending = m.get("/test-requests", params={"state": "pending"}).json()["data"]
         tests = m.get("/actuators/EMA-0001/tests").json()["data"]
-    assert [d["request_id"] for d in done] == [rid] and [p["request_id"] for p in pending] == [other]
+    assert [d["request_id"] for d in done] == [rid] and [p["request_id"] for p in pending] == [other, loop]
     assert done[0]["test_uid"] == tests[0]["test_uid"] == svc.uploaded[0]
     assert tests[0]["analysis"]["accepted"] is True and len(svc.records) == 1
