@@ -6,36 +6,22 @@ register leaves it to the first upload (the backend lets gateway keys register t
 
 from __future__ import annotations
 
-from typing import Any
-
 from gateway.cia402.identity import DriveIdentity
-from gateway.service.uploader import Backend, problem_detail
+from gateway.service.registry import constants_of, look_up_or_register
+from gateway.service.uploader import Backend
 
 __all__ = ["check_registry"]
 
 
 def check_registry(backend: Backend, ident: DriveIdentity) -> str:
     """Look the actuator up; register it when new. Runs as a job; returns what happened."""
-    r = backend.get_actuator(ident.actuator_id)
-    if r.status_code == 200:
-        return "known"
-    if r.status_code != 404:
-        return f"cannot check it at the backend: {problem_detail(r)}"
-    c = ident.constants
-    body: dict[str, Any] = {
-        "actuator_id": ident.actuator_id,
-        "name": f"{ident.vendor.name}, serial {ident.serial_number}",
-        "constants": {
-            "amplifier_gain": c.amplifier_gain,
-            "gear_ratio": c.gear_ratio,
-            "screw_lead_m": c.screw_lead_m,
-        },
-    }
-    if ident.known:
-        body["known"] = ident.known
-    r = backend.register_actuator(body)
-    if r.status_code == 201:
-        return "registered at the backend"
-    if r.status_code in (403, 409):
-        return "known" if r.status_code == 409 else "new to the backend: its first upload registers it"
-    return f"cannot register it: {problem_detail(r)}"
+    name = f"{ident.vendor.name}, serial {ident.serial_number}"
+    kind, detail = look_up_or_register(
+        backend, ident.actuator_id, name, constants_of(ident), ident.known, compare=False
+    )
+    return {
+        "registered": "registered at the backend",
+        "new": "new to the backend: its first upload registers it",
+        "lookup_failed": f"cannot check it at the backend: {detail}",
+        "register_failed": f"cannot register it: {detail}",
+    }.get(kind, "known")

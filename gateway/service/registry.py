@@ -13,39 +13,60 @@ from gateway.can import NodeIdentity
 from gateway.service.state import NodeState
 from gateway.service.uploader import Backend, BackendUnavailableError, problem_detail
 
-__all__ = ["check_registry", "registry_result"]
+__all__ = ["check_registry", "constants_of", "look_up_or_register", "registry_result"]
 
 log = logging.getLogger("gateway")
 
 
-def check_registry(backend: Backend, ident: NodeIdentity) -> str:
-    """Look the actuator up; register it when new. Runs as a job; returns the outcome."""
-    r = backend.get_actuator(ident.actuator_id)
+def look_up_or_register(
+    backend: Backend,
+    actuator_id: str,
+    name: str,
+    constants: dict[str, float],
+    known: dict[str, float],
+    compare: bool = True,
+) -> tuple[str, str]:
+    """Look an actuator up at the backend; register it when new. Runs as a job.
+
+    Returns ``(kind, detail)``: ``known``; ``mismatch`` (registered with other constants, said in
+    ``detail``; only with ``compare``); ``registered``; ``new`` (the key may not register: its
+    first upload does); ``lookup_failed`` or ``register_failed`` with the backend's reason.
+    Both gateway profiles (DBC and CiA 402) go through here.
+    """
+    r = backend.get_actuator(actuator_id)
     if r.status_code == 200:
-        mismatch = _constants_mismatch(ident, r.json().get("constants") or {})
-        return f"mismatch:{mismatch}" if mismatch else "known"
+        mismatch = _constants_mismatch(constants, r.json().get("constants") or {}) if compare else None
+        return ("mismatch", mismatch) if mismatch else ("known", "")
     if r.status_code != 404:
-        return f"error:{problem_detail(r)}"
-    c = ident.constants
-    body: dict[str, Any] = {
-        "actuator_id": ident.actuator_id,
-        "name": f"serial {ident.serial_number}",
-        "constants": {
-            "amplifier_gain": c.amplifier_gain,
-            "gear_ratio": c.gear_ratio,
-            "screw_lead_m": c.screw_lead_m,
-        },
-    }
-    if ident.known:
-        body["known"] = ident.known
+        return "lookup_failed", problem_detail(r)
+    body: dict[str, Any] = {"actuator_id": actuator_id, "name": name, "constants": constants}
+    if known:
+        body["known"] = known
     r = backend.register_actuator(body)
     if r.status_code == 201:
-        return "registered"
+        return "registered", ""
     if r.status_code == 409:
-        return "known"
+        return "known", ""
     if r.status_code == 403:
-        return "new"
-    return f"error:{problem_detail(r)}"
+        return "new", ""
+    return "register_failed", problem_detail(r)
+
+
+def constants_of(ident: Any) -> dict[str, float]:
+    """The registry's constants of a node or drive identity (its ``constants``)."""
+    c = ident.constants
+    return {"amplifier_gain": c.amplifier_gain, "gear_ratio": c.gear_ratio, "screw_lead_m": c.screw_lead_m}
+
+
+def check_registry(backend: Backend, ident: NodeIdentity) -> str:
+    """Look the node's actuator up; register it when new. Runs as a job; returns the outcome
+    (``kind`` or ``kind:detail`` of `look_up_or_register`, a failure as ``error:detail``)."""
+    kind, detail = look_up_or_register(
+        backend, ident.actuator_id, f"serial {ident.serial_number}", constants_of(ident), ident.known
+    )
+    if kind in ("lookup_failed", "register_failed"):
+        kind = "error"
+    return f"{kind}:{detail}" if detail else kind
 
 
 def registry_result(st: NodeState, fut: Future[str]) -> None:
@@ -73,9 +94,7 @@ def registry_result(st: NodeState, fut: Future[str]) -> None:
         log.warning("cannot check %s at the backend: %s", st.name, detail)
 
 
-def _constants_mismatch(ident: NodeIdentity, registered: dict[str, Any]) -> str | None:
-    c = ident.constants
-    ours = {"amplifier_gain": c.amplifier_gain, "gear_ratio": c.gear_ratio, "screw_lead_m": c.screw_lead_m}
+def _constants_mismatch(ours: dict[str, float], registered: dict[str, Any]) -> str | None:
     diffs = []
     for key, value in ours.items():
         theirs = registered.get(key)
