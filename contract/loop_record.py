@@ -31,9 +31,9 @@ import uuid
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
-from contract.record import ActuatorId, PositiveFinite, Samples, StrictFloat, UtcTime, one_line
+from contract.record import ActuatorId, PositiveFinite, Samples, StrictFloat, UtcTime, validate_as
 
 __all__ = [
     "LOOP_SCHEMA",
@@ -99,15 +99,7 @@ def parse_loop_record(data: Any) -> LoopRecord:
     LoopRecordError
         With a one-line description of what is wrong.
     """
-    if not isinstance(data, dict):
-        raise LoopRecordError(f"expected a JSON object, got {type(data).__name__}")
-    schema = data.get("schema")
-    if schema != LOOP_SCHEMA:
-        raise LoopRecordError(f"schema is {schema!r}, expected {LOOP_SCHEMA!r}")
-    try:
-        return LoopRecord.model_validate(data)
-    except ValidationError as exc:
-        raise LoopRecordError(one_line(exc)) from None
+    return validate_as(LoopRecord, LOOP_SCHEMA, data, LoopRecordError)
 
 
 def _reject_constant(name: str) -> None:

@@ -18,7 +18,7 @@ import math
 import uuid
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import (
     AfterValidator,
@@ -55,10 +55,12 @@ __all__ = [
     "format_time",
     "one_line",
     "read_record_file",
+    "validate_as",
     "validate_record",
 ]
 
 SCHEMA = "ema.test/1"
+Model = TypeVar("Model", bound=BaseModel)
 
 _YEAR_PATTERN = r"^(19[7-9][0-9]|20[0-9][0-9])-"
 
@@ -286,15 +288,27 @@ def validate_record(data: Any) -> TestRecord:
     RecordError
         With a one-line description of what is wrong.
     """
+    return validate_as(TestRecord, SCHEMA, data, RecordError)
+
+
+def validate_as(model: type[Model], schema: str, data: Any, error: type[ValueError]) -> Model:
+    """Validate a decoded JSON value as the record ``model`` of ``schema`` (``ema.test/1``,
+    ``ema.loop/1``, ...): an object, its ``schema`` first, then the model's fields.
+
+    Raises
+    ------
+    error
+        With a one-line description of what is wrong (`one_line`).
+    """
     if not isinstance(data, dict):
-        raise RecordError(f"expected a JSON object, got {type(data).__name__}")
-    schema = data.get("schema")
-    if schema != SCHEMA:
-        raise RecordError(f"schema is {schema!r}, expected {SCHEMA!r}")
+        raise error(f"expected a JSON object, got {type(data).__name__}")
+    found = data.get("schema")
+    if found != schema:
+        raise error(f"schema is {found!r}, expected {schema!r}")
     try:
-        return TestRecord.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
-        raise RecordError(one_line(exc)) from None
+        raise error(one_line(exc)) from None
 
 
 def read_record_file(path: Path) -> bytes:
