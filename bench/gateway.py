@@ -175,28 +175,34 @@ def realtime(n: int, duration_s: float = 4.0) -> dict[str, Any]:
     }
 
 
+def capture_test(config: NodeConfig, plan: TestPlan) -> tuple[dict[str, Any], SimulatedNode]:
+    """One test of a simulated node, its frames assembled into a record as the gateway does; and
+    the node (its ``last_test`` holds its own unrounded readings)."""
+    node = SimulatedNode(config, PROTO)
+    frames = node.advance(0.5)
+    ident = [PROTO.decode(f).payload for f in frames]  # type: ignore[union-attr]
+    node.receive(wire.Decoded(config.node_id, plan.command(), 0.5))
+    asm = TestAssembly(plan, PROTO)
+    t = 0.5
+    while not asm.finished:
+        t += 0.05
+        for f in node.advance(t):
+            d = PROTO.decode(f)
+            assert d is not None
+            asm.add(d.payload)
+    idp = next(p for p in ident if isinstance(p, wire.Identity))
+    cp = next(p for p in ident if isinstance(p, wire.Constants))
+    nid = NodeIdentity.from_frames(config.node_id, idp, cp)
+    return build_record(nid, plan, asm.signals(), datetime.now(UTC)), node
+
+
 def fidelity(seeds: int = 10) -> dict[str, Any]:
     """Estimates from the CAN record against those from the node's own readings, same test."""
     diffs: dict[str, list[float]] = {p: [] for p in PARAMETER_NAMES}
     rel: dict[str, list[float]] = {p: [] for p in PARAMETER_NAMES}
     for seed in range(seeds):
-        node = SimulatedNode(NodeConfig(node_id=0, serial_number=1, seed=seed), PROTO)
-        frames = node.advance(0.5)
-        ident = [PROTO.decode(f).payload for f in frames]  # type: ignore[union-attr]
         plan = TestPlan(duration_s=4.0, seed=seed)
-        node.receive(wire.Decoded(0, plan.command(), 0.5))
-        asm = TestAssembly(plan, PROTO)
-        t = 0.5
-        while not asm.finished:
-            t += 0.05
-            for f in node.advance(t):
-                d = PROTO.decode(f)
-                assert d is not None
-                asm.add(d.payload)
-        idp = next(p for p in ident if isinstance(p, wire.Identity))
-        cp = next(p for p in ident if isinstance(p, wire.Constants))
-        nid = NodeIdentity.from_frames(0, idp, cp)
-        can_rec = build_record(nid, plan, asm.signals(), datetime.now(UTC))
+        can_rec, node = capture_test(NodeConfig(node_id=0, serial_number=1, seed=seed), plan)
         tr = node.last_test
         assert tr is not None
         direct = dict(can_rec)

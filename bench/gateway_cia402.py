@@ -16,7 +16,6 @@ import random
 import tempfile
 import threading
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -26,15 +25,15 @@ from actuator.identification.perturbation import PerturbationDesign
 from actuator.identification.record_parser import parse_record
 from actuator.identification.records import analyze_record
 from actuator.model.params import PARAMETER_NAMES
-from gateway.can import protocol as wire
-from gateway.can.capture import NodeIdentity, TestAssembly, TestPlan, build_record
+from bench.gateway import capture_test
+from gateway.can.capture import TestPlan
 from gateway.can.protocol import Protocol
 from gateway.cia402.drive_test import CiaPlan
 from gateway.cia402.service import Cia402Config, Cia402Service
 from gateway.cia402.sim_drive import DriveHost, SimulatedDrive
 from gateway.service.spool import Spool
 from gateway.sim.fleet import simulated_fleet
-from gateway.sim.node import NodeConfig, SimulatedNode
+from gateway.sim.node import NodeConfig
 
 PROTO = Protocol.load()
 
@@ -114,24 +113,7 @@ def dbc_record(
     config: NodeConfig, seed: int, duration_s: float, design: PerturbationDesign
 ) -> dict[str, Any]:
     """The same test (unit, seed, excitation) on the DBC profile's simulated node, from its frames."""
-    node = SimulatedNode(config, PROTO)
-    frames = node.advance(0.5)
-    ident = [PROTO.decode(f).payload for f in frames]  # type: ignore[union-attr]
-    plan = TestPlan(duration_s=duration_s, seed=seed, design=design)
-    node.receive(wire.Decoded(config.node_id, plan.command(), 0.5))
-    asm = TestAssembly(plan, PROTO)
-    t = 0.5
-    while not asm.finished:
-        t += 0.05
-        for f in node.advance(t):
-            d = PROTO.decode(f)
-            assert d is not None
-            asm.add(d.payload)
-    idp = next(p for p in ident if isinstance(p, wire.Identity))
-    cp = next(p for p in ident if isinstance(p, wire.Constants))
-    return build_record(
-        NodeIdentity.from_frames(config.node_id, idp, cp), plan, asm.signals(), datetime.now(UTC)
-    )
+    return capture_test(config, TestPlan(duration_s=duration_s, seed=seed, design=design))[0]
 
 
 def against_dbc(rt: dict[str, Any]) -> tuple[dict[str, float], list[str]]:
