@@ -12,6 +12,7 @@ try the delivery is marked failed and no longer holds its lane.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import random
 import time
@@ -44,6 +45,10 @@ def next_delay(schedule: Sequence[float], failures: int, rng: random.Random) -> 
         return None
     base = schedule[failures - 1]
     return base * rng.uniform(1.0 - JITTER, 1.0 + JITTER)
+
+
+# One try's outcome: (status code, error, duration [ms]).
+_Outcome = tuple[int | None, str | None, float]
 
 
 @dataclass(frozen=True)
@@ -117,33 +122,32 @@ class DeliveryWorker:
 
     def _claim(self, limit: int) -> list[_Job]:
         """Lease up to ``limit`` due deliveries that head their lane (one transaction)."""
-        now = self.clock()
+        return self._settle([], limit)[1]
+
+    def _claim_in(self, session: Session, limit: int, now: datetime) -> list[_Job]:
         d, e = WebhookDelivery, aliased(WebhookDelivery)
         free = or_(d.leased_until.is_(None), d.leased_until < now)
         earlier = exists().where(
             and_(e.webhook_id == d.webhook_id, e.lane == d.lane, e.state == "pending", e.id < d.id)
         )
         jobs: list[_Job] = []
-        with self.sessions() as session:
-            rows = session.execute(
-                select(d.id, d.msg_id, d.payload, Webhook.url, Webhook.secret, Webhook.enabled)
-                .join(Webhook, Webhook.id == d.webhook_id)
-                .where(d.state == "pending", d.next_attempt_at <= now, free, ~earlier)
-                .order_by(d.next_attempt_at, d.id)
-                .limit(limit)
-            ).all()
-            for row in rows:
-                # Conditional update: only one process wins a delivery whose lease is free.
-                result = session.execute(
-                    update(d)
-                    .where(d.id == row[0], d.state == "pending", free)
-                    .values(leased_until=now + self.lease)
-                    .execution_options(synchronize_session=False)
-                )
-                won = cast("CursorResult[Any]", result).rowcount
-                if won:
-                    jobs.append(_Job(*row))
-            session.commit()
+        rows = session.execute(
+            select(d.id, d.msg_id, d.payload, Webhook.url, Webhook.secret, Webhook.enabled)
+            .join(Webhook, Webhook.id == d.webhook_id)
+            .where(d.state == "pending", d.next_attempt_at <= now, free, ~earlier)
+            .order_by(d.next_attempt_at, d.id)
+            .limit(limit)
+        ).all()
+        for row in rows:
+            # Conditional update: only one process wins a delivery whose lease is free.
+            result = session.execute(
+                update(d)
+                .where(d.id == row[0], d.state == "pending", free)
+                .values(leased_until=now + self.lease)
+                .execution_options(synchronize_session=False)
+            )
+            if cast("CursorResult[Any]", result).rowcount:
+                jobs.append(_Job(*row))
         return jobs
 
     # --- sending --------------------------------------------------------------------------
@@ -180,47 +184,72 @@ class DeliveryWorker:
 
     def _record(self, job: _Job, status: int | None, error: str | None, ms: float) -> str:
         """Write the attempt and the delivery's new state; returns that state."""
-        now = self.clock()
-        with self.sessions() as session:
-            row = session.get(WebhookDelivery, job.delivery_id)
-            if row is None:  # the webhook was deleted meanwhile
-                return "gone"
-            session.add(
-                WebhookAttempt(delivery_id=row.id, at=now, status_code=status, error=error, duration_ms=ms)
-            )
-            row.attempts += 1
-            row.leased_until = None
-            if error is None:
-                row.state, row.delivered_at, row.last_error = "delivered", now, None
-            else:
-                row.last_error = error
-                delay = next_delay(self.schedule, row.attempts, self.rng)
-                if delay is None:
-                    row.state = "failed"
-                else:
-                    row.next_attempt_at = now + timedelta(seconds=delay)
-            state = row.state
-            session.commit()
-        if state == "failed":
-            log.warning("webhook delivery %s failed after %d tries: %s", job.msg_id, row.attempts, error)
-        return state
+        return self._settle([(job, (status, error, ms))], 0)[0][0]
 
-    async def _deliver(self, job: _Job) -> None:
-        status, error, ms = await self._send(job)
-        await asyncio.to_thread(self._record, job, status, error, ms)
+    def _settle(self, outcomes: Sequence[tuple[_Job, _Outcome]], room: int) -> tuple[list[str], list[_Job]]:
+        """Record finished tries and claim up to ``room`` more, all in one transaction.
+
+        One write transaction a round rather than two a delivery: on SQLite every write takes the
+        database's one write lock, and a delivery worker that took it twice per webhook made the
+        uploads wait for it (a quarter of the upload throughput lost with 4 webhooks).
+        Returns the new state of each outcome's delivery and the jobs claimed.
+        """
+        now = self.clock()
+        states: list[str] = []
+        with self.sessions() as session:
+            for job, (status, error, ms) in outcomes:
+                states.append(self._apply(session, job, status, error, ms, now))
+            jobs = self._claim_in(session, room, now) if room > 0 else []
+            session.commit()
+        for (job, (_, error, _)), state in zip(outcomes, states, strict=True):
+            if state == "failed":
+                log.warning("webhook delivery %s failed after its last try: %s", job.msg_id, error)
+        return states, jobs
+
+    def _apply(
+        self, session: Session, job: _Job, status: int | None, error: str | None, ms: float, now: datetime
+    ) -> str:
+        row = session.get(WebhookDelivery, job.delivery_id)
+        if row is None:  # the webhook was deleted meanwhile
+            return "gone"
+        attempt = WebhookAttempt(delivery_id=row.id, at=now, status_code=status, error=error, duration_ms=ms)
+        session.add(attempt)
+        row.attempts += 1
+        row.leased_until = None
+        if error is None:
+            row.state, row.delivered_at, row.last_error = "delivered", now, None
+        else:
+            row.last_error = error
+            delay = next_delay(self.schedule, row.attempts, self.rng)
+            if delay is None:
+                row.state = "failed"
+            else:
+                row.next_attempt_at = now + timedelta(seconds=delay)
+        session.flush()  # the claim that follows must see this lane free
+        return row.state
 
     # --- loops ----------------------------------------------------------------------------
 
     async def run_once(self) -> int:
         """Claim what is due now, send it and record the outcome; returns the number of tries."""
         jobs = await asyncio.to_thread(self._claim, self.max_in_flight)
-        await asyncio.gather(*(self._deliver(j) for j in jobs))
+        outcomes = await asyncio.gather(*(self._send(j) for j in jobs))
+        await asyncio.to_thread(self._settle, list(zip(jobs, outcomes, strict=True)), 0)
         return len(jobs)
 
     async def run(self, stop: asyncio.Event) -> None:
-        """Until ``stop``: claim due deliveries as lanes free up; a slow receiver holds only its lanes."""
+        """Until ``stop``: claim due deliveries as lanes free up; a slow receiver holds only its lanes.
+
+        Tries that finished are recorded in the transaction of the next claim, once a round."""
         in_flight: set[asyncio.Task[None]] = set()
-        wake = asyncio.Event()  # a lane freed up: its next delivery may be due now
+        finished: list[tuple[_Job, _Outcome]] = []
+        wake = asyncio.Event()  # a try finished: its lane's next delivery may be due now
+
+        async def send(job: _Job) -> None:
+            try:
+                finished.append((job, await self._send(job)))
+            except Exception:  # not recorded: its lease runs out and a later round tries again
+                log.exception("webhook worker: delivery %s", job.msg_id)
 
         def done(task: asyncio.Task[None]) -> None:
             in_flight.discard(task)
@@ -228,15 +257,15 @@ class DeliveryWorker:
 
         try:
             while not stop.is_set():
+                outcomes, finished[:] = list(finished), []
                 room = self.max_in_flight - len(in_flight)
                 jobs: list[_Job] = []
-                if room > 0:
-                    try:
-                        jobs = await asyncio.to_thread(self._claim, room)
-                    except Exception:  # the database is away for a moment: try again later
-                        log.exception("webhook worker: claiming deliveries failed")
+                try:
+                    jobs = (await asyncio.to_thread(self._settle, outcomes, room))[1]
+                except Exception:  # the database is away for a moment: the leases run out, tried again
+                    log.exception("webhook worker: recording or claiming deliveries failed")
                 for job in jobs:
-                    task = asyncio.create_task(self._guarded(job))
+                    task = asyncio.create_task(send(job))
                     in_flight.add(task)
                     task.add_done_callback(done)
                 if not jobs:
@@ -249,13 +278,10 @@ class DeliveryWorker:
             for task in in_flight:
                 task.cancel()  # their leases run out and another round sends them again
             await asyncio.gather(*in_flight, return_exceptions=True)
+            if finished:  # sent but not yet written down: write them now rather than send them twice
+                with contextlib.suppress(Exception):
+                    await asyncio.to_thread(self._settle, list(finished), 0)
             await self.aclose()
-
-    async def _guarded(self, job: _Job) -> None:
-        try:
-            await self._deliver(job)
-        except Exception:
-            log.exception("webhook worker: delivery %s", job.msg_id)
 
 
 def _ms(started: float) -> float:
