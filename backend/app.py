@@ -125,6 +125,13 @@ class Dashboard(StaticFiles):
         await super().__call__(scope, receive, send)
 
 
+async def _warm_up(pool: AnalysisPool) -> None:
+    try:
+        await pool.start()
+    except Exception:  # a worker that cannot start fails the uploads too, with their own error
+        log.exception("analysis workers: the warm-up failed")
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application; the database is migrated and the workers start in the lifespan."""
     settings = settings or get_settings()
@@ -143,7 +150,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.metrics = Metrics(app.state.sessions)
         app.state.pool = AnalysisPool(settings.analysis_workers)
         app.state.locks = KeyedLocks()
-        await app.state.pool.start()
+        # The workers warm up (import the analysis) in the background: the server answers at
+        # once, and an upload that comes first simply waits for them.
+        warming = asyncio.create_task(_warm_up(app.state.pool), name="analysis-warm-up")
         with app.state.sessions() as session:
             purged = purge_all(session, settings)
             session.commit()
@@ -154,6 +163,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            warming.cancel()
             await stop_timers()
             await stop_webhooks()
             app.state.pool.close()
