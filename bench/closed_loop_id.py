@@ -552,7 +552,7 @@ def report_simulator(seeds: int) -> None:
     print(f"{'':<28}" + "".join(f"{SHORT[k]:>14}" for k in NAMES))
     print(
         f"{'within 2 std of the truth':<28}"
-        + "".join(f"{100 * v:>13.0f}%" for v in mc.coverage)
+        + "".join(f"{100 * v:>13.1f}%" for v in mc.coverage)
         + "   (target >= 95 %)"
     )
     # Sampling noise of that count: an exactly honest std puts 95.45 % inside; over n seeds the
