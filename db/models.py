@@ -158,6 +158,8 @@ class TestRun(Base):
     fit_current: Mapped[float | None] = mapped_column(Float, default=None)
     fit_speed: Mapped[float | None] = mapped_column(Float, default=None)
     fit_overall: Mapped[float | None] = mapped_column(Float, default=None)
+    # The six parameters; null where the test does not determine one (a current-driven test has
+    # no R, L, Ke, and its Kt is the drive's rated value, kept in ``extra``).
     p_R: Mapped[float | None] = mapped_column(Float, default=None)
     p_L: Mapped[float | None] = mapped_column(Float, default=None)
     p_D: Mapped[float | None] = mapped_column(Float, default=None)
@@ -170,6 +172,12 @@ class TestRun(Base):
     s_J: Mapped[float | None] = mapped_column(Float, default=None)
     s_Kt: Mapped[float | None] = mapped_column(Float, default=None)
     s_Ke: Mapped[float | None] = mapped_column(Float, default=None)
+    # What the record perturbed: "voltage" (the six-parameter test) or "current" (a drive in
+    # cyclic synchronous torque: the mechanical-only test).
+    input: Mapped[str] = mapped_column(String(16), default="voltage", server_default="voltage")
+    # Results that are not health parameters: a current-driven test's known Kt, Coulomb friction
+    # and constant torque {"parameters": {...}, "std": {...}}; null for a voltage-driven test.
+    extra: Mapped[dict[str, Any] | None] = mapped_column(default=None)
     diagnostics: Mapped[dict[str, Any]] = mapped_column(default=dict, deferred=True)
     baseline_id: Mapped[int | None] = mapped_column(ForeignKey("baselines.id"), default=None)
     status: Mapped[str | None] = mapped_column(String(16), default=None)
@@ -180,16 +188,16 @@ class TestRun(Base):
     analysis_settings: Mapped[dict[str, Any] | None] = mapped_column(default=None, deferred=True)
 
     def parameters(self) -> dict[str, float]:
-        """The six estimates (empty when refused)."""
+        """The estimates of the six parameters the test has (empty when refused)."""
         if not self.accepted:
             return {}
-        return {k: float(getattr(self, f"p_{k}")) for k in PARAMS}
+        return {k: float(v) for k in PARAMS if (v := getattr(self, f"p_{k}")) is not None}
 
     def stds(self) -> dict[str, float]:
         """Their standard deviations (empty when refused)."""
         if not self.accepted:
             return {}
-        return {k: float(getattr(self, f"s_{k}")) for k in PARAMS}
+        return {k: float(v) for k in PARAMS if (v := getattr(self, f"s_{k}")) is not None}
 
 
 class Reanalysis(Base):

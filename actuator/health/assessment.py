@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -19,7 +20,7 @@ from actuator.health.detection import (
     ParameterHealth,
     PointHealth,
     TestEstimate,
-    _six,
+    _subset,
     form_baseline,
 )
 from actuator.health.prognosis import Forecast, Projection, _actuator_forecast, forecast_parameter
@@ -159,19 +160,24 @@ def assess_test(
     baseline: Baseline,
     state: DetectorState,
     thresholds: Thresholds | None = None,
+    previous: PointHealth | None = None,
 ) -> tuple[PointHealth, DetectorState]:
     """Assess one accepted test against the baseline and advance the detectors.
 
     Parameters
     ----------
     test : TestEstimate
-        The next test in time order after the baseline.
+        The next test in time order after the baseline; it may have a subset of the
+        parameters (a current-driven test: D and J), and only those are assessed.
     baseline : Baseline
-        What it is compared with.
+        What it is compared with; a parameter it lacks is not assessed.
     state : DetectorState
         The detectors after the previous test (`DetectorState.initial` after the baseline).
     thresholds : Thresholds, optional
         Defaults if None.
+    previous : PointHealth, optional
+        The previous test's health: the parameters this test lacks are carried from it (role
+        ``carried``), so that a mechanical-only test does not hide a winding alarm.
 
     Returns
     -------
@@ -183,40 +189,108 @@ def assess_test(
     Raises
     ------
     ValueError
-        If the test lacks a parameter or has a non-finite one.
+        If the test has no parameter, an unknown one, or a non-finite one.
     """
-    return _assess(_validated(test), baseline, state, thresholds or Thresholds())
+    carried = _carry(previous.parameters if previous is not None else {})
+    return _assess(_validated(test), baseline, state, thresholds or Thresholds(), carried, frozenset())
+
+
+def _carry(last: Mapping[str, ParameterHealth]) -> dict[str, ParameterHealth]:
+    return {p: replace(ph, role="carried") for p, ph in last.items()}
 
 
 def _assess(
-    test: TestEstimate, baseline: Baseline, state: DetectorState, thresholds: Thresholds
+    test: TestEstimate,
+    baseline: Baseline,
+    state: DetectorState,
+    thresholds: Thresholds,
+    carried: Mapping[str, ParameterHealth],
+    members: AbstractSet[str],
+    pending: AbstractSet[str] = frozenset(),
 ) -> tuple[PointHealth, DetectorState]:
-    """`assess_test` for a test already validated."""
-    per = {p: _parameter_health(p, test, baseline, state.cusum[p], thresholds) for p in PARAMETER_NAMES}
-    status, blame, faults = blame_and_faults(per, thresholds)
-    point = PointHealth(test.test_id, test.time_s, False, status, per, blame, faults)
-    return point, DetectorState({p: dict(ph.cusum) for p, ph in per.items()})
+    """`assess_test` for a test already validated.
+
+    ``carried``: the last health of the parameters this test may lack; ``members``: the
+    parameters whose baseline this test is one of the tests of; ``pending``: those of them
+    whose baseline is completed only by a later test (the test has no status from them).
+    """
+    own: dict[str, ParameterHealth] = {}
+    cusum = {p: dict(c) for p, c in state.cusum.items()}
+    for p in test.parameters:
+        if p not in baseline.parameters:
+            continue
+        if p in members:
+            own[p] = _member_health(p, test, baseline)
+        else:
+            own[p] = _parameter_health(p, test, baseline, state.cusum[p], thresholds)
+            cusum[p] = dict(own[p].cusum)
+    per = {**{p: ph for p, ph in carried.items() if p not in own}, **own}
+    per = {p: per[p] for p in PARAMETER_NAMES if p in per}
+    known = {p: ph for p, ph in per.items() if p not in pending}
+    status, blame, faults = blame_and_faults(known, thresholds)
+    if not known:
+        status = "unknown"
+    in_baseline = bool(own) and all(ph.role == "baseline" for ph in own.values())
+    point = PointHealth(test.test_id, test.time_s, in_baseline, status, per, blame, faults)
+    return point, DetectorState(cusum)
 
 
 def _validated(test: TestEstimate) -> TestEstimate:
-    return replace(
-        test,
-        parameters=_six(f"test {test.test_id} parameters", test.parameters, positive=True),
-        std=_six(f"test {test.test_id} std", test.std, positive=False),
+    std = _subset(f"test {test.test_id} std", test.std, positive=False)
+    parameters = _subset(f"test {test.test_id} parameters", test.parameters, positive=True)
+    if set(std) != set(parameters):
+        raise ValueError(
+            f"test {test.test_id} has parameters {sorted(parameters)} but std of {sorted(std)}: "
+            "give both for each"
+        )
+    return replace(test, parameters=parameters, std=std)
+
+
+def _member_health(p: str, test: TestEstimate, baseline: Baseline) -> ParameterHealth:
+    """A baseline member's parameter: its change against the baseline it helped form, no detection."""
+    mean = baseline.parameters[p]
+    change = 100.0 * (test.parameters[p] / mean - 1.0)
+    u_pct = max(100.0 * baseline.std[p] / mean, 1e-12)
+    zero = dict.fromkeys(_DETECTOR_NAMES, 0.0)
+    return ParameterHealth(change, u_pct, change / u_pct, zero, "ok", "baseline")
+
+
+def _form_per_parameter(
+    ordered: Sequence[TestEstimate], n: int, given: Baseline | None
+) -> tuple[Baseline | None, dict[str, list[str]]]:
+    """The baseline of every parameter, and its members: each from the first ``n`` tests that
+    have it (a given baseline's parameters are kept, with the tests it names as members)."""
+    members: dict[str, list[str]] = {}
+    named = set(given.test_ids) if given is not None else set()
+    parameters = dict(given.parameters) if given is not None else {}
+    std = dict(given.std) if given is not None else {}
+    for p in PARAMETER_NAMES:
+        having = [t for t in ordered if p in t.parameters]
+        if p in parameters:
+            members[p] = [t.test_id for t in having if t.test_id in named]
+            continue
+        first = having[:n]
+        if len(first) < n or not first:
+            continue
+        formed = form_baseline([{p: t.parameters[p]} for t in first], [{p: t.std[p]} for t in first])
+        parameters[p], std[p] = formed.parameters[p], formed.std[p]
+        members[p] = [t.test_id for t in first]
+    if not parameters:
+        return given, members
+    if given is not None and set(parameters) == set(given.parameters):
+        return given, members
+    ids = {i for m in members.values() for i in m} | named
+    since = given.since if given is not None else min(t.time_s for t in ordered if t.test_id in ids)
+    return (
+        Baseline(
+            parameters={p: parameters[p] for p in PARAMETER_NAMES if p in parameters},
+            std={p: std[p] for p in PARAMETER_NAMES if p in std},
+            n=given.n if given is not None else n,
+            since=since,
+            test_ids=[t.test_id for t in ordered if t.test_id in ids],
+        ),
+        members,
     )
-
-
-def _baseline_point(test: TestEstimate, baseline: Baseline | None, complete: bool) -> PointHealth:
-    """A baseline member: its change against the baseline it helped form, no detection."""
-    per: dict[str, ParameterHealth] = {}
-    if baseline is not None:
-        zero = dict.fromkeys(_DETECTOR_NAMES, 0.0)
-        for p in PARAMETER_NAMES:
-            mean = baseline.parameters[p]
-            change = 100.0 * (test.parameters[p] / mean - 1.0)
-            u_pct = max(100.0 * baseline.std[p] / mean, 1e-12)
-            per[p] = ParameterHealth(change, u_pct, change / u_pct, dict(zero), "ok")
-    return PointHealth(test.test_id, test.time_s, True, "ok" if complete else "unknown", per, [], [])
 
 
 def assess_series(
@@ -230,14 +304,17 @@ def assess_series(
     ----------
     tests : sequence of TestEstimate
         The tests of one baseline period, in any order; refused tests are skipped. Rerun it when a
-        late test arrives: the result depends only on the tests, not on their arrival order.
+        late test arrives: the result depends only on the tests, not on their arrival order. A
+        test may have a subset of the parameters (a current-driven test: D and J).
     thresholds : Thresholds, optional
         Defaults if None.
     baseline : Baseline, optional
         The baseline to compare with (e.g. one set by a re-baseline). Tests named in its
-        ``test_ids`` are marked as baseline members; every other test is assessed. If None, the
-        first ``n_baseline`` accepted tests form it (`form_baseline`, ``since`` = the first test's
-        time); until there are that many, the status is ``unknown``.
+        ``test_ids`` are marked as baseline members; every other test is assessed. A parameter
+        it lacks is formed as below, and the baseline returned has it. If None, each parameter's
+        baseline is the mean of the first ``n_baseline`` accepted tests that have it
+        (`form_baseline`, ``since`` = the first member's time); until one parameter has that
+        many, the status is ``unknown``.
 
     Returns
     -------
@@ -246,29 +323,30 @@ def assess_series(
     """
     thresholds = thresholds or Thresholds()
     ordered = sorted((_validated(t) for t in tests if t.accepted), key=lambda t: t.time_s)
-    if baseline is None:
-        members = ordered[: thresholds.n_baseline]
-        if len(members) == thresholds.n_baseline:
-            baseline = form_baseline(
-                [t.parameters for t in members],
-                [t.std for t in members],
-                since=members[0].time_s,
-                test_ids=[t.test_id for t in members],
-            )
-        member_ids = {t.test_id for t in members}
-    else:
-        member_ids = set(baseline.test_ids)
+    baseline, members = _form_per_parameter(ordered, thresholds.n_baseline, baseline)
+    member_of: dict[str, set[str]] = {}
+    last_member: dict[str, str] = {}
+    for p, ids in members.items():
+        for i in ids:
+            member_of.setdefault(i, set()).add(p)
+        if ids:
+            last_member[p] = ids[-1]
     points: list[PointHealth] = []
     state = DetectorState.initial()
-    # The baseline exists from its last member on: that member is the first point with a status.
-    present = [t.test_id for t in ordered if t.test_id in member_ids]
-    last_member = present[-1] if present and baseline is not None else None
+    # A parameter's baseline exists from its last member on: before, its members have no status.
+    complete = {p for p in (baseline.parameters if baseline else {}) if p not in last_member}
+    last: dict[str, ParameterHealth] = {}
     for test in ordered:
-        if test.test_id in member_ids:
-            points.append(_baseline_point(test, baseline, test.test_id == last_member))
-        elif baseline is not None:
-            point, state = _assess(test, baseline, state, thresholds)
-            points.append(point)
+        mine = member_of.get(test.test_id, set())
+        if baseline is None:
+            points.append(PointHealth(test.test_id, test.time_s, True, "unknown", {}, [], []))
+            continue
+        complete |= {p for p in mine if last_member.get(p) == test.test_id}
+        pending = {p for p in test.parameters if p in mine and p not in complete}
+        carried = _carry({p: ph for p, ph in last.items() if p in complete})
+        point, state = _assess(test, baseline, state, thresholds, carried, mine, pending)
+        points.append(point)
+        last.update({p: ph for p, ph in point.own().items() if p not in pending})
     return _summarise(points, baseline, state, thresholds)
 
 
@@ -283,6 +361,12 @@ def summarise(
     return _summarise(points, baseline, state, thresholds)
 
 
+def _assessed(pt: PointHealth, p: str) -> bool:
+    """The point's own estimate of ``p`` went through the detectors."""
+    ph = pt.parameters.get(p)
+    return ph is not None and ph.role == "test"
+
+
 def _summarise(
     points: list[PointHealth], baseline: Baseline | None, state: DetectorState, thresholds: Thresholds
 ) -> SeriesHealth:
@@ -290,8 +374,11 @@ def _summarise(
         none = Forecast.none("no_baseline", "no baseline yet")
         return SeriesHealth(baseline, points, "unknown", [], [], None, {}, state, none, {})
     last = points[-1]
-    assessed = [pt for pt in points if not pt.in_baseline]
-    forecasts = {p: forecast_parameter(p, assessed, baseline, thresholds) for p in PARAMETER_NAMES}
+    forecasts = {
+        p: forecast_parameter(p, [pt for pt in points if _assessed(pt, p)], baseline, thresholds)
+        for p in PARAMETER_NAMES
+        if p in baseline.parameters
+    }
     projections = {p: f.projection for p, f in forecasts.items() if f.projection is not None}
     earliest = min(projections.values(), key=lambda pr: pr.seconds, default=None)
     return SeriesHealth(

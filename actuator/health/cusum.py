@@ -83,7 +83,13 @@ class DetectorState:
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> DetectorState:
         """The state from ``dataclasses.asdict`` of one (``{"cusum": {...}}``), e.g. as stored."""
-        return cls({p: {d: float(data["cusum"][p][d]) for d in _DETECTOR_NAMES} for p in PARAMETER_NAMES})
+        stored = data["cusum"]
+        return cls(
+            {
+                p: {d: float(stored[p][d]) if p in stored else 0.0 for d in _DETECTOR_NAMES}
+                for p in PARAMETER_NAMES
+            }
+        )
 
 
 _DETECTOR_NAMES = ("up_watch", "down_watch", "up_alarm", "down_alarm")

@@ -36,7 +36,8 @@ class TestEstimate:
     time_s : float
         When the test started, epoch seconds [s].
     parameters, std : dict of str to float
-        Estimates of the six parameters and their standard deviations [SI].
+        Estimates and their standard deviations [SI]: the six parameters of a voltage-driven
+        test, or the subset a test identifies (a current-driven test: D and J); the same keys.
     accepted : bool
         Refused tests are skipped by `assess_series`.
     """
@@ -62,12 +63,13 @@ class Baseline:
         Spread used to judge changes: the scatter of one test [SI]. The sample std of the
         estimates, never less than the rms of the tests' reported std.
     n : int
-        Number of tests averaged.
+        Number of tests averaged per parameter (`assess_series` forms each parameter's baseline
+        from the first ``n`` tests that have it).
     since : float, str or None
         When the baseline applies from, as given (the default baseline uses the first test's time,
         epoch seconds).
     test_ids : list of str
-        The tests it was formed from.
+        The tests it was formed from (any parameter's).
     """
 
     parameters: dict[str, float]
@@ -97,10 +99,21 @@ class Baseline:
 
 
 def _six(name: str, values: Mapping[str, float], *, positive: bool) -> dict[str, float]:
+    """The six parameters, checked: all present, finite, positive (or non-negative)."""
     missing = [p for p in PARAMETER_NAMES if p not in values]
     if missing:
         raise ValueError(f"{name} lacks parameter(s) {missing}; needs {', '.join(PARAMETER_NAMES)}")
-    out = {p: float(values[p]) for p in PARAMETER_NAMES}
+    return _subset(name, values, positive=positive)
+
+
+def _subset(name: str, values: Mapping[str, float], *, positive: bool) -> dict[str, float]:
+    """Some of the six parameters (at least one), checked, in the order of `PARAMETER_NAMES`."""
+    unknown = sorted(set(values) - set(PARAMETER_NAMES))
+    if unknown:
+        raise ValueError(f"{name} has unknown parameter(s) {unknown}; known: {', '.join(PARAMETER_NAMES)}")
+    if not values:
+        raise ValueError(f"{name} has no parameter; give some of {', '.join(PARAMETER_NAMES)}")
+    out = {p: float(values[p]) for p in PARAMETER_NAMES if p in values}
     for p, v in out.items():
         if not math.isfinite(v) or (v <= 0 if positive else v < 0):
             raise ValueError(f"{name}.{p} must be {'positive' if positive else 'non-negative'}, got {v}")
@@ -119,9 +132,10 @@ def form_baseline(
     Parameters
     ----------
     estimates : sequence of mapping
-        The tests' parameter estimates ``{R, L, D, J, Kt, Ke}`` [SI]; at least one.
+        The tests' parameter estimates ``{R, L, D, J, Kt, Ke}`` or a subset of them [SI]; at
+        least one test. Each parameter is formed from the tests that have it.
     stds : sequence of mapping
-        Their reported standard deviations [SI], same length.
+        Their reported standard deviations [SI], same length, the same keys per test.
     since : float, str or None
         Stored as is (when the baseline applies from).
     test_ids : iterable of str
@@ -131,28 +145,36 @@ def form_baseline(
     -------
     Baseline
         ``parameters`` the mean; ``std`` the spread
-        ``max(sample std (ddof=1), sqrt(mean(reported std^2)))`` (only the second for one test).
+        ``max(sample std (ddof=1), sqrt(mean(reported std^2)))`` (only the second for one test);
+        ``n`` the fewest tests any parameter was formed from.
 
     Raises
     ------
     ValueError
-        When there are no tests, the lengths differ, or a parameter is missing or not finite.
+        When there are no tests, the lengths differ, a test's std lacks one of its parameters, or
+        a value is not finite.
     """
     if not estimates:
         raise ValueError("a baseline needs at least one accepted test")
     if len(estimates) != len(stds):
         raise ValueError(f"{len(estimates)} estimates but {len(stds)} std dicts")
-    values = np.array([list(_six("estimate", e, positive=True).values()) for e in estimates])
-    reported = np.array([list(_six("std", s, positive=False).values()) for s in stds])
-    rms = np.sqrt(np.mean(reported**2, axis=0))
-    spread = np.maximum(np.std(values, axis=0, ddof=1), rms) if len(values) > 1 else rms
-    return Baseline(
-        parameters=dict(zip(PARAMETER_NAMES, values.mean(axis=0).tolist(), strict=True)),
-        std=dict(zip(PARAMETER_NAMES, spread.tolist(), strict=True)),
-        n=len(values),
-        since=since,
-        test_ids=list(test_ids),
-    )
+    values = [_subset("estimate", e, positive=True) for e in estimates]
+    reported = [_subset("std", s, positive=False) for s in stds]
+    for v, r in zip(values, reported, strict=True):
+        if set(v) != set(r):
+            raise ValueError(f"an estimate has parameters {sorted(v)} but its std {sorted(r)}")
+    mean: dict[str, float] = {}
+    spread: dict[str, float] = {}
+    counts = []
+    for p in PARAMETER_NAMES:
+        x = np.array([v[p] for v in values if p in v])
+        if x.size == 0:
+            continue
+        rms = float(np.sqrt(np.mean(np.array([r[p] for r in reported if p in r]) ** 2)))
+        mean[p] = float(x.mean())
+        spread[p] = max(float(np.std(x, ddof=1)), rms) if x.size > 1 else rms
+        counts.append(int(x.size))
+    return Baseline(parameters=mean, std=spread, n=min(counts), since=since, test_ids=list(test_ids))
 
 
 @dataclass(frozen=True)
@@ -172,6 +194,11 @@ class ParameterHealth:
         in units of the combined uncertainty [-].
     level : str
         ``ok``, ``watch`` or ``alarm``.
+    role : str
+        ``test``: this test's estimate, assessed by the detectors; ``baseline``: this test's
+        estimate, one of those its baseline was formed from (no detection); ``carried``: the
+        test does not have the parameter (a current-driven test has no R, L, Ke), and this is
+        the parameter's health as of its last test, carried so that the status stays whole.
     """
 
     change_pct: float
@@ -179,6 +206,7 @@ class ParameterHealth:
     z: float
     cusum: dict[str, float]
     level: str
+    role: str = "test"
 
 
 @dataclass(frozen=True)
@@ -195,7 +223,9 @@ class PointHealth:
     status : str
         ``unknown``, ``ok``, ``watch`` or ``alarm``.
     parameters : dict of str to ParameterHealth
-        Per parameter; empty while there is no baseline.
+        Per parameter with a baseline: the test's own (``role`` test or baseline) and, for a
+        parameter the test does not have, its last health (``role`` carried); empty while there
+        is no baseline.
     blame : list of str
         Parameters at watch or alarm, most severe first.
     faults : list of str
@@ -224,6 +254,7 @@ class PointHealth:
                     "z": ph.z,
                     "cusum": dict(ph.cusum),
                     "level": ph.level,
+                    "role": ph.role,
                 }
                 for p, ph in self.parameters.items()
             },
@@ -241,6 +272,8 @@ class PointHealth:
                 float(v["z"]),
                 {d: float(x) for d, x in v["cusum"].items()},
                 str(v["level"]),
+                # points stored before roles: a baseline member's parameters are all members
+                str(v.get("role", "baseline" if data["in_baseline"] else "test")),
             )
             for p, v in data["parameters"].items()
         }
@@ -256,6 +289,10 @@ class PointHealth:
 
     def detector_state(self) -> DetectorState:
         """The detectors after this test (all zero for a baseline member)."""
-        if not self.parameters:
-            return DetectorState.initial()
-        return DetectorState({p: dict(ph.cusum) for p, ph in self.parameters.items()})
+        state = DetectorState.initial()
+        state.cusum.update({p: dict(ph.cusum) for p, ph in self.parameters.items()})
+        return state
+
+    def own(self) -> dict[str, ParameterHealth]:
+        """The parameters the test itself has (not those carried from earlier tests)."""
+        return {p: ph for p, ph in self.parameters.items() if ph.role != "carried"}

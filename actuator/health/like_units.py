@@ -134,9 +134,11 @@ def unit_value(tests: Sequence[Mapping[str, float]], last: int = 5) -> dict[str,
     Parameters
     ----------
     tests : sequence of mapping
-        The unit's accepted tests' referred parameters ``{R, L, D, J, Kt, Ke}``, oldest first.
+        The unit's accepted tests' referred parameters ``{R, L, D, J, Kt, Ke}`` (or the subset a
+        test has), oldest first.
     last : int
-        How many of the newest tests to use (the median of a few resists one wild test).
+        How many of the newest tests that have a parameter to use (the median of a few resists
+        one wild test).
 
     Returns
     -------
@@ -146,7 +148,13 @@ def unit_value(tests: Sequence[Mapping[str, float]], last: int = 5) -> dict[str,
     recent = [t for t in tests if t][-last:]
     if not recent:
         return {}
-    return {p: float(np.median([t[p] for t in recent])) for p in PARAMETER_NAMES if p in recent[0]}
+    # per parameter, over the tests that have it (a current-driven test has no R, L, Ke)
+    out: dict[str, float] = {}
+    for p in PARAMETER_NAMES:
+        having = [t[p] for t in tests if t and p in t][-last:]
+        if having:
+            out[p] = float(np.median(having))
+    return out
 
 
 def distribution(values: Sequence[Mapping[str, float]]) -> dict[str, ParameterDistribution]:

@@ -287,14 +287,18 @@ def estimate_coefficients(
     >>> round(est["alpha_R"].value, 5), round(est["beta_K"].value, 5), est["alpha_R"].far
     (0.00393, -0.0012, False)
     """
-    pairs = [(float(t), p) for t, p in zip(temperatures_c, parameters, strict=True) if t is not None]
     out: dict[str, CoefficientEstimate | None] = {"alpha_R": None, "beta_K": None}
-    if len(pairs) < MIN_TESTS:
-        return out
-    t = np.array([p[0] for p in pairs])
-    if float(np.ptp(t)) < MIN_SPAN_K:
-        return out
     for name, symbol in (("alpha_R", "R"), ("beta_K", "Kt")):
-        y = np.array([float(p[1][symbol]) for p in pairs])
-        out[name] = _fit_coefficient(t, y, MATERIAL[name])
+        # each from the tests that measured it (a current-driven test has no R and no own Kt)
+        pairs = [
+            (float(t), float(p[symbol]))
+            for t, p in zip(temperatures_c, parameters, strict=True)
+            if t is not None and symbol in p
+        ]
+        if len(pairs) < MIN_TESTS:
+            continue
+        t = np.array([p[0] for p in pairs])
+        if float(np.ptp(t)) < MIN_SPAN_K:
+            continue
+        out[name] = _fit_coefficient(t, np.array([p[1] for p in pairs]), MATERIAL[name])
     return out

@@ -73,7 +73,9 @@ class Selection:
 
 
 def _has_raw() -> Any:
-    return and_(TestRun.raw_purged_at.is_(None), TestRun.raw_bytes > 0)
+    # Re-analysis runs the six-parameter method on u, i, w: a current-driven test (no u) keeps
+    # its mechanical analysis, and is counted with the tests it cannot re-analyse.
+    return and_(TestRun.raw_purged_at.is_(None), TestRun.raw_bytes > 0, TestRun.input == "voltage")
 
 
 def _staged(version: str) -> Any:

@@ -62,8 +62,8 @@ class Hysteresis:
     Parameters
     ----------
     points : sequence of Judged (PointHealth, LoopPoint)
-        The actuator's assessed tests in time order (baseline members are ignored); only the last
-        ``clear_tests`` matter.
+        The actuator's assessed tests in time order (baseline members are ignored); per
+        parameter, only the last ``clear_tests`` that measured it matter.
     thresholds : Limits (Thresholds, LoopThresholds)
         The thresholds the points were assessed against [%].
     margin : float
@@ -84,7 +84,7 @@ class Hysteresis:
         if self.clear_tests < 1:
             raise ValueError(f"clear_tests must be at least 1, got {self.clear_tests}")
         assessed = [p for p in self.points if not p.in_baseline and p.parameters]
-        object.__setattr__(self, "points", tuple(assessed[-self.clear_tests :]))
+        object.__setattr__(self, "points", tuple(assessed))
 
     def hold(self, parameters: Iterable[str], severity: str) -> str | None:
         """The severity an open alarm keeps, or None when it has recovered and may clear.
@@ -117,8 +117,13 @@ class Hysteresis:
         """Every recent test has every parameter at one of ``levels`` and inside the margin."""
         keep = 1.0 - self.margin
         return all(
-            ph.level in levels and abs(ph.change_pct) <= keep * limits[p]
-            for point in self.points
-            for p in params
-            if (ph := point.parameters.get(p)) is not None
+            ph.level in levels and abs(ph.change_pct) <= keep * limits[p] for p in params for ph in self._measured(p)
         )
+
+    def _measured(self, p: str) -> list[Level]:
+        """The last ``clear_tests`` levels of ``p`` from tests that measured it: a copy carried
+        through a test without it (a current-driven test has no R: role ``carried``) is no new
+        evidence."""
+        seen = (point.parameters.get(p) for point in self.points)
+        own = [ph for ph in seen if ph is not None and getattr(ph, "role", "test") != "carried"]
+        return own[-self.clear_tests :]

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 import orjson
 
-from actuator.identification.analysis import analyze
+from actuator.identification.analysis import AnalysisResult, analyze
+from actuator.identification.mechanical import analyze_current_driven
 from actuator.identification.record_parser import parse_record
 from backend.storage import pack_signals
 from contract.record import RecordError
@@ -76,23 +77,29 @@ def process_upload(body: bytes) -> Processed:
     if record.temperature_c is not None:  # only then: the digest of older records stays the same
         meta["temperature_c"] = record.temperature_c
     limits = record.limits
+    result: AnalysisResult
     if record.input == "current":
-        # the health statistics compare the six parameters, which a mechanical-only test lacks
-        return Processed(
-            error='input: a current-driven test ("input": "current", a CiA 402 drive in cyclic '
-            "synchronous torque) has no R, L, Ke: the backend does not store such tests yet; "
-            "analyse it with ema analyze"
+        # A drive in cyclic synchronous torque: the mechanical-only analysis (no R, L, Ke).
+        meta["input"] = "current"  # only then: the digest of voltage records stays the same
+        result = analyze_current_driven(
+            signals["i_demand"],
+            signals.get("x"),
+            record.sample_rate_hz,
+            kt=(record.known or {}).get("Kt"),
+            gear_ratio=record.constants.gear_ratio,
+            screw_lead_m=record.constants.screw_lead_m,
         )
-    result = analyze(
-        signals["u"],
-        signals["i"],
-        signals["w"],
-        record.sample_rate_hz,
-        amplifier_gain=record.constants.amplifier_gain,
-        known=record.known,
-        supply_v=limits.supply_v if limits else None,
-        current_limit_a=limits.current_limit_a if limits else None,
-    )
+    else:
+        result = analyze(
+            signals["u"],
+            signals["i"],
+            signals["w"],
+            record.sample_rate_hz,
+            amplifier_gain=record.constants.amplifier_gain,
+            known=record.known,
+            supply_v=limits.supply_v if limits else None,
+            current_limit_a=limits.current_limit_a if limits else None,
+        )
     lengths = {v.size for v in signals.values()}
     raw = pack_signals(signals) if len(lengths) == 1 else b""
     return Processed(meta=meta, digest=_digest(meta, signals), analysis=result.to_json(), raw=raw)

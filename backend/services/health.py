@@ -140,7 +140,15 @@ def refresh_health(
     th = thresholds_for(session, a)
     b = _current_baseline(session, a)
     given = _given_baseline(b)
-    if not full and new is not None and given is not None and _is_newest(a, new):
+    # A test with a parameter the baseline lacks (the first voltage tests of an actuator whose
+    # baseline formed from current-driven ones) may complete it: then the whole period is walked.
+    if (
+        not full
+        and new is not None
+        and given is not None
+        and _is_newest(a, new)
+        and set(new.parameters()) <= set(given.parameters)
+    ):
         _assess_newest(session, a, b, given, new, th, settings)
         return
     rows = list(
@@ -157,6 +165,10 @@ def refresh_health(
     if b.state == "forming" and series.baseline is not None:
         _activate(b, series.baseline)
         full = True  # the members were stored before the baseline existed: write them all
+    elif given is not None and series.baseline is not None and series.baseline is not given:
+        # a parameter's baseline formed from the tests that have it: the baseline gains it
+        _extend(b, series.baseline)
+        full = True
     elif b.state == "forming" and (fleet := fleet_baseline_for(session, a)) is not None:
         # A new unit of a known model is judged against its model until its own baseline forms.
         series = health.assess_series(estimates, th, fleet)
@@ -171,7 +183,9 @@ def _given_baseline(b: Baseline) -> health.Baseline | None:
     return health.Baseline(
         parameters=b.parameters,
         std=b.std,
-        n=len(b.test_uids),
+        # tests per parameter: each parameter forms from that many tests that have it, so the
+        # members (any parameter's) can be more when some tests lack parameters
+        n=b.n_required or len(b.test_uids),
         since=b.since.timestamp(),
         test_ids=list(b.test_uids),
     )
@@ -203,7 +217,8 @@ def _assess_newest(
     state = points[-1].detector_state() if points else health.DetectorState.initial()
     new.baseline_id = b.id
     if new.accepted:
-        point, state = health.assess_test(estimate_of(new, thermal_of(a)), given, state, th)
+        previous = points[-1] if points else None
+        point, state = health.assess_test(estimate_of(new, thermal_of(a)), given, state, th, previous)
         points.append(point)
         new.status, new.health = point.status, point.to_json()
     else:
@@ -218,6 +233,13 @@ def _activate(b: Baseline, formed: health.Baseline) -> None:
     b.test_uids = list(formed.test_ids)
     b.n_required = formed.n
     b.activated_at = utcnow()
+
+
+def _extend(b: Baseline, formed: health.Baseline) -> None:
+    """An active baseline with the parameters that formed since (their members added)."""
+    b.parameters = dict(formed.parameters)
+    b.std = dict(formed.std)
+    b.test_uids = list(formed.test_ids)
 
 
 def _write_points(rows: list[TestRun], series: health.SeriesHealth, b: Baseline, full: bool) -> None:
@@ -337,7 +359,9 @@ def _projection_json(p: health.Projection) -> dict[str, Any]:
 def _conditions(last: health.PointHealth, series: health.SeriesHealth) -> list[Condition]:
     out = []
     for fault in series.faults:
-        params = [p for p in health.FAULT_FAMILIES[fault] if last.parameters[p].level != "ok"]
+        # a parameter the last test lacks is carried, so it is there once its baseline formed
+        family = health.FAULT_FAMILIES[fault]
+        params = [p for p in family if (ph := last.parameters.get(p)) is not None and ph.level != "ok"]
         if not params:
             continue
         severity = "alarm" if any(last.parameters[p].level == "alarm" for p in params) else "watch"

@@ -137,10 +137,17 @@ def _repeat(session: Session, existing: TestRun, done: Processed) -> Stored:
     return Stored(existing, a, new=False)
 
 
+HEALTH_OF_CURRENT_DRIVEN = ("D", "J")
+"""What the health assessment compares of a current-driven test: the mechanical estimates. Its
+Kt is the drive's rated value (the record's ``known.Kt``), not a measurement: kept in ``extra``
+with the Coulomb friction and the constant torque, never compared with a voltage test's Kt."""
+
+
 def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:
     assert done.meta is not None and done.analysis is not None
     res, meta = done.analysis, done.meta
     params, std, fits = res["parameters"], res["std"], res["fit_percent"]
+    current = meta.get("input") == "current"
     t = TestRun(
         test_uid=meta["test_uid"],
         actuator_pk=a.id,
@@ -154,6 +161,7 @@ def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:
         raw_bytes=len(done.raw),
         accepted=bool(res["accepted"]),
         reasons=list(res["reasons"]),
+        input="current" if current else "voltage",
         fit_current=fits.get("current"),
         fit_speed=fits.get("speed"),
         fit_overall=fits.get("overall"),
@@ -162,11 +170,21 @@ def _test_row(a: Actuator, done: Processed, who: Principal) -> TestRun:
         # The record's own inputs too, so that a re-analysis runs on exactly what this one did.
         analysis_settings={
             **analysis_settings(),
-            "record": {k: meta.get(k) for k in ("known", "limits", "temperature_c")},
+            "record": {
+                **{k: meta.get(k) for k in ("known", "limits", "temperature_c")},
+                **({"input": "current"} if current else {}),
+            },
         },
     )
     if t.accepted:
-        for k in PARAMS:
+        kept = HEALTH_OF_CURRENT_DRIVEN if current else PARAMS
+        for k in kept:
             setattr(t, f"p_{k}", float(params[k]))
             setattr(t, f"s_{k}", float(std[k]))
+        if current:
+            others = [k for k in params if k not in kept]
+            t.extra = {
+                "parameters": {k: float(params[k]) for k in others},
+                "std": {k: float(std[k]) for k in others},
+            }
     return t

@@ -123,11 +123,19 @@ def reform_baseline(session: Session, a: Actuator, b: Baseline | None) -> None:
             select(TestRun).where(TestRun.actuator_pk == a.id, TestRun.test_uid.in_(list(b.test_uids)))
         )
     )
-    members = [estimate_of(t, thermal) for t in rows if t.accepted]
+    members = sorted((estimate_of(t, thermal) for t in rows if t.accepted), key=lambda m: m.time_s)
     if not members:
         return
-    formed = health.form_baseline([m.parameters for m in members], [m.std for m in members])
-    b.parameters, b.std = dict(formed.parameters), dict(formed.std)
+    # Each parameter from its own members: the first n_required of them that have it.
+    parameters, std = {}, {}
+    for p in b.parameters or {}:
+        having = [m for m in members if p in m.parameters][: b.n_required or len(members)]
+        if having:
+            formed = health.form_baseline(
+                [{p: m.parameters[p]} for m in having], [{p: m.std[p]} for m in having]
+            )
+            parameters[p], std[p] = formed.parameters[p], formed.std[p]
+    b.parameters, b.std = parameters, std
 
 
 def _unit_value(session: Session, a: Actuator, thermal: Thermal) -> dict[str, float]:

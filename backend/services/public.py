@@ -11,6 +11,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from actuator import health
+from actuator.identification.mechanical import NOT_IDENTIFIABLE
 from actuator.model.thermal import Thermal
 from backend.services.baselines import baseline_since, current_baseline
 from backend.services.like_units import coefficients_json, referred_of, thermal_of
@@ -36,15 +37,23 @@ __all__ = [
 
 def analysis_public(t: TestRun, thermal: Thermal | None = None) -> AnalysisPublic:
     """The analysis-result contract of a stored test; ``referred`` with the actuator's ``thermal``."""
+    current = t.input == "current"
     fits = {}
-    if t.fit_overall is not None:
+    if t.fit_overall is not None and current:
+        fits = {"position": t.fit_overall, "overall": t.fit_overall}
+    elif t.fit_overall is not None:
         fits = {"current": t.fit_current or 0.0, "speed": t.fit_speed or 0.0, "overall": t.fit_overall}
+    extra = (t.extra or {}) if t.accepted else {}
+    assessed = t.parameters()
     return AnalysisPublic(
-        parameters=t.parameters(),
-        std=t.stds(),
+        parameters={**assessed, **extra.get("parameters", {})},
+        std={**t.stds(), **extra.get("std", {})},
         fit_percent=fits,
         accepted=t.accepted,
         reasons=list(t.reasons),
+        input="current" if current else "voltage",
+        health_parameters=list(assessed),
+        not_identified=dict(NOT_IDENTIFIABLE) if current else None,
         analysis_version=t.analysis_version or "1",
         referred=referred_of(t, thermal or Thermal()),
     )

@@ -155,11 +155,31 @@ class ActuatorUpdate(BaseModel):
 class AnalysisPublic(BaseModel):
     """The analysis result of one test (docs/api.md): estimates, spreads, fits, verdict."""
 
-    parameters: dict[str, float]
+    parameters: dict[str, float] = Field(
+        description="the estimates [SI]: R, L, D, J, Kt, Ke of a voltage-driven test; D, J, Kt (the "
+        "drive's rated value, std 0), coulomb_Nm and offset_Nm of a current-driven one"
+    )
     std: dict[str, float]
     fit_percent: dict[str, float]
     accepted: bool
     reasons: list[str]
+    input: Literal["voltage", "current"] = Field(
+        "voltage",
+        description='what the test perturbed: "voltage" (the six-parameter test) or "current" (a '
+        "drive in cyclic synchronous torque: the mechanical-only test)",
+    )
+    health_parameters: list[str] = Field(
+        default_factory=list,
+        description="the parameters of this test that the health assessment (baseline, CUSUM, "
+        "trend, alarms) compares: the six of a voltage-driven test, D and J of a current-driven "
+        "one; empty when refused",
+        examples=[["D", "J"]],
+    )
+    not_identified: dict[str, str] | None = Field(
+        default=None,
+        description="parameters the test cannot determine, each with the reason (a current-driven "
+        "test: R, L, Ke); null otherwise",
+    )
     analysis_version: str = Field(
         "1",
         description='the analysis method\'s version that made this result ("1": stored before '

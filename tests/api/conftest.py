@@ -140,3 +140,45 @@ def make_record(
 ApiWith = Callable[..., AbstractContextManager[Api]]
 
 CONSTANTS = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}
+
+
+def make_current_record(
+    seed: int,
+    actuator_id: str = "EMA-0001",
+    params: PhysicalParams = REFERENCE,
+    *,
+    rate_hz: float = 500.0,
+    duration_s: float = 2.0,
+) -> dict[str, Any]:
+    """An ema.test/1 record of a simulated current-driven test (a CiA 402 drive in cyclic
+    synchronous torque): band-limited noise (1 A RMS, 10 Hz, zero mean) on the current demand
+    of the simulated drive (its 500 Hz PI current loop), the reference sensor noise, Kt known
+    as the drive's rated value (the true Kt here). Same day per seed as `make_record`."""
+    from datetime import UTC, datetime, timedelta
+
+    from actuator.identification.signals import band_limited_noise
+    from actuator.model.drive import Drive
+    from actuator.model.simulate import SensorNoise
+
+    n = int(rate_hz * duration_s)
+    demand = band_limited_noise(n, rate_hz, 10.0, 1.0, seed)
+    drive = Drive(params, rate_hz=rate_hz, noise=SensorNoise(), seed=seed)
+    i, w, x = [], [], []
+    for k in range(n):
+        r = drive.read()  # measured before the sample's demand acts, as the drive's TPDO
+        i.append(r.i)
+        w.append(r.w)
+        x.append(r.x)
+        drive.step(float(demand[k]))
+    when = datetime(2026, 1, 1, tzinfo=UTC) + timedelta(days=seed)
+    return {
+        "schema": "ema.test/1",
+        "test_uid": str(uuid.uuid5(uuid.NAMESPACE_URL, f"cst/{actuator_id}/{seed}/{params}")),
+        "actuator_id": actuator_id,
+        "started_at": when.isoformat().replace("+00:00", "Z"),
+        "sample_rate_hz": rate_hz,
+        "input": "current",
+        "constants": dict(CONSTANTS),
+        "known": {"Kt": params.Kt},
+        "signals": {"i_demand": demand.tolist(), "i": i, "w": w, "x": x},
+    }

@@ -21,7 +21,6 @@ from fastapi.routing import APIRoute
 from hypothesis import settings
 from hypothesis import strategies as st
 from schemathesis.python import asgi as schemathesis_asgi
-from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from actuator.model.params import REFERENCE
 from backend.api.routes import (
@@ -218,23 +217,4 @@ def test_api_answers_every_generated_request_as_documented(case: Any, target: An
     # The document was loaded without an application (at collection, before any database): the
     # calls, and the checks that send more requests, go to this one in-process.
     case.operation.app = case.operation.schema.app = target
-    if _current_driven_upload(case):
-        # A current-driven record (a CiA 402 drive in torque mode) is valid ema.test/1, but the
-        # backend does not store mechanical-only tests yet: it must say so (422 naming `input`),
-        # and every other check still applies.
-        response = case.call()
-        assert response.status_code in (401, 403, 415, 422), response.text
-        if response.status_code == 422:
-            assert "input" in response.json()["detail"], response.text
-        case.validate_response(response, excluded_checks=[positive_data_acceptance])
-        return
     case.call_and_validate()
-
-
-def _current_driven_upload(case: Any) -> bool:
-    body = case.body
-    return (
-        case.operation.label == "POST /api/v1/tests"
-        and isinstance(body, dict)
-        and body.get("input") == "current"
-    )

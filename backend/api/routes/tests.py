@@ -153,7 +153,9 @@ def get_raw(
                 f"{t.raw_purged_at:%Y-%m-%d}; its analysis is kept",
             )
         blob = session.scalar(select(TestRun.raw).where(TestRun.id == t.id))
-        model = (t.parameters(), a.amplifier_gain, t.diagnostics) if t.accepted else None
+        # the model output is the voltage-driven model's: a current-driven test has none
+        voltage_driven = t.accepted and t.input == "voltage"
+        model = (t.parameters(), a.amplifier_gain, t.diagnostics) if voltage_driven else None
     if not blob:
         raise Problem(410, f"test {test_uid} has no stored signals (its record had unequal signal lengths)")
     raw = raw_signals(t.test_uid, a.actuator_id, t.sample_rate_hz, blob, model)

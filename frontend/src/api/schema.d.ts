@@ -1242,7 +1242,33 @@ export interface components {
             fit_percent: {
                 [key: string]: number;
             };
-            /** Parameters */
+            /**
+             * Health Parameters
+             * @description the parameters of this test that the health assessment (baseline, CUSUM, trend, alarms) compares: the six of a voltage-driven test, D and J of a current-driven one; empty when refused
+             * @example [
+             *       "D",
+             *       "J"
+             *     ]
+             */
+            health_parameters?: string[];
+            /**
+             * Input
+             * @description what the test perturbed: "voltage" (the six-parameter test) or "current" (a drive in cyclic synchronous torque: the mechanical-only test)
+             * @default voltage
+             * @enum {string}
+             */
+            input: "voltage" | "current";
+            /**
+             * Not Identified
+             * @description parameters the test cannot determine, each with the reason (a current-driven test: R, L, Ke); null otherwise
+             */
+            not_identified?: {
+                [key: string]: string;
+            } | null;
+            /**
+             * Parameters
+             * @description the estimates [SI]: R, L, D, J, Kt, Ke of a voltage-driven test; D, J, Kt (the drive's rated value, std 0), coulomb_Nm and offset_Nm of a current-driven one
+             */
             parameters: {
                 [key: string]: number;
             };

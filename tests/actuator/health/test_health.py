@@ -109,7 +109,8 @@ def test_baseline_spread_never_below_the_reported_std() -> None:
     [
         ([], [], "at least one"),
         ([NOMINAL], [], "1 estimates but 0"),
-        ([{"R": 1.0}], [NOMINAL], "lacks parameter"),
+        ([{"R": 1.0}], [NOMINAL], r"an estimate has parameters \['R'\] but its std"),
+        ([{"Q": 1.0}], [{"Q": 1.0}], "unknown parameter"),
         ([{**NOMINAL, "D": float("nan")}], [NOMINAL], "D must be positive"),
         ([NOMINAL], [{**NOMINAL, "L": -1.0}], "L must be non-negative"),
     ],
@@ -452,9 +453,17 @@ def test_override_validation_names_the_field(override: dict, match: str) -> None
         Thresholds().merged(override)
 
 
-def test_a_test_without_all_six_parameters_is_refused() -> None:
-    bad = TestEstimate("t", T0, {"R": 1.0}, {"R": 0.1})
-    with pytest.raises(ValueError, match="lacks parameter"):
+@pytest.mark.parametrize(
+    ("parameters", "std", "match"),
+    [
+        ({}, {}, "has no parameter"),
+        ({"R": 1.0, "Q": 1.0}, {"R": 0.1, "Q": 0.1}, "unknown parameter"),
+        ({"R": 1.0, "D": 1e-4}, {"R": 0.1}, r"has parameters \['D', 'R'\] but std of \['R'\]"),
+    ],
+)
+def test_a_test_with_no_or_unknown_parameters_is_refused(parameters: dict, std: dict, match: str) -> None:
+    bad = TestEstimate("t", T0, parameters, std)
+    with pytest.raises(ValueError, match=match):
         assess_test(bad, TRIANGLE, DetectorState.initial())
 
 
@@ -627,3 +636,77 @@ def test_forecast_json_carries_the_interval(rng: np.random.Generator) -> None:
     none = health.forecasts["R"].to_json()
     assert none["state"] == "not_significant" and none["seconds"] is None
     json.dumps(j, allow_nan=False)
+
+
+# --- tests with a subset of the parameters (current-driven: D and J) -------------------------------
+
+MECHANICAL = ("D", "J")
+
+
+def _mechanical(t: TestEstimate) -> TestEstimate:
+    """The test as a current-driven test sees it: D and J only."""
+    return dataclasses.replace(
+        t,
+        parameters={p: t.parameters[p] for p in MECHANICAL},
+        std={p: t.std[p] for p in MECHANICAL},
+    )
+
+
+def test_a_mechanical_only_series_has_a_baseline_of_its_parameters_and_flags_friction(
+    rng: np.random.Generator,
+) -> None:
+    tests = [_mechanical(t) for t in _series(9, lambda i: {"D": 1.3} if i >= 6 else {}, rng)]
+    health = assess_series(tests)
+    assert health.baseline is not None and set(health.baseline.parameters) == set(MECHANICAL)
+    assert set(health.forecasts) == set(MECHANICAL)
+    mean_d = np.mean([t.parameters["D"] for t in tests[:5]])
+    assert health.baseline.parameters["D"] == pytest.approx(mean_d, rel=1e-12)
+    assert [pt.status for pt in health.points[:6]] == ["unknown"] * 4 + ["ok"] * 2
+    assert health.points[6].status == "alarm" and health.blame == ["D"] and health.faults == ["friction"]
+    assert all(set(pt.parameters) <= set(MECHANICAL) for pt in health.points)
+
+
+def test_each_parameter_forms_from_the_tests_that_have_it(rng: np.random.Generator) -> None:
+    # Five mechanical tests, then five voltage tests: D and J from the first five, R and the
+    # others from the voltage tests alone (a mechanical test's absence is not a zero).
+    full = _series(12, _healthy, rng)
+    tests = [_mechanical(t) for t in full[:5]] + full[5:]
+    health = assess_series(tests)
+    b = health.baseline
+    assert b is not None and set(b.parameters) == set(PARAMETER_NAMES)
+    assert b.parameters["R"] == pytest.approx(np.mean([t.parameters["R"] for t in full[5:10]]), rel=1e-12)
+    assert b.parameters["D"] == pytest.approx(np.mean([t.parameters["D"] for t in full[:5]]), rel=1e-12)
+    assert b.test_ids == [t.test_id for t in full[:10]]
+    # the sixth test: assessed on D and J, a (pending) member of R's baseline: its status is from D, J
+    sixth = health.points[5]
+    assert {p: ph.role for p, ph in sixth.parameters.items()} == {
+        "R": "baseline",
+        "L": "baseline",
+        "D": "test",
+        "J": "test",
+        "Kt": "baseline",
+        "Ke": "baseline",
+    }
+    assert sixth.status == "ok" and not sixth.in_baseline
+    assert [pt.in_baseline for pt in health.points] == [True] * 5 + [False] * 4 + [False] * 3
+
+
+def test_a_mechanical_test_carries_a_winding_alarm_and_does_not_move_its_detector(
+    rng: np.random.Generator,
+) -> None:
+    tests = _series(9, lambda i: {"R": 1.3} if i >= 5 else {}, rng)
+    tests.append(_mechanical(_estimate(9, {"R": 1.3}, rng)))
+    health = assess_series(tests)
+    before, last = health.points[-2], health.points[-1]
+    assert before.parameters["R"].level == "alarm"
+    assert last.parameters["R"].role == "carried" and last.parameters["R"] == dataclasses.replace(
+        before.parameters["R"], role="carried"
+    )
+    assert last.status == "alarm" and last.blame == ["R"]
+    assert health.state.cusum["R"] == before.parameters["R"].cusum
+    # the forecast of R is made from the tests that measured it, not from the carried copy
+    assert health.forecasts["R"].n_tests == 4
+    # incrementally, from the stored previous point: the same
+    head = assess_series(tests[:-1])
+    point, state = assess_test(tests[-1], health.baseline, head.state, previous=head.points[-1])
+    assert point == last and state == health.state
