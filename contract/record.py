@@ -215,11 +215,29 @@ class RecordLimits(BaseModel):
     current_limit_a: PositiveFinite | None = None
 
 
+# What `TestRecord._input_signals` requires of a current-driven test, in the published schema: a
+# client (or a generator of test requests) sees that such a record needs i_demand and x.
+_CURRENT_NEEDS: dict[str, Any] = {
+    "if": {"properties": {"input": {"const": "current"}}, "required": ["input"]},
+    "then": {
+        "properties": {
+            "signals": {
+                "properties": {
+                    "i_demand": TypeAdapter(Samples).json_schema(),
+                    "x": TypeAdapter(Samples).json_schema(),
+                },
+                "required": ["i_demand", "x"],
+            }
+        }
+    },
+}
+
+
 class TestRecord(BaseModel):
     """One perturbation test, as uploaded by a gateway (``ema.test/1``, docs/api.md)."""
 
     __test__ = False  # not a pytest test class
-    model_config = ConfigDict(extra="allow")
+    model_config = ConfigDict(extra="allow", json_schema_extra={"allOf": [_CURRENT_NEEDS]})
     schema_: Literal["ema.test/1"] = Field(alias="schema")
     test_uid: uuid.UUID
     actuator_id: ActuatorId

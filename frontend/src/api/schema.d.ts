@@ -2206,7 +2206,7 @@ export interface components {
          * TestRecord
          * @description One perturbation test, as uploaded by a gateway (``ema.test/1``, docs/api.md).
          */
-        TestRecord: {
+        TestRecord: ({
             /**
              * Actuator Id
              * @example EMA-0001
@@ -2264,7 +2264,7 @@ export interface components {
             test_uid: string;
         } & {
             [key: string]: unknown;
-        };
+        }) & unknown;
         /**
          * TestRequestPublic
          * @description A request for a test and what became of it.
