@@ -21,9 +21,24 @@ __all__ = ["add_options", "check_options", "run_cia402"]
 
 log = logging.getLogger("gateway")
 
+# Options of the DBC profile that a CiA 402 drive cannot support, and why (said when given).
 _NOT_WITH_CIA402 = (
-    ("closed_loop", "--closed-loop"),
-    ("rerun", "--rerun"),
+    (
+        "closed_loop",
+        "--closed-loop is not available with --profile cia402: the live loop is the gateway's own "
+        "position controller, which sends a current demand every control period in the EMA "
+        "protocol's ControlDemand frames and reads its Feedback frames; a CiA 402 drive closes its "
+        "position loop itself (cyclic synchronous position, mode 8). Use --profile dbc for the live "
+        "loop (docs/control.md); for a drive in CSP, identify its logged loop data as ema.loop/1 "
+        "(ema identify-loop, POST /api/v1/loop-tests: docs/closed-loop-identification.md)",
+    ),
+    (
+        "rerun",
+        "--rerun is not available with --profile cia402: the live view shows the gateway's closed "
+        "loops (--closed-loop), which this profile does not run. To look at a CiA 402 test, use the "
+        "dashboard's signals of the test, or keep its frames with --save-can DIR and read them "
+        "with ema analyze --can-log FILE",
+    ),
 )
 
 
@@ -75,9 +90,10 @@ def check_options(args: argparse.Namespace) -> str | None:
             if getattr(args, opt):
                 return f"--{opt.replace('_', '-')} is for --profile cia402"
         return None
-    for attr, opt in _NOT_WITH_CIA402:
-        if getattr(args, attr):
-            return f"{opt} is not available with --profile cia402 (the DBC profile has it)"
+    for attr, why in _NOT_WITH_CIA402:
+        # "--rerun off" asks for nothing: accepted, as on the DBC profile
+        if getattr(args, attr) and getattr(args, attr) != "off":
+            return why
     modes = [m.strip() for m in args.sim_modes.split(",") if m.strip()]
     if not modes or any(m not in ("voltage", "cst") for m in modes):
         return f"--sim-modes takes voltage and/or cst, got {args.sim_modes!r}"
