@@ -11,6 +11,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -179,6 +180,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     """Analyse test records; with ``--json`` one result per line in input order."""
     if args.dbc and not args.can_log:
         raise UsageError("--dbc decodes a --can-log; give the log too")
+    if args.dbc and args.profile == "cia402":
+        raise UsageError("--dbc is the EMA protocol's; a --profile cia402 log is read with --eds")
+    cia = [o for o in ("eds", "vendors", "drive_config") if getattr(args, o)]
+    if cia and args.profile == "dbc":
+        raise UsageError(f"--{cia[0].replace('_', '-')} reads CiA 402 logs: drop --profile dbc")
     if not args.files and not args.can_log:
         raise UsageError("give test record files, or --can-log F (a raw CAN log) with --dbc")
     status = 0
@@ -198,18 +204,51 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             print(_table(name, result))
         sys.stdout.flush()
     for name in args.can_log:
-        status |= _analyze_can_log(name, args.dbc, args.json)
+        status |= _analyze_can_log(name, args)
     return status
 
 
-def _analyze_can_log(name: str, dbc: str | None, as_json: bool) -> int:
-    """Analyse every perturbation test in a raw CAN log (decoded with the DBC); 1 if any fails."""
-    from actuator.identification.record_parser import parse_record
-    from gateway.can.canlog import tests_from_log
-    from gateway.can.protocol import DBC_PATH, Protocol, ProtocolError
+if TYPE_CHECKING:
+    from gateway.can.canlog import LoggedTest
 
+
+def _logged_tests(name: str, args: argparse.Namespace) -> list[LoggedTest]:
+    """The tests of a CAN log, read with its profile (``auto``: CiA 402 when it has SYNC and SDO).
+
+    Raises ValueError (or the profile's own error) in one line."""
+    from gateway.can.canlog import tests_from_log
+    from gateway.can.protocol import DBC_PATH, Protocol
+    from gateway.cia402.drive_config import load_drive_config
+    from gateway.cia402.eds import load_eds
+    from gateway.cia402.log_reader import is_cia402_log, read_frames, tests_from_cia402_log
+    from gateway.cia402.vendors import load_vendors
+
+    profile = args.profile
+    frames = None
+    if profile == "auto":
+        frames = read_frames(Path(name))
+        profile = "cia402" if is_cia402_log(frames) else "dbc"
+    if profile == "dbc":
+        return tests_from_log(Path(name), Protocol.load(args.dbc or DBC_PATH))
+    od = load_eds(args.eds)
+    vendors, config = load_vendors(args.vendors), load_drive_config(args.drive_config)
+    return tests_from_cia402_log(frames or read_frames(Path(name)), od, vendors, config)
+
+
+def _analyze_can_log(name: str, args: argparse.Namespace) -> int:
+    """Analyse every perturbation test in a raw CAN log (its profile's frames); 1 if any fails."""
+    from actuator.identification.record_parser import parse_record
+    from gateway.can.protocol import ProtocolError
+    from gateway.cia402.drive_config import DriveConfigError
+    from gateway.cia402.eds import EdsError
+    from gateway.cia402.vendors import VendorTableError
+
+    as_json = args.json
     try:
-        found = tests_from_log(Path(name), Protocol.load(dbc or DBC_PATH))
+        found = _logged_tests(name, args)
+    except (EdsError, VendorTableError, DriveConfigError) as exc:
+        print(f"ema analyze: {exc}", file=sys.stderr)
+        return 1
     except (ValueError, ProtocolError) as exc:
         print(f"ema analyze: {name}: {exc}", file=sys.stderr)
         return 1
@@ -330,6 +369,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="a raw CAN log (.blf, .asc, ...) of perturbation tests: every test in it is analysed",
     )
     ana.add_argument("--dbc", metavar="F", help="the protocol for --can-log (default: gateway/ema.dbc)")
+    ana.add_argument(
+        "--profile",
+        choices=("auto", "dbc", "cia402"),
+        default="auto",
+        help="the protocol of the --can-log: dbc (the EMA protocol), cia402 (CANopen drives, as "
+        "ema gateway --profile cia402 --save-can writes them), or auto (default: cia402 when the "
+        "log has SYNC and SDO frames)",
+    )
+    ana.add_argument(
+        "--eds", metavar="F", help="cia402 logs: the drives' EDS (default gateway/ema-drive.eds)"
+    )
+    ana.add_argument(
+        "--vendors", metavar="F", help="cia402 logs: the vendor table (default gateway/cia402/vendors.toml)"
+    )
+    ana.add_argument(
+        "--drive-config", metavar="F", help="cia402 logs: the per-actuator config file the gateway used"
+    )
     ana.set_defaults(func=cmd_analyze)
 
     demo = sub.add_parser(

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import math
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -36,11 +35,11 @@ from canopen.pdo.base import PdoMap
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from actuator.identification.perturbation import PerturbationDesign, split_seed
-from actuator.identification.record_parser import parse_record
-from contract.record import SCHEMA, RecordError
+from contract.record import RecordError
 from gateway.can.assembly import Failure
-from gateway.cia402.identity import DriveIdentity
+from gateway.cia402.identity import IDENTITY_OBJECTS, DriveIdentity
 from gateway.cia402.sync_cycle import CyclicRun, SyncCycle
+from gateway.cia402.test_record import test_record
 
 __all__ = ["CiaPlan", "DriveTest", "interpolation_period"]
 
@@ -183,6 +182,7 @@ class DriveTest:
 
     def _found(self) -> _Found:
         n = self.node
+        self._identity_again()
         n.tpdo_values.pop(0x6041, None)
         state = _state_of(int(n.sdo[0x6041].raw))
         if state in _NO_STATE_CHANGE:
@@ -191,6 +191,22 @@ class DriveTest:
             )
         pdos = {name: _snapshot(m) for name, m in self._maps().items()}
         return _Found(self.nmt_found, state, int(n.sdo[0x6061].raw), pdos)
+
+    def _identity_again(self) -> None:
+        """Read the identity and factor objects once more: a log of the test then holds all it
+        needs to be read back (`gateway.cia402.log_reader`), and a drive swapped at the node id
+        since it was found is not tested under the old one's name."""
+        od, sdo = self.node.object_dictionary, self.node.sdo
+        for index, sub in IDENTITY_OBJECTS:
+            if index in od and (sub is None or sub in od[index]):  # type: ignore[operator]
+                value = int(sdo[index].raw if sub is None else sdo[index][sub].raw)
+                if (index, sub) == (0x1018, 4) and value != self.ident.serial_number:
+                    raise _AbortError(
+                        f"node {self.ident.node_id} answers with serial {value}, not that of "
+                        f"{self.ident.actuator_id} found there: a drive was swapped, and is not "
+                        "tested under the old one's name",
+                        False,
+                    )
 
     def _maps(self) -> dict[str, PdoMap]:
         n = self.node
@@ -302,81 +318,30 @@ class DriveTest:
     # --- the record -----------------------------------------------------------------------------
 
     def _record(self, run: CyclicRun, started: datetime) -> dict[str, Any]:
-        ident, s = self.ident, self.ident.scaling
-        current_obj, applied_obj = self._objects
-        n = run.n
-        pos = [r[0] if r else None for r in run.rows[0]]
-        vel = [r[1] if r else None for r in run.rows[0]]
-        cur = [r[0] if r else None for r in run.rows[1]]
-        applied = [r[1] if r and applied_obj else None for r in run.rows[1]]
-        dc = [r[-1] for r in run.rows[1] if r]
-        lost = [pos[k] is None or cur[k] is None for k in range(n)]
-        to_i = s.current_a if current_obj == 0x6078 else s.torque_to_current_a
-
-        def conv(raw: list[int | None], f: Callable[[int], float]) -> list[float | None]:
-            return [None if lost[k] or raw[k] is None else f(int(raw[k])) for k in range(n)]  # type: ignore[arg-type]
-
-        # the demand the drive applied: its report where it has one, else the demand sent
-        dem = [a if a is not None else run.demand[k] for k, a in enumerate(applied)]
-        signals: dict[str, Any] = {
-            "i": conv(cur, to_i),
-            "w": conv(vel, s.speed_rad_s),
-            "x": conv(pos, s.position_m),
-        }
-        g = ident.constants.amplifier_gain
-        if ident.mode == "voltage":
-            signals["u"] = [s.volts(d) / g for d in dem]
-        else:
-            signals["i_demand"] = [s.torque_to_current_a(d) for d in dem]
-        c = ident.constants
+        ident = self.ident
         design = self.plan.design(ident.mode or "voltage")
-        record: dict[str, Any] = {
-            "schema": SCHEMA,
-            "test_uid": str(uuid.uuid4()),
-            "actuator_id": ident.actuator_id,
-            "started_at": started.astimezone(UTC).isoformat().replace("+00:00", "Z"),
-            "sample_rate_hz": float(self.plan.rate_hz),
-            "constants": {"amplifier_gain": g, "gear_ratio": c.gear_ratio, "screw_lead_m": c.screw_lead_m},
-            "signals": signals,
-            "limits": {
-                "supply_v": _mean_dc_link(dc) or ident.supply_v,
-                "current_limit_a": ident.current_limit_a,
-            },
-            "excitation": {
-                "signal": design.signal,
-                "amplitude" + ("_v" if ident.mode == "voltage" else "_a"): design.amplitude_v,
-                "bandwidth_hz": design.bandwidth_hz,
-                "offset" + ("_v" if ident.mode == "voltage" else "_a"): design.offset_v,
-                "seed": self.plan.seed,
-                "node_id": ident.node_id,
-            },
-            "drive": {
-                "profile": "cia402",
-                "mode": ident.mode,
-                "vendor_id": ident.vendor_id,
-                "product_code": ident.product_code,
-                "revision": ident.revision,
-                "serial_number": ident.serial_number,
-            },
-            "capture": {
-                "samples": n,
-                "lost_samples": sum(lost),
-                "frames_lost": sum(lost),
-                "repeated_frames": run.repeated,
-            },
+        unit = "_v" if ident.mode == "voltage" else "_a"
+        excitation = {
+            "signal": design.signal,
+            "amplitude" + unit: design.amplitude_v,
+            "bandwidth_hz": design.bandwidth_hz,
+            "offset" + unit: design.offset_v,
+            "seed": self.plan.seed,
         }
-        if ident.mode == "cst":
-            record["input"] = "current"
-        if ident.known:
-            record["known"] = dict(ident.known)
-        temp = self._temperature()
-        if temp is not None:
-            record["temperature_c"] = temp
         try:
-            parse_record(record)
+            return test_record(
+                ident,
+                self._objects,
+                run.demand,
+                run.rows,
+                self.plan.rate_hz,
+                started,
+                repeated=run.repeated,
+                excitation=excitation,
+                temperature_c=self._temperature(),
+            )
         except RecordError as exc:
             raise _AbortError(f"the test cannot be written as a record: {exc}", False) from None
-        return record
 
     def _temperature(self) -> float | None:
         v = self.ident.vendor
@@ -422,11 +387,6 @@ class DriveTest:
             )
         except (SdoAbortedError, RuntimeError, ValueError) as exc:
             self.safe = f"did not return to its state: {exc}"
-
-
-def _mean_dc_link(raw_mv: list[int]) -> float | None:
-    """The mean DC-link voltage of the test [V] from 0x6079 samples [mV], None without samples."""
-    return float(np.mean(raw_mv)) * 1e-3 if raw_mv else None
 
 
 _SW = (

@@ -15,6 +15,7 @@ the drive offers (`choose_mode`):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from canopen import RemoteNode
@@ -24,9 +25,35 @@ from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.scaling import Scaling
 from gateway.cia402.vendors import Vendor, match_vendor
 
-__all__ = ["DriveIdentity", "choose_mode", "read_identity"]
+__all__ = [
+    "IDENTITY_OBJECTS",
+    "DriveIdentity",
+    "choose_mode",
+    "identity_from_objects",
+    "read_identity",
+    "with_mode",
+]
 
 CST_BIT = 0x200  # 0x6502 bit 9: cyclic synchronous torque
+
+IDENTITY_OBJECTS: tuple[tuple[int, int | None], ...] = (
+    (0x1018, 1),
+    (0x1018, 2),
+    (0x1018, 3),
+    (0x1018, 4),
+    (0x6091, 1),
+    (0x6091, 2),
+    (0x6092, 1),
+    (0x6092, 2),
+    (0x6075, None),
+    (0x6076, None),
+    (0x6073, None),
+)
+"""Who the drive is and its factor objects: read at discovery, and again at the start of every
+test, so that a log of the test holds them (`gateway.cia402.log_reader`)."""
+
+Read = Callable[[int, int | None], int | None]
+"""An object's value, or None when the drive has no such object."""
 
 
 @dataclass(frozen=True)
@@ -88,34 +115,59 @@ def read_identity(node: RemoteNode, vendors: list[Vendor], config: DriveConfig) 
     sdo = node.sdo
     od = node.object_dictionary
 
-    def read(index: int, sub: int | None = None) -> int:
+    def read(index: int, sub: int | None = None) -> int | None:
+        if index not in od or (sub is not None and sub not in od[index]):  # type: ignore[operator]
+            return None
         v = sdo[index].raw if sub is None else sdo[index][sub].raw
         return int(v)
 
-    vendor_id, product, serial = read(0x1018, 1), read(0x1018, 2), read(0x1018, 4)
-    revision = read(0x1018, 3) if 3 in od[0x1018] else 0  # type: ignore[operator]
+    ident = identity_from_objects(read, int(node.id or 0), vendors, config)
+    supply_v = Scaling.dc_link_v(_must(read, 0x6079))
+    ident = DriveIdentity(
+        **{
+            **ident.__dict__,
+            "supply_v": supply_v,
+            "supported_modes": _must(read, 0x6502),
+            "heartbeat_ms": _must(read, 0x1017),
+        }
+    )
+    if ident.refused:
+        return ident
+    if not supply_v > 0:
+        return _refuse(ident, f"the DC link voltage (0x6079) reads {supply_v:g} V: the drive has no power")
+    mode, why = choose_mode(ident, config.for_actuator(ident.actuator_id).mode)
+    if mode is None:
+        return _refuse(ident, why)
+    return with_mode(ident, mode, config)
+
+
+def identity_from_objects(
+    read: Read, node_id: int, vendors: list[Vendor], config: DriveConfig
+) -> DriveIdentity:
+    """The drive's identity, scaling and constants from its `IDENTITY_OBJECTS` (``read`` gives
+    each value), over the config file; no test mode yet (`with_mode`), refused when its factor
+    objects cannot be used."""
+    vendor_id, product, serial = _must(read, 0x1018, 1), _must(read, 0x1018, 2), _must(read, 0x1018, 4)
+    revision = read(0x1018, 3) or 0
     vendor = match_vendor(vendors, vendor_id, product)
     scaling = Scaling(
-        gear_motor_revs=read(0x6091, 1),
-        gear_shaft_revs=read(0x6091, 2),
-        feed=read(0x6092, 1),
-        feed_shaft_revs=read(0x6092, 2),
+        gear_motor_revs=_must(read, 0x6091, 1),
+        gear_shaft_revs=_must(read, 0x6091, 2),
+        feed=_must(read, 0x6092, 1),
+        feed_shaft_revs=_must(read, 0x6092, 2),
         feed_unit_m=vendor.feed_unit_m,
-        rated_current_ma=read(0x6075),
-        rated_torque_mnm=read(0x6076) if 0x6076 in od else None,
-        max_current_permille=read(0x6073),
+        rated_current_ma=_must(read, 0x6075),
+        rated_torque_mnm=read(0x6076, None),
+        max_current_permille=_must(read, 0x6073),
         volts_per_unit=vendor.volts_per_unit,
     )
-    supply_v = Scaling.dc_link_v(read(0x6079))
-    modes = read(0x6502)
-    heartbeat = read(0x1017)
     aid = f"{vendor.prefix}-{serial:04d}"
     own = config.for_actuator(aid)
     problems = scaling.problems()
     gear = own.gear_ratio or (scaling.gear_ratio if not problems else 1.0)
     lead = own.screw_lead_m or (scaling.screw_lead_m if not problems else 1.0)
     ident = DriveIdentity(
-        node_id=int(node.id or 0),
+        node_id=node_id,
         vendor_id=vendor_id,
         product_code=product,
         revision=revision,
@@ -123,24 +175,32 @@ def read_identity(node: RemoteNode, vendors: list[Vendor], config: DriveConfig) 
         vendor=vendor,
         scaling=scaling,
         constants=Constants(own.amplifier_gain or 1.0, gear, lead),
-        supply_v=supply_v,
+        supply_v=0.0,
         current_limit_a=scaling.current_limit_a if not problems else 0.0,
-        supported_modes=modes,
-        heartbeat_ms=heartbeat,
+        supported_modes=0,
+        heartbeat_ms=0,
         known=dict(own.known),
     )
     if problems:
         return _refuse(ident, f"the drive's objects cannot be used: {problems[0]}")
-    if not supply_v > 0:
-        return _refuse(ident, f"the DC link voltage (0x6079) reads {supply_v:g} V: the drive has no power")
-    mode, why = choose_mode(ident, own.mode)
-    if mode is None:
-        return _refuse(ident, why)
-    known = dict(own.known)
-    kt = scaling.torque_constant
+    return ident
+
+
+def with_mode(ident: DriveIdentity, mode: str, config: DriveConfig) -> DriveIdentity:
+    """The identity with its test mode, and the known parameters that mode needs."""
+    known = dict(config.for_actuator(ident.actuator_id).known)
+    kt = ident.scaling.torque_constant
     if mode == "cst" and "Kt" not in known and "J" not in known and kt is not None:
         known["Kt"] = kt  # the current-driven test needs the torque scale: rated torque / current
     return DriveIdentity(**{**ident.__dict__, "mode": mode, "known": known})
+
+
+def _must(read: Read, index: int, sub: int | None = None) -> int:
+    v = read(index, sub)
+    if v is None:
+        where = f"0x{index:04X}" + (f" sub {sub}" if sub is not None else "")
+        raise ValueError(f"the drive has no object {where}")
+    return v
 
 
 def choose_mode(ident: DriveIdentity, forced: str | None = None) -> tuple[str | None, str]:

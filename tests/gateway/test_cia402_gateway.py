@@ -66,8 +66,7 @@ def test_once_with_cst_only_drives_gives_current_driven_records(
     ids = [m.arbitration_id for m in can.LogReader(str(blf))]
     assert ids.count(0x080) >= 600 and ids.count(0x181) == ids.count(0x281) == 600
     assert ids.count(0x201) >= 600 and 0x601 in ids and 0x581 in ids
-    # the analysis gives the mechanics; the backend refuses such a test with the reason (it is
-    # quarantined, not retried for ever)
+    # the analysis gives the mechanics; the backend stores such tests with D and J
     result = analyze_record(parse_record(record))
     assert result.accepted and result.parameters["J"] == pytest.approx(unit_params(0, 0).J, rel=0.03)
     assert main(["analyze", str(path)]) == 0  # the table: J, D, Coulomb; R, L, Ke with the reason
@@ -75,8 +74,14 @@ def test_once_with_cst_only_drives_gives_current_driven_records(
     assert "coulomb_Nm" in out and "R     not identified: not identifiable from a current-driven test" in out
     argv = [*FAST, "--simulate", "1", "--sim-modes", "cst", "--spool", str(spool), "--duration", "1"]
     assert _gateway(*argv, "--backend", backend.url, "--api-key", backend.keys["gateway"]) == 0
-    reasons = [p.read_text() for p in (spool / "quarantine").glob("*.reason")]
-    assert len(reasons) == 2 and all("does not store such tests yet" in r for r in reasons)
+    assert not list((spool / "quarantine").glob("*.reason")) and not list(spool.glob("*-test-*.json"))
+    with backend.client("viewer") as v:
+        tests = v.get("/actuators/EMA-0001/tests").json()["data"]
+        assert len(tests) == 2 and all(t["analysis"]["input"] == "current" for t in tests)
+        for t in tests:
+            assert t["analysis"]["accepted"] is True and t["analysis"]["health_parameters"] == ["D", "J"]
+            assert t["analysis"]["parameters"]["J"] == pytest.approx(unit_params(0, 0).J, rel=0.03)
+            assert "R" not in t["analysis"]["parameters"]
 
 
 def test_a_bad_eds_or_option_is_one_line_and_touches_no_bus(
@@ -87,10 +92,30 @@ def test_a_bad_eds_or_option_is_one_line_and_touches_no_bus(
     assert _gateway(*FAST, "--simulate", "1", "--eds", str(bad), "--spool", str(tmp_path / "s")) == 1
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith("ema gateway: ") and "lacks object 0x6079 (DC link circuit voltage)" in line
+
+
+@pytest.mark.parametrize(
+    ("option", "why", "instead"),
+    [
+        (["--closed-loop", "all"], "a CiA 402 drive closes its position loop itself", "--profile dbc"),
+        (["--rerun", "serve"], "shows the gateway's closed loops", "--save-can DIR"),
+        (["--rerun", "save:x.rrd"], "which this profile does not run", "ema analyze --can-log"),
+    ],
+)
+def test_closed_loop_and_rerun_are_refused_with_why_and_what_to_use(
+    option: list[str], why: str, instead: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     with pytest.raises(SystemExit) as exit_:
-        _gateway(*FAST, "--simulate", "1", "--closed-loop", "all")
+        _gateway(*FAST, "--simulate", "1", *option)
     assert exit_.value.code == 2
-    assert "--closed-loop is not available with --profile cia402" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{option[0]} is not available with --profile cia402" in err and why in err and instead in err
+    assert "Traceback" not in err
+
+
+def test_rerun_off_is_accepted_with_cia402(tmp_path: Path) -> None:
+    argv = [*FAST, "--simulate", "1", "--rerun", "off", "--spool", str(tmp_path / "s")]
+    assert _gateway(*argv, "--backend", "http://127.0.0.1:9") == 0
 
 
 def test_a_drive_that_goes_silent_is_a_recorded_failure_and_the_gateway_goes_on(tmp_path: Path) -> None:

@@ -1,0 +1,84 @@
+"""``ema analyze --can-log`` on the logs of CiA 402 tests (``ema gateway --profile cia402 --save-can``).
+
+Oracle: the live run's own record of the same test (spooled beside the log): the log read back
+must give the same samples, hence the same estimates, within a tight tolerance; and the refusals
+say which object a log lacks.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import can
+import pytest
+
+from actuator.identification.record_parser import parse_record
+from actuator.identification.records import analyze_record
+from ema.cli import main
+from gateway.can.canlog import write_can_log
+from tests.gateway.conftest import unique_channel
+
+FAST = ["--once", "--sim-time", "--duration", "1.2", "--rate", "500", "--profile", "cia402"]
+
+
+def _saved_test(tmp_path: Path, modes: str, seed: int) -> tuple[dict, Path]:
+    """One live test of a simulated drive: its spooled record and its saved CAN log."""
+    spool, logs = tmp_path / "spool", tmp_path / "can"
+    argv = ["gateway", "--can-channel", unique_channel("cia-log"), *FAST, "--simulate", "1"]
+    argv += ["--sim-modes", modes, "--seed", str(seed), "--spool", str(spool), "--save-can", str(logs)]
+    assert main([*argv, "--backend", "http://127.0.0.1:9"]) == 0
+    (path,) = spool.glob("*-test-*.json")
+    record = json.loads(path.read_text())
+    return record, logs / record["excitation"]["can_log"]
+
+
+@pytest.mark.parametrize(("modes", "profile"), [("cst", []), ("voltage", ["--profile", "cia402"])])
+def test_a_saved_log_gives_the_live_runs_samples_and_estimates(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], modes: str, profile: list[str]
+) -> None:
+    live, log = _saved_test(tmp_path, modes, seed=3)
+    capsys.readouterr()
+    assert main(["analyze", "--can-log", str(log), "--json", *profile]) == 0
+    (line,) = capsys.readouterr().out.strip().splitlines()
+    offline = json.loads(line)
+    assert offline["actuator_id"] == live["actuator_id"] and offline["node_id"] == 1
+    expected = analyze_record(parse_record(live))
+    assert offline["accepted"] is True and expected.accepted
+    assert offline.get("not_identified", {}).keys() == expected.not_identified.keys()
+    for k, v in expected.parameters.items():
+        # the same samples: the same estimate, to rounding (far inside 0.01 of its std)
+        assert offline["parameters"][k] == pytest.approx(v, rel=1e-9, abs=1e-3 * expected.std[k]), k
+    # and the record itself: every sample, the constants, limits, known Kt and temperature
+    from gateway.cia402.drive_config import load_drive_config
+    from gateway.cia402.eds import load_eds
+    from gateway.cia402.log_reader import read_frames, tests_from_cia402_log
+    from gateway.cia402.vendors import load_vendors
+
+    (test,) = tests_from_cia402_log(read_frames(log), load_eds(), load_vendors(), load_drive_config(None))
+    assert test.record is not None
+    for key in ("actuator_id", "constants", "limits", "known", "temperature_c", "input", "sample_rate_hz"):
+        assert test.record.get(key) == live.get(key), key
+    assert test.record["signals"] == live["signals"]
+    assert test.record["capture"] == live["capture"]
+
+
+def test_a_log_without_the_identity_objects_is_refused_naming_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, log = _saved_test(tmp_path, "cst", seed=1)
+    frames = list(can.LogReader(str(log)))
+    # drop the SDO exchanges of 0x1018 (as a log of an older gateway, which read it only once)
+    kept = [m for m in frames if not (m.arbitration_id in (0x601, 0x581) and m.data[1:3] == b"\x18\x10")]
+    stripped = write_can_log(tmp_path / "stripped.asc", kept)
+    capsys.readouterr()
+    assert main(["analyze", "--can-log", str(stripped)]) == 1
+    err = capsys.readouterr().err
+    assert "the drive has no object 0x1018 sub 1 in the log" in err and "Traceback" not in err
+
+
+def test_cia402_options_need_a_cia402_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["analyze", "--can-log", str(tmp_path / "x.blf"), "--profile", "dbc", "--eds", "d.eds"])
+    assert exit_.value.code == 2
+    assert "--eds reads CiA 402 logs: drop --profile dbc" in capsys.readouterr().err
