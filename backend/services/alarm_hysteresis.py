@@ -117,7 +117,9 @@ class Hysteresis:
         """Every recent test has every parameter at one of ``levels`` and inside the margin."""
         keep = 1.0 - self.margin
         return all(
-            ph.level in levels and abs(ph.change_pct) <= keep * limits[p] for p in params for ph in self._measured(p)
+            ph.level in levels and abs(ph.change_pct) <= keep * limits[p]
+            for p in params
+            for ph in self._measured(p)
         )
 
     def _measured(self, p: str) -> list[Level]:
