@@ -15,20 +15,19 @@ import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
-import matplotlib.dates as mdates
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.backends.backend_svg import FigureCanvasSVG
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 
 from actuator.health import FAULT_DESCRIPTIONS, SeriesHealth, Thresholds
 from actuator.model.params import PARAMETER_NAMES
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+# matplotlib is imported where a figure is drawn, not here: the server imports this module at
+# start, and matplotlib's import (0.7 s of CPU) would delay its first answer for nothing.
 
 __all__ = ["FORMATS", "PANEL_TITLES", "TrendData", "render_trend", "trend_from_series"]
 
@@ -188,6 +187,10 @@ def render_trend(data: TrendData, fmt: str = "svg", *, dpi: float = 100.0) -> by
     """
     if fmt not in FORMATS:
         raise ValueError(f"unknown image format {fmt!r}; use one of {', '.join(FORMATS)}")
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.backends.backend_svg import FigureCanvasSVG
+
     with _LOCK, matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "ema-trend"}):
         fig = _figure(data)
         buf = io.BytesIO()
@@ -206,6 +209,8 @@ def _date_num(t: Time) -> float:
         t = t if t.tzinfo is not None else t.replace(tzinfo=UTC)
     else:
         t = datetime.fromtimestamp(float(t), UTC)
+    import matplotlib.dates as mdates
+
     return float(mdates.date2num(t))  # type: ignore[no-untyped-call]
 
 
@@ -238,6 +243,8 @@ def _series(data: TrendData, p: str, x: np.ndarray, keep: np.ndarray) -> _Series
 
 
 def _figure(data: TrendData) -> Figure:
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(11.0, 6.8))
     fig.set_facecolor("white")
     # Fixed margins rather than constrained layout: the labels are all of known, short form, and
@@ -362,6 +369,8 @@ def _time_axis(axes: np.ndarray, series: Mapping[str, _Series], cuts: np.ndarray
     xs = np.concatenate([s.x for s in series.values()] + [cuts])
     lo, hi = float(np.min(xs)), float(np.max(xs))
     pad = max(0.03 * (hi - lo), 0.5)  # at least half a day either side of a single test
+    import matplotlib.dates as mdates
+
     locator = mdates.AutoDateLocator(minticks=3, maxticks=6)  # type: ignore[no-untyped-call]
     for ax in axes.ravel():
         ax.set_xlim(lo - pad, hi + pad)
@@ -392,6 +401,9 @@ def _empty(fig: Figure, axes: np.ndarray) -> None:
 
 
 def _legend(fig: Figure, baselines: bool, levels: bool, thermal: bool = False) -> None:
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     handles: list[Any] = [
         Line2D(
             [],

@@ -18,11 +18,7 @@ import io
 import threading
 from typing import Any
 
-import matplotlib
-import matplotlib.dates as mdates
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -165,6 +161,12 @@ def loop_trend_png(data: dict[str, Any]) -> bytes:
     colours = {"ok": "#1f5fa8", "watch": "#d08c00", "alarm": "#c0392b"}
     points = data["points"]
     t = [datetime.fromisoformat(p["started_at"]) for p in points]
+    # matplotlib only when a plot is drawn: the server imports this module at start
+    import matplotlib
+    import matplotlib.dates as mdates
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     with _LOCK, matplotlib.rc_context({"font.size": 8}):
         fig = Figure(figsize=(9, 5.5), layout="constrained")
         FigureCanvasAgg(fig)
