@@ -25,6 +25,7 @@ __all__ = [
     "TrendParameterPublic",
     "TrendPublic",
     "TrendThresholds",
+    "WhoAmIPublic",
 ]
 
 Column = list[float | None]
@@ -144,3 +145,13 @@ class RolePublic(BaseModel):
 class RolesPublic(BaseModel):
     data: list[RolePublic]
     count: int
+
+
+class WhoAmIPublic(BaseModel):
+    """Who the presented key is: its name, its role and what that role may do besides reading."""
+
+    name: str = Field(examples=["maintainer key 3"])
+    role: str = Field(
+        description="viewer, maintainer, gateway, admin; public without a key", examples=["maintainer"]
+    )
+    may: list[str] = Field(examples=[["ack_alarm", "rebaseline", "request_test"]])

@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import { ApiError, asApiError, createApi, errorAdvice, toApiError } from "../src/api/client";
-import { KeyStore, roleMay, roleOfKey } from "../src/lib/auth";
+import { KeyStore, asRole, roleMay } from "../src/lib/auth";
 import { initialRerunUrl, rerunLink } from "../src/lib/settings";
 
 type Call = { url: string; method: string; auth: string | null; body: string | null };
@@ -129,26 +129,42 @@ describe("errors for people", () => {
 });
 
 describe("the session key", () => {
-  it("is kept in the given storage and tells its role", () => {
+  it("is kept in the given storage with the role the server gave it", () => {
     const m = new Map<string, string>();
     const storage = { getItem: (k: string) => m.get(k) ?? null, setItem: (k: string, v: string) => void m.set(k, v), removeItem: (k: string) => void m.delete(k) };
     const s = new KeyStore(storage);
     const seen: (string | null)[] = [];
     s.subscribe((k) => seen.push(k));
     expect(s.get()).toBeNull();
-    s.set("  ema_ma_abc  ");
+    expect(s.role()).toBeNull();
+    s.set("  ema_ma_abc  ", "maintainer");
     expect(s.get()).toBe("ema_ma_abc");
     expect(s.role()).toBe("maintainer");
-    expect(new KeyStore(storage).get()).toBe("ema_ma_abc");
+    const again = new KeyStore(storage); // a reload of the tab
+    expect([again.get(), again.role()]).toEqual(["ema_ma_abc", "maintainer"]);
+    // the role is the server's word, not the key's prefix
+    s.set("ema_ma_xyz", "viewer");
+    expect(s.role()).toBe("viewer");
+    s.set("ema_ad_q", "public");
+    expect(s.role()).toBeNull(); // not a role of keys: no actions offered
+    expect(new KeyStore(storage).role()).toBeNull();
     s.set(null);
     expect(m.size).toBe(0);
-    expect(seen).toEqual(["ema_ma_abc", null]);
+    expect(s.role()).toBeNull();
+    expect(seen).toEqual(["ema_ma_abc", "ema_ma_xyz", "ema_ad_q", null]);
   });
-  it("reads roles from key prefixes", () => {
-    expect(roleOfKey("ema_vi_x")).toBe("viewer");
-    expect(roleOfKey("ema_ad_x")).toBe("admin");
-    expect(roleOfKey("ema_ga_x")).toBe("gateway");
-    expect(roleOfKey("something")).toBeNull();
+  it("asks the server who a key is", async () => {
+    const f = fakeFetch(json(200, { name: "maintainer key 2", role: "maintainer", may: ["ack_alarm"] }), json(401, { status: 401, detail: "the API key is unknown or revoked" }, PROBLEM));
+    const api = createApi({ baseUrl: "http://h:1", fetch: f.fetch, getKey: () => "ema_vi_stored" });
+    expect((await api.whoami("ema_ma_new")).role).toBe("maintainer");
+    expect(f.calls[0]).toMatchObject({ url: "http://h:1/api/v1/auth/whoami", method: "GET", auth: "Bearer ema_ma_new" });
+    await expect(api.whoami("ema_ma_gone")).rejects.toMatchObject({ status: 401 });
+  });
+  it("tells roles of keys and what they may do", () => {
+    expect(asRole("viewer")).toBe("viewer");
+    expect(asRole("admin")).toBe("admin");
+    expect(asRole("public")).toBeNull();
+    expect(asRole(undefined)).toBeNull();
     const table = { data: [{ role: "viewer", key_prefix: "ema_vi_", may: [] }, { role: "maintainer", key_prefix: "ema_ma_", may: ["ack_alarm", "request_test"] }], count: 2 };
     expect(roleMay(table, "maintainer", "ack_alarm")).toBe(true);
     expect(roleMay(table, "viewer", "ack_alarm")).toBe(false);

@@ -36,3 +36,17 @@ def test_thresholds_and_trend_answer_their_schemas(api: Api) -> None:
     assert ok["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/TrendPublic"}
     trend = api.get("/api/v1/actuators/EMA-0001/trend").json()
     assert set(spec["components"]["schemas"]["TrendPublic"]["required"]) <= set(trend)
+
+
+def test_whoami_tells_the_role_of_the_presented_key(api: Api) -> None:
+    """Oracle: the role each key was created with, and the role table's ``may`` for it."""
+    roles = {x["role"]: x["may"] for x in api.get("/api/v1/roles").json()["data"]}
+    for role in api.keys:
+        r = api.get("/api/v1/auth/whoami", role=role)
+        assert r.status_code == 200, r.text
+        me = r.json()
+        assert me["role"] == role and me["may"] == roles[role]
+        assert me["name"] and api.keys[role][7:] not in me["name"]  # never any of the secret
+    assert api.get("/api/v1/auth/whoami", role=None).status_code == 401  # a read like any other
+    bad = api.client.get("/api/v1/auth/whoami", headers={"Authorization": "Bearer ema_ma_nosuchkey"})
+    assert bad.status_code == 401 and "unknown or revoked" in bad.json()["detail"]

@@ -1,4 +1,5 @@
-"""API keys for admins: list them (never the secret) and revoke one."""
+"""API keys: who a key is (``GET /auth/whoami``), the roles; for admins: list keys (never the
+secret) and revoke one."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from backend.api.params import Offset, RowId
 from backend.audit import audit
 from backend.auth import PERMISSIONS, ROLES, Principal, key_prefix, list_keys, revoke_key
 from backend.errors import PROBLEM
-from contract.api.health import RolePublic, RolesPublic
+from contract.api.health import RolePublic, RolesPublic, WhoAmIPublic
 from contract.errors import NotFound
 from db.models import ApiKey
 
@@ -89,3 +90,11 @@ def read_roles(_: CurrentReader) -> RolesPublic:
     key may do)."""
     data = [RolePublic(role=r, key_prefix=key_prefix(r), may=sorted(PERMISSIONS[r])) for r in ROLES]
     return RolesPublic(data=data, count=len(data))
+
+
+@router.get("/auth/whoami", response_model=WhoAmIPublic)
+def whoami(who: CurrentReader) -> WhoAmIPublic:
+    """The presented key's name and role, as the server knows them (a revoked or unknown key is
+    refused with 401); without a key, where the server allows public reads, ``public``. A client
+    shows with this what a key may do; the server still decides every request."""
+    return WhoAmIPublic(name=who.name, role=who.role, may=sorted(PERMISSIONS.get(who.role, frozenset())))

@@ -27,6 +27,7 @@ export type Models = S["ModelsPublic"];
 export type ModelDistribution = S["ModelDistributionPublic"];
 export type LiveLoops = S["LiveLoopsPublic"];
 export type Roles = S["RolesPublic"];
+export type WhoAmI = S["WhoAmIPublic"];
 export type ListActuatorsQuery = NonNullable<paths["/api/v1/actuators"]["get"]["parameters"]["query"]>;
 export type ListAlarmsQuery = NonNullable<paths["/api/v1/alarms"]["get"]["parameters"]["query"]>;
 
@@ -222,6 +223,9 @@ export function createApi(opts: ApiOptions = {}) {
       unwrap(client.GET("/api/v1/test-requests", { params: { query: { actuator_id: id, limit: 500 } }, ...sig(signal) })),
     /** The roles of API keys and what each may do (the server's own table). */
     roles: (signal?: AbortSignal) => unwrap(client.GET("/api/v1/roles", { ...sig(signal) })),
+    /** Who a key is: its name and role as the server knows them (`key`: this one, not the stored one). */
+    whoami: (key?: string, signal?: AbortSignal) =>
+      unwrap(client.GET("/api/v1/auth/whoami", { ...sig(signal), ...(key ? { headers: { Authorization: `Bearer ${key}` } } : {}) })),
     /** The gateways that run this actuator's position loop now (none: no live view to offer). */
     liveLoops: (id: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/live-loops", { params: { query: { actuator_id: id } }, ...sig(signal) })),

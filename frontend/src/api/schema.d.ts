@@ -458,6 +458,28 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/auth/whoami": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Whoami
+         * @description The presented key's name and role, as the server knows them (a revoked or unknown key is
+         *     refused with 401); without a key, where the server allows public reads, ``public``. A client
+         *     shows with this what a key may do; the server still decides every request.
+         */
+        get: operations["keys-whoami"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/fleet.csv": {
         parameters: {
             query?: never;
@@ -2724,6 +2746,32 @@ export interface components {
             /** Url */
             url?: string | null;
         };
+        /**
+         * WhoAmIPublic
+         * @description Who the presented key is: its name, its role and what that role may do besides reading.
+         */
+        WhoAmIPublic: {
+            /**
+             * May
+             * @example [
+             *       "ack_alarm",
+             *       "rebaseline",
+             *       "request_test"
+             *     ]
+             */
+            may: string[];
+            /**
+             * Name
+             * @example maintainer key 3
+             */
+            name: string;
+            /**
+             * Role
+             * @description viewer, maintainer, gateway, admin; public without a key
+             * @example maintainer
+             */
+            role: string;
+        };
     };
     responses: never;
     parameters: never;
@@ -4945,6 +4993,80 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AuditPublic"];
+                };
+            };
+            /** @description no key, or an unknown one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the key's role may not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description invalid parameters: which one and why */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description too many failed authentications from this address: retry after Retry-After [s] */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description a server fault (logged); nothing was half-written */
+            500: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+            /** @description the database is unreachable; nothing was written: retry after Retry-After [s] */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": unknown;
+                };
+            };
+        };
+    };
+    "keys-whoami": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["WhoAmIPublic"];
                 };
             };
             /** @description no key, or an unknown one */

@@ -4,7 +4,7 @@ import type { JSX } from "preact";
 import { useState } from "preact/hooks";
 import { asApiError, type Alarm, type ApiError } from "../api/client";
 import { useApp } from "../context";
-import { roleOfKey } from "../lib/auth";
+import { asRole } from "../lib/auth";
 import { formatDateTime, maskKey } from "../lib/format";
 import { ALARM_STATE_LABEL } from "../lib/status";
 import { Dialog, ErrorPanel, ParamList, RichText, SeverityBadge } from "./ui";
@@ -34,18 +34,17 @@ export function SignInDialog({ open, reason, onClose }: { open: boolean; reason?
   const [key, setKey] = useState("");
   const { busy, error, submit } = useSubmit(
     async () => {
-      // Check the key with a cheap read that sends it: an unknown key is refused with 401.
-      await api.fleetSummary(undefined, { Authorization: `Bearer ${key.trim()}` });
-      return key.trim();
+      // Ask the server who the key is: an unknown key is refused with 401, a known one has its role.
+      const me = await api.whoami(key.trim());
+      return { key: key.trim(), role: me.role };
     },
-    (k) => {
-      keys.set(k);
+    ({ key: k, role }) => {
+      keys.set(k, role);
       setKey("");
-      notify(`Signed in${roleOfKey(k) ? ` with a ${roleOfKey(k)} key` : ""}.`);
+      notify(`Signed in${asRole(role) ? ` with a ${role} key` : ""}.`);
       onClose();
     },
   );
-  const role = roleOfKey(key);
   return (
     <Dialog open={open} title="Sign in with an API key" onClose={onClose}>
       <form onSubmit={submit} class="form">
@@ -72,8 +71,7 @@ export function SignInDialog({ open, reason, onClose }: { open: boolean; reason?
             autoFocus
           />
           <span class="field-hint">
-            {role ? `A ${role} key.` : "Make one on the server: "}
-            {!role && <code>ema keys create --role maintainer</code>}
+            Make one on the server: <code>ema keys create --role maintainer</code>
           </span>
         </label>
         {error && <ErrorPanel error={error} compact />}

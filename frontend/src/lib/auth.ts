@@ -1,16 +1,17 @@
-/** The API key for actions, kept for the browser session (sessionStorage), and its role. */
+/** The API key for actions, kept for the browser session (sessionStorage), and its role as the
+ * server told it (`GET /api/v1/auth/whoami` at sign-in): no table of key prefixes here. */
 
 import type { Roles } from "../api/client";
 
 export type Role = "viewer" | "maintainer" | "gateway" | "admin";
 
 const STORAGE_KEY = "ema.apiKey";
-const PREFIX: Record<string, Role> = { vi: "viewer", ma: "maintainer", ga: "gateway", ad: "admin" };
+const ROLE_KEY = "ema.apiKeyRole";
+const ROLES: readonly string[] = ["viewer", "maintainer", "gateway", "admin"];
 
-/** The role a key was made for, from its prefix (`ema_ma_…` is a maintainer key). */
-export function roleOfKey(key: string): Role | null {
-  const m = /^ema_([a-z]{2})_/.exec(key.trim());
-  return (m && PREFIX[m[1]]) || null;
+/** A role the server named (`whoami`'s `role`), or null for anything else (`public`, unknown). */
+export function asRole(role: string | null | undefined): Role | null {
+  return role && ROLES.includes(role) ? (role as Role) : null;
 }
 
 /** Whether a role may perform an action, by the server's table (`GET /api/v1/roles`); false
@@ -25,30 +26,43 @@ type Listener = (key: string | null) => void;
 export class KeyStore {
   private listeners = new Set<Listener>();
   private key: string | null;
+  private keyRole: Role | null;
 
   constructor(private storage: Pick<Storage, "getItem" | "setItem" | "removeItem"> | null) {
     let k: string | null = null;
+    let r: string | null = null;
     try {
       k = storage?.getItem(STORAGE_KEY) ?? null;
+      r = storage?.getItem(ROLE_KEY) ?? null;
     } catch {
       k = null;
     }
     this.key = k;
+    this.keyRole = k ? asRole(r) : null;
   }
 
   get(): string | null {
     return this.key;
   }
 
+  /** The key's role as the server told it when the key was set (null: no key, or not told). */
   role(): Role | null {
-    return this.key ? roleOfKey(this.key) : null;
+    return this.key ? this.keyRole : null;
   }
 
-  set(key: string | null): void {
+  /** Keep `key` (null: sign out) with the role the server gave it (`api.whoami(key).role`). */
+  set(key: string | null, role?: string | null): void {
     this.key = key && key.trim() ? key.trim() : null;
+    this.keyRole = this.key ? asRole(role) : null;
     try {
-      if (this.key) this.storage?.setItem(STORAGE_KEY, this.key);
-      else this.storage?.removeItem(STORAGE_KEY);
+      if (this.key) {
+        this.storage?.setItem(STORAGE_KEY, this.key);
+        if (this.keyRole) this.storage?.setItem(ROLE_KEY, this.keyRole);
+        else this.storage?.removeItem(ROLE_KEY);
+      } else {
+        this.storage?.removeItem(STORAGE_KEY);
+        this.storage?.removeItem(ROLE_KEY);
+      }
     } catch {
       /* storage may be unavailable (private mode): the key lives in memory then */
     }
