@@ -18,6 +18,7 @@ export const COLORS = {
   measured: "rgba(71, 85, 105, 0.55)",
   asMeasured: "rgba(100, 116, 139, 0.35)",
   model: "#d9480f",
+  temperature: "rgba(194, 65, 12, 0.55)",
 };
 
 export const FONT = '11px "Inter Variable", Inter, system-ui, sans-serif';

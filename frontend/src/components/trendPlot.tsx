@@ -5,6 +5,7 @@ import uPlot from "uplot";
 import { forecastText, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
 import { PARAM_INFO } from "../lib/params";
 import { countInWindow, MIN_ZOOM_S } from "../lib/timeRange";
+import { plotLayers, temperatureCount, type PlotLayer } from "../lib/plotLayers";
 import { nearestPoint, readoutText, type ParamSeries } from "../lib/trend";
 import { COLORS, FONT, timeTicks, utc } from "./plotStyle";
 
@@ -156,6 +157,30 @@ function drawMarks(u: uPlot, s: ParamSeries) {
   ctx.restore();
 }
 
+/** A layer as a uPlot series: the estimates as points (the trend line is drawn by `drawLine`, not
+ * across baseline changes), the as-measured values faint behind them, the temperature a faint line. */
+function layerSeries(l: PlotLayer, s: ParamSeries): uPlot.Series {
+  if (l.key === "estimate") {
+    return {
+      label: l.label,
+      stroke: COLORS.point,
+      width: 1,
+      paths: () => null,
+      points: { show: true, size: s.points > 300 ? 3.5 : 5, stroke: COLORS.point, fill: COLORS.point, width: 1 },
+    };
+  }
+  if (l.key === "measured") {
+    return {
+      label: l.label,
+      stroke: COLORS.asMeasured,
+      width: 1,
+      spanGaps: false,
+      points: { show: true, size: 3, stroke: COLORS.asMeasured, fill: COLORS.asMeasured, width: 1 },
+    };
+  }
+  return { label: l.label, scale: "temp", stroke: COLORS.temperature, width: 1, spanGaps: false, points: { show: false } };
+}
+
 /** The points drawn in the plot's time window (a zoom hides the others). */
 function countDrawn(u: uPlot): number {
   const xs = u.data[0] as number[];
@@ -210,12 +235,14 @@ export function TrendPlot({
     const s = series;
     const fmtY = (v: number) => (s.mode === "change" ? formatPct(v, Math.abs(v) < 10 ? 1 : 0) : formatNumber(v, 4));
     let first = true;
+    const layers = plotLayers(s);
+    const temp = layers.temperatureRange;
     const opts: uPlot.Options = {
       width: Math.max(200, el.clientWidth),
       height,
       tzDate: utc,
       legend: { show: false },
-      padding: [10, 10, 0, 0],
+      padding: [10, temp ? 0 : 10, 0, 0],
       cursor: {
         sync: { key: syncKey, setSeries: false },
         points: { size: 8, fill: COLORS.point },
@@ -226,6 +253,7 @@ export function TrendPlot({
       scales: {
         x: { time: true, range: () => [view.current[0], view.current[1]] },
         y: { range: () => [s.range[0], s.range[1]] },
+        ...(temp ? { temp: { range: (): uPlot.Range.MinMax => [temp[0], temp[1]] } } : {}),
       },
       axes: [
         {
@@ -245,25 +273,23 @@ export function TrendPlot({
           ticks: { show: false },
           values: (_u, splits) => splits.map(fmtY),
         },
+        // The temperature's own axis on the right, as faint as its line.
+        ...(temp
+          ? [
+              {
+                scale: "temp",
+                side: 1,
+                stroke: COLORS.temperature,
+                font: FONT,
+                size: 40,
+                grid: { show: false },
+                ticks: { show: false },
+                values: (_u: uPlot, splits: number[]) => splits.map((v) => `${formatNumber(v, 2)}°`),
+              } satisfies uPlot.Axis,
+            ]
+          : []),
       ],
-      series: [
-        {},
-        {
-          label: s.param,
-          stroke: COLORS.point,
-          width: 1,
-          paths: () => null,
-          points: { show: true, size: s.points > 300 ? 3.5 : 5, stroke: COLORS.point, fill: COLORS.point, width: 1 },
-        },
-        // As measured at the test's temperature, faint behind the values referred to 20 C.
-        {
-          label: `${s.param} as measured`,
-          stroke: COLORS.asMeasured,
-          width: 1,
-          spanGaps: false,
-          points: { show: true, size: 3, stroke: COLORS.asMeasured, fill: COLORS.asMeasured, width: 1 },
-        },
-      ],
+      series: [{}, ...layers.layers.map((l) => layerSeries(l, s))],
       hooks: {
         drawClear: [(u) => drawBands(u, s)],
         drawAxes: [
@@ -303,7 +329,7 @@ export function TrendPlot({
         ],
       },
     };
-    const u = new uPlot(opts, [s.x, s.y, s.measured] as uPlot.AlignedData, el);
+    const u = new uPlot(opts, layers.data as uPlot.AlignedData, el);
     plot.current = u;
     const reset = () => onZoomRef.current?.(null);
     u.over.addEventListener("dblclick", reset);
@@ -329,18 +355,21 @@ export function TrendPlot({
   const lastText =
     last === null ? "no estimate" : series.mode === "change" ? formatPct(last.y) : formatNumber(last.y, 4);
   const shown = countInWindow(series.x, series.y, xRange[0], xRange[1]);
+  const temps = temperatureCount(series);
   const caption =
     `${series.param} (${info.name}), ${series.mode === "change" ? "% change against baseline" : `in ${series.unit}`}: ` +
     `${series.points} accepted tests${shown < series.points ? ` (${shown} in the window shown)` : ""}, latest ${lastText}${series.mode === "change" ? "" : ` ${series.unit}`}` +
     (series.baselineChanges.length ? `, ${series.baselineChanges.length} baseline change(s)` : "") +
     (series.refused.length ? `, ${series.refused.length} refused test(s)` : "") +
-    (series.measured.some((v) => v !== null) ? ", tests with a temperature referred to 20 °C (as measured: faint)" : "");
+    (series.measured.some((v) => v !== null) ? ", tests with a temperature referred to 20 °C (as measured: faint)" : "") +
+    (temps ? `, the winding temperature of ${temps} test(s) as a faint line on the right-hand axis in °C` : "");
   return (
     <figure
       class={`trend-plot${flag ? ` trend-flag trend-flag-${flag}` : ""}`}
       ref={fig}
       data-param={series.param}
       data-testid={`trend-${series.param}`}
+      data-temperature-points={temps}
     >
       <figcaption class="trend-head">
         <span class="trend-symbol">{series.param}</span>

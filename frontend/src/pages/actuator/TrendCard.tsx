@@ -68,7 +68,7 @@ export function TrendCard({
         </div>
       </div>
       {trend.data && trend.data.t.length > 0 && <RangeBar range={range} onRange={onRange} />}
-      <TrendLegend />
+      <TrendLegend temperature={trend.data?.temperature_c?.some((t) => t !== null) ?? false} />
       {trend.error && !trend.data && <ErrorPanel error={trend.error} onRetry={trend.reload} what="The trend" compact />}
       {!trend.data && !trend.error && <Spinner label="Loading the trend…" />}
       {trend.data && trend.data.t.length === 0 && (

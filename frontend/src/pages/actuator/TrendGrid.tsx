@@ -8,7 +8,8 @@ import { PARAMS } from "../../lib/params";
 import { formatRange, windowOf, type RangeChoice } from "../../lib/timeRange";
 import { allSeries, type Trend, type TrendMode } from "../../lib/trend";
 
-export function TrendLegend() {
+/** The plots' key; the temperature's line and the faint as-measured points only when drawn. */
+export function TrendLegend({ temperature = false }: { temperature?: boolean }) {
   return (
     <div class="legend" aria-label="Legend">
       <span class="legend-item">
@@ -26,6 +27,16 @@ export function TrendLegend() {
       <span class="legend-item">
         <span class="legend-x">×</span> refused test
       </span>
+      {temperature && (
+        <>
+          <span class="legend-item">
+            <span class="legend-point legend-point-faint" /> as measured (before referral to 20 °C)
+          </span>
+          <span class="legend-item" data-testid="legend-temperature">
+            <span class="legend-line legend-temperature" /> winding temperature (right axis, °C)
+          </span>
+        </>
+      )}
     </div>
   );
 }
