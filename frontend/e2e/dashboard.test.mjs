@@ -229,6 +229,22 @@ async function canvasInk(page) {
   );
 }
 
+/** Per trend plot, the pixels of the temperature's line and axis: its colour rgba(194, 65, 12, 0.55)
+ * (the canvas is transparent, so a pixel keeps the colour it was drawn in, and its alpha). */
+async function temperatureInk(page) {
+  return page.$$eval("[data-testid=trend-grid] figure", (figs) =>
+    figs.map((f) => {
+      const c = f.querySelector("canvas");
+      const { data } = c.getContext("2d").getImageData(0, 0, c.width, c.height);
+      let ink = 0;
+      for (let i = 0; i < data.length; i += 4) {
+        if (Math.abs(data[i] - 194) < 12 && Math.abs(data[i + 1] - 65) < 12 && Math.abs(data[i + 2] - 12) < 12 && data[i + 3] > 60) ink++;
+      }
+      return ink;
+    }),
+  );
+}
+
 describe("actuator page", () => {
   it("draws the six trend plots with one point per accepted test", async () => {
     const id = "EMA-0002";
@@ -356,6 +372,38 @@ describe("actuator page", () => {
     await p6.context().close();
   });
 
+  it("draws the winding temperature as a faint line on its own axis where the tests carry one", async () => {
+    const id = "EMA-0005";
+    const trend = await apiGet(server.url, `api/v1/actuators/${id}/trend`);
+    const withTemp = trend.temperature_c.filter((t) => t !== null).length;
+    assert.equal(withTemp, seed.temperatures[id].length, "every test of EMA-0005 has its temperature");
+    const page = await open(`/actuators/${id}`);
+    await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    const figs = await page.$$eval("[data-testid=trend-grid] figure", (fs) =>
+      fs.map((f) => ({
+        param: f.dataset.param,
+        temps: Number(f.dataset.temperaturePoints),
+        label: f.querySelector(".trend-canvas").getAttribute("aria-label"),
+      })),
+    );
+    for (const f of figs) {
+      assert.equal(f.temps, withTemp, `${f.param}: the temperature series has every test's temperature`);
+      assert.match(f.label, new RegExp(`winding temperature of ${withTemp} test\\(s\\)`));
+    }
+    assert.ok(await page.isVisible("[data-testid=legend-temperature]"), "the legend has the temperature");
+    const tempInk = await temperatureInk(page);
+    assert.ok(tempInk.every((n) => n > 200), `the temperature line and its axis are drawn (${tempInk} px)`);
+    await page.context().close();
+
+    // an actuator tested without temperatures draws none, and has no such legend
+    const other = await open("/actuators/EMA-0002");
+    await other.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
+    assert.deepEqual(await temperatureInk(other), [0, 0, 0, 0, 0, 0]);
+    assert.equal(await other.locator("[data-testid=legend-temperature]").count(), 0);
+    other.assertNoErrors();
+    await other.context().close();
+  });
+
   it("reads at a tablet's width", async () => {
     const page = await open("/actuators/EMA-0003", { width: 820, height: 1180 });
     await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");
@@ -391,6 +439,49 @@ describe("actuator page", () => {
     assert.match(await none.textContent("[data-testid=loop-card]"), /No closed-loop test yet/);
     none.assertNoErrors();
     await none.context().close();
+  });
+});
+
+describe("like units", () => {
+  /** A number as the page formats it ("3.600e−4", "1.25") back to a number. */
+  const num = (text) => Number(text.replace(/\u2212/g, "-").replace(/[^0-9eE.+-]/g, ""));
+  /** Equal to `significant` digits, as the page rounds (4 for values, 2 for the spread). */
+  const close = (got, want, what, significant = 4) =>
+    assert.ok(Math.abs(got - want) <= 0.51 * 10 ** (1 - significant) * Math.abs(want), `${what}: page ${got}, API ${want}`);
+
+  it("shows each model's distribution over its units with the API's numbers", async () => {
+    const models = await apiGet(server.url, "api/v1/fleet/models");
+    const names = [...new Set(Object.values(seed.models))].sort();
+    assert.deepEqual(models.data.map((m) => m.model), names);
+    const page = await open("/");
+    await page.waitForSelector("[data-testid=models]");
+    for (const name of names) {
+      const card = page.locator(`[data-testid=model][data-model="${name}"]`);
+      await card.waitFor();
+      const api = await apiGet(server.url, `api/v1/fleet/models/${encodeURIComponent(name)}`);
+      const units = Object.entries(seed.models).filter(([, m]) => m === name).length;
+      assert.equal(api.n_units, units, `${name}: units in the API`);
+      assert.match(await card.locator("h3").textContent(), new RegExp(`${units} units`));
+      const shown = await card.locator("tbody tr").evaluateAll((trs) =>
+        trs.map((tr) => ({ p: tr.dataset.param, cells: [...tr.querySelectorAll("td")].map((td) => td.textContent) })),
+      );
+      assert.deepEqual(shown.map((r) => r.p), ["R", "L", "D", "J", "Kt", "Ke"].filter((p) => api.parameters[p]));
+      for (const { p, cells } of shown) {
+        const q = api.parameters[p];
+        assert.equal(Number(cells[1]), q.n, `${name} ${p}: units with a value`);
+        close(num(cells[2]), q.median, `${name} ${p} median`);
+        close(num(cells[3]), (100 * q.scale) / q.median, `${name} ${p} robust spread [%]`, 2);
+        const [lo, hi] = cells[4].split("–").map(num);
+        close(lo, q.min, `${name} ${p} min`);
+        close(hi, q.max, `${name} ${p} max`);
+      }
+      const outliers = api.units.filter((u) => u.outlier).map((u) => u.actuator_id);
+      const text = await card.locator("[data-testid=model-outliers]").textContent();
+      if (outliers.length === 0) assert.equal(text, "No outlier.");
+      else for (const id of outliers) assert.match(text, new RegExp(id));
+    }
+    page.assertNoErrors();
+    await page.context().close();
   });
 });
 

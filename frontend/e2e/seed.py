@@ -8,6 +8,10 @@ model, uploaded over the real API, analysed by SRIV, assessed against a baseline
 * EMA-0004 a baseline still forming (status unknown); EMA-0005 healthy with one refused test;
 * EMA-0006 re-baselined after maintenance (the baseline change is marked in its trend).
 
+EMA-0005 is tested at temperatures from -10 to 60 C (its trend draws the temperature and the
+values referred to 20 C). EMA-0001..0003 are of one model and EMA-0005..0006 of another (the
+fleet page's like units); EMA-0004 has none, so its status stays "no baseline".
+
 EMA-0001 also has six closed-loop identification tests (``ema.loop/1``, the section 4.1
 experiment on the simulator): a baseline of five and one judged against it (the loop card).
 
@@ -26,34 +30,52 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
 from actuator.control.loop_experiment import LoopExperiment, run_loop_experiment  # noqa: E402
-from actuator.model.params import REFERENCE  # noqa: E402
 from actuator.identification.perturbation import run_test  # noqa: E402
+from actuator.identification.records import loop_record, record_from_trajectory  # noqa: E402
+from actuator.model.params import REFERENCE, PhysicalParams  # noqa: E402
+from actuator.model.thermal import at_temperature  # noqa: E402
 from backend.app import create_app  # noqa: E402
 from backend.auth import create_key  # noqa: E402
 from backend.config import Settings  # noqa: E402
-from actuator.identification.records import loop_record, record_from_trajectory  # noqa: E402
 
 CONSTANTS = {"amplifier_gain": 1.0, "gear_ratio": 10.0, "screw_lead_m": 0.005}
 T0 = datetime(2026, 9, 1, 6, 0, tzinfo=UTC)
 
+L5, L7 = "EMA-L5-24V", "EMA-L7-28V"
 ACTUATORS = [
-    ("EMA-0001", "left aileron, tail 42", {"aircraft": "G-ABCD"}),
-    ("EMA-0002", "right aileron, tail 42", {"aircraft": "G-ABCD"}),
-    ("EMA-0003", "elevator, tail 17", {"aircraft": "G-EFGH"}),
-    ("EMA-0004", "rudder, tail 17", {"aircraft": "G-EFGH"}),
-    ("EMA-0005", "spoiler 2, tail 8", {"aircraft": "G-IJKL"}),
-    ("EMA-0006", "flap drive, tail 8", {"aircraft": "G-IJKL"}),
+    ("EMA-0001", "left aileron, tail 42", {"aircraft": "G-ABCD"}, L5),
+    ("EMA-0002", "right aileron, tail 42", {"aircraft": "G-ABCD"}, L5),
+    ("EMA-0003", "elevator, tail 17", {"aircraft": "G-EFGH"}, L5),
+    ("EMA-0004", "rudder, tail 17", {"aircraft": "G-EFGH"}, None),
+    ("EMA-0005", "spoiler 2, tail 8", {"aircraft": "G-IJKL"}, L7),
+    ("EMA-0006", "flap drive, tail 8", {"aircraft": "G-IJKL"}, L7),
 ]
+# EMA-0005's winding temperatures [C], one per test (seeded: the same every run).
+TEMPERATURES = [round(float(t), 1) for t in np.random.default_rng(5).uniform(-10.0, 60.0, 12)]
 
 
-def record(actuator_id: str, day: int, seed: int, duration_s: float = 4.0, **scale: float) -> dict[str, Any]:
+def record(
+    actuator_id: str,
+    day: int,
+    seed: int,
+    duration_s: float = 4.0,
+    temperature_c: float | None = None,
+    **scale: float,
+) -> dict[str, Any]:
     p = REFERENCE.scaled(**scale) if scale else REFERENCE
+    if temperature_c is not None:  # the plant at that temperature; the record says which
+        p = PhysicalParams(**at_temperature(p.as_dict(), temperature_c))
     when = T0 + timedelta(days=day)
     return record_from_trajectory(
-        run_test(p, seed=seed, duration_s=duration_s), 1000.0, actuator_id=actuator_id, started_at=when
+        run_test(p, seed=seed, duration_s=duration_s),
+        1000.0,
+        actuator_id=actuator_id,
+        started_at=when,
+        temperature_c=temperature_c,
     )
 
 
@@ -95,8 +117,10 @@ def main(db: Path, keys_out: Path) -> int:
             out: dict[str, Any] = r.json()
             return out
 
-        for aid, name, tags in ACTUATORS:
+        for aid, name, tags, model in ACTUATORS:
             body = {"actuator_id": aid, "name": name, "constants": CONSTANTS, "tags": tags}
+            if model is not None:
+                body["model"] = model
             r = client.post("/api/v1/actuators", json=body, headers=hm)
             assert r.status_code == 201, r.text
 
@@ -118,7 +142,8 @@ def main(db: Path, keys_out: Path) -> int:
             upload(record("EMA-0004", n - 3 + day, seed))
         for day in range(12):  # EMA-0005: healthy, one refused test (too short to estimate)
             seed += 1
-            upload(record("EMA-0005", 2 * day, seed, duration_s=0.05 if day == 9 else 4.0))
+            short = 0.05 if day == 9 else 4.0
+            upload(record("EMA-0005", 2 * day, seed, duration_s=short, temperature_c=TEMPERATURES[day]))
         for day in range(10):  # EMA-0006: friction +25 %, then maintenance, re-baseline, healthy
             seed += 1
             upload(record("EMA-0006", day, seed, D=1.25 if day >= 6 else 1.0))
@@ -134,7 +159,9 @@ def main(db: Path, keys_out: Path) -> int:
             upload(record("EMA-0006", day, seed, D=1.02))
         for day in range(LOOP_TESTS):  # EMA-0001: closed-loop tests, healthy
             seed += 1
-            r = client.post("/api/v1/loop-tests", content=json.dumps(loop_test("EMA-0001", day, seed)), headers=hg)
+            r = client.post(
+                "/api/v1/loop-tests", content=json.dumps(loop_test("EMA-0001", day, seed)), headers=hg
+            )
             assert r.status_code == 201 and r.json()["accepted"], r.text
 
         fleet = client.get("/api/v1/actuators", params={"limit": 100}, headers=hm).json()
@@ -148,6 +175,8 @@ def main(db: Path, keys_out: Path) -> int:
         ],
         "tests": {a["actuator_id"]: a["tests_count"] for a in fleet["data"]},
         "loop_tests": {"EMA-0001": LOOP_TESTS},
+        "temperatures": {"EMA-0005": TEMPERATURES},
+        "models": {"EMA-0001": L5, "EMA-0002": L5, "EMA-0003": L5, "EMA-0005": L7, "EMA-0006": L7},
     }
     keys_out.write_text(json.dumps(out, indent=2))
     print(f"seeded {db} in {time.perf_counter() - t_start:.1f} s: {expect}", file=sys.stderr)
