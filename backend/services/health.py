@@ -294,7 +294,7 @@ def _update_actuator(
         a.worst_parameter, a.worst_change_pct = worst, round(abs(last.parameters[worst].change_pct), 4)
     else:
         a.worst_parameter, a.worst_change_pct = None, None
-    a.time_to_alarm = _forecast_json(series, b, thresholds_n=_n_baseline(session, a))
+    a.time_to_alarm = _forecast_json(series, b, thresholds_n=_n_baseline(session, a), provisional=provisional)
     conditions = _conditions(last, series) if last is not None else []
     hysteresis = None  # without a baseline in force (a re-baseline) nothing holds the alarms up
     if last is not None and (conditions or a.open_alarms):
@@ -310,11 +310,15 @@ def _n_baseline(session: Session, a: Actuator) -> int:
     return thresholds_for(session, a).n_baseline
 
 
-def _forecast_json(series: health.SeriesHealth, b: Baseline, thresholds_n: int) -> dict[str, Any]:
+def _forecast_json(
+    series: health.SeriesHealth, b: Baseline, thresholds_n: int, provisional: bool = False
+) -> dict[str, Any]:
     """What the actuator's ``time_to_alarm`` column keeps: the projection's fields when there is
     an estimate (as before), and always ``forecast`` (the actuator's) and ``forecasts`` (one per
-    parameter), so that the API can say why there is no estimate (`forecast_public`)."""
-    if b.state != "active":
+    parameter), so that the API can say why there is no estimate (`forecast_public`).
+    ``provisional``: the series was judged against the model's fleet baseline (own one forming),
+    whose forecast and changes are given like an own baseline's."""
+    if b.state != "active" and not provisional:
         none = health.Forecast.none(
             "no_baseline", f"no baseline yet: it forms from the first {thresholds_n} accepted tests"
         )
@@ -399,6 +403,18 @@ def trend_data(
     )[::-1]
     versions = [r[17] or "1" for r in rows]
     baselines = {b.id: b for b in session.scalars(select(Baseline).where(Baseline.actuator_pk == a.id))}
+    # While its own baseline forms, a unit of a known model is judged against the model's fleet
+    # baseline (`refresh_health`): its tests' changes are given against that one.
+    forming = next((b for b in baselines.values() if b.state == "forming"), None)
+    model_baseline = fleet_baseline_for(session, a) if forming is not None and a.status != "unknown" else None
+    sources = [
+        "own"
+        if r[3] in baselines and baselines[r[3]].state != "forming"
+        else "model"
+        if model_baseline is not None and forming is not None and r[3] == forming.id
+        else None
+        for r in rows
+    ]
     th = thresholds_for(session, a)
     temps = [r[18] for r in rows]
     out: dict[str, Any] = {
@@ -413,6 +429,8 @@ def trend_data(
         "analysis_versions": dict(sorted(Counter(versions).items())),
         "temperature_c": temps,
         "referred": [bool(r[2]) and t is not None for r, t in zip(rows, temps, strict=True)],
+        "baseline_source": sources,
+        "model_baseline": dict(model_baseline.parameters) if model_baseline is not None else None,
         "thresholds": {"watch_pct": th.watch_pct, "alarm_pct": th.alarm_pct, "cusum_h": th.cusum_h},
         **{k: v for k, v in forecast_public(a.time_to_alarm, a.status).items() if k != "time_to_alarm"},
         "baselines": [
@@ -437,6 +455,8 @@ def trend_data(
     refs = {
         bid: [float((b.parameters or {}).get(k) or np.nan) for k in PARAMS] for bid, b in baselines.items()
     }
+    if model_baseline is not None and forming is not None:
+        refs[forming.id] = [float(model_baseline.parameters.get(k) or np.nan) for k in PARAMS]
     nan6 = [np.nan] * 6
     ref = np.array([refs.get(r[3], nan6) if r[3] is not None else nan6 for r in rows], dtype=float).reshape(
         n, 6

@@ -6,7 +6,7 @@ webhook's ``data`` is the resource as the REST API gives it.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from sqlalchemy.orm import Session
 
@@ -30,6 +30,7 @@ __all__ = [
     "alarm_public",
     "analysis_public",
     "baseline_public",
+    "baseline_source",
     "forecast_public",
     "test_public",
 ]
@@ -87,6 +88,7 @@ def actuator_public(
         latest = session.get(TestRun, a.latest_test_id)
     b = current_baseline(session, a) if baseline is True else (baseline or None)
     thermal = thermal_of(a)
+    source = baseline_source(a, b)
     return ActuatorPublic(
         actuator_id=a.actuator_id,
         name=a.name,
@@ -104,6 +106,8 @@ def actuator_public(
         fault=a.fault,
         worst_change_pct=a.worst_change_pct,
         worst_parameter=a.worst_parameter,
+        change_pct=_latest_change(latest, b) if source is not None else None,
+        baseline_source=source,
         **forecast_public(a.time_to_alarm, a.status),
         open_alarms=a.open_alarms,
         tests_count=a.tests_count,
@@ -113,6 +117,24 @@ def actuator_public(
         created_at=a.created_at,
         updated_at=a.updated_at,
     )
+
+
+def baseline_source(a: Actuator, b: Baseline | None) -> Literal["own", "model"] | None:
+    """What the actuator's health is judged against: its own active baseline, or its model's fleet
+    baseline while its own forms (the only way a forming baseline leaves the status judged)."""
+    if b is None:
+        return None
+    if b.state == "active":
+        return "own"
+    return "model" if b.state == "forming" and a.status != "unknown" else None
+
+
+def _latest_change(latest: TestRun | None, b: Baseline | None) -> dict[str, float] | None:
+    """The latest test's change per parameter [%], as its assessment against ``b`` stored it."""
+    if latest is None or b is None or latest.baseline_id != b.id or not latest.health:
+        return None
+    per = latest.health.get("parameters") or {}
+    return {p: float(v["change_pct"]) for p, v in per.items()} or None
 
 
 def test_public(

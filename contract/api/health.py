@@ -96,6 +96,15 @@ class TrendPublic(BaseModel):
         default=None,
         description="whether each point's values are referred to 20 C (accepted, with a temperature)",
     )
+    baseline_source: list[Literal["own", "model"] | None] | None = Field(
+        default=None,
+        description="what each test's change is against: its own baseline, or its model's fleet baseline "
+        "(while its own forms, `model_baseline`); null: none to compare with",
+    )
+    model_baseline: dict[str, float] | None = Field(
+        default=None,
+        description="the model's fleet baseline [SI] the forming tests are compared with (null: not in use)",
+    )
     thresholds: TrendThresholds
     forecast: ForecastPublic | None = None
     forecasts: dict[str, ForecastPublic] | None = None
@@ -116,6 +125,12 @@ class RawSignalsPublic(BaseModel):
     actuator_id: str
     sample_rate_hz: float | None
     t: Column
+    u: Column | None = Field(default=None, description="the demand [V] (absent from the min/max view)")
+    i: Column | None = Field(default=None, description="the measured current [A]")
+    w: Column | None = Field(default=None, description="the measured motor speed [rad/s]")
+    x: Column | None = Field(default=None, description="the position [m], when recorded")
+    model_i: Column | None = Field(default=None, description="the identified model's current [A]")
+    model_w: Column | None = Field(default=None, description="the identified model's speed [rad/s]")
     n_samples: int | None = Field(default=None, description="with max_points: the samples")
     bucket_samples: int | None = Field(default=None, description="with max_points: samples per bucket")
 

@@ -42,9 +42,11 @@ __all__ = [
     "Detail",
     "FleetSummary",
     "ForecastPublic",
+    "ParameterHealthPublic",
     "RebaselineRequest",
     "SearchText",
     "ShelveRequest",
+    "TestHealthPublic",
     "TestPublic",
     "TestsPublic",
     "ThresholdsOverride",
@@ -282,6 +284,16 @@ class ActuatorPublic(BaseModel):
     fault: str | None
     worst_change_pct: float | None
     worst_parameter: str | None
+    change_pct: dict[Parameter, float] | None = Field(
+        default=None,
+        description="each parameter's change at the latest accepted test against the baseline it is judged "
+        "against (`baseline_source`) [%]; null while there is none",
+    )
+    baseline_source: Literal["own", "model"] | None = Field(
+        default=None,
+        description="what the health is judged against: the actuator's own active baseline, or, while its "
+        "own is still forming, its model's fleet baseline (the median of its like units); null: neither",
+    )
     time_to_alarm: TimeToAlarmPublic | None = Field(
         description="the projection to the alarm threshold, when there is one (`forecast` says why not)"
     )
@@ -303,6 +315,33 @@ class ActuatorsPublic(BaseModel):
     count: int
 
 
+class ParameterHealthPublic(BaseModel):
+    """One parameter of a test's assessment against its baseline."""
+
+    model_config = ConfigDict(extra="allow")
+    change_pct: float = Field(description="change against the baseline [%]")
+    std_pct: float = Field(description="its standard uncertainty [%]")
+    z: float = Field(description="the change in standard uncertainties [-]")
+    cusum: dict[str, float] = Field(
+        description="the CUSUM detectors after this test, up_/down_ watch and alarm [standard uncertainties]"
+    )
+    level: Literal["ok", "watch", "alarm"]
+
+
+class TestHealthPublic(BaseModel):
+    """A test's assessment against the baseline it was compared with (empty parameters while
+    there is none)."""
+
+    model_config = ConfigDict(extra="allow")
+    test_id: str
+    time_s: float = Field(description="the test's time [s since the epoch]")
+    in_baseline: bool = Field(description="the test is one of its baseline's members")
+    status: Status
+    parameters: dict[Parameter, ParameterHealthPublic]
+    blame: list[str]
+    faults: list[str]
+
+
 class TestPublic(BaseModel):
     """A stored test and its analysis."""
 
@@ -320,7 +359,7 @@ class TestPublic(BaseModel):
     analysis: AnalysisPublic
     status: Status | None
     baseline_id: int | None
-    health: dict[str, Any] | None
+    health: TestHealthPublic | None
     analysis_settings: dict[str, Any] | None = Field(
         None,
         description="the settings the analysis ran with (acceptance thresholds, tolerances); given "

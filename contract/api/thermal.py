@@ -13,8 +13,10 @@ __all__ = [
     "ModelDistributionPublic",
     "ModelName",
     "ModelSummaryPublic",
+    "ModelUnitPublic",
     "ModelsPublic",
     "OutlierPublic",
+    "ParameterDistributionPublic",
     "ReferredPublic",
     "ThermalModel",
     "ThermalPublic",
@@ -124,6 +126,30 @@ class ModelsPublic(BaseModel):
     count: int
 
 
+class ParameterDistributionPublic(BaseModel):
+    """One referred parameter over a model's units [SI]."""
+
+    n: int = Field(description="units with a value")
+    median: float
+    scale: float = Field(description="robust scale: Qn, at least a floor relative to the median")
+    q25: float
+    q75: float
+    min: float
+    max: float
+
+
+class ModelUnitPublic(BaseModel):
+    """One unit of a model: its value (the median of its last accepted tests, at 20 C), its robust
+    z-score per parameter and whether it is an outlier of its model."""
+
+    actuator_id: str
+    status: str
+    value: dict[str, float] | None = Field(description="per parameter [SI]; null before its first test")
+    z: dict[str, float]
+    outlier: bool
+    outlier_parameters: list[str]
+
+
 class ModelDistributionPublic(BaseModel):
     """Per referred parameter, the distribution over a model's units, and each unit's z-score.
 
@@ -134,9 +160,9 @@ class ModelDistributionPublic(BaseModel):
     n_with_values: int
     outlier_threshold: float
     min_units: int
-    parameters: dict[str, dict[str, float]] = Field(
+    parameters: dict[str, ParameterDistributionPublic] = Field(
         description="per parameter: n, median, scale (robust: Qn), q25, q75, min, max [SI]"
     )
-    units: list[dict[str, Any]] = Field(
+    units: list[ModelUnitPublic] = Field(
         description="actuator_id, status, value, z, outlier, outlier_parameters per unit"
     )

@@ -15,14 +15,14 @@ import { actuatorHref, href, parseHash } from "../src/lib/router";
 
 describe("fleet query in the URL", () => {
   it("round-trips and leaves defaults out", () => {
-    const q = { q: "tail 4", status: ["alarm", "watch"] as const, sort: "-last_test_at", page: 3, pageSize: 100 };
+    const q = { q: "tail 4", status: ["alarm", "watch"] as const, model: "EMA-L5 24V", sort: "-last_test_at", page: 3, pageSize: 100 };
     const p = fleetQueryToParams({ ...q, status: [...q.status] });
-    expect(p.toString()).toBe("q=tail+4&status=alarm%2Cwatch&sort=-last_test_at&page=3&size=100");
+    expect(p.toString()).toBe("q=tail+4&status=alarm%2Cwatch&model=EMA-L5+24V&sort=-last_test_at&page=3&size=100");
     expect(parseFleetQuery(p)).toEqual({ ...q, status: ["alarm", "watch"] });
     expect(fleetQueryToParams(DEFAULT_FLEET_QUERY).toString()).toBe("");
   });
   it("refuses what the API would refuse", () => {
-    const q = parseFleetQuery(new URLSearchParams("status=alarm,bogus&sort=password&page=-2&size=7"));
+    const q = parseFleetQuery(new URLSearchParams("status=alarm,bogus&sort=password&page=-2&size=7&model=a/b"));
     expect(q).toEqual({ ...DEFAULT_FLEET_QUERY, status: ["alarm"] });
   });
   it("keeps statuses in health order whatever the URL says", () => {
@@ -31,9 +31,10 @@ describe("fleet query in the URL", () => {
     expect(toggleStatus(["alarm", "ok"], "alarm")).toEqual(["ok"]);
   });
   it("asks the API for one page", () => {
-    expect(fleetApiQuery({ q: " 12 ", status: ["watch"], sort: "health", page: 3, pageSize: 50 })).toEqual({
+    expect(fleetApiQuery({ q: " 12 ", status: ["watch"], model: "L5", sort: "health", page: 3, pageSize: 50 })).toEqual({
       q: "12",
       status: ["watch"],
+      model: "L5",
       sort: "health",
       limit: 50,
       offset: 100,

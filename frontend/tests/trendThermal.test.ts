@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { paramSeries, type Trend } from "../src/lib/trend";
+import { paramSeries, readoutText, type Trend } from "../src/lib/trend";
 
 /** Three tests: one without a temperature, two hot ones whose values are referred to 20 C. */
 function hot(): Trend {
@@ -15,6 +15,9 @@ function hot(): Trend {
     actuator_id: "EMA-T",
     status: "ok",
     t: ["2026-01-01T00:00:00Z", "2026-01-02T00:00:00Z", "2026-01-03T00:00:00Z"],
+    analysis_version: Array(3).fill("2"),
+    analysis_versions: { "2": 3 },
+    clock: { rate: 1, label: "plant clock", demo: false },
     test_uid: ["a", "b", "c"],
     accepted: [true, true, true],
     baseline_id: [1, 1, 1],
@@ -50,5 +53,34 @@ describe("trend with temperatures", () => {
     const s = paramSeries(t, "R", "change");
     expect(s.measured).toEqual([null, null, null]);
     expect(s.temperature).toEqual([null, null, null]);
+  });
+});
+
+describe("trend of a unit judged against its model while its own baseline forms", () => {
+  function forming(): Trend {
+    const t = hot();
+    t.baselines = [{ baseline_id: 1, state: "forming", since: "2026-01-01T00:00:00Z", reason: "", activated_at: null, parameters: null }];
+    t.baseline_source = ["model", "model", "model"];
+    t.model_baseline = { R: 0.98 };
+    return t;
+  }
+
+  it("gives the model's baseline for the readout and the absolute bands", () => {
+    const s = paramSeries(forming(), "R", "absolute");
+    expect(s.baseline).toEqual([0.98, 0.98, 0.98]);
+    expect(s.baselineSource).toEqual(["model", "model", "model"]);
+    expect(s.segments[0].center).toBeCloseTo(0.98, 12);
+    expect(s.segments[0].watch?.[1]).toBeCloseTo(0.98 * 1.05, 12);
+    expect(readoutText(s, 1)).toMatch(/model's fleet baseline 0\.98 Ω/);
+  });
+
+  it("without a model's baseline a forming unit has none to compare with", () => {
+    const t = forming();
+    t.baseline_source = [null, null, null];
+    t.model_baseline = null;
+    const s = paramSeries(t, "R", "absolute");
+    expect(s.baseline).toEqual([null, null, null]);
+    expect(s.segments[0].center).toBeNull();
+    expect(readoutText(s, 1)).toMatch(/no baseline/);
   });
 });

@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Response
 from sqlalchemy import ColumnElement, func, or_, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, undefer
 
 from backend.api.deps import CurrentReader, SessionDep, SessionsDep, SettingsDep, TrendImagesDep, requires
 from backend.api.params import ActuatorIdPath, AnalysisVersionQuery, Offset
@@ -43,6 +43,7 @@ from contract.api.schemas import (
     SearchText,
     TestsPublic,
 )
+from contract.api.thermal import MODEL_PATTERN
 from contract.errors import Conflict
 from db.models import Actuator, Baseline, TestRun
 
@@ -65,6 +66,16 @@ Sort = Literal[
 ]  # fmt: skip
 assert set(Sort.__args__) == {"health", *SORTS, *(f"-{k}" for k in SORTS)}  # type: ignore[attr-defined]
 JSON_BODY = [Depends(require_json)]
+ModelQuery = Annotated[
+    str | None,
+    Query(
+        min_length=1,
+        max_length=64,
+        pattern=MODEL_PATTERN,
+        description="only the actuators of this model (type), as in GET /fleet/models",
+        examples=["EMA-L5-24V"],
+    ),
+]
 
 
 @router.post(
@@ -116,14 +127,15 @@ def list_actuators(
     _: CurrentReader,
     status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
     q: Annotated[SearchText | None, Query(description="search in id and name")] = None,
+    model: ModelQuery = None,
     sort: Annotated[
         Sort, Query(description="field, '-' for descending; 'health' puts alarms first")
     ] = "health",
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Offset = 0,
 ) -> ActuatorsPublic:
-    """The fleet, with each actuator's health; filter by status, search, sort, paginate."""
-    where = _fleet_where(status, q)
+    """The fleet, with each actuator's health; filter by status, model, search; sort, paginate."""
+    where = _fleet_where(status, q, model)
     count = session.scalar(select(func.count()).select_from(Actuator).where(*where)) or 0
     stmt = select(Actuator).where(*where)
     stmt = stmt.order_by(*_order(sort), Actuator.actuator_id).limit(limit).offset(offset)
@@ -134,10 +146,12 @@ def list_actuators(
     return ActuatorsPublic(data=data, count=count)
 
 
-def _fleet_where(status: Sequence[str] | None, q: str | None) -> list[ColumnElement[bool]]:
+def _fleet_where(status: Sequence[str] | None, q: str | None, model: str | None) -> list[ColumnElement[bool]]:
     where: list[ColumnElement[bool]] = []
     if status:
         where.append(Actuator.status.in_(status))
+    if model:
+        where.append(Actuator.model == model)
     if q:
         like = f"%{q.lower()}%"
         where.append(or_(func.lower(Actuator.actuator_id).like(like), func.lower(Actuator.name).like(like)))
@@ -155,6 +169,7 @@ def fleet_table_csv(
     _: CurrentReader,
     status: Annotated[list[Literal["ok", "watch", "alarm", "unknown"]] | None, Query()] = None,
     q: Annotated[SearchText | None, Query(description="search in id and name")] = None,
+    model: ModelQuery = None,
     sort: Annotated[Sort, Query(description="as GET /actuators")] = "health",
 ) -> Response:
     """The fleet table as CSV (every actuator that matches, in the order asked): status, fault,
@@ -173,7 +188,9 @@ def fleet_table_csv(
         Actuator.open_alarms,
         Actuator.time_to_alarm,
     )
-    stmt = select(*fields).where(*_fleet_where(status, q)).order_by(*_order(sort), Actuator.actuator_id)
+    stmt = (
+        select(*fields).where(*_fleet_where(status, q, model)).order_by(*_order(sort), Actuator.actuator_id)
+    )
     rows = []
     for r in session.execute(stmt):
         f = forecast_public(r.time_to_alarm, r.status)
@@ -229,7 +246,9 @@ def _latest_tests(session: Session, rows: list[Actuator]) -> dict[int, TestRun]:
     ids = [a.latest_test_id for a in rows if a.latest_test_id is not None]
     if not ids:
         return {}
-    return {t.actuator_pk: t for t in session.scalars(select(TestRun).where(TestRun.id.in_(ids)))}
+    # With its assessment (a deferred column): the list gives each actuator's change_pct.
+    stmt = select(TestRun).where(TestRun.id.in_(ids)).options(undefer(TestRun.health))
+    return {t.actuator_pk: t for t in session.scalars(stmt)}
 
 
 def _baselines(session: Session, rows: list[Actuator]) -> dict[int, Baseline | None]:

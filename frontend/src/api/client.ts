@@ -7,7 +7,6 @@
 
 import createClient, { type Middleware } from "openapi-fetch";
 import type { components, paths } from "./schema";
-import type { Trend } from "../lib/trend";
 
 type S = components["schemas"];
 export type Actuator = S["ActuatorPublic"];
@@ -32,18 +31,9 @@ export type ListActuatorsQuery = NonNullable<paths["/api/v1/actuators"]["get"]["
 export type ListAlarmsQuery = NonNullable<paths["/api/v1/alarms"]["get"]["parameters"]["query"]>;
 
 /** Raw signals of one test with the identified model's current and speed (paper Fig. 9). */
-export interface RawSignals {
-  test_uid: string;
-  actuator_id: string;
-  sample_rate_hz: number | null;
-  t: number[];
-  u: number[];
-  i: number[];
-  w: number[];
-  x?: number[];
-  model_i?: number[];
-  model_w?: number[];
-}
+export type RawSignals = S["RawSignalsPublic"];
+/** A test's assessment against its baseline (GET /tests/{uid}: `health`). */
+export type TestHealth = S["TestHealthPublic"];
 
 export interface Problem {
   type?: string;
@@ -137,7 +127,8 @@ async function unwrap<T>(p: Promise<Result<T>>): Promise<T> {
 /** The API, one method per operation the dashboard uses. */
 export function createApi(opts: ApiOptions = {}) {
   const getKey = opts.getKey ?? (() => null);
-  const client = createClient<paths>({
+  // JSON answers only: the raw signals also come as NPY, which the dashboard never asks for.
+  const client = createClient<paths, "application/json">({
     baseUrl: opts.baseUrl ?? "",
     ...(opts.fetch ? { fetch: opts.fetch } : {}),
   });
@@ -196,11 +187,11 @@ export function createApi(opts: ApiOptions = {}) {
           params: { path: { actuator_id: id }, query: { limit } },
           ...sig(signal),
         }),
-      ) as Promise<unknown> as Promise<Trend>,
+      ),
     getTest: (uid: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/tests/{test_uid}", { params: { path: { test_uid: uid } }, ...sig(signal) })),
     raw: (uid: string, signal?: AbortSignal) =>
-      unwrap(client.GET("/api/v1/tests/{test_uid}/raw", { params: { path: { test_uid: uid } }, ...sig(signal) })) as Promise<unknown> as Promise<RawSignals>,
+      unwrap(client.GET("/api/v1/tests/{test_uid}/raw", { params: { path: { test_uid: uid } }, ...sig(signal) })),
     loopTrend: (id: string, signal?: AbortSignal) =>
       unwrap(client.GET("/api/v1/actuators/{actuator_id}/loop-trend", { params: { path: { actuator_id: id } }, ...sig(signal) })),
     listBaselines: (id: string, signal?: AbortSignal) =>

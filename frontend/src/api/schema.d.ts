@@ -9,7 +9,7 @@ export interface paths {
         };
         /**
          * List Actuators
-         * @description The fleet, with each actuator's health; filter by status, search, sort, paginate.
+         * @description The fleet, with each actuator's health; filter by status, model, search; sort, paginate.
          */
         get: operations["actuators-list_actuators"];
         put?: never;
@@ -1056,8 +1056,20 @@ export interface components {
             /** Actuator Id */
             actuator_id: string;
             baseline: components["schemas"]["BaselinePublic"] | null;
+            /**
+             * Baseline Source
+             * @description what the health is judged against: the actuator's own active baseline, or, while its own is still forming, its model's fleet baseline (the median of its like units); null: neither
+             */
+            baseline_source?: ("own" | "model") | null;
             /** Blame */
             blame: string[];
+            /**
+             * Change Pct
+             * @description each parameter's change at the latest accepted test against the baseline it is judged against (`baseline_source`) [%]; null while there is none
+             */
+            change_pct?: {
+                [key: string]: number;
+            } | null;
             constants: components["schemas"]["ConstantsModel"];
             /**
              * Created At
@@ -1919,17 +1931,13 @@ export interface components {
              * @description per parameter: n, median, scale (robust: Qn), q25, q75, min, max [SI]
              */
             parameters: {
-                [key: string]: {
-                    [key: string]: number;
-                };
+                [key: string]: components["schemas"]["ParameterDistributionPublic"];
             };
             /**
              * Units
              * @description actuator_id, status, value, z, outlier, outlier_parameters per unit
              */
-            units: {
-                [key: string]: unknown;
-            }[];
+            units: components["schemas"]["ModelUnitPublic"][];
         };
         /** ModelsPublic */
         ModelsPublic: {
@@ -1946,6 +1954,32 @@ export interface components {
             n_units: number;
             /** Outliers */
             outliers: number;
+        };
+        /**
+         * ModelUnitPublic
+         * @description One unit of a model: its value (the median of its last accepted tests, at 20 C), its robust
+         *     z-score per parameter and whether it is an outlier of its model.
+         */
+        ModelUnitPublic: {
+            /** Actuator Id */
+            actuator_id: string;
+            /** Outlier */
+            outlier: boolean;
+            /** Outlier Parameters */
+            outlier_parameters: string[];
+            /** Status */
+            status: string;
+            /**
+             * Value
+             * @description per parameter [SI]; null before its first test
+             */
+            value: {
+                [key: string]: number;
+            } | null;
+            /** Z */
+            z: {
+                [key: string]: number;
+            };
         };
         /**
          * OutlierPublic
@@ -1978,6 +2012,67 @@ export interface components {
             };
         };
         /**
+         * ParameterDistributionPublic
+         * @description One referred parameter over a model's units [SI].
+         */
+        ParameterDistributionPublic: {
+            /** Max */
+            max: number;
+            /** Median */
+            median: number;
+            /** Min */
+            min: number;
+            /**
+             * N
+             * @description units with a value
+             */
+            n: number;
+            /** Q25 */
+            q25: number;
+            /** Q75 */
+            q75: number;
+            /**
+             * Scale
+             * @description robust scale: Qn, at least a floor relative to the median
+             */
+            scale: number;
+        };
+        /**
+         * ParameterHealthPublic
+         * @description One parameter of a test's assessment against its baseline.
+         */
+        ParameterHealthPublic: {
+            /**
+             * Change Pct
+             * @description change against the baseline [%]
+             */
+            change_pct: number;
+            /**
+             * Cusum
+             * @description the CUSUM detectors after this test, up_/down_ watch and alarm [standard uncertainties]
+             */
+            cusum: {
+                [key: string]: number;
+            };
+            /**
+             * Level
+             * @enum {string}
+             */
+            level: "ok" | "watch" | "alarm";
+            /**
+             * Std Pct
+             * @description its standard uncertainty [%]
+             */
+            std_pct: number;
+            /**
+             * Z
+             * @description the change in standard uncertainties [-]
+             */
+            z: number;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
          * RawSignalsPublic
          * @description A test's stored signals as JSON columns: ``t`` [s] and ``u`` [V], ``i`` [A], ``w`` [rad/s],
          *     ``x`` [m] when recorded, ``model_i`` and ``model_w`` (the fitted model) for an accepted test.
@@ -1994,6 +2089,21 @@ export interface components {
              */
             bucket_samples?: number | null;
             /**
+             * I
+             * @description the measured current [A]
+             */
+            i?: (number | null)[] | null;
+            /**
+             * Model I
+             * @description the identified model's current [A]
+             */
+            model_i?: (number | null)[] | null;
+            /**
+             * Model W
+             * @description the identified model's speed [rad/s]
+             */
+            model_w?: (number | null)[] | null;
+            /**
              * N Samples
              * @description with max_points: the samples
              */
@@ -2004,6 +2114,21 @@ export interface components {
             t: (number | null)[];
             /** Test Uid */
             test_uid: string;
+            /**
+             * U
+             * @description the demand [V] (absent from the min/max view)
+             */
+            u?: (number | null)[] | null;
+            /**
+             * W
+             * @description the measured motor speed [rad/s]
+             */
+            w?: (number | null)[] | null;
+            /**
+             * X
+             * @description the position [m], when recorded
+             */
+            x?: (number | null)[] | null;
         } & {
             [key: string]: unknown;
         };
@@ -2177,6 +2302,40 @@ export interface components {
             until: string;
         };
         /**
+         * TestHealthPublic
+         * @description A test's assessment against the baseline it was compared with (empty parameters while
+         *     there is none).
+         */
+        TestHealthPublic: {
+            /** Blame */
+            blame: string[];
+            /** Faults */
+            faults: string[];
+            /**
+             * In Baseline
+             * @description the test is one of its baseline's members
+             */
+            in_baseline: boolean;
+            /** Parameters */
+            parameters: {
+                [key: string]: components["schemas"]["ParameterHealthPublic"];
+            };
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "ok" | "watch" | "alarm" | "unknown";
+            /** Test Id */
+            test_id: string;
+            /**
+             * Time S
+             * @description the test's time [s since the epoch]
+             */
+            time_s: number;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
          * TestPublic
          * @description A stored test and its analysis.
          */
@@ -2193,10 +2352,7 @@ export interface components {
             } | null;
             /** Baseline Id */
             baseline_id: number | null;
-            /** Health */
-            health: {
-                [key: string]: unknown;
-            } | null;
+            health: components["schemas"]["TestHealthPublic"] | null;
             /** N Samples */
             n_samples: number;
             /** Raw Available */
@@ -2584,6 +2740,11 @@ export interface components {
             };
             /** Baseline Id */
             baseline_id: (number | null)[];
+            /**
+             * Baseline Source
+             * @description what each test's change is against: its own baseline, or its model's fleet baseline (while its own forms, `model_baseline`); null: none to compare with
+             */
+            baseline_source?: (("own" | "model") | null)[] | null;
             /** Baselines */
             baselines: components["schemas"]["TrendBaselinePublic"][];
             clock: components["schemas"]["ClockPublic"];
@@ -2591,6 +2752,13 @@ export interface components {
             /** Forecasts */
             forecasts?: {
                 [key: string]: components["schemas"]["ForecastPublic"];
+            } | null;
+            /**
+             * Model Baseline
+             * @description the model's fleet baseline [SI] the forming tests are compared with (null: not in use)
+             */
+            model_baseline?: {
+                [key: string]: number;
             } | null;
             /** Parameters */
             parameters: {
@@ -2785,6 +2953,8 @@ export interface operations {
         parameters: {
             query?: {
                 limit?: number;
+                /** @description only the actuators of this model (type), as in GET /fleet/models */
+                model?: string | null;
                 /** @description rows to skip */
                 offset?: number;
                 /** @description search in id and name */
@@ -5128,6 +5298,8 @@ export interface operations {
     "actuators-fleet_table_csv": {
         parameters: {
             query?: {
+                /** @description only the actuators of this model (type), as in GET /fleet/models */
+                model?: string | null;
                 /** @description search in id and name */
                 q?: string | null;
                 /** @description as GET /actuators */

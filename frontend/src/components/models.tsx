@@ -71,10 +71,9 @@ function ModelCard({ model, refreshMs }: { model: string; refreshMs?: number }) 
         {outliers.length === 0
           ? "No outlier."
           : outliers.map((u, k) => (
-              <span key={String(u.actuator_id)}>
+              <span key={u.actuator_id}>
                 {k > 0 ? ", " : "Outliers: "}
-                <a href={actuatorHref(String(u.actuator_id))}>{String(u.actuator_id)}</a> (
-                {(u.outlier_parameters as string[]).join(", ")})
+                <a href={actuatorHref(u.actuator_id)}>{u.actuator_id}</a> ({u.outlier_parameters.join(", ")})
               </span>
             ))}
       </p>

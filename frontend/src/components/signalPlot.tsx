@@ -7,7 +7,7 @@ import { COLORS, FONT } from "./plotStyle";
 
 export interface SignalLine {
   label: string;
-  values: number[];
+  values: (number | null)[];
   kind: "measured" | "model";
 }
 
@@ -22,7 +22,8 @@ export function SignalPlot({
 }: {
   title: string;
   unit: string;
-  t: number[];
+  /** Sample times [s] (null: none, the API's columns are nullable). */
+  t: (number | null)[];
   lines: SignalLine[];
   fit?: number;
   height?: number;

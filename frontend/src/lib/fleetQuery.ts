@@ -24,13 +24,25 @@ export const DEFAULT_PAGE_SIZE = 50;
 export interface FleetQuery {
   q: string;
   status: Status[];
+  /** Only the actuators of this model ("" for every one). */
+  model: string;
   /** A field, "-field" for descending, or "health". */
   sort: string;
   page: number;
   pageSize: number;
 }
 
-export const DEFAULT_FLEET_QUERY: FleetQuery = { q: "", status: [], sort: "health", page: 1, pageSize: DEFAULT_PAGE_SIZE };
+export const DEFAULT_FLEET_QUERY: FleetQuery = {
+  q: "",
+  status: [],
+  model: "",
+  sort: "health",
+  page: 1,
+  pageSize: DEFAULT_PAGE_SIZE,
+};
+
+/** A model name the API admits (its `model` pattern); anything else is dropped from the URL. */
+const MODEL_RE = /^[A-Za-z0-9._:+ -]{1,64}$/;
 
 function validSort(s: string | null): string {
   if (!s) return "health";
@@ -48,6 +60,7 @@ export function parseFleetQuery(params: URLSearchParams): FleetQuery {
   return {
     q: (params.get("q") ?? "").slice(0, 100),
     status: STATUSES.filter((s) => status.includes(s)),
+    model: MODEL_RE.test(params.get("model") ?? "") ? (params.get("model") as string) : "",
     sort: validSort(params.get("sort")),
     page,
     pageSize: (PAGE_SIZES as readonly number[]).includes(size) ? size : DEFAULT_PAGE_SIZE,
@@ -59,6 +72,7 @@ export function fleetQueryToParams(q: FleetQuery): URLSearchParams {
   const p = new URLSearchParams();
   if (q.q.trim()) p.set("q", q.q.trim());
   if (q.status.length) p.set("status", q.status.join(","));
+  if (q.model) p.set("model", q.model);
   if (q.sort !== "health") p.set("sort", q.sort);
   if (q.page > 1) p.set("page", String(q.page));
   if (q.pageSize !== DEFAULT_PAGE_SIZE) p.set("size", String(q.pageSize));
@@ -69,6 +83,7 @@ export function fleetQueryToParams(q: FleetQuery): URLSearchParams {
 export function fleetApiQuery(q: FleetQuery): {
   q?: string;
   status?: Status[];
+  model?: string;
   sort: ApiSort;
   limit: number;
   offset: number;
@@ -76,6 +91,7 @@ export function fleetApiQuery(q: FleetQuery): {
   return {
     ...(q.q.trim() ? { q: q.q.trim() } : {}),
     ...(q.status.length ? { status: q.status } : {}),
+    ...(q.model ? { model: q.model } : {}),
     sort: q.sort as ApiSort, // parseFleetQuery admits only these
     limit: q.pageSize,
     offset: (q.page - 1) * q.pageSize,

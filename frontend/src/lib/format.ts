@@ -88,12 +88,13 @@ export function formatDuration(seconds: number): string {
   return `${(s / (365.25 * 86400)).toFixed(1)}${THIN}yr`;
 }
 
+/** A time-to-alarm projection (the API's `TimeToAlarmPublic`; null fields are absent ones). */
 export interface TimeToAlarm {
-  parameter?: string;
+  parameter?: string | null;
   seconds: number;
-  low_s?: number;
-  high_s?: number;
-  confidence?: number;
+  low_s?: number | null;
+  high_s?: number | null;
+  confidence?: number | null;
 }
 
 /** The pieces of a time-to-alarm projection: "3.7 d", " (2.6–5.0 d)", " · L". */
@@ -103,7 +104,7 @@ export function timeToAlarmParts(tta: TimeToAlarm | null | undefined): { main: s
   if (tta.seconds <= 0) return { main: "at threshold", range: "", param };
   const main = formatDuration(tta.seconds);
   let range = "";
-  if (tta.low_s !== undefined && tta.high_s !== undefined && Number.isFinite(tta.high_s)) {
+  if (tta.low_s !== undefined && tta.low_s !== null && tta.high_s !== undefined && tta.high_s !== null && Number.isFinite(tta.high_s)) {
     const [lo, hi] = [formatDuration(tta.low_s), formatDuration(tta.high_s)];
     const unit = (x: string) => x.split(THIN)[1];
     range = ` (${unit(lo) === unit(hi) ? `${lo.split(THIN)[0]}–${hi}` : `${lo}–${hi}`})`;

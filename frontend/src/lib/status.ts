@@ -1,5 +1,7 @@
 /** Health statuses and alarm states: order, words and glyphs (status never by colour alone). */
 
+import type { components } from "../api/schema";
+
 export type Status = "ok" | "watch" | "alarm" | "unknown";
 export type AlarmState = "active_unacknowledged" | "active_acknowledged" | "cleared_unacknowledged" | "cleared";
 export type Severity = "watch" | "alarm";
@@ -112,13 +114,8 @@ export function eventLabel(kind: string): string {
 }
 
 /** One parameter's health as of a test (a test's `health.parameters[p]`). */
-export interface ParamHealth {
-  change_pct: number;
-  std_pct: number;
-  z: number;
-  cusum: Record<string, number>;
-  level: "ok" | "watch" | "alarm";
-}
+/** One parameter of a test's assessment (the API's `ParameterHealthPublic`). */
+export type ParamHealth = components["schemas"]["ParameterHealthPublic"];
 
 /** Why a parameter has its level, in words: the change against its thresholds and how much of
  * the evidence the watch/alarm detector needs it has gathered (CUSUM over its decision interval). */

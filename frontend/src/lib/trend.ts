@@ -1,52 +1,23 @@
 /** The trend JSON (columnar, GET /actuators/{id}/trend) -> what the plots draw. */
 
-import { formatDateTime, formatNumber, formatPct, type Clock, type Forecast } from "./format";
+import type { components } from "../api/schema";
+import { formatDateTime, formatNumber, formatPct } from "./format";
 import { PARAMS, PARAM_INFO, type Param } from "./params";
 
-export interface TrendParameter {
-  value: (number | null)[];
-  std: (number | null)[];
-  change_pct: (number | null)[];
-  std_pct: (number | null)[];
-  /** As measured at the test's temperature (value, change_pct are referred to 20 C where the test
-   * had a temperature); absent from an older backend. */
-  measured?: (number | null)[];
-  measured_change_pct?: (number | null)[];
-}
+type S = components["schemas"];
 
-export interface TrendBaseline {
-  baseline_id: number;
-  state: "forming" | "active" | "superseded";
-  since: string;
-  reason: string;
-  activated_at: string | null;
-  parameters: Record<string, number> | null;
-}
+/** One parameter's columns: value, std [SI], change against the test's baseline and its std [%];
+ * ``measured`` and ``measured_change_pct`` as measured at the test's temperature (``value`` and
+ * ``change_pct`` are referred to 20 C where the test had one). */
+export type TrendParameter = S["TrendParameterPublic"];
 
-/** The columnar trend of one actuator, as the backend answers it. */
-export interface Trend {
-  actuator_id: string;
-  status: string;
-  t: string[];
-  test_uid: string[];
-  accepted: boolean[];
-  baseline_id: (number | null)[];
-  status_at_test: (string | null)[];
-  /** The analysis method's version of each point, and the points per version (absent from an older backend). */
-  analysis_version?: string[];
-  analysis_versions?: Record<string, number>;
-  thresholds: { watch_pct: Record<string, number>; alarm_pct: Record<string, number>; cusum_h?: number };
-  baselines: TrendBaseline[];
-  parameters: Record<string, TrendParameter>;
-  /** The actuator's forecast and one per parameter (absent from an older backend). */
-  forecast?: Forecast | null;
-  forecasts?: Record<string, Forecast> | null;
-  /** The clock of the times (the demo's runs a day a minute). */
-  clock?: Clock;
-  /** Each test's temperature [C] (null: none) and whether its values are referred to 20 C. */
-  temperature_c?: (number | null)[];
-  referred?: boolean[];
-}
+export type TrendBaseline = S["TrendBaselinePublic"];
+
+/** The columnar trend of one actuator (GET /actuators/{id}/trend), as the API's schema types it:
+ * one entry per test in every column, oldest first; ``temperature_c`` each test's temperature [C]
+ * and ``referred`` whether its values are referred to 20 C; ``baseline_source`` whether its change
+ * is against its own baseline or its model's (``model_baseline``, while its own forms). */
+export type Trend = S["TrendPublic"];
 
 export type TrendMode = "change" | "absolute";
 
@@ -81,6 +52,8 @@ export interface ParamSeries {
   refused: number[];
   /** Each test's baseline value in display units (null: none to compare with), for the readout. */
   baseline: (number | null)[];
+  /** What each test's baseline is: its own, or its model's fleet baseline while its own forms. */
+  baselineSource: ("own" | "model" | null)[];
   /** The display unit of `baseline` (the parameter's, whatever the mode). */
   baselineUnit: string;
   /** Each test's status as assessed then (null: refused or no baseline), for the hover readout. */
@@ -157,6 +130,9 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
   const watchPct = trend.thresholds.watch_pct[param];
   const alarmPct = trend.thresholds.alarm_pct[param];
   const byId = new Map(trend.baselines.map((b) => [b.baseline_id, b]));
+  // While its own baseline forms, a unit of a known model is compared with its model's.
+  const modelRef = (i: number) =>
+    trend.baseline_source?.[i] === "model" ? (trend.model_baseline?.[param] ?? undefined) : undefined;
   const runs = baselineRuns(trend.baseline_id);
   // Where one baseline hands over to the next: mid-way between their tests.
   const edge = (start: number) => (start === 0 ? x[0] : (x[start - 1] + x[start]) / 2);
@@ -173,7 +149,7 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
         alarm: alarmPct !== undefined ? [-alarmPct, alarmPct] : null,
       };
     }
-    const ref = r.id !== null ? byId.get(r.id)?.parameters?.[param] : undefined;
+    const ref = r.id !== null ? (byId.get(r.id)?.parameters?.[param] ?? modelRef(r.start)) : undefined;
     if (ref === undefined || ref === null) {
       return { from, to, baselineId: r.id, center: null, watch: null, alarm: null };
     }
@@ -203,10 +179,11 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
   }));
   const refused: number[] = [];
   for (let i = 0; i < n; i++) if (!trend.accepted[i]) refused.push(x[i]);
-  const baseline = trend.baseline_id.map((id) => {
-    const v = id === null ? undefined : byId.get(id)?.parameters?.[param];
+  const baseline = trend.baseline_id.map((id, i) => {
+    const v = id === null ? undefined : (byId.get(id)?.parameters?.[param] ?? modelRef(i));
     return v === undefined || v === null ? null : v * info.scale;
   });
+  const baselineSource = trend.baseline_id.map((_, i) => trend.baseline_source?.[i] ?? null);
   return {
     param,
     mode,
@@ -220,6 +197,7 @@ export function paramSeries(trend: Trend, param: Param, mode: TrendMode, x: numb
     breaks: runs.slice(1).map((r) => r.start),
     refused,
     baseline,
+    baselineSource,
     baselineUnit: info.displayUnit,
     status: trend.status_at_test ?? new Array(n).fill(null),
     measured,
@@ -269,7 +247,10 @@ export function readoutText(s: ParamSeries, i: number): string {
       ? `${formatPct(y, 1)} ± ${formatPct(sd, 1, false)}`
       : `${formatNumber(y, 4)} ± ${formatNumber(sd, 2)} ${s.unit}`;
   const b = s.baseline[i];
-  const against = b === null ? "no baseline" : `baseline ${formatNumber(b, 4)} ${s.baselineUnit}`;
+  const against =
+    b === null
+      ? "no baseline"
+      : `${s.baselineSource[i] === "model" ? "model's fleet baseline" : "baseline"} ${formatNumber(b, 4)} ${s.baselineUnit}`;
   const status = s.status[i];
   const t = s.temperature[i];
   const m = s.measured[i];

@@ -280,8 +280,8 @@ function History({ alarmId, version }: { alarmId: number; version: string }) {
             <div>
               <b>{eventLabel(e.kind)}</b> <span class="muted">by {e.actor}</span>
               {typeof e.detail["severity"] === "string" && <span class="muted"> · severity {String(e.detail["severity"])}</span>}
-              {Array.isArray(e.detail["parameters"]) && (e.detail["parameters"] as string[]).length > 0 && (
-                <> · <ParamList params={e.detail["parameters"] as string[]} /></>
+              {stringList(e.detail["parameters"]).length > 0 && (
+                <> · <ParamList params={stringList(e.detail["parameters"])} /></>
               )}
             </div>
             {typeof e.detail["comment"] === "string" && <div class="timeline-comment">“{String(e.detail["comment"])}”</div>}
@@ -293,4 +293,9 @@ function History({ alarmId, version }: { alarmId: number; version: string }) {
       ))}
     </ol>
   );
+}
+
+/** An event detail's list of names (the history's `detail` is free-form JSON): the strings in it. */
+function stringList(x: unknown): string[] {
+  return Array.isArray(x) ? x.filter((v): v is string => typeof v === "string") : [];
 }

@@ -31,6 +31,7 @@ import {
   type TimeToAlarm,
 } from "../lib/format";
 import { useDebounced, useNow, useResource } from "../lib/hooks";
+import { isParam } from "../lib/params";
 import { actuatorHref, href, navigate, replaceHash } from "../lib/router";
 import { STATUSES, STATUS_GLYPH, STATUS_HINT, STATUS_LABEL, faultLabel } from "../lib/status";
 
@@ -64,7 +65,8 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
   const summary = useResource("summary", (s) => api.fleetSummary(s), { refreshMs });
   useEffect(() => setSeeding(Boolean(summary.data?.seeding)), [summary.data]);
 
-  const filtered = query.q.trim() !== "" || query.status.length > 0;
+  const filtered = query.q.trim() !== "" || query.status.length > 0 || query.model !== "";
+  const models = useResource("models", (s) => api.listModels(s), { refreshMs });
   const data = list.data;
   const pages = data ? pageCount(data.count, query.pageSize) : 1;
   // A page past the end (the fleet shrank, or a hand-typed URL): go to the last one.
@@ -166,12 +168,17 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
             class="btn btn-ghost btn-sm"
             onClick={() => {
               setSearch("");
-              setQuery({ ...query, q: "", status: [], page: 1 }, true);
+              setQuery({ ...query, q: "", status: [], model: "", page: 1 }, true);
             }}
           >
             Clear filters
           </button>
         )}
+        <ModelSelect
+          model={query.model}
+          models={(models.data?.data ?? []).map((m) => m.model)}
+          onModel={(model) => setQuery({ ...query, model, page: 1 }, true)}
+        />
         <SortSelect sort={query.sort} onSort={(sort) => setQuery({ ...query, sort, page: 1 }, true)} />
         <ExportButtons label="Export the fleet table" files={[{ path: fleetCsvPath(apiQuery), name: "fleet.csv", text: "CSV" }]} />
       </div>
@@ -189,14 +196,15 @@ export function FleetPage({ params }: { params: URLSearchParams }) {
         <EmptyState title="No actuator matches" icon="⌕">
           <p>
             Nothing {query.q ? <>matches “{query.q}”</> : null}
-            {query.status.length ? <> with status {query.status.map((s) => STATUS_LABEL[s]).join(" or ")}</> : null}.
+            {query.status.length ? <> with status {query.status.map((s) => STATUS_LABEL[s]).join(" or ")}</> : null}
+            {query.model ? <> of model {query.model}</> : null}.
           </p>
           <button
             type="button"
             class="btn"
             onClick={() => {
               setSearch("");
-              setQuery({ ...query, q: "", status: [], page: 1 }, true);
+              setQuery({ ...query, q: "", status: [], model: "", page: 1 }, true);
             }}
           >
             Clear filters
@@ -265,6 +273,25 @@ const SORT_CHOICES: [string, string][] = [
   ["name", "Name"],
 ];
 
+/** The like-units filter: the actuators of one model (absent while no actuator has a model). */
+function ModelSelect({ model, models, onModel }: { model: string; models: string[]; onModel: (m: string) => void }) {
+  if (!models.length && !model) return null;
+  const list = model && !models.includes(model) ? [model, ...models] : models;
+  return (
+    <label class="sort-select">
+      <span>Model</span>
+      <select value={model} onChange={(e: JSX.TargetedEvent<HTMLSelectElement>) => onModel(e.currentTarget.value)} data-testid="model-select">
+        <option value="">Every model</option>
+        {list.map((m) => (
+          <option key={m} value={m}>
+            {m}
+          </option>
+        ))}
+      </select>
+    </label>
+  );
+}
+
 function SortSelect({ sort, onSort }: { sort: string; onSort: (s: string) => void }) {
   const known = SORT_CHOICES.some(([v]) => v === sort);
   return (
@@ -321,10 +348,13 @@ function SortHeader({
 
 function FleetRow({ a, now }: { a: Actuator; now: number }) {
   // The API's worst change (from the health series) with the sign of latest against baseline.
-  const sign = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
+  // The API's signed change of the worst parameter, against the baseline in use (the model's
+  // while the actuator's own forms); from an older API, the sign of latest against baseline.
+  const given = a.worst_parameter && isParam(a.worst_parameter) ? (a.change_pct?.[a.worst_parameter] ?? null) : null;
+  const sign = given ?? signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
   const shown = a.worst_change_pct ?? sign;
   const change = shown === null ? null : sign === null ? null : sign < 0 ? -Math.abs(shown) : Math.abs(shown);
-  const tta = a.time_to_alarm as TimeToAlarm | null;
+  const tta: TimeToAlarm | null = a.time_to_alarm;
   const ttaParts = timeToAlarmParts(tta);
   const link = actuatorHref(a.actuator_id);
   return (
@@ -352,6 +382,11 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
           <span class={`change change-${a.status}`}>
             {change !== null ? formatPct(change) : formatPct(shown, 1, false)}
             <span class="change-param">{a.worst_parameter}</span>
+            {a.baseline_source === "model" && (
+              <span class="change-source" title="against its model's fleet baseline while its own forms" data-testid="against-model">
+                vs model
+              </span>
+            )}
           </span>
         ) : (
           <span class="muted">{a.status === "unknown" ? "baseline forming" : "—"}</span>
@@ -387,10 +422,11 @@ function FleetRow({ a, now }: { a: Actuator; now: number }) {
 }
 
 /** GET /api/v1/fleet.csv with the table's filters and order (every page). */
-function fleetCsvPath(q: { q?: string; status?: string[]; sort: string }): string {
+function fleetCsvPath(q: { q?: string; status?: string[]; model?: string; sort: string }): string {
   const p = new URLSearchParams();
   if (q.q) p.set("q", q.q);
   for (const s of q.status ?? []) p.append("status", s);
+  if (q.model) p.set("model", q.model);
   p.set("sort", q.sort);
   return `/api/v1/fleet.csv?${p.toString()}`;
 }

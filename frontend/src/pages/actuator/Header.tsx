@@ -7,6 +7,7 @@ import { RebaselineDialog } from "../../components/dialogs";
 import { ErrorPanel, ParamList, StatusBadge, Time } from "../../components/ui";
 import { useApp } from "../../context";
 import { roleMay } from "../../lib/auth";
+import { isParam } from "../../lib/params";
 import { formatCount, formatDateTime, formatPct, formatRelative, forecastText, signedChange, type Clock } from "../../lib/format";
 import { useNow, useResource } from "../../lib/hooks";
 import { rerunLink } from "../../lib/settings";
@@ -38,7 +39,9 @@ export function Header({
   const loopBy = loops.data?.data[0] ? `closed loop on ${loops.data.data[0].gateway}` : undefined;
   const live = looped ? rerunLink(rerunUrl, a.actuator_id) : null;
   const role = keys.role();
-  const change = signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
+  // The API's signed change against the baseline in use (the model's while the own one forms).
+  const given = a.worst_parameter && isParam(a.worst_parameter) ? (a.change_pct?.[a.worst_parameter] ?? null) : null;
+  const change = given ?? signedChange(a.latest?.parameters, a.baseline?.parameters, a.worst_parameter);
   const forecast = a.forecast;
   const ft = forecastText(forecast, clock);
   const fit = a.latest?.fit_percent?.overall;
@@ -147,6 +150,11 @@ export function Header({
             {a.worst_parameter ? (
               <>
                 {formatPct(change ?? a.worst_change_pct)} <span class="muted">{a.worst_parameter}</span>
+                {a.baseline_source === "model" && (
+                  <span class="change-source" data-testid="against-model" title="its own baseline is still forming">
+                    vs {a.model ?? "model"} fleet baseline
+                  </span>
+                )}
               </>
             ) : (
               "—"

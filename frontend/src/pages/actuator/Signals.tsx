@@ -14,8 +14,8 @@ export function Signals({ uid, onLatest }: { uid: string; onLatest?: () => void 
   const lines = useMemo(() => {
     const r = raw.data;
     if (!r) return null;
-    const cur: SignalLine[] = [{ label: "measured", values: r.i, kind: "measured" }];
-    const spd: SignalLine[] = [{ label: "measured", values: r.w, kind: "measured" }];
+    const cur: SignalLine[] = r.i ? [{ label: "measured", values: r.i, kind: "measured" }] : [];
+    const spd: SignalLine[] = r.w ? [{ label: "measured", values: r.w, kind: "measured" }] : [];
     if (r.model_i) cur.push({ label: "model", values: r.model_i, kind: "model" });
     if (r.model_w) spd.push({ label: "model", values: r.model_w, kind: "model" });
     return { cur, spd };

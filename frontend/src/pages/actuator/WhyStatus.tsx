@@ -3,7 +3,7 @@
 import { useResource } from "../../lib/hooks";
 import { useApp } from "../../context";
 import { PARAMS } from "../../lib/params";
-import { whyLevel, type ParamHealth } from "../../lib/status";
+import { whyLevel } from "../../lib/status";
 import type { Trend } from "../../lib/trend";
 
 /** "Why this status": each parameter's change against its thresholds and the detector's evidence,
@@ -11,7 +11,7 @@ import type { Trend } from "../../lib/trend";
 export function WhyStatus({ uid, trend, status }: { uid: string; trend: Trend; status: string }) {
   const { api } = useApp();
   const t = useResource(`why:${uid}`, (s) => api.getTest(uid, s));
-  const per = (t.data?.health as { parameters?: Record<string, ParamHealth> } | null | undefined)?.parameters;
+  const per = t.data?.health?.parameters;
   if (!per || status === "unknown") return null;
   const th = trend.thresholds;
   // The parameters worth a word: not ok, or past half their watch threshold; else the largest.
