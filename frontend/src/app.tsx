@@ -1,5 +1,6 @@
 /** The application shell: header with navigation and sign-in, the routed page, notifications. */
 
+import "./styles/topbar.css";
 import { useCallback, useEffect, useMemo, useState } from "preact/hooks";
 import type { Api } from "./api/client";
 import { KeyBadge, RerunDialog, SignInDialog } from "./components/dialogs";

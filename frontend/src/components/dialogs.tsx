@@ -1,5 +1,6 @@
 /** The dialogs for actions: sign in, acknowledge an alarm, re-baseline, the live-view URL. */
 
+import "../styles/dialogs.css";
 import type { JSX } from "preact";
 import { useState } from "preact/hooks";
 import { asApiError, type Alarm, type ApiError } from "../api/client";

@@ -1,6 +1,7 @@
 /** Like units on the fleet page: per model, the distribution of each referred parameter over its
  * units (median, robust scale, range) and the units flagged as outliers of their model. */
 
+import "../styles/like-units.css";
 import type { ModelDistribution } from "../api/client";
 import { useApp } from "../context";
 import { formatNumber } from "../lib/format";

@@ -1,5 +1,6 @@
 /** A test's recorded signal against the model's simulated output, in uPlot (drag to zoom). */
 
+import "../styles/trends.css";
 import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
 import { formatNumber } from "../lib/format";

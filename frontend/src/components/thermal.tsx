@@ -2,6 +2,7 @@
  * use, those fitted from its own tests (flagged when far from the material's), and whether it is an
  * outlier of its model. */
 
+import "../styles/like-units.css";
 import type { Actuator } from "../api/client";
 import { formatNumber } from "../lib/format";
 

@@ -1,5 +1,6 @@
 /** A trend small multiple in uPlot: bands, whiskers, baseline changes, refused tests, drag to zoom. */
 
+import "../styles/trends.css";
 import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
 import { forecastText, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";

@@ -1,5 +1,7 @@
 /** Small building blocks shared by the pages. */
 
+import "../styles/badges.css";
+import "../styles/states.css";
 import type { ComponentChildren, JSX } from "preact";
 import { useEffect, useRef, useState } from "preact/hooks";
 import { asApiError, errorAdvice, type ApiError } from "../api/client";

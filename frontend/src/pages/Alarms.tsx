@@ -1,5 +1,6 @@
 /** Alarms: filter by state and severity, acknowledge, and who did what and when. */
 
+import "../styles/alarms.css";
 import { Fragment } from "preact";
 import { useState } from "preact/hooks";
 import type { Alarm } from "../api/client";

@@ -1,5 +1,6 @@
 /** Fleet overview: summary by status, search, filter, sort, server-side pages, auto-refresh. */
 
+import "../styles/fleet.css";
 import type { JSX } from "preact";
 import { useEffect, useLayoutEffect, useRef, useState } from "preact/hooks";
 import type { Actuator } from "../api/client";

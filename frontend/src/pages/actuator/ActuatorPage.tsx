@@ -3,6 +3,7 @@
  * The page is keyed by actuator id (app.tsx) and built from one component per card, each in its own
  * module of this folder. */
 
+import "../../styles/actuator.css";
 import { useApp } from "../../context";
 import { formatCount, formatDateTime } from "../../lib/format";
 import { useResource } from "../../lib/hooks";
