@@ -480,6 +480,17 @@ describe("like units", () => {
       if (outliers.length === 0) assert.equal(text, "No outlier.");
       else for (const id of outliers) assert.match(text, new RegExp(id));
     }
+    // The model select keeps one model's units, as GET /actuators?model= does, and says so in the URL.
+    for (const name of names) {
+      await page.selectOption("[data-testid=model-select]", name);
+      const want = (await apiGet(server.url, `api/v1/actuators?model=${encodeURIComponent(name)}&sort=actuator_id`)).data.map((a) => a.actuator_id);
+      assert.deepEqual(want, Object.keys(seed.models).filter((id) => seed.models[id] === name).sort());
+      const got = await waitRows(page, (r) => r.length === want.length && r.every((x) => want.includes(x.id)), `model ${name}`);
+      assert.deepEqual(got.map((r) => r.id).sort(), want);
+      assert.match(decodeURIComponent(await page.evaluate(() => location.hash)), new RegExp(`model=${name}`));
+    }
+    await page.selectOption("[data-testid=model-select]", "");
+    await waitRows(page, (r) => r.length === Object.keys(seed.status).length, "every model again");
     page.assertNoErrors();
     await page.context().close();
   });
