@@ -468,10 +468,11 @@ describe("like units", () => {
       assert.deepEqual(shown.map((r) => r.p), ["R", "L", "D", "J", "Kt", "Ke"].filter((p) => api.parameters[p]));
       for (const { p, cells } of shown) {
         const q = api.parameters[p];
-        assert.equal(Number(cells[1]), q.n, `${name} ${p}: units with a value`);
-        close(num(cells[2]), q.median, `${name} ${p} median`);
-        close(num(cells[3]), (100 * q.scale) / q.median, `${name} ${p} robust spread [%]`, 2);
-        const [lo, hi] = cells[4].split("–").map(num);
+        // The cells after the parameter's name: units, median, robust spread [%], range.
+        assert.equal(Number(cells[0]), q.n, `${name} ${p}: units with a value`);
+        close(num(cells[1]), q.median, `${name} ${p} median`);
+        close(num(cells[2]), (100 * q.scale) / q.median, `${name} ${p} robust spread [%]`, 2);
+        const [lo, hi] = cells[3].split("–").map(num);
         close(lo, q.min, `${name} ${p} min`);
         close(hi, q.max, `${name} ${p} max`);
       }

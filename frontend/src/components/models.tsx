@@ -41,7 +41,9 @@ function ModelCard({ model, refreshMs }: { model: string; refreshMs?: number }) 
       <h3>
         {model} <span class="muted small">{d.n_units} units</span>
       </h3>
-      <table class="table">
+      {/* A card per parameter on a phone, like the other tables: nothing scrolls sideways. */}
+      <table class="table table-cards">
+        <caption class="visually-hidden">{model}: each parameter at 20 °C over its units</caption>
         <thead>
           <tr>
             <th scope="col">Parameter</th>
@@ -56,11 +58,17 @@ function ModelCard({ model, refreshMs }: { model: string; refreshMs?: number }) 
             const q = d.parameters[p];
             return (
               <tr key={p} data-param={p}>
-                <td>{p}</td>
-                <td class="num">{q.n}</td>
-                <td class="num">{formatNumber(q.median, 4)}</td>
-                <td class="num">{formatNumber((100 * q.scale) / q.median, 2)} %</td>
-                <td class="num">
+                <th scope="row">{p}</th>
+                <td class="num" data-label="Units">
+                  {q.n}
+                </td>
+                <td class="num" data-label="Median">
+                  {formatNumber(q.median, 4)}
+                </td>
+                <td class="num" data-label="Spread (robust)">
+                  {formatNumber((100 * q.scale) / q.median, 2)} %
+                </td>
+                <td class="num" data-label="Range">
                   {formatNumber(q.min, 4)} – {formatNumber(q.max, 4)}
                 </td>
               </tr>

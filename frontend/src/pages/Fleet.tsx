@@ -279,7 +279,7 @@ function ModelSelect({ model, models, onModel }: { model: string; models: string
   if (!models.length && !model) return null;
   const list = model && !models.includes(model) ? [model, ...models] : models;
   return (
-    <label class="sort-select">
+    <label class="model-select">
       <span>Model</span>
       <select value={model} onChange={(e: JSX.TargetedEvent<HTMLSelectElement>) => onModel(e.currentTarget.value)} data-testid="model-select">
         <option value="">Every model</option>
