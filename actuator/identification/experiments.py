@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +48,7 @@ __all__ = [
     "WINDING_STEPS",
     "ChangeExperiment",
     "FitExample",
+    "RunSettings",
     "change_experiment",
     "derive_seeds",
     "fit_example",
@@ -61,6 +63,15 @@ FIT_NAMES: tuple[str, ...] = ("current", "speed", "overall")
 
 WINDING_STEPS: tuple[tuple[float, float], ...] = ((1.0, 1.0), (1.20, 1.13), (1.50, 1.20))
 """``(L factor, R factor)`` of the three tests of the paper's section 6.2 (Fig. 11)."""
+
+
+class RunSettings(TypedDict, total=False):
+    """How each test of an experiment runs (the keywords of `change_experiment` after ``name``)."""
+
+    duration_s: float  # [s]
+    rate_hz: float  # [Hz]
+    design: PerturbationDesign | None
+    noise: SensorNoise | None
 
 
 @dataclass(frozen=True)
@@ -324,10 +335,7 @@ def friction_experiment(
     n_tests: int = 7,
     final_increase: float = 0.6,
     params: PhysicalParams = REFERENCE,
-    duration_s: float = 4.0,
-    rate_hz: float = 1000.0,
-    design: PerturbationDesign | None = None,
-    noise: SensorNoise | None = None,
+    **test: Unpack[RunSettings],
 ) -> ChangeExperiment:
     """Increasing friction (the paper's section 6.1, Fig. 10).
 
@@ -345,14 +353,9 @@ def friction_experiment(
         Relative friction increase at the last test [-] (0.6: +60 %).
     params : PhysicalParams
         Nominal actuator [SI] (default: the reference actuator).
-    duration_s : float
-        Length of each test [s].
-    rate_hz : float
-        Sample rate [Hz].
-    design : PerturbationDesign, optional
-        Excitation (default: `PerturbationDesign()`).
-    noise : SensorNoise, optional
-        Sensor noise (default: the reference noise).
+    **test
+        ``duration_s``, ``rate_hz``, ``design``, ``noise``: each test's length [s], sample rate
+        [Hz], excitation and sensor noise, as in `change_experiment` (`RunSettings`).
 
     Returns
     -------
@@ -368,10 +371,7 @@ def friction_experiment(
         seed=seed,
         nominal=params,
         name=f"increasing friction: D +0 to +{100 * final_increase:g} % over {n_tests} tests",
-        duration_s=duration_s,
-        rate_hz=rate_hz,
-        design=design,
-        noise=noise,
+        **test,
     )
 
 
@@ -380,10 +380,7 @@ def winding_experiment(
     seed: int,
     steps: Sequence[tuple[float, float]] = WINDING_STEPS,
     params: PhysicalParams = REFERENCE,
-    duration_s: float = 4.0,
-    rate_hz: float = 1000.0,
-    design: PerturbationDesign | None = None,
-    noise: SensorNoise | None = None,
+    **test: Unpack[RunSettings],
 ) -> ChangeExperiment:
     """Increased inductance and resistance (the paper's section 6.2, Fig. 11).
 
@@ -398,14 +395,9 @@ def winding_experiment(
         Multipliers of L and R for each test [-].
     params : PhysicalParams
         Nominal actuator [SI] (default: the reference actuator).
-    duration_s : float
-        Length of each test [s].
-    rate_hz : float
-        Sample rate [Hz].
-    design : PerturbationDesign, optional
-        Excitation (default: `PerturbationDesign()`).
-    noise : SensorNoise, optional
-        Sensor noise (default: the reference noise).
+    **test
+        ``duration_s``, ``rate_hz``, ``design``, ``noise``: each test's length [s], sample rate
+        [Hz], excitation and sensor noise, as in `change_experiment` (`RunSettings`).
 
     Returns
     -------
@@ -418,10 +410,7 @@ def winding_experiment(
         seed=seed,
         nominal=params,
         name="increased inductance and resistance",
-        duration_s=duration_s,
-        rate_hz=rate_hz,
-        design=design,
-        noise=noise,
+        **test,
     )
 
 
