@@ -67,7 +67,7 @@ def trend_csv(trend: dict[str, Any]) -> str:
     parameter its value and std [SI] and its change against its baseline and that change's std [%].
 
     For a test with a temperature the values are referred to 20 C, as the assessment used them.
-    ``trend`` is `backend.services.health.trend_data`'s dict."""
+    ``trend`` is `backend.services.trend.trend_data`'s dict."""
     header = ["time [UTC]", "test_uid", "accepted", "status", "baseline_id", TEMPERATURE]
     for p in PARAMS:
         u = PARAMETER_UNITS[p]

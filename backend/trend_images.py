@@ -21,8 +21,8 @@ from sqlalchemy.orm import Session
 
 from backend.errors import Problem
 from backend.plots import TrendData, render_trend
-from backend.services.health import trend_plot_input
 from backend.services.lookup import get_actuator
+from backend.services.trend import trend_plot_input
 
 __all__ = ["RENDER_RETRY_AFTER_S", "TrendImages"]
 

@@ -2,7 +2,7 @@
 
 - ``ingest``: store an upload idempotently (its analysis, the actuator's health), register actuators;
 - ``analysis``: parse and analyse uploads in a process pool;
-- ``health``: baselines, assessment, thresholds, the trend, forecasts;
+- ``health``: baselines, assessment, thresholds, forecasts; ``trend``: the trend they make;
 - ``baselines``: which baseline an actuator's tests are compared with, and since when;
 - ``alarms``: the ISA-18.2 alarm lifecycle; ``alarm_hysteresis``: when an alarm may clear or
   soften; ``alarm_timers``: shelving that ends, escalation of unacknowledged alarms;

@@ -22,14 +22,13 @@ from backend.services.health import (
     effective_thresholds,
     rebaseline,
     refresh_health,
-    trend_data,
-    trend_json,
     validate_thresholds,
 )
 from backend.services.ingest import register_actuator
 from backend.services.like_units import reform_baseline, thermal_of, update_fleet_value
 from backend.services.lookup import get_actuator
 from backend.services.public import actuator_public, baseline_public, forecast_public, test_public
+from backend.services.trend import trend_data, trend_json
 from backend.trend_images import load_trend
 from contract.api.health import ThresholdsPublic, TrendPublic
 from contract.api.schemas import (
