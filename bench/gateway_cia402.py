@@ -4,6 +4,11 @@
    and the gateway's `Cia402Service` on one virtual bus, all N tests at once at 1 kHz with the
    SYNC paced by the wall clock: records, samples lost (none allowed), late SYNCs, and the CPU of
    the gateway's threads against the drives' threads, per drive, beside the DBC profile's.
+   **Frames**: a tap on the bus (a third listener, as a logger would be) keeps every frame; the
+   tests are read back from it (`gateway.cia402.log_reader`) and, per drive, its SYNCs, demands
+   and TPDOs counted against one of each per sample: a frame lost anywhere on the way (not sent,
+   not delivered, answered after the next SYNC) shows as a missing TPDO, and the read-back
+   records must equal the live ones sample for sample.
 2. **Against the DBC profile**: each record's test (its unit, its seed) is run again on the DBC
    profile's simulated node and captured through `gateway.can.capture`; the estimates of the two
    records differ by |a - b| / std, which must stay below 0.2.
@@ -64,6 +69,7 @@ def realtime(n: int = 4, duration_s: float = 4.0, seed: int = 3) -> dict[str, An
     fleet = simulated_fleet(n, seed=seed)
     host = DriveHost(can.Bus(interface="virtual", channel=ch), [SimulatedDrive(c) for c in fleet])
     drive_ids = _drive_threads(host)
+    tap = can.Bus(interface="virtual", channel=ch)  # queues every frame (unbounded) for `frames`
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Cia402Config(
             plan=CiaPlan(duration_s=duration_s, rate_hz=1000.0),
@@ -93,8 +99,10 @@ def realtime(n: int = 4, duration_s: float = 4.0, seed: int = 3) -> dict[str, An
             svc.close()
             cpu = time.process_time() - cpu0
             host.close()
+    heard = _drain(tap)
     lost = sum(r["capture"]["lost_samples"] for r in svc.records)
     return {
+        "frames": frame_counts(heard, svc.records),
         "n": n,
         "records": svc.records,
         "failures": svc.attempt_failures,
@@ -107,6 +115,49 @@ def realtime(n: int = 4, duration_s: float = 4.0, seed: int = 3) -> dict[str, An
         "worst_late_ms": 1e3 * stats.worst_late_s,
         "fleet": fleet,
     }
+
+
+def _drain(bus: can.BusABC) -> list[can.Message]:
+    out = []
+    while (msg := bus.recv(timeout=0)) is not None:
+        out.append(msg)
+    bus.shutdown()
+    return out
+
+
+def frame_counts(frames: list[can.Message], live: list[dict[str, Any]]) -> dict[str, Any]:
+    """What the tap heard of each test: per drive its samples (SYNCs with its demand), the TPDO
+    frames it answered with, the samples missing a TPDO, exact copies, and whether the tests read
+    back from the frames equal the live records (every sample of i, w, x and the demand)."""
+    from gateway.cia402.drive_config import load_drive_config
+    from gateway.cia402.eds import load_eds
+    from gateway.cia402.log_reader import tests_from_cia402_log
+    from gateway.cia402.vendors import load_vendors
+
+    frames = sorted(frames, key=lambda m: m.timestamp)
+    back = tests_from_cia402_log(frames, load_eds(), load_vendors(), load_drive_config(None))
+    by_id = {r["actuator_id"]: r for r in live}
+    out: dict[str, Any] = {"sync": sum(1 for m in frames if m.arbitration_id == 0x080), "drives": {}}
+    for t in back:
+        rec = t.record
+        if rec is None or t.actuator_id not in by_id:
+            out["drives"][t.actuator_id or f"node {t.node_id}"] = {"error": t.failure}
+            continue
+        n = rec["capture"]["samples"]
+        # the test's frames: from its first SYNC to the SYNC after its last (two TPDOs a sample)
+        syncs = [m.timestamp for m in frames if m.arbitration_id == 0x080 and m.timestamp >= t.started]
+        end = syncs[n] if len(syncs) > n else float("inf")
+        ids = (0x180 + t.node_id, 0x280 + t.node_id)
+        tpdo = sum(1 for m in frames if m.arbitration_id in ids and t.started <= m.timestamp < end)
+        same = rec["signals"] == by_id[t.actuator_id]["signals"]
+        out["drives"][t.actuator_id] = {
+            "samples": n,
+            "missing": rec["capture"]["lost_samples"],
+            "repeated": rec["capture"]["repeated_frames"],
+            "tpdo_heard": tpdo,
+            "same_as_live": same,
+        }
+    return out
 
 
 def dbc_record(
@@ -148,6 +199,23 @@ def report(n: int = 4, dbc_cpu_per_drive_s: float | None = None) -> None:
         f"{'' if ok else ' FAILED: ' + str(rt['failures'])}; "
         f"{rt['wall_s']:.2f} s wall for the 4 s tests; {rt['cycles']} SYNC cycles, {rt['late']} late by more "
         f"than half a period (worst {rt['worst_late_ms']:.1f} ms)"
+    )
+    fr = rt["frames"]
+    drives = fr["drives"].values()
+    missing = sum(d.get("missing", 0) for d in drives)
+    frames_lost = sum(max(0, 2 * d["samples"] - d["tpdo_heard"]) for d in drives if "samples" in d)
+    same = all(d.get("same_as_live") for d in drives) and len(fr["drives"]) == n
+    late = "" if not missing else f" ({missing - frames_lost} null samples: answered after the next SYNC)"
+    print(
+        f"   frames on the bus (a tap, read back by gateway.cia402.log_reader): {fr['sync']} SYNC; "
+        + ", ".join(
+            f"{aid} {d['samples']} samples, {d['tpdo_heard']}/{2 * d['samples']} TPDO, {d['missing']} missing"
+            if "samples" in d
+            else f"{aid}: {d['error']}"
+            for aid, d in sorted(fr["drives"].items())
+        )
+        + f"; {'no frame lost' if frames_lost == 0 else f'{frames_lost} TPDO frame(s) lost'}{late}"
+        + f"; read-back records {'equal' if same else 'DIFFER from'} the live ones"
     )
     per = rt["cpu_gateway_s"] / n / rt["wall_s"]
     dbc = (

@@ -82,3 +82,59 @@ def test_cia402_options_need_a_cia402_log(tmp_path: Path, capsys: pytest.Capture
         main(["analyze", "--can-log", str(tmp_path / "x.blf"), "--profile", "dbc", "--eds", "d.eds"])
     assert exit_.value.code == 2
     assert "--eds reads CiA 402 logs: drop --profile dbc" in capsys.readouterr().err
+
+
+def test_a_logger_on_the_bus_gives_every_drives_test_of_a_parallel_run(tmp_path: Path) -> None:
+    # two drives tested at once on one SYNC (lock-step), a third bus as the logger: the reader
+    # finds both tests in the one log, each equal to its live record sample for sample
+    import time
+
+    from gateway.cia402.drive_config import load_drive_config
+    from gateway.cia402.drive_test import CiaPlan
+    from gateway.cia402.eds import load_eds
+    from gateway.cia402.log_reader import is_cia402_log, tests_from_cia402_log
+    from gateway.cia402.service import Cia402Config, Cia402Service, run
+    from gateway.cia402.sim_drive import MODE_CST, DriveHost, SimulatedDrive
+    from gateway.cia402.vendors import load_vendors
+    from gateway.service.spool import Spool
+    from gateway.sim.fleet import simulated_fleet
+
+    channel = unique_channel("cia-tap")
+    fleet = simulated_fleet(2, seed=5)
+    drives = [SimulatedDrive(fleet[0]), SimulatedDrive(fleet[1], modes=(MODE_CST,))]
+    tap = can.Bus(interface="virtual", channel=channel)
+    host = DriveHost(can.Bus(interface="virtual", channel=channel), drives, watchdog_s=1.0)
+    config = Cia402Config(plan=CiaPlan(duration_s=0.6, rate_hz=500.0), test_every_s=None, lockstep=True)
+    gateway_bus = can.Bus(interface="virtual", channel=channel)
+    svc = Cia402Service(gateway_bus, Spool(tmp_path / "spool"), None, config)
+    try:
+        svc.once = True
+        t0 = time.monotonic()
+        run(svc, lambda: len([d for d in svc.drives.values() if d.ident]) == 2 or time.monotonic() - t0 > 10)
+        svc.start_once()
+        run(svc, lambda: svc.once_done or time.monotonic() - t0 > 60)
+    finally:
+        svc.close()
+        host.close()
+    frames = []
+    while (msg := tap.recv(timeout=0)) is not None:
+        frames.append(msg)
+    tap.shutdown()
+    assert svc.once_done and len(svc.records) == 2
+    assert is_cia402_log(frames)
+    back = tests_from_cia402_log(frames, load_eds(), load_vendors(), load_drive_config(None))
+    assert sorted(t.actuator_id or "" for t in back) == ["EMA-0001", "EMA-0002"]
+    live = {r["actuator_id"]: r for r in svc.records}
+    for t in back:
+        assert t.record is not None, t.failure
+        mine, theirs = t.record, live[t.actuator_id]
+        assert mine.get("input") == theirs.get("input")
+        if theirs["capture"]["lost_samples"] == 0:
+            assert mine["signals"] == theirs["signals"]
+            continue
+        # a loaded host held a drive's answer past the 0.5 s wait: the gateway's clock and the
+        # logger's timestamps may then slot that one late frame differently; every other sample agrees
+        for k in ("i", "w", "x"):
+            pairs = zip(mine["signals"][k], theirs["signals"][k], strict=True)
+            differ = [j for j, (a, b) in enumerate(pairs) if a != b]
+            assert len(differ) <= 2 * theirs["capture"]["lost_samples"], (k, differ)
