@@ -34,15 +34,13 @@ from actuator.control.loop_experiment import effective_load_parameters
 from actuator.identification.records import identify_record
 from actuator.model.params import REFERENCE
 from contract.loop_record import parse_loop_record
-from gateway.can.protocol import Protocol
+from gateway.app import Gateway, GatewayPlan
 from gateway.clock import SimClock
-from gateway.control import LiveLoops, LoopConfig, LoopTestPlan
-from gateway.jobs import InlineJobs
-from gateway.runtime import run_simulated
-from gateway.service import GatewayService, ServiceConfig
+from gateway.control import LoopConfig, LoopTestPlan
+from gateway.service import ServiceConfig
 from gateway.service.loop_schedule import LoopSchedule
-from gateway.service.spool import Spool
-from gateway.sim import NodeConfig, NodeHost, SimulatedNode
+from gateway.settings import GatewaySettings
+from gateway.sim import NodeConfig
 from gateway.sim.stories import Healthy
 
 NAMES = ("mass_kg", "viscous_Ns_per_m", "coulomb_N", "offset_N")
@@ -51,40 +49,29 @@ NAMES = ("mass_kg", "viscous_Ns_per_m", "coulomb_N", "offset_N")
 def one_test(seed: int, spool_dir: Path, plan: LoopTestPlan) -> tuple[dict, float, float]:
     """Run one closed-loop test over the bus; returns the record, its max |x - home| and wall time."""
     clock = SimClock(datetime(2026, 6, 1, tzinfo=UTC))
-    proto = Protocol.load()
     channel = f"bench-loop-{seed}-{os.getpid()}"
     gw_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     node_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    cfg = NodeConfig(node_id=0, serial_number=1, story=Healthy(REFERENCE), seed=seed)
-    nodes = [SimulatedNode(cfg, proto, boot_at=clock.monotonic())]
-    host = NodeHost(node_bus, nodes, proto, epoch_offset=clock.utcnow().timestamp())
-    wall = lambda: clock.utcnow().timestamp()  # noqa: E731
-    loops = LiveLoops(proto, gw_bus.send, clock, LoopConfig(), InlineJobs(), wall=wall)
     schedule = LoopSchedule(plan=plan, every_s=3600.0, first_after_s=1.0)
-    service = GatewayService(
-        proto,
-        gw_bus.send,
-        clock,
-        Spool(spool_dir),
-        None,
-        ServiceConfig(test_every_s=None, loop_tests=schedule),
-        InlineJobs(),
-        rng=__import__("random").Random(seed),
-        loops=loops,
+    gw_plan = GatewayPlan(
+        service=ServiceConfig(test_every_s=None, loop_tests=schedule),
+        fleet=[NodeConfig(node_id=0, serial_number=1, story=Healthy(REFERENCE), seed=seed)],
+        loops=LoopConfig(),
+        sim_time=True,
+        seed=seed,
+        upload=False,
     )
-    sched = service.loop_tests
+    # the gateway as `ema gateway --closed-loop --sim-time` builds it (gateway.app)
+    gw = Gateway(
+        GatewaySettings(spool_dir=spool_dir), gw_plan, clock=clock, backend=None, buses=(gw_bus, node_bus)
+    )
+    sched = gw.service.loop_tests
     assert sched is not None
     t0 = time.perf_counter()
     try:
-        run_simulated(
-            service,
-            gw_bus,
-            host,
-            clock,
-            lambda: bool(sched.records or sched.failures),
-            max_s=plan.duration_s + 5,
-        )
+        gw.run(lambda: bool(sched.records or sched.failures), max_s=plan.duration_s + 5)
     finally:
+        gw.close()
         gw_bus.shutdown()
         node_bus.shutdown()
     seconds = time.perf_counter() - t0

@@ -21,14 +21,12 @@ import pytest
 from actuator.control.loop import ControlStep, design_loop
 from actuator.model.params import REFERENCE
 from ema.cli import main
-from gateway.can.protocol import Protocol
+from gateway.app import Gateway, GatewayPlan
 from gateway.clock import SystemClock
-from gateway.control import LiveLoops, LoopConfig
-from gateway.jobs import ThreadJobs
-from gateway.runtime import run_realtime
-from gateway.service import GatewayService, ServiceConfig
-from gateway.service.spool import Spool
-from gateway.sim import NodeConfig, NodeHost, SimulatedNode
+from gateway.control import LoopConfig
+from gateway.service import ServiceConfig
+from gateway.settings import GatewaySettings
+from gateway.sim import NodeConfig
 from live_view.process import RerunProcess
 from live_view.view import entity
 from tests.gateway.conftest import unique_channel
@@ -131,19 +129,20 @@ def test_a_bad_rerun_file_is_reported_by_the_child(tmp_path: Path) -> None:
 
 
 def test_the_real_time_runner_drives_two_loops_over_the_bus(tmp_path: Path) -> None:
-    proto = Protocol.load()
-    clock = SystemClock()
     channel = unique_channel("rt")
     gw_bus = can.Bus(interface="virtual", channel=channel)
     node_bus = can.Bus(interface="virtual", channel=channel)
-    nodes = [SimulatedNode(NodeConfig(k, k + 1, seed=k), proto, boot_at=clock.monotonic()) for k in range(2)]
-    host = NodeHost(node_bus, nodes, proto)
-    jobs = ThreadJobs()
-    loops = LiveLoops(proto, gw_bus.send, clock, LoopConfig(), jobs)
-    service = GatewayService(
-        proto, gw_bus.send, clock, Spool(tmp_path / "spool"),
-        None, ServiceConfig(test_every_s=None), jobs, loops=loops,
+    plan = GatewayPlan(
+        service=ServiceConfig(test_every_s=None),
+        fleet=[NodeConfig(k, k + 1, seed=k) for k in range(2)],
+        loops=LoopConfig(),
+    )
+    gw = Gateway(
+        GatewaySettings(spool_dir=tmp_path / "spool"), plan, clock=SystemClock(), backend=None,
+        buses=(gw_bus, node_bus),
     )  # fmt: skip
+    nodes, loops = gw.nodes, gw.loops
+    assert loops is not None
     # Run until both loops have controlled 1,000 samples, not for a fixed wall time: a loaded
     # machine slows the run down but must not change what it checks. The time bound only stops a
     # runner that never gets there.
@@ -157,10 +156,9 @@ def test_the_real_time_runner_drives_two_loops_over_the_bus(tmp_path: Path) -> N
         return all(n.controlled_samples >= 1000 for n in nodes) or now > t_end
 
     try:
-        run_realtime(service, gw_bus, done, host=host)
+        gw.run(done)
     finally:
-        loops.close()
-        jobs.shutdown()
+        gw.close()
         gw_bus.shutdown()
         node_bus.shutdown()
     summaries = loops.summaries()
