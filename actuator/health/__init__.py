@@ -19,7 +19,10 @@ does I/O. In the order of the blocks:
   closed-loop identification (`assess_loop_series`; the offset is trended, not judged).
 
 Parameters are the six symbols of `actuator.model.params.PARAMETER_NAMES` in SI units; changes are
-in percent of the baseline value; times are epoch seconds [s].
+in percent of the baseline value; times are epoch seconds [s]. A test may have a subset of them (a
+current-driven test: D and J): each parameter's baseline is formed from the first tests that have
+it, only the parameters a test has are assessed, and the others keep their last health in its
+point (``role`` ``carried``), so that the status stays whole.
 
 Public names: everything in ``__all__`` below, importable from ``actuator.health``.
 """

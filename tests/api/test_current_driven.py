@@ -52,6 +52,16 @@ def test_the_trend_of_current_driven_tests_has_d_and_j_and_no_r_l_ke(api: Api) -
     for k in (*ABSENT, "Kt"):  # null, not zero
         assert trend["parameters"][k]["value"] == [None] * 6, k
         assert trend["parameters"][k]["change_pct"] == [None] * 6, k
+    # the exports and pictures of the trend take the absent columns: empty cells, no line
+    csv = api.get("/api/v1/actuators/EMA-0001/trend.csv")
+    assert csv.status_code == 200
+    header, *rows = csv.text.strip().splitlines()
+    columns = header.split(",")
+    r_col, d_col = columns.index("R [ohm]"), columns.index("D [N m s/rad]")
+    assert len(rows) == 6 and all(row.split(",")[r_col] == "" and row.split(",")[d_col] for row in rows)
+    for kind in ("svg", "png"):
+        assert api.get(f"/api/v1/actuators/EMA-0001/trend.{kind}").status_code == 200, kind
+    assert api.get("/api/v1/fleet.csv").status_code == 200
 
 
 def test_a_friction_fault_on_current_driven_tests_is_flagged(api: Api) -> None:
