@@ -121,7 +121,8 @@ def _stage(engine: Any, url: str, selection: Any, args: argparse.Namespace, vers
         ids = pending_tests(session, selection, version)
     print(
         f"analysis version {version}: {counts['selected']} tests selected, {counts['current']} already "
-        f"at it, {counts['staged']} staged, {counts['no_raw']} without raw signals (kept as they are), "
+        f"at it, {counts['staged']} staged, {counts['no_raw']} without raw signals or current-driven "
+        "(kept as they are), "
         f"{len(ids)} to analyse on {counts['actuators']} actuators",
         file=sys.stderr,
     )
