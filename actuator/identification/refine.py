@@ -30,6 +30,7 @@ covariance accounts for what was lost.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -94,21 +95,35 @@ def _chained(theta: Array, T: Array, L: Array) -> Array:
     (`_lag_rows`). With ``T = I`` they are ``S`` itself; with the ZOH map's Jacobian, those in
     ``log q``, in one product.
     """
-    n_in = L.shape[0] // len(_LAGS)
-    C = np.zeros((2, T.shape[1], L.shape[0]))
-    t_a1, t_a2 = T[0], T[1]
+    flat, source = _chain_layout(L.shape[0] // len(_LAGS))
+    # M[j] maps the lag rows to S_j: S_j = M[j] L; the coordinates of T then follow as T' M[j].
+    M = np.zeros((2, theta.size, L.shape[0]))
+    M.ravel()[flat] = np.append(-theta, 1.0)[source]
+    C = np.matmul(T.T, M)
+    # Both outputs in one matrix product (a broadcast matmul would loop over them).
+    return np.asarray((C.reshape(-1, L.shape[0]) @ L).reshape(2, T.shape[1], L.shape[1]), dtype=float)
+
+
+@lru_cache(maxsize=4)
+def _chain_layout(n_in: int) -> tuple[Array, Array]:
+    """Where `_chained`'s map from lag rows to ``S`` has its entries, and what they are.
+
+    Returns flat indices into ``M`` (shape (2, 2 + 4 n_in, 5 n_in)) and, for each, the index
+    into ``[-theta, 1]`` of its value: ``d yhat_j / d a_1 = -(b_j1 q^-2 + b_j2 q^-3) u / A^2``,
+    ``d yhat_j / d a_2 = -(b_j1 q^-3 + b_j2 q^-4) u / A^2``, ``d yhat_j / d b_jl = q^-l u / A``.
+    """
+    n_theta, n_lag = 2 + 4 * n_in, len(_LAGS) * n_in
+    flat, source = [], []
     for j in range(2):
         for m in range(n_in):
             own = 2 + 4 * m + 2 * j  # one output does not depend on the other's numerator
-            b1, b2 = theta[own], theta[own + 1]
             c = len(_LAGS) * m
-            C[j, :, c] = -b1 * t_a1
-            C[j, :, c + 1] = -b2 * t_a1 - b1 * t_a2
-            C[j, :, c + 2] = -b2 * t_a2
-            C[j, :, c + 3] = T[own]
-            C[j, :, c + 4] = T[own + 1]
-    # Both outputs in one matrix product (a broadcast matmul would loop over them).
-    return np.asarray((C.reshape(-1, L.shape[0]) @ L).reshape(2, T.shape[1], L.shape[1]), dtype=float)
+            entries = [(0, c, own), (0, c + 1, own + 1), (1, c + 1, own), (1, c + 2, own + 1)]
+            entries += [(own, c + 3, n_theta), (own + 1, c + 4, n_theta)]
+            for row, col, src in entries:
+                flat.append((j * n_theta + row) * n_lag + col)
+                source.append(src)
+    return np.array(flat), np.array(source)
 
 
 def output_sensitivities(theta: Array, u: Array) -> tuple[Array, Array]:
@@ -319,15 +334,18 @@ def _score_covariance(Sz: Array, resid: Array, var: Array) -> Array:
     information matrix. Missing samples contribute zeros.
     """
     n = Sz.shape[2]
-    g = np.einsum("jpk,jk->pk", Sz, resid / var[:, None])
+    lags = score_lags(n)
+    padded = np.zeros((Sz.shape[1], n + lags))
+    g = padded[:, :n]
+    np.multiply(Sz[0], resid[0] / var[0], out=g)
+    for j in range(1, Sz.shape[0]):
+        g += Sz[j] * (resid[j] / var[j])
     # The Bartlett-weighted sum of the lag products is (1 / (L + 1)) h h' for the moving sums
     # h(k) = g(k) + .. + g(k - L) over the full overlap: one product instead of L + 1.
-    lags = score_lags(n)
-    padded = np.zeros((g.shape[0], n + lags))
-    padded[:, :n] = g
     cs = np.cumsum(padded, axis=1)
-    h = cs.copy()
-    h[:, lags + 1 :] -= cs[:, : -(lags + 1)]
+    h = np.empty_like(cs)
+    h[:, : lags + 1] = cs[:, : lags + 1]
+    np.subtract(cs[:, lags + 1 :], cs[:, : -(lags + 1)], out=h[:, lags + 1 :])
     return np.asarray(h @ h.T / (lags + 1.0), dtype=float)
 
 
