@@ -1,7 +1,7 @@
 /** A trend small multiple in uPlot: bands, whiskers, baseline changes, refused tests, drag to zoom. */
 
 import "../styles/trends.css";
-import { useEffect, useRef } from "preact/hooks";
+import { useEffect, useLayoutEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
 import { forecastText, formatNumber, formatPct, type Clock, type Forecast } from "../lib/format";
 import { PARAM_INFO } from "../lib/params";
@@ -182,6 +182,14 @@ function layerSeries(l: PlotLayer, s: ParamSeries): uPlot.Series {
   return { label: l.label, scale: "temp", stroke: COLORS.temperature, width: 1, spanGaps: false, points: { show: false } };
 }
 
+/** The box's width: measured once per grid (`hint`), or here. */
+function boxWidth(el: HTMLElement, hint?: { current: number | null }): number {
+  if (hint?.current) return hint.current;
+  const w = el.clientWidth;
+  if (hint) hint.current = w;
+  return w;
+}
+
 /** The points drawn in the plot's time window (a zoom hides the others). */
 function countDrawn(u: uPlot): number {
   const xs = u.data[0] as number[];
@@ -201,6 +209,7 @@ export function TrendPlot({
   flag,
   forecast,
   clock,
+  widthHint,
 }: {
   series: ParamSeries;
   /** The parameter's forecast: its time to alarm, or why there is none. */
@@ -215,6 +224,9 @@ export function TrendPlot({
   /** A window dragged on the plot [s], or null on a double-click (back to every test). */
   onZoom?: (window: [number, number] | null) => void;
   onDrawn?: (param: string, points: number) => void;
+  /** The plot box's width [px] as the first plot of a grid measured it (the six boxes are equal):
+   * the others reuse it instead of forcing the browser to lay the page out again each. */
+  widthHint?: { current: number | null };
 }) {
   const box = useRef<HTMLDivElement>(null);
   const readout = useRef<HTMLSpanElement>(null);
@@ -230,7 +242,9 @@ export function TrendPlot({
   onZoomRef.current = onZoom;
   const info = PARAM_INFO[series.param];
 
-  useEffect(() => {
+  // A layout effect: the plot is built and drawn before the browser paints the card, not a
+  // frame (and a task) later, so the card never shows empty boxes first.
+  useLayoutEffect(() => {
     const el = box.current;
     if (!el) return undefined;
     const s = series;
@@ -239,7 +253,7 @@ export function TrendPlot({
     const layers = plotLayers(s);
     const temp = layers.temperatureRange;
     const opts: uPlot.Options = {
-      width: Math.max(200, el.clientWidth),
+      width: Math.max(200, boxWidth(el, widthHint)),
       height,
       tzDate: utc,
       legend: { show: false },

@@ -4,6 +4,7 @@
  * module of this folder. */
 
 import "../../styles/actuator.css";
+import { useCallback, useState } from "preact/hooks";
 import { useApp } from "../../context";
 import { formatCount, formatDateTime } from "../../lib/format";
 import { useResource } from "../../lib/hooks";
@@ -46,8 +47,17 @@ export function ActuatorPage({
   const actuator = useResource(`a:${id}`, (s) => api.getActuator(id, s), { refreshMs: slow });
   const trend = useResource(`trend:${id}`, (s) => api.trend(id, 1000, s), { refreshMs: slow && 2 * slow });
   const alarms = useResource(`alarms:${id}`, (s) => api.listAlarms({ actuator_id: id, limit: 100 }, s), { refreshMs: slow });
-  // What is below the fold waits for the trend, so that the plots come first.
-  const trendSettled = trend.data !== undefined || trend.error !== undefined;
+  // The rest of the page (the status in words, the signals, tests, baselines, loop card) waits
+  // until the six plots are drawn: their requests and renders would otherwise share the main
+  // thread and the server with the plots, which are what the page is opened for. Without plots
+  // (no test yet, a failed trend) it waits for the trend's answer only.
+  const [plotsDrawn, setPlotsDrawn] = useState(false);
+  // A frame after the plots are drawn, so that they are painted before the rest is built.
+  const onPlotsDrawn = useCallback(() => {
+    requestAnimationFrame(() => window.setTimeout(() => setPlotsDrawn(true), 0));
+  }, []);
+  const trendSettled =
+    trend.error !== undefined || (trend.data !== undefined && (trend.data.t.length === 0 || plotsDrawn));
   const tests = useResource(
     `tests:${id}:${testsPage}`,
     (s) => api.listTests(id, { limit: TESTS_PAGE, offset: (testsPage - 1) * TESTS_PAGE }, s),
@@ -91,7 +101,9 @@ export function ActuatorPage({
         EMA fleet health · report of {a.actuator_id} · printed {formatDateTime(new Date().toISOString())} (UTC)
       </p>
       <Header a={a} clock={trend.data?.clock} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
-      {trend.data && latestAccepted && <WhyStatus uid={latestAccepted} trend={trend.data} status={a.status} />}
+      {trendSettled && trend.data && latestAccepted && (
+        <WhyStatus uid={latestAccepted} trend={trend.data} status={a.status} />
+      )}
       <AlarmsPanel alarms={alarms.data?.data} error={alarms.error} onRetry={alarms.reload} onAcked={reloadAll} />
 
       <TrendCard
@@ -103,6 +115,7 @@ export function ActuatorPage({
         onRange={(c) => setParam("range", formatRange(c))}
         blame={a.blame}
         level={a.status === "alarm" || a.status === "watch" ? a.status : undefined}
+        onDrawn={onPlotsDrawn}
       />
 
       <section class="card" aria-labelledby="fit-h">
@@ -115,7 +128,7 @@ export function ActuatorPage({
             </p>
           </div>
         </div>
-        {shownTest ? (
+        {!trendSettled ? null : shownTest ? (
           <Signals uid={shownTest} onLatest={selectedTest ? () => setParam("test", null) : undefined} />
         ) : trend.data ? (
           <p class="muted">No accepted test yet: there is no model to compare with.</p>

@@ -17,7 +17,10 @@ export function TrendCard({
   level,
   range,
   onRange,
+  onDrawn,
 }: {
+  /** Called once the six plots are drawn. */
+  onDrawn?: () => void;
   id: string;
   trend: { data?: Trend; error?: ApiError; reload: () => void };
   mode: TrendMode;
@@ -87,6 +90,7 @@ export function TrendCard({
           level={level}
           range={range}
           onRange={onRange}
+          onDrawn={onDrawn}
         />
       )}
     </section>

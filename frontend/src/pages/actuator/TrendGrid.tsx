@@ -48,7 +48,10 @@ export function TrendGrid({
   level,
   range,
   onRange,
+  onDrawn: onAllDrawn,
 }: {
+  /** Called when the six plots have been drawn (each time the series change). */
+  onDrawn?: () => void;
   trend: Trend;
   mode: TrendMode;
   blame: string[];
@@ -59,10 +62,14 @@ export function TrendGrid({
 }) {
   // Render timing: from the data in hand to all six plots drawn (data-render-ms on the grid).
   const drawn = useRef(new Set<string>());
+  const onAllDrawnRef = useRef(onAllDrawn);
+  onAllDrawnRef.current = onAllDrawn;
   const started = useRef(0);
   const grid = useRef<HTMLDivElement>(null);
+  const widthHint = useRef<number | null>(null);
   const series = useMemo(() => {
     drawn.current = new Set();
+    widthHint.current = null;
     started.current = performance.now();
     return allSeries(trend, mode);
   }, [trend, mode]);
@@ -78,6 +85,7 @@ export function TrendGrid({
       performance.mark("ema:trend-drawn");
       grid.current?.setAttribute("data-drawn", mode);
       grid.current?.setAttribute("data-render-ms", (performance.now() - started.current).toFixed(1));
+      onAllDrawnRef.current?.();
     }
   }, [mode]);
   const [showTable, setShowTable] = useState(false);
@@ -103,6 +111,7 @@ export function TrendGrid({
             onZoom={onZoom}
             onDrawn={onDrawn}
             flag={level && blame.includes(s.param) ? level : undefined}
+            widthHint={widthHint}
             forecast={trend.forecasts?.[s.param] ?? undefined}
             clock={trend.clock}
           />
