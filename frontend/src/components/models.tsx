@@ -4,11 +4,9 @@
 import "../styles/like-units.css";
 import type { ModelDistribution } from "../api/client";
 import { useApp } from "../context";
-import { formatNumber } from "../lib/format";
 import { useResource } from "../lib/hooks";
+import { modelOutliers, modelRows } from "../lib/models";
 import { actuatorHref } from "../lib/router";
-
-const PARAMS = ["R", "L", "D", "J", "Kt", "Ke"] as const;
 
 /** The per-model section; nothing while no actuator has a model. */
 export function ModelDistributions({ refreshMs }: { refreshMs?: number }) {
@@ -35,7 +33,7 @@ function ModelCard({ model, refreshMs }: { model: string; refreshMs?: number }) 
   const res = useResource(`model:${model}`, (s) => api.getModel(model, s), { refreshMs });
   const d: ModelDistribution | undefined = res.data;
   if (!d) return null;
-  const outliers = d.units.filter((u) => u.outlier);
+  const outliers = modelOutliers(d);
   return (
     <div class="card" data-testid="model" data-model={model}>
       <h3>
@@ -54,35 +52,32 @@ function ModelCard({ model, refreshMs }: { model: string; refreshMs?: number }) 
           </tr>
         </thead>
         <tbody>
-          {PARAMS.filter((p) => d.parameters[p]).map((p) => {
-            const q = d.parameters[p];
-            return (
-              <tr key={p} data-param={p}>
-                <th scope="row">{p}</th>
-                <td class="num" data-label="Units">
-                  {q.n}
-                </td>
-                <td class="num" data-label="Median">
-                  {formatNumber(q.median, 4)}
-                </td>
-                <td class="num" data-label="Spread (robust)">
-                  {formatNumber((100 * q.scale) / q.median, 2)} %
-                </td>
-                <td class="num" data-label="Range">
-                  {formatNumber(q.min, 4)} – {formatNumber(q.max, 4)}
-                </td>
-              </tr>
-            );
-          })}
+          {modelRows(d).map((r) => (
+            <tr key={r.param} data-param={r.param}>
+              <th scope="row">{r.param}</th>
+              <td class="num" data-label="Units">
+                {r.units}
+              </td>
+              <td class="num" data-label="Median">
+                {r.median}
+              </td>
+              <td class="num" data-label="Spread (robust)">
+                {r.spread}
+              </td>
+              <td class="num" data-label="Range">
+                {r.range}
+              </td>
+            </tr>
+          ))}
         </tbody>
       </table>
       <p data-testid="model-outliers">
         {outliers.length === 0
           ? "No outlier."
           : outliers.map((u, k) => (
-              <span key={u.actuator_id}>
+              <span key={u.id}>
                 {k > 0 ? ", " : "Outliers: "}
-                <a href={actuatorHref(u.actuator_id)}>{u.actuator_id}</a> ({u.outlier_parameters.join(", ")})
+                <a href={actuatorHref(u.id)}>{u.id}</a> ({u.params.join(", ")})
               </span>
             ))}
       </p>
