@@ -15,6 +15,7 @@ from backend.auth import Principal
 from backend.errors import BODY_ERRORS, PROBLEM, require_json
 from backend.services.alarm_timers import shelve, unshelve
 from backend.services.alarms import acknowledge
+from backend.services.lookup import with_actuator
 from backend.services.public import alarm_public
 from contract.api.schemas import (
     AckRequest,
@@ -24,7 +25,7 @@ from contract.api.schemas import (
     ShelveRequest,
     UnshelveRequest,
 )
-from contract.errors import Conflict, Invalid, NotFound
+from contract.errors import Conflict, Invalid
 from db.models import Actuator, Alarm, AlarmEvent, utcnow
 
 __all__ = ["router"]
@@ -66,14 +67,8 @@ def list_alarms(
 
 
 def _alarm(session: SessionDep, alarm_id: int) -> tuple[Alarm, str]:
-    row = session.execute(
-        select(Alarm, Actuator.actuator_id)
-        .join(Actuator, Actuator.id == Alarm.actuator_pk)
-        .where(Alarm.id == alarm_id)
-    ).first()
-    if row is None:
-        raise NotFound(f"no alarm {alarm_id}")
-    return row[0], row[1]
+    alarm, a = with_actuator(session, Alarm, Alarm.id == alarm_id, f"no alarm {alarm_id}")
+    return alarm, a.actuator_id
 
 
 @router.get("/alarms/{alarm_id}", response_model=AlarmPublic, responses={404: PROBLEM})

@@ -7,14 +7,12 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
 from pydantic import BaseModel
-from sqlalchemy import select
 
 from backend.api.deps import CurrentReader, SessionDep
 from backend.api.params import ActuatorIdPath
 from backend.errors import PROBLEM
+from backend.services.lookup import get_actuator
 from backend.services.loop_trend import loop_trend_csv, loop_trend_data, loop_trend_png
-from contract.errors import NotFound
-from db.models import Actuator
 
 __all__ = ["LoopTrendPublic", "router"]
 
@@ -68,13 +66,6 @@ class LoopTrendPublic(BaseModel):
     points: list[LoopTrendPoint]
 
 
-def _actuator(session: SessionDep, actuator_id: str) -> Actuator:
-    a = session.scalar(select(Actuator).where(Actuator.actuator_id == actuator_id))
-    if a is None:
-        raise NotFound(f"no actuator {actuator_id!r}")
-    return a
-
-
 @router.get("/actuators/{actuator_id}/loop-trend", response_model=LoopTrendPublic, responses={404: PROBLEM})
 def loop_trend(
     actuator_id: ActuatorIdPath,
@@ -86,7 +77,7 @@ def loop_trend(
     the baseline (the first 5), each test's change against it [%], its uncertainty and z, and the
     health level per monitored parameter (CUSUM on the watch and alarm thresholds; the offset is
     trended, not judged). ``level`` is the newest test's (``unknown`` until the baseline exists)."""
-    return LoopTrendPublic.model_validate(loop_trend_data(session, _actuator(session, actuator_id), limit))
+    return LoopTrendPublic.model_validate(loop_trend_data(session, get_actuator(session, actuator_id), limit))
 
 
 @router.get(
@@ -95,7 +86,7 @@ def loop_trend(
 )
 def loop_trend_table_csv(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> Response:
     """The loop trend as CSV, one row per accepted test, oldest first; units in the header."""
-    a = _actuator(session, actuator_id)
+    a = get_actuator(session, actuator_id)
     body = loop_trend_csv(loop_trend_data(session, a, 100000))
     return Response(
         body,
@@ -110,5 +101,5 @@ def loop_trend_table_csv(actuator_id: ActuatorIdPath, session: SessionDep, _: Cu
 )
 def loop_trend_image(actuator_id: ActuatorIdPath, session: SessionDep, _: CurrentReader) -> Response:
     """The four load parameters over time, +/-2 std, the baseline band; watch/alarm in colour."""
-    data = loop_trend_data(session, _actuator(session, actuator_id))
+    data = loop_trend_data(session, get_actuator(session, actuator_id))
     return Response(loop_trend_png(data), media_type="image/png")
