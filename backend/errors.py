@@ -16,7 +16,7 @@ from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from contract.errors import Conflict, EmaError, Invalid, NotFound
+from contract.errors import Conflict, EmaError, Forbidden, Gone, Invalid, NotFound
 
 __all__ = [
     "BODY_ERRORS",
@@ -123,7 +123,13 @@ def problem_response(
     return JSONResponse(body, status_code=status, media_type="application/problem+json", headers=out)
 
 
-SERVICE_STATUS: dict[type[EmaError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
+SERVICE_STATUS: dict[type[EmaError], int] = {
+    NotFound: 404,
+    Conflict: 409,
+    Invalid: 422,
+    Gone: 410,
+    Forbidden: 403,
+}
 """The one mapping of the services' errors to HTTP statuses."""
 
 

@@ -1,8 +1,9 @@
 """The errors the services raise: one root, a kind per outcome, no HTTP inside.
 
 `backend.errors` maps them to RFC 9457 problems once: `NotFound` 404, `Conflict` 409, `Invalid`
-422. The message is one line that says what is wrong and how to fix it; ``extra`` holds fields
-the problem document carries as well (e.g. the ``actuator_id`` of an unregistered actuator).
+422, `Gone` 410, `Forbidden` 403. The message is one line that says what is wrong and how to fix
+it; ``extra`` holds fields the problem document carries as well (e.g. the ``actuator_id`` of an
+unregistered actuator).
 
 >>> raise NotFound("no alarm 7", alarm_id=7)
 Traceback (most recent call last):
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["Conflict", "EmaError", "Invalid", "NotFound"]
+__all__ = ["Conflict", "EmaError", "Forbidden", "Gone", "Invalid", "NotFound"]
 
 
 class EmaError(Exception):
@@ -40,3 +41,11 @@ class Invalid(EmaError):  # noqa: N818
     def __init__(self, detail: str, *, field: str | None = None, **extra: Any) -> None:
         super().__init__(detail, **extra)
         self.field = field
+
+
+class Gone(EmaError):  # noqa: N818
+    """What the request names existed but its data is no longer kept (raw signals past retention)."""
+
+
+class Forbidden(EmaError):  # noqa: N818
+    """The caller is known but this setting or role does not allow the request."""

@@ -14,7 +14,7 @@ from backend.api.deps import CurrentReader, SessionDep, SessionsDep, SettingsDep
 from backend.api.params import ActuatorIdPath, AnalysisVersionQuery, Offset
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.errors import BODY_ERRORS, PROBLEM, require_json
 from backend.export import fleet_csv, trend_csv
 from backend.services.baselines import current_baseline
 from backend.services.health import (
@@ -43,7 +43,7 @@ from contract.api.schemas import (
     TestsPublic,
 )
 from contract.api.thermal import MODEL_PATTERN
-from contract.errors import Conflict
+from contract.errors import Conflict, Forbidden
 from db.models import Actuator, Baseline, TestRun
 
 __all__ = ["router"]
@@ -95,7 +95,7 @@ def create_actuator(
     Gateway keys may register actuators they find (unless EMA_GATEWAY_MAY_REGISTER is off) but,
     like everyone, never change one: an existing id is 409."""
     if who.role == "gateway" and not settings.gateway_may_register:
-        raise Problem(403, "gateway keys may not register actuators here (EMA_GATEWAY_MAY_REGISTER is off)")
+        raise Forbidden("gateway keys may not register actuators here (EMA_GATEWAY_MAY_REGISTER is off)")
     if session.scalar(select(Actuator.id).where(Actuator.actuator_id == body.actuator_id)) is not None:
         raise Conflict(
             f"actuator {body.actuator_id!r} is already registered; PATCH it to change name, "

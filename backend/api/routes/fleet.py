@@ -11,11 +11,12 @@ from backend.api.deps import CurrentReader, SessionDep, SettingsDep, requires
 from backend.api.params import Offset
 from backend.audit import audit
 from backend.auth import Principal
-from backend.errors import BODY_ERRORS, Problem, require_json
+from backend.errors import BODY_ERRORS, require_json
 from backend.services.health import clock_json, fleet_thresholds, refresh_health, set_fleet_thresholds
 from backend.services.public import actuator_public
 from contract.api.health import AuditPublic, ThresholdsPublic
 from contract.api.schemas import ClockPublic, FleetSummary, SeedingProgress, ThresholdsOverride
+from contract.errors import Forbidden
 from db.models import Actuator, Alarm, AuditEntry
 
 __all__ = ["router"]
@@ -108,7 +109,7 @@ def read_audit(
 ) -> dict[str, Any]:
     """The audit log, newest first (admin and maintainer keys)."""
     if who.role not in ("admin", "maintainer"):
-        raise Problem(403, "the audit log is for maintainer and admin keys")
+        raise Forbidden("the audit log is for maintainer and admin keys")
     count = session.scalar(select(func.count()).select_from(AuditEntry)) or 0
     rows = session.scalars(select(AuditEntry).order_by(AuditEntry.id.desc()).limit(limit).offset(offset))
     data = [

@@ -14,7 +14,7 @@ from sqlalchemy.exc import IntegrityError
 from backend.api.deps import AppState, AppStateDep, CurrentReader, SessionDep, SessionsDep, requires
 from backend.api.params import TestUid
 from backend.auth import Principal
-from backend.errors import BODY_ERRORS, PROBLEM, Problem, require_json
+from backend.errors import BODY_ERRORS, PROBLEM, require_json
 from backend.raw_signals import decimated, json_chunks, npy_bytes, raw_signals
 from backend.services.ingest import store_upload
 from backend.services.like_units import thermal_of
@@ -22,7 +22,7 @@ from backend.services.lookup import with_actuator
 from backend.services.public import test_public
 from contract.api.health import RawSignalsPublic
 from contract.api.schemas import TestPublic
-from contract.errors import Invalid
+from contract.errors import Gone, Invalid
 from contract.record import TestRecord
 from db.models import Actuator, TestRun
 
@@ -147,8 +147,7 @@ def get_raw(
     with sessions() as session:  # closed before the answer is written
         t, a = _load(session, test_uid)
         if t.raw_purged_at is not None:
-            raise Problem(
-                410,
+            raise Gone(
                 f"the raw signals of test {test_uid} were dropped by the retention policy on "
                 f"{t.raw_purged_at:%Y-%m-%d}; its analysis is kept",
             )
@@ -157,7 +156,7 @@ def get_raw(
         voltage_driven = t.accepted and t.input == "voltage"
         model = (t.parameters(), a.amplifier_gain, t.diagnostics) if voltage_driven else None
     if not blob:
-        raise Problem(410, f"test {test_uid} has no stored signals (its record had unequal signal lengths)")
+        raise Gone(f"test {test_uid} has no stored signals (its record had unequal signal lengths)")
     raw = raw_signals(t.test_uid, a.actuator_id, t.sample_rate_hz, blob, model)
     if max_points is not None:
         return JSONResponse(decimated(raw, max_points))
