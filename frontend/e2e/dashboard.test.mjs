@@ -263,6 +263,15 @@ describe("actuator page", () => {
     await page.waitForSelector("[data-testid=signal-current] canvas");
     assert.match(await page.textContent("[data-testid=signal-current]"), /RT2 = \d\d\.\d %/);
     assert.match(await page.textContent("[data-testid=signal-speed]"), /RT2 = \d\d\.\d %/);
+    // why this status, in words, from the latest test's assessment (friction at alarm)
+    const why = page.locator("[data-testid=why-status] li[data-param=D]");
+    await why.waitFor();
+    assert.match(await why.textContent(), /^D \+\d+\.\d %: past its ±\d+ % alarm threshold with confidence\.$/);
+    // the latest test is read once for the status in words and the signals' heading
+    const reads = await page.evaluate(() =>
+      performance.getEntriesByType("resource").filter((e) => /\/api\/v1\/tests\/[^/?]+$/.test(e.name)).length,
+    );
+    assert.equal(reads, 1, "GET /tests/{uid} once");
     await page.waitForTimeout(150);
     await page.screenshot({ path: join(SCREENSHOTS, "actuator.png"), fullPage: true });
 

@@ -63,6 +63,16 @@ export function ActuatorPage({
     (s) => api.listTests(id, { limit: TESTS_PAGE, offset: (testsPage - 1) * TESTS_PAGE }, s),
     { enabled: trendSettled },
   );
+  // The test whose signals are shown: the one picked in the list, else the latest accepted one.
+  const latestAccepted = trend.data ? lastAccepted(trend.data) : null;
+  const shownTest = selectedTest ?? latestAccepted;
+  // The latest accepted test, read once for the status in words and (unless another test is
+  // picked) the signals' heading.
+  const latestTest = useResource(
+    `test:${latestAccepted}`,
+    (s) => api.getTest(latestAccepted as string, s),
+    { enabled: trendSettled && latestAccepted !== null },
+  );
   const reloadAll = () => {
     actuator.reload();
     trend.reload();
@@ -90,9 +100,6 @@ export function ActuatorPage({
     );
   const a = own;
 
-  // The test whose signals are shown: the one picked in the list, else the latest accepted one.
-  const latestAccepted = trend.data ? lastAccepted(trend.data) : null;
-  const shownTest = selectedTest ?? latestAccepted;
 
   return (
     <div class="actuator" data-testid="actuator-page" data-actuator={a.actuator_id}>
@@ -102,7 +109,7 @@ export function ActuatorPage({
       </p>
       <Header a={a} clock={trend.data?.clock} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
       {trendSettled && trend.data && latestAccepted && (
-        <WhyStatus uid={latestAccepted} trend={trend.data} status={a.status} />
+        <WhyStatus test={latestTest.dataKey === `test:${latestAccepted}` ? latestTest.data : undefined} trend={trend.data} status={a.status} />
       )}
       <AlarmsPanel alarms={alarms.data?.data} error={alarms.error} onRetry={alarms.reload} onAcked={reloadAll} />
 
@@ -129,7 +136,11 @@ export function ActuatorPage({
           </div>
         </div>
         {!trendSettled ? null : shownTest ? (
-          <Signals uid={shownTest} onLatest={selectedTest ? () => setParam("test", null) : undefined} />
+          <Signals
+            uid={shownTest}
+            latest={shownTest === latestAccepted ? { data: latestTest.dataKey === `test:${shownTest}` ? latestTest.data : undefined } : undefined}
+            onLatest={selectedTest ? () => setParam("test", null) : undefined}
+          />
         ) : trend.data ? (
           <p class="muted">No accepted test yet: there is no model to compare with.</p>
         ) : null}

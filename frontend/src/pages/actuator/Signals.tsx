@@ -1,16 +1,27 @@
 /** The recorded current and speed of one test against the identified model's simulated output. */
 
 import { useMemo } from "preact/hooks";
+import type { TestRun } from "../../api/client";
 import { SignalPlot, type SignalLine } from "../../components/signalPlot";
 import { ErrorPanel, Spinner } from "../../components/ui";
 import { useApp } from "../../context";
 import { formatCount, formatDateTime } from "../../lib/format";
 import { useResource } from "../../lib/hooks";
 
-export function Signals({ uid, onLatest }: { uid: string; onLatest?: () => void }) {
+export function Signals({
+  uid,
+  latest,
+  onLatest,
+}: {
+  uid: string;
+  /** The test as the page already reads it (the latest accepted one): not fetched again here. */
+  latest?: { data: TestRun | undefined };
+  onLatest?: () => void;
+}) {
   const { api } = useApp();
   const raw = useResource(`raw:${uid}`, (s) => api.raw(uid, s));
-  const test = useResource(`test:${uid}`, (s) => api.getTest(uid, s));
+  const own = useResource(`test:${uid}`, (s) => api.getTest(uid, s), { enabled: latest === undefined });
+  const test = latest ?? own;
   const lines = useMemo(() => {
     const r = raw.data;
     if (!r) return null;

@@ -1,17 +1,14 @@
 /** "Why this status", in words beside the numbers. */
 
-import { useResource } from "../../lib/hooks";
-import { useApp } from "../../context";
+import type { TestRun } from "../../api/client";
 import { PARAMS } from "../../lib/params";
 import { whyLevel } from "../../lib/status";
 import type { Trend } from "../../lib/trend";
 
 /** "Why this status": each parameter's change against its thresholds and the detector's evidence,
- * in words, from the latest accepted test's assessment. */
-export function WhyStatus({ uid, trend, status }: { uid: string; trend: Trend; status: string }) {
-  const { api } = useApp();
-  const t = useResource(`why:${uid}`, (s) => api.getTest(uid, s));
-  const per = t.data?.health?.parameters;
+ * in words, from the latest accepted test's assessment (`test`, read by the page). */
+export function WhyStatus({ test, trend, status }: { test: TestRun | undefined; trend: Trend; status: string }) {
+  const per = test?.health?.parameters;
   if (!per || status === "unknown") return null;
   const th = trend.thresholds;
   // The parameters worth a word: not ok, or past half their watch threshold; else the largest.
