@@ -15,6 +15,8 @@ perturbation test on SYNC, and returns the drive to the state it found. See docs
 | `sim_drive` | simulated CiA 402 drives (``canopen.LocalNode``) on the common model |
 | `sync_cycle` | the SYNC master: demands out, TPDOs in, one sample per SYNC |
 | `drive_test` | one test on one drive: configure, enable, run, restore, record |
+| `record` | a test's samples as an ema.test/1 record, the same for the live test and its CAN log |
+| `log_reader` | the tests of a saved CAN log of CiA 402 drives (`ema analyze --can-log`) |
 | `identity` | a drive's identity, constants and test mode, read by SDO |
 | `service` | discovery, schedule, spool and upload for a bus of CiA 402 drives |
 | `requests`, `registry` | the backend's test requests; the actuator registry |

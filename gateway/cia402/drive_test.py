@@ -38,8 +38,8 @@ from actuator.identification.perturbation import PerturbationDesign, split_seed
 from contract.record import RecordError
 from gateway.can.assembly import Failure
 from gateway.cia402.identity import IDENTITY_OBJECTS, DriveIdentity
+from gateway.cia402.record import drive_record
 from gateway.cia402.sync_cycle import CyclicRun, SyncCycle
-from gateway.cia402.test_record import test_record
 
 __all__ = ["CiaPlan", "DriveTest", "interpolation_period"]
 
@@ -329,7 +329,7 @@ class DriveTest:
             "seed": self.plan.seed,
         }
         try:
-            return test_record(
+            return drive_record(
                 ident,
                 self._objects,
                 run.demand,

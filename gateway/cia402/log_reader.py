@@ -9,7 +9,7 @@ The SDO transfers are followed (expedited ones: every object the profile reads o
 most 4 bytes), values decoded with the EDS's data types, and the samples slotted as the live
 SYNC master does (`gateway.cia402.sync_cycle`): a TPDO belongs to the last SYNC before it, two
 different frames in one slot lose the sample, an exact copy is dropped and counted. The record
-is then made by the live gateway's own `gateway.cia402.test_record.test_record`, so a test read
+is then made by the live gateway's own `gateway.cia402.record.drive_record`, so a test read
 back gives the live run's samples and estimates.
 
 A sample of a test is a SYNC preceded by the node's RPDO 1 with none of its SDO traffic in
@@ -33,7 +33,7 @@ from gateway.can.canlog import LoggedTest
 from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.drive_test import MAX_LOST_FRACTION
 from gateway.cia402.identity import identity_from_objects, with_mode
-from gateway.cia402.test_record import test_record
+from gateway.cia402.record import drive_record
 from gateway.cia402.vendors import Vendor
 
 __all__ = ["is_cia402_log", "read_frames", "tests_from_cia402_log"]
@@ -282,7 +282,7 @@ def _logged(
     current_obj = _first_mapped(state, 0x1A01)
     applied = _nth_mapped(state, 0x1A01, 2) if (_uint(state.get((0x1A01, 0))) or 0) > 2 else None
     try:
-        out.record = test_record(
+        out.record = drive_record(
             ident,
             (current_obj or 0x6078, applied),
             run.demand,

@@ -18,14 +18,14 @@ from actuator.identification.record_parser import parse_record
 from contract.record import SCHEMA
 from gateway.cia402.identity import DriveIdentity
 
-__all__ = ["SampleRows", "test_record"]
+__all__ = ["SampleRows", "drive_record"]
 
 SampleRows = Sequence[Sequence[tuple[int, ...] | None]]
 """Per synchronous TPDO (1: position, velocity; 2: current, demand applied, DC link), per sample,
 its raw values or None where the frame was lost."""
 
 
-def test_record(
+def drive_record(
     ident: DriveIdentity,
     objects: tuple[int, int | None],
     demand: Sequence[int],
