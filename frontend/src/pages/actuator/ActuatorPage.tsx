@@ -52,10 +52,8 @@ export function ActuatorPage({
   // thread and the server with the plots, which are what the page is opened for. Without plots
   // (no test yet, a failed trend) it waits for the trend's answer only.
   const [plotsDrawn, setPlotsDrawn] = useState(false);
-  // A frame after the plots are drawn, so that they are painted before the rest is built.
-  const onPlotsDrawn = useCallback(() => {
-    requestAnimationFrame(() => window.setTimeout(() => setPlotsDrawn(true), 0));
-  }, []);
+  // Once the browser is idle after drawing them (the plots are painted), at most 300 ms later.
+  const onPlotsDrawn = useCallback(() => whenIdle(() => setPlotsDrawn(true), 300), []);
   const trendSettled =
     trend.error !== undefined || (trend.data !== undefined && (trend.data.t.length === 0 || plotsDrawn));
   const tests = useResource(
@@ -168,6 +166,13 @@ export function ActuatorPage({
       {trendSettled && <LoopCard id={id} />}
     </div>
   );
+}
+
+/** Run `fn` when the browser is idle (requestIdleCallback, which not every browser has: else
+ * after the next frame), or after `timeoutMs` at the latest. */
+function whenIdle(fn: () => void, timeoutMs: number) {
+  if (typeof window.requestIdleCallback === "function") window.requestIdleCallback(fn, { timeout: timeoutMs });
+  else requestAnimationFrame(() => window.setTimeout(fn, 0));
 }
 
 function lastAccepted(t: Trend): string | null {
