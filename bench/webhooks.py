@@ -1,6 +1,7 @@
 """Webhook delivery under failure, and upload throughput with webhooks registered.
 
-Run: ``.venv/bin/python bench/webhooks.py [--events 1000] [--down-s 60] [--uploads 160]``. SQLite.
+Run: ``.venv/bin/python bench/webhooks.py [--events 1000] [--down-s 60] [--uploads 160]
+[--rounds 3]``. SQLite.
 
 1. ``--events`` alarm events to 4 receivers on loopback, one of them answering 503 for the first
    ``--down-s`` seconds; the backend (``ema serve``, its own delivery worker) is SIGKILLed while
@@ -20,6 +21,7 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -222,8 +225,11 @@ def bodies(n: int, actuators: int) -> list[bytes]:
     return out
 
 
-def throughput_run(payload: list[bytes], with_hooks: bool, tmp: Path, clients: int = 8) -> tuple[float, int]:
-    db_url = f"sqlite:///{tmp / ('hooks.db' if with_hooks else 'plain.db')}"
+def throughput_run(
+    payload: list[bytes], with_hooks: bool, tmp: Path, clients: int = 8, run: int = 0
+) -> tuple[float, int, float]:
+    """(tests/s, deliveries queued, CPU seconds of the server's main process while uploading)."""
+    db_url = f"sqlite:///{tmp / (('hooks' if with_hooks else 'plain') + f'{run}.db')}"
     engine = make_engine(db_url)
     upgrade(engine)
     sessions = make_sessionmaker(engine)
@@ -242,6 +248,8 @@ def throughput_run(payload: list[bytes], with_hooks: bool, tmp: Path, clients: i
     for body in payload[:clients]:  # warm-up
         pool_clients[0].post("/api/v1/tests", content=body)
     codes: list[int] = []
+    server = psutil.Process(backend.proc.pid) if backend.proc is not None else None
+    cpu0 = sum(server.cpu_times()[:2]) if server else 0.0
     t0 = time.perf_counter()
     with ThreadPoolExecutor(clients) as pool:
         codes = list(
@@ -251,6 +259,7 @@ def throughput_run(payload: list[bytes], with_hooks: bool, tmp: Path, clients: i
             )
         )
     elapsed = time.perf_counter() - t0
+    cpu = sum(server.cpu_times()[:2]) - cpu0 if server else float("nan")
     for c in pool_clients:
         c.close()
     with sessions() as session:
@@ -260,7 +269,7 @@ def throughput_run(payload: list[bytes], with_hooks: bool, tmp: Path, clients: i
     for r in receivers:
         r.close()
     ok = sum(c == 201 for c in codes)
-    return ok / elapsed, events
+    return ok / elapsed, events, cpu
 
 
 def main() -> int:
@@ -269,6 +278,7 @@ def main() -> int:
     parser.add_argument("--down-s", type=float, default=60.0, help="how long the 4th receiver is down [s]")
     parser.add_argument("--uploads", type=int, default=160)
     parser.add_argument("--skip-delivery", action="store_true")
+    parser.add_argument("--rounds", type=int, default=3, help="throughput runs of each kind (default 3)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         if not args.skip_delivery:
@@ -278,12 +288,27 @@ def main() -> int:
             )
             delivery_run(args.events, args.down_s, Path(tmp))
         payload = bodies(args.uploads + 8, actuators=24)
-        plain, _ = throughput_run(payload, False, Path(tmp))
-        hooked, events = throughput_run(payload, True, Path(tmp))
+        runs: dict[bool, list[tuple[float, int, float]]] = {False: [], True: []}
+        for k in range(args.rounds):  # alternating, so that a change in the machine's load hits both
+            for hooks in (False, True):
+                runs[hooks].append(throughput_run(payload, hooks, Path(tmp), run=k))
+        plain, hooked = (statistics.median(r[0] for r in runs[h]) for h in (False, True))
+        cpu_plain, cpu_hooked = (statistics.median(r[2] for r in runs[h]) for h in (False, True))
+        events = runs[True][0][1]
         print(
-            f"throughput ({args.uploads} uploads, 8 clients, SQLite): {plain:.1f} tests/s without webhooks, "
-            f"{hooked:.1f} tests/s with 4 webhooks (one answering in 2 s; {events} deliveries queued): "
-            f"{100 * (hooked / plain - 1):+.1f} %"
+            f"throughput ({args.uploads} uploads, 8 clients, SQLite, median of {args.rounds} alternating"
+            " runs):"
+            " "
+            f"{plain:.1f} tests/s without webhooks, {hooked:.1f} tests/s with 4 webhooks (one answering in "
+            f"2 s; {events} deliveries queued): {100 * (hooked / plain - 1):+.1f} %"
+        )
+        print(
+            f"  server process CPU while uploading: {cpu_plain:.2f} s without, {cpu_hooked:.2f} s with"
+            " webhooks "
+            f"({100 * (cpu_hooked / cpu_plain - 1):+.1f} %); runs without: "
+            + ", ".join(f"{r[0]:.1f}" for r in runs[False])
+            + "; with: "
+            + ", ".join(f"{r[0]:.1f}" for r in runs[True])
         )
     return 0
 

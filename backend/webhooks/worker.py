@@ -19,10 +19,10 @@ import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
-from typing import Any, cast
+from typing import Any
 
 import httpx
-from sqlalchemy import CursorResult, and_, exists, or_, select, update
+from sqlalchemy import and_, exists, insert, or_, select, update
 from sqlalchemy.orm import Session, aliased, sessionmaker
 from standardwebhooks import Webhook as Signer
 
@@ -130,7 +130,6 @@ class DeliveryWorker:
         earlier = exists().where(
             and_(e.webhook_id == d.webhook_id, e.lane == d.lane, e.state == "pending", e.id < d.id)
         )
-        jobs: list[_Job] = []
         rows = session.execute(
             select(d.id, d.msg_id, d.payload, Webhook.url, Webhook.secret, Webhook.enabled)
             .join(Webhook, Webhook.id == d.webhook_id)
@@ -138,17 +137,20 @@ class DeliveryWorker:
             .order_by(d.next_attempt_at, d.id)
             .limit(limit)
         ).all()
-        for row in rows:
-            # Conditional update: only one process wins a delivery whose lease is free.
-            result = session.execute(
+        if not rows:
+            return []
+        # One conditional update for all: only one process wins a delivery whose lease is free,
+        # and RETURNING says which ones this one won.
+        won = set(
+            session.scalars(
                 update(d)
-                .where(d.id == row[0], d.state == "pending", free)
+                .where(d.id.in_([r[0] for r in rows]), d.state == "pending", free)
                 .values(leased_until=now + self.lease)
+                .returning(d.id)
                 .execution_options(synchronize_session=False)
             )
-            if cast("CursorResult[Any]", result).rowcount:
-                jobs.append(_Job(*row))
-        return jobs
+        )
+        return [_Job(*r) for r in rows if r[0] in won]
 
     # --- sending --------------------------------------------------------------------------
 
@@ -189,16 +191,15 @@ class DeliveryWorker:
     def _settle(self, outcomes: Sequence[tuple[_Job, _Outcome]], room: int) -> tuple[list[str], list[_Job]]:
         """Record finished tries and claim up to ``room`` more, all in one transaction.
 
-        One write transaction a round rather than two a delivery: on SQLite every write takes the
-        database's one write lock, and a delivery worker that took it twice per webhook made the
-        uploads wait for it (a quarter of the upload throughput lost with 4 webhooks).
+        One write transaction a round, with set-based statements, rather than two transactions and
+        a dozen ORM statements a delivery: the worker shares the server's process (and, on SQLite,
+        the database's one write lock) with the uploads, which lost 30 % of their throughput to
+        it with 4 webhooks registered.
         Returns the new state of each outcome's delivery and the jobs claimed.
         """
         now = self.clock()
-        states: list[str] = []
         with self.sessions() as session:
-            for job, (status, error, ms) in outcomes:
-                states.append(self._apply(session, job, status, error, ms, now))
+            states = self._apply(session, outcomes, now) if outcomes else []
             jobs = self._claim_in(session, room, now) if room > 0 else []
             session.commit()
         for (job, (_, error, _)), state in zip(outcomes, states, strict=True):
@@ -206,27 +207,44 @@ class DeliveryWorker:
                 log.warning("webhook delivery %s failed after its last try: %s", job.msg_id, error)
         return states, jobs
 
-    def _apply(
-        self, session: Session, job: _Job, status: int | None, error: str | None, ms: float, now: datetime
-    ) -> str:
-        row = session.get(WebhookDelivery, job.delivery_id)
-        if row is None:  # the webhook was deleted meanwhile
-            return "gone"
-        attempt = WebhookAttempt(delivery_id=row.id, at=now, status_code=status, error=error, duration_ms=ms)
-        session.add(attempt)
-        row.attempts += 1
-        row.leased_until = None
-        if error is None:
-            row.state, row.delivered_at, row.last_error = "delivered", now, None
-        else:
-            row.last_error = error
-            delay = next_delay(self.schedule, row.attempts, self.rng)
-            if delay is None:
-                row.state = "failed"
+    def _apply(self, session: Session, outcomes: Sequence[tuple[_Job, _Outcome]], now: datetime) -> list[str]:
+        """Write the tries and their deliveries' new states (one insert, one update a kind)."""
+        d = WebhookDelivery
+        ids = [job.delivery_id for job, _ in outcomes]
+        attempts: dict[int, int] = {
+            i: n for i, n in session.execute(select(d.id, d.attempts).where(d.id.in_(ids)))
+        }
+        tries: list[dict[str, Any]] = []
+        changes: list[dict[str, Any]] = []
+        states: list[str] = []
+        for job, (status, error, ms) in outcomes:
+            if job.delivery_id not in attempts:  # the webhook was deleted meanwhile
+                states.append("gone")
+                continue
+            n = attempts[job.delivery_id] + 1
+            tries.append(
+                {
+                    "delivery_id": job.delivery_id,
+                    "at": now,
+                    "status_code": status,
+                    "error": error,
+                    "duration_ms": ms,
+                }
+            )
+            change: dict[str, Any] = {"id": job.delivery_id, "attempts": n, "leased_until": None}
+            if error is None:
+                change |= {"state": "delivered", "delivered_at": now, "last_error": None}
             else:
-                row.next_attempt_at = now + timedelta(seconds=delay)
-        session.flush()  # the claim that follows must see this lane free
-        return row.state
+                delay = next_delay(self.schedule, n, self.rng)
+                change |= {"last_error": error, "state": "failed" if delay is None else "pending"}
+                if delay is not None:
+                    change["next_attempt_at"] = now + timedelta(seconds=delay)
+            changes.append(change)
+            states.append(change["state"])
+        if tries:
+            session.execute(insert(WebhookAttempt), tries)
+            session.execute(update(d), changes)  # by primary key, grouped by the columns set
+        return states
 
     # --- loops ----------------------------------------------------------------------------
 
