@@ -12,8 +12,9 @@ The slope of a line through n equally spaced tests has a t statistic that grows 
 the earlier window of 10 tests, a drift of a third of the tests' scatter per test (friction
 +0.3 %/day against a scatter of 0.4 %, tested twice a day) sat on the 99 % critical value: the
 projection appeared and vanished from one test to the next, and was absent for half of them.
-Over 30 tests the same drift is significant at every test (``tests/actuator/health/test_health.py``), and the
-line still follows a trend that changes within a month of daily tests.
+Over 30 tests the same drift is significant at every test
+(``tests/actuator/health/test_health_forecast.py``), and the line still follows a trend that changes
+within a month of daily tests.
 """
 
 from __future__ import annotations
