@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from actuator.identification import LOAD_PARAMETER_NAMES, identify_loop, simulate_position
-from bench.closed_loop_id import EMPS_PATH, idim_ls, load_emps
+from bench.closed_loop_id_emps import EMPS_PATH, idim_ls, load_emps
 
 MEASURED = "#9a9a9a"
 ESTIMATE = "#1f5fa8"

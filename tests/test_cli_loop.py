@@ -18,7 +18,7 @@ from actuator.control.loop_experiment import run_loop_experiment
 from actuator.control.pip import design_pip
 from actuator.identification.records import loop_record
 from actuator.model.params import REFERENCE
-from bench.closed_loop_id import EMPS_RELATIVE
+from bench.closed_loop_id_emps import EMPS_RELATIVE
 from contract.atomic import write_json
 from contract.loop_record import LoopRecordError, load_loop_record, parse_loop_record
 from ema.cli import main

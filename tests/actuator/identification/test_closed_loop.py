@@ -1,7 +1,7 @@
 """Closed-loop identification (actuator.identification.closed_loop) on the simulator and on the EMPS rig.
 
 Oracles: the truth of the simulation (an ideal current loop: the method's assumption exactly),
-the Cramer-Rao bound computed independently (bench/closed_loop_id.py: scipy's ZOH and finite
+the Cramer-Rao bound computed independently (bench/closed_loop_id_sim.py: scipy's ZOH and finite
 differences), the open-loop six-parameter analysis through the EMA mapping, the effective mass of
 a plant behind a 500 Hz PI current loop (closed form), and the benchmark's IDIM-LS on EMPS.
 """
@@ -25,7 +25,8 @@ from actuator.identification import (
 from actuator.identification.analysis import analyze
 from actuator.identification.perturbation import run_test
 from actuator.model.params import REFERENCE, REFERENCE_CONSTANTS
-from bench.closed_loop_id import EMPS_RELATIVE, emps_comparison, idim_ls, load_emps, monte_carlo, split_check
+from bench.closed_loop_id_emps import EMPS_RELATIVE, emps_comparison, idim_ls, load_emps, split_check
+from bench.closed_loop_id_sim import monte_carlo
 
 # Beside the clone, as in CI; EMA_EMPS_DATA points elsewhere (a work tree in another folder).
 EMPS = Path(os.environ.get("EMA_EMPS_DATA") or Path(__file__).resolve().parents[3] / ".." / EMPS_RELATIVE)
