@@ -99,6 +99,10 @@ class Settings(BaseSettings):
         default=False, description="webhooks may target loopback, link-local and private addresses"
     )
     webhook_worker: bool = Field(default=True, description="run the webhook delivery worker in this process")
+    webhook_process: bool = Field(
+        default=True,
+        description="deliver webhooks from a process of its own (off: a task in the server's process)",
+    )
     webhook_timeout_s: float = Field(default=10.0, gt=0, description="time a webhook receiver has to answer")
     webhook_retry_s: list[float] | None = Field(
         default=None, description="delays between webhook tries [s]; default 3 s ... 1 day"

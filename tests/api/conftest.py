@@ -68,7 +68,8 @@ def truncate_all(url: str) -> None:
 
 @pytest.fixture
 def settings(db_url: str, tmp_path: Path) -> Settings:
-    return Settings(data_dir=tmp_path, database_url=db_url, analysis_workers=0)
+    # the workers in the server's process (threads, a task): an app per test starts no processes
+    return Settings(data_dir=tmp_path, database_url=db_url, analysis_workers=0, webhook_process=False)
 
 
 class Api:

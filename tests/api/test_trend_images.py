@@ -44,7 +44,9 @@ def _server(db_url: str, tmp_path: Path, **changes: Any) -> tuple[Settings, str]
         key = create_key(session, "admin")
         session.commit()
     engine.dispose()
-    settings = Settings(data_dir=tmp_path, database_url=db_url, analysis_workers=0, **changes)
+    settings = Settings(
+        data_dir=tmp_path, database_url=db_url, analysis_workers=0, webhook_process=False, **changes
+    )
     return settings, key
 
 

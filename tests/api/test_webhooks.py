@@ -13,6 +13,7 @@ import random
 import socket
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -20,7 +21,10 @@ from standardwebhooks import Webhook as Verifier
 from standardwebhooks.webhooks import WebhookVerificationError
 
 from actuator.model.params import REFERENCE
+from backend.config import Settings
 from backend.webhooks.worker import RETRY_SCHEDULE_S, DeliveryWorker, next_delay
+from db.migrate import upgrade
+from db.session import make_engine
 from tests.api.conftest import Api, ApiWith, make_record
 from tests.api.receiver import receiver
 
@@ -328,7 +332,12 @@ def test_a_lease_held_by_a_crashed_worker_runs_out(hooks_api: Api) -> None:
         assert run(other) == 1 and len(rec.got) == 1
 
 
-def test_deliveries_survive_a_restart_and_a_slow_receiver_never_slows_uploads(api_with: ApiWith) -> None:
+@pytest.mark.parametrize("process", [False, True], ids=["worker-task", "worker-process"])
+def test_deliveries_survive_a_restart_and_a_slow_receiver_never_slows_uploads(
+    api_with: ApiWith, process: bool
+) -> None:
+    """The restarted backend's own worker delivers: a task of its loop, or its own process."""
+    import multiprocessing
     import threading
 
     release = threading.Event()
@@ -337,7 +346,7 @@ def test_deliveries_survive_a_restart_and_a_slow_receiver_never_slows_uploads(ap
         with api_with(webhook_allow_private=True, webhook_worker=False) as api:
             hook = register(api, rec.url)
             api.upload(refused_record(1))  # queued while no worker runs: "the backend was down"
-        with api_with(webhook_allow_private=True) as api:  # the restarted backend's own worker
+        with api_with(webhook_allow_private=True, webhook_process=process) as api:  # its own worker
             assert rec.wait_for(1), "the queued event is sent after the restart"
             # The receiver is still holding the first delivery; an upload does not wait for it.
             r = api.upload(refused_record(2))
@@ -345,6 +354,27 @@ def test_deliveries_survive_a_restart_and_a_slow_receiver_never_slows_uploads(ap
             release.set()
             assert rec.wait_for(2)
             assert [verify(hook, g)["data"]["test_uid"] for g in rec.got][1] == r.json()["test_uid"]
+        # the server's shutdown stopped the delivery process too
+        assert not [p for p in multiprocessing.active_children() if p.name == "ema-webhooks"]
+
+
+def test_the_delivery_process_ends_by_itself_when_its_server_is_gone(tmp_path: Path) -> None:
+    """A server SIGKILLed cannot stop its delivery process: the process sees its parent gone."""
+    import multiprocessing
+
+    from backend.webhooks.process import _child
+
+    url = f"sqlite:///{tmp_path / 'ema.db'}"
+    engine = make_engine(url)
+    upgrade(engine)
+    engine.dispose()
+    settings = Settings(data_dir=tmp_path, database_url=url)
+    ctx = multiprocessing.get_context("spawn")
+    stop = ctx.Event()  # never set: only the parent check can end it
+    proc = ctx.Process(target=_child, args=(settings, stop, -1))  # -1: not the parent it has
+    proc.start()
+    proc.join(60.0)  # a bound against hanging: it checks once a second
+    assert proc.exitcode == 0, "the delivery process ended by itself, cleanly"
 
 
 def test_test_endpoint_queues_a_test_event(hooks_api: Api) -> None:

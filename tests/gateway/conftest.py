@@ -201,7 +201,7 @@ def make_backend_db(tmp: Path) -> tuple[Settings, dict[str, str]]:
         keys = {r: create_key(session, r) for r in ("viewer", "maintainer", "gateway", "admin")}
         session.commit()
     engine.dispose()
-    return Settings(data_dir=tmp, database_url=url, analysis_workers=0), keys
+    return Settings(data_dir=tmp, database_url=url, analysis_workers=0, webhook_process=False), keys
 
 
 @pytest.fixture
