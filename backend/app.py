@@ -42,7 +42,7 @@ from backend.security import AuthFailureLimiter, SecurityHeaders
 from backend.services.alarm_timers import start_timers
 from backend.services.analysis import AnalysisPool
 from backend.trend_images import TrendImages
-from backend.webhooks.worker import start_worker
+from backend.webhooks.runner import start_worker
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
 

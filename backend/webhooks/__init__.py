@@ -2,8 +2,9 @@
 
 `events` writes what happened into the outbox (``webhook_deliveries``) in the transaction of the
 change (the events themselves are made by `backend.services.notify`); `worker` sends the
-outbox off the request path, in order per actuator, with retries; `urls` keeps webhook URLs off
-loopback, link-local and private networks.
+outbox off the request path, in order per actuator, with retries; `process` runs it in a process
+of its own beside the server's, and `runner` starts it there or as a task of the server's loop;
+`urls` keeps webhook URLs off loopback, link-local and private networks.
 """
 
 from backend.webhooks.events import EVENT_TYPES, emit

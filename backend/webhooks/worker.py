@@ -16,23 +16,21 @@ import contextlib
 import logging
 import random
 import time
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
 
 import httpx
 from sqlalchemy import and_, exists, insert, or_, select, update
-from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, aliased, sessionmaker
 from standardwebhooks import Webhook as Signer
 
 from backend.config import Settings
 from backend.webhooks.urls import UrlRefused, check_address
 from db.models import Webhook, WebhookAttempt, WebhookDelivery, utcnow
-from db.session import sqlite_path
 
-__all__ = ["RETRY_SCHEDULE_S", "DeliveryWorker", "next_delay", "start_worker", "worker_for"]
+__all__ = ["RETRY_SCHEDULE_S", "DeliveryWorker", "next_delay", "worker_for"]
 
 log = logging.getLogger("ema.webhooks")
 
@@ -308,11 +306,6 @@ def _ms(started: float) -> float:
     return round((time.perf_counter() - started) * 1000.0, 3)
 
 
-def _shared_database(url: str) -> bool:
-    """Whether another process can open this database (not an in-memory SQLite one)."""
-    return make_url(url).get_backend_name() != "sqlite" or sqlite_path(url) is not None
-
-
 def worker_for(sessions: sessionmaker[Session], settings: Settings) -> DeliveryWorker:
     """The delivery worker the settings describe."""
     return DeliveryWorker(
@@ -321,31 +314,3 @@ def worker_for(sessions: sessionmaker[Session], settings: Settings) -> DeliveryW
         timeout_s=settings.webhook_timeout_s,
         allow_private=settings.webhook_allow_private,
     )
-
-
-def start_worker(sessions: sessionmaker[Session], settings: Settings) -> Callable[[], Awaitable[None]]:
-    """Start the delivery worker; returns the coroutine that stops it.
-
-    In a process of its own (`backend.webhooks.process`) by default, so that sending takes no
-    time from the uploads; with ``EMA_WEBHOOK_PROCESS=0``, or an in-memory database another
-    process cannot open, as a task of the running loop. With ``EMA_WEBHOOK_WORKER=0`` nothing
-    starts (another server process delivers)."""
-    if not settings.webhook_worker:
-
-        async def nothing() -> None:
-            return None
-
-        return nothing
-    if settings.webhook_process and _shared_database(settings.url):
-        from backend.webhooks.process import start_worker_process
-
-        return start_worker_process(settings)
-    worker = worker_for(sessions, settings)
-    stop = asyncio.Event()
-    task = asyncio.create_task(worker.run(stop), name="webhook-delivery")
-
-    async def stopper() -> None:
-        stop.set()
-        await task
-
-    return stopper
