@@ -149,6 +149,9 @@ describe("actuator page", () => {
     await page.locator("[data-testid=trend-D] .u-over").scrollIntoViewIfNeeded();
     const box = await page.locator("[data-testid=trend-D] .u-over").boundingBox();
     await page.mouse.move(box.x + box.width * 0.5, box.y + box.height / 2);
+    // uPlot moves its cursor on the next frame: wait for the readout, then read it (read at once,
+    // it was empty in one run of a fresh clone)
+    await page.waitForFunction(() => (document.querySelector("[data-testid=readout-D]")?.textContent ?? "").trim() !== "");
     const readout = (await page.textContent("[data-testid=readout-D]")).replace(/\s/g, " ");
     assert.match(readout, /^\d+ \w{3} \d{4} \d\d:\d\d UTC: [+−-]?\d+\.\d % ± \d+\.\d % · baseline \d.* ×10⁻⁴ N·m·s\/rad · (ok|watch|alarm)$/, readout);
 
