@@ -81,7 +81,9 @@ async def upload_test(
 
 def _store(state: AppState, done: Any, who: Principal) -> tuple[int, dict[str, Any]]:
     sessions, settings = state.sessions, state.settings
-    for attempt in range(2):
+    # Up to two concurrent conflicts can each need a retry: the new actuator registered by another
+    # upload, then this very test_uid committed by another process.
+    for attempt in range(3):
         with sessions() as session:
             try:
                 stored = store_upload(session, done, who, settings)
@@ -92,7 +94,7 @@ def _store(state: AppState, done: Any, who: Principal) -> tuple[int, dict[str, A
             except IntegrityError:
                 # The same test_uid (or a new actuator) committed concurrently: look again.
                 session.rollback()
-                if attempt:
+                if attempt == 2:
                     raise
     raise AssertionError("unreachable")
 
