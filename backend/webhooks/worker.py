@@ -184,10 +184,6 @@ class DeliveryWorker:
                 error += " (redirects are not followed)"
         return response.status_code, error, _ms(started)
 
-    def _record(self, job: _Job, status: int | None, error: str | None, ms: float) -> str:
-        """Write the attempt and the delivery's new state; returns that state."""
-        return self._settle([(job, (status, error, ms))], 0)[0][0]
-
     def _settle(self, outcomes: Sequence[tuple[_Job, _Outcome]], room: int) -> tuple[list[str], list[_Job]]:
         """Record finished tries and claim up to ``room`` more, all in one transaction.
 
