@@ -20,6 +20,7 @@ until it answers, so one silent drive costs the others one time-out, not one per
 from __future__ import annotations
 
 import bisect
+import gc
 import logging
 import sys
 import threading
@@ -239,9 +240,17 @@ class SyncCycle:
         # interpreter behind a busy thread for the default 5 ms
         saved = sys.getswitchinterval()
         sys.setswitchinterval(min(saved, 0.0005))
+        # A full collection walks every object the process holds (numpy, scipy, pydantic: 50-125 ms
+        # measured); it stalled the cycle past the drives' answers and cost samples. Frozen, the
+        # objects that exist before the tests are left out of the collections until the cycle ends.
+        froze = gc.get_freeze_count() == 0  # a run loop that froze first unfreezes itself
+        if froze:
+            gc.freeze()
         try:
             self._cycles()
         finally:
+            if froze:
+                gc.unfreeze()
             sys.setswitchinterval(saved)
 
     def _cycles(self) -> None:

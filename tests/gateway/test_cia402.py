@@ -7,6 +7,8 @@ Oracles: the simulated drive's true parameters, its state after the test, the re
 
 from __future__ import annotations
 
+import gc
+import threading
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
@@ -158,3 +160,22 @@ def test_a_drive_silent_mid_test_fails_it_and_is_left_to_its_own_watchdog(bench:
     assert "after sample 399" in out.reason  # the last sample it answered
     assert "could not be reached" in test.safe
     assert not bench.drive(1).enabled  # a silent drive disables itself
+
+
+def test_the_cycle_keeps_the_objects_it_found_out_of_the_collector_while_it_runs(bench: Bench) -> None:
+    # a full collection of this process took 50-125 ms and stalled the cycle past the drives'
+    # answers; frozen, only the objects made during the test are collected
+    node, ident = bench.node(1)
+    assert gc.get_freeze_count() == 0
+    test = DriveTest(node, ident, PLAN, bench.cycle, "PRE-OPERATIONAL")
+    seen: list[int] = []
+    runner = threading.Thread(target=lambda: seen.append(0) or test.execute())
+    runner.start()
+    while runner.is_alive():
+        seen.append(gc.get_freeze_count())
+        runner.join(0.005)
+    assert max(seen) > 1000, "nothing was frozen while the cycle ran"
+    thread = bench.cycle._thread
+    if thread is not None:
+        thread.join(5)
+    assert gc.get_freeze_count() == 0, "the cycle left objects frozen"
