@@ -40,9 +40,21 @@ from gateway.can.identity import IDENTITY_KINDS, NodeIdentity, missing_parts
 from gateway.can.protocol import Protocol
 from gateway.can.testplan import TestPlan
 
-__all__ = ["LOG_FORMATS", "LoggedTest", "tests_from_log", "write_can_log"]
+__all__ = ["LOG_FORMATS", "LoggedTest", "open_can_log", "tests_from_log", "write_can_log"]
 
 LOG_FORMATS = ("blf", "asc")
+
+
+def open_can_log(path: Path) -> Any:
+    """python-can's reader of the log at ``path`` (by its suffix); ValueError in one line if none can."""
+    try:
+        return can.LogReader(path)
+    except (ValueError, NotImplementedError) as exc:  # an unknown suffix; a reader not installed
+        raise ValueError(f"not a CAN log python-can can read: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"cannot read: {exc.strerror or exc}") from None
+    except Exception as exc:  # a reader that parses a header on opening (BLF: struct.error, ...)
+        raise ValueError(f"the CAN log is damaged: {exc}") from None
 
 
 def write_can_log(path: Path, frames: list[can.Message]) -> Path:
@@ -257,12 +269,7 @@ def tests_from_log(
         One line, if the file cannot be read as a CAN log.
     """
     reader = _Reader(proto or Protocol.load(), timeouts or Timeouts())
-    try:
-        log = can.LogReader(path)
-    except ValueError as exc:
-        raise ValueError(f"not a CAN log python-can can read: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"cannot read: {exc.strerror or exc}") from None
+    log = open_can_log(path)
     with log:
         frames = iter(log)
         while True:

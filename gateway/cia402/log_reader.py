@@ -29,7 +29,7 @@ from canopen import ObjectDictionary
 from canopen.objectdictionary import ODVariable
 
 from contract.record import RecordError
-from gateway.can.canlog import LoggedTest
+from gateway.can.canlog import LoggedTest, open_can_log
 from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.drive_test import MAX_LOST_FRACTION
 from gateway.cia402.identity import identity_from_objects, with_mode
@@ -319,12 +319,7 @@ def _temperature(vendor: Vendor, read: Any) -> float | None:
 
 def read_frames(path: Path) -> list[can.Message]:
     """A log's frames in time order; ValueError in one line if it cannot be read."""
-    try:
-        log = can.LogReader(path)
-    except ValueError as exc:
-        raise ValueError(f"not a CAN log python-can can read: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"cannot read: {exc.strerror or exc}") from None
+    log = open_can_log(path)
     try:
         with log:
             frames = list(log)

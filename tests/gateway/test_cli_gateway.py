@@ -136,6 +136,27 @@ def test_analyze_can_log_errors_are_one_line(tmp_path: Path, capsys: pytest.Capt
         assert info.value.code == 2 and text in _one_line(capsys.readouterr().err)
 
 
+@pytest.mark.parametrize("profile", ["auto", "dbc", "cia402"])
+@pytest.mark.parametrize(
+    ("name", "content", "text"),
+    [
+        ("empty.blf", b"", "the CAN log is damaged"),  # shorter than a BLF header
+        ("short.blf", b"LOGG" + bytes(30), "the CAN log is damaged"),
+        ("other.blf", bytes(range(256)) * 2, "the CAN log is damaged"),  # not a BLF signature
+        ("a.mf4", bytes(64), "not a CAN log python-can can read"),  # no MF4 reader installed
+    ],
+    ids=["empty-blf", "short-blf", "not-blf", "mf4"],
+)
+def test_a_damaged_or_unreadable_can_log_is_refused_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, content: bytes, text: str, profile: str
+) -> None:
+    # python-can raises struct.error, BLFParseError or NotImplementedError while opening such files
+    path = tmp_path / name
+    path.write_bytes(content)
+    assert main(["analyze", "--can-log", str(path), "--profile", profile]) == 1
+    assert _one_line(capsys.readouterr().err).startswith(f"ema analyze: {path}: {text}")
+
+
 @pytest.mark.parametrize(
     ("argv", "status", "text"),
     [
