@@ -25,5 +25,6 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("test_requests") as batch:
+    # in place, as 0011's: a batch copy drops the table, which cascades to its children
+    with op.batch_alter_table("test_requests", recreate="never") as batch:
         batch.drop_column("kind")

@@ -25,6 +25,17 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("tests") as batch:
+    # Before 0011 every accepted test has all six parameters: a current-driven one (no R, L, Ke)
+    # would break every read of its actuator there. Refuse rather than leave such rows behind.
+    n = op.get_bind().scalar(sa.text("SELECT count(*) FROM tests WHERE input = 'current'"))
+    if n:
+        raise RuntimeError(
+            f"cannot downgrade below 0011: {n} current-driven test(s) are stored, which revision "
+            "0010 cannot read (no R, L, Ke); delete them first (DELETE FROM tests WHERE input = "
+            "'current') or stay at 0011"
+        )
+    # Drop in place (SQLite has DROP COLUMN since 3.35): a batch copy of ``tests`` would drop the
+    # table, and with the foreign keys on that deletes every re-analysis of it (ON DELETE CASCADE).
+    with op.batch_alter_table("tests", recreate="never") as batch:
         batch.drop_column("extra")
         batch.drop_column("input")
