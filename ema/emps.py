@@ -35,22 +35,30 @@ def record_from_emps(path: Path, *, actuator_id: str = "EMPS") -> dict[str, Any]
         data = io.loadmat(str(path))
     except FileNotFoundError:
         raise LoopRecordError("no such file") from None
-    except (OSError, ValueError, TypeError) as exc:
+    except Exception as exc:  # scipy's readers raise MatReadError, IndexError, ValueError, ...
         raise LoopRecordError(f"not a MATLAB .mat file: {exc}") from None
     missing = [k for k in ("t", "qm", "qg", "vir", "gtau") if k not in data]
     if missing:
         raise LoopRecordError(f"not the EMPS record: missing variable(s) {', '.join(missing)}")
-    t = np.ravel(data["t"]).astype(float)
+    signals: dict[str, np.ndarray] = {}
+    for k in ("t", "qm", "qg", "vir", "gtau"):
+        try:
+            signals[k] = np.ravel(data[k]).astype(float)
+        except (ValueError, TypeError) as exc:
+            raise LoopRecordError(f"not the EMPS record: {k} is not numeric ({exc})") from None
+    if signals["gtau"].size == 0:
+        raise LoopRecordError("not the EMPS record: gtau is empty")
+    t = signals["t"]
     if t.size < 2 or not np.all(np.diff(t) > 0):
         raise LoopRecordError("the time vector t must increase")
     # The mean period over the record (the stored times carry single-precision rounding).
     rate = float(round((t.size - 1) / float(t[-1] - t[0]), 6))
     return loop_record(
-        data["vir"],
-        data["qm"],
+        signals["vir"],
+        signals["qm"],
         rate,
-        float(np.ravel(data["gtau"])[0]),
-        x_ref=data["qg"],
+        float(signals["gtau"][0]),
+        x_ref=signals["qg"],
         actuator_id=actuator_id,
         started_at=EMPS_STARTED_AT,
         source="emps",

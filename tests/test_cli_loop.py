@@ -100,6 +100,38 @@ def test_identify_loop_table_and_error_line(
     assert f"{good}: accepted" in captured.out and "mass_kg" in captured.out
 
 
+def _mat(path: Path, **changes: object) -> Path:
+    from scipy import io
+
+    t = np.arange(2000) / 1000.0
+    io.savemat(path, {"t": t, "qm": np.sin(t), "qg": np.sin(t), "vir": np.cos(t), "gtau": 35.0, **changes})
+    return path
+
+
+@pytest.mark.parametrize(
+    ("make", "fragment"),
+    [
+        (lambda p: p.write_bytes(b"MATLAB 5.0"), "not a MATLAB .mat file"),  # truncated header
+        (lambda p: p.write_bytes(_mat(p).read_bytes()[:50]), "not a MATLAB .mat file"),
+        (lambda p: _mat(p, gtau=np.array([])), "not the EMPS record: gtau"),
+        (lambda p: _mat(p, gtau="abc"), "not the EMPS record: gtau"),
+        (lambda p: _mat(p, t="abc"), "not the EMPS record: t"),
+        (lambda p: _mat(p, vir=np.array([[1, 2], [3]], dtype=object)), "not the EMPS record: vir"),
+    ],
+    ids=["short-header", "truncated", "empty-gtau", "text-gtau", "text-t", "ragged-vir"],
+)
+def test_a_bad_emps_file_is_refused_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], make: object, fragment: str
+) -> None:
+    # scipy raises MatReadError or IndexError on such files, numpy ValueError or TypeError
+    path = tmp_path / "DATA_EMPS.mat"
+    make(path)  # type: ignore[operator]
+    assert main(["identify-loop", "--from-emps", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.startswith(f"ema identify-loop: {path}: {fragment}"), err
+    assert len(err.strip().splitlines()) == 1
+
+
 def test_a_refused_record_exits_0_with_reasons(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "flat.json"
     write_json(path, loop_record(np.full(5000, 0.2), np.linspace(0, 1e-3, 5000), 1000.0, 10.0))
