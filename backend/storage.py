@@ -3,18 +3,22 @@
 float32 keeps 7 significant digits, far below the sensor noise; shuffling the bytes of each sample
 (all first bytes, then all second bytes, ...) groups the slowly varying exponent bytes, which
 roughly doubles what zlib can do with measured, noisy signals.
+
+`json_safe` makes an analysis' results storable in a JSON column (PostgreSQL's JSON has no NaN).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import struct
 import zlib
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["pack_signals", "unpack_signals"]
+__all__ = ["json_safe", "pack_signals", "unpack_signals"]
 
 MAGIC = b"EMS1"
 
@@ -39,3 +43,17 @@ def unpack_signals(blob: bytes) -> dict[str, NDArray[np.float64]]:
     raw = np.frombuffer(zlib.decompress(blob[8 + hlen :]), dtype=np.uint8)
     data = raw.reshape(4, -1).T.copy().view("<f4").reshape(len(names), n)
     return {k: data[i].astype(np.float64) for i, k in enumerate(names)}
+
+
+def json_safe(x: Any) -> Any:
+    """Plain JSON of an analysis' results: numpy scalars to floats, NaN and infinities to None
+    (a fit that overflowed), so that PostgreSQL stores them and the answer can be written."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

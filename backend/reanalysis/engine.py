@@ -23,14 +23,13 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
-import numpy as np
 from sqlalchemy import Engine, and_, exists, func, insert, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from actuator.identification.analysis import analyze
 from actuator.identification.version import ANALYSIS_VERSION, analysis_settings
-from backend.storage import unpack_signals
+from backend.storage import json_safe, unpack_signals
 from db.models import PARAMS, Actuator, Reanalysis, TestRun
 from db.session import make_engine
 
@@ -221,25 +220,12 @@ def _result_row(row: Any, settings: dict[str, Any], version: str) -> dict[str, A
         "fit_current": fits.get("current"),
         "fit_speed": fits.get("speed"),
         "fit_overall": fits.get("overall"),
-        "diagnostics": _json_safe(res.diagnostics),
+        "diagnostics": json_safe(res.diagnostics),
     }
     for k in PARAMS:
         out[f"p_{k}"] = float(res.parameters[k]) if res.accepted else None
         out[f"s_{k}"] = float(res.std[k]) if res.accepted else None
     return out
-
-
-def _json_safe(x: Any) -> Any:
-    """Diagnostics as plain JSON (numpy scalars to floats, NaN to None)."""
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and x != x:
-        return None
-    return x
 
 
 def _insert(engine: Engine, values: list[dict[str, Any]]) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import hashlib
 import json
+import logging
 import multiprocessing
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -22,10 +23,12 @@ import orjson
 from actuator.identification.analysis import AnalysisResult, analyze
 from actuator.identification.mechanical import analyze_current_driven
 from actuator.identification.record_parser import parse_record
-from backend.storage import pack_signals
-from contract.record import RecordError
+from backend.storage import json_safe, pack_signals
+from contract.record import RecordError, TestRecord
 
 __all__ = ["AnalysisPool", "Processed", "process_upload"]
+
+log = logging.getLogger("ema.backend")
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,23 @@ def process_upload(body: bytes) -> Processed:
     }
     if record.temperature_c is not None:  # only then: the digest of older records stays the same
         meta["temperature_c"] = record.temperature_c
+    try:
+        result = _analyse(record, signals, meta)
+    except ValueError as exc:  # numpy's LinAlgError too: the estimation overflowed on the samples
+        log.warning("upload %s: the analysis failed: %s", meta["test_uid"], exc)
+        return Processed(
+            error=f"the record cannot be analysed: {exc}; check the signals' scale and units "
+            "(u in V, i in A, w in rad/s, x in m)"
+        )
+    lengths = {v.size for v in signals.values()}
+    raw = pack_signals(signals) if len(lengths) == 1 else b""
+    # the results as stored: a fit that overflowed has NaN or infinite figures, which are none
+    return Processed(meta=meta, digest=_digest(meta, signals), analysis=json_safe(result.to_json()), raw=raw)
+
+
+def _analyse(record: TestRecord, signals: dict[str, np.ndarray], meta: dict[str, Any]) -> AnalysisResult:
+    """The analysis of a parsed record: the six-parameter one, or the mechanical-only one of a
+    current-driven record (``meta`` then says so)."""
     limits = record.limits
     result: AnalysisResult
     if record.input == "current":
@@ -100,9 +120,7 @@ def process_upload(body: bytes) -> Processed:
             supply_v=limits.supply_v if limits else None,
             current_limit_a=limits.current_limit_a if limits else None,
         )
-    lengths = {v.size for v in signals.values()}
-    raw = pack_signals(signals) if len(lengths) == 1 else b""
-    return Processed(meta=meta, digest=_digest(meta, signals), analysis=result.to_json(), raw=raw)
+    return result
 
 
 def _not_json(body: bytes, exc: orjson.JSONDecodeError) -> str:

@@ -29,6 +29,7 @@ from backend.config import Settings
 from backend.errors import BODY_ERRORS, PROBLEM, require_json
 from backend.services.lookup import get_actuator, with_actuator
 from backend.services.loop_trend import refresh_loop_alarms
+from backend.storage import json_safe
 from contract.errors import Conflict, Invalid, NotFound
 from contract.loop_record import LoopRecord, LoopRecordError, parse_loop_record
 from db.models import LOOP_PARAMS, Actuator, LoopTestRun
@@ -169,8 +170,10 @@ def _store(
             force_per_unit=record.axis.force_per_unit,
             accepted=result.accepted,
             reasons=list(result.reasons),
-            fit_position=result.fit_percent.get("position"),
-            diagnostics=json.loads(json.dumps(result.diagnostics, default=float)),
+            # a fit that overflowed has NaN or infinite figures: stored as none (PostgreSQL's
+            # JSON has no NaN, and the answer could not be written)
+            fit_position=json_safe(result.fit_percent.get("position")),
+            diagnostics=json_safe(result.diagnostics),
         )
         if result.accepted:
             for k in LOOP_PARAMS:
