@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import random
 import sys
 import time
@@ -97,10 +98,15 @@ def check_options(args: argparse.Namespace) -> str | None:
     modes = [m.strip() for m in args.sim_modes.split(",") if m.strip()]
     if not modes or any(m not in ("voltage", "cst") for m in modes):
         return f"--sim-modes takes voltage and/or cst, got {args.sim_modes!r}"
+    # the DBC profile's TestPlan.check refuses these before the bus; a drive would refuse each step
+    for opt in ("amplitude", "bandwidth", "offset", "cst_amplitude", "cst_bandwidth", "cst_offset"):
+        if not math.isfinite(getattr(args, opt)):
+            return f"--{opt.replace('_', '-')} must be a finite number, got {getattr(args, opt)}"
     if not (args.cst_amplitude > 0 and args.cst_bandwidth > 0):
         return "--cst-amplitude and --cst-bandwidth must be above 0"
-    if 2 * args.cst_bandwidth >= args.rate:
-        return f"--cst-bandwidth must be below half the rate ({args.rate / 2:g} Hz)"
+    for opt in ("bandwidth", "cst_bandwidth"):
+        if 2 * getattr(args, opt) >= args.rate:
+            return f"--{opt.replace('_', '-')} must be below half the rate ({args.rate / 2:g} Hz)"
     return None
 
 

@@ -113,6 +113,27 @@ def test_closed_loop_and_rerun_are_refused_with_why_and_what_to_use(
     assert "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    ("option", "text"),
+    [
+        # the DBC profile refuses these before the bus (TestPlan.check); the drives refused each
+        # step at run time, three attempts per drive, and the gateway exited 0
+        (["--bandwidth", "300"], "--bandwidth must be below half the rate (250 Hz)"),
+        (["--offset", "nan"], "--offset must be a finite number, got nan"),
+        (["--cst-offset", "nan"], "--cst-offset must be a finite number, got nan"),
+        (["--cst-amplitude", "inf"], "--cst-amplitude must be a finite number, got inf"),
+    ],
+)
+def test_an_excitation_the_drives_cannot_run_is_a_usage_error(
+    option: list[str], text: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        _gateway(*FAST, "--simulate", "1", *option)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"ema gateway: {text}", err
+
+
 def test_rerun_off_is_accepted_with_cia402(tmp_path: Path) -> None:
     argv = [*FAST, "--simulate", "1", "--rerun", "off", "--spool", str(tmp_path / "s")]
     assert _gateway(*argv, "--backend", "http://127.0.0.1:9") == 0
