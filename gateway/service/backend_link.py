@@ -224,8 +224,7 @@ class BackendLink:
         st = _known_ids(nodes).get(actuator_id)
         who = r.json().get("requested_by", "someone")
         if st is None:
-            self.spool.put_completion(rid, False, None, f"{actuator_id} is no longer on this gateway's bus")
-            self.spooled()
+            self._answer_failed(rid, f"{actuator_id} is no longer on this gateway's bus")
             return
         if loop:
             self._loop_claimed(rid, st, who)
@@ -245,13 +244,23 @@ class BackendLink:
             )
         if why is not None:
             log.warning("closed-loop test of %s requested by %s (request %d): %s", st.name, who, rid, why)
-            self.spool.put_completion(
-                rid, False, None, f"{ident.actuator_id} is not tested closed loop: {why}"
-            )
-            self.spooled()
+            self._answer_failed(rid, f"{ident.actuator_id} is not tested closed loop: {why}")
             return
         st.loop_requests.append(rid)
         log.info("closed-loop test of %s requested by %s (request %d): claimed", st.name, who, rid)
+
+    def _answer_failed(self, rid: int, detail: str) -> None:
+        """Spool a claimed request's failed answer; if the spool cannot be written, the claim lapses
+        at the backend, which offers the request again: this gateway claims it anew then."""
+        try:
+            self.spool.put_completion(rid, False, None, detail)
+        except OSError as exc:
+            log.error(
+                "cannot write to the spool %s: %s; request %d is asked again later", self.spool.dir, exc, rid
+            )
+            self._claimed.discard(rid)
+            return
+        self.spooled()
 
 
 def _known_ids(nodes: dict[int, NodeState]) -> dict[str, NodeState]:
