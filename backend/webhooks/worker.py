@@ -23,6 +23,7 @@ from typing import Any
 
 import httpx
 from sqlalchemy import and_, exists, insert, or_, select, update
+from sqlalchemy.exc import InterfaceError, OperationalError
 from sqlalchemy.orm import Session, aliased, sessionmaker
 from standardwebhooks import Webhook as Signer
 
@@ -276,7 +277,12 @@ class DeliveryWorker:
                 jobs: list[_Job] = []
                 try:
                     jobs = (await asyncio.to_thread(self._settle, outcomes, room))[1]
-                except Exception:  # the database is away for a moment: the leases run out, tried again
+                except (OperationalError, InterfaceError):
+                    # the database is away for a moment: write the tries in a later round (their
+                    # leases keep them from being sent again meanwhile)
+                    log.exception("webhook worker: recording or claiming deliveries failed")
+                    finished[:0] = outcomes
+                except Exception:  # the leases run out and those deliveries are tried again
                     log.exception("webhook worker: recording or claiming deliveries failed")
                 for job in jobs:
                     task = asyncio.create_task(send(job))

@@ -388,3 +388,52 @@ def test_test_endpoint_queues_a_test_event(hooks_api: Api) -> None:
         event = verify(hook, rec.got[0])
         assert event["type"] == "webhook.test" and event["data"]["webhook_id"] == hook["id"]
         assert api.post("/api/v1/webhooks/999/test", role="admin").status_code == 404
+
+
+def test_a_try_sent_while_the_database_is_away_is_recorded_once_it_is_back(hooks_api: Api) -> None:
+    """The worker records a round's tries with its next claim; when that write fails (the database
+    restarts), the tries are written in a later round, not lost: else their deliveries stay
+    pending, leased, and are sent a second time once the lease runs out."""
+    import threading
+
+    from sqlalchemy import select
+    from sqlalchemy.exc import OperationalError
+
+    from db.models import WebhookAttempt, WebhookDelivery
+
+    api, clock = hooks_api, Clock()
+    app: Any = api.client.app
+    with receiver() as rec:
+        register(api, rec.url)
+        api.upload(refused_record(1))
+        worker = make_worker(api, clock, poll_s=0.01)
+        real_apply, failures, recorded = worker._apply, [], threading.Event()
+
+        def apply_once_away(session: Any, outcomes: Any, now: datetime) -> list[str]:
+            if not failures:
+                failures.append(len(outcomes))
+                raise OperationalError("INSERT", {}, Exception("the database is away"))
+            states = real_apply(session, outcomes, now)
+            recorded.set()
+            return states
+
+        worker._apply = apply_once_away  # type: ignore[method-assign]
+
+        def delivered() -> bool:
+            with app.state.sessions() as s:
+                return s.scalar(select(WebhookDelivery.state)) == "delivered"
+
+        async def until_delivered() -> None:
+            stop = asyncio.Event()
+            task = asyncio.create_task(worker.run(stop))
+            # the round after the failure writes the try (a bound, not a timing: 20 s at worst)
+            await asyncio.to_thread(recorded.wait, 20.0)
+            stop.set()
+            await task
+
+        asyncio.run(until_delivered())
+        assert failures == [1]  # the one try's record failed once
+        assert delivered(), "the try was lost: the delivery is still pending"
+        with app.state.sessions() as s:
+            assert len(list(s.scalars(select(WebhookAttempt)))) == 1
+        assert len(rec.got) == 1
