@@ -79,6 +79,7 @@ class DriveState:
     tests_done: int = 0
     failures: int = 0
     registry: str = "unchecked"
+    registry_after: float = 0.0  # [s, monotonic] no registry check before (after one that failed)
 
     @property
     def name(self) -> str:
@@ -434,8 +435,14 @@ class Cia402Service:
             self.requests.tick(now, known.__contains__)
         if self.backend.has_key:
             for d in self.drives.values():
-                if d.ident is not None and d.ident.refused is None and d.registry == "unchecked":
+                if (
+                    d.ident is not None
+                    and d.ident.refused is None
+                    and d.registry == "unchecked"
+                    and now >= d.registry_after
+                ):
                     d.registry = "checking"
+                    d.registry_after = now + 30.0  # if this check fails, the next one waits (as DBC)
                     self._registry[d.node_id] = self.jobs.submit(
                         partial(check_registry, self.backend, d.ident)
                     )
@@ -456,8 +463,13 @@ class Cia402Service:
                 d = self.drives[node_id]
                 try:
                     outcome = f.result()
-                except BackendUnavailableError:
+                except BackendUnavailableError as exc:
+                    d.registry = "unchecked"  # look again after registry_after
+                    log.debug("cannot look up %s: %s", d.name, exc)
+                    continue
+                if outcome.startswith("cannot "):  # the backend refused it: ask again later, as DBC
                     d.registry = "unchecked"
+                    log.warning("%s: %s", d.name, outcome)
                     continue
                 d.registry = "known"
                 if outcome != "known":
