@@ -111,3 +111,23 @@ def test_0011_downgrade_refuses_while_current_driven_tests_are_stored(engine: En
         conn.execute(text("DELETE FROM tests WHERE input = 'current'"))
     _downgrade(engine, "0010")
     assert _counts(engine)["actuators"] == 1
+
+
+def test_downgrades_to_0006_keep_the_actuators_and_their_alarms(engine: Engine) -> None:
+    # 0008 and 0007 drop columns of actuators and alarms: a batch copy of those tables deleted,
+    # on SQLite with its foreign keys on, every test, baseline and alarm (event) with them
+    upgrade(engine)
+    with engine.begin() as conn:
+        a = _add(conn, "actuators", actuator_id="EMA-0001")
+        _add(conn, "tests", actuator_pk=a, test_uid=str(uuid.uuid4()), p_R=1.0)
+        _add(conn, "baselines", actuator_pk=a)
+        alarm = _add(conn, "alarms", actuator_pk=a)
+        _add(conn, "alarm_events", alarm_pk=alarm)
+    tables = ("actuators", "tests", "baselines", "alarms", "alarm_events")
+    with engine.connect() as conn:
+        before = {t: conn.execute(text(f"SELECT count(*) FROM {t}")).scalar_one() for t in tables}
+    assert before == dict.fromkeys(tables, 1)
+    _downgrade(engine, "0006")
+    with engine.connect() as conn:
+        assert {t: conn.execute(text(f"SELECT count(*) FROM {t}")).scalar_one() for t in tables} == before
+    upgrade(engine)

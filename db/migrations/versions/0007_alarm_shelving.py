@@ -39,7 +39,8 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("alarms", schema=None) as batch_op:
+    # in place: a batch copy drops alarms, which (foreign keys on) deletes their events
+    with op.batch_alter_table("alarms", schema=None, recreate="never") as batch_op:
         batch_op.drop_index("ix_alarms_shelved_until")
         for column in (
             "escalated_at",

@@ -29,7 +29,8 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("actuators") as batch:
+    # in place: a batch copy drops actuators, which (foreign keys on) deletes all their rows' children
+    with op.batch_alter_table("actuators", recreate="never") as batch:
         batch.drop_index("ix_actuators_model")
         batch.drop_column("outlier")
         batch.drop_column("fleet_value")
