@@ -97,7 +97,22 @@ class TestRequests:
         return self.claimed.pop(actuator_id, [])
 
     def answer(self, request_ids: list[int], test_uid: str | None, detail: str) -> int:
-        """Spool the answers of the requests a test answered; returns how many were spooled."""
+        """Spool the answers of the requests a test answered; returns how many were spooled.
+
+        One the spool cannot take (a full disk) is logged: its claim lapses at the backend, which
+        offers it again, and it is claimed anew then."""
+        done = 0
         for rid in request_ids:
-            self.spool.put_completion(rid, test_uid is not None, test_uid, detail)
-        return len(request_ids)
+            try:
+                self.spool.put_completion(rid, test_uid is not None, test_uid, detail)
+            except OSError as exc:
+                log.error(
+                    "cannot write to the spool %s: %s; request %d is asked again later",
+                    self.spool.dir,
+                    exc,
+                    rid,
+                )
+                self._seen.discard(rid)
+                continue
+            done += 1
+        return done

@@ -1,8 +1,9 @@
-"""The cia402 profile's registry checks when the backend cannot answer them.
+"""The cia402 profile's registry checks and request answers when the backend or the spool fails.
 
-Oracle: the DBC profile's rules (`gateway.service.registry.registry_result` and the service's 30 s
+Oracles: the DBC profile's rules (`gateway.service.registry.registry_result` and the service's 30 s
 wait): a check the backend cannot answer (unreachable, 429/5xx, a refused lookup) is asked again,
-30 s later, not on every 20 ms tick, and a drive is only "known" once the backend said so.
+30 s later, not on every 20 ms tick; and an answer the spool cannot take costs that answer only
+(the request, offered again by the backend, is claimed again).
 """
 
 from __future__ import annotations
@@ -73,3 +74,41 @@ def test_a_registry_check_the_backend_cannot_answer_waits_30_s_and_is_asked_agai
         assert backend.lookups == 2
     finally:
         svc.close()
+
+
+class RequestBackend:
+    """One pending request of kind test; every claim is won."""
+
+    has_key = True
+
+    def __init__(self) -> None:
+        self.claims: list[int] = []
+
+    def pending_requests(self) -> list[dict[str, Any]]:
+        return [{"request_id": 5, "actuator_id": "EMA-0001", "kind": "test"}]
+
+    def claim(self, request_id: int, kinds: tuple[str, ...] = ("test",)) -> httpx.Response:
+        self.claims.append(request_id)
+        return httpx.Response(200, json={"requested_by": "maintainer"})
+
+
+def test_an_answer_the_spool_cannot_take_does_not_stop_the_gateway_and_the_request_comes_again(
+    tmp_path: Path, monkeypatch: Any
+) -> None:
+    from gateway.cia402.requests import TestRequests
+    from gateway.jobs import InlineJobs
+
+    spool = Spool(tmp_path / "spool")
+    backend = RequestBackend()
+    reqs = TestRequests(backend, InlineJobs(), spool, poll_s=5.0)  # type: ignore[arg-type]
+    reqs.tick(0.0, lambda aid: aid == "EMA-0001")
+    assert reqs.take("EMA-0001") == [5]
+
+    def full(*args: Any) -> Any:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(spool, "put_completion", full)
+    assert reqs.answer([5], "uid", "test uid captured") == 0  # logged, not raised out of the tick
+    monkeypatch.undo()
+    reqs.tick(5.0, lambda aid: aid == "EMA-0001")  # the claim lapsed: offered again, claimed again
+    assert backend.claims == [5, 5] and reqs.take("EMA-0001") == [5]
