@@ -213,7 +213,8 @@ if TYPE_CHECKING:
 
 
 def _logged_tests(name: str, args: argparse.Namespace) -> list[LoggedTest]:
-    """The tests of a CAN log, read with its profile (``auto``: CiA 402 when it has SYNC and SDO).
+    """The tests of a CAN log, read with its profile (``auto``: the DBC's with ``--dbc``, else
+    CiA 402 when it has SYNC and SDO).
 
     Raises ValueError (or the profile's own error) in one line."""
     from gateway.can.canlog import tests_from_log
@@ -223,7 +224,7 @@ def _logged_tests(name: str, args: argparse.Namespace) -> list[LoggedTest]:
     from gateway.cia402.log_reader import is_cia402_log, read_frames, tests_from_cia402_log
     from gateway.cia402.vendors import load_vendors
 
-    profile = args.profile
+    profile = "dbc" if args.profile == "auto" and args.dbc else args.profile  # a DBC given says it
     frames = None
     if profile == "auto":
         frames = read_frames(Path(name))
@@ -374,8 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("auto", "dbc", "cia402"),
         default="auto",
         help="the protocol of the --can-log: dbc (the EMA protocol), cia402 (CANopen drives, as "
-        "ema gateway --profile cia402 --save-can writes them), or auto (default: cia402 when the "
-        "log has SYNC and SDO frames)",
+        "ema gateway --profile cia402 --save-can writes them), or auto (default: dbc with --dbc, "
+        "else cia402 when the log has SYNC and SDO frames)",
     )
     ana.add_argument(
         "--eds", metavar="F", help="cia402 logs: the drives' EDS (default gateway/ema-drive.eds)"

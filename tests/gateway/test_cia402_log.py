@@ -138,3 +138,16 @@ def test_a_logger_on_the_bus_gives_every_drives_test_of_a_parallel_run(tmp_path:
             pairs = zip(mine["signals"][k], theirs["signals"][k], strict=True)
             differ = [j for j, (a, b) in enumerate(pairs) if a != b]
             assert len(differ) <= 2 * theirs["capture"]["lost_samples"], (k, differ)
+
+
+def test_a_dbc_given_reads_the_log_with_it_even_where_auto_would_say_cia402(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # --dbc names the protocol: a log whose ids look like CANopen (0x080 and 0x58x are ordinary
+    # ids in a DBC) is decoded with it, and a --dbc that cannot be read is said, not ignored
+    _, log = _saved_test(tmp_path, "cst", seed=2)
+    capsys.readouterr()
+    missing = tmp_path / "missing.dbc"
+    assert main(["analyze", "--can-log", str(log), "--dbc", str(missing)]) == 1
+    err = capsys.readouterr().err
+    assert f"cannot read the DBC file {missing}" in err and "Traceback" not in err
