@@ -104,6 +104,17 @@ def parse_noise(text: str | None) -> SensorNoise:
 
 def cmd_simulate_test(args: argparse.Namespace) -> int:
     """Simulate one perturbation test and write its ``ema.test/1`` record."""
+    for opt in ("duration", "rate", "amplitude", "bandwidth", "offset", "coulomb"):
+        value = getattr(args, opt)
+        if not np.isfinite(value):  # the record would carry NaN (not JSON), or never end
+            raise UsageError(f"--{opt} must be a finite number, got {value}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be 0 or more, got {args.seed}")
+    if round(args.duration * args.rate) < 10:
+        raise UsageError(
+            f"a test needs at least 10 samples: --duration {args.duration:g} s at --rate {args.rate:g} Hz "
+            f"gives {round(args.duration * args.rate)}"
+        )
     params = parse_set(args.set)
     if args.temperature_c is not None:
         params = at_test_temperature(params, args.temperature_c, args.thermal)
@@ -136,7 +147,10 @@ def cmd_simulate_test(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(json.dumps(record, separators=(",", ":")) + "\n")
     else:
-        write_json(Path(args.out), record)
+        try:
+            write_json(Path(args.out), record)
+        except OSError as exc:
+            raise UsageError(f"--out {args.out}: cannot write: {exc.strerror or exc}") from None
         print(
             f"wrote {args.out}: {args.duration:g} s at {args.rate:g} Hz, actuator {args.actuator_id}, "
             f"test_uid {record['test_uid']}",

@@ -133,6 +133,35 @@ def test_bandwidth_above_nyquist_exits_2(capsys: pytest.CaptureFixture[str]) -> 
     assert err == "ema simulate-test: --bandwidth 100 Hz must be below half the --rate (50 Hz)"
 
 
+@pytest.mark.parametrize(
+    ("extra", "fragment"),
+    [
+        # each printed a traceback (numpy's seed, the atomic write) or wrote NaN into the record
+        (["--seed", "-1"], "--seed must be 0 or more, got -1"),
+        (["--offset", "nan"], "--offset must be a finite number, got nan"),
+        (["--coulomb", "inf"], "--coulomb must be a finite number, got inf"),
+        (["--amplitude", "inf"], "--amplitude must be a finite number, got inf"),
+        (["--duration", "inf"], "--duration must be a finite number, got inf"),
+        (["--rate", "10", "--bandwidth", "4", "--duration", "0.1"], "a test needs at least 10 samples"),
+    ],
+)
+def test_a_simulation_that_cannot_be_run_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], fragment: str
+) -> None:
+    out = tmp_path / "t.json"
+    err = _usage_error(capsys, ["simulate-test", "--out", str(out), *extra])
+    assert err.startswith(f"ema simulate-test: {fragment}"), err
+    assert not out.exists()
+
+
+def test_simulate_test_to_a_directory_that_does_not_exist_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "none" / "t.json"
+    err = _usage_error(capsys, ["simulate-test", "--out", str(out), "--duration", "1"])
+    assert err.startswith(f"ema simulate-test: --out {out}: cannot write: No such file or directory"), err
+
+
 def test_analyze_json_lines_in_input_order_with_good_and_bad_files(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
