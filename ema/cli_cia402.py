@@ -157,7 +157,11 @@ def run_cia402(args: argparse.Namespace, settings: Any, fleet: list[Any]) -> int
     except (EdsError, VendorTableError, DriveConfigError) as exc:
         print(f"ema gateway: {exc}", file=sys.stderr)
         return 1
-    spool = Spool(settings.spool_dir)
+    try:
+        spool = Spool(settings.spool_dir)
+    except OSError as exc:  # as the DBC profile's: a file, a directory that cannot be made
+        print(f"ema gateway: {exc}", file=sys.stderr)
+        return 1
     key = settings.api_key.get_secret_value() if settings.api_key else None
     backend = Backend(settings.backend_url, key)
     bus = open_bus(settings)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import httpx
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -31,4 +32,8 @@ class GatewaySettings(BaseSettings):
     def _http(cls, v: str) -> str:
         if not v.startswith(("http://", "https://")):
             raise ValueError(f"{v!r} is not an http:// or https:// URL")
+        try:
+            httpx.URL(v)  # what the backend client will be made with
+        except httpx.InvalidURL as exc:
+            raise ValueError(f"{v!r} is not a usable URL: {exc}") from None
         return v.rstrip("/")

@@ -188,6 +188,13 @@ def test_a_damaged_or_unreadable_can_log_is_refused_in_one_line(
         ),
         (["--once", "--discover", "0.05"], 1, "ema gateway: no actuator answered on virtual:"),
         (["--simulate", "1", "--story", "rust", "--sim-time"], 2, "ema gateway: story 'rust': use healthy"),
+        # httpx refused it when the backend client was made: a traceback, on both profiles
+        (["--simulate", "1", "--backend", "http://[::1"], 1, "ema gateway: bad setting backend_url"),
+        (
+            ["--simulate", "1", "--profile", "cia402", "--backend", "http://[::1"],
+            1,
+            "ema gateway: bad setting backend_url",
+        ),
     ],
 )
 def test_user_errors_are_one_line(
@@ -261,3 +268,18 @@ def test_a_backend_url_that_is_not_http_is_one_line(
 ) -> None:
     assert _gateway("--simulate", "1", "--sim-time", "--backend", "ftp://x", "--spool", str(tmp_path)) == 1
     assert _one_line(capsys.readouterr().err).startswith("ema gateway: bad setting backend_url:")
+
+
+@pytest.mark.parametrize("profile", ["dbc", "cia402"])
+def test_a_spool_that_is_not_a_directory_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], profile: str
+) -> None:
+    spool = tmp_path / "afile"
+    spool.write_text("")
+    assert (
+        _gateway("--simulate", "1", "--sim-time", "--once", "--profile", profile, "--spool", str(spool)) == 1
+    )
+    assert (
+        _one_line(capsys.readouterr().err)
+        == f"ema gateway: cannot use the spool directory {spool}: Not a directory"
+    )
