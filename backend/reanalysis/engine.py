@@ -27,7 +27,7 @@ from sqlalchemy import Engine, and_, exists, func, insert, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
-from actuator.identification.analysis import analyze
+from actuator.identification.analysis import AnalysisResult, analyze
 from actuator.identification.version import ANALYSIS_VERSION, analysis_settings
 from backend.storage import json_safe, unpack_signals
 from db.models import PARAMS, Actuator, Reanalysis, TestRun
@@ -198,17 +198,24 @@ def _result_row(row: Any, settings: dict[str, Any], version: str) -> dict[str, A
     inputs = dict((stored_settings or {}).get("record") or {})
     known = inputs.get("known") or actuator_known
     limits = inputs.get("limits") or {}
-    res = analyze(
-        signals["u"],
-        signals["i"],
-        signals["w"],
-        rate,
-        amplifier_gain=float(gain),
-        known=known,
-        supply_v=limits.get("supply_v"),
-        current_limit_a=limits.get("current_limit_a"),
-    )
-    fits = res.fit_percent
+    try:
+        res = analyze(
+            signals["u"],
+            signals["i"],
+            signals["w"],
+            rate,
+            amplifier_gain=float(gain),
+            known=known,
+            supply_v=limits.get("supply_v"),
+            current_limit_a=limits.get("current_limit_a"),
+        )
+    except ValueError as exc:  # numpy's LinAlgError too: one test the method cannot compute
+        # is refused with the reason, as an upload is; it must not stop the run over the others
+        res = AnalysisResult(
+            accepted=False,
+            reasons=[f"the record cannot be analysed: {exc}"],
+        )
+    fits = json_safe(res.fit_percent)
     out: dict[str, Any] = {
         "test_pk": test_id,
         "analysis_version": version,

@@ -211,3 +211,40 @@ def test_dask_local_cluster_reads_and_writes_postgresql(pg_url: str, tmp_path: P
     with sessions() as s:
         assert pending_tests(s, Selection(everything=True)) == []
         assert s.scalar(select(func.count()).select_from(Reanalysis)) == 4
+
+
+def test_a_stored_test_the_method_cannot_compute_is_staged_refused_and_the_others_go_on(
+    api: Api, settings: Settings, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from backend.reanalysis import engine as engine_module
+
+    assert (
+        api.post("/api/v1/actuators", {"actuator_id": "EMA-0003", "constants": CONSTANTS}).status_code == 201
+    )
+    for seed in range(3):
+        assert api.upload(make_record(200 + seed, actuator_id="EMA-0003")).status_code == 201
+    with make_sessionmaker(make_engine(settings.url))() as s:
+        s.execute(update(TestRun).values(analysis_version="1"))
+        s.commit()
+        ids = pending_tests(s, Selection(actuator_ids=("EMA-0003",)))
+    real = engine_module.analyze
+    calls = {"n": 0}
+
+    def analyze(*args: object, **kwargs: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 2:  # the second test of the batch: as numpy's LinAlgError (a ValueError)
+            raise ValueError("Singular matrix")
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(engine_module, "analyze", analyze)
+    stats = analyze_batch(settings.url, ids)
+    assert stats.analysed == 3 and stats.written == 3
+    with make_sessionmaker(make_engine(settings.url))() as s:
+        rows = {r.test_pk: r for r in s.scalars(select(Reanalysis).where(Reanalysis.test_pk.in_(ids)))}
+    assert set(rows) == set(ids)
+    refused = [pk for pk, r in rows.items() if not r.accepted]
+    assert len(refused) == 1
+    r = rows[refused[0]]
+    assert r.reasons == ["the record cannot be analysed: Singular matrix"]
+    assert r.p_R is None and r.fit_overall is None
+    assert all(rows[pk].accepted and rows[pk].p_R is not None for pk in rows if pk != refused[0])
