@@ -151,6 +151,7 @@ class DriveTest:
         self.gap_s = gap_s
         self.run: CyclicRun | None = None
         self.safe: str = ""  # how the drive was left, for the log
+        self.swapped = False  # another drive answers at the node id: identify it again
 
     def fail(self, reason: str) -> None:
         """From outside (heartbeat lost): the running test fails."""
@@ -201,6 +202,7 @@ class DriveTest:
             if index in od and (sub is None or sub in od[index]):  # type: ignore[operator]
                 value = int(sdo[index].raw if sub is None else sdo[index][sub].raw)
                 if (index, sub) == (0x1018, 4) and value != self.ident.serial_number:
+                    self.swapped = True
                     raise _AbortError(
                         f"node {self.ident.node_id} answers with serial {value}, not that of "
                         f"{self.ident.actuator_id} found there: a drive was swapped, and is not "

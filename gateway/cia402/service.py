@@ -326,6 +326,9 @@ class Cia402Service:
                 self._failed(d, outcome, safe, now)
             else:
                 self._captured(d, outcome, now)
+            if test is not None and test.swapped:  # the drive now at the node id is another
+                log.info("node %d: identifying the drive now there", d.node_id)
+                d.ident, d.registry, d.due_at, d.identify_after = None, "unchecked", None, now
 
     def _save_can_log(self, d: DriveState, outcome: dict[str, Any] | Failure) -> None:
         rec, d.recorder = d.recorder, None

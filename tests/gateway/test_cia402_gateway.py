@@ -197,3 +197,33 @@ def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBack
     assert [d["request_id"] for d in done] == [rid] and [p["request_id"] for p in pending] == [other, loop]
     assert done[0]["test_uid"] == tests[0]["test_uid"] == svc.uploaded[0]
     assert tests[0]["analysis"]["accepted"] is True and len(svc.records) == 1
+
+
+def test_a_drive_swapped_at_its_node_id_is_found_again_under_its_own_name(tmp_path: Path) -> None:
+    # the test-start identity read sees another serial at the node id: that test fails (not
+    # under the old name), and the drive there is identified again, then tested as itself
+    channel = unique_channel("cia-swap")
+    drive = SimulatedDrive(simulated_fleet(1, seed=3)[0])
+    host = DriveHost(can.Bus(interface="virtual", channel=channel), [drive], watchdog_s=1.0)
+    spool = Spool(tmp_path / "spool")
+    config = Cia402Config(plan=CiaPlan(duration_s=1.2, rate_hz=500.0), test_every_s=None, lockstep=True)
+    svc = Cia402Service(can.Bus(interface="virtual", channel=channel), spool, None, config)
+    try:
+        t0 = time.monotonic()
+        run(svc, lambda: (1 in svc.drives and svc.drives[1].ident is not None) or time.monotonic() - t0 > 10)
+        d = svc.drives[1]
+        assert d.ident is not None and d.ident.actuator_id == "EMA-0001"
+        serial = drive.node.object_dictionary[0x1018][4]
+        drive.node.data_store[0x1018][4] = serial.encode_raw(42)  # another drive at node 1
+        svc.once = True
+        svc.start_once()
+        run(svc, lambda: d.failures == 1 or time.monotonic() - t0 > 30)
+        assert d.failures == 1 and "answers with serial 42" in spool.failures()[0]["reason"]
+        run(svc, lambda: (d.ident is not None and d.ident.serial_number == 42) or time.monotonic() - t0 > 40)
+        assert d.ident is not None and d.ident.actuator_id == "EMA-0042", "found again as itself"
+        svc.start_once()
+        run(svc, lambda: bool(svc.records) or d.failures > 1 or time.monotonic() - t0 > 60)
+    finally:
+        svc.close()
+        host.close()
+    assert [r["actuator_id"] for r in svc.records] == ["EMA-0042"]
