@@ -54,7 +54,7 @@ class _Run:
 
     started: float
     state: dict[tuple[int, int], bytes]  # the SDO values in force at its start
-    demand: list[int] = field(default_factory=list)
+    demand: list[int | None] = field(default_factory=list)  # None: its RPDO did not fit the map
     rows: list[list[tuple[int, ...] | None]] = field(default_factory=lambda: [[], []])
     conflicts: set[int] = field(default_factory=set)
     repeated: int = 0
@@ -164,9 +164,12 @@ def _sync(n: _Node, ts: float, od: ObjectDictionary) -> None:
     if n.run is None:
         n.run = _Run(ts, dict(n.values))
     run = n.run
-    run.demand.append(_decode_map(run.state, 0x1600, demand, od)[0])
+    values = _decode_map(run.state, 0x1600, demand, od)
+    run.demand.append(values[0] if values else None)
     for rows in run.rows:
         rows.append(None)
+    if run.demand[-1] is None:  # an RPDO that does not fit its map: the sample is lost
+        run.conflicts.add(len(run.demand) - 1)
 
 
 def _tpdo(n: _Node, which: int, data: bytes, od: ObjectDictionary) -> None:
@@ -176,8 +179,14 @@ def _tpdo(n: _Node, which: int, data: bytes, od: ObjectDictionary) -> None:
     j = len(run.demand) - 1
     if j in run.conflicts:
         return
-    values = tuple(_decode_map(run.state, 0x1A00 + which, data, od))
+    decoded = _decode_map(run.state, 0x1A00 + which, data, od)
     rows = run.rows[which]
+    if decoded is None:  # does not fit its map: which sample it was cannot be told, as for two
+        run.conflicts.add(j)
+        for r in run.rows:
+            r[j] = None
+        return
+    values = tuple(decoded)
     if rows[j] is None:
         rows[j] = values
     elif rows[j] == values:
@@ -206,18 +215,24 @@ def _has_map(state: dict[tuple[int, int], bytes], base: int) -> bool:
 
 def _decode_map(
     state: dict[tuple[int, int], bytes], base: int, data: bytes, od: ObjectDictionary | None
-) -> list[int]:
-    """A PDO's values by its map in force (``base`` 0x1600 RPDO 1, 0x1A00/0x1A01 TPDO 1/2)."""
+) -> list[int] | None:
+    """A PDO's values by its map in force (``base`` 0x1600 RPDO 1, 0x1A00/0x1A01 TPDO 1/2);
+    None if the frame does not fit the map (shorter than it, or a value the EDS cannot decode)."""
     out: list[int] = []
     bit = 0
     for k in range(1, (_uint(state.get((base, 0))) or 0) + 1):
         entry = _uint(state.get((base, k))) or 0
         index, sub, bits = entry >> 16, entry >> 8 & 0xFF, entry & 0xFF
+        if (bit + bits + 7) // 8 > len(data):
+            return None
         raw = data[bit // 8 : (bit + bits) // 8]
         bit += bits
         var = _variable(od, index, sub) if od is not None else None
-        value = var.decode_raw(raw) if var is not None else int.from_bytes(raw, "little", signed=True)
-        out.append(int(value))
+        try:
+            value = var.decode_raw(raw) if var is not None else int.from_bytes(raw, "little", signed=True)
+            out.append(int(value))
+        except Exception:  # canopen's ObjectDictionaryError, struct.error: a size the type does not have
+            return None
     return out
 
 
@@ -228,6 +243,18 @@ def _variable(od: ObjectDictionary, index: int, sub: int) -> ODVariable | None:
     if isinstance(obj, ODVariable):
         return obj
     return obj[sub] if sub in obj else None
+
+
+def _sdo_value(var: ODVariable, raw: bytes) -> int | None:
+    """An SDO value by its EDS type (None: undecodable). An expedited upload answered without
+    its size carries 4 bytes: the type's own are taken, as the canopen stack does live."""
+    struct_type = var.STRUCT_TYPES.get(var.data_type) if var.data_type is not None else None
+    if struct_type is not None and len(raw) > struct_type.size:
+        raw = raw[: struct_type.size]
+    try:
+        return int(var.decode_raw(raw))
+    except Exception:  # canopen's ObjectDictionaryError, struct.error: read as absent
+        return None
 
 
 def _uint(raw: bytes | None) -> int | None:
@@ -248,7 +275,7 @@ def _logged(
         if raw is None:
             return None
         var = _variable(od, index, sub or 0)
-        return int(var.decode_raw(raw)) if var is not None else int.from_bytes(raw, "little")
+        return _sdo_value(var, raw) if var is not None else int.from_bytes(raw, "little")
 
     out = LoggedTest(n.node_id, None, run.started)
     try:
@@ -267,6 +294,12 @@ def _logged(
     if problem is None and not period_us:
         problem = "the log lacks the cycle period 0x1006, which gives the sample rate"
     lost = sum(1 for j in range(len(run.demand)) if any(r[j] is None for r in run.rows))
+    unknown = [j for j, d in enumerate(run.demand) if d is None]
+    if problem is None and unknown:
+        problem = (
+            f"the demand (RPDO 1) of sample {unknown[0]} does not fit its map in the log: "
+            "the excitation of the test is not known"
+        )
     if problem is None and run.emcy:
         problem = run.emcy
     if problem is None and lost > MAX_LOST_FRACTION * len(run.demand):
@@ -285,7 +318,7 @@ def _logged(
         out.record = drive_record(
             ident,
             (current_obj or 0x6078, applied),
-            run.demand,
+            [d for d in run.demand if d is not None],
             run.rows,
             1e6 / period_us,
             datetime.fromtimestamp(run.started, UTC),

@@ -151,3 +151,75 @@ def test_a_dbc_given_reads_the_log_with_it_even_where_auto_would_say_cia402(
     assert main(["analyze", "--can-log", str(log), "--dbc", str(missing)]) == 1
     err = capsys.readouterr().err
     assert f"cannot read the DBC file {missing}" in err and "Traceback" not in err
+
+
+def test_a_pdo_that_does_not_fit_its_map_loses_that_sample_only(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a TPDO shorter than its map (another device on the id, a logger's damage): canopen's
+    # decoder raised ObjectDictionaryError, and ema analyze printed the traceback
+    live, log = _saved_test(tmp_path, "cst", seed=4)
+    frames = list(can.LogReader(str(log)))
+    tpdo1 = [n for n, m in enumerate(frames) if m.arbitration_id == 0x181]
+    k = tpdo1[len(tpdo1) // 2]
+    m = frames[k]
+    frames[k] = can.Message(arbitration_id=0x181, data=bytes(m.data[:3]), timestamp=m.timestamp)
+    short = write_can_log(tmp_path / "short.asc", frames)
+    capsys.readouterr()
+    assert main(["analyze", "--can-log", str(short), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    assert json.loads(out)["accepted"] is True
+    from gateway.cia402.drive_config import load_drive_config
+    from gateway.cia402.eds import load_eds
+    from gateway.cia402.log_reader import read_frames, tests_from_cia402_log
+    from gateway.cia402.vendors import load_vendors
+
+    (test,) = tests_from_cia402_log(read_frames(short), load_eds(), load_vendors(), load_drive_config(None))
+    assert test.record is not None and test.record["capture"]["lost_samples"] == 1
+    differ = [
+        j
+        for j, (a, b) in enumerate(zip(test.record["signals"]["x"], live["signals"]["x"], strict=True))
+        if a != b
+    ]
+    assert len(differ) == 1 and test.record["signals"]["x"][differ[0]] is None
+
+    # a demand that does not fit: the excitation is unknown, so the test is refused with why
+    rpdo = [n for n, m in enumerate(frames) if m.arbitration_id == 0x201]
+    k = rpdo[len(rpdo) // 2]
+    frames[k] = can.Message(arbitration_id=0x201, data=b"\x01", timestamp=frames[k].timestamp)
+    bad = write_can_log(tmp_path / "bad-demand.asc", frames)
+    capsys.readouterr()
+    assert main(["analyze", "--can-log", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert "does not fit its map in the log: the excitation of the test is not known" in err
+    assert "Traceback" not in err
+
+
+def test_expedited_answers_without_their_size_are_read_as_the_live_stack_reads_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # CiA 301 lets a drive answer an expedited upload without saying the size (0x42, 4 data bytes,
+    # the unused ones undefined); the stack takes the object's own size. The reader decoded all
+    # four bytes as, e.g., 0x6073's UNSIGNED16, and ema analyze printed canopen's traceback.
+    live, log = _saved_test(tmp_path, "cst", seed=5)
+    frames = list(can.LogReader(str(log)))
+    for n, m in enumerate(frames):
+        if 0x581 <= m.arbitration_id <= 0x5FF and m.data[0] >> 5 == 2 and m.data[0] & 0x02:
+            size = 4 - (m.data[0] >> 2 & 0x3) if m.data[0] & 0x01 else 4
+            data = bytes([0x42]) + bytes(m.data[1:4]) + bytes(m.data[4 : 4 + size]) + b"\xaa" * (4 - size)
+            frames[n] = can.Message(arbitration_id=m.arbitration_id, data=data, timestamp=m.timestamp)
+    unsized = write_can_log(tmp_path / "unsized.asc", frames)
+    capsys.readouterr()
+    assert main(["analyze", "--can-log", str(unsized), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and json.loads(out)["accepted"] is True
+    from gateway.cia402.drive_config import load_drive_config
+    from gateway.cia402.eds import load_eds
+    from gateway.cia402.log_reader import read_frames, tests_from_cia402_log
+    from gateway.cia402.vendors import load_vendors
+
+    (test,) = tests_from_cia402_log(read_frames(unsized), load_eds(), load_vendors(), load_drive_config(None))
+    assert test.record is not None
+    for key in ("actuator_id", "constants", "limits", "known", "temperature_c", "signals"):
+        assert test.record.get(key) == live.get(key), key
