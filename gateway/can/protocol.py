@@ -328,7 +328,10 @@ def _load(path: str) -> Protocol:
     except OSError as exc:
         raise ProtocolError(f"cannot read the DBC file {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # cantools raises its own parse errors; say which file
-        raise ProtocolError(f"{path} is not a usable DBC file: {' '.join(str(exc).split())}") from None
+        why = " ".join(str(exc).split())
+        if len(why) > 200:  # cantools quotes the offending line, which may be the whole file
+            why = why[:200] + " ..."
+        raise ProtocolError(f"{path} is not a usable DBC file: {why}") from None
     if not isinstance(db, Database):
         raise ProtocolError(f"{path} is not a CAN database")
     return Protocol(db)

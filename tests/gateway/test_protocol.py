@@ -70,6 +70,18 @@ def test_a_node_copy_that_differs_from_node_0_is_refused(tmp_path: Path) -> None
         Protocol.load(missing)
 
 
+def test_a_file_that_is_not_a_dbc_is_refused_in_a_short_line(tmp_path: Path) -> None:
+    # cantools quotes the offending line: a one-line JSON record given as --dbc filled the
+    # terminal with the whole file
+    path = tmp_path / "record.json"
+    path.write_text('{"schema": "ema.test/1", "signals": {"u": [' + ", ".join(["0.5"] * 5000) + "]}}")
+    with pytest.raises(ProtocolError, match="is not a usable DBC file") as info:
+        Protocol.load(path)
+    message = str(info.value)
+    assert "\n" not in message and len(message) < 300 + len(str(path.resolve())), len(message)
+    assert str(path.resolve()) in message
+
+
 def _payloads(cls: type) -> st.SearchStrategy[object]:
     """Instances with every field drawn across its signal's declared range."""
     fields = {}
