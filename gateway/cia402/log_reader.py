@@ -19,6 +19,9 @@ after the run is always followed by SDO. A run of such SYNCs is one test.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import uuid
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -314,6 +317,11 @@ def _logged(
     ident = with_mode(ident, mode, config)
     current_obj = _first_mapped(state, 0x1A01)
     applied = _nth_mapped(state, 0x1A01, 2) if (_uint(state.get((0x1A01, 0))) or 0) > 2 else None
+    # The same log gives the same uid (as the DBC profile's reader): re-analysing or re-uploading
+    # it is idempotent.
+    digest = hashlib.sha256(
+        json.dumps([ident.actuator_id, run.started, run.demand, run.rows], separators=(",", ":")).encode()
+    ).hexdigest()
     try:
         out.record = drive_record(
             ident,
@@ -325,6 +333,7 @@ def _logged(
             repeated=run.repeated,
             excitation={"from_can_log": True},
             temperature_c=_temperature(ident.vendor, read),
+            test_uid=str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-cia402-log:{digest}")),
         )
     except RecordError as exc:
         out.failure = f"the test cannot be written as a record: {exc}"

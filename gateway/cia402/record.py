@@ -36,6 +36,7 @@ def drive_record(
     repeated: int = 0,
     excitation: dict[str, Any] | None = None,
     temperature_c: float | None = None,
+    test_uid: str | None = None,
 ) -> dict[str, Any]:
     """The record of one test, checked by the record parser.
 
@@ -60,6 +61,8 @@ def drive_record(
         The record's ``excitation`` block (the design, where known).
     temperature_c : float, optional
         Winding temperature before the test [C].
+    test_uid : str, optional
+        The record's uid (default: a new uuid4).
 
     Raises
     ------
@@ -95,7 +98,7 @@ def drive_record(
     c = ident.constants
     record: dict[str, Any] = {
         "schema": SCHEMA,
-        "test_uid": str(uuid.uuid4()),
+        "test_uid": test_uid or str(uuid.uuid4()),
         "actuator_id": ident.actuator_id,
         "started_at": started.astimezone(UTC).isoformat().replace("+00:00", "Z"),
         "sample_rate_hz": float(rate_hz),

@@ -223,3 +223,19 @@ def test_expedited_answers_without_their_size_are_read_as_the_live_stack_reads_t
     assert test.record is not None
     for key in ("actuator_id", "constants", "limits", "known", "temperature_c", "signals"):
         assert test.record.get(key) == live.get(key), key
+
+
+def test_a_log_read_twice_gives_the_same_test_uid(tmp_path: Path) -> None:
+    # as the DBC profile's reader: re-analysing or re-uploading a log is idempotent (the backend
+    # keys on test_uid); a fresh uuid4 per read stored the same test twice
+    from gateway.cia402.drive_config import load_drive_config
+    from gateway.cia402.eds import load_eds
+    from gateway.cia402.log_reader import read_frames, tests_from_cia402_log
+    from gateway.cia402.vendors import load_vendors
+
+    live, log = _saved_test(tmp_path, "cst", seed=6)
+    args = (load_eds(), load_vendors(), load_drive_config(None))
+    (a,) = tests_from_cia402_log(read_frames(log), *args)
+    (b,) = tests_from_cia402_log(read_frames(log), *args)
+    assert a.record is not None and b.record is not None
+    assert a.record["test_uid"] == b.record["test_uid"] != live["test_uid"]
