@@ -283,6 +283,8 @@ def _positive_float(text: str) -> float:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text}")
     if not v > 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {text}")
     return v

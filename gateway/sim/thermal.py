@@ -111,6 +111,8 @@ def parse_thermal(text: str) -> ThermalEnvironment | None:
             values = [float(n) for n in nums]
         except ValueError:
             raise ValueError(f"thermal {text!r}: the numbers after ':' must be numbers") from None
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"thermal {text!r}: the numbers after ':' must be finite numbers")
         if not values:
             return ThermalEnvironment()
         mean, amp, rise = values

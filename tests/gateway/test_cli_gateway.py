@@ -188,6 +188,13 @@ def test_a_damaged_or_unreadable_can_log_is_refused_in_one_line(
         ),
         (["--once", "--discover", "0.05"], 1, "ema gateway: no actuator answered on virtual:"),
         (["--simulate", "1", "--story", "rust", "--sim-time"], 2, "ema gateway: story 'rust': use healthy"),
+        # inf passed as "positive": the loop design failed at run time with "cannot convert float
+        # NaN to integer" and the loop never ran
+        (
+            ["--simulate", "1", "--closed-loop", "all", "--loop-zeta", "inf"],
+            2,
+            "ema gateway: error: argument --loop-zeta: must be a finite number above 0, got inf",
+        ),
         # httpx refused it when the backend client was made: a traceback, on both profiles
         (["--simulate", "1", "--backend", "http://[::1"], 1, "ema gateway: bad setting backend_url"),
         (

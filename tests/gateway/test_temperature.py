@@ -65,6 +65,10 @@ def test_the_thermal_story_has_a_cold_morning_and_a_hot_afternoon() -> None:
     )
     with pytest.raises(ValueError, match="use none, day"):
         parse_thermal("tropical")
+    # a nan mean put -60 C (the sensor's floor) in every record
+    for bad in ("day:nan:5:10", "day:20:inf:10", "day:20:5:-inf"):
+        with pytest.raises(ValueError, match="must be finite numbers"):
+            parse_thermal(bad)
 
 
 def test_a_node_with_a_sensor_reports_its_temperature_in_the_record(rig_factory: Callable[..., Rig]) -> None:
