@@ -13,7 +13,7 @@ class UsageError(Exception):
 
 
 def positive(kind: type[float] | type[int]) -> Callable[[str], float | int]:
-    """An argparse type: a number of ``kind`` above 0, or a one-line error.
+    """An argparse type: a finite number of ``kind`` above 0, or a one-line error.
 
     >>> positive(float)("2.5")
     2.5
@@ -28,6 +28,8 @@ def positive(kind: type[float] | type[int]) -> Callable[[str], float | int]:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if value == float("inf"):
+            raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text}")
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be positive, got {text}")
         return value

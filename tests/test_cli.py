@@ -140,8 +140,6 @@ def test_bandwidth_above_nyquist_exits_2(capsys: pytest.CaptureFixture[str]) -> 
         (["--seed", "-1"], "--seed must be 0 or more, got -1"),
         (["--offset", "nan"], "--offset must be a finite number, got nan"),
         (["--coulomb", "inf"], "--coulomb must be a finite number, got inf"),
-        (["--amplitude", "inf"], "--amplitude must be a finite number, got inf"),
-        (["--duration", "inf"], "--duration must be a finite number, got inf"),
         (["--rate", "10", "--bandwidth", "4", "--duration", "0.1"], "a test needs at least 10 samples"),
     ],
 )

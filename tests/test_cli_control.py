@@ -98,6 +98,14 @@ def test_non_positive_option_is_an_argparse_error_not_a_traceback(capsys: pytest
     assert "argument --zeta: must be positive, got 0" in err and "Traceback" not in err
 
 
+def test_an_infinite_option_is_an_argparse_error(capsys: pytest.CaptureFixture[str]) -> None:
+    # inf passed as positive: the design then failed with "cannot convert float NaN to integer"
+    with pytest.raises(SystemExit) as info:
+        main(["design-pip", "--zeta", "inf"])
+    assert info.value.code == 2
+    assert "argument --zeta: must be a finite number above 0, got inf" in capsys.readouterr().err
+
+
 def test_refused_analysis_is_not_designed_from(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "refused.json"
     path.write_text(json.dumps({"parameters": {}, "accepted": False, "reasons": ["too short"]}))
