@@ -76,16 +76,17 @@ def _sensor_fault(text: str) -> tuple[str, Any]:
     return fields["node"], fault
 
 
-def _with_faults(fleet: list[Any], specs: list[str]) -> list[Any]:
-    """The simulated fleet with the ``--sensor-fault`` faults on their nodes."""
+def _with_faults(fleet: list[Any], specs: list[str], first_node: int = 0) -> list[Any]:
+    """The simulated fleet with the ``--sensor-fault`` faults on their nodes (``node=`` is the
+    node id on the bus: the fleet's ``node_id`` + ``first_node``, 1 for CiA 402 drives)."""
     from dataclasses import replace
 
     faults: dict[int, list[Any]] = {}
     for text in specs:
         node, fault = _sensor_fault(text)
-        match = [c for c in fleet if node in (str(c.node_id), c.actuator_id)]
+        match = [c for c in fleet if node in (str(c.node_id + first_node), c.actuator_id)]
         if not match:
-            names = ", ".join(f"{c.node_id} ({c.actuator_id})" for c in fleet)
+            names = ", ".join(f"{c.node_id + first_node} ({c.actuator_id})" for c in fleet)
             raise ValueError(f"--sensor-fault node={node}: no simulated node has that id; they are {names}")
         faults.setdefault(match[0].node_id, []).append(fault)
     return [replace(c, faults=(*c.faults, *faults.get(c.node_id, ()))) for c in fleet]
@@ -152,5 +153,7 @@ def fleet_from_args(args: argparse.Namespace) -> list[Any]:
     if args.sensor_fault:
         if not fleet:
             raise ValueError("--sensor-fault acts on simulated actuators: give --simulate N")
-        fleet = _with_faults(fleet, args.sensor_fault)
+        # a CiA 402 simulated drive is node node_id + 1 (`gateway.cia402.sim_drive`)
+        first = 1 if getattr(args, "profile", "dbc") == "cia402" else 0
+        fleet = _with_faults(fleet, args.sensor_fault, first)
     return fleet

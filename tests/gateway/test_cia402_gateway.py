@@ -227,3 +227,20 @@ def test_a_drive_swapped_at_its_node_id_is_found_again_under_its_own_name(tmp_pa
         svc.close()
         host.close()
     assert [r["actuator_id"] for r in svc.records] == ["EMA-0042"]
+
+
+@pytest.mark.parametrize(
+    ("profile", "node", "faulty"), [("dbc", "1", 1), ("cia402", "1", 0), ("cia402", "2", 1)]
+)
+def test_a_sensor_fault_lands_on_the_node_id_the_gateway_names(profile: str, node: str, faulty: int) -> None:
+    # the CiA 402 drives are nodes 1..N (0 is not a CANopen node id) and the gateway names them
+    # so ("EMA-0001 (node 1)"); node=1 put the fault on EMA-0002, node=0 on EMA-0001
+    from ema.cli import build_parser
+    from ema.gateway_options import fleet_from_args
+
+    spec = f"node={node},sensor=velocity,kind=loss,start=1,end=2"
+    args = build_parser().parse_args(
+        ["gateway", "--simulate", "2", "--profile", profile, "--sensor-fault", spec]
+    )
+    fleet = fleet_from_args(args)
+    assert [bool(c.faults) for c in fleet] == [k == faulty for k in range(2)]
