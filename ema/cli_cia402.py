@@ -104,6 +104,14 @@ def check_options(args: argparse.Namespace) -> str | None:
             return f"--{opt.replace('_', '-')} must be a finite number, got {getattr(args, opt)}"
     if not (args.cst_amplitude > 0 and args.cst_bandwidth > 0):
         return "--cst-amplitude and --cst-bandwidth must be above 0"
+    period_us = 1e6 / args.rate
+    if abs(period_us - round(period_us)) > 1e-6 * period_us or round(period_us) < 1:
+        lo, hi = max(1, int(period_us)), max(1, int(period_us)) + 1
+        return (
+            f"--rate {args.rate:g} Hz: a CiA 402 cycle period (0x1006) is whole microseconds, and "
+            f"1e6/{args.rate:g} is {period_us:.6g} us; use a rate such as {1e6 / lo:.7g} ({lo} us) "
+            f"or {1e6 / hi:.7g} ({hi} us)"
+        )
     for opt in ("bandwidth", "cst_bandwidth"):
         if 2 * getattr(args, opt) >= args.rate:
             return f"--{opt.replace('_', '-')} must be below half the rate ({args.rate / 2:g} Hz)"

@@ -122,6 +122,13 @@ def test_closed_loop_and_rerun_are_refused_with_why_and_what_to_use(
         (["--offset", "nan"], "--offset must be a finite number, got nan"),
         (["--cst-offset", "nan"], "--cst-offset must be a finite number, got nan"),
         (["--cst-amplitude", "inf"], "--cst-amplitude must be a finite number, got inf"),
+        # 0x1006 is whole microseconds: the drives were told 333 us for 3000 Hz, the simulated
+        # ones ran their physics on it, and a log read back gave 3003 Hz (J off by 2-3 std)
+        (
+            ["--rate", "3000", "--cst-bandwidth", "10"],
+            "--rate 3000 Hz: a CiA 402 cycle period (0x1006) is whole microseconds, and 1e6/3000 is "
+            "333.333 us; use a rate such as 3003.003 (333 us) or 2994.012 (334 us)",
+        ),
     ],
 )
 def test_an_excitation_the_drives_cannot_run_is_a_usage_error(
