@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 from collections.abc import Callable
@@ -290,6 +291,16 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return v
+
+
 def _count(text: str) -> int:
     try:
         v = int(text)
@@ -341,13 +352,17 @@ def register(sub: Any) -> None:
     )
     sim.add_argument(
         "--age-rate",
-        type=float,
+        type=_finite_float,
         default=1.0 / 24,
         metavar="DAYS",
         help="days of ageing per hour (1/24: real time)",
     )
     sim.add_argument(
-        "--start-age", type=float, default=0.0, metavar="DAYS", help="age of the actuators at start [days]"
+        "--start-age",
+        type=_finite_float,
+        default=0.0,
+        metavar="DAYS",
+        help="age of the actuators at start [days]",
     )
     sim.add_argument(
         "--sim-time", action="store_true", help="run on simulated time, as fast as the CPU allows"
@@ -370,7 +385,7 @@ def register(sub: Any) -> None:
     )
     tests.add_argument(
         "--test-every",
-        type=float,
+        type=_finite_float,
         default=86400.0,
         metavar="S",
         help="seconds between tests of an actuator (86400; 0: on request only)",
@@ -439,7 +454,7 @@ def register(sub: Any) -> None:
     )
     loop.add_argument(
         "--loop-test-every",
-        type=float,
+        type=_finite_float,
         default=0.0,
         metavar="S",
         help="seconds between closed-loop identification tests of an actuator under --closed-loop: "

@@ -195,6 +195,22 @@ def test_a_damaged_or_unreadable_can_log_is_refused_in_one_line(
             2,
             "ema gateway: error: argument --loop-zeta: must be a finite number above 0, got inf",
         ),
+        # nan compared false everywhere: a test was due again as soon as the last one ended
+        (
+            ["--simulate", "1", "--test-every", "nan"],
+            2,
+            "ema gateway: error: argument --test-every: must be a finite number, got nan",
+        ),
+        (
+            ["--simulate", "1", "--profile", "cia402", "--test-every", "nan"],
+            2,
+            "ema gateway: error: argument --test-every: must be a finite number, got nan",
+        ),
+        (
+            ["--simulate", "1", "--start-age", "inf"],
+            2,
+            "ema gateway: error: argument --start-age: must be a finite number, got inf",
+        ),
         # httpx refused it when the backend client was made: a traceback, on both profiles
         (["--simulate", "1", "--backend", "http://[::1"], 1, "ema gateway: bad setting backend_url"),
         (
