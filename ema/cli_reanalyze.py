@@ -76,7 +76,7 @@ def cmd_reanalyze(args: argparse.Namespace) -> int:
     """Stage, or confirm, re-analyses of the selected stored tests."""
     from actuator.identification.version import ANALYSIS_VERSION
     from backend.reanalysis.engine import Selection
-    from ema.cli_service import _settings, _where
+    from ema.cli_service import _settings, _where, missing_database
 
     try:
         selection = Selection(tuple(args.actuator), args.since, args.all)
@@ -84,6 +84,9 @@ def cmd_reanalyze(args: argparse.Namespace) -> int:
         print(f"ema reanalyze: {exc}", file=sys.stderr)
         return 2
     settings = _settings(args)
+    if why := missing_database(settings.url):
+        print(f"ema reanalyze: {why}", file=sys.stderr)
+        return 1
     engine = _open(settings.url)
     if engine is None:
         print(f"ema reanalyze: cannot reach the database {_where(settings.url)}", file=sys.stderr)

@@ -77,12 +77,26 @@ def _where(url: str) -> str:
     return make_url(url).render_as_string(hide_password=True)
 
 
-def _key_session(args: argparse.Namespace) -> Any:
-    """The settings and an engine on the database ``ema serve`` would use (migrated to head)."""
+def missing_database(url: str) -> str | None:
+    """Why a command that reads stored data cannot use ``url``: a SQLite file that does not
+    exist (a mistyped --db would otherwise be created empty and report nothing), else None."""
+    from db.session import sqlite_path
+
+    path = sqlite_path(url)
+    if path is None or path.exists():
+        return None
+    return f"no database at {path}: give --db (or EMA_DATABASE_URL) of the one ema serve uses"
+
+
+def _key_session(args: argparse.Namespace, *, existing: bool = False) -> Any:
+    """The settings and an engine on the database ``ema serve`` would use (migrated to head);
+    ``existing``: refuse a SQLite file that does not exist yet (listing or revoking keys)."""
     from db.migrate import upgrade
     from db.session import make_engine
 
     settings = _settings(args)
+    if existing and (why := missing_database(settings.url)):
+        raise SystemExit(f"ema keys: {why}")
     engine = make_engine(settings.url)
     try:
         upgrade(engine)
@@ -122,7 +136,7 @@ def cmd_keys_list(args: argparse.Namespace) -> int:
     from backend.auth import list_keys
     from db.session import make_sessionmaker
 
-    settings, engine = _key_session(args)
+    settings, engine = _key_session(args, existing=True)
     try:
         with make_sessionmaker(engine)() as session:
             rows = list_keys(session, revoked=args.all)
@@ -147,7 +161,7 @@ def cmd_keys_revoke(args: argparse.Namespace) -> int:
     from backend.auth import Principal, revoke_key
     from db.session import make_sessionmaker
 
-    settings, engine = _key_session(args)
+    settings, engine = _key_session(args, existing=True)
     try:
         with make_sessionmaker(engine)() as session:
             row = revoke_key(session, args.key_id)

@@ -117,6 +117,11 @@ def parse_mode(text: str) -> RerunMode:
     if kind == "save" and sep:
         if not rest.endswith(".rrd") or rest == ".rrd":
             raise ValueError(f"--rerun save:FILE needs a file name ending in .rrd, got {rest!r}")
+        folder = Path(rest).parent
+        if not folder.is_dir():  # Rerun would record to nothing and say nothing
+            raise ValueError(
+                f"--rerun save:{rest}: the folder {str(folder)!r} does not exist; create it first"
+            )
         return RerunMode("save", Path(rest))
     raise ValueError(f"--rerun must be off, serve or save:FILE.rrd; got {text!r}")
 

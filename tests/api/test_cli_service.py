@@ -40,6 +40,26 @@ def test_keys_create_rejects_an_unknown_role(capsys: pytest.CaptureFixture[str])
     assert "invalid choice" in capsys.readouterr().err
 
 
+def test_reading_commands_refuse_a_sqlite_file_that_does_not_exist(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a mistyped --db used to be created empty: "0 keys", "0 tests", and a new folder on disk
+    missing = tmp_path / "typo" / "ema.db"
+    url = f"sqlite:///{missing}"
+    with pytest.raises(SystemExit) as exc:
+        main(["keys", "list", "--db", url])
+    assert f"no database at {missing}" in str(exc.value)
+    with pytest.raises(SystemExit) as exc:
+        main(["keys", "revoke", "1", "--db", url])
+    assert f"no database at {missing}" in str(exc.value)
+    assert main(["reanalyze", "--all", "--db", url]) == 1
+    assert f"ema reanalyze: no database at {missing}" in capsys.readouterr().err
+    assert not missing.parent.exists()
+    # creating a key still creates the database (the first key comes before the first serve)
+    assert main(["keys", "create", "--role", "viewer", "--db", url]) == 0
+    assert main(["keys", "list", "--db", url]) == 0
+
+
 def test_serve_migrates_and_answers(tmp_path: Path) -> None:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -77,6 +77,7 @@ def test_modes_parse(text: str, mode: RerunMode) -> None:
         ("save:run.txt", "ending in .rrd"),
         ("save:", "ending in .rrd"),
         ("spawn", "must be off, serve or save"),
+        ("save:no-such-folder-ab12/run.rrd", "the folder 'no-such-folder-ab12' does not exist"),
     ],
 )
 def test_bad_modes_are_refused_saying_what_is_allowed(text: str, message: str) -> None:
