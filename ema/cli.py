@@ -102,6 +102,10 @@ def parse_noise(text: str | None) -> SensorNoise:
     return SensorNoise(values.get("i", ref.i), values.get("w", ref.w), values.get("x", ref.x))
 
 
+MAX_SIMULATED_SAMPLES = 1_000_000
+"""The longest test `ema simulate-test` writes [samples]."""
+
+
 def cmd_simulate_test(args: argparse.Namespace) -> int:
     """Simulate one perturbation test and write its ``ema.test/1`` record."""
     for opt in ("duration", "rate", "amplitude", "bandwidth", "offset", "coulomb"):
@@ -114,6 +118,13 @@ def cmd_simulate_test(args: argparse.Namespace) -> int:
         raise UsageError(
             f"a test needs at least 10 samples: --duration {args.duration:g} s at --rate {args.rate:g} Hz "
             f"gives {round(args.duration * args.rate)}"
+        )
+    n_samples = round(args.duration * args.rate)
+    if n_samples > MAX_SIMULATED_SAMPLES:
+        # a record that size is hundreds of MB of JSON (the backend takes 32 MB): say so, not MemoryError
+        raise UsageError(
+            f"--duration {args.duration:g} s at --rate {args.rate:g} Hz gives {n_samples:,} samples; "
+            f"at most {MAX_SIMULATED_SAMPLES:,} (the default test is 4 s at 1000 Hz)"
         )
     params = parse_set(args.set)
     if args.temperature_c is not None:

@@ -141,6 +141,7 @@ def test_bandwidth_above_nyquist_exits_2(capsys: pytest.CaptureFixture[str]) -> 
         (["--offset", "nan"], "--offset must be a finite number, got nan"),
         (["--coulomb", "inf"], "--coulomb must be a finite number, got inf"),
         (["--rate", "10", "--bandwidth", "4", "--duration", "0.1"], "a test needs at least 10 samples"),
+        (["--duration", "1e9"], "--duration 1e+09 s at --rate 1000 Hz gives 1,000,000,000,000 samples"),
     ],
 )
 def test_a_simulation_that_cannot_be_run_exits_2_with_one_line(
