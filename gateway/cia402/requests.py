@@ -4,7 +4,9 @@ As on the DBC profile (docs/gateway.md, "Registry and test requests"): every ``p
 gateway lists ``GET /test-requests?state=pending``, claims those for drives on its bus
 (``POST .../claim``: one gateway gets each), runs the test at once, and answers with
 ``{"ok": true, "test_uid": ...}`` behind the test's record in the spool, or ``{"ok": false,
-"detail": <reason>}`` when the test failed or the drive is not tested.
+"detail": <reason>}`` when the test failed or the drive is not tested. A closed-loop request
+(``kind`` ``loop``) for one of its drives is claimed and answered failed with the reason
+(`LOOP_REFUSAL`): no other gateway reaches the drive, so left pending it would wait for ever.
 """
 
 from __future__ import annotations
@@ -19,7 +21,14 @@ from gateway.jobs import Jobs
 from gateway.service.spool import Spool
 from gateway.service.uploader import Backend, BackendUnavailableError, problem_detail
 
-__all__ = ["TestRequests"]
+__all__ = ["LOOP_REFUSAL", "TestRequests"]
+
+LOOP_REFUSAL = (
+    "the cia402 profile runs no closed-loop test: the live loop that carries it is the DBC "
+    "profile's (ema gateway --closed-loop); request a perturbation test (kind test) for this "
+    "drive, or identify its own position loop from a record with ema identify-loop"
+)
+"""The answer to a closed-loop test request for a drive on a cia402 gateway's bus."""
 
 log = logging.getLogger("gateway")
 
@@ -48,8 +57,9 @@ class TestRequests:
         self.poll_s = poll_s
         self.claimed: dict[str, list[int]] = {}  # actuator id -> claimed request ids, not yet run
         self._seen: set[int] = set()
+        self.refused: list[int] = []  # closed-loop requests answered failed (LOOP_REFUSAL)
         self._poll: Future[list[dict[str, Any]]] | None = None
-        self._claims: dict[int, tuple[Future[Any], str]] = {}
+        self._claims: dict[int, tuple[Future[Any], str, str]] = {}  # id -> claim, actuator, kind
         self._next_poll = 0.0
 
     def tick(self, now: float, ours: Callable[[str], bool]) -> None:
@@ -66,12 +76,14 @@ class TestRequests:
                 pending = []
             for req in pending:
                 rid, aid = req.get("request_id"), req.get("actuator_id")
-                if req.get("kind", "test") != "test":
-                    continue  # a closed-loop test needs the DBC profile's live loop: not ours to claim
+                kind = req.get("kind", "test")
+                if kind not in ("test", "loop"):
+                    continue
                 if isinstance(rid, int) and isinstance(aid, str) and ours(aid) and rid not in self._seen:
                     self._seen.add(rid)
-                    self._claims[rid] = (self.jobs.submit(partial(self.backend.claim, rid)), aid)
-        for rid, (fut_c, aid) in list(self._claims.items()):
+                    claim = partial(self.backend.claim, rid, (kind,))
+                    self._claims[rid] = (self.jobs.submit(claim), aid, kind)
+        for rid, (fut_c, aid, kind) in list(self._claims.items()):
             if not fut_c.done():
                 continue
             del self._claims[rid]
@@ -84,6 +96,13 @@ class TestRequests:
                 log.info("test request %d for %s went to another gateway: %s", rid, aid, problem_detail(r))
                 continue
             who = r.json().get("requested_by", "someone")
+            if kind == "loop":
+                # the drive is on this bus, so no other gateway can run it: say why at once rather
+                # than leave the request pending for ever
+                log.info("closed-loop test of %s requested by %s (request %d): refused", aid, who, rid)
+                if self.answer([rid], None, LOOP_REFUSAL):
+                    self.refused.append(rid)
+                continue
             log.info("test of %s requested by %s (request %d): claimed", aid, who, rid)
             self.claimed.setdefault(aid, []).append(rid)
 

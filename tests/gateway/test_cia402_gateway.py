@@ -18,6 +18,7 @@ from actuator.identification.records import analyze_record
 from ema.cli import main
 from gateway.cia402.drive_test import CiaPlan
 from gateway.cia402.eds import DEFAULT_EDS
+from gateway.cia402.requests import LOOP_REFUSAL
 from gateway.cia402.service import Cia402Config, Cia402Service, run
 from gateway.cia402.sim_drive import DriveHost, SimulatedDrive
 from gateway.service.spool import Spool
@@ -179,7 +180,7 @@ def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBack
             m.post("/actuators", json={"actuator_id": aid, "constants": constants})
         rid = m.post("/actuators/EMA-0001/test-requests").json()["request_id"]
         other = m.post("/actuators/EMA-0009/test-requests").json()["request_id"]  # not on this bus
-        # a closed-loop test needs the DBC profile's live loop: this gateway leaves it alone
+        # a closed-loop test needs the DBC profile's live loop: refused with why, not left pending
         loop = m.post("/actuators/EMA-0001/test-requests", params={"kind": "loop"}).json()["request_id"]
     channel = unique_channel("cia-req")
     host = DriveHost(
@@ -192,7 +193,8 @@ def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBack
     svc = Cia402Service(can.Bus(interface="virtual", channel=channel), Spool(tmp_path / "spool"), gw, config)
     try:
         t0 = time.monotonic()
-        run(svc, lambda: (bool(svc.uploaded) and len(svc.spool) == 0) or time.monotonic() - t0 > 30)
+        settled = lambda: bool(svc.uploaded and svc.requests.refused) and len(svc.spool) == 0  # noqa: E731
+        run(svc, lambda: settled() or time.monotonic() - t0 > 30)
     finally:
         svc.close()
         host.close()
@@ -200,8 +202,10 @@ def test_a_requested_test_is_claimed_run_uploaded_and_answered(backend: LiveBack
     with backend.client("maintainer") as m:
         done = m.get("/test-requests", params={"state": "done"}).json()["data"]
         pending = m.get("/test-requests", params={"state": "pending"}).json()["data"]
+        failed = m.get("/test-requests", params={"state": "failed"}).json()["data"]
         tests = m.get("/actuators/EMA-0001/tests").json()["data"]
-    assert [d["request_id"] for d in done] == [rid] and [p["request_id"] for p in pending] == [other, loop]
+    assert [d["request_id"] for d in done] == [rid] and [p["request_id"] for p in pending] == [other]
+    assert [(f["request_id"], f["detail"]) for f in failed] == [(loop, LOOP_REFUSAL)]
     assert done[0]["test_uid"] == tests[0]["test_uid"] == svc.uploaded[0]
     assert tests[0]["analysis"]["accepted"] is True and len(svc.records) == 1
 
