@@ -104,11 +104,14 @@ def check_options(args: argparse.Namespace) -> str | None:
             return f"--{opt.replace('_', '-')} must be a finite number, got {getattr(args, opt)}"
     if not (args.cst_amplitude > 0 and args.cst_bandwidth > 0):
         return "--cst-amplitude and --cst-bandwidth must be above 0"
+    from gateway.cia402.drive_test import interpolation_period
+
     period_us = 1e6 / args.rate
-    if abs(period_us - round(period_us)) > 1e-6 * period_us or round(period_us) < 1:
-        lo, hi = max(1, int(period_us)), max(1, int(period_us)) + 1
+    if interpolation_period(1.0 / args.rate) is None:
+        lo, hi = _expressible_near(period_us)
         return (
-            f"--rate {args.rate:g} Hz: a CiA 402 cycle period (0x1006) is whole microseconds, and "
+            f"--rate {args.rate:g} Hz: a CiA 402 drive is given its cycle in whole microseconds (0x1006) "
+            f"and its interpolation period as at most 255 times a power of ten seconds (0x60C2), and "
             f"1e6/{args.rate:g} is {period_us:.6g} us; use a rate such as {1e6 / lo:.7g} ({lo} us) "
             f"or {1e6 / hi:.7g} ({hi} us)"
         )
@@ -116,6 +119,19 @@ def check_options(args: argparse.Namespace) -> str | None:
         if 2 * getattr(args, opt) >= args.rate:
             return f"--{opt.replace('_', '-')} must be below half the rate ({args.rate / 2:g} Hz)"
     return None
+
+
+def _expressible_near(period_us: float) -> tuple[int, int]:
+    """The nearest cycle periods [us] below and above ``period_us`` that 0x60C2 can express
+    (1-255 us, then steps of 10 us to 2550, of 100 us to 25.5 ms, of 1 ms to 255 ms)."""
+    below, above = 1, 255_000
+    for step in (1, 10, 100, 1000):
+        lo, hi = int(period_us // step) * step, (int(period_us // step) + 1) * step
+        if step <= lo <= 255 * step:
+            below = max(below, lo)
+        if hi <= 255 * step:
+            above = min(above, hi)
+    return below, above
 
 
 def _config(args: argparse.Namespace) -> Any:

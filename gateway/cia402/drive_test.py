@@ -86,13 +86,14 @@ class CiaPlan:
         return self.design(mode).input(self.n_samples, self.rate_hz, split_seed(self.seed)[0])
 
 
-def interpolation_period(period_s: float) -> tuple[int, int]:
-    """0x60C2 (value, index) with value 10^index = the period, value at most 255."""
+def interpolation_period(period_s: float) -> tuple[int, int] | None:
+    """0x60C2 (value, index) with value 10^index = the period [s], value at most 255 (UNSIGNED8);
+    None when no such pair is the period (625 us: 6250e-7 and 62.5e-5 do not fit)."""
     for index in range(-3, -7, -1):
         value = period_s / 10.0**index
         if abs(value - round(value)) < 1e-6 and 0 < round(value) <= 255:
             return round(value), index
-    return max(1, min(255, round(period_s * 1e3))), -3
+    return None
 
 
 class _AbortError(Exception):
@@ -222,9 +223,10 @@ class DriveTest:
         if 0x1006 in od:
             n.sdo[0x1006].raw = round(period * 1e6)
         if 0x60C2 in od:
-            value, index = interpolation_period(period)
-            n.sdo[0x60C2][1].raw = value
-            n.sdo[0x60C2][2].raw = index
+            pair = interpolation_period(period)
+            if pair is None:  # the command line refuses such a rate; a wrong period is worse than none
+                raise _AbortError(f"0x60C2 cannot express a period of {1e6 * period:g} us", retry=False)
+            n.sdo[0x60C2][1].raw, n.sdo[0x60C2][2].raw = pair
         v = ident.vendor
         voltage = ident.mode == "voltage"
         demand_obj = v.voltage_demand if voltage else 0x6071

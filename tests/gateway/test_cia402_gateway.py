@@ -124,11 +124,19 @@ def test_closed_loop_and_rerun_are_refused_with_why_and_what_to_use(
         (["--cst-offset", "nan"], "--cst-offset must be a finite number, got nan"),
         (["--cst-amplitude", "inf"], "--cst-amplitude must be a finite number, got inf"),
         # 0x1006 is whole microseconds: the drives were told 333 us for 3000 Hz, the simulated
-        # ones ran their physics on it, and a log read back gave 3003 Hz (J off by 2-3 std)
+        # ones ran their physics on it, and a log read back gave 3003 Hz (J off by 2-3 std); and
+        # 0x60C2 cannot say 333 us at all (it fell back to 1 ms)
         (
             ["--rate", "3000", "--cst-bandwidth", "10"],
-            "--rate 3000 Hz: a CiA 402 cycle period (0x1006) is whole microseconds, and 1e6/3000 is "
-            "333.333 us; use a rate such as 3003.003 (333 us) or 2994.012 (334 us)",
+            "--rate 3000 Hz: a CiA 402 drive is given its cycle in whole microseconds (0x1006) and its "
+            "interpolation period as at most 255 times a power of ten seconds (0x60C2), and 1e6/3000 is "
+            "333.333 us; use a rate such as 3030.303 (330 us) or 2941.176 (340 us)",
+        ),
+        (
+            ["--rate", "1600"],
+            "--rate 1600 Hz: a CiA 402 drive is given its cycle in whole microseconds (0x1006) and its "
+            "interpolation period as at most 255 times a power of ten seconds (0x60C2), and 1e6/1600 is "
+            "625 us; use a rate such as 1612.903 (620 us) or 1587.302 (630 us)",
         ),
     ],
 )

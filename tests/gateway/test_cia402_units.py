@@ -36,8 +36,14 @@ def test_scaling_reads_the_factor_objects_and_round_trips_to_one_step() -> None:
 def test_interpolation_period_is_value_times_ten_to_the_index(
     period: float, expected: tuple[int, int]
 ) -> None:
-    value, index = interpolation_period(period)
-    assert (value, index) == expected and value * 10.0**index == pytest.approx(period)
+    pair = interpolation_period(period)
+    assert pair == expected and pair[0] * 10.0 ** pair[1] == pytest.approx(period)
+
+
+@pytest.mark.parametrize("period", [625e-6, 333e-6, 1.0 / 3000])
+def test_a_period_0x60c2_cannot_express_is_none_not_a_wrong_one(period: float) -> None:
+    # it used to fall back to 1 ms: a drive interpolating at the wrong period, silently
+    assert interpolation_period(period) is None
 
 
 def _ident(modes: int, vendor_row: bool = True, torque: int | None = 250) -> DriveIdentity:
