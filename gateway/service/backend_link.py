@@ -249,6 +249,11 @@ class BackendLink:
         st.loop_requests.append(rid)
         log.info("closed-loop test of %s requested by %s (request %d): claimed", st.name, who, rid)
 
+    def release(self, rid: int) -> None:
+        """Forget a claim whose answer could not be spooled: its claim lapses at the backend, which
+        offers the request again, and this gateway then claims it anew."""
+        self._claimed.discard(rid)
+
     def _answer_failed(self, rid: int, detail: str) -> None:
         """Spool a claimed request's failed answer; if the spool cannot be written, the claim lapses
         at the backend, which offers the request again: this gateway claims it anew then."""
@@ -258,7 +263,7 @@ class BackendLink:
             log.error(
                 "cannot write to the spool %s: %s; request %d is asked again later", self.spool.dir, exc, rid
             )
-            self._claimed.discard(rid)
+            self.release(rid)
             return
         self.spooled()
 

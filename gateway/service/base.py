@@ -55,11 +55,6 @@ class ServiceBase:
         self.jobs: Jobs = jobs or InlineJobs()
         self.rng = rng or random.Random()
         self.loops = loops
-        self.loop_tests = (
-            LoopScheduler(self.config.loop_tests, loops, spool, clock, self.rng, self._loop_spooled)
-            if loops is not None
-            else None
-        )
         self.link = BackendLink(
             backend,
             spool,
@@ -69,6 +64,13 @@ class ServiceBase:
             self.config.request_poll_s,
             loops is not None,
             closed_loop=loops.selects if loops is not None else None,
+        )
+        self.loop_tests = (
+            LoopScheduler(
+                self.config.loop_tests, loops, spool, clock, self.rng, self._loop_spooled, self.link.release
+            )
+            if loops is not None
+            else None
         )
         self._feedback_ids = {proto.message("Feedback", n).frame_id: n for n in range(wire.MAX_NODES)}
         self.nodes: dict[int, NodeState] = {}

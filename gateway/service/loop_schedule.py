@@ -73,6 +73,9 @@ class LoopScheduler:
         Draws each test's noise seed.
     on_spooled : callable
         Called after a record was spooled (the service starts an upload pass).
+    on_unanswered : callable, optional
+        Called with a request id whose answer the spool could not take (the claim is forgotten,
+        so that the request is claimed again when the backend offers it anew).
     """
 
     def __init__(
@@ -83,6 +86,7 @@ class LoopScheduler:
         clock: Clock,
         rng: random.Random,
         on_spooled: Callable[[], None],
+        on_unanswered: Callable[[int], None] = lambda rid: None,
     ) -> None:
         self.schedule = schedule
         self.loops = loops
@@ -90,6 +94,7 @@ class LoopScheduler:
         self.clock = clock
         self.rng = rng
         self.on_spooled = on_spooled
+        self.on_unanswered = on_unanswered
         self.due_at: dict[int, float] = {}
         self.requested: dict[int, list[int]] = {}  # node id -> claimed request ids, not yet started
         self._answers: dict[int, list[int]] = {}  # node id -> the requests its running test answers
@@ -156,6 +161,7 @@ class LoopScheduler:
             self.spool.put_completion(request_id, test_uid is not None, test_uid, detail)
         except OSError as exc:  # the claim lapses in the backend and the request is asked again
             log.error("cannot write to the spool %s: %s", self.spool.dir, exc)
+            self.on_unanswered(request_id)  # so that this gateway claims it anew then
             return
         self.on_spooled()
 

@@ -148,6 +148,31 @@ def test_a_requested_test_that_keeps_failing_is_answered_with_the_reason(
     assert rig.spool.failures()[0]["requests"] == [rid]
 
 
+def test_a_failed_answer_the_spool_cannot_take_releases_the_claim_for_a_later_claim(
+    rig_factory: Callable[..., Rig], backend: LiveBackend, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the claim lapses at the backend, which offers the request again; kept as claimed here,
+    # this gateway would never take it again in this run
+    with backend.client("maintainer") as m:
+        m.post("/actuators", json={"actuator_id": "EMA-0001", "constants": CONSTANTS})
+        rid = m.post("/actuators/EMA-0001/test-requests").json()["request_id"]
+    rig = rig_factory(
+        [quiet_node(0)], config=ServiceConfig(plan=PLAN, test_every_s=None), backend=backend.gateway()
+    )
+    rig.bridge.up = StreamTamper("swap", at=100)
+    released: list[int] = []
+    real_release = rig.service.link.release
+    monkeypatch.setattr(rig.service.link, "release", lambda r: (released.append(r), real_release(r)))
+
+    def full(*args: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rig.spool, "put_completion", full)
+    rig.run(20.0, until=lambda: bool(rig.spool.failures()))
+    assert rig.spool.failures()[0]["requests"] == [rid]
+    assert released == [rid]
+
+
 def test_node_constants_reach_the_record(rig_factory: Callable[..., Rig]) -> None:
     node = quiet_node(3, constants=Constants(2.0, 8.0, 0.004), known_ke=0.05)
     rig = rig_factory([node], config=ServiceConfig(plan=PLAN))
