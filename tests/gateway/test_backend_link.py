@@ -85,3 +85,33 @@ def test_a_claimed_request_the_spool_cannot_answer_is_claimed_again_later(
     assert backend.claims == [7], "the request is claimed again"
     (item,) = spool.pending()
     assert item.kind == "complete" and item.key == "7"
+
+
+def test_a_closed_loop_answer_the_spool_cannot_take_is_released(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from gateway.service.loop_schedule import LoopSchedule, LoopScheduler
+
+    spool = Spool(tmp_path / "spool")
+    released: list[int] = []
+    spooled: list[int] = []
+    sched = LoopScheduler(
+        LoopSchedule(),
+        None,
+        spool,
+        SimClock(),
+        random.Random(0),
+        lambda: spooled.append(1),
+        released.append,  # type: ignore[arg-type]
+    )
+    node = _node()
+    assert node.identity is not None
+    sched.request(node.identity, 7, 0.0)
+    sched.request(node.identity, 8, 0.0)
+
+    def full(*args: Any) -> Any:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(spool, "put_completion", full)
+    sched.give_up(node.identity, "the loop stopped")  # must not raise
+    assert released == [7, 8] and spooled == []
