@@ -123,9 +123,8 @@ def test_a_request_another_gateway_claimed_first_is_left_to_it(
         assert m.get("/test-requests", params={"state": "running"}).json()["data"][0]["request_id"] == rid
 
 
-def test_a_requested_test_that_keeps_failing_is_answered_with_the_reason(
-    rig_factory: Callable[..., Rig], backend: LiveBackend
-) -> None:
+def _requested_test_that_fails(rig_factory: Callable[..., Rig], backend: LiveBackend) -> tuple[Rig, int]:
+    """A requested test of EMA-0001 whose every attempt fails (a sample out of order)."""
     with backend.client("maintainer") as m:
         m.post("/actuators", json={"actuator_id": "EMA-0001", "constants": CONSTANTS})
         rid = m.post("/actuators/EMA-0001/test-requests").json()["request_id"]
@@ -133,6 +132,13 @@ def test_a_requested_test_that_keeps_failing_is_answered_with_the_reason(
         [quiet_node(0)], config=ServiceConfig(plan=PLAN, test_every_s=None), backend=backend.gateway()
     )
     rig.bridge.up = StreamTamper("swap", at=100)
+    return rig, rid
+
+
+def test_a_requested_test_that_keeps_failing_is_answered_with_the_reason(
+    rig_factory: Callable[..., Rig], backend: LiveBackend
+) -> None:
+    rig, rid = _requested_test_that_fails(rig_factory, backend)
 
     def failed() -> list[dict[str, object]]:
         with backend.client("maintainer") as m:
@@ -153,13 +159,7 @@ def test_a_failed_answer_the_spool_cannot_take_releases_the_claim_for_a_later_cl
 ) -> None:
     # the claim lapses at the backend, which offers the request again; kept as claimed here,
     # this gateway would never take it again in this run
-    with backend.client("maintainer") as m:
-        m.post("/actuators", json={"actuator_id": "EMA-0001", "constants": CONSTANTS})
-        rid = m.post("/actuators/EMA-0001/test-requests").json()["request_id"]
-    rig = rig_factory(
-        [quiet_node(0)], config=ServiceConfig(plan=PLAN, test_every_s=None), backend=backend.gateway()
-    )
-    rig.bridge.up = StreamTamper("swap", at=100)
+    rig, rid = _requested_test_that_fails(rig_factory, backend)
     released: list[int] = []
     real_release = rig.service.link.release
     monkeypatch.setattr(rig.service.link, "release", lambda r: (released.append(r), real_release(r)))
