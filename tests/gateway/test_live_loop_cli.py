@@ -121,10 +121,11 @@ def test_the_rerun_child_process_writes_every_step_and_event(tmp_path: Path) -> 
     np.testing.assert_allclose(got[entity("EMA-0007", "timing/lateness_ms")][1], 0.1, rtol=1e-12)
 
 
-def test_a_bad_rerun_file_is_reported_by_the_child(tmp_path: Path) -> None:
+def test_a_rerun_file_in_no_folder_is_refused_before_the_child_starts(tmp_path: Path) -> None:
+    # the child used to report it, or (a folder that is missing, not blocked) record nothing
     blocker = tmp_path / "file"
     blocker.write_text("")
-    with pytest.raises((RuntimeError, OSError)):
+    with pytest.raises(ValueError, match=f"the folder '{blocker / 'sub'}' does not exist"):
         RerunProcess(f"save:{blocker / 'sub' / 'x.rrd'}")
 
 
