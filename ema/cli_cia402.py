@@ -43,6 +43,15 @@ _NOT_WITH_CIA402 = (
 )
 
 
+# The profile's own options and their defaults (None on the command line: "not given").
+_DEFAULTS: dict[str, Any] = {
+    "cst_amplitude": 1.0,
+    "cst_bandwidth": 10.0,
+    "cst_offset": 0.0,
+    "sim_modes": "voltage,cst",
+}
+
+
 def add_options(g: Any) -> None:
     """The profile's options (group "CiA 402 drives")."""
     c = g.add_argument_group(
@@ -68,17 +77,17 @@ def add_options(g: Any) -> None:
     c.add_argument(
         "--cst-amplitude",
         type=float,
-        default=1.0,
+        default=None,
         metavar="A",
         help="CST test: RMS of the current demand (1 A)",
     )
     c.add_argument(
-        "--cst-bandwidth", type=float, default=10.0, metavar="HZ", help="CST test: noise bandwidth (10 Hz)"
+        "--cst-bandwidth", type=float, default=None, metavar="HZ", help="CST test: noise bandwidth (10 Hz)"
     )
-    c.add_argument("--cst-offset", type=float, default=0.0, metavar="A", help="CST test: DC offset (0 A)")
+    c.add_argument("--cst-offset", type=float, default=None, metavar="A", help="CST test: DC offset (0 A)")
     c.add_argument(
         "--sim-modes",
-        default="voltage,cst",
+        default=None,
         metavar="M,..",
         help="modes the simulated drives offer: voltage,cst (default) or cst alone (the mechanical test)",
     )
@@ -87,10 +96,13 @@ def add_options(g: Any) -> None:
 def check_options(args: argparse.Namespace) -> str | None:
     """A usage problem of the profile's options, or None."""
     if args.profile != "cia402":
-        for opt in ("eds", "vendors", "drive_config"):
-            if getattr(args, opt):
+        for opt in ("eds", "vendors", "drive_config", *_DEFAULTS):
+            if getattr(args, opt) is not None:  # given, and the DBC profile would ignore it
                 return f"--{opt.replace('_', '-')} is for --profile cia402"
         return None
+    for opt, default in _DEFAULTS.items():
+        if getattr(args, opt) is None:
+            setattr(args, opt, default)
     for attr, why in _NOT_WITH_CIA402:
         # "--rerun off" asks for nothing: accepted, as on the DBC profile
         if getattr(args, attr) and getattr(args, attr) != "off":

@@ -150,6 +150,16 @@ def test_an_excitation_the_drives_cannot_run_is_a_usage_error(
     assert err.strip() == f"ema gateway: {text}", err
 
 
+@pytest.mark.parametrize("option", [["--cst-amplitude", "2"], ["--cst-offset", "0"], ["--sim-modes", "cst"]])
+def test_a_cia402_option_on_the_dbc_profile_is_refused_not_ignored(
+    option: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["gateway", "--simulate", "1", "--once", "--sim-time", *option])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err.strip() == f"ema gateway: {option[0]} is for --profile cia402"
+
+
 def test_rerun_off_is_accepted_with_cia402(tmp_path: Path) -> None:
     argv = [*FAST, "--simulate", "1", "--rerun", "off", "--spool", str(tmp_path / "s")]
     assert _gateway(*argv, "--backend", "http://127.0.0.1:9") == 0
