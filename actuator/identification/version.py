@@ -10,6 +10,9 @@ Versions:
 - ``"2"``: SRIV, exact inverse ZOH, algebraic transform and ML refinement with the sandwich
   covariance, Coulomb friction by score test, temperature referral to 20 C; the acceptance
   thresholds are those of `analysis_settings`.
+- ``"3"``: the refinement's Jacobian of the ZOH map is right for an underdamped actuator
+  (complex continuous poles); it was wrong by up to its own size there, which cost iterations and
+  overstated some std by tens of percent. Overdamped actuators give the numbers of ``"2"``.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from actuator.identification.acceptance import AcceptanceConfig
 
 __all__ = ["ANALYSIS_VERSION", "LEGACY_VERSION", "analysis_settings"]
 
-ANALYSIS_VERSION = "2"
+ANALYSIS_VERSION = "3"
 """The version of the method `actuator.identification.analysis.analyze` implements."""
 
 LEGACY_VERSION = "1"

@@ -30,7 +30,9 @@ def _zoh2(a00: Num, a01: Num, a10: Num, a11: Num, dt: float) -> tuple[complex, .
     ``exp(A t) = c0 I + c1 A`` with scalar functions of the two eigenvalues, and the integral of
     it over one period ``d0 I + d1 A``. Returns ``(c0, c1, d0, d1)``. Python scalars, not numpy:
     for a 2x2 matrix the call overhead of numpy is most of the cost, and complex-step
-    derivatives pass through these analytic formulas.
+    derivatives pass through these analytic formulas. Complex poles are handled in real form
+    (exp, cos, sin of their real and imaginary parts), so that at a real A every result is
+    exactly real: a complex step reads any rounding left in an imaginary part as a derivative.
 
     Parameters
     ----------
@@ -41,11 +43,26 @@ def _zoh2(a00: Num, a01: Num, a10: Num, a11: Num, dt: float) -> tuple[complex, .
     """
     tr = a00 + a11
     det = a00 * a11 - a01 * a10
-    root = cmath.sqrt(tr * tr - 4.0 * det)
+    # (l1 - l2)^2 = tr^2 - 4 det, in the form without the cancellation of two large squares
+    disc = (a00 - a11) * (a00 - a11) + 4.0 * a01 * a10
+    root = cmath.sqrt(disc)
     l1, l2 = (tr + root) / 2.0, (tr - root) / 2.0
     gap = l1 - l2
     if abs(gap) < 1e-6 * max(abs(l1), abs(l2), 1.0 / dt) or abs(l1) * dt < 1e-9 or abs(l2) * dt < 1e-9:
         return None
+    if disc.real < 0.0:
+        # Complex poles s +- i w of a real A: the real form. The complex form would leave
+        # rounding in the imaginary parts (1e-17 relative), which a complex step of 1e-20 reads
+        # as a derivative; here every quantity is exactly real at a real A.
+        w = cmath.sqrt(-disc) / 2.0
+        s = tr / 2.0
+        growth = cmath.exp(s * dt)
+        sinc = cmath.sin(w * dt) / w  # sin(w dt) / w [s]
+        c1 = growth * sinc
+        c0 = growth * (cmath.cos(w * dt) - s * sinc)
+        # int_0^dt exp(A t) dt = A^-1 (exp(A dt) - I), A^-1 = (tr I - A) / det (Cayley-Hamilton)
+        d1 = (1.0 - c0) / det
+        return c0, c1, c1 - d1 * tr, d1
     e1, e2 = cmath.exp(l1 * dt), cmath.exp(l2 * dt)
     f1, f2 = (e1 - 1.0) / l1, (e2 - 1.0) / l2  # integrals of exp(l s) over one period
     return (l1 * e2 - l2 * e1) / gap, (e1 - e2) / gap, (l1 * f2 - l2 * f1) / gap, (f1 - f2) / gap
