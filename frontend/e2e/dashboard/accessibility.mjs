@@ -7,7 +7,7 @@ import { createRequire } from "node:module";
 import { join } from "node:path";
 import { describe, it } from "node:test";
 import { SCREENSHOTS } from "../lib.mjs";
-import { empty, browser, open, sidewaysScrollers } from "./context.mjs";
+import { empty, browser, open, server, sidewaysScrollers } from "./context.mjs";
 
 const AXE_SOURCE = readFileSync(createRequire(import.meta.url).resolve("axe-core"), "utf8");
 
@@ -84,6 +84,41 @@ describe("accessibility and phones", () => {
       });
     }
   }
+
+  it("the longest actuator id, name and model the API admits fit a phone", async () => {
+    // EMA-0002, its name and its model as long as the API admits them, with no hyphen or space
+    // to break at: the server's answers are rewritten on their way to the page, and the page's
+    // requests back to the seeded names.
+    const LONG = {
+      "EMA-0002": `EMA_${"0".repeat(56)}0002`,
+      "EMA-L5-24V": `EMA_L5_24V_${"X".repeat(53)}`,
+      "right aileron, tail 42": `right_aileron_of_tail_42_${"n".repeat(100)}`,
+    };
+    const swap = (text, from, to) => Object.entries(LONG).reduce((t, [a, b]) => t.split(from(a, b)).join(to(a, b)), text);
+    const context = await browser.newContext({ viewport: { width: 390, height: 844 } });
+    await context.route("**/api/v1/**", async (route) => {
+      const url = swap(route.request().url(), (a, b) => encodeURIComponent(b), (a) => encodeURIComponent(a));
+      const response = await route.fetch({ url });
+      const headers = { ...response.headers() };
+      delete headers["content-length"];
+      delete headers["content-encoding"];
+      await route.fulfill({ response, headers, body: swap(await response.text(), (a) => a, (a, b) => b) });
+    });
+    const page = await context.newPage();
+    for (const [path, ready] of [
+      ["/", "[data-testid=model] tbody tr"],
+      [`/actuators/${LONG["EMA-0002"]}`, "[data-testid=trend-grid][data-drawn=change]"],
+      ["/alarms", "[data-testid=alarm-row]"],
+    ]) {
+      await page.goto(`${server.url}#${path}`);
+      await page.waitForSelector(ready);
+      await page.waitForFunction((id) => document.querySelector("main")?.textContent?.includes(id), LONG["EMA-0002"]);
+      await page.$$eval("main details:not([open])", (ds) => ds.forEach((d) => (d.open = true)));
+      const w = await page.evaluate(() => document.scrollingElement.scrollWidth);
+      assert.ok(w <= 390, `${path}: the page is ${w} px wide at 390 px; too wide: ${await overflowing(page, 390)}`);
+    }
+    await context.close();
+  });
 
   it("the first-run page (no public reads) at 1440 and 390 px", async () => {
     for (const width of [1440, 390]) {
