@@ -182,6 +182,8 @@ def _inverse_zoh_companion(a1: float, a2: float, dt: float) -> tuple[Array, Arra
     ValueError
         If a pole is on the closed negative real axis (as `inverse_zoh`).
     """
+    if not (np.isfinite(a1) and np.isfinite(a2)):
+        return None  # the general path refuses it (cmath would carry NaN through silently)
     root = cmath.sqrt(a1 * a1 - 4.0 * a2)
     mu1, mu2 = (-a1 + root) / 2.0, (-a1 - root) / 2.0
     for mu in (mu1, mu2):

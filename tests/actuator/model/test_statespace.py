@@ -215,3 +215,48 @@ def test_closed_form_inverse_zoh_leaves_near_repeated_poles_to_the_general_path(
     assert _inverse_zoh_companion(-2.0 * 0.9, 0.81, 1e-3) is None  # a double pole at 0.9
     with pytest.raises(ValueError, match=r"pole at -0\.5 on the negative real axis"):
         _inverse_zoh_companion(-0.3 + 0.5, -0.5 * 0.3, 1e-3)  # poles 0.3 and -0.5
+
+
+@pytest.mark.parametrize("a", [(np.nan, 0.5), (-1.5, np.inf), (np.inf, 0.5)])
+def test_to_continuous_refuses_non_finite_coefficients(a: tuple[float, float]) -> None:
+    # The general path refuses them; the closed form must not return NaN matrices instead.
+    d = DiscreteTF(np.array(a), np.array([[1.0, 0.2], [0.1, 0.3]]), 1e-3)
+    with pytest.raises((ValueError, np.linalg.LinAlgError)):
+        d.to_continuous()
+
+
+def test_closed_form_inverse_zoh_equals_the_general_one_on_random_poles() -> None:
+    # Oracle: inverse_zoh (eigen-decomposition / scipy logm) of the same realisation, seeded draws
+    # of real, complex, near-repeated and near-1 poles around the closed form's thresholds: both
+    # refuse the same ones, and agree to 1e-9 of the largest entry where the closed form answers.
+    from actuator.model.statespace import _inverse_zoh_companion
+
+    rng = np.random.default_rng(7)
+    dt, answered = 1e-3, 0
+    for trial in range(2000):
+        kind = trial % 4
+        if kind == 0:
+            m1, m2 = rng.uniform(-0.2, 1.5, 2)
+        elif kind == 1:
+            m1 = rng.uniform(0.01, 1.5) * np.exp(1j * rng.uniform(1e-8, np.pi))
+            m2 = np.conj(m1)
+        elif kind == 2:
+            m1 = rng.uniform(0.01, 1.2)
+            m2 = m1 * (1.0 + 10 ** rng.uniform(-5, -1) * rng.choice([-1.0, 1.0]))
+        else:
+            m1, m2 = 1.0 + 10 ** rng.uniform(-5, -1) * rng.choice([-1.0, 1.0]), rng.uniform(0.01, 0.99)
+        a1, a2 = float(np.real(-(m1 + m2))), float(np.real(m1 * m2))
+        Ad, Bd = np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]])
+        try:
+            Ac, Bc = inverse_zoh(Ad, Bd, dt)
+        except ValueError:
+            with pytest.raises(ValueError):
+                _inverse_zoh_companion(a1, a2, dt)
+            continue
+        fast = _inverse_zoh_companion(a1, a2, dt)
+        if fast is None:
+            continue
+        answered += 1
+        assert_allclose(fast[0], Ac, rtol=0, atol=1e-9 * np.abs(Ac).max())
+        assert_allclose(fast[1], Bc, rtol=0, atol=1e-9 * np.abs(Bc).max())
+    assert answered > 1000
