@@ -153,6 +153,16 @@ describe("maintenance", () => {
     assert.equal(await page.getAttribute("[data-testid=live-view]", "href"), "http://127.0.0.1:9090/?actuator=EMA-0001");
     assert.equal(await page.getAttribute("[data-testid=live-view]", "title"), "closed loop on e2e gateway");
     assert.equal(await page.locator("[data-testid=no-live-loop]").count(), 0);
+    // the list of closed loops cannot be read: the page does not claim that no gateway runs it
+    const failing = await open("/actuators/EMA-0001", { query: `?rerun=${rerun}` });
+    await failing.route("**/api/v1/live-loops*", (r) =>
+      r.fulfill({ status: 500, contentType: "application/problem+json", body: JSON.stringify({ title: "Internal Server Error", status: 500, detail: "the database is locked" }) }),
+    );
+    await failing.reload();
+    await failing.waitForSelector("[data-testid=live-loop-unknown], [data-testid=no-live-loop]");
+    assert.equal(await failing.locator("[data-testid=no-live-loop], [data-testid=live-view], [data-testid=live-view-setup]").count(), 0);
+    assert.match(await failing.textContent("[data-testid=live-loop-unknown]"), /could not be read \(the database is locked\)/);
+    await failing.context().close();
     await signIn(page, seed.keys.maintainer);
     await page.waitForSelector("[data-testid=auth] .key-badge");
     await page.waitForSelector("[data-testid=trend-grid][data-drawn=change]");

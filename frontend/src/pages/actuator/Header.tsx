@@ -35,7 +35,9 @@ export function Header({
   useFollowRequest(request, setRequest, onChanged);
   // The live view only while a gateway runs this actuator's loop (it reports which it runs).
   const loops = useResource(`live:${a.actuator_id}`, (sig) => api.liveLoops(a.actuator_id, sig), { refreshMs: 30_000 });
-  const looped = loops.data ? loops.data.count > 0 : loops.error ? false : undefined;
+  // Unknown (undefined) until the list is read, and when it could not be: a failed request is not
+  // "no gateway runs it".
+  const looped = loops.data ? loops.data.count > 0 : undefined;
   const loopBy = loops.data?.data[0] ? `closed loop on ${loops.data.data[0].gateway}` : undefined;
   const live = looped ? rerunLink(rerunUrl, a.actuator_id) : null;
   const role = keys.role();
@@ -139,6 +141,11 @@ export function Header({
       {looped === false && (
         <p class="act-why small muted" data-testid="no-live-loop">
           No live view: no gateway runs {a.actuator_id} in closed loop now (<code>ema gateway --closed-loop</code>).
+        </p>
+      )}
+      {loops.error && !loops.data && (
+        <p class="act-why small muted" data-testid="live-loop-unknown">
+          Live view unknown: which gateways run {a.actuator_id} in closed loop could not be read ({loops.error.detail}).
         </p>
       )}
       {requestError && <ErrorPanel error={requestError} compact what="Test not requested" />}
