@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import { ApiError, asApiError, createApi, errorAdvice, toApiError } from "../src/api/client";
-import { KeyStore, asRole, roleMay } from "../src/lib/auth";
+import { KeyStore, asRole, offerAction, roleMay } from "../src/lib/auth";
 import { initialRerunUrl, rerunLink } from "../src/lib/settings";
 
 type Call = { url: string; method: string; auth: string | null; body: string | null };
@@ -171,6 +171,16 @@ describe("the session key", () => {
     expect(roleMay(table, null, "ack_alarm")).toBe(false);
     expect(roleMay(undefined, "maintainer", "ack_alarm")).toBe(false); // the table not loaded yet
     expect(roleMay(table, "admin", "ack_alarm")).toBe(false); // a role the server does not list
+  });
+  it("offers an action by the table; without a table that could not be read, to any signed-in key", () => {
+    const table = { data: [{ role: "viewer", key_prefix: "ema_vi_", may: [] }, { role: "maintainer", key_prefix: "ema_ma_", may: ["request_test"] }], count: 2 };
+    expect(offerAction(table, false, "maintainer", "request_test")).toBe(true);
+    expect(offerAction(table, false, "viewer", "request_test")).toBe(false);
+    expect(offerAction(undefined, false, "maintainer", "request_test")).toBe(false); // loading
+    // GET /roles failed (500, network): the server decides, and a 403 says why
+    expect(offerAction(undefined, true, "maintainer", "request_test")).toBe(true);
+    expect(offerAction(undefined, true, "viewer", "request_test")).toBe(true);
+    expect(offerAction(undefined, true, null, "request_test")).toBe(false); // not signed in
   });
 });
 

@@ -21,6 +21,15 @@ export function roleMay(roles: Roles | undefined, role: Role | null, action: str
   return roles.data.some((r) => r.role === role && r.may.includes(action));
 }
 
+/** Whether to offer an action to a key: by the server's table once it is read; not while it is
+ * loading; when it could not be read (`tableFailed`), to any signed-in key, since the server
+ * decides and explains a refusal (a failed read of the table must not disable the button for good). */
+export function offerAction(roles: Roles | undefined, tableFailed: boolean, role: Role | null, action: string): boolean {
+  if (role === null) return false;
+  if (!roles) return tableFailed;
+  return roleMay(roles, role, action);
+}
+
 type Listener = (key: string | null) => void;
 
 export class KeyStore {

@@ -6,7 +6,7 @@ import { asApiError, type Actuator, type ApiError, type TestRequest } from "../.
 import { RebaselineDialog } from "../../components/dialogs";
 import { ErrorPanel, ParamList, StatusBadge, Time } from "../../components/ui";
 import { useApp } from "../../context";
-import { roleMay } from "../../lib/auth";
+import { offerAction, roleMay } from "../../lib/auth";
 import { isParam } from "../../lib/params";
 import { formatCount, formatDateTime, formatPct, formatRelative, forecastText, signedChange, type Clock } from "../../lib/format";
 import { useNow, useResource } from "../../lib/hooks";
@@ -65,7 +65,7 @@ export function Header({
   const roles = useResource("roles", (sig) => api.roles(sig));
   const hint = role && roles.data && !roleMay(roles.data, role, "request_test") ? `a ${role} key may not do this` : undefined;
   // A test request needs a maintainer or admin key: without one the button says why, not a 401.
-  const mayRequest = roleMay(roles.data, role, "request_test");
+  const mayRequest = offerAction(roles.data, roles.error !== undefined, role, "request_test");
   const requestWhy = role === null ? "Requesting a test needs a maintainer key." : hint ? `Requesting a test: ${hint}.` : null;
 
   return (
