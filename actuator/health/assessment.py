@@ -259,7 +259,9 @@ def _form_per_parameter(
     ordered: Sequence[TestEstimate], n: int, given: Baseline | None
 ) -> tuple[Baseline | None, dict[str, list[str]]]:
     """The baseline of every parameter, and its members: each from the first ``n`` tests that
-    have it (a given baseline's parameters are kept, with the tests it names as members)."""
+    have it (a given baseline's parameters are kept; their members are the first ``given.n`` of
+    the tests it names that have them, which is how it was formed: a baseline formed here and
+    given back gives the same series)."""
     members: dict[str, list[str]] = {}
     named = set(given.test_ids) if given is not None else set()
     parameters = dict(given.parameters) if given is not None else {}
@@ -267,7 +269,10 @@ def _form_per_parameter(
     for p in PARAMETER_NAMES:
         having = [t for t in ordered if p in t.parameters]
         if p in parameters:
-            members[p] = [t.test_id for t in having if t.test_id in named]
+            assert given is not None
+            # a named test after them (e.g. a voltage test that is a member of R's baseline
+            # only) is assessed on this parameter, as when the baseline formed
+            members[p] = [t.test_id for t in having if t.test_id in named][: given.n]
             continue
         first = having[:n]
         if len(first) < n or not first:
@@ -310,7 +315,8 @@ def assess_series(
         Defaults if None.
     baseline : Baseline, optional
         The baseline to compare with (e.g. one set by a re-baseline). Tests named in its
-        ``test_ids`` are marked as baseline members; every other test is assessed. A parameter
+        ``test_ids`` are its members: for each parameter, the first ``n`` (its ``n``) of them
+        that have it, as a baseline formed here is; every other test is assessed. A parameter
         it lacks is formed as below, and the baseline returned has it. If None, each parameter's
         baseline is the mean of the first ``n_baseline`` accepted tests that have it
         (`form_baseline`, ``since`` = the first member's time); until one parameter has that

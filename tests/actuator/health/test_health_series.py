@@ -187,3 +187,21 @@ def test_a_mechanical_test_carries_a_winding_alarm_and_does_not_move_its_detecto
     head = assess_series(tests[:-1])
     point, state = assess_test(tests[-1], health.baseline, head.state, previous=head.points[-1])
     assert point == last and state == health.state
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_formed_baseline_given_back_gives_the_same_series(seed: int) -> None:
+    # Oracle: the series that formed the baseline. The backend stores a formed baseline (its
+    # test_ids: any parameter's members) and walks the period again with it on a late test or a
+    # threshold change; a voltage test after D's members (a member of R's baseline only) must stay
+    # assessed on D, J, not become their member.
+    rng = np.random.default_rng(seed)
+    order = random.Random(seed)
+    tests = [
+        t if order.random() < 0.4 else _mechanical(t)
+        for t in _series(30, lambda i: {"D": 1.3, "R": 1.2} if i >= 20 else {}, rng)
+    ]
+    formed = assess_series(tests)
+    assert formed.baseline is not None and set(formed.baseline.parameters) == set(PARAMETER_NAMES)
+    again = assess_series(tests, baseline=formed.baseline)
+    assert again.to_json() == formed.to_json()
