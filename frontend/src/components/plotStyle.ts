@@ -19,6 +19,8 @@ export const COLORS = {
   asMeasured: "rgba(100, 116, 139, 0.35)",
   model: "#d9480f",
   temperature: "rgba(194, 65, 12, 0.55)",
+  /** The temperature axis' labels: the line's hue, solid, 5.2:1 on white (text needs 4.5:1). */
+  temperatureAxis: "#c2410c",
 };
 
 export const FONT = '11px "Inter Variable", Inter, system-ui, sans-serif';

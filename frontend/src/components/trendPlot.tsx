@@ -288,13 +288,13 @@ export function TrendPlot({
           ticks: { show: false },
           values: (_u, splits) => splits.map(fmtY),
         },
-        // The temperature's own axis on the right, as faint as its line.
+        // The temperature's own axis on the right, in its line's hue (the labels solid: they are text).
         ...(temp
           ? [
               {
                 scale: "temp",
                 side: 1,
-                stroke: COLORS.temperature,
+                stroke: COLORS.temperatureAxis,
                 font: FONT,
                 size: 40,
                 grid: { show: false },
