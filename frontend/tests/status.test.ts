@@ -10,6 +10,7 @@ import {
   isStatus,
   needsAck,
   whyLevel,
+  whyParams,
   worse,
   type AlarmState,
   type Status,
@@ -87,5 +88,29 @@ describe("whyLevel (why this status, in words)", () => {
   });
   it("says a small change is within its band", () => {
     expect(whyLevel("J", h(1.2, "ok", 0), 10, 20)).toBe("J +1.2 %: within its ±10 % watch band (watch evidence 0 %).");
+  });
+});
+
+describe("whyParams (which parameters 'why this status' explains)", () => {
+  const P = ["R", "L", "D", "J", "Kt", "Ke"];
+  const watch = { R: 10, L: 10, D: 10, J: 10, Kt: 5, Ke: 5 };
+  const h = (change: number, level: "ok" | "watch" | "alarm" = "ok") => ({
+    change_pct: change,
+    std_pct: 0.4,
+    z: change / 0.4,
+    cusum: {},
+    level,
+  });
+  it("takes those not ok or past half their watch threshold", () => {
+    expect(whyParams({ R: h(6), L: h(1), D: h(12, "watch"), J: h(0), Kt: h(0), Ke: h(0) }, P, watch)).toEqual(["R", "D"]);
+  });
+  it("else the one nearest its threshold, among those the test assessed", () => {
+    expect(whyParams({ R: h(1), L: h(1), D: h(2), J: h(3), Kt: h(2), Ke: h(0) }, P, watch)).toEqual(["Kt"]);
+    // a current-driven test assesses D and J only: never R (which it has not), even with no change
+    expect(whyParams({ D: h(0), J: h(0) }, P, watch)).toEqual(["D"]);
+    expect(whyParams({ D: h(1), J: h(-2) }, P, watch)).toEqual(["J"]);
+  });
+  it("none when the test assessed none", () => {
+    expect(whyParams({}, P, watch)).toEqual([]);
   });
 });

@@ -133,3 +133,18 @@ export function whyLevel(p: string, h: ParamHealth, watchPct: number, alarmPct: 
     return `${p} ${ch}: beyond its ±${watchPct} % watch threshold but within its uncertainty (±${h.std_pct.toFixed(1)} %): watch evidence at ${evidence("watch")} % of what a watch needs.`;
   return `${p} ${ch}: within its ±${watchPct} % watch band (watch evidence ${evidence("watch")} %).`;
 }
+
+/** The parameters worth a word in "why this status": those not ok or past half their watch
+ * threshold, else the one nearest its threshold; only parameters the test assessed (a
+ * current-driven test has D and J only), none when it assessed none. */
+export function whyParams(
+  per: Partial<Record<string, ParamHealth>>,
+  params: readonly string[],
+  watchPct: Record<string, number>,
+): string[] {
+  const assessed = params.filter((p) => per[p] !== undefined && watchPct[p] !== undefined);
+  const ratio = (p: string) => Math.abs(per[p]!.change_pct) / watchPct[p];
+  const shown = assessed.filter((p) => per[p]!.level !== "ok" || ratio(p) >= 0.5);
+  if (shown.length || !assessed.length) return shown;
+  return [assessed.reduce((x, y) => (ratio(y) > ratio(x) ? y : x))];
+}

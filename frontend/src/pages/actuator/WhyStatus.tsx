@@ -2,7 +2,7 @@
 
 import type { TestRun } from "../../api/client";
 import { PARAMS } from "../../lib/params";
-import { whyLevel } from "../../lib/status";
+import { whyLevel, whyParams } from "../../lib/status";
 import type { Trend } from "../../lib/trend";
 
 /** "Why this status": each parameter's change against its thresholds and the detector's evidence,
@@ -12,8 +12,8 @@ export function WhyStatus({ test, trend, status }: { test: TestRun | undefined; 
   if (!per || status === "unknown") return null;
   const th = trend.thresholds;
   // The parameters worth a word: not ok, or past half their watch threshold; else the largest.
-  const shown = PARAMS.filter((p) => per[p] && (per[p].level !== "ok" || Math.abs(per[p].change_pct) >= th.watch_pct[p] / 2));
-  const list = shown.length ? shown : [PARAMS.reduce((x, y) => (Math.abs(per[y]?.change_pct ?? 0) / th.watch_pct[y] > Math.abs(per[x]?.change_pct ?? 0) / th.watch_pct[x] ? y : x))];
+  const list = whyParams(per, PARAMS, th.watch_pct);
+  if (!list.length) return null;
   return (
     <details class="why-status" data-testid="why-status" open={status !== "ok"}>
       <summary>Why this status</summary>
