@@ -62,6 +62,15 @@ describe("the trend plot's layers", () => {
     }
   });
 
+  it("joins the temperature line across tests without one (drawn without points, a lone value would vanish)", () => {
+    // every other test has a temperature: without joining, no two neighbours have one, no line
+    const p = plotLayers(paramSeries(trend([null, 20, null, 30]), "R", "change"));
+    const temp = p.layers.find((l) => l.key === "temperature")!;
+    expect(temp.values).toEqual([null, 20, null, 30]);
+    expect(temp.spanGaps).toBe(true);
+    expect(p.layers.find((l) => l.key === "measured")!.spanGaps).toBe(false);
+  });
+
   it("keeps a temperature axis at least 10 K tall around one temperature", () => {
     expect(temperatureRange([null, 20, 20])).toEqual([20 - 5.5, 20 + 5.5]);
     expect(temperatureRange([NaN, null])).toBeNull();

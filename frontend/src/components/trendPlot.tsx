@@ -175,11 +175,11 @@ function layerSeries(l: PlotLayer, s: ParamSeries): uPlot.Series {
       label: l.label,
       stroke: COLORS.asMeasured,
       width: 1,
-      spanGaps: false,
+      spanGaps: l.spanGaps,
       points: { show: true, size: 3, stroke: COLORS.asMeasured, fill: COLORS.asMeasured, width: 1 },
     };
   }
-  return { label: l.label, scale: "temp", stroke: COLORS.temperature, width: 1, spanGaps: false, points: { show: false } };
+  return { label: l.label, scale: "temp", stroke: COLORS.temperature, width: 1, spanGaps: l.spanGaps, points: { show: false } };
 }
 
 /** The box's width: measured once per grid (`hint`), or here. */

@@ -11,6 +11,9 @@ export interface PlotLayer {
   /** The y scale it is drawn on: the parameter's, or the temperature's. */
   scale: "y" | "temp";
   values: (number | null)[];
+  /** Whether its line joins the values across tests without one (the temperature: a test with
+   * none between two with one must not hide them, nor a value between two tests without one). */
+  spanGaps: boolean;
 }
 
 export interface PlotLayers {
@@ -40,12 +43,12 @@ export function temperatureRange(t: (number | null)[]): [number, number] | null 
 /** The layers of one parameter's plot; the temperature only when some test carries one. */
 export function plotLayers(s: ParamSeries): PlotLayers {
   const layers: PlotLayer[] = [
-    { key: "estimate", label: s.param, scale: "y", values: s.y },
-    { key: "measured", label: `${s.param} as measured`, scale: "y", values: s.measured },
+    { key: "estimate", label: s.param, scale: "y", values: s.y, spanGaps: false },
+    { key: "measured", label: `${s.param} as measured`, scale: "y", values: s.measured, spanGaps: false },
   ];
   const temperatureRangeC = temperatureRange(s.temperature);
   if (temperatureRangeC !== null) {
-    layers.push({ key: "temperature", label: "temperature [°C]", scale: "temp", values: s.temperature });
+    layers.push({ key: "temperature", label: "temperature [°C]", scale: "temp", values: s.temperature, spanGaps: true });
   }
   return { data: [s.x, ...layers.map((l) => l.values)], layers, temperatureRange: temperatureRangeC };
 }
