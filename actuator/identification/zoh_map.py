@@ -114,6 +114,23 @@ def theta(q: Array, dt: float, amplifier_gain: float, tau: complex | float | Non
 
     The inputs are the voltage and, when ``tau`` is given, a friction-torque input of unit shape
     (the sign of the speed) scaled by ``tau = Tc / J`` [rad/s^2].
+
+    Parameters
+    ----------
+    q : ndarray, shape (5,)
+        ``[R, L, Ke, D/J, Kt/J]`` [ohm, H, V s/rad, 1/s, N m/(A kg m^2)]; complex for a complex step.
+    dt : float
+        Sample period [s].
+    amplifier_gain : float
+        Ag [V/V].
+    tau : float or complex, optional
+        ``Tc / J`` [rad/s^2]; None: the voltage input only (6 coefficients, else 10).
+
+    Returns
+    -------
+    ndarray
+        The coefficients: ``a`` dimensionless; ``b`` of current [A/V] and speed [rad/(s V)] for
+        the voltage, [A] and [rad/s] for the friction input (its unit shape, ``tau`` included).
     """
     values = _theta_values(np.asarray(q).tolist(), dt, amplifier_gain, tau)
     return np.array(values)
@@ -125,7 +142,16 @@ def theta_jacobian(
     """``d theta / d (log q_free, tau)``, shape (len(theta), n_free [+ 1]).
 
     Complex-step differentiation: the ZOH map is analytic, so ``Im theta(q e^{ih}) / h`` is the
-    derivative to machine precision with one evaluation per coordinate and no cancellation.
+    derivative to machine precision with one evaluation per coordinate and no cancellation,
+    provided that the evaluation is exactly real at a real ``q`` (`_zoh2` keeps complex poles in
+    real form for that).
+
+    Parameters
+    ----------
+    q, dt, amplifier_gain, tau
+        As in `theta` (real).
+    free : ndarray of bool, shape (5,)
+        The coordinates of ``q`` to differentiate by (in log q).
     """
     h = 1e-20
     base = [complex(x) for x in np.asarray(q).tolist()]
