@@ -102,7 +102,14 @@ describe("actuator page", () => {
         points: [...g.querySelectorAll("figure")].map((f) => [f.dataset.param, Number(f.dataset.points)]),
       }));
     const check = async (what) => {
-      const s = await state();
+      // the grid's window is set before each plot has redrawn (a frame later, one plot after the
+      // other): read until the plots agree with it, then assert (a bounded wait, not a time check)
+      let s = await state();
+      const agree = (st) => st.points.every(([p, n]) => n === plotted(p, st.lo, st.hi));
+      for (let k = 0; k < 50 && !agree(s); k++) {
+        await page.waitForTimeout(100);
+        s = await state();
+      }
       for (const [p, n] of s.points) assert.equal(n, plotted(p, s.lo, s.hi), `${what}: ${p} draws the points of its window`);
       return s;
     };
