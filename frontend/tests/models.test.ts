@@ -1,6 +1,7 @@
 import { describe, expect, it } from "vitest";
 import type { ModelDistribution } from "../src/api/client";
 import { modelOutliers, modelRows } from "../src/lib/models";
+import { PARAM_INFO } from "../src/lib/params";
 
 const M = "\u2212"; // the minus sign the page writes
 
@@ -33,9 +34,9 @@ describe("like units: a model's card", () => {
   it("shows each parameter's units, median, robust spread as % of the median and range", () => {
     expect(modelRows(dist())).toEqual([
       // 100 * 0.0153702 / 0.51234 = 3.0000 %; 4 significant digits for the values
-      { param: "R", units: "5", median: "0.5123", spread: "3 %", range: "0.49 – 0.53" },
+      { param: "R", unit: "Ω", units: "5", median: "0.5123", spread: "3 %", range: "0.49 – 0.53" },
       // below 1e-3 the values are written in engineering form; 100 * 9e-6 / 3e-4 = 3 %
-      { param: "D", units: "6", median: "3.000e" + M + "4", spread: "3 %", range: "2.900e" + M + "4 – 4.200e" + M + "4" },
+      { param: "D", unit: PARAM_INFO.D.unit, units: "6", median: "3.000e" + M + "4", spread: "3 %", range: "2.900e" + M + "4 – 4.200e" + M + "4" },
     ]);
   });
 

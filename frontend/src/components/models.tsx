@@ -54,7 +54,9 @@ function ModelCard({ model, refreshMs }: { model: string; refreshMs?: number }) 
         <tbody>
           {modelRows(d).map((r) => (
             <tr key={r.param} data-param={r.param}>
-              <th scope="row">{r.param}</th>
+              <th scope="row">
+                {r.param} <span class="muted small">[{r.unit}]</span>
+              </th>
               <td class="num" data-label="Units">
                 {r.units}
               </td>

@@ -29,7 +29,11 @@ export function ThermalStats({ a }: { a: Actuator }) {
             {a.outlier?.outlier ? (
               <span class="stat-note warn">outlier of its model in {a.outlier.parameters.join(", ")}</span>
             ) : (
-              a.outlier && <span class="stat-note">within its {a.outlier.n_units} units</span>
+              a.outlier && (
+                <span class="stat-note">
+                  within its model's {a.outlier.n_units} unit{a.outlier.n_units === 1 ? "" : "s"}
+                </span>
+              )
             )}
           </dd>
         </div>

@@ -2,11 +2,13 @@
 
 import type { ModelDistribution } from "../api/client";
 import { formatNumber } from "./format";
-import { PARAMS, type Param } from "./params";
+import { PARAM_INFO, PARAMS, type Param } from "./params";
 
 /** One parameter's row: units with a value, median [SI], robust spread [% of the median], range [SI]. */
 export interface ModelRow {
   param: Param;
+  /** The SI unit of the median and the range (the API's, not the trend's display unit). */
+  unit: string;
   units: string;
   median: string;
   spread: string;
@@ -19,6 +21,7 @@ export function modelRows(d: ModelDistribution): ModelRow[] {
     const q = d.parameters[p];
     return {
       param: p,
+      unit: PARAM_INFO[p].unit,
       units: String(q.n),
       median: formatNumber(q.median, 4),
       // Qn as a share of the median: the unit-to-unit spread the outlier rule measures against.
