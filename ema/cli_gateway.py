@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import signal
 import sys
 from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Any
 
+from ema.cli_args import finite, positive
 from ema.gateway_options import fleet_from_args, plan_from_args
 
 __all__ = ["register"]
@@ -279,26 +279,9 @@ def _usage(args: argparse.Namespace, text: str) -> Exception:
     return UsageError(text)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text}")
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
-    return v
-
-
-def _finite_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
-    return v
+# The gateway's number options: the types every subcommand shares.
+_positive_float = positive(float)
+_finite_float = finite(float)
 
 
 def _count(text: str) -> int:
