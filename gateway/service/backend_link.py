@@ -224,7 +224,7 @@ class BackendLink:
         st = _known_ids(nodes).get(actuator_id)
         who = r.json().get("requested_by", "someone")
         if st is None:
-            self._answer_failed(rid, f"{actuator_id} is no longer on this gateway's bus")
+            self.answer_failed(rid, f"{actuator_id} is no longer on this gateway's bus")
             return
         if loop:
             self._loop_claimed(rid, st, who)
@@ -244,7 +244,7 @@ class BackendLink:
             )
         if why is not None:
             log.warning("closed-loop test of %s requested by %s (request %d): %s", st.name, who, rid, why)
-            self._answer_failed(rid, f"{ident.actuator_id} is not tested closed loop: {why}")
+            self.answer_failed(rid, f"{ident.actuator_id} is not tested closed loop: {why}")
             return
         st.loop_requests.append(rid)
         log.info("closed-loop test of %s requested by %s (request %d): claimed", st.name, who, rid)
@@ -254,7 +254,7 @@ class BackendLink:
         offers the request again, and this gateway then claims it anew."""
         self._claimed.discard(rid)
 
-    def _answer_failed(self, rid: int, detail: str) -> None:
+    def answer_failed(self, rid: int, detail: str) -> None:
         """Spool a claimed request's failed answer; if the spool cannot be written, the claim lapses
         at the backend, which offers the request again: this gateway claims it anew then."""
         try:

@@ -219,23 +219,12 @@ class TestRuns(ServiceBase):
         except OSError as exc:  # the disk is full or gone: the log line above is all there is
             log.error("cannot write to the spool %s: %s", self.spool.dir, exc)
         for rid in st.requests:
-            detail = (
+            self.link.answer_failed(
+                rid,
                 f"the test failed after {attempts} attempt(s): {failure.reason}"
                 if attempts
-                else f"{st.identity.actuator_id} is not tested: {failure.reason}"
+                else f"{st.identity.actuator_id} is not tested: {failure.reason}",
             )
-            try:
-                self.spool.put_completion(rid, False, None, detail)
-            except OSError as exc:  # the claim lapses at the backend: claimed anew when offered again
-                log.error(
-                    "cannot write to the spool %s: %s; request %d is asked again later",
-                    self.spool.dir,
-                    exc,
-                    rid,
-                )
-                self.link.release(rid)
-                continue
-            self.link.spooled()
         self._test_over(st, now)
         st.failures += 1
 
