@@ -40,7 +40,7 @@ from gateway.can.identity import IDENTITY_KINDS, NodeIdentity, missing_parts
 from gateway.can.protocol import Protocol
 from gateway.can.testplan import TestPlan
 
-__all__ = ["LOG_FORMATS", "LoggedTest", "open_can_log", "tests_from_log", "write_can_log"]
+__all__ = ["LOG_FORMATS", "LoggedTest", "log_test_uid", "open_can_log", "tests_from_log", "write_can_log"]
 
 LOG_FORMATS = ("blf", "asc")
 
@@ -55,6 +55,13 @@ def open_can_log(path: Path) -> Any:
         raise ValueError(f"cannot read: {exc.strerror or exc}") from None
     except Exception as exc:  # a reader that parses a header on opening (BLF: struct.error, ...)
         raise ValueError(f"the CAN log is damaged: {exc}") from None
+
+
+def log_test_uid(source: str, *parts: Any) -> str:
+    """The uid of a test read from a log, from what the log holds of it (JSON-able ``parts``):
+    the same log gives the same uid, so re-analysing or re-uploading it is idempotent."""
+    digest = hashlib.sha256(json.dumps(list(parts), separators=(",", ":")).encode()).hexdigest()
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"{source}:{digest}"))
 
 
 def write_can_log(path: Path, frames: list[can.Message]) -> Path:
@@ -233,17 +240,12 @@ class _Reader:
 def _record(ident: NodeIdentity, t: _Open, a: TestAssembly) -> dict[str, Any]:
     signals = a.signals()
     started_at = datetime.fromtimestamp(t.started, UTC)
-    # The same log gives the same uid: re-analysing or re-uploading it is idempotent.
-    digest = hashlib.sha256(
-        json.dumps([ident.actuator_id, t.started, signals], separators=(",", ":")).encode()
-    ).hexdigest()
-    uid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-canlog:{digest}"))
     return build_record(
         ident,
         t.plan,
         signals,
         started_at,
-        test_uid=uid,
+        test_uid=log_test_uid("ema-canlog", ident.actuator_id, t.started, signals),
         capture=a.report(),
         temperature_c=t.temperature_during if t.temperature_during is not None else t.temperature_before,
     )

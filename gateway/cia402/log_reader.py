@@ -19,9 +19,6 @@ after the run is always followed by SDO. A run of such SYNCs is one test.
 
 from __future__ import annotations
 
-import hashlib
-import json
-import uuid
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -32,7 +29,7 @@ from canopen import ObjectDictionary
 from canopen.objectdictionary import ODVariable
 
 from contract.record import RecordError
-from gateway.can.canlog import LoggedTest, open_can_log
+from gateway.can.canlog import LoggedTest, log_test_uid, open_can_log
 from gateway.cia402.drive_config import DriveConfig
 from gateway.cia402.drive_test import MAX_LOST_FRACTION
 from gateway.cia402.identity import identity_from_objects, with_mode
@@ -185,9 +182,7 @@ def _tpdo(n: _Node, which: int, data: bytes, od: ObjectDictionary) -> None:
     decoded = _decode_map(run.state, 0x1A00 + which, data, od)
     rows = run.rows[which]
     if decoded is None:  # does not fit its map: which sample it was cannot be told, as for two
-        run.conflicts.add(j)
-        for r in run.rows:
-            r[j] = None
+        _lose(run, j)
         return
     values = tuple(decoded)
     if rows[j] is None:
@@ -195,9 +190,14 @@ def _tpdo(n: _Node, which: int, data: bytes, od: ObjectDictionary) -> None:
     elif rows[j] == values:
         run.repeated += 1
     else:  # two frames in one slot: which is which cannot be told (as live)
-        run.conflicts.add(j)
-        for r in run.rows:
-            r[j] = None
+        _lose(run, j)
+
+
+def _lose(run: _Run, j: int) -> None:
+    """Sample ``j`` is lost, never guessed: its frames are dropped and later ones ignored."""
+    run.conflicts.add(j)
+    for r in run.rows:
+        r[j] = None
 
 
 def _emcy(n: _Node, data: bytes) -> None:
@@ -317,11 +317,6 @@ def _logged(
     ident = with_mode(ident, mode, config)
     current_obj = _first_mapped(state, 0x1A01)
     applied = _nth_mapped(state, 0x1A01, 2) if (_uint(state.get((0x1A01, 0))) or 0) > 2 else None
-    # The same log gives the same uid (as the DBC profile's reader): re-analysing or re-uploading
-    # it is idempotent.
-    digest = hashlib.sha256(
-        json.dumps([ident.actuator_id, run.started, run.demand, run.rows], separators=(",", ":")).encode()
-    ).hexdigest()
     try:
         out.record = drive_record(
             ident,
@@ -333,7 +328,7 @@ def _logged(
             repeated=run.repeated,
             excitation={"from_can_log": True},
             temperature_c=_temperature(ident.vendor, read),
-            test_uid=str(uuid.uuid5(uuid.NAMESPACE_URL, f"ema-cia402-log:{digest}")),
+            test_uid=log_test_uid("ema-cia402-log", ident.actuator_id, run.started, run.demand, run.rows),
         )
     except RecordError as exc:
         out.failure = f"the test cannot be written as a record: {exc}"
