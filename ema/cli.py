@@ -114,12 +114,12 @@ def cmd_simulate_test(args: argparse.Namespace) -> int:
             raise UsageError(f"--{opt} must be a finite number, got {value}")
     if args.seed < 0:
         raise UsageError(f"--seed must be 0 or more, got {args.seed}")
-    if round(args.duration * args.rate) < 10:
+    n_samples = round(args.duration * args.rate)
+    if n_samples < 10:
         raise UsageError(
             f"a test needs at least 10 samples: --duration {args.duration:g} s at --rate {args.rate:g} Hz "
-            f"gives {round(args.duration * args.rate)}"
+            f"gives {n_samples}"
         )
-    n_samples = round(args.duration * args.rate)
     if n_samples > MAX_SIMULATED_SAMPLES:
         # a record that size is hundreds of MB of JSON (the backend takes 32 MB): say so, not MemoryError
         raise UsageError(

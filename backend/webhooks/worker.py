@@ -189,9 +189,9 @@ class DeliveryWorker:
         """Record finished tries and claim up to ``room`` more, all in one transaction.
 
         One write transaction a round, with set-based statements, rather than two transactions and
-        a dozen ORM statements a delivery: the worker shares the server's process (and, on SQLite,
-        the database's one write lock) with the uploads, which lost 30 % of their throughput to
-        it with 4 webhooks registered.
+        a dozen ORM statements a delivery: the worker shares the database (on SQLite its one write
+        lock) with the uploads, and, run as a task of the server, its process too; the uploads lost
+        30 % of their throughput to it with 4 webhooks registered.
         Returns the new state of each outcome's delivery and the jobs claimed.
         """
         now = self.clock()
