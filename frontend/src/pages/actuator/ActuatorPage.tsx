@@ -71,6 +71,8 @@ export function ActuatorPage({
     (s) => api.getTest(latestAccepted as string, s),
     { enabled: trendSettled && latestAccepted !== null },
   );
+  // Its data only while it is that test's (a stale answer for the previous one is not shown).
+  const latestData = latestTest.dataKey === `test:${latestAccepted}` ? latestTest.data : undefined;
   const reloadAll = () => {
     actuator.reload();
     trend.reload();
@@ -107,7 +109,7 @@ export function ActuatorPage({
       </p>
       <Header a={a} clock={trend.data?.clock} onRerunSettings={onRerunSettings} onChanged={reloadAll} />
       {trendSettled && trend.data && latestAccepted && (
-        <WhyStatus test={latestTest.dataKey === `test:${latestAccepted}` ? latestTest.data : undefined} trend={trend.data} status={a.status} />
+        <WhyStatus test={latestData} trend={trend.data} status={a.status} />
       )}
       <AlarmsPanel alarms={alarms.data?.data} error={alarms.error} onRetry={alarms.reload} onAcked={reloadAll} />
 
@@ -136,7 +138,7 @@ export function ActuatorPage({
         {!trendSettled ? null : shownTest ? (
           <Signals
             uid={shownTest}
-            latest={shownTest === latestAccepted ? { data: latestTest.dataKey === `test:${shownTest}` ? latestTest.data : undefined } : undefined}
+            latest={shownTest === latestAccepted ? { data: latestData } : undefined}
             onLatest={selectedTest ? () => setParam("test", null) : undefined}
           />
         ) : trend.data ? (
