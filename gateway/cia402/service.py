@@ -41,6 +41,7 @@ from gateway.cia402.drive_test import DriveTest
 from gateway.cia402.eds import load_eds
 from gateway.cia402.framelog import FrameRecorder, RecordingNetwork, save_test_log
 from gateway.cia402.identity import DriveIdentity, read_identity
+from gateway.cia402.registry import FAILED as REGISTRY_FAILED
 from gateway.cia402.registry import check_registry
 from gateway.cia402.requests import TestRequests
 from gateway.cia402.sync_cycle import SyncCycle
@@ -142,7 +143,7 @@ class Cia402Service:
         self.uploaded: list[str] = []
         self.attempt_failures: list[tuple[str, str]] = []
         self._drain: Future[DrainReport] | None = None
-        self._registry: dict[int, Future[str]] = {}
+        self._registry: dict[int, Future[tuple[str, str]]] = {}
         self._puts = 0
         self.requests = (
             TestRequests(backend, self.jobs, spool, self.config.request_poll_s)
@@ -465,12 +466,12 @@ class Cia402Service:
                 del self._registry[node_id]
                 d = self.drives[node_id]
                 try:
-                    outcome = f.result()
+                    kind, outcome = f.result()
                 except BackendUnavailableError as exc:
                     d.registry = "unchecked"  # look again after registry_after
                     log.debug("cannot look up %s: %s", d.name, exc)
                     continue
-                if outcome.startswith("cannot "):  # the backend refused it: ask again later, as DBC
+                if kind in REGISTRY_FAILED:  # the backend refused it: ask again later, as DBC
                     d.registry = "unchecked"
                     log.warning("%s: %s", d.name, outcome)
                     continue
