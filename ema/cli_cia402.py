@@ -94,7 +94,9 @@ def add_options(g: Any) -> None:
 
 
 def check_options(args: argparse.Namespace) -> str | None:
-    """A usage problem of the profile's options, or None."""
+    """A usage problem of the profile's options, or None; with ``--profile cia402`` it first fills
+    in the defaults of the profile's own options left out (None marks them "not given", so that
+    the DBC profile can refuse them rather than ignore them)."""
     if args.profile != "cia402":
         for opt in ("eds", "vendors", "drive_config", *_DEFAULTS):
             if getattr(args, opt) is not None:  # given, and the DBC profile would ignore it
