@@ -9,13 +9,17 @@ steps, and its inverse information matrix is the Cramer-Rao bound evaluated at t
 Sensitivities come from the discrete transfer functions (``d yhat / d a_k = -q^-k yhat / A``,
 ``d yhat / d b_k = q^-k u / A``), chained with the Jacobian of the ZOH map from ``log q`` to the
 discrete coefficients (`actuator.identification.zoh_map`). Both are linear in a few lags of
-``u / A`` and ``u / A^2``, so the sensitivities in ``log q`` of both outputs are one small matrix
-product over five lag rows (`_chained`), and a Gauss-Newton step costs two IIR filter passes over
-the record (the line search's ``u / A`` is kept for the next step).
+``u / A`` and ``u / A^2``, so the sensitivities in ``log q`` of output j are ``C_j L``: a small
+coefficient matrix times five lag rows per input (`_chain`). Everything the iteration needs of
+them is a product with ``L`` (`_Sensitivity`): the normal equations are ``C_j (L L') C_j'``, a
+5 x 5 Gram matrix, and the sensitivities themselves are never formed. A Gauss-Newton step is one
+compiled pass over the record (`actuator.identification.kernels.model_pass`: the filters, the
+outputs, the residuals and the lag rows), at the line search's trial point, which is the next
+step's point.
 
 The covariance is the sandwich ``H^-1 M H^-1`` of the Gauss-Newton information ``H`` and the
 Newey-West estimate ``M`` of the score's covariance from its per-sample contributions
-(`_score_covariance`). For white residuals ``E M = H`` and this is the Cramer-Rao bound at the
+(`_newey_west`). For white residuals ``E M = H`` and this is the Cramer-Rao bound at the
 estimate. When effects outside the model leave the residuals correlated in time or with the
 signal, ``H^-1`` alone understates the variance: sampling jitter of a few tens of microseconds,
 for instance, adds a current error proportional to dI/dt, which is what L is fitted on, and made
@@ -34,74 +38,105 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
+from actuator.identification.kernels import model_pass
 from actuator.identification.zoh_map import theta as _theta
 from actuator.identification.zoh_map import theta_jacobian as _theta_jacobian
 
 __all__ = ["Refinement", "friction_score", "output_sensitivities", "refine"]
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 
-def _filtered(theta: Array, x: Array) -> Array:
-    """``x / A`` for the model's denominator, row by row (one filter call for every row)."""
-    return np.asarray(signal.lfilter([1.0], [1.0, theta[0], theta[1]], x, axis=-1), dtype=float)
+@dataclass(frozen=True)
+class _Pass:
+    """The model at one point of the iteration: outputs, residuals and the sensitivities' lags."""
+
+    yhat: Array
+    resid: Array
+    lags: Array
 
 
-def _outputs(theta: Array, v: Array) -> Array:
-    """``yhat_j = sum_m B_mj v_m`` with ``B_mj = b_mj1 q^-1 + b_mj2 q^-2``, shape (2, n).
+def _pass(theta: Array, inputs: Array, y: Array, observed: Mask, want_lags: bool = True) -> _Pass:
+    """One compiled pass (`actuator.identification.kernels.model_pass`) at ``theta``.
 
-    ``v`` holds the inputs filtered by 1/A, shape (n_inputs, n) or (n,).
+    ``inputs`` shape (n_inputs, n); ``y`` zero where missing; ``observed`` (2, n) booleans.
     """
-    v = np.atleast_2d(v)
-    b = theta[2:].reshape(v.shape[0], 2, 2)  # [input m, output j, lag]
-    # np.empty, not np.zeros: a large calloc maps fresh zero pages, which costs more than the filter.
-    out = np.empty((2, v.shape[1]))
-    out[:, :2] = 0.0
-    out[:, 1] = b[0, :, 0] * v[0, 0]
-    out[:, 2:] = b[0, :, :1] * v[0, 1:-1] + b[0, :, 1:] * v[0, :-2]
-    for m in range(1, v.shape[0]):
-        out[:, 1] += b[m, :, 0] * v[m, 0]
-        out[:, 2:] += b[m, :, :1] * v[m, 1:-1] + b[m, :, 1:] * v[m, :-2]
-    return out
+    b = np.ascontiguousarray(theta[2:].reshape(inputs.shape[0], 2, 2))  # [input m, output j, lag]
+    yhat, resid, lags = model_pass(float(theta[0]), float(theta[1]), b, inputs, y, observed, want_lags)
+    return _Pass(yhat, resid, lags)
 
 
 # The lags of the filtered inputs that the sensitivities are made of, per input: u/A^2 delayed
 # by 2, 3, 4 samples (the a-coefficients' terms, -q^-k yhat/A, through the numerators) and u/A
-# delayed by 1 and 2 (the b-coefficients' terms).
+# delayed by 1 and 2 (the b-coefficients' terms). `kernels.model_pass` writes them in this order.
 _LAGS = ((1, 2), (1, 3), (1, 4), (0, 1), (0, 2))
 
 
-def _lag_rows(v: Array, v2: Array) -> Array:
-    """The rows `_LAGS` of ``v = inputs / A`` and ``v2 = inputs / A^2``, zero before the start.
-
-    Returns shape (5 n_inputs, n).
-    """
-    n_in, n = v.shape
-    L = np.zeros((len(_LAGS) * n_in, n))
-    for m in range(n_in):
-        for r, (which, lag) in enumerate(_LAGS):
-            L[len(_LAGS) * m + r, lag:] = (v2 if which else v)[m, : n - lag]
-    return L
-
-
-def _chained(theta: Array, T: Array, L: Array) -> Array:
-    """Sensitivities in the coordinates of ``T``: ``T' S_j`` for each output j, shape (2, p, n).
+def _chain(theta: Array, T: Array, n_in: int) -> Array:
+    """The map from the lag rows to the sensitivities in the coordinates of ``T``, shape (2, p, 5 n_in).
 
     ``S[j, m, k] = d yhat_j(k) / d theta_m`` is never formed: ``d yhat / d a_1 = -q^-1 yhat / A``
     is ``-(b_1 q^-2 + b_2 q^-3) u / A^2`` (and likewise for ``a_2``, and for every input), so each
-    output's sensitivities are one small coefficient matrix times the lag rows ``L``
-    (`_lag_rows`). With ``T = I`` they are ``S`` itself; with the ZOH map's Jacobian, those in
-    ``log q``, in one product.
+    output's sensitivities are one small coefficient matrix ``M_j`` times the lag rows ``L``
+    (`_LAGS`). In the coordinates of ``T`` (the ZOH map's Jacobian: ``log q``) they are
+    ``C_j L`` with ``C_j = T' M_j``; with ``T = I``, ``S`` itself. Everything the refinement
+    needs of them is a product with ``L`` (`_Sensitivity`), so ``C`` is all that is kept.
     """
-    flat, source = _chain_layout(L.shape[0] // len(_LAGS))
-    # M[j] maps the lag rows to S_j: S_j = M[j] L; the coordinates of T then follow as T' M[j].
-    M = np.zeros((2, theta.size, L.shape[0]))
+    flat, source = _chain_layout(n_in)
+    M = np.zeros((2, theta.size, len(_LAGS) * n_in))
     M.ravel()[flat] = np.append(-theta, 1.0)[source]
-    C = np.matmul(T.T, M)
-    # Both outputs in one matrix product (a broadcast matmul would loop over them).
-    return np.asarray((C.reshape(-1, L.shape[0]) @ L).reshape(2, T.shape[1], L.shape[1]), dtype=float)
+    return np.asarray(np.matmul(T.T, M), dtype=float)
+
+
+@dataclass(frozen=True)
+class _Sensitivity:
+    """The output sensitivities ``Sz_j = C_j L`` in factored form, with the missing samples.
+
+    ``C`` (2, p, 5 n_in) from `_chain`, ``lags`` the lag rows ``L`` (5 n_in, n) and ``observed``
+    (2, n) booleans or None. ``gram[j] = L D_j L'`` (``D_j`` the samples of output j that were
+    measured), so that ``sum_k Sz_j(k) Sz_j(k)' = C_j gram_j C_j'`` costs a 5 x 5 product.
+    """
+
+    C: Array
+    lags: Array
+    observed: Mask | None
+    gram: Array
+
+    @classmethod
+    def at(cls, C: Array, lags: Array, observed: Mask | None) -> _Sensitivity:
+        if observed is None:
+            g = lags @ lags.T
+            gram = np.stack([g, g])
+        else:
+            gram = np.stack([(lags * observed[j]) @ lags.T for j in range(2)])
+        return cls(C, lags, observed, gram)
+
+    def information(self, weights: Array) -> Array:
+        """``sum_j w_j Sz_j Sz_j'``, shape (p, p)."""
+        return np.asarray(sum(weights[j] * (self.C[j] @ self.gram[j] @ self.C[j].T) for j in range(2)))
+
+    def times(self, x: Array, weights: Array) -> Array:
+        """``sum_j w_j Sz_j x_j``, shape (p,), for series ``x`` (2, n) that are zero where missing."""
+        lx = self.lags @ x.T  # (5 n_in, 2)
+        return np.asarray(sum(weights[j] * (self.C[j] @ lx[:, j]) for j in range(2)))
+
+    def score(self, resid: Array, weights: Array) -> Array:
+        """Per-sample score ``g(k) = sum_j w_j Sz_j(k) r_j(k)``, shape (p, n).
+
+        ``resid`` is zero where missing.
+        """
+        g = self.C[0] @ (self.lags * (weights[0] * resid[0]))
+        g += self.C[1] @ (self.lags * (weights[1] * resid[1]))
+        return np.asarray(g, dtype=float)
+
+    def dense(self) -> Array:
+        """``Sz`` itself, shape (2, p, n), zero at the missing samples."""
+        S = np.matmul(self.C, self.lags)
+        if self.observed is not None:
+            S *= self.observed[:, None, :]
+        return np.asarray(S, dtype=float)
 
 
 @lru_cache(maxsize=4)
@@ -143,9 +178,11 @@ def output_sensitivities(theta: Array, u: Array) -> tuple[Array, Array]:
     S : ndarray, shape (2, 6, n)
         ``S[j, m, k] = d yhat_j(k) / d theta_m`` (one contiguous row per coefficient).
     """
-    v = _filtered(theta, np.atleast_2d(u))
-    S = _chained(theta, np.eye(theta.size), _lag_rows(v, _filtered(theta, v)))
-    return _outputs(theta, v), S
+    u = np.atleast_2d(np.asarray(u, dtype=float))
+    n_in = (theta.size - 2) // 4
+    at = _pass(theta, u, np.zeros((2, u.shape[1])), np.ones((2, u.shape[1]), dtype=bool))
+    S = np.matmul(_chain(theta, np.eye(theta.size), n_in), at.lags)
+    return at.yhat, np.asarray(S, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -169,8 +206,9 @@ class Refinement:
         Coulomb friction torque over inertia, ``Tc / J`` [rad/s^2], when it was estimated.
     cost : float
         The weighted criterion at the optimum, ``sum_j |y_j - yhat_j|^2 / s_j^2``.
-    sensitivity : ndarray, shape (2, n, n_free), optional
-        ``d yhat_j / d log q_free`` at (very nearly) the optimum, for score tests.
+    factors : optional
+        The sensitivities ``d yhat_j / d log q_free`` at (very nearly) the optimum in factored
+        form, for score tests (`sensitivity` is them as an array).
     converged : bool
         False when the iteration limit was reached before the step became negligible.
     """
@@ -182,10 +220,15 @@ class Refinement:
     iterations: int
     tau: float | None = None
     cost: float = 0.0
-    sensitivity: Array | None = None
+    factors: _Sensitivity | None = None
     converged: bool = True
-    observed: Array | None = None
+    observed: Mask | None = None
     covariance_white: Array | None = None
+
+    @property
+    def sensitivity(self) -> Array | None:
+        """``d yhat_j / d log q_free`` (and ``tau``) at (very nearly) the optimum, shape (2, n, n_free)."""
+        return None if self.factors is None else self.factors.dense().transpose(0, 2, 1)
 
     @property
     def n_observed(self) -> Array:
@@ -235,29 +278,29 @@ def refine(
     free = np.ones(5, dtype=bool) if fixed is None else ~np.asarray(fixed, dtype=bool)
     inputs = np.atleast_2d(u) if torque_shape is None else np.vstack([u, torque_shape])
     y = np.asarray(y, dtype=float)
-    observed: Array | None = np.isfinite(y)
+    observed: Mask | None = np.isfinite(y)
     assert observed is not None
     if observed.all():
         observed = None
     else:
         y = np.where(observed, y, 0.0)
+    seen = np.ones(y.shape, dtype=bool) if observed is None else observed
     mask = _Mask(observed)
     tau = None if torque_shape is None else 0.0
     q = np.asarray(q0, dtype=float).copy()
     n_free = int(np.count_nonzero(free))
+    n_in = inputs.shape[0]
     converged = False
     theta = _theta(q, dt, amplifier_gain, tau)
-    v = _filtered(theta, inputs)
-    yhat = _outputs(theta, v)
-    L = _lag_rows(v, _filtered(theta, v))  # what the sensitivities at theta are made of
-    resid = mask.resid(y - yhat)
+    at = _pass(theta, inputs, y, seen)  # the lag rows are what the sensitivities at theta are made of
+    resid = at.resid
     var = np.maximum(mask.var(resid), 1e-300)
     iterations = 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
-        Sz = mask.rows(_chained(theta, T, L))  # d yhat / d (log q_free, tau)
+        sens = _Sensitivity.at(_chain(theta, T, n_in), at.lags, observed)  # d yhat / d (log q_free, tau)
         fresh = True
-        normal, grad = _normal_equations(Sz, resid, var)
+        normal, grad = sens.information(1.0 / var), sens.times(resid, 1.0 / var)
         step = np.linalg.solve(normal, grad).astype(float, copy=False)
         # Trust region: no coordinate moves by more than a factor e^0.5 in one step, so that a
         # start far from the optimum (or data the model cannot explain) cannot overflow.
@@ -266,34 +309,31 @@ def refine(
         # fraction of a standard deviation, so take it and stop.
         if float(step @ grad) < tol:
             q, tau = _apply(q, tau, free, step)
-            theta_end = _theta(q, dt, amplifier_gain, tau)
-            yhat = _outputs(theta_end, _filtered(theta_end, inputs))
-            resid = mask.resid(y - yhat)
+            end = _pass(_theta(q, dt, amplifier_gain, tau), inputs, y, seen, want_lags=False)
+            at = _Pass(end.yhat, end.resid, at.lags)
+            resid = at.resid
             converged = True
             break
         cost = _cost(resid, var)
         for _ in range(20):  # halve the step until the criterion decreases
             q_new, tau_new = _apply(q, tau, free, step)
             theta_new = _theta(q_new, dt, amplifier_gain, tau_new)
-            v_new = _filtered(theta_new, inputs)
-            yhat_new = _outputs(theta_new, v_new)
-            resid_new = mask.resid(y - yhat_new)
-            if _cost(resid_new, var) <= cost:
+            trial = _pass(theta_new, inputs, y, seen)
+            if _cost(trial.resid, var) <= cost:
                 break
             step *= 0.5
         else:
             converged = True  # no decrease along the Gauss-Newton direction: at the optimum to precision
             break
-        q, tau, theta, yhat, resid = q_new, tau_new, theta_new, yhat_new, resid_new
-        # The accepted trial's filtered inputs are reused: one filter pass fewer per step.
-        L = _lag_rows(v_new, _filtered(theta, v_new))
+        q, tau, theta, at = q_new, tau_new, theta_new, trial
+        resid = at.resid
         fresh = False
         var = np.maximum(mask.var(resid), 1e-300)
     if not fresh:  # the iteration limit: the sensitivities of the last point, with the last Jacobian
-        Sz = mask.rows(_chained(theta, T, L))
+        sens = _Sensitivity.at(_chain(theta, T, n_in), at.lags, observed)
     # The information matrix of the last step; the final step moved q by far less than its std.
     bread = np.linalg.inv(normal)
-    cov_z = bread @ _score_covariance(Sz, resid, var) @ bread
+    cov_z = bread @ _newey_west(sens.score(resid, 1.0 / var)) @ bread
     n_p = 5 if tau is None else 6
     idx = np.flatnonzero(np.append(free, [True] * (n_p - 5)))
     scale = np.append(q, [1.0] * (n_p - 5))[idx]  # log coordinates for q, linear for tau
@@ -305,11 +345,11 @@ def refine(
         q,
         cov,
         mask.var(resid),
-        yhat,
+        at.yhat,
         iterations,
         tau,
         _cost(resid, var),
-        Sz.transpose(0, 2, 1),
+        sens,
         converged,
         observed,
         cov_white,
@@ -326,20 +366,27 @@ def _score_covariance(Sz: Array, resid: Array, var: Array) -> Array:
     """Newey-West covariance of the score ``g = sum_k g(k)``, ``g(k) = sum_j Sz_j(k) r_j(k) / s_j^2``.
 
     ``Sz[j]`` are the sensitivities of output j in the fitted coordinates (``T' S_j`` for the
-    ZOH map's Jacobian T), shape (2, p, n). ``M = sum_|l|<=L w_l sum_k g(k) g(k - l)'`` with the
-    Bartlett taper ``w_l = 1 - |l| / (L + 1)`` (positive semi-definite) over
-    ``L = score_lags(n)`` lags. Built from the per-sample score contributions, it holds for
-    residuals that are correlated in time, between the outputs, or whose variance follows the
-    signal (sampling jitter, quantisation); for white residuals its expectation is the
-    information matrix. Missing samples contribute zeros.
+    ZOH map's Jacobian T), shape (2, p, n); missing samples contribute zeros. See `_newey_west`.
     """
-    n = Sz.shape[2]
-    lags = score_lags(n)
-    padded = np.zeros((Sz.shape[1], n + lags))
-    g = padded[:, :n]
-    np.multiply(Sz[0], resid[0] / var[0], out=g)
+    g = Sz[0] * (resid[0] / var[0])
     for j in range(1, Sz.shape[0]):
         g += Sz[j] * (resid[j] / var[j])
+    return _newey_west(g)
+
+
+def _newey_west(g: Array) -> Array:
+    """Newey-West covariance of ``sum_k g(k)`` from the per-sample scores ``g`` (p, n).
+
+    ``M = sum_|l|<=L w_l sum_k g(k) g(k - l)'`` with the Bartlett taper ``w_l = 1 - |l| / (L + 1)``
+    (positive semi-definite) over ``L = score_lags(n)`` lags. Built from the per-sample score
+    contributions, it holds for residuals that are correlated in time, between the outputs, or
+    whose variance follows the signal (sampling jitter, quantisation); for white residuals its
+    expectation is the information matrix.
+    """
+    n = g.shape[1]
+    lags = score_lags(n)
+    padded = np.zeros((g.shape[0], n + lags))
+    padded[:, :n] = g
     # The Bartlett-weighted sum of the lag products is (1 / (L + 1)) h h' for the moving sums
     # h(k) = g(k) + .. + g(k - L) over the full overlap: one product instead of L + 1.
     cs = np.cumsum(padded, axis=1)
@@ -352,7 +399,7 @@ def _score_covariance(Sz: Array, resid: Array, var: Array) -> Array:
 class _Mask:
     """Leaves the missing samples out of residuals, sensitivities and variances."""
 
-    def __init__(self, observed: Array | None) -> None:
+    def __init__(self, observed: Mask | None) -> None:
         self.observed = observed
         self.count = None if observed is None else np.maximum(observed.sum(axis=1), 1)
 
@@ -405,26 +452,24 @@ def friction_score(
     torque_shape : ndarray, shape (n,)
         Shape of the friction torque (the sign of the speed).
     """
-    if fit.sensitivity is None:
+    sens = fit.factors
+    if sens is None:
         raise ValueError("the fit carries no sensitivities")
     theta = _theta(fit.q, dt, amplifier_gain, 1.0)
-    v = _filtered(theta, torque_shape)
+    seen = np.ones((2, torque_shape.size), dtype=bool) if fit.observed is None else fit.observed
     # Response of the outputs to the torque input at tau = 1: d yhat / d tau at tau = 0.
-    ys = _outputs(np.concatenate([theta[:2], theta[6:10]]), v)
+    torque = np.concatenate([theta[:2], theta[6:10]])
+    response = _pass(torque, torque_shape[None, :], np.zeros((2, torque_shape.size)), seen, want_lags=False)
+    ys = response.yhat
     resid = y - fit.yhat
     if fit.observed is not None:  # missing samples carry no information
         ys = np.where(fit.observed, ys, 0.0)
         resid = np.where(fit.observed, resid, 0.0)
-    Sz = fit.sensitivity.transpose(0, 2, 1)  # (2, p, n), one contiguous row per coordinate
-    info_qq = np.zeros((Sz.shape[1],) * 2)
-    info_qt = np.zeros(Sz.shape[1])
-    info_tt = grad = 0.0
-    for j in range(2):
-        w = 1.0 / max(float(fit.noise_var[j]), 1e-300)
-        info_qq += w * (Sz[j] @ Sz[j].T)
-        info_qt += w * (Sz[j] @ ys[j])
-        info_tt += w * float(ys[j] @ ys[j])
-        grad += w * float(ys[j] @ resid[j])
+    w = 1.0 / np.maximum(fit.noise_var, 1e-300)
+    info_qq = sens.information(w)
+    info_qt = sens.times(ys, w)
+    info_tt = float(w @ _row_squares(ys))
+    grad = float(w @ np.einsum("jk,jk->j", ys, resid))
     schur = info_tt - float(info_qt @ np.linalg.solve(info_qq, info_qt))
     return grad**2 / max(schur, 1e-300)
 
@@ -444,14 +489,3 @@ def _cost(resid: Array, var: Array) -> float:
 def _row_squares(x: Array) -> Array:
     """``sum_k x[j, k]^2`` per row, shape (n_rows,): one pass, no squared temporary."""
     return np.asarray(np.einsum("jk,jk->j", x, x), dtype=float)
-
-
-def _normal_equations(Sz: Array, resid: Array, var: Array) -> tuple[Array, Array]:
-    """Gauss-Newton normal equations in ``log q``: ``sum_j Sz_j Sz_j' / s_j^2`` and the gradient.
-
-    ``Sz[j] = T' S_j`` are the sensitivities of output j in ``log q`` (`_chained`).
-    """
-    # One BLAS product per output (a batched matmul of transposed views is not one).
-    normal = (Sz[0] @ Sz[0].T) / var[0] + (Sz[1] @ Sz[1].T) / var[1]
-    grad = (Sz[0] @ resid[0]) / var[0] + (Sz[1] @ resid[1]) / var[1]
-    return normal, grad

@@ -26,7 +26,8 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
+
+from actuator.identification.kernels import allpole, observed_var, sriv_pass, window_products
 
 __all__ = ["SrivResult", "arx", "sriv"]
 
@@ -116,8 +117,14 @@ class _Layout:
         self.p = p
         self.gather = np.hstack([cross.reshape(n_out, -1), auto.reshape(n_out, -1), target])
         self.gather_sign = signs[self.gather]
-        # The numerators applied to a series: offsets of its lags nk .. nk + nb - 1.
-        self.fir_offset = self.pad - np.arange(nk, nk + nb)
+        # The distinct entries of G that the gather reads (41 of 78 for the two-output model of
+        # the analysis), computed one by one (`kernels.window_products`), and where each goes.
+        needed = np.unique(self.gather[self.gather < zero])
+        row, col = np.divmod(needed, rows)
+        pair, where = np.unique(np.minimum(row, col) * rows + np.maximum(row, col), return_inverse=True)
+        self.first, self.second = np.divmod(pair, rows)
+        self.needed, self.entry = needed, where.ravel()
+        self.size = rows * rows
 
 
 class _Workspace:
@@ -132,11 +139,7 @@ class _Workspace:
         self.layout = _layout(na, nb, nk, n_out)
         self.pad = self.layout.pad
         self.padded = np.zeros((1 + 2 * n_out, self.pad + n))
-        self.windows = np.lib.stride_tricks.sliding_window_view(self.padded, n, axis=1)
-
-    def fir(self, b: Array, row: int) -> Array:
-        """``sum_l b_j[l] v(k - nk - l)`` for every output j, ``v`` the series in ``row``."""
-        return np.asarray(b @ self.windows[row, self.layout.fir_offset], dtype=float)
+        self.n = n
 
     def solve(self, weights: Array, rows: Mask | None = None) -> tuple[Array, Array]:
         """Weighted IV solution and the information matrix of the instruments.
@@ -145,12 +148,10 @@ class _Workspace:
         equations (samples).
         """
         lay = self.layout
-        K = self.windows[lay.series, lay.offset]
-        if rows is not None:
-            K[:, ~rows] = 0.0
-        G = np.empty(K.shape[0] ** 2 + 1)
-        np.matmul(K, K.T, out=G[:-1].reshape(K.shape[0], K.shape[0]))
-        G[-1] = 0.0
+        weight = np.empty(0) if rows is None else rows.astype(float)
+        products = window_products(self.padded, lay.series, lay.offset, self.n, lay.first, lay.second, weight)
+        G = np.zeros(lay.size + 1)  # the entries the gather does not read stay zero
+        G[lay.needed] = products[lay.entry]
         # One gather for all three: [lhs blocks, information blocks, right-hand sides] per output.
         blocks = weights @ (G[lay.gather] * lay.gather_sign)
         p = lay.p
@@ -221,23 +222,16 @@ def _arx(work: _Workspace, u: Array, ys: Array, observed: Mask) -> tuple[Array, 
 
 
 def _observed_var(x: Array, observed: Mask, complete: bool | None = None) -> Array:
-    """Variance of each row over its observed samples, shape (n_rows,).
+    """Variance of each row over its observed samples, shape (n_rows,) (`kernels.observed_var`).
 
-    ``complete`` says that every sample is observed, when the caller knows it already.
+    ``complete`` (that every sample is observed) is accepted for the callers that know it.
     """
-    if complete if complete is not None else observed.all():
-        dev = x - (x.sum(axis=1) / x.shape[1])[:, None]
-        return np.asarray(np.einsum("jk,jk->j", dev, dev) / x.shape[1], dtype=float)
-    count = np.maximum(observed.sum(axis=1), 1)
-    xm = np.where(observed, x, 0.0)
-    mean = xm.sum(axis=1) / count
-    dev = np.where(observed, x - mean[:, None], 0.0)
-    return np.asarray((dev**2).sum(axis=1) / count, dtype=float)
+    return observed_var(x, observed)
 
 
 def _simulate(a: Array, b: Array, u: Array, nk: int) -> Array:
     """Noise-free outputs of the model from rest, shape (n_outputs, n)."""
-    v = signal.lfilter([1.0], np.concatenate([[1.0], a]), u)
+    v = allpole(u[None, :], np.ascontiguousarray(a))[0]
     out = np.zeros((b.shape[0], u.size))
     for lag in range(b.shape[1]):  # sum_l b_j[l] v(k - nk - l): the numerators applied to u/A
         out[:, nk + lag :] += np.multiply.outer(b[:, lag], v[: u.size - nk - lag])
@@ -305,20 +299,10 @@ def sriv(
     converged = False
     iterations = 0
     info = np.eye(theta.size)
-    pad = work.pad
-    series = work.padded[:, pad:]  # uf, then xf_j and yf_j for each output j
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
-        den = np.concatenate([[1.0], a])
-        # One denominator for all outputs: x_j = B_j (u/A) and the prefiltered x_j = B_j (u/A^2).
-        series[0] = signal.lfilter([1.0], den, u)
-        xs = work.fir(b, 0)
-        if not complete:
-            ys = np.where(observed, measured, xs)  # missing samples from the auxiliary model
-        # u/A^2 and every y_j/A in one filter call: the per-call overhead is paid once.
-        second = signal.lfilter([1.0], den, np.vstack([series[0], ys]), axis=1)
-        series[2::2] = second[1:]
-        series[1] = second[0]  # u/A^2 for a moment, to apply the numerators to it
-        series[1::2] = work.fir(b, 1)
+        # One compiled pass: x_j = B_j (u/A), the missing samples of y_j from it, and the
+        # prefiltered series u/A, B_j (u/A^2) and y_j/A into the workspace.
+        xs, ys = sriv_pass(u, measured, observed, a, b, nk, work.padded)
         weights = 1.0 / np.maximum(_observed_var(ys - xs, observed, complete), 1e-300)
         new, info = work.solve(weights, rows)
         new = np.concatenate([_stabilise(new[:na]), new[na:]])

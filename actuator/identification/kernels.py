@@ -1,0 +1,292 @@
+"""The estimators' passes over a record, compiled (numba): the loops numpy cannot fuse.
+
+A second-order recursion such as ``v(k) = u(k) - a1 v(k-1) - a2 v(k-2)`` is serial, so numpy can
+only hand it to ``scipy.signal.lfilter`` one filter at a time, with every intermediate series
+written out and read back for the next step. Here one loop over the samples runs every filter of
+a pass (``u / A``, ``u / A^2``, ``y / A``, the numerators) with the lags held in registers, and
+writes only what the caller needs. The arithmetic is the estimators' own, so the results are
+theirs to rounding (`tests/actuator/identification/test_reference.py` holds them to the frozen
+numpy code).
+
+Compiled on first use and cached beside this file (``__pycache__``, or ``NUMBA_CACHE_DIR``), so a
+process pays the compilation once per machine, not once per start.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["allpole", "model_pass", "observed_var", "sriv_pass", "window_products"]
+
+Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def allpole(x: Array, a: Array) -> Array:  # pragma: no cover - compiled
+    """``x / A`` row by row, ``A = 1 + a_1 q^-1 + .. + a_na q^-na``, from rest.
+
+    Parameters
+    ----------
+    x : ndarray, shape (rows, n)
+        Series to filter (any unit).
+    a : ndarray, shape (na,)
+        Denominator coefficients after the leading 1.
+    """
+    rows, n = x.shape
+    na = a.size
+    out = np.empty((rows, n))
+    for r in range(rows):
+        for k in range(n):
+            acc = x[r, k]
+            for lag in range(1, min(na, k) + 1):
+                acc -= a[lag - 1] * out[r, k - lag]
+            out[r, k] = acc
+    return out
+
+
+@_jit
+def model_pass(
+    a1: float, a2: float, b: Array, inputs: Array, y: Array, observed: Mask, want_lags: bool
+) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
+    """Outputs, residuals and sensitivity lags of the two-output second-order model, in one pass.
+
+    For each input m, ``v_m = inputs_m / A`` and ``w_m = v_m / A``; the outputs are
+    ``yhat_j(k) = sum_m b[m, j, 0] v_m(k-1) + b[m, j, 1] v_m(k-2)``.
+
+    Parameters
+    ----------
+    a1, a2 : float
+        Denominator ``A = 1 + a1 q^-1 + a2 q^-2``.
+    b : ndarray, shape (n_inputs, 2, 2)
+        Numerators ``[input, output, lag]``.
+    inputs : ndarray, shape (n_inputs, n)
+        The model's inputs.
+    y : ndarray, shape (2, n)
+        Measured outputs, zero where missing.
+    observed : ndarray of bool, shape (2, n)
+        Which output samples were measured.
+    want_lags : bool
+        Fill the lag rows (else they are left empty, shape (0, n)).
+
+    Returns
+    -------
+    yhat : ndarray, shape (2, n)
+        Model outputs from rest.
+    resid : ndarray, shape (2, n)
+        ``y - yhat``, zero where missing.
+    lags : ndarray, shape (5 n_inputs, n)
+        Per input ``[w(k-2), w(k-3), w(k-4), v(k-1), v(k-2)]``: what every output sensitivity
+        of the model is a combination of (`actuator.identification.refine`).
+    """
+    n_in, n = inputs.shape
+    yhat = np.zeros((2, n))
+    lags = np.zeros((5 * n_in if want_lags else 0, n))
+    for m in range(n_in):
+        b00, b01, b10, b11 = b[m, 0, 0], b[m, 0, 1], b[m, 1, 0], b[m, 1, 1]
+        v1 = v2 = 0.0  # v(k-1), v(k-2)
+        w1 = w2 = w3 = w4 = 0.0  # w(k-1) .. w(k-4)
+        row = 5 * m
+        for k in range(n):
+            if want_lags:
+                lags[row, k] = w2
+                lags[row + 1, k] = w3
+                lags[row + 2, k] = w4
+                lags[row + 3, k] = v1
+                lags[row + 4, k] = v2
+            yhat[0, k] += b00 * v1 + b01 * v2
+            yhat[1, k] += b10 * v1 + b11 * v2
+            v = inputs[m, k] - a1 * v1 - a2 * v2
+            w = v - a1 * w1 - a2 * w2
+            v2, v1 = v1, v
+            w4, w3, w2, w1 = w3, w2, w1, w
+    resid = np.empty((2, n))
+    for j in range(2):
+        for k in range(n):
+            resid[j, k] = y[j, k] - yhat[j, k] if observed[j, k] else 0.0
+    return yhat, resid, lags
+
+
+@_jit
+def sriv_pass(
+    u: Array, measured: Array, observed: Mask, a: Array, b: Array, nk: int, padded: Array
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """One SRIV iteration's series: fills the workspace and returns the auxiliary model.
+
+    ``v = u / A`` and the auxiliary-model outputs ``x_j = B_j v``; a missing ``y_j(k)`` is
+    replaced by ``x_j(k)`` (`actuator.identification.sriv`); then the prefiltered series
+    ``uf = v``, ``xf_j = B_j (v / A)`` and ``yf_j = y_j / A``.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n,)
+        Input.
+    measured : ndarray, shape (n_out, n)
+        Outputs, zero where missing.
+    observed : ndarray of bool, shape (n_out, n)
+        Which output samples were measured.
+    a : ndarray, shape (na,)
+        Denominator after the leading 1.
+    b : ndarray, shape (n_out, nb)
+        Numerators, first lag ``nk``.
+    nk : int
+        Input delay [samples].
+    padded : ndarray, shape (1 + 2 n_out, pad + n)
+        The workspace (`actuator.identification.sriv._Workspace`): written after its ``pad``
+        leading zeros, row 0 ``uf``, rows ``1 + 2 j`` ``xf_j``, rows ``2 + 2 j`` ``yf_j``.
+
+    Returns
+    -------
+    xs : ndarray, shape (n_out, n)
+        The auxiliary-model outputs ``x_j``.
+    filled : ndarray, shape (n_out, n)
+        The outputs with the missing samples replaced by ``x_j``.
+    """
+    n_out, n = measured.shape
+    na, nb = a.size, b.shape[1]
+    pad = padded.shape[1] - n
+    if na == 2 and nb == 2 and nk == 1 and n_out == 2:
+        return _sriv_pass_2221(u, measured, observed, a[0], a[1], b, padded)
+    v = np.zeros(n)
+    w = np.zeros(n)  # v / A
+    xs = np.zeros((n_out, n))
+    filled = np.empty((n_out, n))
+    for k in range(n):
+        acc = u[k]
+        for lag in range(1, min(na, k) + 1):
+            acc -= a[lag - 1] * v[k - lag]
+        v[k] = acc
+        for lag in range(1, min(na, k) + 1):
+            acc -= a[lag - 1] * w[k - lag]
+        w[k] = acc
+        padded[0, pad + k] = v[k]
+        for j in range(n_out):
+            x = 0.0
+            xf = 0.0
+            for lag in range(nb):
+                i = k - nk - lag
+                if i >= 0:
+                    x += b[j, lag] * v[i]
+                    xf += b[j, lag] * w[i]
+            xs[j, k] = x
+            filled[j, k] = measured[j, k] if observed[j, k] else x
+            padded[1 + 2 * j, pad + k] = xf
+            acc = filled[j, k]
+            for lag in range(1, min(na, k) + 1):
+                acc -= a[lag - 1] * padded[2 + 2 * j, pad + k - lag]
+            padded[2 + 2 * j, pad + k] = acc
+    return xs, filled
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def window_products(
+    padded: Array, series: Array, offset: Array, n: int, first: Array, second: Array, weight: Array
+) -> Array:  # pragma: no cover - compiled
+    """Selected entries of the Gram matrix of a lag matrix, each as one vectorised dot product.
+
+    Row ``r`` of the lag matrix is the window ``padded[series[r], offset[r] : offset[r] + n]``;
+    entry ``p`` is ``sum_k weight(k) K[first[p], k] K[second[p], k]``. A BLAS product of the
+    whole 12 x n lag matrix computes every entry, and copies the windows first; the IV normal
+    equations need 41 of its 78 distinct entries. (fastmath: the sums may be reassociated.)
+
+    Parameters
+    ----------
+    padded : ndarray, shape (n_series, pad + n)
+        The series, each after its leading zeros.
+    series, offset : ndarray of int, shape (rows,)
+        Where each row of the lag matrix is.
+    n : int
+        Samples (columns of the lag matrix).
+    first, second : ndarray of int, shape (n_entries,)
+        The rows of each entry.
+    weight : ndarray, shape (n,) or (0,)
+        Per-sample weights (0 leaves an equation out); empty: all 1.
+    """
+    out = np.empty(first.size)
+    weighted = weight.size > 0
+    for p in range(first.size):
+        x = padded[series[first[p]], offset[first[p]] : offset[first[p]] + n]
+        y = padded[series[second[p]], offset[second[p]] : offset[second[p]] + n]
+        acc = 0.0
+        if weighted:
+            for k in range(n):
+                acc += x[k] * y[k] * weight[k]
+        else:
+            for k in range(n):
+                acc += x[k] * y[k]
+        out[p] = acc
+    return out
+
+
+@_jit
+def _sriv_pass_2221(
+    u: Array, measured: Array, observed: Mask, a1: float, a2: float, b: Array, padded: Array
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """`sriv_pass` for the analysis' model (second order, two numerator lags from a delay of
+    one sample, two outputs), with every lag in a register: the same arithmetic, 4x faster."""
+    n = u.size
+    pad = padded.shape[1] - n
+    xs = np.empty((2, n))
+    filled = np.empty((2, n))
+    b00, b01, b10, b11 = b[0, 0], b[0, 1], b[1, 0], b[1, 1]
+    v1 = v2 = w1 = w2 = 0.0  # v = u / A and w = v / A, one and two samples back
+    f01 = f02 = f11 = f12 = 0.0  # y_0 / A and y_1 / A, one and two samples back
+    for k in range(n):
+        x0 = b00 * v1 + b01 * v2
+        x1 = b10 * v1 + b11 * v2
+        padded[1, pad + k] = b00 * w1 + b01 * w2
+        padded[3, pad + k] = b10 * w1 + b11 * w2
+        v = u[k] - a1 * v1 - a2 * v2
+        w = v - a1 * w1 - a2 * w2
+        padded[0, pad + k] = v
+        y0 = measured[0, k] if observed[0, k] else x0
+        y1 = measured[1, k] if observed[1, k] else x1
+        xs[0, k], xs[1, k], filled[0, k], filled[1, k] = x0, x1, y0, y1
+        f0 = y0 - a1 * f01 - a2 * f02
+        f1 = y1 - a1 * f11 - a2 * f12
+        padded[2, pad + k] = f0
+        padded[4, pad + k] = f1
+        v2, v1, w2, w1 = v1, v, w1, w
+        f02, f01, f12, f11 = f01, f0, f11, f1
+    return xs, filled
+
+
+@_jit
+def observed_var(x: Array, observed: Mask) -> Array:  # pragma: no cover - compiled
+    """Variance of each row over its observed samples (two passes: the mean, then the squares).
+
+    Parameters
+    ----------
+    x : ndarray, shape (rows, n)
+        Series (any unit).
+    observed : ndarray of bool, shape (rows, n)
+        Which samples count.
+
+    Returns
+    -------
+    ndarray, shape (rows,)
+        Variance [unit^2]; 0 for a row without an observed sample.
+    """
+    rows, n = x.shape
+    out = np.zeros(rows)
+    for r in range(rows):
+        count = 0
+        total = 0.0
+        for k in range(n):
+            if observed[r, k]:
+                count += 1
+                total += x[r, k]
+        if count == 0:
+            continue
+        mean = total / count
+        acc = 0.0
+        for k in range(n):
+            if observed[r, k]:
+                dev = x[r, k] - mean
+                acc += dev * dev
+        out[r] = acc / count
+    return out
