@@ -18,7 +18,15 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["allpole", "model_pass", "observed_var", "sriv_pass", "window_products"]
+__all__ = [
+    "allpole",
+    "model_pass",
+    "observed_var",
+    "products",
+    "score_sums",
+    "sriv_pass",
+    "window_products",
+]
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -49,11 +57,43 @@ def allpole(x: Array, a: Array) -> Array:  # pragma: no cover - compiled
     return out
 
 
+_fast = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+_BLOCK = 256  # samples per block of the products: a few rows of 256 doubles fit in the L1 cache
+
+
+@_fast
+def products(x: Array, z: Array, weight: Array) -> Array:  # pragma: no cover - compiled
+    """``out[a, c] = sum_k x[a, k] z[c, k] weight[k]`` (``weight`` empty: all 1), shape (rx, rz).
+
+    Each entry is one dot product that the compiler vectorises (fastmath: the sum may be
+    reassociated); for these skinny shapes (5 rows of 4,000 samples) that is several times
+    faster than a BLAS product.
+    """
+    rx, n = x.shape
+    rz = z.shape[0]
+    out = np.zeros((rx, rz))
+    weighted = weight.size > 0
+    # In blocks of samples that stay in the L1 cache while every entry takes its share.
+    for start in range(0, n, _BLOCK):
+        stop = min(start + _BLOCK, n)
+        for a in range(rx):
+            for c in range(rz):
+                acc = 0.0
+                if weighted:
+                    for k in range(start, stop):
+                        acc += x[a, k] * z[c, k] * weight[k]
+                else:
+                    for k in range(start, stop):
+                        acc += x[a, k] * z[c, k]
+                out[a, c] += acc
+    return out
+
+
 @_jit
 def model_pass(
     a1: float, a2: float, b: Array, inputs: Array, y: Array, observed: Mask, want_lags: bool
-) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
-    """Outputs, residuals and sensitivity lags of the two-output second-order model, in one pass.
+) -> tuple[Array, Array, Array, Array, Array, Array]:  # pragma: no cover - compiled
+    """Outputs, residuals and the sensitivities' moments of the two-output second-order model.
 
     For each input m, ``v_m = inputs_m / A`` and ``w_m = v_m / A``; the outputs are
     ``yhat_j(k) = sum_m b[m, j, 0] v_m(k-1) + b[m, j, 1] v_m(k-2)``.
@@ -71,7 +111,7 @@ def model_pass(
     observed : ndarray of bool, shape (2, n)
         Which output samples were measured.
     want_lags : bool
-        Fill the lag rows (else they are left empty, shape (0, n)).
+        Compute the lag rows and their moments (else they are empty).
 
     Returns
     -------
@@ -79,13 +119,20 @@ def model_pass(
         Model outputs from rest.
     resid : ndarray, shape (2, n)
         ``y - yhat``, zero where missing.
-    lags : ndarray, shape (5 n_inputs, n)
+    lags : ndarray, shape (R, n), R = 5 n_inputs
         Per input ``[w(k-2), w(k-3), w(k-4), v(k-1), v(k-2)]``: what every output sensitivity
         of the model is a combination of (`actuator.identification.refine`).
+    gram : ndarray, shape (2, R, R)
+        ``sum_k L(k) L(k)'`` over the measured samples of each output.
+    lag_resid : ndarray, shape (R, 2)
+        ``sum_k L(k) r_j(k)``.
+    stats : ndarray, shape (2, 3)
+        Per output: measured samples, sum of the residuals, sum of their squares.
     """
     n_in, n = inputs.shape
+    rows = 5 * n_in if want_lags else 0
     yhat = np.zeros((2, n))
-    lags = np.zeros((5 * n_in if want_lags else 0, n))
+    lags = np.zeros((rows, n))
     for m in range(n_in):
         b00, b01, b10, b11 = b[m, 0, 0], b[m, 0, 1], b[m, 1, 0], b[m, 1, 1]
         v1 = v2 = 0.0  # v(k-1), v(k-2)
@@ -105,10 +152,83 @@ def model_pass(
             v2, v1 = v1, v
             w4, w3, w2, w1 = w3, w2, w1, w
     resid = np.empty((2, n))
+    stats = np.zeros((2, 3))
+    complete = True
     for j in range(2):
+        count = 0
+        total = 0.0
+        squares = 0.0
         for k in range(n):
-            resid[j, k] = y[j, k] - yhat[j, k] if observed[j, k] else 0.0
-    return yhat, resid, lags
+            if observed[j, k]:
+                r = y[j, k] - yhat[j, k]
+                count += 1
+                total += r
+                squares += r * r
+            else:
+                r = 0.0
+                complete = False
+            resid[j, k] = r
+        stats[j, 0], stats[j, 1], stats[j, 2] = count, total, squares
+    gram = np.zeros((2, rows, rows))
+    lag_resid = np.zeros((rows, 2))
+    if want_lags:
+        lag_resid = products(lags, resid, np.empty(0))
+        if complete:
+            g = products(lags, lags, np.empty(0))
+            gram[0], gram[1] = g, g
+        else:
+            for j in range(2):
+                gram[j] = products(lags, lags, observed[j].astype(np.float64))
+    return yhat, resid, lags, gram, lag_resid, stats
+
+
+@_fast
+def score_sums(
+    C: Array, lags: Array, resid: Array, weights: Array, span: int
+) -> Array:  # pragma: no cover - compiled
+    """Moving sums of the per-sample score over ``span + 1`` samples, shape (p, n + span).
+
+    The score of the refinement at sample k is ``g(k) = sum_j w_j r_j(k) C_j L(k)``
+    (`actuator.identification.refine._Sensitivity`), and ``h(k) = g(k) + .. + g(k - span)``
+    over the full overlap (g zero outside the record): ``h h' / (span + 1)`` is the
+    Bartlett-weighted sum of its lagged products (`actuator.identification.refine._newey_west`).
+
+    Parameters
+    ----------
+    C : ndarray, shape (n_out, p, R)
+        Per output, the map from the lag rows to the sensitivities.
+    lags : ndarray, shape (R, n)
+        The lag rows ``L`` (`model_pass`).
+    resid : ndarray, shape (n_out, n)
+        Residuals, zero where missing.
+    weights : ndarray, shape (n_out,)
+        ``1 / s_j^2``.
+    span : int
+        The lags of the sum.
+    """
+    n_out, p, rows = C.shape
+    n = lags.shape[1]
+    g = np.zeros((p, n))
+    for j in range(n_out):
+        for a in range(p):
+            ga = g[a]
+            for r in range(rows):
+                c = C[j, a, r] * weights[j]
+                if c != 0.0:
+                    lr, rj = lags[r], resid[j]
+                    for k in range(n):
+                        ga[k] += c * lr[k] * rj[k]
+    h = np.empty((p, n + span))
+    for a in range(p):
+        ga, ha = g[a], h[a]
+        acc = 0.0
+        for k in range(n + span):
+            if k < n:
+                acc += ga[k]
+            if k > span:
+                acc -= ga[k - span - 1]
+            ha[k] = acc
+    return h
 
 
 @_jit
@@ -182,7 +302,7 @@ def sriv_pass(
     return xs, filled
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
+@_fast
 def window_products(
     padded: Array, series: Array, offset: Array, n: int, first: Array, second: Array, weight: Array
 ) -> Array:  # pragma: no cover - compiled
@@ -191,7 +311,7 @@ def window_products(
     Row ``r`` of the lag matrix is the window ``padded[series[r], offset[r] : offset[r] + n]``;
     entry ``p`` is ``sum_k weight(k) K[first[p], k] K[second[p], k]``. A BLAS product of the
     whole 12 x n lag matrix computes every entry, and copies the windows first; the IV normal
-    equations need 41 of its 78 distinct entries. (fastmath: the sums may be reassociated.)
+    equations need 41 of its 78 distinct entries. (The sums may be reassociated, to vectorise.)
 
     Parameters
     ----------

@@ -39,7 +39,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.identification.kernels import model_pass
+from actuator.identification.kernels import model_pass, products, score_sums
 from actuator.identification.zoh_map import theta as _theta
 from actuator.identification.zoh_map import theta_jacobian as _theta_jacobian
 
@@ -51,21 +51,33 @@ Mask = NDArray[np.bool_]
 
 @dataclass(frozen=True)
 class _Pass:
-    """The model at one point of the iteration: outputs, residuals and the sensitivities' lags."""
+    """The model at one point of the iteration: outputs, residuals, the sensitivities' lag rows
+    and their moments (`actuator.identification.kernels.model_pass`)."""
 
     yhat: Array
     resid: Array
     lags: Array
+    gram: Array
+    lag_resid: Array
+    stats: Array
+
+    @property
+    def var(self) -> Array:
+        """Residual variance per output over its measured samples, shape (2,)."""
+        count = np.maximum(self.stats[:, 0], 1.0)
+        mean = self.stats[:, 1] / count
+        return np.asarray(np.maximum(self.stats[:, 2] / count - mean * mean, 0.0), dtype=float)
+
+    def cost(self, var: Array) -> float:
+        """The weighted criterion ``sum_j |r_j|^2 / s_j^2`` for the variances ``var``."""
+        return float(self.stats[:, 2] @ (1.0 / var))
 
 
 def _pass(theta: Array, inputs: Array, y: Array, observed: Mask, want_lags: bool = True) -> _Pass:
-    """One compiled pass (`actuator.identification.kernels.model_pass`) at ``theta``.
-
-    ``inputs`` shape (n_inputs, n); ``y`` zero where missing; ``observed`` (2, n) booleans.
-    """
+    """One compiled pass at ``theta``: ``inputs`` shape (n_inputs, n); ``y`` zero where missing;
+    ``observed`` (2, n) booleans."""
     b = np.ascontiguousarray(theta[2:].reshape(inputs.shape[0], 2, 2))  # [input m, output j, lag]
-    yhat, resid, lags = model_pass(float(theta[0]), float(theta[1]), b, inputs, y, observed, want_lags)
-    return _Pass(yhat, resid, lags)
+    return _Pass(*model_pass(float(theta[0]), float(theta[1]), b, inputs, y, observed, want_lags))
 
 
 # The lags of the filtered inputs that the sensitivities are made of, per input: u/A^2 delayed
@@ -105,31 +117,34 @@ class _Sensitivity:
     gram: Array
 
     @classmethod
-    def at(cls, C: Array, lags: Array, observed: Mask | None) -> _Sensitivity:
-        if observed is None:
-            g = lags @ lags.T
-            gram = np.stack([g, g])
-        else:
-            gram = np.stack([(lags * observed[j]) @ lags.T for j in range(2)])
-        return cls(C, lags, observed, gram)
+    def at(cls, C: Array, point: _Pass, observed: Mask | None) -> _Sensitivity:
+        """The sensitivities of the pass ``point`` in the coordinates of ``C``."""
+        return cls(C, point.lags, observed, point.gram)
 
     def information(self, weights: Array) -> Array:
         """``sum_j w_j Sz_j Sz_j'``, shape (p, p)."""
-        return np.asarray(sum(weights[j] * (self.C[j] @ self.gram[j] @ self.C[j].T) for j in range(2)))
+        C = self.C
+        return np.asarray(
+            weights[0] * (C[0] @ self.gram[0] @ C[0].T) + weights[1] * (C[1] @ self.gram[1] @ C[1].T)
+        )
+
+    def combine(self, lag_x: Array, weights: Array) -> Array:
+        """``sum_j w_j C_j lag_x[:, j]``: ``sum_j w_j Sz_j x_j`` from the lag products ``L x'``."""
+        return np.asarray(weights[0] * (self.C[0] @ lag_x[:, 0]) + weights[1] * (self.C[1] @ lag_x[:, 1]))
 
     def times(self, x: Array, weights: Array) -> Array:
         """``sum_j w_j Sz_j x_j``, shape (p,), for series ``x`` (2, n) that are zero where missing."""
-        lx = self.lags @ x.T  # (5 n_in, 2)
-        return np.asarray(sum(weights[j] * (self.C[j] @ lx[:, j]) for j in range(2)))
+        return self.combine(products(self.lags, np.ascontiguousarray(x), np.empty(0)), weights)
 
-    def score(self, resid: Array, weights: Array) -> Array:
-        """Per-sample score ``g(k) = sum_j w_j Sz_j(k) r_j(k)``, shape (p, n).
+    def score_covariance(self, resid: Array, weights: Array) -> Array:
+        """Newey-West covariance of the score ``sum_k sum_j w_j Sz_j(k) r_j(k)``, shape (p, p).
 
-        ``resid`` is zero where missing.
+        The per-sample score and its moving sums are one compiled pass (`kernels.score_sums`);
+        see `_newey_west`.
         """
-        g = self.C[0] @ (self.lags * (weights[0] * resid[0]))
-        g += self.C[1] @ (self.lags * (weights[1] * resid[1]))
-        return np.asarray(g, dtype=float)
+        span = score_lags(self.lags.shape[1])
+        h = score_sums(self.C, self.lags, np.ascontiguousarray(resid), np.asarray(weights, dtype=float), span)
+        return np.asarray(products(h, h, np.empty(0)) / (span + 1.0), dtype=float)
 
     def dense(self) -> Array:
         """``Sz`` itself, shape (2, p, n), zero at the missing samples."""
@@ -285,7 +300,6 @@ def refine(
     else:
         y = np.where(observed, y, 0.0)
     seen = np.ones(y.shape, dtype=bool) if observed is None else observed
-    mask = _Mask(observed)
     tau = None if torque_shape is None else 0.0
     q = np.asarray(q0, dtype=float).copy()
     n_free = int(np.count_nonzero(free))
@@ -293,14 +307,14 @@ def refine(
     converged = False
     theta = _theta(q, dt, amplifier_gain, tau)
     at = _pass(theta, inputs, y, seen)  # the lag rows are what the sensitivities at theta are made of
-    resid = at.resid
-    var = np.maximum(mask.var(resid), 1e-300)
+    end = at  # the pass at the point reached: at, or the final step from it
+    var = np.maximum(at.var, 1e-300)
     iterations = 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
-        sens = _Sensitivity.at(_chain(theta, T, n_in), at.lags, observed)  # d yhat / d (log q_free, tau)
+        sens = _Sensitivity.at(_chain(theta, T, n_in), at, observed)  # d yhat / d (log q_free, tau)
         fresh = True
-        normal, grad = sens.information(1.0 / var), sens.times(resid, 1.0 / var)
+        normal, grad = sens.information(1.0 / var), sens.combine(at.lag_resid, 1.0 / var)
         step = np.linalg.solve(normal, grad).astype(float, copy=False)
         # Trust region: no coordinate moves by more than a factor e^0.5 in one step, so that a
         # start far from the optimum (or data the model cannot explain) cannot overflow.
@@ -310,30 +324,28 @@ def refine(
         if float(step @ grad) < tol:
             q, tau = _apply(q, tau, free, step)
             end = _pass(_theta(q, dt, amplifier_gain, tau), inputs, y, seen, want_lags=False)
-            at = _Pass(end.yhat, end.resid, at.lags)
-            resid = at.resid
             converged = True
             break
-        cost = _cost(resid, var)
+        cost = at.cost(var)
         for _ in range(20):  # halve the step until the criterion decreases
             q_new, tau_new = _apply(q, tau, free, step)
             theta_new = _theta(q_new, dt, amplifier_gain, tau_new)
             trial = _pass(theta_new, inputs, y, seen)
-            if _cost(trial.resid, var) <= cost:
+            if trial.cost(var) <= cost:
                 break
             step *= 0.5
         else:
             converged = True  # no decrease along the Gauss-Newton direction: at the optimum to precision
             break
         q, tau, theta, at = q_new, tau_new, theta_new, trial
-        resid = at.resid
+        end = at
         fresh = False
-        var = np.maximum(mask.var(resid), 1e-300)
+        var = np.maximum(at.var, 1e-300)
     if not fresh:  # the iteration limit: the sensitivities of the last point, with the last Jacobian
-        sens = _Sensitivity.at(_chain(theta, T, n_in), at.lags, observed)
+        sens = _Sensitivity.at(_chain(theta, T, n_in), at, observed)
     # The information matrix of the last step; the final step moved q by far less than its std.
     bread = np.linalg.inv(normal)
-    cov_z = bread @ _newey_west(sens.score(resid, 1.0 / var)) @ bread
+    cov_z = bread @ sens.score_covariance(end.resid, 1.0 / var) @ bread
     n_p = 5 if tau is None else 6
     idx = np.flatnonzero(np.append(free, [True] * (n_p - 5)))
     scale = np.append(q, [1.0] * (n_p - 5))[idx]  # log coordinates for q, linear for tau
@@ -344,11 +356,11 @@ def refine(
     return Refinement(
         q,
         cov,
-        mask.var(resid),
-        at.yhat,
+        end.var,
+        end.yhat,
         iterations,
         tau,
-        _cost(resid, var),
+        end.cost(var),
         sens,
         converged,
         observed,
@@ -383,44 +395,12 @@ def _newey_west(g: Array) -> Array:
     whose variance follows the signal (sampling jitter, quantisation); for white residuals its
     expectation is the information matrix.
     """
-    n = g.shape[1]
-    lags = score_lags(n)
-    padded = np.zeros((g.shape[0], n + lags))
-    padded[:, :n] = g
+    lags = score_lags(g.shape[1])
     # The Bartlett-weighted sum of the lag products is (1 / (L + 1)) h h' for the moving sums
     # h(k) = g(k) + .. + g(k - L) over the full overlap: one product instead of L + 1.
-    cs = np.cumsum(padded, axis=1)
-    h = np.empty_like(cs)
-    h[:, : lags + 1] = cs[:, : lags + 1]
-    np.subtract(cs[:, lags + 1 :], cs[:, : -(lags + 1)], out=h[:, lags + 1 :])
-    return np.asarray(h @ h.T / (lags + 1.0), dtype=float)
-
-
-class _Mask:
-    """Leaves the missing samples out of residuals, sensitivities and variances."""
-
-    def __init__(self, observed: Mask | None) -> None:
-        self.observed = observed
-        self.count = None if observed is None else np.maximum(observed.sum(axis=1), 1)
-
-    def resid(self, r: Array) -> Array:
-        """Residuals with zeros at the missing samples."""
-        return r if self.observed is None else np.where(self.observed, r, 0.0)
-
-    def rows(self, S: Array) -> Array:
-        """Sensitivities ``S[j, m, k]`` with zeros at the missing samples of output j (in place)."""
-        if self.observed is not None:
-            S *= self.observed[:, None, :]
-        return S
-
-    def var(self, r: Array) -> Array:
-        """Variance per output over the observed samples (``r`` is zero at the missing ones)."""
-        if self.observed is None or self.count is None:
-            dev = r - (r.sum(axis=1) / r.shape[1])[:, None]
-            return np.asarray(_row_squares(dev) / r.shape[1], dtype=float)
-        mean = r.sum(axis=1) / self.count
-        dev = np.where(self.observed, r - mean[:, None], 0.0)
-        return np.asarray((dev**2).sum(axis=1) / self.count, dtype=float)
+    p, n = g.shape
+    h = score_sums(np.eye(p)[None], np.ascontiguousarray(g), np.ones((1, n)), np.ones(1), lags)
+    return np.asarray(products(h, h, np.empty(0)) / (lags + 1.0), dtype=float)
 
 
 def friction_score(
@@ -480,10 +460,6 @@ def _apply(q: Array, tau: float | None, free: Array, step: Array) -> tuple[Array
     n_free = int(np.count_nonzero(free))
     q_new[free] *= np.exp(step[:n_free])
     return q_new, (None if tau is None else tau + float(step[n_free]))
-
-
-def _cost(resid: Array, var: Array) -> float:
-    return float(_row_squares(resid) @ (1.0 / var))
 
 
 def _row_squares(x: Array) -> Array:
