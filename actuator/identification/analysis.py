@@ -26,6 +26,7 @@ from actuator.identification.acceptance import (
     missing_counts,
     non_physical,
 )
+from actuator.identification.kernels import observed_var, residual_var
 from actuator.identification.model_output import COULOMB_SMOOTHING_SIGMAS, coulomb_shape
 from actuator.identification.physics import (
     IDENTIFIABLE_NAMES,
@@ -112,13 +113,15 @@ def fit_percent(measured: Array, model: Array) -> float:
     measured, model : ndarray, shape (n,)
         Measured output and model output, same unit; missing (NaN) measurements are left out.
     """
-    seen = np.isfinite(measured)
-    if not seen.all():
-        measured, model = measured[seen], model[seen]
-    var_y = float(np.var(measured))
+    seen = np.isfinite(measured)[None, :]
+    y, yhat = (
+        np.ascontiguousarray(measured, dtype=float)[None, :],
+        np.ascontiguousarray(model, dtype=float)[None, :],
+    )
+    var_y = float(observed_var(y, seen)[0])
     if var_y == 0.0:
         return 0.0
-    return 100.0 * (1.0 - float(np.var(measured - model)) / var_y)
+    return 100.0 * (1.0 - float(residual_var(y, yhat, seen)[0]) / var_y)
 
 
 Samples = ArrayLike | Sequence[float | None]

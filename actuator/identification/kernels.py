@@ -23,6 +23,7 @@ __all__ = [
     "model_pass",
     "observed_var",
     "products",
+    "residual_var",
     "score_sums",
     "sriv_pass",
     "window_products",
@@ -234,7 +235,7 @@ def score_sums(
 @_jit
 def sriv_pass(
     u: Array, measured: Array, observed: Mask, a: Array, b: Array, nk: int, padded: Array
-) -> tuple[Array, Array]:  # pragma: no cover - compiled
+) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
     """One SRIV iteration's series: fills the workspace and returns the auxiliary model.
 
     ``v = u / A`` and the auxiliary-model outputs ``x_j = B_j v``; a missing ``y_j(k)`` is
@@ -265,12 +266,48 @@ def sriv_pass(
         The auxiliary-model outputs ``x_j``.
     filled : ndarray, shape (n_out, n)
         The outputs with the missing samples replaced by ``x_j``.
+    noise_var : ndarray, shape (n_out,)
+        Variance of ``y_j - x_j`` over the measured samples (`observed_var`).
     """
+    if a.size == 2 and b.shape[1] == 2 and nk == 1 and measured.shape[0] == 2:
+        xs, filled = _sriv_pass_2221(u, measured, observed, a[0], a[1], b, padded)
+    else:
+        xs, filled = _sriv_pass_any(u, measured, observed, a, b, nk, padded)
+    return xs, filled, residual_var(filled, xs, observed)
+
+
+@_jit
+def residual_var(y: Array, x: Array, observed: Mask) -> Array:  # pragma: no cover - compiled
+    """`observed_var` of ``y - x`` without forming it, shape (rows,)."""
+    rows, n = y.shape
+    out = np.zeros(rows)
+    for r in range(rows):
+        count = 0
+        total = 0.0
+        for k in range(n):
+            if observed[r, k]:
+                count += 1
+                total += y[r, k] - x[r, k]
+        if count == 0:
+            continue
+        mean = total / count
+        acc = 0.0
+        for k in range(n):
+            if observed[r, k]:
+                dev = y[r, k] - x[r, k] - mean
+                acc += dev * dev
+        out[r] = acc / count
+    return out
+
+
+@_jit
+def _sriv_pass_any(
+    u: Array, measured: Array, observed: Mask, a: Array, b: Array, nk: int, padded: Array
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """`sriv_pass` for any model structure."""
     n_out, n = measured.shape
     na, nb = a.size, b.shape[1]
     pad = padded.shape[1] - n
-    if na == 2 and nb == 2 and nk == 1 and n_out == 2:
-        return _sriv_pass_2221(u, measured, observed, a[0], a[1], b, padded)
     v = np.zeros(n)
     w = np.zeros(n)  # v / A
     xs = np.zeros((n_out, n))
@@ -326,19 +363,22 @@ def window_products(
     weight : ndarray, shape (n,) or (0,)
         Per-sample weights (0 leaves an equation out); empty: all 1.
     """
-    out = np.empty(first.size)
+    out = np.zeros(first.size)
     weighted = weight.size > 0
-    for p in range(first.size):
-        x = padded[series[first[p]], offset[first[p]] : offset[first[p]] + n]
-        y = padded[series[second[p]], offset[second[p]] : offset[second[p]] + n]
-        acc = 0.0
-        if weighted:
-            for k in range(n):
-                acc += x[k] * y[k] * weight[k]
-        else:
-            for k in range(n):
-                acc += x[k] * y[k]
-        out[p] = acc
+    for start in range(0, n, _BLOCK):  # blocks of samples that stay in the L1 cache
+        stop = min(start + _BLOCK, n)
+        for p in range(first.size):
+            x = padded[series[first[p]], offset[first[p]] + start : offset[first[p]] + stop]
+            y = padded[series[second[p]], offset[second[p]] + start : offset[second[p]] + stop]
+            acc = 0.0
+            if weighted:
+                w = weight[start:stop]
+                for k in range(stop - start):
+                    acc += x[k] * y[k] * w[k]
+            else:
+                for k in range(stop - start):
+                    acc += x[k] * y[k]
+            out[p] += acc
     return out
 
 

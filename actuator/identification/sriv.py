@@ -302,8 +302,8 @@ def sriv(
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         # One compiled pass: x_j = B_j (u/A), the missing samples of y_j from it, and the
         # prefiltered series u/A, B_j (u/A^2) and y_j/A into the workspace.
-        xs, ys = sriv_pass(u, measured, observed, a, b, nk, work.padded)
-        weights = 1.0 / np.maximum(_observed_var(ys - xs, observed, complete), 1e-300)
+        _, _, noise_var = sriv_pass(u, measured, observed, a, b, nk, work.padded)
+        weights = 1.0 / np.maximum(noise_var, 1e-300)
         new, info = work.solve(weights, rows)
         new = np.concatenate([_stabilise(new[:na]), new[na:]])
         change = np.max(np.abs(new - theta)) / max(np.max(np.abs(new)), 1e-300)
@@ -312,6 +312,6 @@ def sriv(
         if change < tol:
             converged = True
             break
-    xs = _simulate(a, b, u, nk)
-    noise_var = _observed_var(measured - xs, observed)
+    # The noise of the converged model: one more pass (it also rewrites the workspace, unused now).
+    _, _, noise_var = sriv_pass(u, measured, observed, a, b, nk, work.padded)
     return SrivResult(a, b, np.linalg.inv(info).astype(float, copy=False), noise_var, iterations, converged)
