@@ -14,6 +14,8 @@ process pays the compilation once per machine, not once per start.
 
 from __future__ import annotations
 
+import cmath
+
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +29,9 @@ __all__ = [
     "score_sums",
     "sriv_pass",
     "window_products",
+    "zoh_jacobian",
+    "zoh_theta",
+    "zoh_values",
 ]
 
 Array = NDArray[np.float64]
@@ -450,3 +455,95 @@ def observed_var(x: Array, observed: Mask) -> Array:  # pragma: no cover - compi
                 acc += dev * dev
         out[r] = acc / count
     return out
+
+
+@_jit
+def zoh_values(
+    q: NDArray[np.complex128], dt: float, gain: float, tau: complex, has_tau: bool
+) -> tuple[bool, NDArray[np.complex128]]:  # pragma: no cover - compiled
+    """`actuator.identification.zoh_map.theta` at ``q`` (complex for a complex step), by the
+    closed-form ZOH of the two-state model (Putzer's formula).
+
+    Returns ``(ok, coefficients)``; not ok near repeated poles, where the caller takes the
+    general matrix exponential. Complex poles are handled in real form (exp, cos, sin of their
+    real and imaginary parts), so that at a real ``q`` every result is exactly real: a complex
+    step reads any rounding left in an imaginary part as a derivative.
+    """
+    out = np.zeros(10 if has_tau else 6, dtype=np.complex128)
+    R, L, Ke, beta, gamma = q[0], q[1], q[2], q[3], q[4]
+    a00, a01, a10, a11 = -R / L, -Ke / L, gamma, -beta
+    tr = a00 + a11
+    det = a00 * a11 - a01 * a10
+    # (l1 - l2)^2 = tr^2 - 4 det, in the form without the cancellation of two large squares
+    disc = (a00 - a11) * (a00 - a11) + 4.0 * a01 * a10
+    root = cmath.sqrt(disc)
+    l1, l2 = (tr + root) / 2.0, (tr - root) / 2.0
+    gap = l1 - l2
+    # Near repeated poles the closed form divides differences of nearly equal exponentials by the
+    # gap: its values keep their digits down to a gap of 1e-6 of the poles, but the complex-step
+    # derivatives lose about eps (scale / gap)^3, 1 % at 1e-5. From 1e-3 down the caller takes
+    # the general matrix exponential, whose derivatives are right to 1e-9 there.
+    if abs(gap) < 1e-3 * max(abs(l1), abs(l2), 1.0 / dt) or abs(l1) * dt < 1e-9 or abs(l2) * dt < 1e-9:
+        return False, out
+    if disc.real < 0.0:
+        w = cmath.sqrt(-disc) / 2.0
+        s = tr / 2.0
+        growth = cmath.exp(s * dt)
+        sinc = cmath.sin(w * dt) / w  # sin(w dt) / w [s]
+        c1 = growth * sinc
+        c0 = growth * (cmath.cos(w * dt) - s * sinc)
+        # int_0^dt exp(A t) dt = A^-1 (exp(A dt) - I), A^-1 = (tr I - A) / det (Cayley-Hamilton)
+        d1 = (1.0 - c0) / det
+        d0 = c1 - d1 * tr
+    else:
+        e1, e2 = cmath.exp(l1 * dt), cmath.exp(l2 * dt)
+        f1, f2 = (e1 - 1.0) / l1, (e2 - 1.0) / l2  # integrals of exp(l s) over one period
+        c0, c1 = (l1 * e2 - l2 * e1) / gap, (e1 - e2) / gap
+        d0, d1 = (l1 * f2 - l2 * f1) / gap, (f1 - f2) / gap
+    m00, m01, m10, m11 = d0 + d1 * a00, d1 * a01, d1 * a10, d0 + d1 * a11
+    Ad00, Ad01, Ad10, Ad11 = c0 + c1 * a00, c1 * a01, c1 * a10, c0 + c1 * a11
+    g = gain / L
+    out[0] = -(Ad00 + Ad11)
+    out[1] = Ad00 * Ad11 - Ad01 * Ad10
+    # Numerators C_j adj(zI - Ad) b for each input column b, outputs I = x1 and w = x2.
+    for m in range(2 if has_tau else 1):
+        b0, b1 = (m00 * g, m10 * g) if m == 0 else (-m01 * tau, -m11 * tau)
+        out[2 + 4 * m] = b0
+        out[3 + 4 * m] = -Ad11 * b0 + Ad01 * b1
+        out[4 + 4 * m] = b1
+        out[5 + 4 * m] = Ad10 * b0 - Ad00 * b1
+    return True, out
+
+
+@_jit
+def zoh_theta(
+    q: Array, dt: float, gain: float, tau: float, has_tau: bool
+) -> tuple[bool, Array]:  # pragma: no cover - compiled
+    """The discrete coefficients at a real ``q`` (`zoh_values`), ``(ok, theta)``."""
+    ok, values = zoh_values(q.astype(np.complex128), dt, gain, complex(tau), has_tau)
+    return ok, values.real.copy()
+
+
+@_jit
+def zoh_jacobian(
+    q: Array, dt: float, gain: float, free: NDArray[np.intp], tau: float, has_tau: bool
+) -> tuple[bool, Array]:  # pragma: no cover - compiled
+    """``d theta / d (log q_free, tau)`` by complex steps of 1e-20 (`zoh_values`), ``(ok, T)``."""
+    h = 1e-20
+    step = cmath.exp(1j * h)
+    n_free = free.size
+    T = np.zeros((10 if has_tau else 6, n_free + (1 if has_tau else 0)))
+    base = q.astype(np.complex128)
+    for c in range(n_free):
+        qc = base.copy()
+        qc[free[c]] *= step
+        ok, values = zoh_values(qc, dt, gain, complex(tau), has_tau)
+        if not ok:
+            return False, T
+        T[:, c] = values.imag / h
+    if has_tau:
+        ok, values = zoh_values(base, dt, gain, complex(tau, h), has_tau)
+        if not ok:
+            return False, T
+        T[:, n_free] = values.imag / h
+    return True, T

@@ -13,6 +13,11 @@ Versions:
 - ``"3"``: the refinement's Jacobian of the ZOH map is right for an underdamped actuator
   (complex continuous poles); it was wrong by up to its own size there, which cost iterations and
   overstated some std by tens of percent. Overdamped actuators give the numbers of ``"2"``.
+- ``"4"``: the same Jacobian is right near repeated poles too (continuous poles within 0.1 % of
+  their size of each other, a nearly critically damped actuator): there the closed-form ZOH's
+  complex-step derivatives had lost up to a few percent, so the refinement took more steps
+  and its std were off by as much; it now takes the general matrix exponential. Every other
+  actuator gives the numbers of ``"3"`` (to 1e-8: the estimators' passes are compiled since).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from actuator.identification.acceptance import AcceptanceConfig
 
 __all__ = ["ANALYSIS_VERSION", "LEGACY_VERSION", "analysis_settings"]
 
-ANALYSIS_VERSION = "3"
+ANALYSIS_VERSION = "4"
 """The version of the method `actuator.identification.analysis.analyze` implements."""
 
 LEGACY_VERSION = "1"

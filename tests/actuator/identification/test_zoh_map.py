@@ -72,3 +72,21 @@ def test_jacobian_of_the_friction_gain_is_its_column() -> None:
         J = theta_jacobian(q, DT, GAIN, np.zeros(5, dtype=bool), tau=0.7)
         expected = np.concatenate([np.zeros(6), full[6:]])
         np.testing.assert_allclose(J[:, 0], expected, rtol=0, atol=1e-12 * np.abs(full).max())
+
+
+@pytest.mark.parametrize("nudge", [0.0, 1e-9, -1e-9, 1e-7, -1e-7, 1e-5, -1e-5, 1e-3, -1e-3])
+def test_jacobian_is_right_near_repeated_poles(nudge: float) -> None:
+    """At and near a double pole, values and complex-step Jacobian alike. The closed form's
+    complex-step derivatives lost about eps (scale / gap)^3 there (1.6 % of the Jacobian with
+    the poles 1.5e-5 apart, relative to their size); near repeated poles the general exponential
+    is taken. Here (R/L - D/J)^2 = 4 (Ke/L)(Kt/J) at nudge 0."""
+    free = np.array([True, True, False, True, True])
+    q = np.array([2.0, 1e-3, 0.05, 1000.0 * (1.0 + nudge), 5000.0])
+    expected = _oracle_theta(q)
+    np.testing.assert_allclose(theta(q, DT, GAIN), expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+    jac = theta_jacobian(q, DT, GAIN, free)
+    want = _oracle_jacobian(q)[:, free]
+    err = np.abs(jac - want) / np.abs(want).max(axis=0, keepdims=True)
+    assert err.max() < 1e-8, float(err.max())
+    with_tau = theta_jacobian(q, DT, GAIN, free, tau=0.5)
+    np.testing.assert_allclose(with_tau[:6, :4], jac, rtol=0, atol=1e-9 * np.abs(jac).max())
