@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from actuator.identification.kernels import signal_summary
+
 __all__ = ["AcceptanceConfig", "check_estimate", "check_raw", "missing_counts", "non_physical"]
 
 Array = NDArray[np.float64]
@@ -78,31 +80,50 @@ def missing_counts(signals: dict[str, Array]) -> dict[str, int]:
     return {name: int(np.count_nonzero(np.isnan(signals[k]))) for k, name in OUTPUT_NAMES.items()}
 
 
-def _longest_run(missing: Array) -> tuple[int, int]:
-    """Length and start index of the longest run of True in a boolean array (0, 0 if none)."""
-    if not missing.any():
-        return 0, 0
-    edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    k = int(np.argmax(ends - starts))
-    return int(ends[k] - starts[k]), int(starts[k])
+@dataclass(frozen=True)
+class _Summary:
+    """One raw signal as the rules see it (`actuator.identification.kernels.signal_summary`):
+    the counts of NaN and infinite samples, the longest NaN run, and over the finite samples
+    their count, extremes (and how many sit at each), mean and variance."""
+
+    nan: int
+    infinite: int
+    run: int
+    run_start: int
+    size: int
+    low: float
+    high: float
+    at_low: int
+    at_high: int
+    mean: float
+    var: float
+
+    @classmethod
+    def of(cls, v: Array) -> _Summary:
+        s = signal_summary(np.ascontiguousarray(v, dtype=float)).tolist()
+        nan, infinite, run, run_start, size, at_low, at_high = (int(s[k]) for k in (0, 1, 2, 3, 4, 7, 8))
+        return cls(nan, infinite, run, run_start, size, s[5], s[6], at_low, at_high, s[9], s[10])
+
+    @property
+    def ptp(self) -> float:
+        """Range of the finite samples (0 when there are none)."""
+        return self.high - self.low if self.size else 0.0
 
 
-def _missing(signals: dict[str, Array], config: AcceptanceConfig) -> list[str]:
+def _missing(signals: dict[str, Array], summary: dict[str, _Summary], config: AcceptanceConfig) -> list[str]:
     """Refuse u with NaN, infinite samples, and outputs missing too much to be analysed."""
     reasons = []
     for k, v in signals.items():
         label = SIGNAL_NAMES.get(k, k)
-        nan = np.isnan(v)
-        infinite = int(np.count_nonzero(np.isinf(v)))
+        s = summary[k]
         if k not in OUTPUT_NAMES:
-            bad = infinite + int(np.count_nonzero(nan))
+            bad = s.infinite + s.nan
             if bad:
                 reasons.append(f"{label} has {bad} non-finite sample(s) (NaN, null or infinite)")
             continue
-        if infinite:
-            reasons.append(f"{label} has {infinite} infinite sample(s)")
-        count = int(np.count_nonzero(nan))
+        if s.infinite:
+            reasons.append(f"{label} has {s.infinite} infinite sample(s)")
+        count = s.nan
         limit = int(config.max_missing_fraction * v.size)
         if count > limit:
             reasons.append(
@@ -111,10 +132,9 @@ def _missing(signals: dict[str, Array], config: AcceptanceConfig) -> list[str]:
                 f"{100.0 * config.max_missing_fraction:g} % ({limit}) can be left out of the fit"
             )
             continue
-        run, start = _longest_run(nan)
-        if run > config.max_missing_run:
+        if s.run > config.max_missing_run:
             reasons.append(
-                f"{label} misses {run} consecutive samples from sample {start}: at most "
+                f"{label} misses {s.run} consecutive samples from sample {s.run_start}: at most "
                 f"{config.max_missing_run} in a row can be left out of the fit (a gap that long is "
                 "an outage of the link or the node; repeat the test)"
             )
@@ -155,11 +175,12 @@ def check_raw(
     if len(set(lengths.values())) > 1:
         listed = ", ".join(f"{k}: {n}" for k, n in lengths.items())
         reasons.append(f"the signals have unequal lengths ({listed}); every signal needs one sample per tick")
-    reasons += _missing(signals, config)
+    summary = {k: _Summary.of(v) for k, v in signals.items()}
+    reasons += _missing(signals, summary, config)
     if reasons:
         return reasons
     # From here on the missing output samples are left out: every rule sees the observed ones.
-    signals = {k: v[np.isfinite(v)] for k, v in signals.items()}
+    signals = {k: v[np.isfinite(v)] if summary[k].nan else v for k, v in signals.items()}
     n = lengths["u"]
     assert rate_hz is not None
     if n / rate_hz < config.min_duration_s:
@@ -168,55 +189,58 @@ def check_raw(
             "(2-4 s is the usual test)"
         )
         return reasons
-    reasons += _excitation(signals)
-    reasons += _rest_at_start(signals, rate_hz)
-    reasons += _clipping(signals, config.clip_fraction)
-    reasons += _limits(signals, amplifier_gain, supply_v, current_limit_a)
+    reasons += _excitation(summary)
+    reasons += _rest_at_start(signals, summary, rate_hz)
+    reasons += _clipping(summary, config.clip_fraction)
+    reasons += _limits(signals, summary, amplifier_gain, supply_v, current_limit_a)
     return reasons
 
 
-def _excitation(signals: dict[str, Array]) -> list[str]:
-    u = signals["u"]
-    u_dev = u - u.mean()
-    if np.ptp(u) == 0.0 or np.std(u_dev) < 1e-9 * max(1.0, abs(float(u.mean()))):
+def _excitation(summary: dict[str, _Summary]) -> list[str]:
+    u = summary["u"]
+    if u.ptp == 0.0 or np.sqrt(u.var) < 1e-9 * max(1.0, abs(u.mean)):
         return ["the input u is constant: no excitation (the test needs a perturbation signal)"]
     reasons = []
     for k in ("i", "w"):
-        if np.ptp(signals[k]) == 0.0:
+        if summary[k].ptp == 0.0:
             reasons.append(f"{SIGNAL_NAMES[k]} never changes: the sensor or its channel is dead")
     return reasons
 
 
-def _rest_at_start(signals: dict[str, Array], rate_hz: float) -> list[str]:
+def _rest_at_start(signals: dict[str, Array], summary: dict[str, _Summary], rate_hz: float) -> list[str]:
     """The model starts from rest; a record that starts in motion would bias every estimate."""
     head = max(3, int(0.002 * rate_hz))
-    w = signals["w"]
-    scale = float(np.max(np.abs(w)))
-    if scale > 0 and abs(float(np.mean(w[:head]))) > 0.1 * scale:
+    w = summary["w"]
+    scale = max(abs(w.low), abs(w.high))
+    start = float(np.mean(signals["w"][:head]))
+    if scale > 0 and abs(start) > 0.1 * scale:
         return [
-            f"the record does not start at rest (speed {np.mean(w[:head]):.3g} rad/s at the start); "
+            f"the record does not start at rest (speed {start:.3g} rad/s at the start); "
             "start the test from standstill"
         ]
     return []
 
 
-def _clipping(signals: dict[str, Array], fraction: float) -> list[str]:
+def _clipping(summary: dict[str, _Summary], fraction: float) -> list[str]:
     reasons = []
-    for k, v in signals.items():
-        if k == "u" or np.ptp(v) == 0.0:
+    for k, s in summary.items():
+        if k == "u" or s.ptp == 0.0:
             continue
-        for label, level in (("maximum", v.max()), ("minimum", v.min())):
-            count = int(np.count_nonzero(v == level))
-            if count >= 5 and count > fraction * v.size:
+        for label, level, count in (("maximum", s.high, s.at_high), ("minimum", s.low, s.at_low)):
+            if count >= 5 and count > fraction * s.size:
                 reasons.append(
                     f"{SIGNAL_NAMES.get(k, k)} is clipped: it sits at its {label} {level:.4g} in "
-                    f"{100.0 * count / v.size:.1f} % of the samples (sensor range or drive limit)"
+                    f"{100.0 * count / s.size:.1f} % of the samples (sensor range or drive limit)"
                 )
     return reasons
 
 
 def _limits(
-    signals: dict[str, Array], gain: float, supply_v: float | None, current_limit_a: float | None
+    signals: dict[str, Array],
+    summary: dict[str, _Summary],
+    gain: float,
+    supply_v: float | None,
+    current_limit_a: float | None,
 ) -> list[str]:
     reasons = []
     if supply_v is not None:
@@ -227,7 +251,8 @@ def _limits(
                 "the drive clipped it; lower the test amplitude or offset"
             )
     if current_limit_a is not None:
-        peak = float(np.max(np.abs(signals["i"])))
+        i = summary["i"]
+        peak = max(abs(i.low), abs(i.high))
         if peak >= 0.97 * current_limit_a:
             reasons.append(
                 f"the current reaches {peak:.3g} A, at the drive's {current_limit_a:g} A limit: "

@@ -27,6 +27,7 @@ __all__ = [
     "products",
     "residual_var",
     "score_sums",
+    "signal_summary",
     "sriv_pass",
     "window_products",
     "zoh_jacobian",
@@ -547,3 +548,53 @@ def zoh_jacobian(
             return False, T
         T[:, n_free] = values.imag / h
     return True, T
+
+
+@_jit
+def signal_summary(x: Array) -> Array:  # pragma: no cover - compiled
+    """What the acceptance rules ask of a raw signal, in one pass (and one for the variance).
+
+    Returns ``[nan, inf, run, run_start, finite, min, max, at_min, at_max, mean, var]``: the
+    counts of NaN and infinite samples, the longest run of NaN and where it starts, and over the
+    finite samples their count, extremes, how many sit at each extreme, mean and (population)
+    variance. The statistics of an empty set are NaN.
+    """
+    n = x.size
+    nan = inf = finite = 0
+    run = best = best_start = start = 0
+    lo, hi = np.inf, -np.inf
+    total = 0.0
+    for k in range(n):
+        v = x[k]
+        if np.isnan(v):
+            nan += 1
+            if run == 0:
+                start = k
+            run += 1
+            if run > best:
+                best, best_start = run, start
+            continue
+        run = 0
+        if np.isinf(v):
+            inf += 1
+            continue
+        finite += 1
+        total += v
+        lo = min(lo, v)
+        hi = max(hi, v)
+    mean = total / finite if finite else np.nan
+    at_lo = at_hi = 0
+    acc = 0.0
+    for k in range(n):
+        v = x[k]
+        if np.isfinite(v):
+            at_lo += v == lo
+            at_hi += v == hi
+            acc += (v - mean) * (v - mean)
+    var = acc / finite if finite else np.nan
+    if not finite:
+        lo = hi = np.nan
+    out = np.empty(11)
+    out[0], out[1], out[2], out[3], out[4] = nan, inf, best, best_start, finite
+    out[5], out[6], out[7], out[8], out[9], out[10] = lo, hi, at_lo, at_hi, mean, var
+    return out
