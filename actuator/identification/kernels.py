@@ -22,7 +22,9 @@ from numpy.typing import NDArray
 
 __all__ = [
     "allpole",
+    "iv_blocks",
     "model_pass",
+    "normal_equations",
     "observed_var",
     "products",
     "residual_var",
@@ -597,4 +599,69 @@ def signal_summary(x: Array) -> Array:  # pragma: no cover - compiled
     out = np.empty(11)
     out[0], out[1], out[2], out[3], out[4] = nan, inf, best, best_start, finite
     out[5], out[6], out[7], out[8], out[9], out[10] = lo, hi, at_lo, at_hi, mean, var
+    return out
+
+
+@_jit
+def normal_equations(
+    theta: Array,
+    T: Array,
+    flat: NDArray[np.intp],
+    source: NDArray[np.intp],
+    gram: Array,
+    lag_resid: Array,
+    weights: Array,
+) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
+    """The Gauss-Newton normal equations of the refinement from the moments of one pass.
+
+    The sensitivities of output j in the coordinates of ``T`` are ``C_j L`` with
+    ``C_j = T' M_j``, ``M_j`` the sparse map from the lag rows to ``d yhat_j / d theta``
+    (entries ``flat``, values ``[-theta, 1][source]``, `actuator.identification.refine._chain`).
+
+    Returns ``C`` (2, p, R), the information ``sum_j w_j C_j gram_j C_j'`` (p, p) and the
+    gradient ``sum_j w_j C_j lag_resid[:, j]`` (p,).
+    """
+    n_theta, p = T.shape
+    rows = gram.shape[1]
+    values = np.append(-theta, 1.0)
+    M = np.zeros(2 * n_theta * rows)
+    for e in range(flat.size):
+        M[flat[e]] = values[source[e]]
+    M = M.reshape((2, n_theta, rows))
+    C = np.empty((2, p, rows))
+    info = np.zeros((p, p))
+    grad = np.zeros(p)
+    Tt = np.ascontiguousarray(T.T)
+    for j in range(2):
+        Cj = Tt @ np.ascontiguousarray(M[j])
+        C[j] = Cj
+        info += weights[j] * (Cj @ np.ascontiguousarray(gram[j]) @ Cj.T)
+        grad += weights[j] * (Cj @ np.ascontiguousarray(lag_resid[:, j]))
+    return C, info, grad
+
+
+@_jit
+def iv_blocks(
+    products: Array,
+    needed: NDArray[np.intp],
+    entry: NDArray[np.intp],
+    size: int,
+    gather: NDArray[np.intp],
+    gather_sign: Array,
+    weights: Array,
+) -> Array:  # pragma: no cover - compiled
+    """The weighted IV normal equations' blocks from the Gram entries (`window_products`).
+
+    ``G[needed] = products[entry]`` (the rest zero, and ``G[size] = 0`` for the entries a block
+    does not fill), then ``sum_j weights[j] G[gather[j]] gather_sign[j]``: the flat layout
+    ``[lhs (p x p), information (p x p), rhs (p)]`` of `actuator.identification.sriv._Layout`.
+    """
+    G = np.zeros(size + 1)
+    for e in range(needed.size):
+        G[needed[e]] = products[entry[e]]
+    n_out, width = gather.shape
+    out = np.zeros(width)
+    for j in range(n_out):
+        for c in range(width):
+            out[c] += weights[j] * G[gather[j, c]] * gather_sign[j, c]
     return out

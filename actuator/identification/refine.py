@@ -39,7 +39,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.identification.kernels import model_pass, products, score_sums
+from actuator.identification.kernels import model_pass, normal_equations, products, score_sums
 from actuator.identification.zoh_map import theta as _theta
 from actuator.identification.zoh_map import theta_jacobian as _theta_jacobian
 
@@ -155,8 +155,8 @@ class _Sensitivity:
 
 
 @lru_cache(maxsize=4)
-def _chain_layout(n_in: int) -> tuple[Array, Array]:
-    """Where `_chained`'s map from lag rows to ``S`` has its entries, and what they are.
+def _chain_layout(n_in: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Where `_chain`'s map from lag rows to ``S`` has its entries, and what they are.
 
     Returns flat indices into ``M`` (shape (2, 2 + 4 n_in, 5 n_in)) and, for each, the index
     into ``[-theta, 1]`` of its value: ``d yhat_j / d a_1 = -(b_j1 q^-2 + b_j2 q^-3) u / A^2``,
@@ -312,9 +312,10 @@ def refine(
     iterations = 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
-        sens = _Sensitivity.at(_chain(theta, T, n_in), at, observed)  # d yhat / d (log q_free, tau)
+        # d yhat / d (log q_free, tau) and the normal equations, from the pass's moments
+        C, normal, grad = normal_equations(theta, T, *_chain_layout(n_in), at.gram, at.lag_resid, 1.0 / var)
+        sens = _Sensitivity.at(C, at, observed)
         fresh = True
-        normal, grad = sens.information(1.0 / var), sens.combine(at.lag_resid, 1.0 / var)
         step = np.linalg.solve(normal, grad).astype(float, copy=False)
         # Trust region: no coordinate moves by more than a factor e^0.5 in one step, so that a
         # start far from the optimum (or data the model cannot explain) cannot overflow.

@@ -27,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.identification.kernels import allpole, observed_var, sriv_pass, window_products
+from actuator.identification.kernels import allpole, iv_blocks, observed_var, sriv_pass, window_products
 
 __all__ = ["SrivResult", "arx", "sriv"]
 
@@ -150,14 +150,12 @@ class _Workspace:
         lay = self.layout
         weight = np.empty(0) if rows is None else rows.astype(float)
         products = window_products(self.padded, lay.series, lay.offset, self.n, lay.first, lay.second, weight)
-        G = np.zeros(lay.size + 1)  # the entries the gather does not read stay zero
-        G[lay.needed] = products[lay.entry]
         # One gather for all three: [lhs blocks, information blocks, right-hand sides] per output.
-        blocks = weights @ (G[lay.gather] * lay.gather_sign)
+        blocks = iv_blocks(products, lay.needed, lay.entry, lay.size, lay.gather, lay.gather_sign, weights)
         p = lay.p
         lhs, info = blocks[: p * p].reshape(p, p), blocks[p * p : 2 * p * p].reshape(p, p)
         rhs = blocks[2 * p * p :]
-        return np.linalg.solve(lhs, rhs), info
+        return np.asarray(np.linalg.solve(lhs, rhs), dtype=float), info
 
 
 def _stabilise(a: Array) -> Array:
