@@ -15,6 +15,7 @@ process pays the compilation once per machine, not once per start.
 from __future__ import annotations
 
 import cmath
+from typing import Any
 
 import numba
 import numpy as np
@@ -22,6 +23,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "allpole",
+    "inv",
     "iv_blocks",
     "model_pass",
     "normal_equations",
@@ -30,6 +32,7 @@ __all__ = [
     "residual_var",
     "score_sums",
     "signal_summary",
+    "solve",
     "sriv_pass",
     "window_products",
     "zoh_jacobian",
@@ -665,3 +668,35 @@ def iv_blocks(
         for c in range(width):
             out[c] += weights[j] * G[gather[j, c]] * gather_sign[j, c]
     return out
+
+
+@_jit
+def _solve(a: Array, b: Array) -> NDArray[np.floating[Any]]:  # pragma: no cover - compiled
+    return np.linalg.solve(a, b)
+
+
+@_jit
+def _inv(a: Array) -> NDArray[np.floating[Any]]:  # pragma: no cover - compiled
+    return np.linalg.inv(a)
+
+
+def solve(a: Array, b: Array) -> Array:
+    """``numpy.linalg.solve`` of the estimators' small systems without numpy's call overhead.
+
+    The same LAPACK routine; a matrix that it refuses (singular, or with non-finite entries)
+    goes to numpy itself, so that errors and NaN propagation are numpy's.
+    """
+    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    try:
+        return np.asarray(_solve(a, b), dtype=float)
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
+        return np.asarray(np.linalg.solve(a, b), dtype=float)
+
+
+def inv(a: Array) -> Array:
+    """``numpy.linalg.inv`` of a small matrix (see `solve`)."""
+    a = np.ascontiguousarray(a, dtype=float)
+    try:
+        return np.asarray(_inv(a), dtype=float)
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
+        return np.asarray(np.linalg.inv(a), dtype=float)

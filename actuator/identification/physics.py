@@ -169,8 +169,27 @@ def with_coulomb(q: Array, tau: float, closure: Closure, mean_speed: float) -> t
 
 
 def physical_jacobian(q: Array, closure: Closure) -> Array:
-    """Jacobian ``d p / d q`` of `Closure.physical`, shape (6, 5), by central differences."""
-    return numerical_jacobian(lambda x: np.array(closure.physical(x).as_array()), q)
+    """Jacobian ``d p / d q`` of `Closure.physical`, shape (6, 5), in closed form.
+
+    Rows ``[R, L, D, J, Kt, Ke]``, columns ``q = [R, L, Ke, D/J, Kt/J]``: with J known,
+    ``Kt = gamma J`` and ``D = beta J``; otherwise ``J = Kt / gamma`` and ``D = beta J`` with
+    ``Kt`` known or equal to ``Ke`` (itself known or ``q[2]``).
+    """
+    _, _, Ke, beta, gamma = (float(v) for v in q)
+    jac = np.zeros((6, 5))
+    jac[0, 0] = jac[1, 1] = 1.0
+    dke = 0.0 if closure.Ke is not None else 1.0  # d Ke / d q[2]
+    jac[5, 2] = dke
+    if closure.J is not None:
+        jac[4, 4] = jac[2, 3] = closure.J  # Kt = gamma J, D = beta J
+        return jac
+    kt = closure.Kt if closure.Kt is not None else (closure.Ke if closure.Ke is not None else Ke)
+    dkt = 0.0 if closure.Kt is not None else dke  # d Kt / d q[2]
+    J = kt / gamma
+    jac[4, 2] = dkt
+    jac[3, 2], jac[3, 4] = dkt / gamma, -J / gamma  # J = Kt / gamma
+    jac[2, 2], jac[2, 3], jac[2, 4] = beta * jac[3, 2], J, beta * jac[3, 4]  # D = beta J
+    return jac
 
 
 def numerical_jacobian(fn: Callable[[Array], Array], x: Array) -> Array:

@@ -39,7 +39,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.identification.kernels import model_pass, normal_equations, products, score_sums
+from actuator.identification.kernels import inv, model_pass, normal_equations, products, score_sums, solve
 from actuator.identification.zoh_map import theta as _theta
 from actuator.identification.zoh_map import theta_jacobian as _theta_jacobian
 
@@ -316,7 +316,7 @@ def refine(
         C, normal, grad = normal_equations(theta, T, *_chain_layout(n_in), at.gram, at.lag_resid, 1.0 / var)
         sens = _Sensitivity.at(C, at, observed)
         fresh = True
-        step = np.linalg.solve(normal, grad).astype(float, copy=False)
+        step = solve(normal, grad)
         # Trust region: no coordinate moves by more than a factor e^0.5 in one step, so that a
         # start far from the optimum (or data the model cannot explain) cannot overflow.
         step *= min(1.0, 0.5 / max(float(np.max(np.abs(step[:n_free]), initial=0.0)), 1e-300))
@@ -345,7 +345,7 @@ def refine(
     if not fresh:  # the iteration limit: the sensitivities of the last point, with the last Jacobian
         sens = _Sensitivity.at(_chain(theta, T, n_in), at, observed)
     # The information matrix of the last step; the final step moved q by far less than its std.
-    bread = np.linalg.inv(normal)
+    bread = inv(normal)
     cov_z = bread @ sens.score_covariance(end.resid, 1.0 / var) @ bread
     n_p = 5 if tau is None else 6
     idx = np.flatnonzero(np.append(free, [True] * (n_p - 5)))
@@ -440,18 +440,19 @@ def friction_score(
     seen = np.ones((2, torque_shape.size), dtype=bool) if fit.observed is None else fit.observed
     # Response of the outputs to the torque input at tau = 1: d yhat / d tau at tau = 0.
     torque = np.concatenate([theta[:2], theta[6:10]])
+    # Against zero outputs the pass's residuals are -ys, zero at the missing samples (which carry
+    # no information), and its squares sum_k ys_j(k)^2 over the measured ones.
     response = _pass(torque, torque_shape[None, :], np.zeros((2, torque_shape.size)), seen, want_lags=False)
-    ys = response.yhat
+    ys = -response.resid
     resid = y - fit.yhat
-    if fit.observed is not None:  # missing samples carry no information
-        ys = np.where(fit.observed, ys, 0.0)
+    if fit.observed is not None:
         resid = np.where(fit.observed, resid, 0.0)
     w = 1.0 / np.maximum(fit.noise_var, 1e-300)
     info_qq = sens.information(w)
     info_qt = sens.times(ys, w)
-    info_tt = float(w @ _row_squares(ys))
+    info_tt = float(w @ response.stats[:, 2])
     grad = float(w @ np.einsum("jk,jk->j", ys, resid))
-    schur = info_tt - float(info_qt @ np.linalg.solve(info_qq, info_qt))
+    schur = info_tt - float(info_qt @ solve(info_qq, info_qt))
     return grad**2 / max(schur, 1e-300)
 
 
@@ -461,8 +462,3 @@ def _apply(q: Array, tau: float | None, free: Array, step: Array) -> tuple[Array
     n_free = int(np.count_nonzero(free))
     q_new[free] *= np.exp(step[:n_free])
     return q_new, (None if tau is None else tau + float(step[n_free]))
-
-
-def _row_squares(x: Array) -> Array:
-    """``sum_k x[j, k]^2`` per row, shape (n_rows,): one pass, no squared temporary."""
-    return np.asarray(np.einsum("jk,jk->j", x, x), dtype=float)

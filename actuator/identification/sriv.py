@@ -27,7 +27,15 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.identification.kernels import allpole, iv_blocks, observed_var, sriv_pass, window_products
+from actuator.identification.kernels import (
+    allpole,
+    inv,
+    iv_blocks,
+    observed_var,
+    solve,
+    sriv_pass,
+    window_products,
+)
 
 __all__ = ["SrivResult", "arx", "sriv"]
 
@@ -155,7 +163,7 @@ class _Workspace:
         p = lay.p
         lhs, info = blocks[: p * p].reshape(p, p), blocks[p * p : 2 * p * p].reshape(p, p)
         rhs = blocks[2 * p * p :]
-        return np.asarray(np.linalg.solve(lhs, rhs), dtype=float), info
+        return solve(lhs, rhs), info
 
 
 def _stabilise(a: Array) -> Array:
@@ -196,7 +204,7 @@ def arx(u: Array, y: Array, na: int = 2, nb: int = 2, nk: int = 1) -> SrivResult
     work = _Workspace(u.size, na, nb, nk, n_out)
     a, b, info, weights = _arx(work, u, ys, observed)
     noise_var = _observed_var(ys - _simulate(a, b, u, nk), observed)
-    cov = np.linalg.inv(info).astype(float, copy=False) * float(np.mean(noise_var * weights))
+    cov = inv(info) * float(np.mean(noise_var * weights))
     return SrivResult(a, b, cov, noise_var, 0, True)
 
 
@@ -312,4 +320,4 @@ def sriv(
             break
     # The noise of the converged model: one more pass (it also rewrites the workspace, unused now).
     _, _, noise_var = sriv_pass(u, measured, observed, a, b, nk, work.padded)
-    return SrivResult(a, b, np.linalg.inv(info).astype(float, copy=False), noise_var, iterations, converged)
+    return SrivResult(a, b, inv(info), noise_var, iterations, converged)

@@ -16,6 +16,7 @@ from actuator.identification.physics import (
     Closure,
     identifiable_from_physical,
     identifiable_from_tf,
+    numerical_jacobian,
     physical_jacobian,
 )
 from actuator.model.params import REFERENCE, PhysicalParams
@@ -160,8 +161,9 @@ def test_physical_jacobian_matches_the_analytic_derivative(
     q = identifiable_from_physical(p)
     expected = _analytic_jacobian(q, closure)
     got = physical_jacobian(q, closure)
-    # Central differences with a relative step of 1e-6: truncation error ~1e-12 relative,
-    # rounding ~1e-10 relative; compare each entry against the size of its row.
     scale = np.abs(expected).max(axis=1, keepdims=True)
     assert got.shape == (6, 5)
-    assert np.all(np.abs(got - expected) <= 1e-7 * scale), got - expected
+    assert np.all(np.abs(got - expected) <= 1e-12 * scale), got - expected
+    # And the map itself, by central differences (step 1e-6 relative: rounding ~1e-10).
+    numeric = numerical_jacobian(lambda x: np.array(closure.physical(x).as_array()), q)
+    assert np.all(np.abs(got - numeric) <= 1e-7 * scale), got - numeric
