@@ -231,14 +231,20 @@ def score_sums(
                     for k in range(n):
                         ga[k] += c * lr[k] * rj[k]
     h = np.empty((p, n + span))
-    for a in range(p):
+    head = min(span + 1, n)
+    for a in range(p):  # three loops without a branch: filling, full window, draining
         ga, ha = g[a], h[a]
         acc = 0.0
-        for k in range(n + span):
-            if k < n:
-                acc += ga[k]
-            if k > span:
-                acc -= ga[k - span - 1]
+        for k in range(head):
+            acc += ga[k]
+            ha[k] = acc
+        for k in range(head, span + 1):  # a record shorter than the window
+            ha[k] = acc
+        for k in range(span + 1, n):
+            acc += ga[k] - ga[k - span - 1]
+            ha[k] = acc
+        for k in range(max(n, span + 1), n + span):
+            acc -= ga[k - span - 1]
             ha[k] = acc
     return h
 

@@ -77,8 +77,9 @@ def test_products_with_and_without_weights(rng: np.random.Generator) -> None:
     assert_allclose(kernels.products(x, z, weight), (x * weight) @ z.T, rtol=1e-10)
 
 
-def test_score_sums_are_moving_sums_of_the_score(rng: np.random.Generator) -> None:
-    n, span = 800, 9
+@pytest.mark.parametrize(("n", "span"), [(800, 9), (5, 9), (10, 9)])
+def test_score_sums_are_moving_sums_of_the_score(rng: np.random.Generator, n: int, span: int) -> None:
+    """Also for a record no longer than the window."""
     C = rng.standard_normal((2, 4, 5))
     lags = rng.standard_normal((5, n))
     resid = rng.standard_normal((2, n))
