@@ -15,7 +15,6 @@ process pays the compilation once per machine, not once per start.
 from __future__ import annotations
 
 import cmath
-from typing import Any
 
 import numba
 import numpy as np
@@ -23,7 +22,6 @@ from numpy.typing import NDArray
 
 __all__ = [
     "allpole",
-    "inv",
     "iv_blocks",
     "model_pass",
     "normal_equations",
@@ -32,7 +30,6 @@ __all__ = [
     "residual_var",
     "score_sums",
     "signal_summary",
-    "solve",
     "sriv_pass",
     "window_products",
     "zoh_jacobian",
@@ -632,20 +629,37 @@ def normal_equations(
     """
     n_theta, p = T.shape
     rows = gram.shape[1]
-    values = np.append(-theta, 1.0)
     M = np.zeros(2 * n_theta * rows)
     for e in range(flat.size):
-        M[flat[e]] = values[source[e]]
+        M[flat[e]] = -theta[source[e]] if source[e] < n_theta else 1.0
     M = M.reshape((2, n_theta, rows))
-    C = np.empty((2, p, rows))
+    C = np.zeros((2, p, rows))
     info = np.zeros((p, p))
     grad = np.zeros(p)
-    Tt = np.ascontiguousarray(T.T)
-    for j in range(2):
-        Cj = Tt @ np.ascontiguousarray(M[j])
-        C[j] = Cj
-        info += weights[j] * (Cj @ np.ascontiguousarray(gram[j]) @ Cj.T)
-        grad += weights[j] * (Cj @ np.ascontiguousarray(lag_resid[:, j]))
+    for j in range(2):  # small loops: they compile in a fraction of the time of matmul
+        for a in range(p):
+            for r in range(rows):
+                acc = 0.0
+                for t in range(n_theta):
+                    acc += T[t, a] * M[j, t, r]
+                C[j, a, r] = acc
+        CG = np.zeros((p, rows))
+        for a in range(p):
+            for r in range(rows):
+                acc = 0.0
+                for s in range(rows):
+                    acc += C[j, a, s] * gram[j, s, r]
+                CG[a, r] = acc
+            acc = 0.0
+            for r in range(rows):
+                acc += C[j, a, r] * lag_resid[r, j]
+            grad[a] += weights[j] * acc
+        for a in range(p):
+            for c in range(p):
+                acc = 0.0
+                for r in range(rows):
+                    acc += CG[a, r] * C[j, c, r]
+                info[a, c] += weights[j] * acc
     return C, info, grad
 
 
@@ -674,35 +688,3 @@ def iv_blocks(
         for c in range(width):
             out[c] += weights[j] * G[gather[j, c]] * gather_sign[j, c]
     return out
-
-
-@_jit
-def _solve(a: Array, b: Array) -> NDArray[np.floating[Any]]:  # pragma: no cover - compiled
-    return np.linalg.solve(a, b)
-
-
-@_jit
-def _inv(a: Array) -> NDArray[np.floating[Any]]:  # pragma: no cover - compiled
-    return np.linalg.inv(a)
-
-
-def solve(a: Array, b: Array) -> Array:
-    """``numpy.linalg.solve`` of the estimators' small systems without numpy's call overhead.
-
-    The same LAPACK routine; a matrix that it refuses (singular, or with non-finite entries)
-    goes to numpy itself, so that errors and NaN propagation are numpy's.
-    """
-    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
-    try:
-        return np.asarray(_solve(a, b), dtype=float)
-    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
-        return np.asarray(np.linalg.solve(a, b), dtype=float)
-
-
-def inv(a: Array) -> Array:
-    """``numpy.linalg.inv`` of a small matrix (see `solve`)."""
-    a = np.ascontiguousarray(a, dtype=float)
-    try:
-        return np.asarray(_inv(a), dtype=float)
-    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
-        return np.asarray(np.linalg.inv(a), dtype=float)

@@ -39,7 +39,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.identification.kernels import inv, model_pass, normal_equations, products, score_sums, solve
+from actuator.identification.kernels import model_pass, normal_equations, products, score_sums
+from actuator.identification.small_linalg import inv, solve
 from actuator.identification.zoh_map import theta as _theta
 from actuator.identification.zoh_map import theta_jacobian as _theta_jacobian
 

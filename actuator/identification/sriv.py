@@ -29,13 +29,12 @@ from numpy.typing import NDArray
 
 from actuator.identification.kernels import (
     allpole,
-    inv,
     iv_blocks,
     observed_var,
-    solve,
     sriv_pass,
     window_products,
 )
+from actuator.identification.small_linalg import inv, solve
 
 __all__ = ["SrivResult", "arx", "sriv"]
 
