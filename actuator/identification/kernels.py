@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "allpole",
+    "gram",
     "iv_blocks",
     "model_pass",
     "normal_equations",
@@ -95,6 +96,33 @@ def products(x: Array, z: Array, weight: Array) -> Array:  # pragma: no cover - 
                     for k in range(start, stop):
                         acc += x[a, k] * z[c, k]
                 out[a, c] += acc
+    return out
+
+
+@_fast
+def gram(x: Array, weight: Array) -> Array:  # pragma: no cover - compiled
+    """``sum_k x[:, k] x[:, k]' weight[k]`` (``weight`` empty: all 1), shape (rows, rows).
+
+    `products` of ``x`` with itself, each distinct entry once.
+    """
+    rows, n = x.shape
+    out = np.zeros((rows, rows))
+    weighted = weight.size > 0
+    for start in range(0, n, _BLOCK):
+        stop = min(start + _BLOCK, n)
+        for a in range(rows):
+            for c in range(a, rows):
+                acc = 0.0
+                if weighted:
+                    for k in range(start, stop):
+                        acc += x[a, k] * x[c, k] * weight[k]
+                else:
+                    for k in range(start, stop):
+                        acc += x[a, k] * x[c, k]
+                out[a, c] += acc
+    for a in range(rows):
+        for c in range(a):
+            out[a, c] = out[c, a]
     return out
 
 
@@ -178,17 +206,17 @@ def model_pass(
                 complete = False
             resid[j, k] = r
         stats[j, 0], stats[j, 1], stats[j, 2] = count, total, squares
-    gram = np.zeros((2, rows, rows))
+    grams = np.zeros((2, rows, rows))
     lag_resid = np.zeros((rows, 2))
     if want_lags:
         lag_resid = products(lags, resid, np.empty(0))
         if complete:
-            g = products(lags, lags, np.empty(0))
-            gram[0], gram[1] = g, g
+            g = gram(lags, np.empty(0))
+            grams[0], grams[1] = g, g
         else:
             for j in range(2):
-                gram[j] = products(lags, lags, observed[j].astype(np.float64))
-    return yhat, resid, lags, gram, lag_resid, stats
+                grams[j] = gram(lags, observed[j].astype(np.float64))
+    return yhat, resid, lags, grams, lag_resid, stats
 
 
 @_fast

@@ -39,7 +39,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from actuator.identification.kernels import model_pass, normal_equations, products, score_sums
+from actuator.identification.kernels import gram, model_pass, normal_equations, products, score_sums
 from actuator.identification.small_linalg import inv, solve
 from actuator.identification.zoh_map import theta as _theta
 from actuator.identification.zoh_map import theta_jacobian as _theta_jacobian
@@ -145,7 +145,7 @@ class _Sensitivity:
         """
         span = score_lags(self.lags.shape[1])
         h = score_sums(self.C, self.lags, np.ascontiguousarray(resid), np.asarray(weights, dtype=float), span)
-        return np.asarray(products(h, h, np.empty(0)) / (span + 1.0), dtype=float)
+        return np.asarray(gram(h, np.empty(0)) / (span + 1.0), dtype=float)
 
     def dense(self) -> Array:
         """``Sz`` itself, shape (2, p, n), zero at the missing samples."""
@@ -402,7 +402,7 @@ def _newey_west(g: Array) -> Array:
     # h(k) = g(k) + .. + g(k - L) over the full overlap: one product instead of L + 1.
     p, n = g.shape
     h = score_sums(np.eye(p)[None], np.ascontiguousarray(g), np.ones((1, n)), np.ones(1), lags)
-    return np.asarray(products(h, h, np.empty(0)) / (lags + 1.0), dtype=float)
+    return np.asarray(gram(h, np.empty(0)) / (lags + 1.0), dtype=float)
 
 
 def friction_score(

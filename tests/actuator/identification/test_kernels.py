@@ -75,6 +75,8 @@ def test_products_with_and_without_weights(rng: np.random.Generator) -> None:
     weight = rng.random(1000)
     assert_allclose(kernels.products(x, z, np.empty(0)), x @ z.T, rtol=1e-10)
     assert_allclose(kernels.products(x, z, weight), (x * weight) @ z.T, rtol=1e-10)
+    assert_allclose(kernels.gram(x, np.empty(0)), x @ x.T, rtol=1e-10)
+    assert_allclose(kernels.gram(x, weight), (x * weight) @ x.T, rtol=1e-10)
 
 
 @pytest.mark.parametrize(("n", "span"), [(800, 9), (5, 9), (10, 9)])
