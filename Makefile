@@ -3,10 +3,11 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+KERNELS := $(VENV)/.kernels-compiled
 
 .PHONY: setup demo serve test lint typecheck pytest frontend frontend-test bench figures screenshots lock clean
 
-setup: $(STAMP)
+setup: $(STAMP) $(KERNELS)
 
 # The venv is rebuilt from the lock file whenever the lock or pyproject changes.
 $(STAMP): requirements.lock pyproject.toml
@@ -16,6 +17,13 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --require-hashes -r requirements.lock
 	$(BIN)/pip install --quiet --no-deps -e .
 	@touch $(STAMP)
+
+# The estimators' compiled kernels (numba, cached beside their module): compiled here, once per
+# change of their source, so that neither the demo's first analysis nor the first test waits.
+$(KERNELS): $(STAMP) actuator/identification/kernels.py
+	@echo "compiling the estimators' kernels (numba; once per change of actuator/identification/kernels.py)"
+	$(BIN)/python -c "from actuator.identification.compile import compile_kernels; print(f'{compile_kernels():.1f} s')"
+	@touch $(KERNELS)
 
 # DEMO_ARGS: options of ema demo (bench/demo_startup.py passes its own data folder and port).
 demo: setup frontend

@@ -35,7 +35,6 @@ __all__ = [
     "window_products",
     "zoh_jacobian",
     "zoh_theta",
-    "zoh_values",
 ]
 
 Array = NDArray[np.float64]
@@ -495,7 +494,7 @@ def observed_var(x: Array, observed: Mask) -> Array:  # pragma: no cover - compi
 
 
 @_jit
-def zoh_values(
+def _zoh_values(
     q: NDArray[np.complex128], dt: float, gain: float, tau: complex, has_tau: bool
 ) -> tuple[bool, NDArray[np.complex128]]:  # pragma: no cover - compiled
     """`actuator.identification.zoh_map.theta` at ``q`` (complex for a complex step), by the
@@ -556,8 +555,8 @@ def zoh_values(
 def zoh_theta(
     q: Array, dt: float, gain: float, tau: float, has_tau: bool
 ) -> tuple[bool, Array]:  # pragma: no cover - compiled
-    """The discrete coefficients at a real ``q`` (`zoh_values`), ``(ok, theta)``."""
-    ok, values = zoh_values(q.astype(np.complex128), dt, gain, complex(tau), has_tau)
+    """The discrete coefficients at a real ``q`` (`_zoh_values`), ``(ok, theta)``."""
+    ok, values = _zoh_values(q.astype(np.complex128), dt, gain, complex(tau), has_tau)
     return ok, values.real.copy()
 
 
@@ -565,7 +564,7 @@ def zoh_theta(
 def zoh_jacobian(
     q: Array, dt: float, gain: float, free: NDArray[np.intp], tau: float, has_tau: bool
 ) -> tuple[bool, Array]:  # pragma: no cover - compiled
-    """``d theta / d (log q_free, tau)`` by complex steps of 1e-20 (`zoh_values`), ``(ok, T)``."""
+    """``d theta / d (log q_free, tau)`` by complex steps of 1e-20 (`_zoh_values`), ``(ok, T)``."""
     h = 1e-20
     step = cmath.exp(1j * h)
     n_free = free.size
@@ -574,12 +573,12 @@ def zoh_jacobian(
     for c in range(n_free):
         qc = base.copy()
         qc[free[c]] *= step
-        ok, values = zoh_values(qc, dt, gain, complex(tau), has_tau)
+        ok, values = _zoh_values(qc, dt, gain, complex(tau), has_tau)
         if not ok:
             return False, T
         T[:, c] = values.imag / h
     if has_tau:
-        ok, values = zoh_values(base, dt, gain, complex(tau, h), has_tau)
+        ok, values = _zoh_values(base, dt, gain, complex(tau, h), has_tau)
         if not ok:
             return False, T
         T[:, n_free] = values.imag / h

@@ -77,7 +77,7 @@ def theta_jacobian(
 
     Complex-step differentiation: the ZOH map is analytic, so ``Im theta(q e^{ih}) / h`` is the
     derivative to machine precision with one evaluation per coordinate and no cancellation,
-    provided that the evaluation is exactly real at a real ``q`` (`kernels.zoh_values` keeps
+    provided that the evaluation is exactly real at a real ``q`` (`kernels.zoh_theta` keeps
     complex poles in real form for that).
 
     Parameters
