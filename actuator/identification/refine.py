@@ -97,30 +97,38 @@ def _chain(theta: Array, T: Array, n_in: int) -> Array:
     ``C_j L`` with ``C_j = T' M_j``; with ``T = I``, ``S`` itself. Everything the refinement
     needs of them is a product with ``L`` (`_Sensitivity`), so ``C`` is all that is kept.
     """
+    return np.asarray(np.matmul(T.T, _lag_map(theta, n_in)), dtype=float)
+
+
+def _lag_map(theta: Array, n_in: int) -> Array:
+    """``M_j``, the sparse map from the lag rows to ``d yhat_j / d theta``, shape (2, len(theta), 5 n_in)."""
     flat, source = _chain_layout(n_in)
     M = np.zeros((2, theta.size, len(_LAGS) * n_in))
     M.ravel()[flat] = np.append(-theta, 1.0)[source]
-    return np.asarray(np.matmul(T.T, M), dtype=float)
+    return M
 
 
 @dataclass(frozen=True)
 class _Sensitivity:
     """The output sensitivities ``Sz_j = C_j L`` in factored form, with the missing samples.
 
-    ``C`` (2, p, 5 n_in) from `_chain`, ``lags`` the lag rows ``L`` (5 n_in, n) and ``observed``
-    (2, n) booleans or None. ``gram[j] = L D_j L'`` (``D_j`` the samples of output j that were
-    measured), so that ``sum_k Sz_j(k) Sz_j(k)' = C_j gram_j C_j'`` costs a 5 x 5 product.
+    ``C = T' M`` (2, p, 5 n_in) from `_chain` (``theta`` and ``T`` are kept for `_lag_map`),
+    ``lags`` the lag rows ``L`` (5 n_in, n) and ``observed`` (2, n) booleans or None.
+    ``gram[j] = L D_j L'`` (``D_j`` the samples of output j that were measured), so that
+    ``sum_k Sz_j(k) Sz_j(k)' = C_j gram_j C_j'`` costs a 5 x 5 product.
     """
 
     C: Array
     lags: Array
     observed: Mask | None
     gram: Array
+    theta: Array
+    T: Array
 
     @classmethod
-    def at(cls, C: Array, point: _Pass, observed: Mask | None) -> _Sensitivity:
-        """The sensitivities of the pass ``point`` in the coordinates of ``C``."""
-        return cls(C, point.lags, observed, point.gram)
+    def at(cls, C: Array, point: _Pass, observed: Mask | None, theta: Array, T: Array) -> _Sensitivity:
+        """The sensitivities of the pass ``point`` at ``theta`` in the coordinates of ``T``."""
+        return cls(C, point.lags, observed, point.gram, theta, T)
 
     def information(self, weights: Array) -> Array:
         """``sum_j w_j Sz_j Sz_j'``, shape (p, p)."""
@@ -140,12 +148,14 @@ class _Sensitivity:
     def score_covariance(self, resid: Array, weights: Array) -> Array:
         """Newey-West covariance of the score ``sum_k sum_j w_j Sz_j(k) r_j(k)``, shape (p, p).
 
-        The per-sample score and its moving sums are one compiled pass (`kernels.score_sums`);
-        see `_newey_west`.
+        The per-sample score and its moving sums are one compiled pass (`kernels.score_sums`),
+        taken in the coordinates of ``theta`` through the sparse ``M_j`` (a dozen products per
+        sample instead of fifty) and brought to those of ``T`` after: see `_newey_west`.
         """
         span = score_lags(self.lags.shape[1])
-        h = score_sums(self.C, self.lags, np.ascontiguousarray(resid), np.asarray(weights, dtype=float), span)
-        return np.asarray(gram(h, np.empty(0)) / (span + 1.0), dtype=float)
+        M = _lag_map(self.theta, self.lags.shape[0] // len(_LAGS))
+        h = score_sums(M, self.lags, np.ascontiguousarray(resid), np.asarray(weights, dtype=float), span)
+        return np.asarray(self.T.T @ gram(h, np.empty(0)) @ self.T / (span + 1.0), dtype=float)
 
     def dense(self) -> Array:
         """``Sz`` itself, shape (2, p, n), zero at the missing samples."""
@@ -315,7 +325,7 @@ def refine(
         T = _theta_jacobian(q, dt, amplifier_gain, free, tau)
         # d yhat / d (log q_free, tau) and the normal equations, from the pass's moments
         C, normal, grad = normal_equations(theta, T, *_chain_layout(n_in), at.gram, at.lag_resid, 1.0 / var)
-        sens = _Sensitivity.at(C, at, observed)
+        sens = _Sensitivity.at(C, at, observed, theta, T)
         fresh = True
         step = solve(normal, grad)
         # Trust region: no coordinate moves by more than a factor e^0.5 in one step, so that a
@@ -344,7 +354,7 @@ def refine(
         fresh = False
         var = np.maximum(at.var, 1e-300)
     if not fresh:  # the iteration limit: the sensitivities of the last point, with the last Jacobian
-        sens = _Sensitivity.at(_chain(theta, T, n_in), at, observed)
+        sens = _Sensitivity.at(_chain(theta, T, n_in), at, observed, theta, T)
     # The information matrix of the last step; the final step moved q by far less than its std.
     bread = inv(normal)
     cov_z = bread @ sens.score_covariance(end.resid, 1.0 / var) @ bread
