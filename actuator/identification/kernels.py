@@ -169,7 +169,11 @@ def model_pass(
     rows = 5 * n_in if want_lags else 0
     yhat = np.zeros((2, n))
     lags = np.zeros((rows, n))
+    resid = np.empty((2, n))
+    c0 = c1 = 0
+    s0 = s1 = q0 = q1 = 0.0  # residual sums and squares where measured, taken in the last loop
     for m in range(n_in):
+        last = m == n_in - 1  # yhat(k) is complete in the last input's loop
         b00, b01, b10, b11 = b[m, 0, 0], b[m, 0, 1], b[m, 1, 0], b[m, 1, 1]
         v1 = v2 = 0.0  # v(k-1), v(k-2)
         w1 = w2 = w3 = w4 = 0.0  # w(k-1) .. w(k-4)
@@ -181,30 +185,30 @@ def model_pass(
                 lags[row + 2, k] = w4
                 lags[row + 3, k] = v1
                 lags[row + 4, k] = v2
-            yhat[0, k] += b00 * v1 + b01 * v2
-            yhat[1, k] += b10 * v1 + b11 * v2
+            y0 = yhat[0, k] + b00 * v1 + b01 * v2
+            y1 = yhat[1, k] + b10 * v1 + b11 * v2
+            yhat[0, k], yhat[1, k] = y0, y1
+            if last:
+                r0 = r1 = 0.0
+                if observed[0, k]:
+                    r0 = y[0, k] - y0
+                    c0 += 1
+                    s0 += r0
+                    q0 += r0 * r0
+                if observed[1, k]:
+                    r1 = y[1, k] - y1
+                    c1 += 1
+                    s1 += r1
+                    q1 += r1 * r1
+                resid[0, k], resid[1, k] = r0, r1
             v = inputs[m, k] - a1 * v1 - a2 * v2
             w = v - a1 * w1 - a2 * w2
             v2, v1 = v1, v
             w4, w3, w2, w1 = w3, w2, w1, w
-    resid = np.empty((2, n))
     stats = np.zeros((2, 3))
-    complete = True
-    for j in range(2):
-        count = 0
-        total = 0.0
-        squares = 0.0
-        for k in range(n):
-            if observed[j, k]:
-                r = y[j, k] - yhat[j, k]
-                count += 1
-                total += r
-                squares += r * r
-            else:
-                r = 0.0
-                complete = False
-            resid[j, k] = r
-        stats[j, 0], stats[j, 1], stats[j, 2] = count, total, squares
+    stats[0, 0], stats[0, 1], stats[0, 2] = c0, s0, q0
+    stats[1, 0], stats[1, 1], stats[1, 2] = c1, s1, q1
+    complete = c0 == n and c1 == n
     grams = np.zeros((2, rows, rows))
     lag_resid = np.zeros((rows, 2))
     if want_lags:
@@ -276,8 +280,8 @@ def score_sums(
 @_jit
 def sriv_pass(
     u: Array, measured: Array, observed: Mask, a: Array, b: Array, nk: int, padded: Array
-) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
-    """One SRIV iteration's series: fills the workspace and returns the auxiliary model.
+) -> Array:  # pragma: no cover - compiled
+    """One SRIV iteration's series: fills the workspace and returns the residual variances.
 
     ``v = u / A`` and the auxiliary-model outputs ``x_j = B_j v``; a missing ``y_j(k)`` is
     replaced by ``x_j(k)`` (`actuator.identification.sriv`); then the prefiltered series
@@ -303,18 +307,13 @@ def sriv_pass(
 
     Returns
     -------
-    xs : ndarray, shape (n_out, n)
-        The auxiliary-model outputs ``x_j``.
-    filled : ndarray, shape (n_out, n)
-        The outputs with the missing samples replaced by ``x_j``.
     noise_var : ndarray, shape (n_out,)
-        Variance of ``y_j - x_j`` over the measured samples (`observed_var`).
+        Variance of ``y_j - x_j`` over the measured samples.
     """
     if a.size == 2 and b.shape[1] == 2 and nk == 1 and measured.shape[0] == 2:
-        xs, filled = _sriv_pass_2221(u, measured, observed, a[0], a[1], b, padded)
-    else:
-        xs, filled = _sriv_pass_any(u, measured, observed, a, b, nk, padded)
-    return xs, filled, residual_var(filled, xs, observed)
+        return _sriv_pass_2221(u, measured, observed, a[0], a[1], b, padded)
+    xs, filled = _sriv_pass_any(u, measured, observed, a, b, nk, padded)
+    return residual_var(filled, xs, observed)
 
 
 @_jit
@@ -426,16 +425,17 @@ def window_products(
 @_jit
 def _sriv_pass_2221(
     u: Array, measured: Array, observed: Mask, a1: float, a2: float, b: Array, padded: Array
-) -> tuple[Array, Array]:  # pragma: no cover - compiled
+) -> Array:  # pragma: no cover - compiled
     """`sriv_pass` for the analysis' model (second order, two numerator lags from a delay of
-    one sample, two outputs), with every lag in a register: the same arithmetic, 4x faster."""
+    one sample, two outputs), with every lag in a register and the residual sums taken in the
+    same loop: the same arithmetic, several times faster."""
     n = u.size
     pad = padded.shape[1] - n
-    xs = np.empty((2, n))
-    filled = np.empty((2, n))
     b00, b01, b10, b11 = b[0, 0], b[0, 1], b[1, 0], b[1, 1]
     v1 = v2 = w1 = w2 = 0.0  # v = u / A and w = v / A, one and two samples back
     f01 = f02 = f11 = f12 = 0.0  # y_0 / A and y_1 / A, one and two samples back
+    c0 = c1 = 0
+    s0 = s1 = q0 = q1 = 0.0  # sums and squares of the residuals y_j - x_j where measured
     for k in range(n):
         x0 = b00 * v1 + b01 * v2
         x1 = b10 * v1 + b11 * v2
@@ -444,16 +444,31 @@ def _sriv_pass_2221(
         v = u[k] - a1 * v1 - a2 * v2
         w = v - a1 * w1 - a2 * w2
         padded[0, pad + k] = v
-        y0 = measured[0, k] if observed[0, k] else x0
-        y1 = measured[1, k] if observed[1, k] else x1
-        xs[0, k], xs[1, k], filled[0, k], filled[1, k] = x0, x1, y0, y1
+        y0, y1 = x0, x1
+        if observed[0, k]:
+            y0 = measured[0, k]
+            r = y0 - x0
+            c0 += 1
+            s0 += r
+            q0 += r * r
+        if observed[1, k]:
+            y1 = measured[1, k]
+            r = y1 - x1
+            c1 += 1
+            s1 += r
+            q1 += r * r
         f0 = y0 - a1 * f01 - a2 * f02
         f1 = y1 - a1 * f11 - a2 * f12
         padded[2, pad + k] = f0
         padded[4, pad + k] = f1
         v2, v1, w2, w1 = v1, v, w1, w
         f02, f01, f12, f11 = f01, f0, f11, f1
-    return xs, filled
+    out = np.zeros(2)
+    if c0:
+        out[0] = max(q0 / c0 - (s0 / c0) ** 2, 0.0)
+    if c1:
+        out[1] = max(q1 / c1 - (s1 / c1) ** 2, 0.0)
+    return out
 
 
 @_jit

@@ -307,7 +307,7 @@ def sriv(
     for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         # One compiled pass: x_j = B_j (u/A), the missing samples of y_j from it, and the
         # prefiltered series u/A, B_j (u/A^2) and y_j/A into the workspace.
-        _, _, noise_var = sriv_pass(u, measured, observed, a, b, nk, work.padded)
+        noise_var = sriv_pass(u, measured, observed, a, b, nk, work.padded)
         weights = 1.0 / np.maximum(noise_var, 1e-300)
         new, info = work.solve(weights, rows)
         new = np.concatenate([_stabilise(new[:na]), new[na:]])
@@ -318,5 +318,5 @@ def sriv(
             converged = True
             break
     # The noise of the converged model: one more pass (it also rewrites the workspace, unused now).
-    _, _, noise_var = sriv_pass(u, measured, observed, a, b, nk, work.padded)
+    noise_var = sriv_pass(u, measured, observed, a, b, nk, work.padded)
     return SrivResult(a, b, inv(info), noise_var, iterations, converged)

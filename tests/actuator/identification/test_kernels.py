@@ -138,19 +138,31 @@ def test_window_products_are_the_lag_matrix_gram(rng: np.random.Generator) -> No
     assert_allclose(got, ((K * weight) @ K.T)[first, second], rtol=1e-10)
 
 
-def test_the_specialised_sriv_pass_is_the_generic_one(rng: np.random.Generator) -> None:
+def test_the_sriv_pass_is_its_filters(rng: np.random.Generator) -> None:
+    """The pass specialised for the analysis' model and the generic one against lfilter."""
     n = 900
     u = rng.standard_normal(n)
     y = rng.standard_normal((2, n))
     observed = rng.random((2, n)) > 0.03
     measured = np.where(observed, y, 0.0)
     a, b = np.array([-1.6, 0.68]), rng.standard_normal((2, 2))
-    fast_pad, any_pad = np.zeros((5, n + 2)), np.zeros((5, n + 2))
-    fast = kernels.sriv_pass(u, measured, observed, a, b, 1, fast_pad)
-    generic = kernels._sriv_pass_any(u, measured, observed, a, b, 1, any_pad)
-    for got, want in zip(fast[:2], generic, strict=True):
-        assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
-    assert_allclose(fast_pad, any_pad, rtol=0, atol=1e-12 * np.abs(any_pad).max())
-    x, filled = generic
-    assert_allclose(filled, np.where(observed, y, x))
-    assert_allclose(fast[2], [np.var((y[j] - x[j])[observed[j]]) for j in range(2)], rtol=1e-10)
+    den = np.r_[1.0, a]
+    v = signal.lfilter([1.0], den, u)
+    x = np.vstack([signal.lfilter(np.r_[0.0, b[j]], [1.0], v) for j in range(2)])
+    filled = np.where(observed, y, x)  # the missing samples from the auxiliary model
+    expected = np.zeros((5, n + 2))
+    expected[0, 2:] = v
+    for j in range(2):
+        expected[1 + 2 * j, 2:] = signal.lfilter(np.r_[0.0, b[j]], [1.0], signal.lfilter([1.0], den, v))
+        expected[2 + 2 * j, 2:] = signal.lfilter([1.0], den, filled[j])
+    want_var = [np.var((y[j] - x[j])[observed[j]]) for j in range(2)]
+    for name in ("sriv_pass", "_sriv_pass_any"):
+        padded = np.zeros((5, n + 2))
+        if name == "sriv_pass":
+            noise_var = kernels.sriv_pass(u, measured, observed, a, b, 1, padded)
+        else:
+            noise_var = kernels.residual_var(
+                filled, *kernels._sriv_pass_any(u, measured, observed, a, b, 1, padded)[:1], observed
+            )
+        assert_allclose(padded, expected, rtol=0, atol=1e-11 * np.abs(expected).max(), err_msg=name)
+        assert_allclose(noise_var, want_var, rtol=1e-10, err_msg=name)
