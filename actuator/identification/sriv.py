@@ -17,6 +17,8 @@ iteration, a function of u only (the E-step of EM, not an interpolation of the d
 equations whose target is missing are left out, and the noise variances come from the observed
 samples. SRIV is the start of the maximum-likelihood refinement (`actuator.identification.refine`), which uses
 the observed samples only.
+
+Each iteration's filters run in one compiled pass over the record (`kernels.sriv_pass`).
 """
 
 from __future__ import annotations
@@ -139,7 +141,8 @@ class _Workspace:
 
     Row 0 holds uf, rows 1, 3, .. the prefiltered auxiliary-model outputs xf_j, rows 2, 4, .. the
     prefiltered outputs yf_j, each after ``pad`` zeros (the system starts from rest). Every lag
-    is then a window of this one array: the lag matrix is one gather, not a copy per lag.
+    is then a window of this one array, and every entry of the lag matrix's Gram matrix a dot
+    product of two windows (`kernels.window_products`): the lag matrix is never copied.
     """
 
     def __init__(self, n: int, na: int, nb: int, nk: int, n_out: int) -> None:
