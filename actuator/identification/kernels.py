@@ -4,9 +4,12 @@ A second-order recursion such as ``v(k) = u(k) - a1 v(k-1) - a2 v(k-2)`` is seri
 only hand it to ``scipy.signal.lfilter`` one filter at a time, with every intermediate series
 written out and read back for the next step. Here one loop over the samples runs every filter of
 a pass (``u / A``, ``u / A^2``, ``y / A``, the numerators) with the lags held in registers, and
-writes only what the caller needs. The arithmetic is the estimators' own, so the results are
+writes only what the caller needs, down to the sums the next step needs. Beside the passes: the
+closed-form ZOH map and its complex-step Jacobian on scalars (`zoh_theta`, `zoh_jacobian`), the
+small algebra of each step (`normal_equations`, `iv_blocks`) and the raw signals' summary for the
+acceptance rules (`signal_summary`). The arithmetic is the estimators' own, so the results are
 theirs to rounding (`tests/actuator/identification/test_reference.py` holds them to the frozen
-numpy code).
+numpy code, `test_kernels.py` each kernel to lfilter and numpy).
 
 Compiled on first use and cached beside this file (``__pycache__``, or ``NUMBA_CACHE_DIR``), so a
 process pays the compilation once per machine, not once per start.
