@@ -204,7 +204,7 @@ def output_sensitivities(theta: Array, u: Array) -> tuple[Array, Array]:
     S : ndarray, shape (2, 6, n)
         ``S[j, m, k] = d yhat_j(k) / d theta_m`` (one contiguous row per coefficient).
     """
-    u = np.atleast_2d(np.asarray(u, dtype=float))
+    u = np.ascontiguousarray(np.atleast_2d(np.asarray(u, dtype=float)))
     n_in = (theta.size - 2) // 4
     at = _pass(theta, u, np.zeros((2, u.shape[1])), np.ones((2, u.shape[1]), dtype=bool))
     S = np.matmul(_chain(theta, np.eye(theta.size), n_in), at.lags)
@@ -302,8 +302,11 @@ def refine(
         one standard deviation) falls below this.
     """
     free = np.ones(5, dtype=bool) if fixed is None else ~np.asarray(fixed, dtype=bool)
-    inputs = np.atleast_2d(u) if torque_shape is None else np.vstack([u, torque_shape])
-    y = np.asarray(y, dtype=float)
+    # Contiguous arrays: the compiled passes are compiled (and cached) for that layout only.
+    inputs = np.ascontiguousarray(
+        np.atleast_2d(u) if torque_shape is None else np.vstack([u, torque_shape]), dtype=float
+    )
+    y = np.ascontiguousarray(y, dtype=float)
     observed: Mask | None = np.isfinite(y)
     assert observed is not None
     if observed.all():
@@ -453,7 +456,8 @@ def friction_score(
     torque = np.concatenate([theta[:2], theta[6:10]])
     # Against zero outputs the pass's residuals are -ys, zero at the missing samples (which carry
     # no information), and its squares sum_k ys_j(k)^2 over the measured ones.
-    response = _pass(torque, torque_shape[None, :], np.zeros((2, torque_shape.size)), seen, want_lags=False)
+    shape = np.ascontiguousarray(torque_shape, dtype=float)[None, :]
+    response = _pass(torque, shape, np.zeros((2, torque_shape.size)), seen, want_lags=False)
     ys = -response.resid
     resid = y - fit.yhat
     if fit.observed is not None:

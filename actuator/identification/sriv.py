@@ -197,8 +197,9 @@ def arx(u: Array, y: Array, na: int = 2, nb: int = 2, nk: int = 1) -> SrivResult
 
     Outputs may hold NaN (missing samples): the equations that involve one are left out.
     """
-    u = np.asarray(u, dtype=float)
-    ys = np.atleast_2d(np.asarray(y, dtype=float))
+    # Contiguous arrays: the compiled passes are compiled (and cached) for that layout only.
+    u = np.ascontiguousarray(u, dtype=float)
+    ys = np.ascontiguousarray(np.atleast_2d(np.asarray(y, dtype=float)))
     n_out = ys.shape[0]
     observed = np.isfinite(ys)
     if not observed.all():
@@ -293,8 +294,9 @@ def sriv(
     >>> np.round(r.theta, 9).tolist()
     [-0.8, 0.5]
     """
-    u = np.asarray(u, dtype=float)
-    ys = np.atleast_2d(np.asarray(y, dtype=float))
+    # Contiguous arrays: the compiled passes are compiled (and cached) for that layout only.
+    u = np.ascontiguousarray(u, dtype=float)
+    ys = np.ascontiguousarray(np.atleast_2d(np.asarray(y, dtype=float)))
     n_out = ys.shape[0]
     observed = np.isfinite(ys)
     complete = bool(observed.all())

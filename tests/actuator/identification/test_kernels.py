@@ -166,3 +166,21 @@ def test_the_sriv_pass_is_its_filters(rng: np.random.Generator) -> None:
             )
         assert_allclose(padded, expected, rtol=0, atol=1e-11 * np.abs(expected).max(), err_msg=name)
         assert_allclose(noise_var, want_var, rtol=1e-10, err_msg=name)
+
+
+def test_strided_records_use_the_compiled_passes_as_they_are() -> None:
+    """Columns of a table (strided views) give the same analysis as contiguous arrays, without a
+    compilation for another memory layout (seconds each, at the first such record)."""
+    from actuator.identification.analysis import analyze
+    from actuator.identification.perturbation import run_test
+    from actuator.model.params import REFERENCE
+
+    test = run_test(REFERENCE, rate_hz=1000.0, seed=7)
+    contiguous = analyze(test.u, test.i, test.w, 1000.0)
+    compiled = {
+        name: len(getattr(kernels, name).signatures) for name in ("model_pass", "sriv_pass", "signal_summary")
+    }
+    table = np.column_stack([test.u, test.i, test.w])  # columns of a C array: stride of 3 samples
+    strided = analyze(table[:, 0], table[:, 1], table[:, 2], 1000.0)
+    assert strided.parameters == contiguous.parameters and strided.std == contiguous.std
+    assert {name: len(getattr(kernels, name).signatures) for name in compiled} == compiled
