@@ -155,12 +155,26 @@ describe("actuator page", () => {
     // hover: time, value ± std, the baseline, the status
     await page.locator("[data-testid=trend-D] .u-over").scrollIntoViewIfNeeded();
     const box = await page.locator("[data-testid=trend-D] .u-over").boundingBox();
-    await page.mouse.move(box.x + box.width * 0.5, box.y + box.height / 2);
-    // uPlot moves its cursor on the next frame: wait for the readout, then read it (read at once,
-    // it was empty in one run of a fresh clone)
-    await page.waitForFunction(() => (document.querySelector("[data-testid=readout-D]")?.textContent ?? "").trim() !== "");
-    const readout = (await page.textContent("[data-testid=readout-D]")).replace(/\s/g, " ");
-    assert.match(readout, /^\d+ \w{3} \d{4} \d\d:\d\d UTC: [+−-]?\d+\.\d % ± \d+\.\d % · baseline \d.* ×10⁻⁴ N·m·s\/rad · (ok|watch|alarm)$/, readout);
+    // uPlot moves its cursor on the next frame, and a plot that is built again after the reload
+    // (its data completed) starts with an empty readout: hover until the readout holds a
+    // complete text, at most five times, reading it in the same step as the check (two fresh
+    // clones read it empty, once at once and once right after a non-empty wait)
+    const pattern = /^\d+ \w{3} \d{4} \d\d:\d\d UTC: [+−-]?\d+\.\d % ± \d+\.\d % · baseline \d.* ×10⁻⁴ N·m·s\/rad · (ok|watch|alarm)$/;
+    let readout = "";
+    for (let attempt = 0; attempt < 5 && !pattern.test(readout); attempt += 1) {
+      await page.mouse.move(box.x + box.width * (0.5 + 0.01 * attempt), box.y + box.height / 2);
+      readout = await page
+        .waitForFunction(
+          (source) => {
+            const text = (document.querySelector("[data-testid=readout-D]")?.textContent ?? "").replace(/\s/g, " ");
+            return new RegExp(source).test(text) ? text : false;
+          },
+          pattern.source,
+          { timeout: 2000 },
+        )
+        .then((handle) => handle.jsonValue(), () => readout);
+    }
+    assert.match(readout, pattern, readout);
 
     // a double-click shows every test again
     await page.mouse.dblclick(box.x + box.width * 0.5, box.y + box.height / 2);
